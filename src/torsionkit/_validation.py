@@ -1,0 +1,161 @@
+"""Argument checks for the public boundary.
+
+Every public function validates its inputs once, here, and hands the kernels
+contiguous arrays of the dtype they expect. Each helper names the argument and
+what it got, in the manner of ``mdtraj.utils.ensure_type``.
+"""
+
+from __future__ import annotations
+
+import numbers
+
+import numpy as np
+
+__all__ = [
+    "as_coordinates",
+    "as_direction",
+    "as_finite_scalar",
+    "as_index_array",
+    "as_point",
+    "as_quartets",
+    "describe",
+]
+
+
+def describe(value) -> str:
+    """Short description of a value for an error message."""
+    if isinstance(value, np.ndarray):
+        return f"an array of shape {value.shape} and dtype {value.dtype}"
+    return f"{type(value).__name__} {value!r}"[:120]
+
+
+def _as_float_array(value, name: str) -> np.ndarray:
+    if isinstance(value, (str, bytes)):
+        raise TypeError(f"{name} must be an array of numbers, got {describe(value)}")
+    try:
+        array = np.asarray(value)
+    except Exception as exc:  # ragged lists and other junk
+        raise TypeError(f"{name} must be an array of numbers, got {describe(value)}") from exc
+    if array.dtype == object or not (
+        np.issubdtype(array.dtype, np.floating) or np.issubdtype(array.dtype, np.integer)
+    ):
+        raise TypeError(f"{name} must be an array of real numbers, got {describe(array)}")
+    return array
+
+
+def _check_finite(array: np.ndarray, name: str) -> None:
+    if not np.all(np.isfinite(array)):
+        bad = np.argwhere(~np.isfinite(array))[0]
+        where = ", ".join(str(int(i)) for i in bad)
+        raise ValueError(f"{name} must be finite, got {array[tuple(bad)]} at index [{where}]")
+
+
+def as_coordinates(xyz, name: str = "xyz", *, allow_frames: bool = True) -> np.ndarray:
+    """Check a coordinate array of shape (n_atoms, 3) or (n_frames, n_atoms, 3).
+
+    Floating arrays keep their dtype (float32 or float64, C-contiguous);
+    integer arrays become float64. The input itself is never modified.
+
+    Raises
+    ------
+    TypeError
+        If `xyz` is not numeric.
+    ValueError
+        If its shape is wrong or it holds NaN or infinity.
+    """
+    array = _as_float_array(xyz, name)
+    shapes = "(n_atoms, 3) or (n_frames, n_atoms, 3)" if allow_frames else "(n_atoms, 3)"
+    ndims = (2, 3) if allow_frames else (2,)
+    if array.ndim not in ndims or array.shape[-1] != 3:
+        raise ValueError(f"{name} must have shape {shapes}, got shape {array.shape}")
+    if array.dtype not in (np.float32, np.float64):
+        array = array.astype(np.float64)
+    array = np.ascontiguousarray(array)
+    _check_finite(array, name)
+    return array
+
+
+def as_point(point, name: str = "point") -> np.ndarray:
+    """Check a finite 3-vector; returns float64 of shape (3,)."""
+    array = _as_float_array(point, name)
+    if array.shape != (3,):
+        raise ValueError(f"{name} must have shape (3,), got shape {array.shape}")
+    array = array.astype(np.float64)
+    _check_finite(array, name)
+    return array
+
+
+def as_direction(direction, name: str = "direction") -> np.ndarray:
+    """Check a finite, non-zero 3-vector; returns it as a float64 unit vector."""
+    array = as_point(direction, name)
+    scale = float(np.max(np.abs(array)))
+    if scale == 0.0:
+        raise ValueError(f"{name} must have non-zero length, got {array.tolist()}")
+    # Scaling by the largest component first keeps tiny directions from underflowing.
+    array = array / scale
+    return array / np.sqrt(np.dot(array, array))
+
+
+def as_finite_scalar(value, name: str) -> float:
+    """Check a finite real number and return it as a Python float."""
+    if isinstance(value, bool) or not isinstance(value, (numbers.Real, np.number)):
+        raise TypeError(f"{name} must be a real number, got {describe(value)}")
+    result = float(value)
+    if not np.isfinite(result):
+        raise ValueError(f"{name} must be finite, got {result}")
+    return result
+
+
+def as_index_array(atoms, n_atoms: int, name: str = "atoms") -> np.ndarray:
+    """Check a 1-D array of atom indices in [0, n_atoms); returns int64.
+
+    Raises
+    ------
+    TypeError
+        If `atoms` holds non-integers (booleans included).
+    ValueError
+        If it is not 1-D or an index is out of range.
+    """
+    array = np.asarray(atoms)
+    if array.size == 0:
+        return np.zeros(0, dtype=np.int64)
+    if not np.issubdtype(array.dtype, np.integer):
+        raise TypeError(f"{name} must hold integer atom indices, got {describe(array)}")
+    if array.ndim != 1:
+        raise ValueError(f"{name} must be one-dimensional, got shape {array.shape}")
+    bad = (array < 0) | (array >= n_atoms)
+    if np.any(bad):
+        raise ValueError(
+            f"{name} holds atom index {int(array[bad][0])}, out of range for {n_atoms} atoms"
+        )
+    return np.ascontiguousarray(array, dtype=np.int64)
+
+
+def as_quartets(quartets, n_atoms: int, name: str = "quartets") -> np.ndarray:
+    """Check atom quartets of shape (4,) or (n, 4); returns int64 (n, 4).
+
+    Raises
+    ------
+    TypeError
+        If the indices are not integers.
+    ValueError
+        If the shape is wrong, an index is out of range or a quartet repeats an atom.
+    """
+    array = np.asarray(quartets)
+    if array.ndim == 1 and array.shape == (4,):
+        array = array[None, :]
+    if array.ndim != 2 or array.shape[1] != 4:
+        raise ValueError(f"{name} must have shape (4,) or (n, 4), got shape {array.shape}")
+    if array.size and not np.issubdtype(array.dtype, np.integer):
+        raise TypeError(f"{name} must hold integer atom indices, got {describe(array)}")
+    array = np.ascontiguousarray(array, dtype=np.int64)
+    for row, quartet in enumerate(array):
+        bad = (quartet < 0) | (quartet >= n_atoms)
+        if np.any(bad):
+            raise ValueError(
+                f"{name}[{row}] = {quartet.tolist()} holds atom index {int(quartet[bad][0])}, "
+                f"out of range for {n_atoms} atoms"
+            )
+        if len(set(quartet.tolist())) != 4:
+            raise ValueError(f"{name}[{row}] = {quartet.tolist()} repeats an atom")
+    return array

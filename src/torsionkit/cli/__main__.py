@@ -1,0 +1,5 @@
+import sys
+
+from torsionkit.cli import main
+
+sys.exit(main())
