@@ -1,0 +1,119 @@
+"""Dihedral angles, and torsion moves given their moving atoms, compiled with numba.
+
+Angles are radians, in (-pi, pi]. Arithmetic is float64 whatever the
+coordinate dtype. Kernels validate nothing (see :mod:`torsionkit.geometry`).
+
+A torsion move is described by flat arrays, built once per molecule:
+
+- ``quartets`` (T, 4) int64: atoms i, j, k, l; the axis is j -> k;
+- ``moving`` int64 and ``offsets`` (T + 1,) int64: the atoms that move for
+  torsion t are ``moving[offsets[t]:offsets[t + 1]]``;
+- ``signs`` (T,) float64: +1 when the moving side is that of l, -1 when it is
+  that of i (turning i's side by +θ about j -> k changes the dihedral by -θ).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit, prange
+
+from torsionkit.kernels.rotation import apply_rt_indexed, axis_rt
+
+__all__ = [
+    "COLLINEAR_SIN",
+    "dihedral_one",
+    "dihedrals",
+    "torsion_moves",
+    "torsion_moves_frames",
+]
+
+#: Below this sine of the i-j-k or j-k-l bond angle the dihedral is undefined (nan).
+COLLINEAR_SIN = 1e-6
+
+
+@njit(cache=True)
+def dihedral_one(frame, i, j, k, l):  # noqa: E741 - the conventional name of the fourth atom
+    """Dihedral i-j-k-l of one frame (N, 3), radians in (-pi, pi]; nan if collinear."""
+    b1x = np.float64(frame[j, 0]) - frame[i, 0]
+    b1y = np.float64(frame[j, 1]) - frame[i, 1]
+    b1z = np.float64(frame[j, 2]) - frame[i, 2]
+    b2x = np.float64(frame[k, 0]) - frame[j, 0]
+    b2y = np.float64(frame[k, 1]) - frame[j, 1]
+    b2z = np.float64(frame[k, 2]) - frame[j, 2]
+    b3x = np.float64(frame[l, 0]) - frame[k, 0]
+    b3y = np.float64(frame[l, 1]) - frame[k, 1]
+    b3z = np.float64(frame[l, 2]) - frame[k, 2]
+    # n1 = b1 x b2, n2 = b2 x b3
+    n1x = b1y * b2z - b1z * b2y
+    n1y = b1z * b2x - b1x * b2z
+    n1z = b1x * b2y - b1y * b2x
+    n2x = b2y * b3z - b2z * b3y
+    n2y = b2z * b3x - b2x * b3z
+    n2z = b2x * b3y - b2y * b3x
+    len1 = math.sqrt(b1x * b1x + b1y * b1y + b1z * b1z)
+    len2 = math.sqrt(b2x * b2x + b2y * b2y + b2z * b2z)
+    len3 = math.sqrt(b3x * b3x + b3y * b3y + b3z * b3z)
+    norm1 = math.sqrt(n1x * n1x + n1y * n1y + n1z * n1z)
+    norm2 = math.sqrt(n2x * n2x + n2y * n2y + n2z * n2z)
+    if not (norm1 > COLLINEAR_SIN * len1 * len2 and norm2 > COLLINEAR_SIN * len2 * len3):
+        return np.nan
+    # atan2(|b2| b1 . n2, n1 . n2), the IUPAC sign convention (as mdtraj).
+    y = len2 * (b1x * n2x + b1y * n2y + b1z * n2z)
+    x = n1x * n2x + n1y * n2y + n1z * n2z
+    angle = math.atan2(y, x)
+    if angle <= -math.pi:
+        angle = math.pi
+    return angle
+
+
+@njit(cache=True, parallel=True)
+def dihedrals(xyz, quartets):
+    """Dihedrals of every quartet in every frame: xyz (F, N, 3) -> (F, Q) float64 radians."""
+    n_frames = xyz.shape[0]
+    n_quartets = quartets.shape[0]
+    out = np.empty((n_frames, n_quartets), dtype=np.float64)
+    for f in prange(n_frames):
+        frame = xyz[f]
+        for q in range(n_quartets):
+            out[f, q] = dihedral_one(
+                frame, quartets[q, 0], quartets[q, 1], quartets[q, 2], quartets[q, 3]
+            )
+    return out
+
+
+@njit(cache=True)
+def torsion_moves(frame, quartets, moving, offsets, signs, values, relative):
+    """Set (or, if `relative`, turn by) each torsion of one frame in turn, in place.
+
+    `values` (T,) radians: the target dihedral, or the change if `relative`.
+    A torsion whose dihedral is undefined (collinear atoms) is left unchanged
+    when setting, and so is one whose atoms j and k coincide.
+    """
+    for t in range(quartets.shape[0]):
+        j = quartets[t, 1]
+        k = quartets[t, 2]
+        if relative:
+            delta = values[t]
+        else:
+            current = dihedral_one(frame, quartets[t, 0], j, k, quartets[t, 3])
+            if math.isnan(current):
+                continue
+            delta = values[t] - current
+        axis = np.empty(3, dtype=np.float64)
+        point = np.empty(3, dtype=np.float64)
+        for d in range(3):
+            point[d] = frame[j, d]
+            axis[d] = np.float64(frame[k, d]) - frame[j, d]
+        if axis[0] == 0.0 and axis[1] == 0.0 and axis[2] == 0.0:
+            continue  # j and k coincide: there is no axis to turn about
+        rot, trans = axis_rt(point, axis, signs[t] * delta)
+        apply_rt_indexed(frame, moving[offsets[t] : offsets[t + 1]], rot, trans, frame)
+
+
+@njit(cache=True, parallel=True)
+def torsion_moves_frames(xyz, quartets, moving, offsets, signs, values, relative):
+    """`torsion_moves` on every frame of xyz (F, N, 3) in place; `values` is (F, T)."""
+    for f in prange(xyz.shape[0]):
+        torsion_moves(xyz[f], quartets, moving, offsets, signs, values[f], relative)
