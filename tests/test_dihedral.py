@@ -116,3 +116,19 @@ def test_trajectory_input_and_empty_quartets():
     theirs = np.rad2deg(md.compute_dihedrals(traj, quartets))
     assert np.max(angular_difference(ours, theirs)) < 1e-3
     assert tk.compute_dihedrals(traj, np.zeros((0, 4), int)).shape == (3, 0)
+
+
+def test_matches_mdtraj_on_a_real_protein_trajectory(data_dir):
+    traj = md.load(data_dir / "protein.xtc", top=data_dir / "protein.pdb")
+    assert traj.n_frames >= 10
+    for compute in (md.compute_phi, md.compute_psi, md.compute_omega, md.compute_chi1):
+        quartets, theirs = compute(traj)
+        ours = tk.compute_dihedrals(traj, quartets)
+        assert ours.shape == theirs.shape == (traj.n_frames, len(quartets))
+        assert np.max(angular_difference(ours, np.rad2deg(theirs))) < 1e-3
+        assert np.all((ours > -180.0) & (ours <= 180.0))
+    # omega sits near +-180: the wrap must agree, not just the magnitude.
+    _, omega = md.compute_omega(traj)
+    ours = tk.compute_dihedrals(traj, md.compute_omega(traj)[0])
+    assert np.any(ours > 170) and np.any(ours < -170)
+    assert np.all(np.sign(ours[np.abs(ours) < 179]) == np.sign(omega[np.abs(ours) < 179]))

@@ -1,0 +1,133 @@
+"""Bad input to the geometry API: errors that name the argument and what it got."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import torsionkit as tk
+
+GOOD = np.zeros((4, 3))
+
+
+@pytest.mark.parametrize(
+    ("call", "error", "words"),
+    [
+        (
+            lambda: tk.rotation_matrix([0, 0], [0, 0, 1], 10),
+            ValueError,
+            "point must have shape (3,)",
+        ),
+        (
+            lambda: tk.rotation_matrix([0, 0, 0], [0, 0, 0], 10),
+            ValueError,
+            "direction must have non-zero length",
+        ),
+        (
+            lambda: tk.rotation_matrix([0, 0, np.nan], [0, 0, 1], 10),
+            ValueError,
+            "point must be finite",
+        ),
+        (
+            lambda: tk.rotation_matrix([0, 0, 0], [0, 0, 1], np.inf),
+            ValueError,
+            "angle must be finite",
+        ),
+        (
+            lambda: tk.rotation_matrix([0, 0, 0], [0, 0, 1], "90"),
+            TypeError,
+            "angle must be a real number",
+        ),
+        (
+            lambda: tk.rotation_matrix("abc", [0, 0, 1], 1),
+            TypeError,
+            "point must be an array of numbers",
+        ),
+        (
+            lambda: tk.rotate_point([0, 0, 0], [0, 0, 0], [0, 0, 0], 1),
+            ValueError,
+            "direction must have non-zero",
+        ),
+        (
+            lambda: tk.rotate_point([1, 2], [0, 0, 0], [0, 0, 1], 1),
+            ValueError,
+            "point must have shape (3,)",
+        ),
+        (
+            lambda: tk.rotate_about_axis(np.zeros((4, 2)), [0, 0, 0], [0, 0, 1], 1),
+            ValueError,
+            "xyz must have shape (n_atoms, 3) or (n_frames, n_atoms, 3), got shape (4, 2)",
+        ),
+        (
+            lambda: tk.rotate_about_axis(np.array([["a", "b", "c"]]), [0, 0, 0], [0, 0, 1], 1),
+            TypeError,
+            "xyz must be an array of real numbers",
+        ),
+        (
+            lambda: tk.rotate_about_axis(np.full((2, 3), np.inf), [0, 0, 0], [0, 0, 1], 1),
+            ValueError,
+            "xyz must be finite, got inf at index [0, 0]",
+        ),
+        (
+            lambda: tk.rotate_about_axis(GOOD, [0, 0, 0], [0, 0, 1], 1, atoms=[0, 4]),
+            ValueError,
+            "atoms holds atom index 4, out of range for 4 atoms",
+        ),
+        (
+            lambda: tk.rotate_about_axis(GOOD, [0, 0, 0], [0, 0, 1], 1, atoms=[-1]),
+            ValueError,
+            "atoms holds atom index -1",
+        ),
+        (
+            lambda: tk.rotate_about_axis(GOOD, [0, 0, 0], [0, 0, 1], 1, atoms=[0.5]),
+            TypeError,
+            "atoms must hold integer atom indices",
+        ),
+        (
+            lambda: tk.rotate_about_axis(GOOD, [0, 0, 0], [0, 0, 1], [1.0, 2.0]),
+            ValueError,
+            "angle must be a number or one value per frame, shape (1,)",
+        ),
+        (
+            lambda: tk.compute_dihedrals(GOOD, [0, 1, 2]),
+            ValueError,
+            "quartets must have shape (4,) or (n, 4)",
+        ),
+        (
+            lambda: tk.compute_dihedrals(GOOD, [0, 1, 2, 4]),
+            ValueError,
+            "quartets[0] = [0, 1, 2, 4] holds atom index 4, out of range for 4 atoms",
+        ),
+        (
+            lambda: tk.compute_dihedrals(GOOD, [[0, 1, 2, 3], [0, 1, 1, 3]]),
+            ValueError,
+            "quartets[1] = [0, 1, 1, 3] repeats an atom",
+        ),
+        (
+            lambda: tk.compute_dihedrals(GOOD, [0.0, 1, 2, 3]),
+            TypeError,
+            "quartets must hold integer",
+        ),
+    ],
+)
+def test_bad_input_is_named(call, error, words):
+    with pytest.raises(error) as info:
+        call()
+    assert words in str(info.value)
+
+
+def test_inputs_are_never_modified():
+    xyz = np.arange(12, dtype=np.float32).reshape(4, 3)
+    before = xyz.copy()
+    tk.rotate_about_axis(xyz, [0, 0, 0], [1, 0, 0], 33.0)
+    tk.rotate_about_axis(xyz, [0, 0, 0], [1, 0, 0], 33.0, atoms=[1, 2])
+    np.testing.assert_array_equal(xyz, before)
+
+
+def test_integer_coordinates_become_float64_and_non_contiguous_input_works():
+    xyz = np.arange(24).reshape(8, 3)
+    out = tk.rotate_about_axis(xyz, [0, 0, 0], [0, 0, 1], 90.0)
+    assert out.dtype == np.float64
+    strided = np.arange(48, dtype=np.float64).reshape(8, 6)[:, ::2]
+    got = tk.rotate_about_axis(strided, [0, 0, 0], [0, 0, 1], 90.0)
+    np.testing.assert_allclose(got[:, 0], -strided[:, 1], atol=1e-12)
