@@ -44,6 +44,11 @@ def _as_float_array(value, name: str) -> np.ndarray:
 
 
 def _check_finite(array: np.ndarray, name: str) -> None:
+    # A float64 sum is NaN or infinite exactly when some entry is (float32 and
+    # float64 coordinates cannot overflow it), and it allocates nothing: the
+    # full element-wise search runs only to report where the bad entry is.
+    if np.isfinite(np.sum(array, dtype=np.float64)):
+        return
     if not np.all(np.isfinite(array)):
         bad = np.argwhere(~np.isfinite(array))[0]
         where = ", ".join(str(int(i)) for i in bad)
@@ -149,13 +154,18 @@ def as_quartets(quartets, n_atoms: int, name: str = "quartets") -> np.ndarray:
     if array.size and not np.issubdtype(array.dtype, np.integer):
         raise TypeError(f"{name} must hold integer atom indices, got {describe(array)}")
     array = np.ascontiguousarray(array, dtype=np.int64)
-    for row, quartet in enumerate(array):
-        bad = (quartet < 0) | (quartet >= n_atoms)
-        if np.any(bad):
-            raise ValueError(
-                f"{name}[{row}] = {quartet.tolist()} holds atom index {int(quartet[bad][0])}, "
-                f"out of range for {n_atoms} atoms"
-            )
-        if len(set(quartet.tolist())) != 4:
-            raise ValueError(f"{name}[{row}] = {quartet.tolist()} repeats an atom")
+    out_of_range = np.any((array < 0) | (array >= n_atoms), axis=1)
+    if np.any(out_of_range):
+        row = int(np.argmax(out_of_range))
+        quartet = array[row]
+        bad = quartet[(quartet < 0) | (quartet >= n_atoms)][0]
+        raise ValueError(
+            f"{name}[{row}] = {quartet.tolist()} holds atom index {int(bad)}, "
+            f"out of range for {n_atoms} atoms"
+        )
+    ordered = np.sort(array, axis=1)
+    repeats = np.any(ordered[:, 1:] == ordered[:, :-1], axis=1)
+    if np.any(repeats):
+        row = int(np.argmax(repeats))
+        raise ValueError(f"{name}[{row}] = {array[row].tolist()} repeats an atom")
     return array

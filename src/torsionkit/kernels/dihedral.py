@@ -52,15 +52,18 @@ def dihedral_one(frame, i, j, k, l):  # noqa: E741 - the conventional name of th
     n2x = b2y * b3z - b2z * b3y
     n2y = b2z * b3x - b2x * b3z
     n2z = b2x * b3y - b2y * b3x
-    len1 = math.sqrt(b1x * b1x + b1y * b1y + b1z * b1z)
-    len2 = math.sqrt(b2x * b2x + b2y * b2y + b2z * b2z)
-    len3 = math.sqrt(b3x * b3x + b3y * b3y + b3z * b3z)
-    norm1 = math.sqrt(n1x * n1x + n1y * n1y + n1z * n1z)
-    norm2 = math.sqrt(n2x * n2x + n2y * n2y + n2z * n2z)
-    if not (norm1 > COLLINEAR_SIN * len1 * len2 and norm2 > COLLINEAR_SIN * len2 * len3):
+    sq1 = b1x * b1x + b1y * b1y + b1z * b1z
+    sq2 = b2x * b2x + b2y * b2y + b2z * b2z
+    sq3 = b3x * b3x + b3y * b3y + b3z * b3z
+    # |b1 x b2| = |b1| |b2| sin(angle): compared squared, so no square roots are spent on it.
+    limit = COLLINEAR_SIN * COLLINEAR_SIN * sq2
+    if not (
+        n1x * n1x + n1y * n1y + n1z * n1z > limit * sq1
+        and n2x * n2x + n2y * n2y + n2z * n2z > limit * sq3
+    ):
         return np.nan
     # atan2(|b2| b1 . n2, n1 . n2), the IUPAC sign convention (as mdtraj).
-    y = len2 * (b1x * n2x + b1y * n2y + b1z * n2z)
+    y = math.sqrt(sq2) * (b1x * n2x + b1y * n2y + b1z * n2z)
     x = n1x * n2x + n1y * n2y + n1z * n2z
     angle = math.atan2(y, x)
     if angle <= -math.pi:
