@@ -1,0 +1,418 @@
+"""Trajectory preprocessing, streamed chunk by chunk.
+
+``prep`` reads one or more trajectories (concatenated, after checking that
+their topologies agree), keeps a frame range and stride, makes molecules whole,
+superposes, keeps a subset of atoms and writes the result in any format mdtraj
+writes. Only one chunk of frames is in memory at a time, so memory is bounded
+by `chunk` whatever the trajectory's length. The output is written to a
+temporary file and renamed at the end: a failed run leaves nothing behind.
+"""
+
+from __future__ import annotations
+
+import os
+import time
+import warnings
+from collections.abc import Iterator, Sequence
+from dataclasses import dataclass, field
+
+import mdtraj as md
+import numpy as np
+
+from torsionkit._io import atomic_output
+from torsionkit._trajstream import (
+    ChunkWriter,
+    check_output_format,
+    describe_atom,
+    iter_chunks,
+    load_topology,
+)
+from torsionkit._validation import describe
+
+__all__ = ["PrepSummary", "iter_frames", "parse_frames", "prep", "select_atoms"]
+
+try:  # the residue names mdtraj's remove_solvent drops
+    from mdtraj.core.residue_names import _SOLVENT_TYPES
+except ImportError:  # pragma: no cover - older or newer mdtraj layout
+    _SOLVENT_TYPES = frozenset(("HOH", "WAT", "SOL", "TIP3", "TIP3P", "T3P", "SPC", "NA", "CL"))
+
+
+@dataclass
+class PrepSummary:
+    """What :func:`prep` read and wrote.
+
+    Attributes
+    ----------
+    inputs : list of str
+    output : str
+    n_frames_in, n_atoms_in : int
+        Frames read (over all inputs) and atoms per input frame.
+    n_frames_out, n_atoms_out : int
+        Frames and atoms written.
+    n_chunks : int
+        Chunks processed.
+    seconds : float
+        Wall time of the run.
+    """
+
+    inputs: list[str]
+    output: str
+    n_frames_in: int = 0
+    n_atoms_in: int = 0
+    n_frames_out: int = 0
+    n_atoms_out: int = 0
+    n_chunks: int = 0
+    seconds: float = 0.0
+    steps: list[str] = field(default_factory=list)
+
+    def __str__(self) -> str:
+        steps = f" [{', '.join(self.steps)}]" if self.steps else ""
+        return (
+            f"{self.n_frames_in} frames x {self.n_atoms_in} atoms in -> "
+            f"{self.n_frames_out} frames x {self.n_atoms_out} atoms out to {self.output}"
+            f"{steps} ({self.seconds:.2f} s)"
+        )
+
+
+def parse_frames(frames) -> tuple[int, int | None]:
+    """Frame range as (start, stop) from None, "START:STOP", a slice or a pair.
+
+    Either end may be empty (``":100"``, ``"10:"``); indices are zero-based,
+    STOP exclusive, over the concatenated inputs.
+
+    Raises
+    ------
+    ValueError
+        For a negative index, STOP before START, a step in the slice, or text
+        that is not ``START:STOP``.
+    """
+    if frames is None:
+        return 0, None
+    if isinstance(frames, str):
+        parts = frames.split(":")
+        if len(parts) != 2:
+            raise ValueError(f"frames must be START:STOP, got {frames!r}")
+        try:
+            start = int(parts[0]) if parts[0].strip() else 0
+            stop = int(parts[1]) if parts[1].strip() else None
+        except ValueError:
+            raise ValueError(f"frames must be START:STOP with integers, got {frames!r}") from None
+    elif isinstance(frames, slice):
+        if frames.step not in (None, 1):
+            raise ValueError("frames must be a slice without a step; use stride for the step")
+        start = 0 if frames.start is None else frames.start
+        stop = frames.stop
+    elif isinstance(frames, Sequence) and len(frames) == 2:
+        start, stop = frames
+        start = 0 if start is None else start
+    else:
+        raise TypeError(
+            f"frames must be 'START:STOP', a slice or (start, stop), got {describe(frames)}"
+        )
+    for label, value in (("start", start), ("stop", stop)):
+        if value is not None and (
+            isinstance(value, bool) or not isinstance(value, (int, np.integer))
+        ):
+            raise TypeError(f"frames {label} must be an integer, got {describe(value)}")
+        if value is not None and value < 0:
+            raise ValueError(
+                f"frames {label} must be >= 0 (the length of a streamed "
+                f"trajectory is not known in advance), got {value}"
+            )
+    if stop is not None and stop < start:
+        raise ValueError(f"frames stop ({stop}) is before start ({start})")
+    return int(start), None if stop is None else int(stop)
+
+
+def _positive_int(value, name: str) -> int:
+    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 1:
+        raise ValueError(f"{name} must be a positive integer, got {describe(value)}")
+    return int(value)
+
+
+def _agree(reference: md.Topology, other: md.Topology, ref_name: str, name: str) -> None:
+    """Raise naming the first atom where two topologies differ."""
+    if reference.n_atoms != other.n_atoms:
+        raise ValueError(
+            f"topologies disagree: {name} has {other.n_atoms} atoms, {ref_name} has "
+            f"{reference.n_atoms}"
+        )
+    for a, b in zip(reference.atoms, other.atoms, strict=True):
+        if a.name != b.name or a.residue.name != b.residue.name:
+            raise ValueError(
+                f"topologies disagree at atom {a.index}: {describe_atom(reference, a.index)} "
+                f"in {ref_name}, {describe_atom(other, b.index)} in {name}"
+            )
+
+
+def select_atoms(
+    topology: md.Topology,
+    select: str | None = None,
+    strip_solvent: bool = False,
+    strip_hydrogens: bool = False,
+    source: str = "the input",
+) -> np.ndarray:
+    """Indices (int64, sorted) of the atoms kept by a selection and the strip options.
+
+    `strip_solvent` drops the residues ``mdtraj.Trajectory.remove_solvent``
+    drops (water and common ions); `strip_hydrogens` drops hydrogen and
+    deuterium.
+
+    Raises
+    ------
+    ValueError
+        If `select` is not a valid mdtraj selection, or no atom is left.
+    """
+    keep = np.ones(topology.n_atoms, dtype=bool)
+    if select is not None:
+        if not isinstance(select, str):
+            raise TypeError(f"select must be an mdtraj selection string, got {describe(select)}")
+        try:
+            chosen = topology.select(select)
+        except Exception as exc:  # mdtraj raises assorted parser errors
+            first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+            raise ValueError(
+                f"select {select!r} is not a valid mdtraj selection: {first}"
+            ) from None
+        if chosen.size == 0:
+            raise ValueError(
+                f"select {select!r} matches no atom of {source} ({topology.n_atoms} atoms)"
+            )
+        mask = np.zeros_like(keep)
+        mask[chosen] = True
+        keep &= mask
+    if strip_solvent:
+        keep &= np.array([a.residue.name not in _SOLVENT_TYPES for a in topology.atoms])
+    if strip_hydrogens:
+        keep &= np.array(
+            [a.element is None or a.element.symbol not in ("H", "D") for a in topology.atoms]
+        )
+    if not keep.any():
+        what = [f"select={select!r}"] if select is not None else []
+        what += ["strip_solvent"] * bool(strip_solvent) + ["strip_hydrogens"] * bool(
+            strip_hydrogens
+        )
+        raise ValueError(f"no atom of {source} is left after {', '.join(what)}")
+    return np.flatnonzero(keep).astype(np.int64)
+
+
+def _topologies(inputs: Sequence, top) -> tuple[list[str], md.Topology]:
+    if isinstance(inputs, (str, os.PathLike)):
+        inputs = [inputs]
+    paths = [os.fspath(p) for p in inputs]
+    if not paths:
+        raise ValueError("inputs must name at least one trajectory file")
+    topology = None
+    for i, path in enumerate(paths):
+        name = "input" if len(paths) == 1 else f"input {i + 1}"
+        this = load_topology(path, top, name)
+        if topology is None:
+            topology = this
+        else:
+            _agree(topology, this, paths[0], path)
+    return paths, topology
+
+
+def iter_frames(
+    inputs,
+    top=None,
+    stride: int = 1,
+    frames=None,
+    chunk: int = 1000,
+    counter: dict | None = None,
+) -> Iterator[tuple[md.Trajectory, np.ndarray]]:
+    """Chunks of the concatenated inputs, after the frame range and stride.
+
+    Yields (trajectory, frame indices in the concatenated input). Used by
+    :func:`prep` and :func:`torsionkit.dihedral_table`.
+
+    Parameters
+    ----------
+    inputs : path or sequence of paths
+    top : path, mdtraj.Topology or mdtraj.Trajectory, optional
+        Topology for inputs whose format has none (XTC, DCD, ...).
+    stride : int
+    frames : str, slice or (start, stop), optional
+        See :func:`parse_frames`.
+    chunk : int
+        Frames read at a time.
+    counter : dict, optional
+        Filled with ``n_frames_in``, ``n_atoms_in``, ``n_chunks`` and ``topology``.
+
+    Raises
+    ------
+    FileNotFoundError, ValueError
+        As :func:`prep`.
+    """
+    stride = _positive_int(stride, "stride")
+    chunk = _positive_int(chunk, "chunk")
+    start, stop = parse_frames(frames)
+    paths, topology = _topologies(inputs, top)
+    counter = {} if counter is None else counter
+    counter.update(n_frames_in=0, n_atoms_in=topology.n_atoms, n_chunks=0, topology=topology)
+    offset = 0  # index of the chunk's first frame in the concatenated input
+    for path in paths:
+        for traj in iter_chunks(path, topology, chunk):
+            counter["n_frames_in"] += traj.n_frames
+            counter["n_chunks"] += 1
+            index = np.arange(offset, offset + traj.n_frames)
+            offset += traj.n_frames
+            keep = (index >= start) & ((index - start) % stride == 0)
+            if stop is not None:
+                keep &= index < stop
+            if keep.any():
+                picked = np.flatnonzero(keep)
+                sub = traj if picked.size == traj.n_frames else traj[picked]
+                sub.topology = topology
+                yield sub, index[picked]
+            if stop is not None and offset >= stop:
+                return
+
+
+def _reference(reference, top, topology: md.Topology) -> md.Trajectory:
+    path = os.fspath(reference)
+    ref_top = load_topology(path, top if top is not None else topology, "reference")
+    for traj in iter_chunks(path, ref_top, 1):
+        return traj[0]
+    raise ValueError(f"reference {path!r} holds no frame")
+
+
+def prep(
+    inputs,
+    output,
+    top=None,
+    select: str | None = None,
+    strip_solvent: bool = False,
+    strip_hydrogens: bool = False,
+    make_whole: bool = False,
+    superpose: str | None = None,
+    reference=None,
+    stride: int = 1,
+    frames=None,
+    chunk: int = 1000,
+) -> PrepSummary:
+    """Clean and reduce trajectories, streaming, and write the result.
+
+    Per chunk, in this order: keep the frame range and stride; make molecules
+    whole across the periodic box; superpose onto the reference; keep the
+    selected atoms; append to `output`.
+
+    Parameters
+    ----------
+    inputs : path or sequence of paths
+        Trajectory files in any format mdtraj reads, concatenated in order.
+        Their topologies must agree (atom count, atom and residue names).
+    output : path
+        Any format mdtraj writes, picked by the extension. XTC, TRR, DCD, H5,
+        NetCDF, PDB, GRO, XYZ and LAMMPS are written chunk by chunk; other
+        formats are collected and written once at the end.
+    top : path, mdtraj.Topology or mdtraj.Trajectory, optional
+        Topology for inputs without one (XTC, DCD, ...); files that carry
+        their own (PDB, H5, GRO, ...) use theirs.
+    select : str, optional
+        mdtraj selection of the atoms to keep (``"protein"``, ``"name CA"``).
+    strip_solvent : bool
+        Drop solvent and ions, as ``mdtraj.Trajectory.remove_solvent``.
+    strip_hydrogens : bool
+        Drop hydrogen (and deuterium) atoms.
+    make_whole : bool
+        ``mdtraj.Trajectory.make_molecules_whole`` on every frame (needs a box).
+    superpose : str, optional
+        mdtraj selection fitted (least squares, all atoms moved) onto the
+        reference.
+    reference : path, optional
+        Structure to superpose onto (its first frame; the same selection must
+        pick as many atoms). Default: the first output frame.
+    stride : int
+        Keep every `stride`-th frame of the frame range.
+    frames : str, slice or (start, stop), optional
+        Zero-based range ``START:STOP`` (STOP exclusive) over the concatenated
+        inputs, before the stride.
+    chunk : int
+        Frames in memory at a time.
+
+    Returns
+    -------
+    PrepSummary
+        Frames and atoms in and out; ``str()`` of it is a one-line summary.
+
+    Raises
+    ------
+    FileNotFoundError
+        If an input or the output directory does not exist.
+    ValueError
+        For an unknown format, a truncated or malformed PDB line (the message
+        names the file and line), atom counts of topology and trajectory that
+        differ, inputs whose topologies disagree, a selection that is invalid
+        or empty, `make_whole` without a box, or no frame selected.
+    TypeError
+        For arguments of the wrong type.
+    """
+    t0 = time.perf_counter()
+    output = os.fspath(output)
+    check_output_format(output)
+    stride = _positive_int(stride, "stride")
+    chunk = _positive_int(chunk, "chunk")
+    parse_frames(frames)
+    paths, topology = _topologies(inputs, top)
+    keep = select_atoms(topology, select, strip_solvent, strip_hydrogens, paths[0])
+    subset = None if keep.size == topology.n_atoms else keep
+    out_topology = topology if subset is None else topology.subset(subset)
+    fit = None
+    if superpose is not None:
+        fit = select_atoms(topology, superpose, source=paths[0])
+    ref = ref_fit = None
+    if reference is not None:
+        if superpose is None:
+            raise ValueError("reference is only used with superpose: give a selection to fit")
+        ref = _reference(reference, top, topology)
+        ref_fit = select_atoms(ref.topology, superpose, source=os.fspath(reference))
+        if ref_fit.size != fit.size:
+            raise ValueError(
+                f"superpose {superpose!r} picks {fit.size} atoms of {paths[0]} but "
+                f"{ref_fit.size} of the reference {os.fspath(reference)}"
+            )
+    steps = [
+        s
+        for s, on in (("make whole", make_whole), (f"superpose {superpose!r}", fit is not None))
+        if on
+    ]
+    if subset is not None:
+        steps.append(f"kept {keep.size} atoms")
+    summary = PrepSummary(inputs=paths, output=output, n_atoms_out=int(keep.size), steps=steps)
+    counter: dict = {}
+    with atomic_output(output) as tmp:
+        writer = ChunkWriter(tmp)
+        try:
+            for traj, _ in iter_frames(paths, top, stride, frames, chunk, counter):
+                if make_whole:
+                    if traj.unitcell_vectors is None:
+                        raise ValueError("make_whole needs a periodic box; the input has none")
+                    traj.make_molecules_whole(inplace=True)
+                if fit is not None:
+                    if ref is None:
+                        ref, ref_fit = traj[0], fit
+                    traj.superpose(ref, 0, atom_indices=fit, ref_atom_indices=ref_fit)
+                if subset is not None:
+                    traj = traj.atom_slice(subset)
+                    traj.topology = out_topology
+                with warnings.catch_warnings():
+                    warnings.simplefilter("ignore")
+                    writer.write(traj)
+            if counter.get("n_frames_in", 0) == 0:
+                raise ValueError(f"{', '.join(paths)}: no frame to read")
+            writer.close()
+        except BaseException:
+            writer.abort()
+            raise
+        if writer.n_frames == 0:
+            raise ValueError(
+                f"no frame selected: frames={frames!r}, stride={stride} of "
+                f"{counter['n_frames_in']} frames"
+            )
+    summary.n_frames_in = counter["n_frames_in"]
+    summary.n_atoms_in = counter["n_atoms_in"]
+    summary.n_chunks = counter["n_chunks"]
+    summary.n_frames_out = writer.n_frames
+    summary.seconds = time.perf_counter() - t0
+    return summary
