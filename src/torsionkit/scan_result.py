@@ -1,0 +1,177 @@
+"""The result of a dihedral scan: conformers, angles and energies, and their outputs."""
+
+from __future__ import annotations
+
+import csv
+import json
+import os
+from dataclasses import dataclass, field
+
+import mdtraj as md
+import numpy as np
+
+from torsionkit._io import atomic_output
+
+__all__ = ["ScanResult"]
+
+
+@dataclass(frozen=True, eq=False)
+class ScanResult:
+    """Conformers and energies of a dihedral scan, one per grid point.
+
+    Attributes
+    ----------
+    trajectory : mdtraj.Trajectory
+        One frame per grid point, in grid order (C order over `axes`: the last
+        torsion varies fastest).
+    angles : numpy.ndarray, shape (n_points, n_torsions), float64
+        The grid angle of each scanned torsion at each point, degrees in
+        (-180, 180].
+    energies : numpy.ndarray, shape (n_points,), float64
+        Absolute energies, kJ/mol, of the frames of `trajectory` as the force
+        field computes them (``forcefield.energy(result.trajectory)``).
+    axes : tuple of numpy.ndarray
+        The angles of each torsion's axis, degrees.
+    quartets : numpy.ndarray, shape (n_torsions, 4), int64
+        The scanned torsions.
+    labels : list of str
+        A name for each scanned torsion (``"phi:ALA2"``, ``"5-4-6-8"``, ...).
+    relaxed : bool
+        True for a relaxed scan (all other rotatable torsions optimised).
+    """
+
+    trajectory: md.Trajectory
+    angles: np.ndarray
+    energies: np.ndarray
+    axes: tuple
+    quartets: np.ndarray
+    labels: list
+    relaxed: bool = False
+    info: dict = field(default_factory=dict)
+
+    @property
+    def n_points(self) -> int:
+        """Number of grid points."""
+        return int(self.energies.shape[0])
+
+    @property
+    def shape(self) -> tuple[int, ...]:
+        """The grid shape, one length per scanned torsion."""
+        return tuple(len(a) for a in self.axes)
+
+    @property
+    def relative_energies(self) -> np.ndarray:
+        """Energies relative to the lowest grid point, kJ/mol, shape (n_points,)."""
+        return self.energies - np.min(self.energies)
+
+    @property
+    def minimum(self) -> int:
+        """Index of the lowest grid point."""
+        return int(np.argmin(self.energies))
+
+    def energy_grid(self, relative: bool = False) -> np.ndarray:
+        """Energies (kJ/mol) reshaped to the grid, shape ``self.shape``."""
+        values = self.relative_energies if relative else self.energies
+        return values.reshape(self.shape)
+
+    def __len__(self) -> int:
+        return self.n_points
+
+    def __repr__(self) -> str:
+        kind = "relaxed" if self.relaxed else "rigid"
+        grid = " x ".join(str(n) for n in self.shape)
+        low = ", ".join(f"{a:g}" for a in self.angles[self.minimum])
+        return (
+            f"<ScanResult {kind} {grid} over {', '.join(self.labels)}; "
+            f"lowest {self.energies[self.minimum]:.3f} kJ/mol at ({low})>"
+        )
+
+    def _columns(self) -> list[str]:
+        return [f"{label} (deg)" for label in self.labels]
+
+    def to_csv(self, path: str | os.PathLike) -> None:
+        """Write one row per grid point: the angles, the energy and the relative energy.
+
+        Columns: ``<label> (deg)`` for each torsion, ``energy (kJ/mol)``,
+        ``relative energy (kJ/mol)``. Written atomically (temporary file renamed).
+
+        Raises
+        ------
+        OSError
+            If the file cannot be written (its directory missing, ...).
+        """
+        with atomic_output(path) as tmp, open(tmp, "w", newline="") as handle:
+            writer = csv.writer(handle)
+            writer.writerow([*self._columns(), "energy (kJ/mol)", "relative energy (kJ/mol)"])
+            for angles, energy, rel in zip(self.angles, self.energies, self.relative_energies):
+                writer.writerow([*(f"{a:.6g}" for a in angles), f"{energy:.8g}", f"{rel:.8g}"])
+
+    def to_dict(self) -> dict:
+        """Plain Python data (lists, floats), as :meth:`to_json` writes it."""
+        return {
+            "relaxed": bool(self.relaxed),
+            "units": {"angle": "degree", "energy": "kJ/mol"},
+            "torsions": [
+                {"label": label, "atoms": [int(a) for a in quartet], "grid": axis.tolist()}
+                for label, quartet, axis in zip(self.labels, self.quartets, self.axes)
+            ],
+            "shape": list(self.shape),
+            "points": [
+                {"angles": a.tolist(), "energy": float(e), "relative_energy": float(r)}
+                for a, e, r in zip(self.angles, self.energies, self.relative_energies)
+            ],
+            "minimum": self.minimum,
+            "info": self.info,
+        }
+
+    def to_json(self, path: str | os.PathLike) -> None:
+        """Write :meth:`to_dict` as JSON, atomically.
+
+        Raises
+        ------
+        OSError
+            If the file cannot be written.
+        """
+        with atomic_output(path) as tmp, open(tmp, "w") as handle:
+            json.dump(self.to_dict(), handle, indent=1)
+            handle.write("\n")
+
+    def save(self, path: str | os.PathLike) -> None:
+        """Write the conformers in any format mdtraj writes (by extension), atomically.
+
+        Raises
+        ------
+        OSError
+            If the file cannot be written.
+        ValueError, KeyError
+            If mdtraj does not know the extension.
+        """
+        with atomic_output(path) as tmp:
+            self.trajectory.save(str(tmp))
+
+    def plot(self, path: str | os.PathLike | None = None, *, relative: bool = True, ax=None):
+        """Draw the energy profile (1-D scan) or heat map (2-D scan).
+
+        Parameters
+        ----------
+        path : str or path-like, optional
+            Save the figure there (format by extension), atomically.
+        relative : bool
+            Plot energies relative to the minimum (default) or absolute.
+        ax : matplotlib.axes.Axes, optional
+            Draw into these axes instead of a new figure.
+
+        Returns
+        -------
+        matplotlib.figure.Figure
+
+        Raises
+        ------
+        ImportError
+            If matplotlib is missing: ``pip install torsionkit[plot]``.
+        ValueError
+            For a scan over more than two torsions.
+        """
+        from torsionkit.plot import plot_scan
+
+        return plot_scan(self, path, relative=relative, ax=ax)
