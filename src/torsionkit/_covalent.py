@@ -1,0 +1,154 @@
+"""Covalent radii, bonds inferred from distances, and which bonds are multiple.
+
+Radii are the single-bond covalent radii of B. Cordero, V. Gómez, A. E.
+Platero-Prats, M. Revés, J. Echeverría, E. Cremades, F. Barragán and
+S. Alvarez, "Covalent radii revisited", Dalton Trans. 2008, 2832-2838
+(doi:10.1039/b801115j), Table 2, in nanometres. Carbon is the sp3 value
+(0.076 nm); for the transition metals with two spin states the low-spin value
+is used.
+
+Two atoms are taken as bonded when their distance is at most
+``r_a + r_b + BOND_TOLERANCE`` (0.045 nm, the 0.45 Å tolerance of Open Babel
+and Jmol) and at least ``MIN_BOND_DISTANCE``. A hydrogen keeps only its
+nearest partner, and an atom alone in its residue (a monatomic ion, as Na+,
+Cl- or Zn2+ in a PDB file) is never bonded by inference.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+__all__ = [
+    "BOND_TOLERANCE",
+    "BROKEN_BOND_FACTOR",
+    "COVALENT_RADII",
+    "MIN_BOND_DISTANCE",
+    "MULTIPLE_BOND_RATIO",
+    "infer_bonds",
+    "multiple_bonds",
+    "radii_of",
+]
+
+#: Cordero et al. 2008 single-bond covalent radii, nm, by element symbol.
+COVALENT_RADII = {
+    "H": 0.031, "He": 0.028, "Li": 0.128, "Be": 0.096, "B": 0.084, "C": 0.076,
+    "N": 0.071, "O": 0.066, "F": 0.057, "Ne": 0.058, "Na": 0.166, "Mg": 0.141,
+    "Al": 0.121, "Si": 0.111, "P": 0.107, "S": 0.105, "Cl": 0.102, "Ar": 0.106,
+    "K": 0.203, "Ca": 0.176, "Sc": 0.170, "Ti": 0.160, "V": 0.153, "Cr": 0.139,
+    "Mn": 0.139, "Fe": 0.132, "Co": 0.126, "Ni": 0.124, "Cu": 0.132, "Zn": 0.122,
+    "Ga": 0.122, "Ge": 0.120, "As": 0.119, "Se": 0.120, "Br": 0.120, "Kr": 0.116,
+    "Rb": 0.220, "Sr": 0.195, "Y": 0.190, "Zr": 0.175, "Nb": 0.164, "Mo": 0.154,
+    "Tc": 0.147, "Ru": 0.146, "Rh": 0.142, "Pd": 0.139, "Ag": 0.145, "Cd": 0.144,
+    "In": 0.142, "Sn": 0.139, "Sb": 0.139, "Te": 0.138, "I": 0.139, "Xe": 0.140,
+    "Cs": 0.244, "Ba": 0.215, "Pt": 0.136, "Au": 0.136, "Hg": 0.132, "Pb": 0.146,
+    "Bi": 0.148,
+}  # fmt: skip
+
+#: Added to the sum of covalent radii to decide that two atoms are bonded, nm.
+BOND_TOLERANCE = 0.045
+#: Closer than this, two atoms overlap (a modelling error), not bond, nm.
+MIN_BOND_DISTANCE = 0.04
+#: A bond longer than this many times its covalent length means a molecule
+#: split across a periodic box (or a broken file), not chemistry.
+BROKEN_BOND_FACTOR = 2.0
+#: A bond between two unsaturated atoms is taken as multiple only if shorter
+#: than this fraction of the sum of single-bond radii: double and aromatic
+#: bonds are 0.85-0.92 of it, conjugated single bonds 0.94-1.0.
+MULTIPLE_BOND_RATIO = 0.93
+
+# Usual valence of the elements that form double bonds in organic molecules:
+# an atom with fewer neighbours than this carries that many multiple-bond
+# "slots" (a carbonyl O one, a nitrile N two). Others never form one here.
+_VALENCE = {"C": 4, "N": 3, "O": 2, "S": 2, "P": 3, "Si": 4, "B": 3, "Se": 2}
+
+
+def radii_of(elements) -> np.ndarray:
+    """Covalent radii (nm) of element symbols; NaN where the element is unknown."""
+    return np.array([COVALENT_RADII.get(e, np.nan) for e in elements], dtype=np.float64)
+
+
+def infer_bonds(xyz, elements, candidates, isolated) -> np.ndarray:
+    """Bonds between candidate atoms from their distances in one frame.
+
+    Parameters
+    ----------
+    xyz : ndarray, shape (n_atoms, 3), float64
+        Coordinates in nm.
+    elements : sequence of str
+        Element symbol per atom ("" or unknown symbols never bond).
+    candidates : ndarray of bool, shape (n_atoms,)
+        Atoms that may receive inferred bonds (both ends must be candidates).
+    isolated : ndarray of bool, shape (n_atoms,)
+        Atoms never bonded by inference (monatomic ions).
+
+    Returns
+    -------
+    ndarray of int64, shape (n_bonds, 2)
+        Rows (a, b) with a < b, sorted.
+    """
+    from scipy.spatial import cKDTree
+
+    radii = radii_of(elements)
+    usable = candidates & ~isolated & np.isfinite(radii)
+    index = np.flatnonzero(usable)
+    if index.size < 2:
+        return np.zeros((0, 2), dtype=np.int64)
+    cutoff = 2.0 * float(np.max(radii[index])) + BOND_TOLERANCE
+    pairs = cKDTree(xyz[index]).query_pairs(cutoff, output_type="ndarray")
+    if pairs.size == 0:
+        return np.zeros((0, 2), dtype=np.int64)
+    a, b = index[pairs[:, 0]], index[pairs[:, 1]]
+    dist = np.linalg.norm(xyz[a] - xyz[b], axis=1)
+    keep = (dist <= radii[a] + radii[b] + BOND_TOLERANCE) & (dist >= MIN_BOND_DISTANCE)
+    a, b, dist = a[keep], b[keep], dist[keep]
+    # A hydrogen has one covalent partner: keep its nearest, drop the others
+    # (close contacts in crowded or poorly resolved structures).
+    is_h = np.array([e == "H" for e in elements], dtype=bool)
+    order = np.argsort(dist, kind="stable")
+    taken = np.zeros(len(elements), dtype=bool)
+    keep = np.ones(a.size, dtype=bool)
+    for n in order:
+        if (is_h[a[n]] and taken[a[n]]) or (is_h[b[n]] and taken[b[n]]):
+            keep[n] = False
+            continue
+        taken[a[n]] = taken[b[n]] = True
+    bonds = np.stack([np.minimum(a, b), np.maximum(a, b)], axis=1)[keep]
+    return bonds[np.lexsort((bonds[:, 1], bonds[:, 0]))].astype(np.int64)
+
+
+def multiple_bonds(xyz, elements, bonds, degree, known_orders) -> np.ndarray:
+    """Which bonds are double, triple or aromatic, from neighbour counts and lengths.
+
+    An atom with fewer neighbours than its usual valence (C 4, N 3, O 2, ...)
+    has that many free valences. Bonds between two atoms with free valences
+    are paired greedily, shortest first relative to their single-bond length,
+    and only if shorter than `MULTIPLE_BOND_RATIO` of it (a Kekulé structure
+    in the manner of Open Babel's perception, without its charge rules).
+    Bonds whose order is known (`known_orders` > 0, e.g. from a mol2 file or
+    OpenMM) keep it.
+
+    Returns
+    -------
+    ndarray of bool, shape (n_bonds,)
+    """
+    n_bonds = bonds.shape[0]
+    multiple = known_orders > 1
+    if n_bonds == 0:
+        return multiple
+    slots = [max(_VALENCE.get(e, 0) - int(d), 0) for e, d in zip(elements, degree, strict=True)]
+    free = np.array(slots, dtype=np.int64)
+    for n in np.flatnonzero(known_orders > 1):
+        for atom in bonds[n]:
+            free[atom] = max(free[atom] - int(known_orders[n]) + 1, 0)
+    radii = radii_of(elements)
+    a, b = bonds[:, 0], bonds[:, 1]
+    with np.errstate(invalid="ignore"):
+        ratio = np.linalg.norm(xyz[a] - xyz[b], axis=1) / (radii[a] + radii[b])
+    open_ = (known_orders == 0) & (free[a] > 0) & (free[b] > 0) & (ratio < MULTIPLE_BOND_RATIO)
+    for n in np.flatnonzero(open_)[np.argsort(ratio[open_], kind="stable")]:
+        extra = min(free[a[n]], free[b[n]])
+        if extra > 0:
+            multiple[n] = True
+            free[a[n]] -= extra
+            free[b[n]] -= extra
+    return multiple

@@ -1,0 +1,539 @@
+"""Bond graph, rings, rotatable torsions and their moving sides.
+
+A :class:`Molecule` holds the bond graph of a system once: mdtraj's bonds
+(standard residue templates, CONECT records) plus bonds inferred from
+distances with the covalent radii of Cordero et al. (2008) where mdtraj has
+none (ligands, HETATM records without CONECT); see :mod:`torsionkit._covalent`
+for the table and the tolerance. From it come the ring bonds, the rotatable
+torsions and, for every torsion, the atoms that move: a :class:`TorsionSet`
+holds them as flat index arrays with offsets, exactly what the kernels of
+:mod:`torsionkit.kernels.dihedral` take, so no move ever searches the graph.
+"""
+
+from __future__ import annotations
+
+import mdtraj as md
+import numpy as np
+
+from torsionkit import _covalent
+from torsionkit._graph import BondGraph
+from torsionkit._validation import as_coordinates, as_quartets, describe
+
+__all__ = ["NAMED_TORSIONS", "Molecule", "TorsionSet"]
+
+#: Torsion names understood by :meth:`Molecule.named_torsions` (mdtraj's definitions).
+NAMED_TORSIONS = ("phi", "psi", "omega", "chi1", "chi2", "chi3", "chi4", "chi5")
+
+_MOVES = ("last", "smaller")
+#: Above this i-j-k (or j-k-l) bond angle an atom counts as linear (sp), degrees.
+LINEAR_ANGLE = 170.0
+
+
+class TorsionSet:
+    """Torsions with their moving atoms, as flat arrays for the kernels.
+
+    Attributes
+    ----------
+    quartets : ndarray of int64, shape (T, 4)
+        Atoms (i, j, k, l); the rotation axis is j -> k.
+    moving : ndarray of int64, shape (M,)
+        Concatenated moving atoms; torsion t moves ``moving[offsets[t]:offsets[t+1]]``
+        (sorted, never containing j or k).
+    offsets : ndarray of int64, shape (T + 1,)
+    signs : ndarray of float64, shape (T,)
+        +1 where the moving side is atom l's, -1 where it is atom i's.
+    labels : list of str
+        One per torsion, e.g. ``"phi:ALA2"``.
+    """
+
+    __slots__ = ("labels", "moving", "offsets", "quartets", "signs")
+
+    def __init__(self, quartets, moving, offsets, signs, labels=None) -> None:
+        self.quartets = np.ascontiguousarray(quartets, dtype=np.int64).reshape(-1, 4)
+        self.moving = np.ascontiguousarray(moving, dtype=np.int64)
+        self.offsets = np.ascontiguousarray(offsets, dtype=np.int64)
+        self.signs = np.ascontiguousarray(signs, dtype=np.float64)
+        n = self.quartets.shape[0]
+        if self.offsets.shape != (n + 1,) or self.signs.shape != (n,):
+            raise ValueError(
+                f"TorsionSet of {n} quartets needs offsets of shape ({n + 1},) and signs of "
+                f"shape ({n},), got {self.offsets.shape} and {self.signs.shape}"
+            )
+        self.labels = list(labels) if labels is not None else [""] * n
+        if len(self.labels) != n:
+            raise ValueError(f"TorsionSet of {n} quartets got {len(self.labels)} labels")
+
+    def __len__(self) -> int:
+        return self.quartets.shape[0]
+
+    def __repr__(self) -> str:
+        shown = ", ".join(self.labels[:3]) + (", ..." if len(self) > 3 else "")
+        return f"<TorsionSet of {len(self)} torsions: {shown}>"
+
+    def moving_atoms(self, t: int) -> np.ndarray:
+        """The atoms moved by torsion `t` (a view; sorted int64)."""
+        t = range(len(self))[t]
+        return self.moving[self.offsets[t] : self.offsets[t + 1]]
+
+    def __getitem__(self, index) -> TorsionSet:
+        """A TorsionSet of the torsions picked by an int, a slice, indices or a mask."""
+        picked = np.arange(len(self))[index]
+        picked = np.atleast_1d(picked)
+        lengths = self.offsets[picked + 1] - self.offsets[picked]
+        offsets = np.zeros(picked.size + 1, dtype=np.int64)
+        np.cumsum(lengths, out=offsets[1:])
+        parts = [self.moving[self.offsets[t] : self.offsets[t + 1]] for t in picked]
+        moving = np.concatenate(parts) if parts else np.zeros(0, dtype=np.int64)
+        return TorsionSet(
+            self.quartets[picked],
+            moving,
+            offsets,
+            self.signs[picked],
+            [self.labels[t] for t in picked],
+        )
+
+    @classmethod
+    def concatenate(cls, sets) -> TorsionSet:
+        """One TorsionSet of several, in order."""
+        sets = list(sets)
+        if not sets:
+            return cls(np.zeros((0, 4)), np.zeros(0), np.zeros(1), np.zeros(0), [])
+        lengths = np.concatenate([np.diff(s.offsets) for s in sets])
+        offsets = np.zeros(lengths.size + 1, dtype=np.int64)
+        np.cumsum(lengths, out=offsets[1:])
+        return cls(
+            np.concatenate([s.quartets for s in sets]),
+            np.concatenate([s.moving for s in sets]),
+            offsets,
+            np.concatenate([s.signs for s in sets]),
+            [label for s in sets for label in s.labels],
+        )
+
+
+class Molecule:
+    """The bond graph of a system, with its rings and rotatable torsions.
+
+    Build one with :meth:`from_trajectory` or :meth:`from_topology`; it is
+    immutable and can be reused for any trajectory with the same topology.
+
+    Attributes
+    ----------
+    topology : mdtraj.Topology
+    n_atoms : int
+    xyz : ndarray of float64, shape (n_atoms, 3)
+        Reference coordinates (nm), frame 0, used for bond inference,
+        multiple-bond and linear-atom perception and reporting only.
+    bonds : ndarray of int64, shape (n_bonds, 2)
+        Rows (a, b) with a < b, sorted.
+    rings : ndarray of int64, shape (n_ring_bonds, 2)
+        The bonds that lie on a cycle (not rotatable).
+    """
+
+    def __init__(self, topology: md.Topology, xyz: np.ndarray, bonds: np.ndarray, orders):
+        self.topology = topology
+        self.n_atoms = topology.n_atoms
+        self.xyz = xyz
+        self.bonds = bonds
+        self._atoms = list(topology.atoms)
+        self._elements = [
+            a.element.symbol if a.element is not None and a.element.symbol else ""
+            for a in self._atoms
+        ]
+        self._graph = BondGraph(self.n_atoms, bonds)
+        self.rings = bonds[~self._graph.is_bridge] if bonds.size else bonds.copy()
+        self._bond_row = {(int(a), int(b)): n for n, (a, b) in enumerate(bonds.tolist())}
+        self._check_lengths()
+        self._multiple = _covalent.multiple_bonds(
+            xyz, self._elements, bonds, self._graph.degree, orders
+        )
+        self._is_h = np.array([e == "H" for e in self._elements], dtype=bool)
+        self._side_cache: dict[tuple[int, int], np.ndarray] = {}
+        self._torsion_cache: dict[tuple, TorsionSet] = {}
+
+    # ----------------------------------------------------------------- construction
+    @classmethod
+    def from_trajectory(cls, traj: md.Trajectory, infer_bonds: str = "missing") -> Molecule:
+        """The Molecule of a Trajectory, from its topology and its first frame.
+
+        Parameters
+        ----------
+        traj : mdtraj.Trajectory
+        infer_bonds : {"missing", "all", "none"}
+            "missing" (default): mdtraj's bonds, plus bonds inferred from
+            distances among the atoms mdtraj gave none; "all": only inferred
+            bonds; "none": only mdtraj's.
+
+        Raises
+        ------
+        TypeError
+            If `traj` is not an mdtraj.Trajectory.
+        ValueError
+            If `infer_bonds` is unknown, the trajectory has no frames or no
+            atoms, or a bond is far longer than its covalent length (a
+            molecule split across a periodic box).
+        """
+        if not isinstance(traj, md.Trajectory):
+            raise TypeError(f"traj must be an mdtraj.Trajectory, got {describe(traj)}")
+        if traj.n_frames == 0:
+            raise ValueError("traj has no frames")
+        return cls.from_topology(traj.topology, traj.xyz[0], infer_bonds=infer_bonds)
+
+    @classmethod
+    def from_topology(cls, topology, xyz, infer_bonds: str = "missing") -> Molecule:
+        """The Molecule of an mdtraj Topology with reference coordinates `xyz`.
+
+        Parameters
+        ----------
+        topology : mdtraj.Topology
+        xyz : array_like, shape (n_atoms, 3) or (n_frames, n_atoms, 3)
+            Coordinates in nm; only the first frame is used.
+        infer_bonds : {"missing", "all", "none"}
+            As in :meth:`from_trajectory`.
+
+        Raises
+        ------
+        TypeError, ValueError
+            As :meth:`from_trajectory`, and if `xyz` does not match the topology.
+        """
+        if not isinstance(topology, md.Topology):
+            raise TypeError(f"topology must be an mdtraj.Topology, got {describe(topology)}")
+        if infer_bonds not in ("missing", "all", "none"):
+            raise ValueError(f"infer_bonds must be 'missing', 'all' or 'none', got {infer_bonds!r}")
+        frames = as_coordinates(xyz, "xyz")
+        frame = np.array(frames[0] if frames.ndim == 3 else frames, dtype=np.float64)
+        n = topology.n_atoms
+        if n == 0:
+            raise ValueError("topology has no atoms")
+        if frame.shape[0] != n:
+            raise ValueError(f"xyz has {frame.shape[0]} atoms, the topology {n}")
+        known = []
+        orders = []
+        if infer_bonds != "all":
+            for bond in topology.bonds:
+                a, b = bond[0].index, bond[1].index
+                if a != b:
+                    known.append((min(a, b), max(a, b)))
+                    orders.append(_bond_order(bond))
+        known_arr = np.array(known, dtype=np.int64).reshape(-1, 2)
+        if infer_bonds == "none":
+            inferred = np.zeros((0, 2), dtype=np.int64)
+        else:
+            candidates = np.ones(n, dtype=bool)
+            candidates[known_arr.ravel()] = False
+            isolated = np.zeros(n, dtype=bool)
+            for residue in topology.residues:
+                if residue.n_atoms == 1:
+                    isolated[[a.index for a in residue.atoms]] = True
+            elements = [a.element.symbol if a.element is not None else "" for a in topology.atoms]
+            inferred = _covalent.infer_bonds(frame, elements, candidates, isolated)
+        all_bonds = np.concatenate([known_arr, inferred])
+        all_orders = np.concatenate(
+            [np.array(orders, dtype=np.int64), np.zeros(len(inferred), dtype=np.int64)]
+        )
+        uniq, first = np.unique(all_bonds, axis=0, return_index=True)
+        return cls(topology, frame, uniq.reshape(-1, 2).astype(np.int64), all_orders[first])
+
+    def _check_lengths(self) -> None:
+        if not self.bonds.size:
+            return
+        a, b = self.bonds[:, 0], self.bonds[:, 1]
+        radii = _covalent.radii_of(self._elements)
+        length = np.linalg.norm(self.xyz[a] - self.xyz[b], axis=1)
+        with np.errstate(invalid="ignore"):
+            broken = length > _covalent.BROKEN_BOND_FACTOR * (radii[a] + radii[b])
+        if np.any(broken):
+            n = int(np.flatnonzero(broken)[0])
+            raise ValueError(
+                f"bond {self.describe_atom(a[n])} - {self.describe_atom(b[n])} is "
+                f"{length[n]:.3f} nm long, far longer than its covalent length "
+                f"{radii[a[n]] + radii[b[n]]:.3f} nm: the molecule looks broken across the "
+                f"periodic box ({int(broken.sum())} such bonds); make molecules whole first "
+                "(mdtraj: traj.make_molecules_whole(), or image the trajectory)"
+            )
+
+    # --------------------------------------------------------------------- queries
+    def __repr__(self) -> str:
+        return (
+            f"<Molecule with {self.n_atoms} atoms, {len(self.bonds)} bonds, "
+            f"{len(self.rings)} ring bonds>"
+        )
+
+    def neighbors(self, i: int) -> np.ndarray:
+        """Atoms bonded to atom `i`, sorted int64."""
+        i = self._atom_index(i, "i")
+        return self._graph.neighbors(i).copy()
+
+    def describe_atom(self, i: int) -> str:
+        """Atom `i` for a message: ``"12 (CA, ALA2)"``."""
+        atom = self._atoms[int(i)]
+        return f"{int(i)} ({atom.name}, {atom.residue})"
+
+    def is_bonded(self, a: int, b: int) -> bool:
+        return (min(a, b), max(a, b)) in self._bond_row
+
+    def in_ring(self, a: int, b: int) -> bool:
+        """True if atoms `a` and `b` are bonded and the bond lies on a cycle."""
+        row = self._bond_row.get((min(a, b), max(a, b)))
+        return row is not None and not bool(self._graph.is_bridge[row])
+
+    def _atom_index(self, i, name: str) -> int:
+        if isinstance(i, bool) or not isinstance(i, (int, np.integer)):
+            raise TypeError(f"{name} must be an atom index, got {describe(i)}")
+        if not 0 <= int(i) < self.n_atoms:
+            raise ValueError(f"{name} = {int(i)} is out of range for {self.n_atoms} atoms")
+        return int(i)
+
+    # --------------------------------------------------------------------- torsions
+    def rotatable_torsions(
+        self,
+        exclude_hydrogen_rotors: bool = False,
+        exclude_amides: bool = False,
+        move: str = "last",
+    ) -> TorsionSet:
+        """Every rotatable bond as a torsion, with its moving atoms.
+
+        A bond j-k is rotatable when it is single (see
+        :func:`torsionkit._covalent.multiple_bonds`), not on a ring, each of j
+        and k has another neighbour, and neither is linear (sp: two neighbours
+        at more than 170 degrees). This is RDKit's non-strict definition
+        (``CalcNumRotatableBonds(mol, strict=False)``) on molecules with
+        explicit hydrogens. Torsions are ordered by bond (j < k); the ends are
+        the neighbour with the highest atomic number, ties to the lowest index.
+
+        Parameters
+        ----------
+        exclude_hydrogen_rotors : bool
+            Leave out bonds with only hydrogens beyond one end (methyl,
+            hydroxyl, amine rotors).
+        exclude_amides : bool
+            Leave out C-N bonds of amides (the carbon double bonded to O or S),
+            peptide bonds included.
+        move : {"last", "smaller"}
+            Which side moves: l's, or whichever has fewer atoms (l's on a tie).
+
+        Returns
+        -------
+        TorsionSet
+
+        Raises
+        ------
+        ValueError
+            If `move` is unknown.
+        """
+        _check_move(move)
+        g = self._graph
+        quartets = []
+        for row, (j, k) in enumerate(self.bonds.tolist()):
+            if not g.is_bridge[row] or self._multiple[row]:
+                continue
+            if g.degree[j] < 2 or g.degree[k] < 2:
+                continue
+            if self._is_linear(j) or self._is_linear(k):
+                continue
+            if exclude_hydrogen_rotors and (self._only_h_beyond(j, k) or self._only_h_beyond(k, j)):
+                continue
+            if exclude_amides and self._is_amide(j, k):
+                continue
+            quartets.append((self._end(j, k), j, k, self._end(k, j)))
+        return self._build(quartets, move)
+
+    def torsions(self, quartets, move: str = "last") -> TorsionSet:
+        """A TorsionSet for the given quartets, checked against the bond graph.
+
+        Parameters
+        ----------
+        quartets : array_like of int, shape (4,) or (T, 4)
+        move : {"last", "smaller"}
+
+        Raises
+        ------
+        TypeError
+            If the indices are not integers.
+        ValueError
+            If an index is out of range, a quartet repeats an atom, i-j, j-k
+            or k-l is not a bond, j-k lies on a ring (the ring is named), or
+            three consecutive atoms are collinear in the reference frame.
+            Every message names the atoms (index, name, residue).
+        """
+        _check_move(move)
+        array = as_quartets(quartets, self.n_atoms, "quartets")
+        for row, quartet in enumerate(array.tolist()):
+            self._check_quartet(quartet, f"quartets[{row}]" if len(array) > 1 else "quartet")
+        return self._build([tuple(q) for q in array.tolist()], move)
+
+    def torsion(self, quartet, move: str = "last") -> TorsionSet:
+        """:meth:`torsions` for one quartet, cached: a repeat costs a dict lookup."""
+        try:
+            key = (*(int(q) for q in quartet), move)
+        except TypeError:
+            key = None
+        if key is not None and len(key) == 5:
+            hit = self._torsion_cache.get(key)
+            if hit is not None:
+                return hit
+        ts = self.torsions(quartet, move)
+        if key is not None and len(key) == 5 and len(ts) == 1:
+            self._torsion_cache[key] = ts
+        return ts
+
+    def named_torsions(self, name: str, move: str = "last", skip_invalid: bool = True):
+        """Backbone or side-chain torsions by name, from mdtraj's definitions.
+
+        Parameters
+        ----------
+        name : {"phi", "psi", "omega", "chi1", "chi2", "chi3", "chi4", "chi5"}
+            Quartets as ``mdtraj.compute_<name>`` finds them.
+        move : {"last", "smaller"}
+        skip_invalid : bool
+            Leave out quartets that are not rotatable here (proline's phi and
+            chi, whose bond is on a ring; atoms not bonded across a chain
+            break). If False, such a quartet raises.
+
+        Returns
+        -------
+        TorsionSet
+            Labels ``"<name>:<residue>"``, the residue of atom k (``"phi:ALA2"``).
+
+        Raises
+        ------
+        ValueError
+            If `name` or `move` is unknown, or (with ``skip_invalid=False``) a
+            quartet is not rotatable.
+        """
+        if name not in NAMED_TORSIONS:
+            raise ValueError(f"name must be one of {', '.join(NAMED_TORSIONS)}; got {name!r}")
+        _check_move(move)
+        probe = md.Trajectory(self.xyz[None].astype(np.float32), self.topology)
+        found, _ = getattr(md, f"compute_{name}")(probe)
+        quartets, labels = [], []
+        for quartet in np.asarray(found, dtype=np.int64).reshape(-1, 4).tolist():
+            try:
+                self._check_quartet(quartet, f"{name} quartet")
+            except ValueError:
+                if skip_invalid:
+                    continue
+                raise
+            quartets.append(tuple(quartet))
+            labels.append(f"{name}:{self._atoms[quartet[2]].residue}")
+        ts = self._build(quartets, move)
+        ts.labels = labels
+        return ts
+
+    # -------------------------------------------------------------------- internals
+    def _check_quartet(self, quartet, name: str) -> None:
+        i, j, k, l = quartet  # noqa: E741
+        if len(set(quartet)) != 4:
+            raise ValueError(f"{name} = {list(quartet)} repeats an atom")
+        for a, b, what in ((i, j, "i-j"), (j, k, "j-k"), (k, l, "k-l")):
+            if not self.is_bonded(a, b):
+                raise ValueError(
+                    f"{name}: atoms {self.describe_atom(a)} and {self.describe_atom(b)} "
+                    f"({what}) are not bonded"
+                )
+        if self.in_ring(j, k):
+            ring = self._graph.shortest_cycle(j, k)
+            atoms = ", ".join(self.describe_atom(a) for a in ring)
+            raise ValueError(
+                f"{name}: bond {self.describe_atom(j)} - {self.describe_atom(k)} lies on a "
+                f"{len(ring)}-membered ring ({atoms}) and cannot be rotated"
+            )
+        for a, b, c in ((i, j, k), (j, k, l)):
+            if _angle(self.xyz, a, b, c) > 179.9:
+                raise ValueError(
+                    f"{name}: atoms {self.describe_atom(a)}, {self.describe_atom(b)}, "
+                    f"{self.describe_atom(c)} are collinear, so the dihedral is undefined"
+                )
+
+    def _side(self, j: int, k: int) -> np.ndarray:
+        """Atoms on k's side of bridge j-k, without k (never j); cached."""
+        hit = self._side_cache.get((j, k))
+        if hit is None:
+            run = self._graph.side(j, k)
+            hit = run[run != k]
+            self._side_cache[(j, k)] = hit
+        return hit
+
+    def _build(self, quartets, move: str) -> TorsionSet:
+        g = self._graph
+        parts, signs, labels = [], [], []
+        for _, j, k, _ in quartets:
+            sign = 1.0
+            if move == "smaller" and g.side_size(k, j) < g.side_size(j, k):
+                sign = -1.0
+            parts.append(self._side(j, k) if sign > 0 else self._side(k, j))
+            signs.append(sign)
+            labels.append(self._bond_label(j, k))
+        offsets = np.zeros(len(parts) + 1, dtype=np.int64)
+        np.cumsum([p.size for p in parts], out=offsets[1:])
+        moving = np.concatenate(parts) if parts else np.zeros(0, dtype=np.int64)
+        return TorsionSet(
+            np.array(quartets, dtype=np.int64).reshape(-1, 4), moving, offsets, signs, labels
+        )
+
+    def _bond_label(self, j: int, k: int) -> str:
+        aj, ak = self._atoms[j], self._atoms[k]
+        if aj.residue is ak.residue:
+            return f"{aj.name}-{ak.name}:{ak.residue}"
+        return f"{aj.name}:{aj.residue}-{ak.name}:{ak.residue}"
+
+    def _end(self, j: int, k: int) -> int:
+        """The neighbour of j (not k) that ends a quartet: highest Z, then lowest index."""
+        best, best_key = -1, None
+        for n in self._graph.neighbors(j).tolist():
+            if n == k:
+                continue
+            atom = self._atoms[n]
+            z = atom.element.atomic_number if atom.element is not None else 0
+            key = (-(z or 0), n)
+            if _angle(self.xyz, n, j, k) > 179.9:
+                key = (1, n)  # collinear with the axis: only as a last resort
+            if best_key is None or key < best_key:
+                best, best_key = n, key
+        return best
+
+    def _is_linear(self, atom: int) -> bool:
+        nb = self._graph.neighbors(atom)
+        return nb.size == 2 and _angle(self.xyz, nb[0], atom, nb[1]) > LINEAR_ANGLE
+
+    def _only_h_beyond(self, j: int, k: int) -> bool:
+        """True if every neighbour of k other than j is a hydrogen."""
+        others = [n for n in self._graph.neighbors(k).tolist() if n != j]
+        return bool(others) and all(self._is_h[n] for n in others)
+
+    def _is_amide(self, j: int, k: int) -> bool:
+        for c, n in ((j, k), (k, j)):
+            if self._elements[c] == "C" and self._elements[n] == "N":
+                for o in self._graph.neighbors(c).tolist():
+                    if self._elements[o] in ("O", "S"):
+                        row = self._bond_row[(min(c, o), max(c, o))]
+                        if self._multiple[row] or self._graph.degree[o] == 1:
+                            return True
+        return False
+
+
+def _check_move(move) -> None:
+    if move not in _MOVES:
+        raise ValueError(f"move must be 'last' or 'smaller', got {move!r}")
+
+
+def _bond_order(bond) -> int:
+    """The order mdtraj knows for a bond: 0 if none, 1 single, 2 double or aromatic, 3."""
+    order = getattr(bond, "order", None)
+    if order:
+        return int(order)
+    kind = getattr(bond, "type", None)
+    if kind is None:
+        return 0
+    return {"single": 1, "amide": 1, "double": 2, "aromatic": 2, "triple": 3}.get(
+        str(kind).lower(), 0
+    )
+
+
+def _angle(xyz: np.ndarray, a: int, b: int, c: int) -> float:
+    """Bond angle a-b-c in degrees (180 for a degenerate one)."""
+    u = xyz[a] - xyz[b]
+    v = xyz[c] - xyz[b]
+    nu, nv = np.linalg.norm(u), np.linalg.norm(v)
+    if nu == 0.0 or nv == 0.0:
+        return 180.0
+    return float(np.degrees(np.arccos(np.clip(np.dot(u, v) / (nu * nv), -1.0, 1.0))))
