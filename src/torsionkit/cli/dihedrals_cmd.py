@@ -1,0 +1,74 @@
+"""``torsionkit dihedrals``: a per-frame table of dihedral angles, streamed."""
+
+from __future__ import annotations
+
+import argparse
+
+__all__ = ["register"]
+
+
+def register(subparsers) -> None:
+    parser = subparsers.add_parser(
+        "dihedrals",
+        help="table of dihedral angles per frame (CSV or NPZ), optional plot",
+        description="Measure dihedral angles (degrees, -180..180) in every frame, chunk by "
+        "chunk, into a table with labelled columns (phi:ALA2). Named torsions use mdtraj's "
+        "atom definitions.",
+        formatter_class=argparse.ArgumentDefaultsHelpFormatter,
+    )
+    parser.add_argument("inputs", nargs="+", metavar="IN", help="trajectory files, in order")
+    parser.add_argument("--top", help="topology for inputs without one (XTC, DCD, ...)")
+    which = parser.add_mutually_exclusive_group(required=True)
+    which.add_argument(
+        "--named", metavar="NAMES", help="comma-separated: phi,psi,omega,chi1,chi2,chi3,chi4,chi5"
+    )
+    which.add_argument(
+        "--rotatable", action="store_true", help="every rotatable torsion of the molecule"
+    )
+    which.add_argument(
+        "--torsion",
+        action="append",
+        metavar='"I J K L"',
+        help="zero-based atom quartet (repeat for several)",
+    )
+    parser.add_argument(
+        "-o", "--output", required=True, metavar="OUT", help="table file, .csv or .npz"
+    )
+    parser.add_argument(
+        "--plot", metavar="PNG", help="Ramachandran plot (phi/psi) or histograms; needs matplotlib"
+    )
+    parser.add_argument("--stride", type=int, default=1, help="keep every N-th frame")
+    parser.add_argument(
+        "--frames",
+        metavar="START:STOP",
+        help="zero-based frame range over the concatenated inputs, STOP exclusive",
+    )
+    parser.add_argument("--chunk", type=int, default=1000, help="frames in memory at a time")
+    parser.set_defaults(func=run)
+
+
+def run(args) -> int:
+    import torsionkit as tk
+    from torsionkit.dihedral_table import check_plot_path
+
+    if args.plot is not None:
+        check_plot_path(args.plot)  # fail before the work, not after it
+    table = tk.dihedral_table(
+        args.inputs,
+        args.output,
+        top=args.top,
+        named=args.named,
+        rotatable=args.rotatable,
+        torsions=args.torsion,
+        stride=args.stride,
+        frames=args.frames,
+        chunk=args.chunk,
+    )
+    if args.plot is not None:
+        table.plot(args.plot)
+    plot = f" and {args.plot}" if args.plot else ""
+    print(
+        f"torsionkit dihedrals: {len(table.labels)} torsions x {len(table)} frames "
+        f"to {args.output}{plot}"
+    )
+    return 0

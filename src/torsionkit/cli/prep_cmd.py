@@ -1,0 +1,81 @@
+"""``torsionkit prep``: clean and reduce trajectories, streamed chunk by chunk."""
+
+from __future__ import annotations
+
+import argparse
+
+__all__ = ["register"]
+
+
+def register(subparsers) -> None:
+    parser = subparsers.add_parser(
+        "prep",
+        help="clean, reduce and convert trajectories (streamed)",
+        description="Concatenate trajectories (topologies must agree), keep a frame range and "
+        "stride, make molecules whole, superpose, keep an atom selection, and write any format "
+        "mdtraj writes. Memory is bounded by --chunk; the output appears only when the run "
+        "succeeds.",
+        formatter_class=argparse.ArgumentDefaultsHelpFormatter,
+    )
+    parser.add_argument("inputs", nargs="+", metavar="IN", help="trajectory files, in order")
+    parser.add_argument("--top", help="topology for inputs without one (XTC, DCD, ...)")
+    parser.add_argument(
+        "-o",
+        "--output",
+        required=True,
+        metavar="OUT",
+        help="output trajectory; the format follows the extension",
+    )
+    parser.add_argument(
+        "--select",
+        metavar="SELECTION",
+        help='mdtraj selection of the atoms to keep, e.g. "protein"',
+    )
+    parser.add_argument(
+        "--strip-solvent",
+        action="store_true",
+        help="drop water and ions (as mdtraj's remove_solvent)",
+    )
+    parser.add_argument("--strip-hydrogens", action="store_true", help="drop hydrogen atoms")
+    parser.add_argument(
+        "--make-whole", action="store_true", help="make molecules whole across the periodic box"
+    )
+    parser.add_argument(
+        "--superpose",
+        metavar="SELECTION",
+        help="superpose every frame on these atoms of the reference",
+    )
+    parser.add_argument(
+        "--reference",
+        metavar="REF",
+        help="structure to superpose onto (default: the first output frame)",
+    )
+    parser.add_argument("--stride", type=int, default=1, help="keep every N-th frame")
+    parser.add_argument(
+        "--frames",
+        metavar="START:STOP",
+        help="zero-based frame range over the concatenated inputs, STOP exclusive",
+    )
+    parser.add_argument("--chunk", type=int, default=1000, help="frames in memory at a time")
+    parser.set_defaults(func=run)
+
+
+def run(args) -> int:
+    import torsionkit as tk
+
+    summary = tk.prep(
+        args.inputs,
+        args.output,
+        top=args.top,
+        select=args.select,
+        strip_solvent=args.strip_solvent,
+        strip_hydrogens=args.strip_hydrogens,
+        make_whole=args.make_whole,
+        superpose=args.superpose,
+        reference=args.reference,
+        stride=args.stride,
+        frames=args.frames,
+        chunk=args.chunk,
+    )
+    print(f"torsionkit prep: {summary}")
+    return 0
