@@ -103,7 +103,9 @@ class ScanResult:
         with atomic_output(path) as tmp, open(tmp, "w", newline="") as handle:
             writer = csv.writer(handle)
             writer.writerow([*self._columns(), "energy (kJ/mol)", "relative energy (kJ/mol)"])
-            for angles, energy, rel in zip(self.angles, self.energies, self.relative_energies):
+            for angles, energy, rel in zip(
+                self.angles, self.energies, self.relative_energies, strict=True
+            ):
                 writer.writerow([*(f"{a:.6g}" for a in angles), f"{energy:.8g}", f"{rel:.8g}"])
 
     def to_dict(self) -> dict:
@@ -113,12 +115,12 @@ class ScanResult:
             "units": {"angle": "degree", "energy": "kJ/mol"},
             "torsions": [
                 {"label": label, "atoms": [int(a) for a in quartet], "grid": axis.tolist()}
-                for label, quartet, axis in zip(self.labels, self.quartets, self.axes)
+                for label, quartet, axis in zip(self.labels, self.quartets, self.axes, strict=True)
             ],
             "shape": list(self.shape),
             "points": [
                 {"angles": a.tolist(), "energy": float(e), "relative_energy": float(r)}
-                for a, e, r in zip(self.angles, self.energies, self.relative_energies)
+                for a, e, r in zip(self.angles, self.energies, self.relative_energies, strict=True)
             ],
             "minimum": self.minimum,
             "info": self.info,

@@ -113,7 +113,7 @@ def grid_axis(
 
 
 def _explicit_axis(values, name: str) -> np.ndarray:
-    if isinstance(values, (str, bytes)) or isinstance(values, numbers.Number):
+    if isinstance(values, (str, bytes, numbers.Number)):
         raise TypeError(f"{name} must be a 1-D sequence of angles, got {describe(values)}")
     array = np.asarray(values)
     if array.dtype == object or not np.issubdtype(array.dtype, np.number):
@@ -208,7 +208,7 @@ def scan_grid(n_torsions: int, spacing=15.0, ranges=None, grids=None) -> tuple[n
             if ranges is not None and per_range[0] is ranges
             else f"ranges[{t}]",
         )
-        for t, (s, r) in enumerate(zip(spacings, per_range))
+        for t, (s, r) in enumerate(zip(spacings, per_range, strict=True))
     )
 
 

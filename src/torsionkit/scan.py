@@ -1,0 +1,417 @@
+"""Dihedral scans, rigid and relaxed, over 1-D to N-D grids of torsion angles.
+
+A rigid scan sets the scanned torsions of the input conformation to each grid
+point, all at once in one compiled, parallel call. A relaxed scan then holds
+the scanned torsions at the grid values and optimises every other rotatable
+torsion in torsion space (simulated annealing followed by a greedy descent,
+:mod:`torsionkit.kernels.relax`), and improves the grid by wavefront
+propagation as TorsionDrive does: each point is re-relaxed from the relaxed
+conformations of its neighbours, and that repeats from the points that got
+lower until none does.
+
+Grids follow TorsionDrive (see :mod:`torsionkit.scangrid`). Angles are degrees,
+energies kJ/mol.
+"""
+
+from __future__ import annotations
+
+import numbers
+
+import mdtraj as md
+import numpy as np
+
+from torsionkit._validation import as_finite_scalar, as_quartets, describe
+from torsionkit.geometry import compute_dihedrals
+from torsionkit.kernels import dihedral as _dihedral
+from torsionkit.kernels import relax as _relax
+from torsionkit.scan_result import ScanResult
+from torsionkit.scangrid import MAX_GRID_POINTS, grid_neighbors, grid_points, scan_grid
+
+__all__ = ["MAX_GRID_POINTS", "WAVEFRONT_TOLERANCE", "ScanResult", "scan"]
+
+#: A wavefront relaxation replaces a grid point only if it is lower by more than this (kJ/mol).
+WAVEFRONT_TOLERANCE = 1e-3
+
+_GAS_CONSTANT = 0.00831446261815324  # kJ/(mol K)
+
+
+class _Torsions:
+    """Flat torsion arrays, as the kernels take them, with labels."""
+
+    def __init__(self, quartets, moving, offsets, signs, labels):
+        self.quartets = np.ascontiguousarray(quartets, dtype=np.int64).reshape(-1, 4)
+        self.moving = np.ascontiguousarray(moving, dtype=np.int64)
+        self.offsets = np.ascontiguousarray(offsets, dtype=np.int64)
+        self.signs = np.ascontiguousarray(signs, dtype=np.float64)
+        self.labels = list(labels)
+
+    @classmethod
+    def of(cls, torsion_set) -> _Torsions:
+        quartets = np.asarray(torsion_set.quartets, dtype=np.int64).reshape(-1, 4)
+        labels = list(getattr(torsion_set, "labels", None) or [])
+        if len(labels) != len(quartets):
+            labels = ["-".join(str(int(a)) for a in q) for q in quartets]
+        return cls(quartets, torsion_set.moving, torsion_set.offsets, torsion_set.signs, labels)
+
+    @classmethod
+    def concatenate(cls, parts) -> _Torsions:
+        moving, offsets, start = [], [0], 0
+        for part in parts:
+            for t in range(len(part)):
+                atoms = part.moving[part.offsets[t] : part.offsets[t + 1]]
+                moving.append(atoms)
+                start += atoms.size
+                offsets.append(start)
+        return cls(
+            np.concatenate([p.quartets for p in parts]) if parts else np.zeros((0, 4)),
+            np.concatenate(moving) if moving else np.zeros(0),
+            offsets,
+            np.concatenate([p.signs for p in parts]) if parts else np.zeros(0),
+            [label for p in parts for label in p.labels],
+        )
+
+    def subset(self, keep) -> _Torsions:
+        keep = [int(t) for t in keep]
+        moving, offsets = [], [0]
+        for t in keep:
+            atoms = self.moving[self.offsets[t] : self.offsets[t + 1]]
+            moving.append(atoms)
+            offsets.append(offsets[-1] + atoms.size)
+        return _Torsions(
+            self.quartets[keep],
+            np.concatenate(moving) if moving else np.zeros(0),
+            offsets,
+            self.signs[keep],
+            [self.labels[t] for t in keep],
+        )
+
+    def __len__(self) -> int:
+        return int(self.quartets.shape[0])
+
+    def bonds(self) -> list[tuple[int, int]]:
+        return [tuple(sorted((int(q[1]), int(q[2])))) for q in self.quartets]
+
+
+def _is_torsion_set(value) -> bool:
+    return all(hasattr(value, name) for name in ("quartets", "moving", "offsets", "signs"))
+
+
+def _is_quartet(value) -> bool:
+    return (
+        isinstance(value, (list, tuple, np.ndarray))
+        and len(value) == 4
+        and all(isinstance(a, (numbers.Integral, np.integer)) for a in value)
+    )
+
+
+def _resolve_torsions(torsions, molecule, n_atoms: int) -> _Torsions:
+    """Scanned torsions from a TorsionSet, quartets, or a list mixing both."""
+    if _is_torsion_set(torsions) or isinstance(torsions, np.ndarray) or _is_quartet(torsions):
+        items = [torsions]
+    elif isinstance(torsions, (list, tuple)) and torsions:
+        items = list(torsions)
+    else:
+        raise TypeError(
+            "torsions must be a TorsionSet, a quartet (i, j, k, l), an (n, 4) array of "
+            f"quartets or a list of these, got {describe(torsions)}"
+        )
+    parts = []
+    for position, item in enumerate(items):
+        if _is_torsion_set(item):
+            part = _Torsions.of(item)
+        else:
+            quartets = as_quartets(item, n_atoms, f"torsions[{position}]")
+            # Molecule.torsions names ring bonds, unbonded atoms, ... in its errors.
+            part = _Torsions.of(molecule.torsions(quartets, move="last"))
+        parts.append(part)
+    scanned = _Torsions.concatenate(parts)
+    if len(scanned) == 0:
+        raise ValueError("torsions is empty: give at least one torsion to scan")
+    as_quartets(scanned.quartets, n_atoms, "torsions")
+    seen: dict[tuple[int, int], int] = {}
+    for t, bond in enumerate(scanned.bonds()):
+        if bond in seen:
+            first = seen[bond]
+            raise ValueError(
+                f"torsions {first} ({scanned.labels[first]}) and {t} ({scanned.labels[t]}) "
+                f"turn the same bond {molecule.describe_atom(bond[0])} - "
+                f"{molecule.describe_atom(bond[1])}; scan each bond once"
+            )
+        seen[bond] = t
+    return scanned
+
+
+def _relaxed_torsions(relax_torsions, molecule, scanned: _Torsions, n_atoms: int) -> _Torsions:
+    """The torsions a relaxed scan optimises: all rotatable ones not on a scanned bond."""
+    if relax_torsions is None:
+        candidates = _Torsions.of(molecule.rotatable_torsions(exclude_amides=True, move="smaller"))
+    elif _is_torsion_set(relax_torsions):
+        candidates = _Torsions.of(relax_torsions)
+    else:
+        quartets = as_quartets(relax_torsions, n_atoms, "relax_torsions")
+        candidates = _Torsions.of(molecule.torsions(quartets, move="smaller"))
+    held = set(scanned.bonds())
+    keep = [t for t, bond in enumerate(candidates.bonds()) if bond not in held]
+    return candidates.subset(keep)
+
+
+def _one_frame(frame) -> md.Trajectory:
+    if not isinstance(frame, md.Trajectory):
+        raise TypeError(f"frame must be an mdtraj.Trajectory of one frame, got {describe(frame)}")
+    if frame.n_frames != 1:
+        raise ValueError(
+            f"frame must hold exactly one frame, got {frame.n_frames}; pass traj[i] to pick one"
+        )
+    return frame
+
+
+def _seeds(rng: np.random.Generator, n: int) -> np.ndarray:
+    return rng.integers(0, np.iinfo(np.int64).max, size=n, dtype=np.int64).astype(np.uint64)
+
+
+def _as_generator(seed) -> np.random.Generator:
+    if isinstance(seed, np.random.Generator):
+        return seed
+    if isinstance(seed, bool) or not isinstance(seed, (numbers.Integral, np.integer)):
+        raise TypeError(f"seed must be an int or a numpy.random.Generator, got {describe(seed)}")
+    return np.random.default_rng(int(seed))
+
+
+def _trajectory(template: md.Trajectory, xyz: np.ndarray) -> md.Trajectory:
+    n = xyz.shape[0]
+    lengths = template.unitcell_lengths
+    angles = template.unitcell_angles
+    return md.Trajectory(
+        xyz.astype(np.float32),
+        template.topology,
+        time=np.arange(n, dtype=np.float64),
+        unitcell_lengths=None if lengths is None else np.repeat(lengths, n, axis=0),
+        unitcell_angles=None if angles is None else np.repeat(angles, n, axis=0),
+    )
+
+
+def scan(
+    frame,
+    torsions,
+    spacing=15.0,
+    *,
+    grids=None,
+    ranges=None,
+    forcefield=None,
+    relax: bool = False,
+    relax_torsions=None,
+    energy_upper_limit=None,
+    seed=0,
+    n_sweeps: int = 40,
+    max_iterations: int = 50,
+    molecule=None,
+    max_grid_points: int = MAX_GRID_POINTS,
+    allow_large_grid: bool = False,
+) -> ScanResult:
+    """Scan torsions over a grid of angles, rigidly or with the rest relaxed.
+
+    Parameters
+    ----------
+    frame : mdtraj.Trajectory
+        One frame: the starting conformation (``traj[0]``). Not modified.
+    torsions : TorsionSet, quartet, array of shape (T, 4), or list of these
+        The torsions to scan, in the order of the grid axes. Quartets turn the
+        side of atom l (``move="last"``); a TorsionSet keeps its own sides.
+    spacing : float or sequence of T floats
+        Degrees between grid points; must divide 360 (TorsionDrive grids:
+        ``-180 + spacing, ..., 180``).
+    grids : sequence of T sequences of float, optional
+        Explicit angles per torsion instead of `spacing` and `ranges`.
+    ranges : (lo, hi) or sequence of T (lo, hi) or None, optional
+        Windows of each axis, degrees, ``-180 <= lo <= 180``, ``lo <= hi <
+        lo + 360``; a window through 180 has ``hi > 180``, e.g. ``(150, 210)``.
+    forcefield : ForceField, optional
+        The energy; by default ``ForceField.steric(molecule)``.
+    relax : bool
+        False: rigid scan. True: hold the scanned torsions and optimise the
+        others at each grid point, with wavefront propagation.
+    relax_torsions : TorsionSet or array (R, 4), optional
+        The torsions a relaxed scan optimises (those on a scanned bond are
+        dropped). Default: ``molecule.rotatable_torsions(exclude_amides=True)``,
+        so peptide bonds keep their input geometry.
+    energy_upper_limit : float, optional
+        Relaxed scans only (kJ/mol): points more than this above the current
+        lowest point do not seed their neighbours (as in TorsionDrive).
+    seed : int or numpy.random.Generator
+        Randomness of the relaxation; the same seed gives the same result.
+    n_sweeps : int
+        Annealing sweeps per relaxation (each tries every relaxed torsion once
+        on average) before the greedy descent.
+    max_iterations : int
+        Cap on wavefront iterations; ``result.info["converged"]`` says whether
+        propagation stopped on its own.
+    molecule : Molecule, optional
+        The bond graph of `frame`, if already built.
+    max_grid_points : int
+        The largest grid run without `allow_large_grid` (default
+        :data:`MAX_GRID_POINTS` = 10 000).
+    allow_large_grid : bool
+        Run a grid larger than `max_grid_points`.
+
+    Returns
+    -------
+    ScanResult
+        ``trajectory`` (one frame per grid point, C order over the axes),
+        ``angles`` (G, T) degrees, ``energies`` (G,) kJ/mol, equal to
+        ``forcefield.energy(result.trajectory)``.
+
+    Raises
+    ------
+    TypeError
+        If `frame` is not a Trajectory, or an argument has the wrong type.
+    ValueError
+        If `frame` has several frames; a torsion is not rotatable (in a ring,
+        not bonded, ...), repeats a bond, or is undefined (collinear atoms);
+        `spacing` does not divide 360; a range is reversed or holds no grid
+        point; the grid is larger than `max_grid_points` without
+        `allow_large_grid`; `energy_upper_limit` is given for a rigid scan;
+        or the force field is for a different number of atoms.
+    """
+    from torsionkit.forcefield import ForceField
+    from torsionkit.topology import Molecule
+
+    frame = _one_frame(frame)
+    if molecule is None:
+        molecule = Molecule.from_trajectory(frame)
+    elif molecule.n_atoms != frame.n_atoms:
+        raise ValueError(f"molecule has {molecule.n_atoms} atoms but frame has {frame.n_atoms}")
+    if forcefield is None:
+        forcefield = ForceField.steric(molecule)
+    elif not isinstance(forcefield, ForceField):
+        raise TypeError(f"forcefield must be a torsionkit.ForceField, got {describe(forcefield)}")
+    if forcefield.n_atoms != frame.n_atoms:
+        raise ValueError(
+            f"forcefield is for {forcefield.n_atoms} atoms but frame has {frame.n_atoms}"
+        )
+    if energy_upper_limit is not None:
+        if not relax:
+            raise ValueError("energy_upper_limit applies to relaxed scans only (relax=True)")
+        energy_upper_limit = as_finite_scalar(energy_upper_limit, "energy_upper_limit")
+        if energy_upper_limit <= 0.0:
+            raise ValueError(f"energy_upper_limit must be positive, got {energy_upper_limit}")
+    rng = _as_generator(seed)
+    for name, value in (("n_sweeps", n_sweeps), ("max_iterations", max_iterations)):
+        if isinstance(value, bool) or not isinstance(value, numbers.Integral) or value < 0:
+            raise ValueError(f"{name} must be a non-negative integer, got {describe(value)}")
+
+    scanned = _resolve_torsions(torsions, molecule, frame.n_atoms)
+    start = compute_dihedrals(frame, scanned.quartets)[0]
+    undefined = np.flatnonzero(np.isnan(start))
+    if undefined.size:
+        t = int(undefined[0])
+        atoms = ", ".join(molecule.describe_atom(int(a)) for a in scanned.quartets[t])
+        raise ValueError(
+            f"torsion {t} ({scanned.labels[t]}) is undefined in frame: three of its atoms "
+            f"({atoms}) are collinear"
+        )
+    axes = scan_grid(len(scanned), spacing, ranges, grids)
+    n_points = int(np.prod([len(a) for a in axes]))
+    if n_points > max_grid_points and not allow_large_grid:
+        raise ValueError(
+            f"the grid has {n_points} points, more than max_grid_points={max_grid_points}; "
+            f"pass allow_large_grid=True to run it anyway, or use a coarser spacing or ranges"
+        )
+    angles = grid_points(axes)
+    radians = np.ascontiguousarray(np.deg2rad(angles))
+
+    base = frame.xyz[0].astype(np.float64)
+    rigid = np.repeat(base[None], n_points, axis=0)
+    _dihedral.torsion_moves_frames(
+        rigid, scanned.quartets, scanned.moving, scanned.offsets, scanned.signs, radians, False
+    )
+    rigid_traj = _trajectory(frame, rigid)
+    rigid_energies = np.asarray(forcefield.energy(rigid_traj), dtype=np.float64)
+    info = {"n_relaxations": 0, "n_iterations": 0, "converged": True, "relaxed_torsions": []}
+    if not relax:
+        return ScanResult(
+            rigid_traj, angles, rigid_energies, axes, scanned.quartets, scanned.labels, False, info
+        )
+
+    relaxed = _relaxed_torsions(relax_torsions, molecule, scanned, frame.n_atoms)
+    info["relaxed_torsions"] = relaxed.labels
+    xyz = _wavefront(
+        forcefield.kernel_params(),
+        rigid,
+        radians,
+        scanned,
+        relaxed,
+        grid_neighbors(axes),
+        rng,
+        n_sweeps,
+        max_iterations,
+        energy_upper_limit,
+        info,
+    )
+    traj = _trajectory(frame, xyz)
+    energies = np.asarray(forcefield.energy(traj), dtype=np.float64)
+    # Rounding to float32 could, in principle, lift a barely relaxed point above its
+    # rigid start; such a point keeps the rigid conformation instead.
+    worse = energies > rigid_energies
+    if np.any(worse):
+        traj.xyz[worse] = rigid_traj.xyz[worse]
+        energies[worse] = rigid_energies[worse]
+    return ScanResult(traj, angles, energies, axes, scanned.quartets, scanned.labels, True, info)
+
+
+def _wavefront(
+    params, rigid, radians, scanned, relaxed, neighbors, rng, n_sweeps, max_iterations, limit, info
+):
+    """Relax every grid point, then propagate better conformations to neighbours.
+
+    Returns the relaxed coordinates (G, N, 3) float64; fills ``info``.
+    """
+    kt_hot = _GAS_CONSTANT * 600.0
+    kt_cold = _GAS_CONSTANT * 10.0
+    step_hot, step_cold = np.deg2rad(60.0), np.deg2rad(5.0)
+    greedy_step, greedy_min = np.deg2rad(10.0), np.deg2rad(0.1)
+
+    def run(xyz, values):
+        return _relax.relax_frames(
+            params, xyz, relaxed.quartets, relaxed.moving, relaxed.offsets,
+            scanned.quartets, scanned.moving, scanned.offsets, scanned.signs, values,
+            n_sweeps, kt_hot, kt_cold, step_hot, step_cold, greedy_step, greedy_min,
+            _seeds(rng, xyz.shape[0]),
+        )  # fmt: skip
+
+    xyz = rigid.copy()
+    energies = run(xyz, radians)
+    info["n_relaxations"] = xyz.shape[0]
+    if len(relaxed) == 0:
+        return xyz
+    active = np.arange(xyz.shape[0])
+    info["converged"] = False
+    for iteration in range(max_iterations):
+        if limit is not None:
+            active = active[energies[active] - energies.min() <= limit]
+        sources, targets = [], []
+        for q in active:
+            for p in neighbors[q]:
+                if p >= 0:
+                    sources.append(q)
+                    targets.append(p)
+        if not targets:
+            info["converged"] = True
+            break
+        sources = np.asarray(sources)
+        targets = np.asarray(targets)
+        trial = xyz[sources].copy()
+        trial_energies = run(trial, np.ascontiguousarray(radians[targets]))
+        info["n_relaxations"] += len(targets)
+        info["n_iterations"] = iteration + 1
+        improved = set()
+        for n in np.argsort(trial_energies, kind="stable"):
+            p = targets[n]
+            if trial_energies[n] < energies[p] - WAVEFRONT_TOLERANCE:
+                energies[p] = trial_energies[n]
+                xyz[p] = trial[n]
+                improved.add(int(p))
+        active = np.asarray(sorted(improved), dtype=np.int64)
+        if active.size == 0:
+            info["converged"] = True
+            break
+    return xyz
