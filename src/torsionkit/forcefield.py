@@ -1,0 +1,486 @@
+"""Force-field parameters as plain arrays, and the energy they give.
+
+A :class:`ForceField` holds per-atom Lennard-Jones sigma and epsilon and
+charges, the exceptions to the ordinary pair sum (excluded pairs and scaled
+1-4 pairs, each with its own charge product, sigma and epsilon, exactly as
+OpenMM's ``NonbondedForce`` exceptions), periodic torsion terms and CMAP
+terms. Bonds and angles are left out on purpose: a rigid turn of one side of
+a bond changes no bond length and no bond angle, so those terms are constant
+under every torsion move and would only cost time.
+
+Two ways to build one: :meth:`ForceField.steric`, the built-in default with
+no extra dependency (UFF Lennard-Jones per element), and
+:meth:`ForceField.from_openmm` / :meth:`ForceField.from_openmm_xml`, which
+import a real force field from OpenMM (optional extra ``openmm``).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from torsionkit._uff import uff_sigma_epsilon
+from torsionkit._validation import as_coordinates, describe
+from torsionkit.kernels import energy as _energy
+
+__all__ = ["COMPONENTS", "ONE_4PI_EPS0", "ForceField", "exclusion_pairs"]
+
+#: Coulomb's constant in kJ nm / (mol e^2), the value OpenMM 8 uses.
+ONE_4PI_EPS0 = 138.93545764438198
+
+#: Names of the energy terms, in the order of :meth:`ForceField.components`.
+COMPONENTS = ("lj", "coulomb", "lj14", "coulomb14", "torsion", "cmap")
+
+
+def _float_array(value, name, shape0):
+    array = np.ascontiguousarray(value, dtype=np.float64)
+    if array.ndim != 1 or array.shape[0] != shape0:
+        raise ValueError(f"{name} must have shape ({shape0},), got shape {array.shape}")
+    if not np.all(np.isfinite(array)):
+        bad = int(np.flatnonzero(~np.isfinite(array))[0])
+        raise ValueError(f"{name} must be finite, got {array[bad]} at index {bad}")
+    return array
+
+
+def _pairs_array(value, name, n_atoms, width):
+    array = np.asarray(value if value is not None else np.zeros((0, width)))
+    if array.size == 0:
+        return np.zeros((0, width), dtype=np.int64)
+    if not np.issubdtype(array.dtype, np.integer):
+        raise TypeError(f"{name} must hold integer atom indices, got {describe(array)}")
+    if array.ndim != 2 or array.shape[1] != width:
+        raise ValueError(f"{name} must have shape (n, {width}), got shape {array.shape}")
+    bad = (array < 0) | (array >= n_atoms)
+    if np.any(bad):
+        row = int(np.argwhere(bad)[0][0])
+        raise ValueError(
+            f"{name}[{row}] = {array[row].tolist()} holds an atom index out of range "
+            f"for {n_atoms} atoms"
+        )
+    return np.ascontiguousarray(array, dtype=np.int64)
+
+
+def _csr(n_atoms, members):
+    """Rows atom -> term ids for a (K, w) array of atom indices; each atom once per term."""
+    k, width = members.shape
+    atoms = members.reshape(-1)
+    ids = np.repeat(np.arange(k, dtype=np.int64), width)
+    order = np.lexsort((ids, atoms))
+    atoms, ids = atoms[order], ids[order]
+    keep = np.ones(atoms.shape[0], dtype=bool)
+    if atoms.shape[0]:
+        keep[1:] = (atoms[1:] != atoms[:-1]) | (ids[1:] != ids[:-1])
+    atoms, ids = atoms[keep], ids[keep]
+    offsets = np.zeros(n_atoms + 1, dtype=np.int64)
+    np.add.at(offsets, atoms + 1, 1)
+    return np.cumsum(offsets), np.ascontiguousarray(ids)
+
+
+class ForceField:
+    """Energy model for torsion moves: nonbonded pairs, exceptions, torsions, CMAP.
+
+    Parameters
+    ----------
+    sigma, epsilon, charge : array_like, shape (n_atoms,)
+        Lennard-Jones sigma (nm) and epsilon (kJ/mol), combined by the
+        Lorentz-Berthelot rules (arithmetic sigma, geometric epsilon) as
+        OpenMM's ``NonbondedForce``; charges in elementary charges.
+    exceptions : array_like of int, shape (n_exceptions, 2), optional
+        Pairs taken out of the ordinary pair sum. Each must be unique.
+    exception_params : array_like, shape (n_exceptions, 3), optional
+        Charge product (e^2), sigma (nm) and epsilon (kJ/mol) of each
+        exception; all zero (the default) makes it a pure exclusion.
+    torsions : array_like of int, shape (n_torsions, 4), optional
+        Periodic torsion terms ``k (1 + cos(n phi - phase))``.
+    torsion_params : array_like, shape (n_torsions, 3), optional
+        Periodicity n, phase (degrees) and k (kJ/mol) of each torsion term.
+    cmap : tuple, optional
+        ``(maps, atoms, map_index)``: a list of square energy grids (kJ/mol,
+        indexed [phi, psi] from -180 degrees in OpenMM's convention), atoms
+        (n_cmap, 8) and the map of each term; see :meth:`from_openmm`.
+    cutoff : float, optional
+        Nonbonded cutoff in nm. ``None`` (default): every pair, plain Coulomb,
+        as OpenMM's ``NoCutoff``. A number: pairs within it only, LJ and
+        reaction-field Coulomb, as OpenMM's ``CutoffNonPeriodic``; exceptions
+        always count in full.
+    switch_distance : float, optional
+        Start of the LJ switching function (nm), as OpenMM's
+        ``setSwitchingDistance``; only with a cutoff.
+    reaction_field_dielectric : float
+        Dielectric beyond the cutoff (OpenMM's default 78.3).
+
+    Raises
+    ------
+    TypeError, ValueError
+        On arrays of the wrong type, shape, range, non-finite values, a pair
+        listed twice, or a cutoff that is not positive.
+
+    Notes
+    -----
+    Bonds and angles are not included: a rigid turn of one side of a bond
+    changes neither, so they are constant under torsion moves. Energies are
+    therefore relative, for comparing conformers of one molecule.
+    """
+
+    def __init__(
+        self,
+        sigma,
+        epsilon,
+        charge,
+        exceptions=None,
+        exception_params=None,
+        torsions=None,
+        torsion_params=None,
+        cmap=None,
+        *,
+        cutoff=None,
+        switch_distance=None,
+        reaction_field_dielectric=78.3,
+        coulomb=ONE_4PI_EPS0,
+    ):
+        sigma_arr = np.asarray(sigma)
+        if sigma_arr.ndim != 1:
+            raise ValueError(f"sigma must be one-dimensional, got shape {sigma_arr.shape}")
+        n = sigma_arr.shape[0]
+        self.n_atoms = int(n)
+        self.sigma = _float_array(sigma, "sigma", n)
+        self.epsilon = _float_array(epsilon, "epsilon", n)
+        self.charge = _float_array(charge, "charge", n)
+        if np.any(self.sigma < 0) or np.any(self.epsilon < 0):
+            raise ValueError("sigma and epsilon must be non-negative")
+
+        pairs = _pairs_array(exceptions, "exceptions", n, 2)
+        if pairs.shape[0] and np.any(pairs[:, 0] == pairs[:, 1]):
+            row = int(np.flatnonzero(pairs[:, 0] == pairs[:, 1])[0])
+            raise ValueError(f"exceptions[{row}] pairs atom {pairs[row, 0]} with itself")
+        pairs = np.sort(pairs, axis=1)
+        e = pairs.shape[0]
+        if exception_params is None:
+            exc = np.zeros((e, 3))
+        else:
+            exc = np.asarray(exception_params, dtype=np.float64)
+            if exc.shape != (e, 3):
+                raise ValueError(f"exception_params must have shape ({e}, 3), got {exc.shape}")
+        key = pairs[:, 0] * n + pairs[:, 1]
+        _uniq, first, counts = np.unique(key, return_index=True, return_counts=True)
+        if np.any(counts > 1):
+            dup = pairs[first[np.flatnonzero(counts > 1)[0]]]
+            raise ValueError(f"exceptions list the pair {dup.tolist()} more than once")
+        self.exceptions = pairs
+        self.exception_charge_prod = _float_array(exc[:, 0], "exception charge products", e)
+        self.exception_sigma = _float_array(exc[:, 1], "exception sigmas", e)
+        self.exception_epsilon = _float_array(exc[:, 2], "exception epsilons", e)
+
+        self.torsions = _pairs_array(torsions, "torsions", n, 4)
+        t = self.torsions.shape[0]
+        tp = np.zeros((t, 3)) if torsion_params is None else np.asarray(torsion_params, float)
+        if tp.shape != (t, 3):
+            raise ValueError(f"torsion_params must have shape ({t}, 3), got {tp.shape}")
+        self.torsion_periodicity = _float_array(tp[:, 0], "torsion periodicities", t)
+        self.torsion_phase = _float_array(tp[:, 1], "torsion phases", t)
+        self.torsion_k = _float_array(tp[:, 2], "torsion force constants", t)
+
+        self._set_cmap(cmap, n)
+
+        if cutoff is not None:
+            cutoff = float(cutoff)
+            if not (np.isfinite(cutoff) and cutoff > 0):
+                raise ValueError(f"cutoff must be a positive distance in nm, got {cutoff}")
+        self.cutoff = cutoff
+        if switch_distance is not None:
+            if cutoff is None:
+                raise ValueError("switch_distance needs a cutoff")
+            switch_distance = float(switch_distance)
+            if not 0 <= switch_distance < cutoff:
+                raise ValueError(
+                    f"switch_distance must be in [0, cutoff={cutoff}), got {switch_distance}"
+                )
+        self.switch_distance = switch_distance
+        self.reaction_field_dielectric = float(reaction_field_dielectric)
+        self.coulomb = float(coulomb)
+        self._params = None
+
+    def _set_cmap(self, cmap, n):
+        if cmap is None:
+            self.cmap_maps = []
+            self.cmap_atoms = np.zeros((0, 8), dtype=np.int64)
+            self.cmap_map = np.zeros(0, dtype=np.int64)
+            return
+        maps, atoms, map_index = cmap
+        self.cmap_maps = [np.asarray(m, dtype=np.float64) for m in maps]
+        for k, grid in enumerate(self.cmap_maps):
+            if grid.ndim != 2 or grid.shape[0] != grid.shape[1] or grid.shape[0] < 2:
+                raise ValueError(f"CMAP map {k} must be a square grid, got shape {grid.shape}")
+        self.cmap_atoms = _pairs_array(atoms, "CMAP atoms", n, 8)
+        self.cmap_map = np.ascontiguousarray(map_index, dtype=np.int64).reshape(-1)
+        if self.cmap_map.shape[0] != self.cmap_atoms.shape[0]:
+            raise ValueError("CMAP atoms and map indices differ in length")
+        if self.cmap_map.size and (
+            self.cmap_map.min() < 0 or self.cmap_map.max() >= len(self.cmap_maps)
+        ):
+            raise ValueError(f"CMAP map index out of range for {len(self.cmap_maps)} maps")
+
+    def __repr__(self) -> str:
+        cut = "no cutoff" if self.cutoff is None else f"cutoff {self.cutoff} nm"
+        return (
+            f"<ForceField: {self.n_atoms} atoms, {self.exceptions.shape[0]} exceptions, "
+            f"{self.torsions.shape[0]} torsion terms, {self.cmap_atoms.shape[0]} CMAP terms, "
+            f"{cut}>"
+        )
+
+    # ---------------------------------------------------------- constructors
+    @classmethod
+    def steric(
+        cls,
+        mol,
+        charges=None,
+        *,
+        scale14_lj=0.5,
+        scale14_coulomb=1.0 / 1.2,
+        cutoff=None,
+    ) -> ForceField:
+        """The built-in default: UFF Lennard-Jones per element, no extra dependency.
+
+        Each atom gets the nonbond distance x_i and well depth D_i of its
+        element from the Universal Force Field, A. K. Rappé, C. J. Casewit,
+        K. S. Colwell, W. A. Goddard III, W. M. Skiff, J. Am. Chem. Soc. 114,
+        10024-10035 (1992), Table 1, as sigma = x_i / 2^(1/6) and epsilon =
+        D_i. Pairs combine by the Lorentz-Berthelot rules of the kernels
+        (UFF itself takes the geometric mean of x; the arithmetic mean is at
+        most a few per cent larger for unlike elements). Atoms 1-2 and 1-3
+        apart along bonds are excluded; 1-4 pairs are kept, scaled by
+        `scale14_lj` (and their Coulomb by `scale14_coulomb`), the AMBER
+        convention. Atoms with no known element (virtual sites, "X") get
+        carbon's parameters so nothing can overlap them.
+
+        Parameters
+        ----------
+        mol : torsionkit.Molecule
+            Anything with ``topology`` (mdtraj.Topology), ``bonds`` (int
+            (n_bonds, 2)) and ``n_atoms``.
+        charges : array_like, shape (n_atoms,), optional
+            Partial charges in e; none (zero) by default.
+        scale14_lj, scale14_coulomb : float
+            Factors on the 1-4 LJ epsilon and charge product.
+        cutoff : float, optional
+            Nonbonded cutoff in nm (reaction-field Coulomb); ``None`` sums
+            every pair exactly. Large systems (~1e4 atoms and more) want one.
+
+        Returns
+        -------
+        ForceField
+
+        Raises
+        ------
+        TypeError, ValueError
+            If `mol` lacks those attributes, a bond index is out of range,
+            or `charges` has the wrong shape or is not finite.
+
+        Notes
+        -----
+        Bonds and angles are not included (they do not change under
+        torsion moves). The r^-12 wall makes overlapping atoms cost a large
+        positive energy; pair distances are floored at 1e-3 nm, so even
+        coincident atoms give a huge but finite energy, never NaN.
+        """
+        for attr in ("topology", "bonds", "n_atoms"):
+            if not hasattr(mol, attr):
+                raise TypeError(
+                    f"mol must be a torsionkit.Molecule (with .{attr}), got {describe(mol)}"
+                )
+        n = int(mol.n_atoms)
+        symbols = [
+            atom.element.symbol if atom.element is not None else "" for atom in mol.topology.atoms
+        ]
+        if len(symbols) != n:
+            raise ValueError(f"mol.topology has {len(symbols)} atoms, mol.n_atoms is {n}")
+        sigma, epsilon, _ = uff_sigma_epsilon(symbols)
+        charge = np.zeros(n) if charges is None else _float_array(charges, "charges", n)
+        bonds = _pairs_array(np.asarray(mol.bonds), "mol.bonds", n, 2)
+        excluded, pairs14 = exclusion_pairs(n, bonds)
+        ex_params = np.zeros((excluded.shape[0] + pairs14.shape[0], 3))
+        a, b = pairs14[:, 0], pairs14[:, 1]
+        rows = slice(excluded.shape[0], None)
+        ex_params[rows, 0] = float(scale14_coulomb) * charge[a] * charge[b]
+        ex_params[rows, 1] = 0.5 * (sigma[a] + sigma[b])
+        ex_params[rows, 2] = float(scale14_lj) * np.sqrt(epsilon[a] * epsilon[b])
+        return cls(
+            sigma,
+            epsilon,
+            charge,
+            np.concatenate([excluded, pairs14]),
+            ex_params,
+            cutoff=cutoff,
+        )
+
+    @classmethod
+    def from_openmm(cls, system) -> ForceField:
+        """Import an OpenMM ``System``: see :func:`torsionkit._openmm.from_openmm`."""
+        from torsionkit._openmm import from_openmm
+
+        return from_openmm(cls, system)
+
+    @classmethod
+    def from_openmm_xml(cls, topology, *xml_files, cutoff=None, **kwargs) -> ForceField:
+        """Parametrise `topology` with OpenMM force-field files and import the result.
+
+        See :func:`torsionkit._openmm.from_openmm_xml`.
+        """
+        from torsionkit._openmm import from_openmm_xml
+
+        return from_openmm_xml(cls, topology, *xml_files, cutoff=cutoff, **kwargs)
+
+    # ---------------------------------------------------------------- kernels
+    def kernel_params(self) -> tuple:
+        """The tuple of contiguous arrays and floats the energy kernels take.
+
+        Its layout is documented in :mod:`torsionkit.kernels.energy`; it is
+        built once and cached (the force field is not meant to be mutated).
+        """
+        if self._params is None:
+            self._params = self._build_params()
+        return self._params
+
+    def _build_params(self) -> tuple:
+        n = self.n_atoms
+        pairs = self.exceptions
+        both = np.concatenate([pairs, pairs[:, ::-1]])
+        ids = np.concatenate([np.arange(pairs.shape[0])] * 2).astype(np.int64)
+        order = np.lexsort((both[:, 1], both[:, 0]))
+        exc_offsets = np.zeros(n + 1, dtype=np.int64)
+        np.add.at(exc_offsets, both[:, 0] + 1, 1)
+        exc_offsets = np.cumsum(exc_offsets)
+        tor_offsets, tor_ids = _csr(n, self.torsions)
+        cmap_offsets, cmap_ids = _csr(n, self.cmap_atoms)
+        coeff, sizes = _cmap_coefficients(self.cmap_maps)
+        if self.cutoff is None:
+            cutoff = switch = krf = crf = 0.0
+        else:
+            cutoff = self.cutoff
+            switch = cutoff if self.switch_distance is None else self.switch_distance
+            eps = self.reaction_field_dielectric
+            krf = (eps - 1.0) / (2.0 * eps + 1.0) / cutoff**3
+            crf = 3.0 * eps / (2.0 * eps + 1.0) / cutoff
+        c = np.ascontiguousarray
+        return (
+            c(self.sigma / 2.0),
+            c(np.sqrt(self.epsilon)),
+            c(self.charge),
+            c(pairs),
+            c(self.coulomb * self.exception_charge_prod),
+            c(self.exception_sigma),
+            c(self.exception_epsilon),
+            exc_offsets,
+            c(both[order, 1]),
+            c(ids[order]),
+            c(self.torsions),
+            c(self.torsion_periodicity),
+            c(np.deg2rad(self.torsion_phase)),
+            c(self.torsion_k),
+            tor_offsets,
+            tor_ids,
+            c(self.cmap_atoms),
+            c(self.cmap_map),
+            coeff,
+            sizes,
+            cmap_offsets,
+            cmap_ids,
+            float(self.coulomb),
+            float(cutoff),
+            float(switch),
+            float(krf),
+            float(crf),
+        )
+
+    # ----------------------------------------------------------------- energy
+    def _frames(self, traj_or_xyz) -> np.ndarray:
+        import mdtraj as md
+
+        if isinstance(traj_or_xyz, md.Trajectory):
+            xyz = as_coordinates(traj_or_xyz.xyz, "traj.xyz")
+        else:
+            xyz = as_coordinates(traj_or_xyz, "traj_or_xyz")
+        if xyz.ndim == 2:
+            xyz = xyz[None]
+        if xyz.shape[1] != self.n_atoms:
+            raise ValueError(
+                f"traj_or_xyz has {xyz.shape[1]} atoms, the force field {self.n_atoms}"
+            )
+        return np.ascontiguousarray(xyz, dtype=np.float64)
+
+    def components(self, traj_or_xyz) -> dict[str, np.ndarray]:
+        """Each energy term of every frame, kJ/mol.
+
+        Parameters
+        ----------
+        traj_or_xyz : mdtraj.Trajectory or array_like, shape (n_atoms, 3) or (n_frames, n_atoms, 3)
+            Coordinates in nm.
+
+        Returns
+        -------
+        dict
+            ``lj``, ``coulomb`` (ordinary pairs), ``lj14``, ``coulomb14``
+            (exceptions), ``torsion``, ``cmap``: float64 (n_frames,) each.
+
+        Raises
+        ------
+        TypeError, ValueError
+            If the coordinates are not numeric, finite, or of this many atoms.
+        """
+        xyz = self._frames(traj_or_xyz)
+        terms = _energy.energy_components_frames(self.kernel_params(), xyz)
+        return {name: terms[:, k].copy() for k, name in enumerate(COMPONENTS)}
+
+    def energy(self, traj_or_xyz) -> np.ndarray:
+        """Total energy of every frame, kJ/mol, float64 (n_frames,).
+
+        Bonds and angles are not included (see the class notes), so compare
+        energies between conformers of one molecule.
+
+        Raises
+        ------
+        TypeError, ValueError
+            If the coordinates are not numeric, finite, or of this many atoms.
+        """
+        xyz = self._frames(traj_or_xyz)
+        return _energy.energy_components_frames(self.kernel_params(), xyz).sum(axis=1)
+
+
+def exclusion_pairs(n_atoms: int, bonds: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Pairs 1-2 or 1-3 apart (excluded) and pairs exactly 1-4 apart, from a bond list.
+
+    Both int64 (n, 2) with a < b, sorted. A pair that is both 1-3 and 1-4
+    apart (in small rings) counts as excluded, as in OpenMM's
+    ``createExceptionsFromBonds``.
+    """
+    from scipy import sparse
+
+    if bonds.shape[0] == 0:
+        empty = np.zeros((0, 2), dtype=np.int64)
+        return empty, empty
+    ones = np.ones(bonds.shape[0])
+    adj = sparse.coo_matrix((ones, (bonds[:, 0], bonds[:, 1])), shape=(n_atoms, n_atoms))
+    adj = ((adj + adj.T) > 0).astype(np.int64).tocsr()
+    two = adj @ adj
+    near = ((adj + two) > 0).astype(np.int64)
+    three = two @ adj
+    near_u = sparse.triu(near, k=1).tocoo()
+    excluded = np.stack([near_u.row, near_u.col], axis=1).astype(np.int64)
+    far = sparse.triu(three, k=1).tocsr()
+    far = far - far.multiply(near)
+    far.eliminate_zeros()
+    far = far.tocoo()
+    pairs14 = np.stack([far.row, far.col], axis=1).astype(np.int64)
+    return _sorted_pairs(excluded), _sorted_pairs(pairs14)
+
+
+def _sorted_pairs(pairs):
+    order = np.lexsort((pairs[:, 1], pairs[:, 0]))
+    return np.ascontiguousarray(pairs[order])
+
+
+def _cmap_coefficients(maps):
+    """Bicubic patch coefficients of each map (placeholder until CMAP import lands)."""
+    size = max((m.shape[0] for m in maps), default=1)
+    coeff = np.zeros((max(len(maps), 1), size, size, 16), dtype=np.float64)
+    sizes = np.array([m.shape[0] for m in maps] or [1], dtype=np.int64)
+    return coeff, sizes

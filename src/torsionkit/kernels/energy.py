@@ -1,0 +1,598 @@
+"""Energy of a conformation, and its change when one side of a torsion turns.
+
+Every kernel takes the force field as one argument, ``params``, the tuple
+built by :meth:`torsionkit.ForceField.kernel_params` (the built-in steric
+model and OpenMM imports give the same layout, so one compiled loop serves
+both). Coordinates are nm, energies kJ/mol, arithmetic float64. Kernels
+validate nothing.
+
+Layout of ``params`` (N atoms, E exceptions, T torsion terms, C CMAP terms)::
+
+     0 half_sigma   (N,)   sigma_i / 2, so sigma_ij = h_i + h_j (Lorentz)
+     1 sqrt_eps     (N,)   sqrt(epsilon_i), so eps_ij = s_i s_j (Berthelot)
+     2 charge       (N,)   e; Coulomb energy is coulomb * q_i q_j / r
+     3 exc_pairs    (E, 2) pairs taken out of the ordinary pair sum (a < b)
+     4 exc_qq       (E,)   coulomb * chargeProd of the exception
+     5 exc_sigma    (E,)
+     6 exc_eps      (E,)   epsilon of the exception (0 for a pure exclusion)
+     7 exc_offsets  (N+1,) per-atom rows of the exception graph, both ways:
+     8 exc_partner         partners of atom a are exc_partner[exc_offsets[a]:
+     9 exc_id              exc_offsets[a+1]] (sorted), exception ids in exc_id
+    10 tor_atoms    (T, 4)
+    11 tor_n        (T,)   periodicity (float)
+    12 tor_phase    (T,)   radians
+    13 tor_k        (T,)   kJ/mol; E = k (1 + cos(n phi - phase))
+    14 tor_offsets  (N+1,) per-atom rows of torsion term ids
+    15 tor_ids
+    16 cmap_atoms   (C, 8) two quartets: phi atoms then psi atoms
+    17 cmap_map     (C,)   which map
+    18 cmap_coeff   (n_maps, G, G, 16) bicubic coefficients per patch, c[4 i + j]
+    19 cmap_size    (n_maps,) grid size of each map (<= G)
+    20 cmap_offsets (N+1,) per-atom rows of CMAP term ids
+    21 cmap_ids
+    22 coulomb      float  kJ nm / (mol e^2), OpenMM's ONE_4PI_EPS0
+    23 cutoff       float  nm; 0 means no cutoff (every pair, plain Coulomb)
+    24 switch       float  nm; LJ switching starts here (== cutoff: no switching)
+    25 krf          float  reaction-field k (nm^-3), used only with a cutoff
+    26 crf          float  reaction-field c (nm^-1), used only with a cutoff
+
+Pair terms are those of OpenMM's ``NonbondedForce``: with no cutoff, every
+pair not in an exception interacts by LJ and plain Coulomb; with a cutoff
+(``CutoffNonPeriodic``), pairs closer than the cutoff interact by LJ
+(optionally switched) and reaction-field Coulomb ``q_i q_j (1/r + krf r^2 -
+crf)``. Exceptions (excluded pairs and scaled 1-4 pairs) are summed apart,
+with their own charge product, sigma and epsilon, plain Coulomb and no cutoff,
+as OpenMM does. Bonds and angles are absent: a rigid turn about a bond does
+not change them.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit, prange
+
+__all__ = [
+    "N_COMPONENTS",
+    "R2_FLOOR",
+    "delta_energy",
+    "energy_components",
+    "energy_components_frames",
+    "total_energy",
+]
+
+#: Components returned by `energy_components`, in order:
+#: lj, coulomb, lj14, coulomb14, torsion, cmap.
+N_COMPONENTS = 6
+
+#: Squared pair distances are floored here (nm^2, i.e. r >= 1e-3 nm): coincident
+#: atoms then cost a huge finite energy instead of inf or nan (inf - inf).
+R2_FLOOR = 1e-6
+
+# Cells in a cell list are never more than this many per atom (and at most
+# _MAX_CELLS in all): a sparse or very elongated system would otherwise
+# allocate a huge empty grid.
+_MAX_CELLS = 1 << 22
+
+
+@njit(cache=True, inline="always")
+def _lj_coulomb(hs_i, hs_j, se_i, se_j, q_i, q_j, r2, coulomb, cutoff, switch, krf, crf):
+    """LJ and Coulomb energy of one ordinary pair at squared distance r2."""
+    if cutoff > 0.0 and r2 >= cutoff * cutoff:
+        return 0.0, 0.0
+    r2 = max(r2, R2_FLOOR)
+    eps = se_i * se_j
+    lj = 0.0
+    if eps != 0.0:
+        sig = hs_i + hs_j
+        s6 = sig * sig / r2
+        s6 = s6 * s6 * s6
+        lj = 4.0 * eps * (s6 * s6 - s6)
+        if cutoff > 0.0 and switch < cutoff:
+            r = math.sqrt(r2)
+            if r > switch:
+                x = (r - switch) / (cutoff - switch)
+                lj *= 1.0 + x * x * x * (-10.0 + x * (15.0 - 6.0 * x))
+    qq = q_i * q_j
+    el = 0.0
+    if qq != 0.0:
+        r = math.sqrt(r2)
+        el = coulomb * qq * (1.0 / r + krf * r2 - crf) if cutoff > 0.0 else coulomb * qq / r
+    return lj, el
+
+
+@njit(cache=True, inline="always")
+def _exception(qq, sig, eps, r2):
+    """LJ and Coulomb energy of one exception (no cutoff, plain Coulomb)."""
+    r2 = max(r2, R2_FLOOR)
+    lj = 0.0
+    if eps != 0.0:
+        s6 = sig * sig / r2
+        s6 = s6 * s6 * s6
+        lj = 4.0 * eps * (s6 * s6 - s6)
+    el = 0.0
+    if qq != 0.0:
+        el = qq / math.sqrt(r2)
+    return lj, el
+
+
+@njit(cache=True, inline="always")
+def _is_partner(partners, lo, hi, b):
+    """Whether b is in the sorted slice partners[lo:hi] (binary search)."""
+    while lo < hi:
+        mid = (lo + hi) >> 1
+        p = partners[mid]
+        if p == b:
+            return True
+        if p < b:
+            lo = mid + 1
+        else:
+            hi = mid
+    return False
+
+
+@njit(cache=True)
+def _dihedral(p):
+    """Dihedral of the four rows of p (4, 3), radians; 0 when undefined (as atan2(0, 0))."""
+    b1x = p[1, 0] - p[0, 0]
+    b1y = p[1, 1] - p[0, 1]
+    b1z = p[1, 2] - p[0, 2]
+    b2x = p[2, 0] - p[1, 0]
+    b2y = p[2, 1] - p[1, 1]
+    b2z = p[2, 2] - p[1, 2]
+    b3x = p[3, 0] - p[2, 0]
+    b3y = p[3, 1] - p[2, 1]
+    b3z = p[3, 2] - p[2, 2]
+    n1x = b1y * b2z - b1z * b2y
+    n1y = b1z * b2x - b1x * b2z
+    n1z = b1x * b2y - b1y * b2x
+    n2x = b2y * b3z - b2z * b3y
+    n2y = b2z * b3x - b2x * b3z
+    n2z = b2x * b3y - b2y * b3x
+    len2 = math.sqrt(b2x * b2x + b2y * b2y + b2z * b2z)
+    y = len2 * (b1x * n2x + b1y * n2y + b1z * n2z)
+    x = n1x * n2x + n1y * n2y + n1z * n2z
+    return math.atan2(y, x)
+
+
+@njit(cache=True)
+def _torsion_term(params, t, p):
+    return params[13][t] * (1.0 + math.cos(params[11][t] * _dihedral(p) - params[12][t]))
+
+
+@njit(cache=True)
+def _cmap_term(params, c, p_phi, p_psi):
+    """Bicubic CMAP energy, as OpenMM: angles taken in [0, 2 pi), patch of the grid."""
+    coeff = params[18]
+    m = params[17][c]
+    size = params[19][m]
+    delta = 2.0 * math.pi / size
+    phi = _dihedral(p_phi) % (2.0 * math.pi)
+    psi = _dihedral(p_psi) % (2.0 * math.pi)
+    s = min(int(phi / delta), size - 1)
+    t = min(int(psi / delta), size - 1)
+    u = (phi - s * delta) / delta
+    v = (psi - t * delta) / delta
+    e = 0.0
+    for i in range(3, -1, -1):
+        row = (
+            (coeff[m, s, t, 4 * i + 3] * v + coeff[m, s, t, 4 * i + 2]) * v
+            + coeff[m, s, t, 4 * i + 1]
+        ) * v + coeff[m, s, t, 4 * i]
+        e = e * u + row
+    return e
+
+
+@njit(cache=True)
+def _bonded_terms(params, frame, out):
+    """Add exceptions, torsions and CMAP of one frame to out[2:6]."""
+    exc_pairs = params[3]
+    for e in range(exc_pairs.shape[0]):
+        a = exc_pairs[e, 0]
+        b = exc_pairs[e, 1]
+        dx = np.float64(frame[a, 0]) - frame[b, 0]
+        dy = np.float64(frame[a, 1]) - frame[b, 1]
+        dz = np.float64(frame[a, 2]) - frame[b, 2]
+        lj, el = _exception(params[4][e], params[5][e], params[6][e], dx * dx + dy * dy + dz * dz)
+        out[2] += lj
+        out[3] += el
+    tor_atoms = params[10]
+    p = np.empty((4, 3), dtype=np.float64)
+    for t in range(tor_atoms.shape[0]):
+        for q in range(4):
+            for d in range(3):
+                p[q, d] = frame[tor_atoms[t, q], d]
+        out[4] += _torsion_term(params, t, p)
+    cmap_atoms = params[16]
+    p2 = np.empty((4, 3), dtype=np.float64)
+    for c in range(cmap_atoms.shape[0]):
+        for q in range(4):
+            for d in range(3):
+                p[q, d] = frame[cmap_atoms[c, q], d]
+                p2[q, d] = frame[cmap_atoms[c, 4 + q], d]
+        out[5] += _cmap_term(params, c, p, p2)
+
+
+@njit(cache=True)
+def _pairs_all(params, frame, out):
+    """Ordinary pairs by the exact double loop; exceptions skipped with a running pointer."""
+    hs, se, q = params[0], params[1], params[2]
+    offsets, partners = params[7], params[8]
+    coulomb, cutoff, switch, krf, crf = params[22], params[23], params[24], params[25], params[26]
+    n = frame.shape[0]
+    lj_sum = 0.0
+    el_sum = 0.0
+    for i in range(n):
+        xi = np.float64(frame[i, 0])
+        yi = np.float64(frame[i, 1])
+        zi = np.float64(frame[i, 2])
+        ptr = offsets[i]
+        end = offsets[i + 1]
+        while ptr < end and partners[ptr] <= i:
+            ptr += 1
+        for j in range(i + 1, n):
+            if ptr < end and partners[ptr] == j:
+                ptr += 1
+                continue
+            dx = xi - frame[j, 0]
+            dy = yi - frame[j, 1]
+            dz = zi - frame[j, 2]
+            lj, el = _lj_coulomb(
+                hs[i], hs[j], se[i], se[j], q[i], q[j],
+                dx * dx + dy * dy + dz * dz, coulomb, cutoff, switch, krf, crf,
+            )  # fmt: skip
+            lj_sum += lj
+            el_sum += el
+    out[0] += lj_sum
+    out[1] += el_sum
+
+
+@njit(cache=True)
+def _grid(xyz, cutoff):
+    """Cell grid of side >= cutoff over the bounding box of xyz (M, 3).
+
+    Returns (lo, side, dims, cell_start, order): atoms of cell c are
+    order[cell_start[c]:cell_start[c + 1]] (indices into xyz).
+    """
+    m = xyz.shape[0]
+    lo = np.empty(3, dtype=np.float64)
+    hi = np.empty(3, dtype=np.float64)
+    for d in range(3):
+        lo[d] = np.inf
+        hi[d] = -np.inf
+    for a in range(m):
+        for d in range(3):
+            v = np.float64(xyz[a, d])
+            lo[d] = min(lo[d], v)
+            hi[d] = max(hi[d], v)
+    dims = np.ones(3, dtype=np.int64)
+    side = np.empty(3, dtype=np.float64)
+    cap = min(_MAX_CELLS, 4 * m + 27)
+    for d in range(3):
+        dims[d] = max(1, int((hi[d] - lo[d]) / cutoff))
+    while dims[0] * dims[1] * dims[2] > cap:
+        for d in range(3):
+            dims[d] = max(1, dims[d] // 2)
+    for d in range(3):
+        side[d] = max((hi[d] - lo[d]) / dims[d], cutoff)
+    n_cells = dims[0] * dims[1] * dims[2]
+    cell = np.empty(m, dtype=np.int64)
+    cell_start = np.zeros(n_cells + 1, dtype=np.int64)
+    for a in range(m):
+        c = 0
+        for d in range(3):
+            k = min(int((np.float64(xyz[a, d]) - lo[d]) / side[d]), dims[d] - 1)
+            c = c * dims[d] + k
+        cell[a] = c
+        cell_start[c + 1] += 1
+    for c in range(n_cells):
+        cell_start[c + 1] += cell_start[c]
+    fill = cell_start[:-1].copy()
+    order = np.empty(m, dtype=np.int64)
+    for a in range(m):
+        order[fill[cell[a]]] = a
+        fill[cell[a]] += 1
+    return lo, side, dims, cell_start, order
+
+
+@njit(cache=True, inline="always")
+def _cell_of(x, y, z, lo, side, dims):
+    """Integer cell coordinates of a point, clamped into the grid."""
+    cx = min(max(int((x - lo[0]) / side[0]), 0), dims[0] - 1)
+    cy = min(max(int((y - lo[1]) / side[1]), 0), dims[1] - 1)
+    cz = min(max(int((z - lo[2]) / side[2]), 0), dims[2] - 1)
+    return cx, cy, cz
+
+
+@njit(cache=True)
+def _pairs_cells(params, frame, out):
+    """Ordinary pairs within the cutoff, found with a cell list: O(N) for uniform density."""
+    hs, se, q = params[0], params[1], params[2]
+    offsets, partners = params[7], params[8]
+    coulomb, cutoff, switch, krf, crf = params[22], params[23], params[24], params[25], params[26]
+    cut2 = cutoff * cutoff
+    _lo, _side, dims, cell_start, order = _grid(frame, cutoff)
+    n = frame.shape[0]
+    # Coordinates in cell order keep the inner loop on contiguous memory.
+    sx = np.empty((n, 3), dtype=np.float64)
+    for s in range(n):
+        for d in range(3):
+            sx[s, d] = frame[order[s], d]
+    lj_sum = 0.0
+    el_sum = 0.0
+    for cx in range(dims[0]):
+        for cy in range(dims[1]):
+            for cz in range(dims[2]):
+                c = (cx * dims[1] + cy) * dims[2] + cz
+                for s in range(cell_start[c], cell_start[c + 1]):
+                    i = order[s]
+                    xi, yi, zi = sx[s, 0], sx[s, 1], sx[s, 2]
+                    for nx in range(max(cx - 1, 0), min(cx + 2, dims[0])):
+                        for ny in range(max(cy - 1, 0), min(cy + 2, dims[1])):
+                            for nz in range(max(cz - 1, 0), min(cz + 2, dims[2])):
+                                c2 = (nx * dims[1] + ny) * dims[2] + nz
+                                for s2 in range(cell_start[c2], cell_start[c2 + 1]):
+                                    j = order[s2]
+                                    if j <= i:
+                                        continue
+                                    dx = xi - sx[s2, 0]
+                                    dy = yi - sx[s2, 1]
+                                    dz = zi - sx[s2, 2]
+                                    r2 = dx * dx + dy * dy + dz * dz
+                                    if r2 >= cut2:
+                                        continue
+                                    if _is_partner(partners, offsets[i], offsets[i + 1], j):
+                                        continue
+                                    lj, el = _lj_coulomb(
+                                        hs[i], hs[j], se[i], se[j], q[i], q[j],
+                                        r2, coulomb, cutoff, switch, krf, crf,
+                                    )  # fmt: skip
+                                    lj_sum += lj
+                                    el_sum += el
+    out[0] += lj_sum
+    out[1] += el_sum
+
+
+@njit(cache=True)
+def energy_components(params, frame):
+    """Energy terms of one frame (N, 3): float64 (6,) lj, coulomb, lj14, coulomb14, torsion, cmap.
+
+    With no cutoff every pair is summed exactly (O(N^2)); with a cutoff, a
+    cell list finds the pairs in range (O(N)).
+    """
+    out = np.zeros(N_COMPONENTS, dtype=np.float64)
+    if params[23] > 0.0:
+        _pairs_cells(params, frame, out)
+    else:
+        _pairs_all(params, frame, out)
+    _bonded_terms(params, frame, out)
+    return out
+
+
+@njit(cache=True)
+def total_energy(params, frame):
+    """Total energy of one frame (N, 3) float64, kJ/mol."""
+    return energy_components(params, frame).sum()
+
+
+@njit(cache=True, parallel=True)
+def energy_components_frames(params, xyz):
+    """`energy_components` of every frame of xyz (F, N, 3): float64 (F, 6)."""
+    out = np.empty((xyz.shape[0], N_COMPONENTS), dtype=np.float64)
+    for f in prange(xyz.shape[0]):
+        out[f] = energy_components(params, xyz[f])
+    return out
+
+
+@njit(cache=True, inline="always")
+def _pos(frame, moving_mask, slot, new_xyz, a, d, after):
+    if after and moving_mask[a]:
+        return new_xyz[slot[a], d]
+    return np.float64(frame[a, d])
+
+
+@njit(cache=True)
+def _delta_bonded(params, frame, moving, moving_mask, new_xyz, slot):
+    """Change of the exception, torsion and CMAP terms that straddle the moving set."""
+    delta = 0.0
+    exc_offsets, exc_partner, exc_id = params[7], params[8], params[9]
+    for m in range(moving.shape[0]):
+        a = moving[m]
+        for r in range(exc_offsets[a], exc_offsets[a + 1]):
+            b = exc_partner[r]
+            if moving_mask[b]:
+                continue
+            e = exc_id[r]
+            qq, sig, eps = params[4][e], params[5][e], params[6][e]
+            if qq == 0.0 and eps == 0.0:
+                continue
+            bx, by, bz = np.float64(frame[b, 0]), np.float64(frame[b, 1]), np.float64(frame[b, 2])
+            dx = np.float64(frame[a, 0]) - bx
+            dy = np.float64(frame[a, 1]) - by
+            dz = np.float64(frame[a, 2]) - bz
+            lj0, el0 = _exception(qq, sig, eps, dx * dx + dy * dy + dz * dz)
+            dx = new_xyz[m, 0] - bx
+            dy = new_xyz[m, 1] - by
+            dz = new_xyz[m, 2] - bz
+            lj1, el1 = _exception(qq, sig, eps, dx * dx + dy * dy + dz * dz)
+            delta += (lj1 - lj0) + (el1 - el0)
+    p0 = np.empty((4, 3), dtype=np.float64)
+    p1 = np.empty((4, 3), dtype=np.float64)
+    tor_atoms, tor_offsets, tor_ids = params[10], params[14], params[15]
+    for m in range(moving.shape[0]):
+        a = moving[m]
+        for r in range(tor_offsets[a], tor_offsets[a + 1]):
+            t = tor_ids[r]
+            # Count each term once, from its first moving atom, and only if it straddles.
+            first = -1
+            n_moving = 0
+            for k in range(4):
+                if moving_mask[tor_atoms[t, k]]:
+                    n_moving += 1
+                    if first < 0:
+                        first = tor_atoms[t, k]
+            if first != a or n_moving == 4:
+                continue
+            for k in range(4):
+                for d in range(3):
+                    p0[k, d] = _pos(frame, moving_mask, slot, new_xyz, tor_atoms[t, k], d, False)
+                    p1[k, d] = _pos(frame, moving_mask, slot, new_xyz, tor_atoms[t, k], d, True)
+            delta += _torsion_term(params, t, p1) - _torsion_term(params, t, p0)
+    cmap_atoms, cmap_offsets, cmap_ids = params[16], params[20], params[21]
+    q0 = np.empty((4, 3), dtype=np.float64)
+    q1 = np.empty((4, 3), dtype=np.float64)
+    for m in range(moving.shape[0]):
+        a = moving[m]
+        for r in range(cmap_offsets[a], cmap_offsets[a + 1]):
+            c = cmap_ids[r]
+            first = -1
+            n_moving = 0
+            for k in range(8):
+                if moving_mask[cmap_atoms[c, k]]:
+                    n_moving += 1
+                    if first < 0:
+                        first = cmap_atoms[c, k]
+            if first != a or n_moving == 8:
+                continue
+            for k in range(4):
+                for d in range(3):
+                    p0[k, d] = _pos(frame, moving_mask, slot, new_xyz, cmap_atoms[c, k], d, False)
+                    p1[k, d] = _pos(frame, moving_mask, slot, new_xyz, cmap_atoms[c, k], d, True)
+                    q0[k, d] = _pos(
+                        frame, moving_mask, slot, new_xyz, cmap_atoms[c, 4 + k], d, False
+                    )
+                    q1[k, d] = _pos(
+                        frame, moving_mask, slot, new_xyz, cmap_atoms[c, 4 + k], d, True
+                    )
+            delta += _cmap_term(params, c, p1, q1) - _cmap_term(params, c, p0, q0)
+    return delta
+
+
+@njit(cache=True)
+def _delta_pairs_all(params, frame, moving, moving_mask, new_xyz):
+    """Change of ordinary pairs moving x fixed, every pair: O(M (N - M))."""
+    hs, se, q = params[0], params[1], params[2]
+    offsets, partners = params[7], params[8]
+    coulomb, cutoff, switch, krf, crf = params[22], params[23], params[24], params[25], params[26]
+    n = frame.shape[0]
+    delta = 0.0
+    for m in range(moving.shape[0]):
+        a = moving[m]
+        ox, oy, oz = np.float64(frame[a, 0]), np.float64(frame[a, 1]), np.float64(frame[a, 2])
+        nx, ny, nz = new_xyz[m, 0], new_xyz[m, 1], new_xyz[m, 2]
+        ptr = offsets[a]
+        end = offsets[a + 1]
+        hs_a, se_a, q_a = hs[a], se[a], q[a]
+        for b in range(n):
+            if ptr < end and partners[ptr] == b:
+                ptr += 1
+                continue
+            if moving_mask[b]:
+                continue
+            bx, by, bz = np.float64(frame[b, 0]), np.float64(frame[b, 1]), np.float64(frame[b, 2])
+            dx, dy, dz = ox - bx, oy - by, oz - bz
+            lj0, el0 = _lj_coulomb(
+                hs_a, hs[b], se_a, se[b], q_a, q[b],
+                dx * dx + dy * dy + dz * dz, coulomb, cutoff, switch, krf, crf,
+            )  # fmt: skip
+            dx, dy, dz = nx - bx, ny - by, nz - bz
+            lj1, el1 = _lj_coulomb(
+                hs_a, hs[b], se_a, se[b], q_a, q[b],
+                dx * dx + dy * dy + dz * dz, coulomb, cutoff, switch, krf, crf,
+            )  # fmt: skip
+            delta += (lj1 - lj0) + (el1 - el0)
+    return delta
+
+
+@njit(cache=True)
+def _delta_grid_side(params, frame, moving, moving_mask, pts, sign):
+    """sign * sum of ordinary pairs between the moving atoms placed at pts (M, 3) and fixed ones.
+
+    A grid of cells >= cutoff is built over the M points only; one streaming
+    pass over the fixed atoms drops those outside the points' box grown by
+    the cutoff, and looks up the 27 cells around each of the rest.
+    """
+    hs, se, q = params[0], params[1], params[2]
+    offsets, partners = params[7], params[8]
+    coulomb, cutoff, switch, krf, crf = params[22], params[23], params[24], params[25], params[26]
+    cut2 = cutoff * cutoff
+    lo, side, dims, cell_start, order = _grid(pts, cutoff)
+    hi = np.empty(3, dtype=np.float64)
+    for d in range(3):
+        hi[d] = lo[d] + side[d] * dims[d] + cutoff
+    x0, y0, z0 = lo[0] - cutoff, lo[1] - cutoff, lo[2] - cutoff
+    total = 0.0
+    for b in range(frame.shape[0]):
+        bx, by, bz = np.float64(frame[b, 0]), np.float64(frame[b, 1]), np.float64(frame[b, 2])
+        if bx < x0 or by < y0 or bz < z0 or bx > hi[0] or by > hi[1] or bz > hi[2]:
+            continue
+        if moving_mask[b]:
+            continue
+        cx, cy, cz = _cell_of(bx, by, bz, lo, side, dims)
+        for gx in range(max(cx - 1, 0), min(cx + 2, dims[0])):
+            for gy in range(max(cy - 1, 0), min(cy + 2, dims[1])):
+                for gz in range(max(cz - 1, 0), min(cz + 2, dims[2])):
+                    c = (gx * dims[1] + gy) * dims[2] + gz
+                    for s in range(cell_start[c], cell_start[c + 1]):
+                        m = order[s]
+                        dx = pts[m, 0] - bx
+                        dy = pts[m, 1] - by
+                        dz = pts[m, 2] - bz
+                        r2 = dx * dx + dy * dy + dz * dz
+                        if r2 >= cut2:
+                            continue
+                        a = moving[m]
+                        if _is_partner(partners, offsets[a], offsets[a + 1], b):
+                            continue
+                        lj, el = _lj_coulomb(
+                            hs[a], hs[b], se[a], se[b], q[a], q[b],
+                            r2, coulomb, cutoff, switch, krf, crf,
+                        )  # fmt: skip
+                        total += lj + el
+    return sign * total
+
+
+@njit(cache=True)
+def delta_energy(params, frame, moving, moving_mask, new_moving_xyz):
+    """E(after) - E(before) when the atoms `moving` go rigidly to `new_moving_xyz`.
+
+    Parameters
+    ----------
+    params : tuple
+        From ``ForceField.kernel_params()``.
+    frame : float64 (N, 3)
+        Current coordinates; not modified.
+    moving : int64 (M,)
+        Atoms that move (distinct).
+    moving_mask : uint8 or bool (N,)
+        1 exactly on `moving`.
+    new_moving_xyz : float64 (M, 3)
+        Their new positions, row m for atom moving[m].
+
+    Only the terms coupling a moving atom with a fixed one are evaluated, so
+    the result is exact for a rigid motion of the moving set (a torsion move)
+    and ignores any change inside it otherwise. Cost: with no cutoff
+    O(M (N - M)); with a cutoff O(N) cheap box tests plus O(M x neighbours).
+    """
+    m = moving.shape[0]
+    if m == 0:
+        return 0.0
+    new_xyz = np.empty((m, 3), dtype=np.float64)
+    for r in range(m):
+        for d in range(3):
+            new_xyz[r, d] = new_moving_xyz[r, d]
+    slot = np.empty(frame.shape[0], dtype=np.int64)
+    for r in range(m):
+        slot[moving[r]] = r
+    delta = _delta_bonded(params, frame, moving, moving_mask, new_xyz, slot)
+    if params[23] > 0.0:
+        old_xyz = np.empty((m, 3), dtype=np.float64)
+        for r in range(m):
+            for d in range(3):
+                old_xyz[r, d] = frame[moving[r], d]
+        delta += _delta_grid_side(params, frame, moving, moving_mask, new_xyz, 1.0)
+        delta += _delta_grid_side(params, frame, moving, moving_mask, old_xyz, -1.0)
+    else:
+        delta += _delta_pairs_all(params, frame, moving, moving_mask, new_xyz)
+    return delta
