@@ -4,7 +4,7 @@ Angles are in degrees, lengths in nanometres, energies in kJ/mol and
 temperatures in kelvin throughout the public API.
 """
 
-from torsionkit.dihedral_table import DihedralTable, dihedral_table, plot_dihedrals
+from torsionkit.dihedrals import DihedralTable, dihedral_table, plot_dihedrals
 from torsionkit.forcefield import ForceField
 from torsionkit.geometry import (
     compute_dihedrals,
@@ -13,19 +13,34 @@ from torsionkit.geometry import (
     rotation_matrix,
 )
 from torsionkit.prep import PrepSummary, prep
+from torsionkit.topology import Molecule, TorsionSet
+from torsionkit.torsions import (
+    molecule_of,
+    rotate_dihedral,
+    rotate_dihedrals,
+    set_dihedral,
+    set_dihedrals,
+)
 
 __version__ = "0.1.0"
 
 __all__ = [
     "DihedralTable",
-    "PrepSummary",
     "ForceField",
+    "Molecule",
+    "PrepSummary",
+    "TorsionSet",
     "__version__",
     "compute_dihedrals",
     "dihedral_table",
+    "molecule_of",
     "plot_dihedrals",
     "prep",
     "rotate_about_axis",
+    "rotate_dihedral",
+    "rotate_dihedrals",
     "rotate_point",
     "rotation_matrix",
+    "set_dihedral",
+    "set_dihedrals",
 ]
