@@ -40,7 +40,24 @@ def _wrap_label(value, _position=None) -> str:
     return f"{180.0 if wrapped == -180.0 else wrapped:g}"
 
 
-def plot_scan(result, path: str | os.PathLike | None = None, *, relative: bool = True, ax=None):
+def _default_top(values: np.ndarray) -> float:
+    """Top of the colour/energy scale: a few clashing points must not flatten the rest."""
+    finite = values[np.isfinite(values)]
+    if finite.size == 0:
+        return 1.0
+    top = float(np.max(finite))
+    typical = float(np.percentile(finite, 90))
+    return typical if top > 3.0 * abs(typical) + 1e-12 else top
+
+
+def plot_scan(
+    result,
+    path: str | os.PathLike | None = None,
+    *,
+    relative: bool = True,
+    ax=None,
+    vmax: float | None = None,
+):
     """Energy profile of a 1-D scan, or heat map of a 2-D scan.
 
     Parameters
@@ -53,6 +70,10 @@ def plot_scan(result, path: str | os.PathLike | None = None, *, relative: bool =
         Energies relative to the lowest point (default) or absolute, kJ/mol.
     ax : matplotlib.axes.Axes, optional
         Axes to draw into; by default a new figure (no pyplot state is touched).
+    vmax : float, optional
+        Top of the energy scale (kJ/mol). By default the largest energy, or the
+        90th percentile when a few clashing points lie far above the rest (the
+        heat map's colour bar then says "extend max").
 
     Returns
     -------
@@ -84,18 +105,23 @@ def plot_scan(result, path: str | os.PathLike | None = None, *, relative: bool =
     values = result.relative_energies if relative else result.energies
     what = "relative energy (kJ/mol)" if relative else "energy (kJ/mol)"
     kind = "relaxed" if result.relaxed else "rigid"
+    top = _default_top(values) if vmax is None else float(vmax)
+    clipped = bool(np.nanmax(values) > top)
     if n_dims == 1:
         x = _unwrapped(result.axes[0])
         ax.plot(x, values, marker="o", markersize=3)
         ax.set_xlabel(f"{result.labels[0]} (deg)")
         ax.set_ylabel(what)
+        if clipped:
+            bottom = float(np.nanmin(values))
+            ax.set_ylim(bottom - 0.05 * (top - bottom), top + 0.05 * (top - bottom))
         ax.xaxis.set_major_formatter(FuncFormatter(_wrap_label))
     else:
         x = _unwrapped(result.axes[0])
         y = _unwrapped(result.axes[1])
         grid = values.reshape(result.shape)
-        mesh = ax.pcolormesh(_edges(x), _edges(y), grid.T, shading="flat", cmap="viridis")
-        figure.colorbar(mesh, ax=ax, label=what)
+        mesh = ax.pcolormesh(_edges(x), _edges(y), grid.T, shading="flat", cmap="viridis", vmax=top)
+        figure.colorbar(mesh, ax=ax, label=what, extend="max" if clipped else "neither")
         ax.set_xlabel(f"{result.labels[0]} (deg)")
         ax.set_ylabel(f"{result.labels[1]} (deg)")
         ax.xaxis.set_major_formatter(FuncFormatter(_wrap_label))

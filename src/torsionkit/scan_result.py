@@ -151,7 +151,9 @@ class ScanResult:
         with atomic_output(path) as tmp:
             self.trajectory.save(str(tmp))
 
-    def plot(self, path: str | os.PathLike | None = None, *, relative: bool = True, ax=None):
+    def plot(
+        self, path: str | os.PathLike | None = None, *, relative: bool = True, ax=None, vmax=None
+    ):
         """Draw the energy profile (1-D scan) or heat map (2-D scan).
 
         Parameters
@@ -162,6 +164,8 @@ class ScanResult:
             Plot energies relative to the minimum (default) or absolute.
         ax : matplotlib.axes.Axes, optional
             Draw into these axes instead of a new figure.
+        vmax : float, optional
+            Top of the energy scale, kJ/mol (see :func:`torsionkit.plot.plot_scan`).
 
         Returns
         -------
@@ -176,4 +180,4 @@ class ScanResult:
         """
         from torsionkit.plot import plot_scan
 
-        return plot_scan(self, path, relative=relative, ax=ax)
+        return plot_scan(self, path, relative=relative, ax=ax, vmax=vmax)

@@ -1,0 +1,222 @@
+"""``torsionkit scan``: rigid or relaxed dihedral scans from the command line."""
+
+from __future__ import annotations
+
+import argparse
+import re
+from pathlib import Path
+
+__all__ = ["register", "run"]
+
+_EPILOG = """\
+examples:
+  torsionkit scan data/dipeptide.pdb --named phi:2 --named psi:2 --spacing 15 \\
+      -o scan.dcd --csv scan.csv --plot scan.png
+  torsionkit scan mol.pdb --torsion "4 6 8 14" --range -90 90 --relax --forcefield amber14 \\
+      --csv scan.csv
+
+Grid angles are -180 + k * spacing (spacing must divide 360), within --range
+LO HI if given (hi above 180 wraps: --range 150 210). Energies in kJ/mol.
+"""
+
+
+class _TorsionSpec(argparse.Action):
+    """Collect --torsion and --named in the order given: they are the grid axes."""
+
+    def __call__(self, parser, namespace, values, option_string=None):
+        specs = list(getattr(namespace, self.dest, None) or [])
+        specs.append((self.const, values))
+        setattr(namespace, self.dest, specs)
+
+
+def register(subparsers) -> None:
+    parser = subparsers.add_parser(
+        "scan",
+        help="rigid or relaxed dihedral scan over a grid of angles",
+        description="Scan one or more torsions over a grid (TorsionDrive convention), "
+        "rigidly or with the other rotatable torsions relaxed; write the conformers, "
+        "a table of energies and a plot.",
+        epilog=_EPILOG,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    parser.add_argument("input", metavar="IN", help="structure or trajectory file (mdtraj)")
+    parser.add_argument(
+        "--torsion",
+        dest="torsions",
+        action=_TorsionSpec,
+        const="quartet",
+        metavar='"I J K L"',
+        help="zero-based atom indices of a torsion to scan (repeatable)",
+    )
+    parser.add_argument(
+        "--named",
+        dest="torsions",
+        action=_TorsionSpec,
+        const="named",
+        metavar="NAME:RES",
+        help="a named backbone/side-chain torsion, e.g. phi:2 or psi:ALA2 (repeatable)",
+    )
+    parser.add_argument(
+        "--spacing",
+        type=float,
+        nargs="+",
+        default=[15.0],
+        metavar="DEG",
+        help="grid spacing in degrees, one for all torsions or one each (default 15)",
+    )
+    parser.add_argument(
+        "--range",
+        dest="ranges",
+        type=float,
+        nargs=2,
+        action="append",
+        metavar=("LO", "HI"),
+        help="window of angles, once for all torsions or once per torsion in order",
+    )
+    parser.add_argument(
+        "--relax", action="store_true", help="optimise the other rotatable torsions"
+    )
+    parser.add_argument(
+        "--forcefield",
+        choices=("steric", "amber14"),
+        default="steric",
+        help="energy model (default steric; amber14 needs OpenMM and standard residues)",
+    )
+    parser.add_argument(
+        "-o", "--output", help="conformers, one frame per grid point (any mdtraj format)"
+    )
+    parser.add_argument("--csv", help="table of angles and energies")
+    parser.add_argument("--json", help="angles and energies as JSON")
+    parser.add_argument("--plot", help="1-D profile or 2-D heat map (needs matplotlib)")
+    parser.add_argument("--top", help="topology file for inputs without one (DCD, XTC, ...)")
+    parser.add_argument(
+        "--frame", type=int, default=0, help="frame of IN to start from (default 0)"
+    )
+    parser.add_argument("--seed", type=int, default=0, help="seed of the relaxation (default 0)")
+    parser.add_argument(
+        "--energy-upper-limit",
+        type=float,
+        metavar="KJ",
+        help="relaxed scans: points this far above the minimum do not seed neighbours",
+    )
+    parser.add_argument(
+        "--allow-large-grid", action="store_true", help="run grids above the point limit"
+    )
+    parser.set_defaults(func=run)
+
+
+def _parse_quartet(text: str) -> list[int]:
+    fields = text.replace(",", " ").split()
+    if len(fields) != 4 or not all(re.fullmatch(r"\d+", f) for f in fields):
+        raise ValueError(f'--torsion needs four atom indices like "4 6 8 14", got {text!r}')
+    return [int(f) for f in fields]
+
+
+def _named(molecule, text: str):
+    name, sep, residue = text.partition(":")
+    if not sep or not name or not residue:
+        raise ValueError(f"--named needs NAME:RESIDUE like phi:2 or psi:ALA2, got {text!r}")
+    torsions = molecule.named_torsions(name.lower())
+    labels = list(torsions.labels)
+    matches = []
+    for t, label in enumerate(labels):
+        where = label.partition(":")[2]
+        number = re.search(r"(-?\d+)$", where)
+        if where.upper() == residue.upper() or (number and number.group(1) == residue):
+            matches.append(t)
+    if not matches:
+        known = ", ".join(labels[:8]) + (" ..." if len(labels) > 8 else "") or "none"
+        raise ValueError(f"--named {text}: no {name} torsion in residue {residue} (found: {known})")
+    if len(matches) > 1:
+        found = ", ".join(labels[t] for t in matches)
+        raise ValueError(f"--named {text} is ambiguous ({found}); use NAME:RESNAME+NUMBER")
+    return torsions[matches[0] : matches[0] + 1]
+
+
+def _check_outputs(args) -> None:
+    paths = [p for p in (args.output, args.csv, args.json, args.plot) if p]
+    if not paths:
+        raise ValueError("nothing to write: give -o, --csv, --json or --plot")
+    for path in paths:
+        parent = Path(path).parent
+        if not parent.is_dir():
+            raise FileNotFoundError(f"output directory {str(parent)!r} of {path} does not exist")
+    if args.plot:
+        from torsionkit.plot import require_matplotlib
+
+        require_matplotlib()
+
+
+def _load(args):
+    import mdtraj as md
+
+    source = Path(args.input)
+    if not source.is_file():
+        raise FileNotFoundError(f"input {args.input} does not exist")
+    if args.top is not None and not Path(args.top).is_file():
+        raise FileNotFoundError(f"topology {args.top} does not exist")
+    if args.frame < 0:
+        raise ValueError(f"--frame must be >= 0, got {args.frame}")
+    try:
+        kwargs = {} if args.top is None else {"top": args.top}
+        return md.load_frame(str(source), args.frame, **kwargs)
+    except IndexError as exc:
+        raise ValueError(f"{args.input} has no frame {args.frame}") from exc
+    except (ValueError, OSError, TypeError) as exc:
+        raise ValueError(f"cannot read {args.input}: {exc}") from exc
+
+
+def run(args) -> None:
+    from torsionkit.forcefield import ForceField
+    from torsionkit.scan import scan
+    from torsionkit.topology import Molecule
+
+    if not args.torsions:
+        raise ValueError("give the torsions to scan with --torsion or --named")
+    _check_outputs(args)
+    frame = _load(args)
+    molecule = Molecule.from_trajectory(frame)
+    torsions = [
+        _parse_quartet(value) if kind == "quartet" else _named(molecule, value)
+        for kind, value in args.torsions
+    ]
+    n = len(torsions)
+    spacing = args.spacing[0] if len(args.spacing) == 1 else args.spacing
+    ranges = None
+    if args.ranges:
+        if len(args.ranges) not in (1, n):
+            raise ValueError(f"give --range once for all torsions or once per torsion ({n})")
+        ranges = [tuple(r) for r in args.ranges] * (n if len(args.ranges) == 1 else 1)
+    if args.forcefield == "amber14":
+        forcefield = ForceField.from_openmm_xml(frame.topology, "amber14-all.xml")
+    else:
+        forcefield = ForceField.steric(molecule)
+    result = scan(
+        frame,
+        torsions,
+        spacing,
+        ranges=ranges,
+        forcefield=forcefield,
+        relax=args.relax,
+        energy_upper_limit=args.energy_upper_limit,
+        seed=args.seed,
+        molecule=molecule,
+        allow_large_grid=args.allow_large_grid,
+    )
+    if args.output:
+        result.save(args.output)
+    if args.csv:
+        result.to_csv(args.csv)
+    if args.json:
+        result.to_json(args.json)
+    if args.plot:
+        result.plot(args.plot)
+    low = result.minimum
+    where = ", ".join(
+        f"{label}={angle:g}" for label, angle in zip(result.labels, result.angles[low], strict=True)
+    )
+    kind = "relaxed" if result.relaxed else "rigid"
+    print(
+        f"{kind} scan, {result.n_points} points; lowest {result.energies[low]:.3f} kJ/mol "
+        f"at {where}; highest {result.relative_energies.max():.3f} kJ/mol above it"
+    )
