@@ -13,6 +13,7 @@ from torsionkit.geometry import (
     rotation_matrix,
 )
 from torsionkit.prep import PrepSummary, prep
+from torsionkit.scan import ScanResult, scan
 from torsionkit.topology import Molecule, TorsionSet
 from torsionkit.torsions import (
     molecule_of,
@@ -29,6 +30,7 @@ __all__ = [
     "ForceField",
     "Molecule",
     "PrepSummary",
+    "ScanResult",
     "TorsionSet",
     "__version__",
     "compute_dihedrals",
@@ -41,6 +43,7 @@ __all__ = [
     "rotate_dihedrals",
     "rotate_point",
     "rotation_matrix",
+    "scan",
     "set_dihedral",
     "set_dihedrals",
 ]
