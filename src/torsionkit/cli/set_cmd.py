@@ -1,0 +1,102 @@
+"""``torsionkit set``: set (or turn) torsions in every frame and write the result."""
+
+from __future__ import annotations
+
+import argparse
+
+from torsionkit.cli import CommandError
+from torsionkit.cli.torsions_cmd import add_molecule_options, load_trajectory
+
+__all__ = ["parse_quartet", "register"]
+
+
+def parse_quartet(text: str) -> list[int]:
+    """Four zero-based atom indices from ``"i j k l"`` (spaces or commas)."""
+    fields = text.replace(",", " ").split()
+    try:
+        quartet = [int(f) for f in fields]
+    except ValueError:
+        raise CommandError(
+            f'--torsion {text!r}: expected four integer atom indices, e.g. "4 6 8 14"'
+        ) from None
+    if len(quartet) != 4:
+        raise CommandError(f"--torsion {text!r}: expected four atom indices, got {len(quartet)}")
+    return quartet
+
+
+def register(subparsers) -> None:
+    parser = subparsers.add_parser(
+        "set",
+        help="set torsions to given angles in every frame",
+        description="Set each --torsion to its --angle (degrees) in every frame and write all "
+        "frames to OUT (any format mdtraj writes). Only the moving side changes; bond lengths "
+        "and angles are kept. Atom indices are zero-based, as `torsionkit torsions` lists them. "
+        "The output appears only if the whole run succeeds.",
+        formatter_class=argparse.ArgumentDefaultsHelpFormatter,
+    )
+    add_molecule_options(parser)
+    parser.add_argument(
+        "--torsion",
+        action="append",
+        required=True,
+        metavar='"I J K L"',
+        help="zero-based atom quartet; repeat for several (set in the order given)",
+    )
+    parser.add_argument(
+        "--angle",
+        action="append",
+        required=True,
+        type=float,
+        metavar="DEG",
+        help="target angle in degrees, one per --torsion",
+    )
+    parser.add_argument(
+        "--rotate", action="store_true", help="turn by --angle instead of setting to it"
+    )
+    parser.add_argument(
+        "--move",
+        choices=("last", "smaller"),
+        default="last",
+        help="which side turns: that of atom l, or the one with fewer atoms",
+    )
+    parser.add_argument("-o", "--output", required=True, metavar="OUT", help="output file")
+    parser.set_defaults(func=run)
+
+
+def run(args) -> int:
+    import os
+
+    import numpy as np
+
+    import torsionkit as tk
+    from torsionkit._io import atomic_output
+    from torsionkit._trajstream import check_output_format
+
+    quartets = [parse_quartet(text) for text in args.torsion]
+    if len(args.angle) != len(quartets):
+        raise CommandError(
+            f"give one --angle per --torsion: got {len(quartets)} torsions and "
+            f"{len(args.angle)} angles"
+        )
+    if not all(np.isfinite(args.angle)):
+        raise CommandError(f"--angle must be finite, got {args.angle}")
+    check_output_format(args.output)
+    if (
+        os.path.exists(args.input)
+        and os.path.exists(args.output)
+        and os.path.samefile(args.input, args.output)
+    ):
+        raise CommandError(f"output {args.output!r} is the input: write to another file")
+    traj = load_trajectory(args.input, args.top)
+    mol = tk.Molecule.from_trajectory(traj, infer_bonds=args.infer_bonds)
+    torsions = mol.torsions(np.array(quartets, dtype=np.int64), move=args.move)
+    move = tk.rotate_dihedrals if args.rotate else tk.set_dihedrals
+    move(traj, torsions, np.array(args.angle), inplace=True, molecule=mol)
+    with atomic_output(args.output) as tmp:
+        traj.save(str(tmp))
+    verb = "turned" if args.rotate else "set"
+    print(
+        f"torsionkit set: {verb} {len(torsions)} torsion(s) in {traj.n_frames} frame(s); "
+        f"wrote {args.output}"
+    )
+    return 0

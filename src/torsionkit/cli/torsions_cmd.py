@@ -1,0 +1,107 @@
+"""``torsionkit torsions``: list the rotatable (or named) torsions of a structure."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+__all__ = ["add_molecule_options", "load_trajectory", "register"]
+
+
+def add_molecule_options(parser: argparse.ArgumentParser) -> None:
+    """Options shared by the subcommands that build a Molecule."""
+    parser.add_argument("input", metavar="IN", help="structure or trajectory (any mdtraj format)")
+    parser.add_argument("--top", help="topology for inputs without one (XTC, DCD, ...)")
+    parser.add_argument(
+        "--infer-bonds",
+        choices=("missing", "all", "none"),
+        default="missing",
+        help="bonds from distances (covalent radii): for atoms mdtraj gave none, for all "
+        "atoms, or never",
+    )
+
+
+def load_trajectory(path: str, top=None):
+    """The whole trajectory at `path`, with errors that name the file (and PDB line)."""
+    import mdtraj as md
+
+    from torsionkit._trajstream import iter_chunks, open_input
+
+    topology, _ = open_input(path, top)
+    chunks = list(iter_chunks(path, topology, 100_000))
+    if not chunks or sum(c.n_frames for c in chunks) == 0:
+        raise ValueError(f"{path}: no frames")
+    return chunks[0] if len(chunks) == 1 else md.join(chunks, check_topology=False)
+
+
+def register(subparsers) -> None:
+    parser = subparsers.add_parser(
+        "torsions",
+        help="list the rotatable torsions (index, atoms, value in frame 0)",
+        description="List the rotatable torsions of a structure: single, non-ring bonds whose "
+        "atoms each have another neighbour and are not linear (RDKit's non-strict "
+        "definition), with their atoms and current value in frame 0 (degrees). The index "
+        "quartets are what `torsionkit set --torsion` takes.",
+        formatter_class=argparse.ArgumentDefaultsHelpFormatter,
+    )
+    add_molecule_options(parser)
+    parser.add_argument(
+        "--named",
+        metavar="NAME",
+        choices=("phi", "psi", "omega", "chi1", "chi2", "chi3", "chi4", "chi5"),
+        help="list this named torsion (mdtraj's definition) instead",
+    )
+    parser.add_argument(
+        "--exclude-hydrogen-rotors",
+        action="store_true",
+        help="leave out methyl, hydroxyl and amine rotors (only H beyond one end)",
+    )
+    parser.add_argument(
+        "--exclude-amides", action="store_true", help="leave out amide (peptide) C-N bonds"
+    )
+    parser.add_argument(
+        "--move",
+        choices=("last", "smaller"),
+        default="last",
+        help="which side the n_moving column counts",
+    )
+    parser.set_defaults(func=run)
+
+
+def run(args) -> int:
+    import torsionkit as tk
+
+    traj = load_trajectory(args.input, args.top)
+    mol = tk.Molecule.from_trajectory(traj, infer_bonds=args.infer_bonds)
+    if args.named:
+        ts = mol.named_torsions(args.named, move=args.move)
+    else:
+        ts = mol.rotatable_torsions(
+            exclude_hydrogen_rotors=args.exclude_hydrogen_rotors,
+            exclude_amides=args.exclude_amides,
+            move=args.move,
+        )
+    values = tk.compute_dihedrals(traj[0], ts.quartets)[0] if len(ts) else []
+    atoms = list(traj.topology.atoms)
+    out = sys.stdout
+    print(
+        f"# {len(ts)} torsions of {args.input}: {mol.n_atoms} atoms, {len(mol.bonds)} bonds "
+        f"({len(mol.rings)} on rings); value in frame 0, degrees",
+        file=out,
+    )
+    print(
+        f"{'index':>5}  {'i j k l':<23}  {'atoms':<40}  {'label':<22}  {'value':>8}  "
+        f"{'n_moving':>8}",
+        file=out,
+    )
+    for t in range(len(ts)):
+        quartet = ts.quartets[t].tolist()
+        names = "-".join(atoms[a].name for a in quartet)
+        residue = atoms[quartet[2]].residue
+        value = values[t]
+        print(
+            f"{t:>5}  {' '.join(str(a) for a in quartet):<23}  {names + ' ' + str(residue):<40}  "
+            f"{ts.labels[t]:<22}  {value:>8.2f}  {ts.offsets[t + 1] - ts.offsets[t]:>8}",
+            file=out,
+        )
+    return 0
