@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from torsionkit._cmap import cmap_coefficients
 from torsionkit._uff import uff_sigma_epsilon
 from torsionkit._validation import as_coordinates, describe
 from torsionkit.kernels import energy as _energy
@@ -351,7 +352,7 @@ class ForceField:
         exc_offsets = np.cumsum(exc_offsets)
         tor_offsets, tor_ids = _csr(n, self.torsions)
         cmap_offsets, cmap_ids = _csr(n, self.cmap_atoms)
-        coeff, sizes = _cmap_coefficients(self.cmap_maps)
+        coeff, sizes = cmap_coefficients(self.cmap_maps)
         if self.cutoff is None:
             cutoff = switch = krf = crf = 0.0
         else:
@@ -476,11 +477,3 @@ def exclusion_pairs(n_atoms: int, bonds: np.ndarray) -> tuple[np.ndarray, np.nda
 def _sorted_pairs(pairs):
     order = np.lexsort((pairs[:, 1], pairs[:, 0]))
     return np.ascontiguousarray(pairs[order])
-
-
-def _cmap_coefficients(maps):
-    """Bicubic patch coefficients of each map (placeholder until CMAP import lands)."""
-    size = max((m.shape[0] for m in maps), default=1)
-    coeff = np.zeros((max(len(maps), 1), size, size, 16), dtype=np.float64)
-    sizes = np.array([m.shape[0] for m in maps] or [1], dtype=np.int64)
-    return coeff, sizes
