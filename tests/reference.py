@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["dihedral", "rotate", "set_torsion", "seven_step_matrix"]
+__all__ = ["dihedral", "rotate", "scan_axis", "set_torsion", "seven_step_matrix", "splitmix64"]
 
 
 def _translation(offset) -> np.ndarray:
@@ -90,4 +90,38 @@ def set_torsion(frame, quartet, moving, target, moving_side_is_last=True) -> np.
     theta = delta if moving_side_is_last else -delta
     moving = np.asarray(moving)
     out[moving] = rotate(out[moving], out[j], out[k] - out[j], theta)
+    return out
+
+
+# --- dihedral scans (issue 6) ---------------------------------------------------------------
+
+
+def scan_axis(spacing, lo=None, hi=None) -> list[float]:
+    """TorsionDrive grid angles by brute force: every whole multiple k of `spacing` from -180.
+
+    The full axis is -180 + k * spacing for k = 1 .. 360 / spacing. With a window,
+    walk k upwards through two turns and keep -180 + k * spacing in [lo, hi],
+    then wrap each kept angle into (-180, 180].
+    """
+    n = round(360.0 / spacing)
+    ks = range(1, n + 1) if lo is None else range(1, 2 * n + 1)
+    kept = []
+    for k in ks:
+        angle = -180.0 + k * spacing
+        if lo is None or lo - 1e-9 <= angle <= hi + 1e-9:
+            kept.append(angle - 360.0 if angle > 180.0 + 1e-9 else angle)
+    return kept
+
+
+def splitmix64(seed: int, n: int) -> list[int]:
+    """The first `n` outputs of Vigna's splitmix64 for `seed`, with Python integers."""
+    mask = (1 << 64) - 1
+    state = seed & mask
+    out = []
+    for _ in range(n):
+        state = (state + 0x9E3779B97F4A7C15) & mask
+        z = state
+        z = ((z ^ (z >> 30)) * 0xBF58476D1CE4E5B9) & mask
+        z = ((z ^ (z >> 27)) * 0x94D049BB133111EB) & mask
+        out.append(z ^ (z >> 31))
     return out
