@@ -1,0 +1,274 @@
+"""The inner Metropolis loop of torsion-space Monte Carlo, compiled with numba.
+
+Many steps run in one compiled call; Python sees only chunks. The random
+numbers of a chunk are drawn by the caller from its own generator and passed
+in as ``randoms`` (n_steps, 3) float64 in [0, 1): column 0 picks the move,
+column 1 its angle, column 2 the Metropolis test. Because a chunk of n steps
+consumes exactly 3 n doubles in step order, splitting a run into chunks of any
+size consumes the generator identically, which is what makes a restart from a
+checkpoint continue bit for bit.
+
+A *move* is a list of components (torsion t, coefficient c): it turns the
+dihedral of each torsion t by c θ, in turn, with one θ drawn uniformly in
+[-step, step]. A single-torsion move has one component (t, 1); the backbone
+shear has two, (phi_i, +1) and (psi_{i-1}, -1). Moves are flattened to
+
+- ``comp_torsion`` int64, ``comp_coef`` float64 and ``comp_offsets`` (n_moves + 1,)
+  int64: the components of move m are ``[comp_offsets[m], comp_offsets[m + 1])``;
+- ``move_cdf`` (n_moves,) float64: cumulative selection probabilities, last = 1;
+- ``move_steps`` (n_moves,) float64: the half-width of θ in radians.
+
+Torsions are given as in :mod:`torsionkit.kernels.dihedral` (quartets, moving,
+offsets, signs). The energy change of a component is ``delta_energy`` of the
+rigid motion of its moving side, so components of one move add up exactly even
+when their moving sides overlap. State is float64 (N, 3); kernels validate
+nothing. The energy is that of :mod:`torsionkit.kernels.energy`, whose
+``params`` layout is shared by the built-in and OpenMM-imported force fields,
+so one compiled loop serves both.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit, prange
+
+from torsionkit.kernels.energy import delta_energy, total_energy
+from torsionkit.kernels.rotation import apply_rt_indexed, axis_rt
+
+__all__ = [
+    "choose_move",
+    "metropolis_accept",
+    "run_chunk",
+    "run_replicas",
+    "sync",
+    "total_energies",
+    "try_move",
+]
+
+
+@njit(cache=True)
+def choose_move(move_cdf, u):
+    """Index of the move picked by the uniform `u` in [0, 1): binary search of the CDF."""
+    lo = 0
+    hi = move_cdf.shape[0] - 1
+    while lo < hi:
+        mid = (lo + hi) // 2
+        if u < move_cdf[mid]:
+            hi = mid
+        else:
+            lo = mid + 1
+    return lo
+
+
+@njit(cache=True)
+def metropolis_accept(delta, beta, u):
+    """Metropolis test: accept with probability min(1, exp(-beta delta))."""
+    if delta <= 0.0:
+        return True
+    # exp underflows to 0 for huge barriers, and u >= 0 then rejects.
+    return u < math.exp(-beta * delta)
+
+
+@njit(cache=True)
+def try_move(
+    params,
+    trial,
+    scratch,
+    buffer,
+    mask,
+    quartets,
+    moving,
+    offsets,
+    signs,
+    comp_torsion,
+    comp_coef,
+    comp_offsets,
+    move,
+    theta,
+):
+    """Apply move `move` by angle `theta` to `trial` (N, 3) in place; return E(after) - E(before).
+
+    `scratch` (N, 3) and `buffer` (>= M, 3) are work space, `mask` (N,) uint8
+    must be all zero on entry and is all zero on return.
+    """
+    # Components are applied one after another to `trial`; each one's
+    # energy change is that of a rigid motion of its own moving side from
+    # the state the previous components left.
+    delta = 0.0
+    point = np.empty(3, dtype=np.float64)
+    axis = np.empty(3, dtype=np.float64)
+    for c in range(comp_offsets[move], comp_offsets[move + 1]):
+        t = comp_torsion[c]
+        j = quartets[t, 1]
+        k = quartets[t, 2]
+        for d in range(3):
+            point[d] = trial[j, d]
+            axis[d] = trial[k, d] - trial[j, d]
+        rot, trans = axis_rt(point, axis, signs[t] * comp_coef[c] * theta)
+        atoms = moving[offsets[t] : offsets[t + 1]]
+        apply_rt_indexed(trial, atoms, rot, trans, scratch)
+        n = atoms.shape[0]
+        for a in range(n):
+            mask[atoms[a]] = 1
+            for d in range(3):
+                buffer[a, d] = scratch[atoms[a], d]
+        delta += delta_energy(params, trial, atoms, mask, buffer[:n])
+        for a in range(n):
+            mask[atoms[a]] = 0
+            for d in range(3):
+                trial[atoms[a], d] = buffer[a, d]
+    return delta
+
+
+@njit(cache=True)
+def sync(source, target, moving, offsets, comp_torsion, comp_offsets, move):
+    """Copy the atoms that move `move` touches from `source` to `target` (accept or undo)."""
+    for c in range(comp_offsets[move], comp_offsets[move + 1]):
+        t = comp_torsion[c]
+        for a in range(offsets[t], offsets[t + 1]):
+            i = moving[a]
+            target[i, 0] = source[i, 0]
+            target[i, 1] = source[i, 1]
+            target[i, 2] = source[i, 2]
+
+
+@njit(cache=True)
+def run_chunk(
+    params,
+    frame,
+    beta,
+    quartets,
+    moving,
+    offsets,
+    signs,
+    comp_torsion,
+    comp_coef,
+    comp_offsets,
+    move_cdf,
+    move_steps,
+    randoms,
+    stride,
+    phase,
+    out_xyz,
+    out_energy,
+    move_attempts,
+    move_accepts,
+):
+    """Run ``randoms.shape[0]`` Metropolis steps on `frame` (N, 3) float64, in place.
+
+    After step s (counted from 1 in this chunk), if ``(phase + s) % stride == 0``
+    the frame and its total energy are stored in the next row of `out_xyz`
+    (F, N, 3) and `out_energy` (F,). `phase` is the number of steps run
+    before this chunk, so frames fall on the same global steps whatever the
+    chunking. Counts of attempts and acceptances per move are added to
+    `move_attempts` and `move_accepts` (n_moves,) int64. Returns the number
+    of frames stored.
+    """
+    n_atoms = frame.shape[0]
+    trial = frame.copy()
+    scratch = frame.copy()
+    max_moving = 1
+    for t in range(offsets.shape[0] - 1):
+        max_moving = max(max_moving, offsets[t + 1] - offsets[t])
+    buffer = np.empty((max_moving, 3), dtype=np.float64)
+    mask = np.zeros(n_atoms, dtype=np.uint8)
+    n_out = 0
+    for s in range(randoms.shape[0]):
+        move = choose_move(move_cdf, randoms[s, 0])
+        theta = move_steps[move] * (2.0 * randoms[s, 1] - 1.0)
+        delta = try_move(
+            params,
+            trial,
+            scratch,
+            buffer,
+            mask,
+            quartets,
+            moving,
+            offsets,
+            signs,
+            comp_torsion,
+            comp_coef,
+            comp_offsets,
+            move,
+            theta,
+        )
+        move_attempts[move] += 1
+        if metropolis_accept(delta, beta, randoms[s, 2]):
+            move_accepts[move] += 1
+            sync(trial, frame, moving, offsets, comp_torsion, comp_offsets, move)
+        else:
+            sync(frame, trial, moving, offsets, comp_torsion, comp_offsets, move)
+        if (phase + s + 1) % stride == 0:
+            out_xyz[n_out] = frame
+            out_energy[n_out] = total_energy(params, frame)
+            n_out += 1
+    return n_out
+
+
+@njit(cache=True, parallel=True)
+def run_replicas(
+    params,
+    frames,
+    betas,
+    quartets,
+    moving,
+    offsets,
+    signs,
+    comp_torsion,
+    comp_coef,
+    comp_offsets,
+    move_cdf,
+    move_steps,
+    randoms,
+    stride,
+    phase,
+    out_xyz,
+    out_energy,
+    move_attempts,
+    move_accepts,
+    energies,
+):
+    """`run_chunk` for R replicas at once, in parallel threads.
+
+    frames (R, N, 3), betas (R,), randoms (R, n, 3), out_xyz (R, F, N, 3),
+    out_energy (R, F), move_attempts/accepts (R, n_moves). The final total
+    energy of each replica is written to `energies` (R,). Returns the
+    number of frames stored per replica.
+    """
+    n_rep = frames.shape[0]
+    counts = np.zeros(n_rep, dtype=np.int64)
+    for r in prange(n_rep):
+        counts[r] = run_chunk(
+            params,
+            frames[r],
+            betas[r],
+            quartets,
+            moving,
+            offsets,
+            signs,
+            comp_torsion,
+            comp_coef,
+            comp_offsets,
+            move_cdf,
+            move_steps,
+            randoms[r],
+            stride,
+            phase,
+            out_xyz[r],
+            out_energy[r],
+            move_attempts[r],
+            move_accepts[r],
+        )
+        energies[r] = total_energy(params, frames[r])
+    return counts[0]
+
+
+@njit(cache=True, parallel=True)
+def total_energies(params, xyz):
+    """Total energy of every frame of xyz (F, N, 3) -> (F,) float64."""
+    out = np.empty(xyz.shape[0], dtype=np.float64)
+    for f in prange(xyz.shape[0]):
+        out[f] = total_energy(params, xyz[f])
+    return out

@@ -1,0 +1,110 @@
+"""Checkpoints of a sampler's state: coordinates, counters and the generator's state.
+
+A checkpoint is an ``.npz`` archive of plain arrays plus the JSON of the
+numpy Generator's ``bit_generator.state``; nothing is pickled, so loading one
+runs no code. It is written at a chunk boundary, through a temporary file
+renamed over the target, so a crash while writing leaves the previous
+checkpoint intact.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from pathlib import Path
+
+import numpy as np
+
+from torsionkit._io import atomic_output
+
+__all__ = ["FORMAT_VERSION", "load_checkpoint", "restore_generator", "save_checkpoint"]
+
+#: Bumped when the layout of a checkpoint changes.
+FORMAT_VERSION = 1
+
+
+def save_checkpoint(path: str | os.PathLike, rng: np.random.Generator, **arrays) -> None:
+    """Write `arrays` and the state of `rng` to the ``.npz`` file `path`, atomically.
+
+    Parameters
+    ----------
+    path : path-like
+        Target file; the ``.npz`` suffix is added if missing (as numpy does).
+    rng : numpy.random.Generator
+        Its ``bit_generator.state`` is stored as JSON.
+    **arrays
+        Named arrays or scalars (numbers, strings).
+
+    Raises
+    ------
+    FileNotFoundError
+        If the directory of `path` does not exist.
+    """
+    target = Path(path)
+    if target.suffix != ".npz":
+        target = target.with_name(target.name + ".npz")
+    state = json.dumps(rng.bit_generator.state, default=int)
+    with atomic_output(target) as tmp, open(tmp, "wb") as handle:
+        np.savez(
+            handle,
+            format_version=np.int64(FORMAT_VERSION),
+            rng_state=np.array(state),
+            **{k: np.asarray(v) for k, v in arrays.items()},
+        )
+
+
+def load_checkpoint(path: str | os.PathLike) -> dict:
+    """Read a checkpoint written by :func:`save_checkpoint`.
+
+    Returns
+    -------
+    dict
+        The stored arrays (0-d arrays as scalars) and ``"rng_state"``, the
+        generator's state as a dict.
+
+    Raises
+    ------
+    FileNotFoundError
+        If `path` does not exist.
+    ValueError
+        If it is not a torsionkit checkpoint or is of another format version.
+    """
+    source = Path(path)
+    if not source.exists() and source.with_name(source.name + ".npz").exists():
+        source = source.with_name(source.name + ".npz")
+    if not source.exists():
+        raise FileNotFoundError(f"checkpoint {str(path)!r} does not exist")
+    try:
+        with np.load(source, allow_pickle=False) as data:
+            out = {k: data[k] for k in data.files}
+    except (OSError, ValueError) as exc:
+        raise ValueError(f"{str(source)!r} is not a torsionkit checkpoint: {exc}") from exc
+    if "rng_state" not in out or "format_version" not in out:
+        raise ValueError(f"{str(source)!r} is not a torsionkit checkpoint (no generator state)")
+    if int(out["format_version"]) != FORMAT_VERSION:
+        raise ValueError(
+            f"checkpoint {str(source)!r} has format version {int(out['format_version'])}, "
+            f"this torsionkit reads version {FORMAT_VERSION}"
+        )
+    for key, value in list(out.items()):
+        if value.ndim == 0:
+            out[key] = value.item()
+    out["rng_state"] = json.loads(out["rng_state"])
+    return out
+
+
+def restore_generator(rng: np.random.Generator, state: dict) -> None:
+    """Set `rng` to a stored ``bit_generator.state``.
+
+    Raises
+    ------
+    ValueError
+        If the state is of another bit generator than `rng`'s.
+    """
+    mine = type(rng.bit_generator).__name__
+    if state.get("bit_generator") != mine:
+        raise ValueError(
+            f"checkpoint holds the state of a {state.get('bit_generator')} generator, "
+            f"the sampler uses {mine}"
+        )
+    rng.bit_generator.state = state

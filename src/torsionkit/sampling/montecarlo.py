@@ -1,0 +1,547 @@
+"""Metropolis Monte Carlo in torsion space: the :class:`MonteCarlo` sampler.
+
+Each step picks a move (by default one torsion, uniformly), turns it by an
+angle drawn uniformly in [-step, step], and accepts with probability
+min(1, exp(-ΔE / kT)). The proposal is symmetric, so the chain samples
+exp(-E / kT) over the torsion angles (bond lengths and angles stay rigid).
+Steps run in compiled chunks (:mod:`torsionkit.kernels.montecarlo`); Python
+only reports, checkpoints and shows progress between chunks.
+
+Random numbers come from the sampler's own numpy Generator, three doubles per
+step, drawn per chunk. A checkpoint stores the Generator's state with the
+coordinates and counters at a chunk boundary, so a run restarted from it
+continues bit for bit as the uninterrupted run would have.
+"""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import mdtraj as md
+import numpy as np
+
+from torsionkit._validation import as_coordinates, as_finite_scalar, describe
+from torsionkit.kernels import montecarlo as _mc
+from torsionkit.sampling.checkpoint import load_checkpoint, restore_generator, save_checkpoint
+from torsionkit.sampling.moves import as_moves
+from torsionkit.sampling.reporters import Chunk, CSVLog, ProgressBar, TrajectoryWriter
+from torsionkit.topology import TorsionSet
+
+__all__ = ["BOLTZMANN", "MonteCarlo", "SamplingResult", "as_generator"]
+
+#: Molar gas constant in kJ/(mol K), as OpenMM's MOLAR_GAS_CONSTANT_R.
+BOLTZMANN = 0.008314462618
+
+# Steps per compiled call when the stride allows it, and memory for one
+# chunk's stored frames: enough to keep Python's share negligible.
+_CHUNK_STEPS = 20_000
+_CHUNK_BYTES = 16 * 2**20
+# Equilibration adjusts the step after every block of this many steps.
+_TUNE_BLOCK = 1_000
+
+
+def as_generator(seed) -> np.random.Generator:
+    """A numpy Generator from an int seed, a Generator (used as is) or None (fresh entropy).
+
+    Raises
+    ------
+    TypeError
+        If `seed` is none of these.
+    """
+    if isinstance(seed, np.random.Generator):
+        return seed
+    if seed is None or (isinstance(seed, (int, np.integer)) and not isinstance(seed, bool)):
+        return np.random.default_rng(seed)
+    raise TypeError(f"seed must be an int or a numpy.random.Generator, got {describe(seed)}")
+
+
+@dataclass
+class SamplingResult:
+    """What a sampling run returns.
+
+    Attributes
+    ----------
+    trajectory : mdtraj.Trajectory or None
+        The stored frames, when no `output` file was given.
+    path : pathlib.Path or None
+        The output trajectory file, when one was given (see :meth:`load`).
+    steps : int64 (F,)
+        Step number of each stored frame (counted over production only).
+    energies : float64 (F,)
+        Total energy of each stored frame, kJ/mol (the force field's: no bonds
+        or angles, so relative energies).
+    acceptance : float
+        Accepted fraction of all production steps.
+    acceptance_per_torsion : float64 (T,)
+        Accepted fraction of the moves that turned each torsion (nan if never tried).
+    torsion_labels : list of str
+        Labels of those torsions.
+    step : float
+        The step (half-width of the angle) used in production, degrees.
+    temperature : float
+        Kelvin (the lowest, for replica exchange).
+    n_steps : int
+        Production steps done in all (restored ones included).
+    exchange_acceptance : float64 (R - 1,) or None
+        Replica exchange only: accepted fraction of swaps between neighbours.
+    replica_energies : float64 (R, F) or None
+        Replica exchange only: energies at every temperature.
+    """
+
+    trajectory: md.Trajectory | None
+    path: Path | None
+    steps: np.ndarray
+    energies: np.ndarray
+    acceptance: float
+    acceptance_per_torsion: np.ndarray
+    torsion_labels: list
+    step: float
+    temperature: float
+    n_steps: int
+    exchange_acceptance: np.ndarray | None = None
+    replica_energies: np.ndarray | None = None
+    temperatures: np.ndarray | None = field(default=None)
+
+    def load(self, topology=None) -> md.Trajectory:
+        """The sampled frames: `trajectory`, or the output file read with mdtraj."""
+        if self.trajectory is not None:
+            return self.trajectory
+        if topology is None:
+            return md.load(str(self.path))
+        return md.load(str(self.path), top=topology)
+
+
+class MonteCarlo:
+    """Metropolis Monte Carlo over torsion angles.
+
+    Parameters
+    ----------
+    mol : torsionkit.Molecule
+        The molecule (bond graph, topology).
+    forcefield : torsionkit.ForceField, optional
+        Energy model; default ``ForceField.steric(mol)``.
+    temperature : float, default 300.0
+        Kelvin.
+    torsions : TorsionSet, optional
+        Torsions to sample; default every rotatable bond but amide C-N bonds
+        (planar: a steric model has no barrier to keep them so),
+        ``mol.rotatable_torsions(exclude_amides=True, move="smaller")``;
+        moving the smaller side keeps each move cheap.
+    step : float, default 30.0
+        Half-width of the random angle, degrees, in (0, 180]. A move may set
+        its own; equilibration scales all of them.
+    seed : int or numpy.random.Generator, optional
+        Source of randomness; the same seed gives bit-identical runs. A
+        Generator is used (and advanced) as is.
+    moves : Move or list of Move, optional
+        Default ``[SingleTorsion()]``; e.g. ``[SingleTorsion(0.7), BackboneShear(0.3)]``
+        mixes them by weight. See :mod:`torsionkit.sampling.moves`.
+
+    Raises
+    ------
+    TypeError
+        If `mol` or `forcefield` are of the wrong kind, or `seed` is not an int or Generator.
+    ValueError
+        If the temperature is not positive, the step not in (0, 180], the
+        force field is for another number of atoms, or there is nothing to turn.
+    """
+
+    n_replicas = 1
+
+    def __init__(
+        self,
+        mol,
+        forcefield=None,
+        temperature: float = 300.0,
+        torsions=None,
+        step: float = 30.0,
+        seed=None,
+        moves=None,
+    ):
+        for attr in ("topology", "n_atoms", "rotatable_torsions"):
+            if not hasattr(mol, attr):
+                raise TypeError(
+                    f"mol must be a torsionkit.Molecule (with .{attr}), got {describe(mol)}"
+                )
+        self.mol = mol
+        if forcefield is None:
+            from torsionkit.forcefield import ForceField
+
+            forcefield = ForceField.steric(mol)
+        if not hasattr(forcefield, "kernel_params"):
+            raise TypeError(
+                f"forcefield must be a torsionkit.ForceField, got {describe(forcefield)}"
+            )
+        if forcefield.n_atoms != mol.n_atoms:
+            raise ValueError(
+                f"forcefield is for {forcefield.n_atoms} atoms, the molecule has {mol.n_atoms}"
+            )
+        self.forcefield = forcefield
+        self._set_temperatures([temperature])
+        self.step = _as_step(step, "step")
+        if torsions is None:
+            torsions = mol.rotatable_torsions(exclude_amides=True, move="smaller")
+        if not isinstance(torsions, TorsionSet):
+            raise TypeError(f"torsions must be a TorsionSet, got {describe(torsions)}")
+        self.moves = as_moves(moves)
+        self._build_moves(torsions)
+        self.rng = as_generator(seed)
+
+    # ------------------------------------------------------------------ setup
+    def _set_temperatures(self, temperatures) -> None:
+        temps = []
+        for n, t in enumerate(temperatures):
+            name = "temperature" if len(temperatures) == 1 else f"temperatures[{n}]"
+            value = as_finite_scalar(t, name)
+            if value <= 0:
+                raise ValueError(f"{name} must be a positive number of kelvin, got {value}")
+            temps.append(value)
+        self.temperatures = np.array(temps, dtype=np.float64)
+        self.betas = 1.0 / (BOLTZMANN * self.temperatures)
+
+    @property
+    def temperature(self) -> float:
+        """Kelvin (the lowest, for replica exchange)."""
+        return float(self.temperatures[0])
+
+    def _build_moves(self, torsions) -> None:
+        sets, comp_t, comp_c, comp_off, weights, steps = [], [], [], [0], [], []
+        base = 0
+        for move in self.moves:
+            table = move.build(self.mol, torsions)
+            n = len(table.components)
+            if n == 0:
+                continue
+            sets.append(table.torsions)
+            for components in table.components:
+                for t, c in components:
+                    comp_t.append(base + int(t))
+                    comp_c.append(float(c))
+                comp_off.append(len(comp_t))
+                weights.append(move.weight / n)
+                steps.append(self.step if move.step is None else float(move.step))
+            base += len(table.torsions)
+        if not weights:
+            raise ValueError("the molecule has no torsion to turn (no rotatable bond)")
+        ts = TorsionSet.concatenate(sets)
+        self.move_torsions = ts
+        self._comp_torsion = np.array(comp_t, dtype=np.int64)
+        self._comp_coef = np.array(comp_c, dtype=np.float64)
+        self._comp_offsets = np.array(comp_off, dtype=np.int64)
+        w = np.array(weights, dtype=np.float64)
+        cdf = np.cumsum(w / w.sum())
+        cdf[-1] = 1.0
+        self._move_cdf = cdf
+        self._move_steps_deg = np.array(steps, dtype=np.float64)
+        # The same bond can be turned by several moves: report it once.
+        keys = {}
+        self._torsion_of = np.empty(len(ts), dtype=np.int64)
+        for t, q in enumerate(ts.quartets.tolist()):
+            key = (q[1], q[2]) if q[1] < q[2] else (q[2], q[1])
+            self._torsion_of[t] = keys.setdefault(key, len(keys))
+        first = {}
+        for t, u in enumerate(self._torsion_of.tolist()):
+            first.setdefault(u, t)
+        self.torsions = ts[[first[u] for u in range(len(keys))]]
+
+    @property
+    def n_moves(self) -> int:
+        """Number of elementary moves."""
+        return self._move_cdf.shape[0]
+
+    def _chunk_steps(self, stride: int) -> int:
+        max_frames = max(1, _CHUNK_BYTES // (24 * self.mol.n_atoms * self.n_replicas))
+        if stride <= _CHUNK_STEPS:
+            return stride * max(1, min(max_frames, _CHUNK_STEPS // stride))
+        return _CHUNK_STEPS
+
+    def _kernel_args(self):
+        ts = self.move_torsions
+        comps = (self._comp_torsion, self._comp_coef, self._comp_offsets, self._move_cdf)
+        return (ts.quartets, ts.moving, ts.offsets, ts.signs, *comps)
+
+    # ------------------------------------------------------------- the run
+    def _start_xyz(self, frame) -> np.ndarray:
+        if isinstance(frame, md.Trajectory):
+            if frame.n_atoms != self.mol.n_atoms:
+                raise ValueError(
+                    f"frame has {frame.n_atoms} atoms, the molecule has {self.mol.n_atoms}"
+                )
+            xyz = as_coordinates(frame.xyz[0], "frame.xyz", allow_frames=False)
+        else:
+            xyz = as_coordinates(frame, "frame", allow_frames=False)
+            if xyz.shape[0] != self.mol.n_atoms:
+                raise ValueError(
+                    f"frame has {xyz.shape[0]} atoms, the molecule has {self.mol.n_atoms}"
+                )
+        return np.ascontiguousarray(xyz, dtype=np.float64)
+
+    def _advance(self, xyz, n, stride, phase, scale, attempts, accepts):
+        """Run n steps on every replica: frames (R, F, N, 3), energies (R, F), final E (R,)."""
+        n_frames = (phase + n) // stride - phase // stride
+        r, n_atoms = xyz.shape[0], xyz.shape[1]
+        randoms = self.rng.random((r, n, 3))
+        out_xyz = np.empty((r, n_frames, n_atoms, 3), dtype=np.float64)
+        out_e = np.empty((r, n_frames), dtype=np.float64)
+        final = np.empty(r, dtype=np.float64)
+        steps = np.deg2rad(np.minimum(self._move_steps_deg * scale, 180.0))
+        params = self.forcefield.kernel_params()
+        args = self._kernel_args()
+        if r == 1:
+            _mc.run_chunk(params, xyz[0], self.betas[0], *args, steps, randoms[0], stride,
+                          phase, out_xyz[0], out_e[0], attempts[0], accepts[0])  # fmt: skip
+            final[0] = np.nan
+        else:
+            _mc.run_replicas(params, xyz, self.betas, *args, steps, randoms, stride, phase,
+                             out_xyz, out_e, attempts, accepts, final)  # fmt: skip
+        return out_xyz, out_e, final
+
+    def _exchange(self, xyz, energies, round_index, counts) -> None:
+        """Replica exchange hook; plain Monte Carlo has one replica and nothing to swap."""
+
+    def _equilibrate(self, xyz, n_steps, target) -> float:
+        scale = 1.0
+        done = 0
+        while done < n_steps:
+            n = min(_TUNE_BLOCK, n_steps - done)
+            attempts = np.zeros((xyz.shape[0], self.n_moves), dtype=np.int64)
+            accepts = np.zeros_like(attempts)
+            self._advance(xyz, n, n + 1, 0, scale, attempts, accepts)
+            rate = accepts.sum() / max(1, attempts.sum())
+            # Multiplicative tuning toward the target, bounded so one block cannot overshoot.
+            scale *= float(np.clip((rate + 0.01) / (target + 0.01), 0.5, 2.0))
+            scale = min(scale, 180.0 / float(self._move_steps_deg.min()))
+            done += n
+        return scale
+
+    def run(
+        self,
+        frame,
+        n_steps: int,
+        stride: int = 100,
+        output: str | os.PathLike | None = None,
+        progress: bool = True,
+        checkpoint: str | os.PathLike | None = None,
+        equilibrate: int = 0,
+        target_acceptance: float = 0.3,
+        restart: str | os.PathLike | None = None,
+        log: str | os.PathLike | None = None,
+        reporters=(),
+    ) -> SamplingResult:
+        """Sample `n_steps` production steps from `frame`, storing every `stride`-th.
+
+        Parameters
+        ----------
+        frame : mdtraj.Trajectory or array_like (N, 3)
+            Starting conformation (frame 0 of a Trajectory), nm. Ignored with `restart`.
+        n_steps : int
+            Production steps in all (with `restart`, including those already done).
+        stride : int, default 100
+            Store a frame (and its energy) after every `stride` steps.
+        output : path-like, optional
+            Trajectory file (any format mdtraj writes, by extension), streamed;
+            without one the frames are kept in ``result.trajectory``.
+        progress : bool, default True
+            Show a tqdm progress bar.
+        checkpoint : path-like, optional
+            ``.npz`` file rewritten after every chunk, for `restart`.
+        equilibrate : int, default 0
+            Steps run first, not stored, tuning the step size toward
+            `target_acceptance`; production then keeps the step fixed, so
+            detailed balance holds. Skipped on restart.
+        target_acceptance : float, default 0.3
+        restart : path-like, optional
+            Continue from this checkpoint (coordinates, counters, step size and
+            generator state); output holds the frames from there on.
+        log : path-like, optional
+            CSV log: step, energy, acceptance, step size per stored frame.
+        reporters : sequence, optional
+            Further objects with ``report(chunk)`` and ``close(complete)``.
+
+        Returns
+        -------
+        SamplingResult
+
+        Raises
+        ------
+        TypeError, ValueError
+            On a frame of the wrong shape, bad counts, an output extension
+            mdtraj cannot write, or a checkpoint of another run.
+        FileNotFoundError
+            If a directory of an output or the checkpoint is missing.
+        KeyboardInterrupt
+            Passed on after closing the outputs, which then hold every frame
+            stored so far (the last checkpoint matches them).
+        """
+        n_steps = _as_count(n_steps, "n_steps", minimum=0)
+        stride = _as_count(stride, "stride", minimum=1)
+        equilibrate = _as_count(equilibrate, "equilibrate", minimum=0)
+        target = as_finite_scalar(target_acceptance, "target_acceptance")
+        if not 0 < target < 1:
+            raise ValueError(f"target_acceptance must be in (0, 1), got {target}")
+        r = self.n_replicas
+        attempts = np.zeros((r, self.n_moves), dtype=np.int64)
+        accepts = np.zeros_like(attempts)
+        swaps = np.zeros((2, max(r - 1, 0)), dtype=np.int64)
+        if restart is not None:
+            state = self._restore(load_checkpoint(restart), stride)
+            xyz, done, scale, chunk = state["xyz"], state["step"], state["scale"], state["chunk"]
+            attempts[:], accepts[:], swaps[:] = state["attempts"], state["accepts"], state["swaps"]
+        else:
+            start = self._start_xyz(frame)
+            xyz = np.ascontiguousarray(np.repeat(start[None], r, axis=0))
+            done = 0
+            chunk = self._chunk_steps(stride)
+            scale = self._equilibrate(xyz, equilibrate, target) if equilibrate else 1.0
+        step_deg = float(min(self.step * scale, 180.0))
+
+        sinks = []
+        kept_xyz, kept_steps, kept_e = [], [], []
+        writer = None
+        try:
+            if output is not None:
+                writer = TrajectoryWriter(output, self.mol.topology)
+                sinks.append(writer)
+            if log is not None:
+                sinks.append(CSVLog(log, {"temperature": self.temperature}))
+            sinks.extend(reporters)
+            sinks.append(ProgressBar(n_steps, done, disable=not progress))
+            while done < n_steps:
+                n = min(chunk, n_steps - done)
+                frames, energies, final = self._advance(
+                    xyz, n, stride, done, scale, attempts, accepts
+                )
+                self._exchange(xyz, final, done // chunk, swaps)
+                first = (done // stride + 1) * stride
+                frame_steps = np.arange(first, done + n + 1, stride, dtype=np.int64)
+                done += n
+                if writer is None:
+                    kept_xyz.append(frames[0].astype(np.float32))
+                kept_steps.append(frame_steps)
+                kept_e.append(energies)
+                report = Chunk(done, n_steps, frame_steps, frames[0], energies[0],
+                               accepts[0].sum() / max(1, attempts[0].sum()), step_deg)  # fmt: skip
+                for sink in sinks:
+                    if sink is writer or isinstance(sink, CSVLog):
+                        sink.report(report)
+                if checkpoint is not None:
+                    self._save(
+                        checkpoint, xyz, done, scale, chunk, stride, attempts, accepts, swaps
+                    )
+                for sink in sinks:
+                    if sink is not writer and not isinstance(sink, CSVLog):
+                        sink.report(report)
+        except KeyboardInterrupt:
+            _close(sinks, True)
+            raise
+        except BaseException:
+            _close(sinks, False)
+            raise
+        _close(sinks, True)
+        return self._result(output, kept_xyz, kept_steps, kept_e, attempts, accepts, swaps,
+                            step_deg, done)  # fmt: skip
+
+    # ------------------------------------------------------ results, checkpoints
+    def _result(self, output, kept_xyz, kept_steps, kept_e, attempts, accepts, swaps, step, done):
+        n_atoms = self.mol.n_atoms
+        steps = np.concatenate(kept_steps) if kept_steps else np.zeros(0, np.int64)
+        energies = np.concatenate(kept_e, axis=1) if kept_e else np.zeros((self.n_replicas, 0))
+        traj = None
+        if output is None:
+            xyz = np.concatenate(kept_xyz) if kept_xyz else np.zeros((0, n_atoms, 3), np.float32)
+            traj = md.Trajectory(xyz, self.mol.topology, time=steps.astype(np.float64))
+        att = attempts.sum(axis=0)
+        acc = accepts.sum(axis=0)
+        # Counts per torsion: a move counts for every torsion it turns.
+        t_att = np.zeros(len(self.torsions), dtype=np.int64)
+        t_acc = np.zeros(len(self.torsions), dtype=np.int64)
+        for m in range(self.n_moves):
+            for c in range(self._comp_offsets[m], self._comp_offsets[m + 1]):
+                u = self._torsion_of[self._comp_torsion[c]]
+                t_att[u] += att[m]
+                t_acc[u] += acc[m]
+        with np.errstate(invalid="ignore", divide="ignore"):
+            per_torsion = np.where(t_att > 0, t_acc / np.maximum(t_att, 1), np.nan)
+        exchange = None
+        if self.n_replicas > 1:
+            exchange = swaps[1] / np.maximum(swaps[0], 1)
+        return SamplingResult(
+            trajectory=traj,
+            path=None if output is None else Path(output),
+            steps=steps,
+            energies=energies[0].copy(),
+            acceptance=float(accepts[0].sum() / max(1, attempts[0].sum())),
+            acceptance_per_torsion=per_torsion,
+            torsion_labels=list(self.torsions.labels),
+            step=step,
+            temperature=self.temperature,
+            n_steps=int(done),
+            exchange_acceptance=exchange,
+            replica_energies=energies if self.n_replicas > 1 else None,
+            temperatures=self.temperatures.copy(),
+        )
+
+    def _save(self, path, xyz, done, scale, chunk, stride, attempts, accepts, swaps) -> None:
+        save_checkpoint(
+            path,
+            self.rng,
+            xyz=xyz,
+            step=np.int64(done),
+            scale=np.float64(scale),
+            chunk=np.int64(chunk),
+            stride=np.int64(stride),
+            attempts=attempts,
+            accepts=accepts,
+            swaps=swaps,
+            temperatures=self.temperatures,
+            quartets=self.move_torsions.quartets,
+        )
+
+    def _restore(self, state: dict, stride: int) -> dict:
+        xyz = np.ascontiguousarray(state["xyz"], dtype=np.float64)
+        want = (self.n_replicas, self.mol.n_atoms, 3)
+        if xyz.shape != want:
+            raise ValueError(
+                f"checkpoint holds coordinates of shape {xyz.shape}, this sampler needs {want}"
+            )
+        if int(state["stride"]) != stride:
+            raise ValueError(
+                f"checkpoint was written with stride {int(state['stride'])}, got stride {stride}"
+            )
+        if not np.array_equal(state["temperatures"], self.temperatures):
+            raise ValueError(
+                f"checkpoint is for temperatures {np.asarray(state['temperatures']).tolist()}, "
+                f"this sampler has {self.temperatures.tolist()}"
+            )
+        if not np.array_equal(state["quartets"], self.move_torsions.quartets):
+            raise ValueError("checkpoint was written for other torsions or moves")
+        restore_generator(self.rng, state["rng_state"])
+        return state
+
+
+def _close(sinks, complete: bool) -> None:
+    error = None
+    for sink in sinks:
+        try:
+            sink.close(complete)
+        except Exception as exc:  # close the others first, then report
+            error = error or exc
+    if error is not None and complete:
+        raise error
+
+
+def _as_count(value, name: str, minimum: int) -> int:
+    if isinstance(value, bool) or not isinstance(value, (int, np.integer)):
+        raise TypeError(f"{name} must be an integer, got {describe(value)}")
+    if value < minimum:
+        raise ValueError(f"{name} must be at least {minimum}, got {int(value)}")
+    return int(value)
+
+
+def _as_step(value, name: str) -> float:
+    step = as_finite_scalar(value, name)
+    if not 0 < step <= 180:
+        raise ValueError(f"{name} must be in (0, 180] degrees, got {step}")
+    return step
