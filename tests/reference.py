@@ -15,7 +15,17 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["dihedral", "rotate", "scan_axis", "set_torsion", "seven_step_matrix", "splitmix64"]
+__all__ = [
+    "bonded_distances",
+    "dihedral",
+    "nonbonded_energy",
+    "rotate",
+    "scan_axis",
+    "set_torsion",
+    "seven_step_matrix",
+    "splitmix64",
+    "torsion_energy",
+]
 
 
 def _translation(offset) -> np.ndarray:
@@ -125,3 +135,95 @@ def splitmix64(seed: int, n: int) -> list[int]:
         z = ((z ^ (z >> 27)) * 0x94D049BB133111EB) & mask
         out.append(z ^ (z >> 31))
     return out
+
+
+# --------------------------------------------------------------------------
+# Energy (issue 4): OpenMM's NonbondedForce and PeriodicTorsionForce written out
+# with full distance matrices, and the 1-2/1-3/1-4 pairs by breadth-first search.
+
+
+def bonded_distances(n_atoms, bonds, max_depth=3) -> dict:
+    """{(a, b): d} for a < b at bond-graph distance d <= max_depth, by BFS from each atom."""
+    adjacency = [[] for _ in range(n_atoms)]
+    for a, b in bonds:
+        adjacency[int(a)].append(int(b))
+        adjacency[int(b)].append(int(a))
+    out = {}
+    for start in range(n_atoms):
+        depth = {start: 0}
+        frontier = [start]
+        for d in range(1, max_depth + 1):
+            nxt = []
+            for atom in frontier:
+                for nb in adjacency[atom]:
+                    if nb not in depth:
+                        depth[nb] = d
+                        nxt.append(nb)
+            frontier = nxt
+        for other, d in depth.items():
+            if other > start:
+                out[(start, other)] = d
+    return out
+
+
+def nonbonded_energy(
+    xyz,
+    sigma,
+    epsilon,
+    charge,
+    exceptions,
+    exception_params,
+    cutoff=None,
+    switch=None,
+    dielectric=78.3,
+    coulomb=138.93545764438198,
+) -> tuple[float, float, float, float]:
+    """(lj, coulomb, lj14, coulomb14) of one frame, as OpenMM's NonbondedForce defines them.
+
+    Ordinary pairs: every i < j not in `exceptions`; Lorentz-Berthelot LJ and
+    Coulomb, plain with no cutoff, reaction field within the cutoff otherwise
+    (E = k q q (1/r + krf r^2 - crf), krf = (eps-1)/((2 eps+1) rc^3), crf =
+    3 eps/((2 eps+1) rc)), LJ multiplied by the switching polynomial beyond
+    `switch`. Exceptions: their own parameters, plain Coulomb, no cutoff.
+    """
+    x = np.asarray(xyz, dtype=np.float64)
+    n = x.shape[0]
+    r = np.sqrt(((x[:, None, :] - x[None, :, :]) ** 2).sum(-1))
+    use = np.triu(np.ones((n, n), dtype=bool), k=1)
+    for a, b in np.asarray(exceptions).reshape(-1, 2):
+        use[min(a, b), max(a, b)] = False
+    if cutoff is not None:
+        use &= r < cutoff
+    i, j = np.nonzero(use)
+    rr = r[i, j]
+    sig = 0.5 * (sigma[i] + sigma[j])
+    eps = np.sqrt(epsilon[i] * epsilon[j])
+    lj = 4 * eps * ((sig / rr) ** 12 - (sig / rr) ** 6)
+    qq = charge[i] * charge[j]
+    if cutoff is None:
+        el = coulomb * qq / rr
+    else:
+        krf = (dielectric - 1) / ((2 * dielectric + 1) * cutoff**3)
+        crf = 3 * dielectric / ((2 * dielectric + 1) * cutoff)
+        el = coulomb * qq * (1 / rr + krf * rr**2 - crf)
+        if switch is not None:
+            t = np.clip((rr - switch) / (cutoff - switch), 0, 1)
+            lj = lj * (1 - 10 * t**3 + 15 * t**4 - 6 * t**5)
+    lj14 = el14 = 0.0
+    for (a, b), (qp, s, e) in zip(
+        np.asarray(exceptions).reshape(-1, 2), np.asarray(exception_params).reshape(-1, 3)
+    ):
+        d = np.linalg.norm(x[a] - x[b])
+        lj14 += 4 * e * ((s / d) ** 12 - (s / d) ** 6)
+        el14 += coulomb * qp / d
+    return float(lj.sum()), float(el.sum()), float(lj14), float(el14)
+
+
+def torsion_energy(xyz, quartets, periodicity, phase_deg, k) -> float:
+    """Sum of k (1 + cos(n phi - phase)) with phi from the arccos reference `dihedral`."""
+    x = np.asarray(xyz, dtype=np.float64)
+    total = 0.0
+    for (a, b, c, d), n, ph, kk in zip(quartets, periodicity, phase_deg, k):
+        phi = dihedral(x[a], x[b], x[c], x[d])
+        total += kk * (1 + np.cos(n * phi - np.deg2rad(ph)))
+    return float(total)
