@@ -227,3 +227,48 @@ def torsion_energy(xyz, quartets, periodicity, phase_deg, k) -> float:
         phi = dihedral(x[a], x[b], x[c], x[d])
         total += kk * (1 + np.cos(n * phi - np.deg2rad(ph)))
     return float(total)
+
+
+# ---------------------------------------------------------------- bond graph
+# Brute-force graph references for torsionkit.topology: a bond lies on a ring
+# exactly when its two atoms stay connected after the bond is deleted, and the
+# moving side of j-k is what a breadth-first search from k reaches without
+# crossing j-k.
+
+
+def _adjacency(n_atoms, bonds):
+    adj = [[] for _ in range(n_atoms)]
+    for a, b in np.asarray(bonds).tolist():
+        adj[a].append(b)
+        adj[b].append(a)
+    return adj
+
+
+def reachable(n_atoms, bonds, start, cut):
+    """Atoms reached from `start` by BFS that never uses the bond `cut` = (a, b)."""
+    adj = _adjacency(n_atoms, bonds)
+    cut = set(cut)
+    seen = {start}
+    frontier = [start]
+    while frontier:
+        nxt = []
+        for node in frontier:
+            for other in adj[node]:
+                if {node, other} == cut or other in seen:
+                    continue
+                seen.add(other)
+                nxt.append(other)
+        frontier = nxt
+    return seen
+
+
+def ring_bonds(n_atoms, bonds):
+    """Bonds (a, b) whose atoms stay connected without the bond; sorted list of tuples."""
+    return sorted(
+        (a, b) for a, b in np.asarray(bonds).tolist() if b in reachable(n_atoms, bonds, a, (a, b))
+    )
+
+
+def moving_side(n_atoms, bonds, j, k):
+    """Sorted atoms on k's side of the bond j-k, without j and k."""
+    return sorted(reachable(n_atoms, bonds, k, (j, k)) - {j, k})
