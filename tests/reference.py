@@ -211,7 +211,9 @@ def nonbonded_energy(
             lj = lj * (1 - 10 * t**3 + 15 * t**4 - 6 * t**5)
     lj14 = el14 = 0.0
     for (a, b), (qp, s, e) in zip(
-        np.asarray(exceptions).reshape(-1, 2), np.asarray(exception_params).reshape(-1, 3)
+        np.asarray(exceptions).reshape(-1, 2),
+        np.asarray(exception_params).reshape(-1, 3),
+        strict=True,
     ):
         d = np.linalg.norm(x[a] - x[b])
         lj14 += 4 * e * ((s / d) ** 12 - (s / d) ** 6)
@@ -223,7 +225,7 @@ def torsion_energy(xyz, quartets, periodicity, phase_deg, k) -> float:
     """Sum of k (1 + cos(n phi - phase)) with phi from the arccos reference `dihedral`."""
     x = np.asarray(xyz, dtype=np.float64)
     total = 0.0
-    for (a, b, c, d), n, ph, kk in zip(quartets, periodicity, phase_deg, k):
+    for (a, b, c, d), n, ph, kk in zip(quartets, periodicity, phase_deg, k, strict=True):
         phi = dihedral(x[a], x[b], x[c], x[d])
         total += kk * (1 + np.cos(n * phi - np.deg2rad(ph)))
     return float(total)
