@@ -18,7 +18,10 @@ import numpy as np
 __all__ = [
     "bonded_distances",
     "dihedral",
+    "moving_side",
     "nonbonded_energy",
+    "reachable",
+    "ring_bonds",
     "rotate",
     "scan_axis",
     "set_torsion",
