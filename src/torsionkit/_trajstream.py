@@ -172,8 +172,20 @@ class _PDBModels:
             yield lines, linenos, last
 
 
+def _conect_lines(path: str, header: list[str]) -> list[str]:
+    """CONECT records after the first model (files put them after the last one)."""
+    skip = len(header)
+    with _open_text(path) as handle:
+        return [
+            line
+            for number, line in enumerate(handle)
+            if number >= skip and line.startswith("CONECT")
+        ]
+
+
 def _load_first_model(header: list[str], path: str) -> md.Trajectory:
     """mdtraj's reading of the header and first model: topology, box, bonds."""
+    header = header + _conect_lines(path, header)
     fd, tmp = tempfile.mkstemp(suffix=".pdb", prefix=".torsionkit-model1-")
     try:
         with os.fdopen(fd, "w") as handle:

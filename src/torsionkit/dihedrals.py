@@ -33,17 +33,18 @@ __all__ = [
     "require_matplotlib",
 ]
 
-# name -> (mdtraj function, which atom of the quartet names the residue)
+# name -> the mdtraj function that finds its quartets. A column is labelled by
+# the residue of atom k, as Molecule.named_torsions does: phi, psi and chi of
+# residue i, and omega of the residue whose N it holds (CA_i-C_i-N_i+1-CA_i+1).
 NAMED_TORSIONS = {
-    "phi": (md.compute_phi, 1),
-    "psi": (md.compute_psi, 1),
-    # omega spans residues i and i+1; it belongs to the residue whose N it holds.
-    "omega": (md.compute_omega, 2),
-    "chi1": (md.compute_chi1, 1),
-    "chi2": (md.compute_chi2, 1),
-    "chi3": (md.compute_chi3, 1),
-    "chi4": (md.compute_chi4, 1),
-    "chi5": (md.compute_chi5, 1),
+    "phi": md.compute_phi,
+    "psi": md.compute_psi,
+    "omega": md.compute_omega,
+    "chi1": md.compute_chi1,
+    "chi2": md.compute_chi2,
+    "chi3": md.compute_chi3,
+    "chi4": md.compute_chi4,
+    "chi5": md.compute_chi5,
 }
 
 _OUTPUT_EXTS = (".csv", ".npz")
@@ -159,11 +160,10 @@ def named_quartets(topology: md.Topology, names) -> tuple[np.ndarray, list[str]]
         key = str(name).lower()
         if key not in NAMED_TORSIONS:
             raise ValueError(f"unknown named torsion {name!r}; known: {', '.join(NAMED_TORSIONS)}")
-        function, which = NAMED_TORSIONS[key]
-        indices, _ = function(probe, periodic=False)
+        indices, _ = NAMED_TORSIONS[key](probe, periodic=False)
         for quartet in indices:
             quartets.append(quartet)
-            labels.append(f"{key}:{topology.atom(int(quartet[which])).residue}")
+            labels.append(f"{key}:{topology.atom(int(quartet[2])).residue}")
     if not quartets:
         raise ValueError(
             f"the topology ({topology.n_residues} residues) has no {', '.join(names)} torsion"

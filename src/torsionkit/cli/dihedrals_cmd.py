@@ -49,7 +49,7 @@ def register(subparsers) -> None:
 
 def run(args) -> int:
     import torsionkit as tk
-    from torsionkit.dihedral_table import check_plot_path
+    from torsionkit.dihedrals import check_plot_path
 
     if args.plot is not None:
         check_plot_path(args.plot)  # fail before the work, not after it
