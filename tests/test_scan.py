@@ -1,0 +1,355 @@
+"""Dihedral scans: grids, rigid and relaxed scans, ScanResult outputs and bad input."""
+
+from __future__ import annotations
+
+import csv
+import json
+import sys
+
+import mdtraj as md
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+import torsionkit as tk
+from torsionkit.kernels import relax as krelax
+from torsionkit.scangrid import grid_axis, grid_neighbors, grid_points, scan_grid
+
+from conftest import DATA  # isort: skip
+from reference import dihedral, scan_axis, set_torsion, splitmix64
+
+DIVISORS = [d for d in range(1, 361) if 360 % d == 0] + [7.5, 2.5, 22.5]
+
+
+def wrapped_difference(a, b):
+    return (np.asarray(a) - np.asarray(b) + 180.0) % 360.0 - 180.0
+
+
+@pytest.fixture(scope="module")
+def dipeptide():
+    traj = md.load(DATA / "dipeptide.pdb")
+    mol = tk.Molecule.from_trajectory(traj)
+    phi = mol.named_torsions("phi")
+    psi = mol.named_torsions("psi")
+    return traj, mol, phi, psi
+
+
+@pytest.fixture(scope="module")
+def steric(dipeptide):
+    return tk.ForceField.steric(dipeptide[1])
+
+
+@pytest.fixture(scope="module")
+def amber(dipeptide):
+    pytest.importorskip("openmm")
+    return tk.ForceField.from_openmm_xml(dipeptide[0].topology, "amber14-all.xml")
+
+
+# ------------------------------------------------------------------------------------- grids
+
+
+@given(st.sampled_from(DIVISORS))
+def test_full_axis_matches_reference(spacing):
+    axis = grid_axis(spacing)
+    np.testing.assert_allclose(axis, scan_axis(spacing), atol=1e-9)
+    assert axis[-1] == 180.0 and np.all(axis > -180.0)
+
+
+@given(
+    st.sampled_from(DIVISORS),
+    st.floats(-180.0, 180.0),
+    st.floats(0.0, 359.0),
+)
+def test_windowed_axis_matches_reference(spacing, lo, width):
+    hi = lo + width
+    expected = scan_axis(spacing, lo, hi)
+    if not expected:
+        with pytest.raises(ValueError, match="holds no grid point"):
+            grid_axis(spacing, (lo, hi))
+        return
+    axis = grid_axis(spacing, (lo, hi))
+    np.testing.assert_allclose(axis, expected, atol=1e-9)
+    assert np.all((axis > -180.0) & (axis <= 180.0))
+    # Neighbouring entries are one spacing apart on the circle (the window walks through 180).
+    steps = np.mod(np.diff(axis), 360.0)
+    np.testing.assert_allclose(steps, spacing, atol=1e-9)
+
+
+def test_wrapping_range_walks_through_180():
+    np.testing.assert_array_equal(grid_axis(30, (150, 210)), [150.0, 180.0, -150.0])
+    np.testing.assert_array_equal(grid_axis(90, (-180, 0)), [-90.0, 0.0])
+
+
+def test_grid_points_are_c_order_and_neighbours_wrap():
+    axes = scan_grid(2, spacing=[90, 120])
+    points = grid_points(axes)
+    assert points.shape == (12, 2)
+    np.testing.assert_array_equal(points[:3], [[-90, -60], [-90, 60], [-90, 180]])
+    neighbors = grid_neighbors(axes)
+    # Point 0 = (-90, -60): along axis 0 it wraps to (180, -60) = index 9.
+    assert set(neighbors[0][neighbors[0] >= 0]) == {9, 3, 2, 1}
+    window = scan_grid(1, 30, (150, 210))
+    np.testing.assert_array_equal(grid_neighbors(window), [[1, -1], [0, 2], [1, -1]])
+
+
+def test_explicit_grids_are_wrapped_and_checked():
+    axes = scan_grid(2, grids=[[0, 90, 270], [-60.0]])
+    np.testing.assert_array_equal(axes[0], [0.0, 90.0, -90.0])
+    with pytest.raises(ValueError, match=r"grids\[0\] repeats an angle"):
+        scan_grid(1, grids=[[10, 370]])
+    with pytest.raises(ValueError, match="either grids or ranges"):
+        scan_grid(1, grids=[[0]], ranges=(0, 10))
+
+
+def test_bad_spacing_and_empty_ranges_are_named():
+    with pytest.raises(ValueError, match=r"spacing must divide 360.*got 7\.0"):
+        scan_grid(1, 7)
+    with pytest.raises(ValueError, match=r"spacing\[1\] must divide 360"):
+        scan_grid(2, [15, 25])
+    with pytest.raises(ValueError, match="positive"):
+        scan_grid(1, -15)
+    with pytest.raises(ValueError, match=r"\(10, 5\) is empty"):
+        scan_grid(1, 15, (10, 5))
+    with pytest.raises(ValueError, match="holds no grid point of spacing 15"):
+        scan_grid(1, 15, (1, 14))
+    with pytest.raises(ValueError, match="spans 360"):
+        scan_grid(1, 15, (0, 360))
+    with pytest.raises(TypeError, match="pair"):
+        scan_grid(1, 15, [(0, 1, 2)])
+
+
+# ------------------------------------------------------------------------------- rigid scans
+
+
+def test_rigid_scan_sets_the_grid_and_reports_forcefield_energies(dipeptide, steric):
+    traj, mol, phi, psi = dipeptide
+    res = tk.scan(traj, [phi, psi], spacing=30, forcefield=steric, molecule=mol)
+    assert res.trajectory.n_frames == 144 == res.n_points
+    assert res.shape == (12, 12) and not res.relaxed
+    measured = tk.compute_dihedrals(res.trajectory, res.quartets)
+    assert np.abs(wrapped_difference(measured, res.angles)).max() < 1e-3
+    np.testing.assert_array_equal(res.energies, steric.energy(res.trajectory))
+    np.testing.assert_allclose(res.relative_energies, res.energies - res.energies.min())
+    assert res.relative_energies.min() == 0.0
+    np.testing.assert_array_equal(res.angles, grid_points(res.axes))
+
+
+def test_rigid_frames_match_the_numpy_reference(dipeptide, steric):
+    traj, _, phi, psi = dipeptide
+    res = tk.scan(traj, [phi, psi], grids=[[-60.0, 175.0], [45.0]], forcefield=steric)
+    start = traj.xyz[0].astype(np.float64)
+    for frame, (a_phi, a_psi) in zip(res.trajectory.xyz, res.angles, strict=True):
+        ref = set_torsion(start, phi.quartets[0], phi.moving_atoms(0), np.deg2rad(a_phi))
+        ref = set_torsion(ref, psi.quartets[0], psi.moving_atoms(0), np.deg2rad(a_psi))
+        np.testing.assert_allclose(frame, ref, atol=2e-6)
+        i, j, k, l = psi.quartets[0]  # noqa: E741
+        assert abs(np.rad2deg(dihedral(ref[i], ref[j], ref[k], ref[l])) - a_psi) < 1e-9
+
+
+def test_rigid_scan_accepts_quartets_ranges_and_leaves_input_alone(dipeptide, steric):
+    traj, _, phi, _ = dipeptide
+    before = traj.xyz.copy()
+    res = tk.scan(traj, phi.quartets[0].tolist(), spacing=30, ranges=(150, 210), forcefield=steric)
+    np.testing.assert_array_equal(res.axes[0], [150.0, 180.0, -150.0])
+    measured = tk.compute_dihedrals(res.trajectory, res.quartets)[:, 0]
+    assert np.abs(wrapped_difference(measured, res.angles[:, 0])).max() < 1e-3
+    np.testing.assert_array_equal(traj.xyz, before)
+
+
+# ----------------------------------------------------------------------------- relaxed scans
+
+
+def test_splitmix64_matches_reference():
+    state = np.array([12345], dtype=np.uint64)
+    got = [int(krelax.splitmix64(state)) for _ in range(5)]
+    assert got == splitmix64(12345, 5)
+    u = krelax.uniform(np.array([7], dtype=np.uint64))
+    assert u == (splitmix64(7, 1)[0] >> 11) / 2.0**53
+
+
+def test_relaxed_scan_is_no_higher_and_holds_the_grid(dipeptide, steric):
+    traj, mol, phi, psi = dipeptide
+    rigid = tk.scan(traj, [phi, psi], spacing=60, forcefield=steric, molecule=mol)
+    relaxed = tk.scan(
+        traj, [phi, psi], spacing=60, forcefield=steric, molecule=mol, relax=True, seed=3
+    )
+    assert relaxed.relaxed and relaxed.info["relaxed_torsions"]
+    assert np.all(relaxed.energies <= rigid.energies)
+    assert np.any(relaxed.energies < rigid.energies - 0.1)  # the methyls found better places
+    measured = tk.compute_dihedrals(relaxed.trajectory, relaxed.quartets)
+    assert np.abs(wrapped_difference(measured, relaxed.angles)).max() < 1e-3
+    np.testing.assert_array_equal(relaxed.energies, steric.energy(relaxed.trajectory))
+    assert relaxed.info["converged"]
+
+
+def test_relaxed_scan_is_reproducible_bit_for_bit(dipeptide, steric):
+    traj, mol, phi, _ = dipeptide
+    runs = [
+        tk.scan(traj, phi, spacing=90, forcefield=steric, relax=True, seed=11, molecule=mol)
+        for _ in range(2)
+    ]
+    np.testing.assert_array_equal(runs[0].trajectory.xyz, runs[1].trajectory.xyz)
+    np.testing.assert_array_equal(runs[0].energies, runs[1].energies)
+    rng_run = tk.scan(
+        traj, phi, spacing=90, forcefield=steric, relax=True, seed=np.random.default_rng(11)
+    )
+    np.testing.assert_array_equal(rng_run.energies, runs[0].energies)
+
+
+@settings(max_examples=10)
+@given(st.integers(0, 2**32))
+def test_relax_kernel_never_raises_the_energy(dipeptide, steric, seed):
+    traj, mol, phi, psi = dipeptide
+    others = mol.rotatable_torsions(exclude_amides=True, move="smaller")
+    keep = [t for t, q in enumerate(others.quartets) if {q[1], q[2]} not in ({6, 8}, {8, 14})]
+    others = others[keep]
+    frame = traj.xyz[0].astype(np.float64)
+    params = steric.kernel_params()
+    start = steric.energy(frame)[0]
+    state = np.array([seed], dtype=np.uint64)
+    energy = krelax.relax_frame(
+        params, frame, others.quartets, others.moving, others.offsets, 5, 5.0, 0.1, 1.0, 0.1,
+        0.2, 0.01, state,
+    )  # fmt: skip
+    assert energy <= start + 1e-9
+    np.testing.assert_allclose(energy, steric.energy(frame)[0], rtol=1e-9, atol=1e-9)
+    # Turning other bonds never changes phi and psi.
+    held = np.vstack([phi.quartets, psi.quartets])
+    np.testing.assert_allclose(
+        tk.compute_dihedrals(frame, held), tk.compute_dihedrals(traj, held), atol=1e-6
+    )
+
+
+def test_relaxed_phi_psi_minimum_is_c7eq(dipeptide, amber):
+    traj, mol, phi, psi = dipeptide
+    # The C7eq basin is narrow: a 30-degree grid steps over it (and lands in C5), 15 does not.
+    res = tk.scan(traj, [phi, psi], spacing=15, forcefield=amber, molecule=mol, relax=True)
+    low_phi, low_psi = res.angles[res.minimum]
+    # C7eq: phi about -80, psi about +70 degrees (bond angles here stay as in the input).
+    assert -110.0 <= low_phi <= -60.0, res
+    assert 30.0 <= low_psi <= 100.0, res
+
+
+def test_energy_upper_limit_restricts_propagation(dipeptide, steric):
+    traj, mol, phi, psi = dipeptide
+    free = tk.scan(traj, [phi, psi], spacing=90, forcefield=steric, relax=True, molecule=mol)
+    tight = tk.scan(
+        traj, [phi, psi], spacing=90, forcefield=steric, relax=True, molecule=mol,
+        energy_upper_limit=1e-6,
+    )  # fmt: skip
+    assert tight.info["n_relaxations"] < free.info["n_relaxations"]
+    with pytest.raises(ValueError, match="relaxed scans only"):
+        tk.scan(traj, phi, forcefield=steric, energy_upper_limit=10.0)
+
+
+# ------------------------------------------------------------------------------------ output
+
+
+@pytest.fixture(scope="module")
+def small_result(dipeptide, steric):
+    traj, mol, phi, psi = dipeptide
+    return tk.scan(traj, [phi, psi], spacing=[90, 120], forcefield=steric, molecule=mol)
+
+
+def test_csv_and_json_hold_every_grid_point(small_result, tmp_path):
+    small_result.to_csv(tmp_path / "scan.csv")
+    with open(tmp_path / "scan.csv") as handle:
+        rows = list(csv.reader(handle))
+    assert rows[0] == [
+        "phi:ALA2 (deg)", "psi:ALA2 (deg)", "energy (kJ/mol)", "relative energy (kJ/mol)"
+    ]  # fmt: skip
+    table = np.array(rows[1:], dtype=float)
+    np.testing.assert_allclose(table[:, :2], small_result.angles)
+    np.testing.assert_allclose(table[:, 2], small_result.energies, rtol=1e-7)
+    np.testing.assert_allclose(table[:, 3], small_result.relative_energies, rtol=1e-6, atol=1e-6)
+    small_result.to_json(tmp_path / "scan.json")
+    data = json.loads((tmp_path / "scan.json").read_text())
+    assert data["shape"] == [4, 3] and len(data["points"]) == 12
+    assert data["torsions"][1]["atoms"] == small_result.quartets[1].tolist()
+    assert data["points"][5]["energy"] == small_result.energies[5]
+
+
+@pytest.mark.parametrize("suffix", [".pdb", ".dcd", ".xtc", ".gro"])
+def test_save_writes_mdtraj_formats(small_result, tmp_path, suffix):
+    path = tmp_path / f"scan{suffix}"
+    small_result.save(path)
+    back = md.load(path, top=small_result.trajectory.topology)
+    assert back.n_frames == 12
+    np.testing.assert_allclose(back.xyz, small_result.trajectory.xyz, atol=2e-3)
+    assert [p.name for p in tmp_path.iterdir()] == [path.name]
+
+
+def test_failed_save_leaves_nothing_behind(small_result, tmp_path):
+    with pytest.raises((OSError, ValueError, KeyError)):
+        small_result.save(tmp_path / "scan.nosuchformat")
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_plots_write_images(dipeptide, small_result, steric, tmp_path):
+    pytest.importorskip("matplotlib")
+    small_result.plot(tmp_path / "map.png")
+    assert (tmp_path / "map.png").read_bytes()[:4] == b"\x89PNG"
+    traj, mol, phi, _ = dipeptide
+    profile = tk.scan(traj, phi, spacing=30, forcefield=steric, molecule=mol)
+    figure = profile.plot(tmp_path / "profile.png")
+    assert (tmp_path / "profile.png").read_bytes()[:4] == b"\x89PNG"
+    line = figure.axes[0].lines[0]
+    np.testing.assert_allclose(line.get_ydata(), profile.relative_energies)
+
+
+def test_plot_without_matplotlib_says_what_to_install(small_result, monkeypatch, tmp_path):
+    monkeypatch.setitem(sys.modules, "matplotlib", None)
+    monkeypatch.setitem(sys.modules, "matplotlib.figure", None)
+    with pytest.raises(ImportError, match=r"pip install torsionkit\[plot\]"):
+        small_result.plot(tmp_path / "x.png")
+    assert not (tmp_path / "x.png").exists()
+
+
+def test_plot_refuses_three_dimensions(dipeptide, steric):
+    traj, mol, phi, psi = dipeptide
+    chi = mol.rotatable_torsions(exclude_amides=True)
+    methyl = [t for t, q in enumerate(chi.quartets) if {q[1], q[2]} == {8, 10}]
+    res = tk.scan(traj, [phi, psi, chi[methyl]], spacing=180, forcefield=steric, molecule=mol)
+    assert res.shape == (2, 2, 2)
+    with pytest.raises(ValueError, match="3 torsions"):
+        res.plot()
+
+
+# --------------------------------------------------------------------------------- bad input
+
+
+def test_ring_torsion_is_a_clear_error():
+    traj = md.load(DATA / "ligands" / "ibuprofen.pdb")
+    mol = tk.Molecule.from_trajectory(traj)
+    ring = mol.rings[0]
+    outside = next(int(a) for a in mol.neighbors(int(ring[0])) if a != ring[1])
+    beyond = next(int(a) for a in mol.neighbors(int(ring[1])) if a != ring[0])
+    with pytest.raises(ValueError, match="ring"):
+        tk.scan(traj, [outside, int(ring[0]), int(ring[1]), beyond], spacing=30)
+
+
+def test_bad_scan_arguments_are_named(dipeptide, steric):
+    traj, _, phi, psi = dipeptide
+    with pytest.raises(ValueError, match="spacing must divide 360"):
+        tk.scan(traj, phi, spacing=25, forcefield=steric)
+    with pytest.raises(ValueError, match="is empty"):
+        tk.scan(traj, phi, ranges=(30, -30), forcefield=steric)
+    with pytest.raises(ValueError, match="exactly one frame"):
+        tk.scan(md.join([traj, traj]), phi, forcefield=steric)
+    with pytest.raises(TypeError, match=r"mdtraj\.Trajectory"):
+        tk.scan(traj.xyz[0], phi, forcefield=steric)
+    with pytest.raises(ValueError, match="turn the same bond"):
+        tk.scan(traj, [phi, [7, 6, 8, 14]], forcefield=steric)
+    with pytest.raises(ValueError, match="out of range"):
+        tk.scan(traj, [0, 1, 2, 99], forcefield=steric)
+    with pytest.raises(ValueError, match="allow_large_grid"):
+        tk.scan(traj, [phi, psi], spacing=1, forcefield=steric)
+    with pytest.raises(ValueError, match="16 points, more than max_grid_points=10"):
+        tk.scan(traj, [phi, psi], spacing=90, forcefield=steric, max_grid_points=10)
+    big = tk.scan(
+        traj, [phi, psi], spacing=90, forcefield=steric, max_grid_points=10, allow_large_grid=True
+    )
+    assert big.n_points == 16
+    with pytest.raises(TypeError, match="seed"):
+        tk.scan(traj, phi, spacing=90, forcefield=steric, relax=True, seed="x")
