@@ -352,7 +352,8 @@ class Molecule:
         ValueError
             If an index is out of range, a quartet repeats an atom, i-j, j-k
             or k-l is not a bond, j-k lies on a ring (the ring is named), or
-            three consecutive atoms are collinear in the reference frame.
+            three consecutive atoms are collinear (a bond angle above 170
+            degrees) in the reference frame.
             Every message names the atoms (index, name, residue).
         """
         _check_move(move)
@@ -438,10 +439,12 @@ class Molecule:
                 f"{len(ring)}-membered ring ({atoms}) and cannot be rotated"
             )
         for a, b, c in ((i, j, k), (j, k, l)):
-            if _angle(self.xyz, a, b, c) > 179.9:
+            angle = _angle(self.xyz, a, b, c)
+            if angle > LINEAR_ANGLE:
                 raise ValueError(
                     f"{name}: atoms {self.describe_atom(a)}, {self.describe_atom(b)}, "
-                    f"{self.describe_atom(c)} are collinear, so the dihedral is undefined"
+                    f"{self.describe_atom(c)} are collinear (bond angle {angle:.1f} degrees), "
+                    "so the dihedral is undefined"
                 )
 
     def _side(self, j: int, k: int) -> np.ndarray:
@@ -485,7 +488,7 @@ class Molecule:
             atom = self._atoms[n]
             z = atom.element.atomic_number if atom.element is not None else 0
             key = (-(z or 0), n)
-            if _angle(self.xyz, n, j, k) > 179.9:
+            if _angle(self.xyz, n, j, k) > LINEAR_ANGLE:
                 key = (1, n)  # collinear with the axis: only as a last resort
             if best_key is None or key < best_key:
                 best, best_key = n, key
