@@ -16,8 +16,10 @@ from __future__ import annotations
 import numpy as np
 
 __all__ = [
+    "boltzmann_grid",
     "bonded_distances",
     "dihedral",
+    "metropolis_chain",
     "moving_side",
     "nonbonded_energy",
     "reachable",
@@ -277,3 +279,50 @@ def ring_bonds(n_atoms, bonds):
 def moving_side(n_atoms, bonds, j, k):
     """Sorted atoms on k's side of the bond j-k, without j and k."""
     return sorted(reachable(n_atoms, bonds, k, (j, k)) - {j, k})
+
+
+# --- torsion-space Monte Carlo (issue 5) --------------------------------------------------
+
+
+def metropolis_chain(
+    frame, energy, quartets, moving_lists, signs, moves, cdf, steps, beta, randoms
+):
+    """The Metropolis chain written plainly: full energies, seven-step rotations.
+
+    `moves` is a list of elementary moves, each a list of (torsion, coefficient);
+    `randoms` (n, 3) pick the move (searchsorted in `cdf`), the angle
+    ``steps[m] * (2 u - 1)`` and the test ``u < exp(-beta dE)``. `energy(xyz)` is
+    the total energy of one frame. Returns the frames after every step (n, N, 3)
+    and the accepted flags (n,).
+    """
+    xyz = np.asarray(frame, dtype=np.float64).copy()
+    e_now = energy(xyz)
+    frames, accepted = [], []
+    for u_move, u_angle, u_test in randoms:
+        m = min(int(np.searchsorted(cdf, u_move, side="right")), len(moves) - 1)
+        theta = steps[m] * (2.0 * u_angle - 1.0)
+        trial = xyz.copy()
+        for t, c in moves[m]:
+            j, k = quartets[t][1], quartets[t][2]
+            atoms = np.asarray(moving_lists[t])
+            trial[atoms] = rotate(trial[atoms], trial[j], trial[k] - trial[j], signs[t] * c * theta)
+        e_new = energy(trial)
+        ok = e_new - e_now <= 0 or u_test < np.exp(-beta * (e_new - e_now))
+        if ok:
+            xyz, e_now = trial, e_new
+        frames.append(xyz.copy())
+        accepted.append(ok)
+    return np.array(frames), np.array(accepted)
+
+
+def boltzmann_grid(energies, beta, factor):
+    """Bin probabilities from energies on a fine periodic grid (n, n) by plain quadrature.
+
+    Each bin of the coarse grid (n / factor, n / factor) gets the sum of
+    exp(-beta E) over its fine points, normalised to 1.
+    """
+    e = np.asarray(energies, dtype=np.float64)
+    w = np.exp(-beta * (e - e.min()))
+    n = w.shape[0] // factor
+    coarse = w.reshape(n, factor, n, factor).sum(axis=(1, 3))
+    return coarse / coarse.sum()
