@@ -190,13 +190,24 @@ def test_make_whole_and_superpose_match_mdtraj(tmp_path):
     np.testing.assert_allclose(got.xyz, ref.xyz[:, solute], atol=2e-5)
 
 
-def test_superpose_onto_a_reference_file(tmp_path, protein):
+@pytest.mark.parametrize("select", [None, "not element H", "name N"])
+def test_superpose_onto_a_reference_file(tmp_path, protein, select):
     ca = protein.topology.select("name CA")
     ref = load(PROTEIN)
     expected = protein[:].superpose(ref, 0, atom_indices=ca)  # superpose is in place
+    if select is not None:  # fitted atoms kept (sliced first) or not kept
+        expected = expected.atom_slice(protein.topology.select(select))
     out = tmp_path / "fit.dcd"
-    tk.prep(PROTEIN_XTC, out, top=PROTEIN, superpose="name CA", reference=PROTEIN, chunk=30)
-    got = load(out, top=PROTEIN)
+    tk.prep(
+        PROTEIN_XTC,
+        out,
+        top=PROTEIN,
+        select=select,
+        superpose="name CA",
+        reference=PROTEIN,
+        chunk=30,
+    )
+    got = load(out, top=expected)
     np.testing.assert_allclose(got.xyz, expected.xyz, atol=2e-5)
 
 

@@ -202,6 +202,8 @@ def _topologies(inputs: Sequence, top) -> tuple[list[str], md.Topology]:
     paths = [os.fspath(p) for p in inputs]
     if not paths:
         raise ValueError("inputs must name at least one trajectory file")
+    if isinstance(top, (str, os.PathLike)):
+        top = load_topology(top, name="top")  # once, not once per input
     topology = None
     for i, path in enumerate(paths):
         name = "input" if len(paths) == 1 else f"input {i + 1}"
@@ -211,6 +213,14 @@ def _topologies(inputs: Sequence, top) -> tuple[list[str], md.Topology]:
         else:
             _agree(topology, this, paths[0], path)
     return paths, topology
+
+
+@dataclass
+class _Resolved:
+    """Inputs whose topology was already loaded and checked (no second reading)."""
+
+    paths: list[str]
+    topology: md.Topology
 
 
 def iter_frames(
@@ -247,7 +257,10 @@ def iter_frames(
     stride = _positive_int(stride, "stride")
     chunk = _positive_int(chunk, "chunk")
     start, stop = parse_frames(frames)
-    paths, topology = _topologies(inputs, top)
+    if isinstance(inputs, _Resolved):
+        paths, topology = inputs.paths, inputs.topology
+    else:
+        paths, topology = _topologies(inputs, top)
     counter = {} if counter is None else counter
     counter.update(n_frames_in=0, n_atoms_in=topology.n_atoms, n_chunks=0, topology=topology)
     offset = 0  # index of the chunk's first frame in the concatenated input
@@ -372,6 +385,10 @@ def prep(
                 f"superpose {superpose!r} picks {fit.size} atoms of {paths[0]} but "
                 f"{ref_fit.size} of the reference {os.fspath(reference)}"
             )
+    # A rigid fit moves every atom alike, so when the fitted atoms are all
+    # kept, slicing first and fitting fewer atoms gives the same coordinates.
+    late_fit = fit is not None and subset is not None and bool(np.isin(fit, subset).all())
+    fit_local = np.searchsorted(subset, fit) if late_fit else fit
     steps = [
         s
         for s, on in (("make whole", make_whole), (f"superpose {superpose!r}", fit is not None))
@@ -384,18 +401,30 @@ def prep(
     with atomic_output(output) as tmp:
         writer = ChunkWriter(tmp)
         try:
-            for traj, _ in iter_frames(paths, top, stride, frames, chunk, counter):
+            resolved = _Resolved(paths, topology)
+            for traj, _ in iter_frames(resolved, top, stride, frames, chunk, counter):
                 if make_whole:
                     if traj.unitcell_vectors is None:
                         raise ValueError("make_whole needs a periodic box; the input has none")
                     traj.make_molecules_whole(inplace=True)
-                if fit is not None:
+                if fit is not None and not late_fit:
                     if ref is None:
                         ref, ref_fit = traj[0], fit
                     traj.superpose(ref, 0, atom_indices=fit, ref_atom_indices=ref_fit)
                 if subset is not None:
-                    traj = traj.atom_slice(subset)
-                    traj.topology = out_topology
+                    # Trajectory.atom_slice rebuilds the topology subset per
+                    # call; it is the same for every chunk, so build it once.
+                    traj = md.Trajectory(
+                        traj.xyz[:, subset],
+                        out_topology,
+                        time=traj.time,
+                        unitcell_lengths=traj.unitcell_lengths,
+                        unitcell_angles=traj.unitcell_angles,
+                    )
+                if late_fit:
+                    if ref is None:
+                        ref, ref_fit = traj[0], fit_local
+                    traj.superpose(ref, 0, atom_indices=fit_local, ref_atom_indices=ref_fit)
                 with warnings.catch_warnings():
                     warnings.simplefilter("ignore")
                     writer.write(traj)
