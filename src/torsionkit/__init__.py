@@ -13,6 +13,13 @@ from torsionkit.geometry import (
     rotation_matrix,
 )
 from torsionkit.prep import PrepSummary, prep
+from torsionkit.sampling import (
+    BackboneShear,
+    MonteCarlo,
+    ReplicaExchange,
+    SamplingResult,
+    SingleTorsion,
+)
 from torsionkit.scan import ScanResult, scan
 from torsionkit.topology import Molecule, TorsionSet
 from torsionkit.torsions import (
@@ -26,11 +33,16 @@ from torsionkit.torsions import (
 __version__ = "0.1.0"
 
 __all__ = [
+    "BackboneShear",
     "DihedralTable",
     "ForceField",
     "Molecule",
+    "MonteCarlo",
     "PrepSummary",
+    "ReplicaExchange",
+    "SamplingResult",
     "ScanResult",
+    "SingleTorsion",
     "TorsionSet",
     "__version__",
     "compute_dihedrals",

@@ -1,0 +1,138 @@
+"""``torsionkit sample``: Monte Carlo conformer sampling in torsion space."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+__all__ = ["register", "run"]
+
+_EPILOG = """\
+examples:
+  torsionkit sample data/dipeptide.pdb -o samples.dcd --steps 20000 --seed 0
+  torsionkit sample data/peptide.pdb -o pt.xtc --steps 100000 --temperatures 300 350 400 450 \\
+      --forcefield amber14 --log pt.csv
+  torsionkit sample data/peptide.pdb -o run.dcd --steps 1000000 --checkpoint run.npz
+  torsionkit sample data/peptide.pdb -o rest.dcd --steps 1000000 --restart run.npz
+
+Frames are written every --stride steps in any format mdtraj writes (by the
+extension of -o). After Ctrl-C the output holds the frames written so far and
+--checkpoint the matching state; --restart continues that run bit for bit
+(its output holds the frames from the checkpoint on). Energies in kJ/mol.
+"""
+
+
+def register(subparsers) -> None:
+    parser = subparsers.add_parser(
+        "sample",
+        help="Metropolis Monte Carlo over torsion angles (optionally replica exchange)",
+        description="Sample conformers by Metropolis moves of the rotatable torsions, "
+        "at one temperature or by replica exchange over several.",
+        epilog=_EPILOG,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    parser.add_argument("input", metavar="IN", help="starting structure (any file mdtraj reads)")
+    parser.add_argument("-o", "--output", required=True, metavar="OUT", help="trajectory to write")
+    parser.add_argument("--top", metavar="TOP", help="topology for IN, if IN has none")
+    parser.add_argument("--frame", type=int, default=0, help="frame of IN to start from")
+    parser.add_argument("--steps", type=int, default=10_000, metavar="N", help="production steps")
+    parser.add_argument("--stride", type=int, default=100, metavar="K", help="write every K steps")
+    parser.add_argument("--temperature", type=float, default=300.0, metavar="T", help="kelvin")
+    parser.add_argument(
+        "--temperatures",
+        type=float,
+        nargs="+",
+        metavar="T",
+        help="replica exchange over these temperatures (frames of the lowest are written)",
+    )
+    parser.add_argument("--exchange-every", type=int, default=200, metavar="N")
+    parser.add_argument("--seed", type=int, default=None, metavar="S", help="random seed")
+    parser.add_argument("--step", type=float, default=30.0, help="max angle per move, degrees")
+    parser.add_argument(
+        "--equilibrate", type=int, default=0, metavar="N", help="steps tuning --step first"
+    )
+    parser.add_argument(
+        "--forcefield",
+        choices=("steric", "amber14"),
+        default="steric",
+        help="energy model (default steric; amber14 needs OpenMM and standard residues)",
+    )
+    parser.add_argument(
+        "--shear", type=float, default=0.0, metavar="W", help="weight of backbone shear moves"
+    )
+    parser.add_argument("--checkpoint", metavar="F", help="write a restart file (.npz) per chunk")
+    parser.add_argument("--restart", metavar="F", help="continue from this checkpoint")
+    parser.add_argument("--log", metavar="CSV", help="CSV log: step, energy, acceptance, step")
+    parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+    parser.set_defaults(func=run)
+
+
+def _load(args):
+    import mdtraj as md
+
+    from torsionkit.cli import CommandError
+
+    source = Path(args.input)
+    if not source.exists():
+        raise CommandError(f"input {args.input!r} does not exist")
+    kwargs = {}
+    if args.top is not None:
+        if not Path(args.top).exists():
+            raise CommandError(f"topology {args.top!r} does not exist")
+        kwargs["top"] = args.top
+    try:
+        return md.load_frame(str(source), args.frame, **kwargs)
+    except (IndexError, ValueError, OSError, TypeError) as exc:
+        raise CommandError(f"cannot read {args.input!r}: {exc}") from exc
+
+
+def run(args) -> int:
+    from torsionkit import ForceField, Molecule
+    from torsionkit.cli import CommandError
+    from torsionkit.sampling import BackboneShear, MonteCarlo, ReplicaExchange, SingleTorsion
+
+    if args.restart is not None and not Path(args.restart).exists():
+        raise CommandError(f"restart file {args.restart!r} does not exist")
+    if Path(args.output).resolve() == Path(args.input).resolve():
+        raise CommandError("output must not be the input file")
+    frame = _load(args)
+    mol = Molecule.from_trajectory(frame)
+    if args.forcefield == "amber14":
+        forcefield = ForceField.from_openmm_xml(frame.topology, "amber14-all.xml")
+    else:
+        forcefield = ForceField.steric(mol)
+    moves = [SingleTorsion()]
+    if args.shear < 0:
+        raise CommandError(f"--shear must not be negative, got {args.shear}")
+    if args.shear > 0:
+        moves.append(BackboneShear(weight=args.shear))
+    common = dict(forcefield=forcefield, step=args.step, seed=args.seed, moves=moves)
+    if args.temperatures:
+        sampler = ReplicaExchange(
+            mol, temperatures=args.temperatures, exchange_every=args.exchange_every, **common
+        )
+    else:
+        sampler = MonteCarlo(mol, temperature=args.temperature, **common)
+    result = sampler.run(
+        frame,
+        n_steps=args.steps,
+        stride=args.stride,
+        output=args.output,
+        progress=not args.no_progress,
+        checkpoint=args.checkpoint,
+        equilibrate=args.equilibrate,
+        restart=args.restart,
+        log=args.log,
+    )
+    line = (
+        f"wrote {len(result.steps)} frames to {args.output}: {result.n_steps} steps at "
+        f"{result.temperature:g} K, acceptance {result.acceptance:.3f}, step {result.step:.3g} deg"
+    )
+    if result.exchange_acceptance is not None:
+        rates = " ".join(f"{r:.2f}" for r in result.exchange_acceptance)
+        line += f", exchange acceptance {rates}"
+    if len(result.energies):
+        line += f", mean energy {result.energies.mean():.2f} kJ/mol"
+    print(line, file=sys.stdout)
+    return 0
