@@ -12,6 +12,8 @@ holds them as flat index arrays with offsets, exactly what the kernels of
 
 from __future__ import annotations
 
+import operator
+
 import mdtraj as md
 import numpy as np
 
@@ -365,7 +367,12 @@ class Molecule:
     def torsion(self, quartet, move: str = "last") -> TorsionSet:
         """:meth:`torsions` for one quartet, cached: a repeat costs a dict lookup."""
         try:
-            key = (*(int(q) for q in quartet), move)
+            if isinstance(quartet, np.ndarray) and quartet.dtype.kind not in "iu":
+                raise TypeError  # let torsions() name the problem
+            values = quartet.tolist() if isinstance(quartet, np.ndarray) else quartet
+            if any(isinstance(q, bool) for q in values):
+                raise TypeError
+            key = (*(operator.index(q) for q in values), move)
         except TypeError:
             key = None
         if key is not None and len(key) == 5:

@@ -15,6 +15,7 @@ moved atoms).
 
 from __future__ import annotations
 
+import math
 import weakref
 
 import mdtraj as md
@@ -123,6 +124,11 @@ def _torsion_set(molecule: Molecule, torsions, move: str, one: bool) -> TorsionS
 
 def _values(angles, n_frames: int, n_torsions: int, name: str) -> np.ndarray:
     """Radians, shape (n_frames, n_torsions), from a scalar, (T,), (F,) or (F, T)."""
+    if isinstance(angles, float) and math.isfinite(angles):
+        # the common case, kept cheap: it is a good part of a one-frame call
+        out = np.empty((n_frames, n_torsions))
+        out.fill(math.radians(angles))
+        return out
     if np.ndim(angles) == 0:
         return np.full((n_frames, n_torsions), np.deg2rad(as_finite_scalar(angles, name)))
     values = np.asarray(angles)
