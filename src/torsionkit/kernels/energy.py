@@ -82,11 +82,13 @@ def _lj_coulomb(hs_i, hs_j, se_i, se_j, q_i, q_j, r2, coulomb, cutoff, switch, k
     if cutoff > 0.0 and r2 >= cutoff * cutoff:
         return 0.0, 0.0
     r2 = max(r2, R2_FLOOR)
+    # One division and one square root per pair: everything else is products.
+    inv_r2 = 1.0 / r2
     eps = se_i * se_j
     lj = 0.0
     if eps != 0.0:
         sig = hs_i + hs_j
-        s6 = sig * sig / r2
+        s6 = sig * sig * inv_r2
         s6 = s6 * s6 * s6
         lj = 4.0 * eps * (s6 * s6 - s6)
         if cutoff > 0.0 and switch < cutoff:
@@ -97,8 +99,8 @@ def _lj_coulomb(hs_i, hs_j, se_i, se_j, q_i, q_j, r2, coulomb, cutoff, switch, k
     qq = q_i * q_j
     el = 0.0
     if qq != 0.0:
-        r = math.sqrt(r2)
-        el = coulomb * qq * (1.0 / r + krf * r2 - crf) if cutoff > 0.0 else coulomb * qq / r
+        inv_r = math.sqrt(inv_r2)
+        el = coulomb * qq * (inv_r + krf * r2 - crf) if cutoff > 0.0 else coulomb * qq * inv_r
     return lj, el
 
 
@@ -506,51 +508,94 @@ def _delta_pairs_all(params, frame, moving, moving_mask, new_xyz):
 
 
 @njit(cache=True)
-def _delta_grid_side(params, frame, moving, moving_mask, pts, sign):
-    """sign * sum of ordinary pairs between the moving atoms placed at pts (M, 3) and fixed ones.
+def _delta_pairs_cutoff(params, frame, moving, moving_mask, old_xyz, new_xyz):
+    """Change of ordinary pairs moving x fixed within the cutoff.
 
-    A grid of cells >= cutoff is built over the M points only; one streaming
-    pass over the fixed atoms drops those outside the points' box grown by
-    the cutoff, and looks up the 27 cells around each of the rest.
+    One streaming pass over the frame keeps the fixed atoms inside the box of
+    the moving atoms (before and after) grown by the cutoff; a grid of cells
+    of about half the cutoff over those candidates is then searched around
+    each moving atom, before and after. Cost: O(N) box tests plus
+    O(M x neighbours), whatever N is.
     """
     hs, se, q = params[0], params[1], params[2]
     offsets, partners = params[7], params[8]
     coulomb, cutoff, switch, krf, crf = params[22], params[23], params[24], params[25], params[26]
     cut2 = cutoff * cutoff
-    lo, side, dims, cell_start, order = _grid(pts, cutoff)
+    m = moving.shape[0]
+    lo = np.empty(3, dtype=np.float64)
     hi = np.empty(3, dtype=np.float64)
     for d in range(3):
-        hi[d] = lo[d] + side[d] * dims[d] + cutoff
-    x0, y0, z0 = lo[0] - cutoff, lo[1] - cutoff, lo[2] - cutoff
-    total = 0.0
-    for b in range(frame.shape[0]):
-        bx, by, bz = np.float64(frame[b, 0]), np.float64(frame[b, 1]), np.float64(frame[b, 2])
-        if bx < x0 or by < y0 or bz < z0 or bx > hi[0] or by > hi[1] or bz > hi[2]:
+        lo[d] = np.inf
+        hi[d] = -np.inf
+    for r in range(m):
+        for d in range(3):
+            lo[d] = min(lo[d], old_xyz[r, d], new_xyz[r, d])
+            hi[d] = max(hi[d], old_xyz[r, d], new_xyz[r, d])
+    for d in range(3):
+        lo[d] -= cutoff
+        hi[d] += cutoff
+    n = frame.shape[0]
+    cand = np.empty(n, dtype=np.int64)
+    k = 0
+    for b in range(n):
+        x, y, z = frame[b, 0], frame[b, 1], frame[b, 2]
+        if x < lo[0] or y < lo[1] or z < lo[2] or x > hi[0] or y > hi[1] or z > hi[2]:
             continue
         if moving_mask[b]:
             continue
-        cx, cy, cz = _cell_of(bx, by, bz, lo, side, dims)
-        for gx in range(max(cx - 1, 0), min(cx + 2, dims[0])):
-            for gy in range(max(cy - 1, 0), min(cy + 2, dims[1])):
-                for gz in range(max(cz - 1, 0), min(cz + 2, dims[2])):
-                    c = (gx * dims[1] + gy) * dims[2] + gz
-                    for s in range(cell_start[c], cell_start[c + 1]):
-                        m = order[s]
-                        dx = pts[m, 0] - bx
-                        dy = pts[m, 1] - by
-                        dz = pts[m, 2] - bz
+        cand[k] = b
+        k += 1
+    if k == 0:
+        return 0.0
+    cxyz = np.empty((k, 3), dtype=np.float64)
+    for c in range(k):
+        for d in range(3):
+            cxyz[c, d] = frame[cand[c], d]
+    glo, side, dims, cell_start, order = _grid(cxyz, 0.5 * cutoff)
+    reach = np.empty(3, dtype=np.int64)
+    for d in range(3):
+        reach[d] = min(math.ceil(cutoff / side[d]), dims[d])
+    # Candidates in cell order, so each cell's atoms are contiguous in memory.
+    sx = np.empty((k, 3), dtype=np.float64)
+    sb = np.empty(k, dtype=np.int64)
+    for s in range(k):
+        sb[s] = cand[order[s]]
+        for d in range(3):
+            sx[s, d] = cxyz[order[s], d]
+    total = 0.0
+    for r in range(m):
+        a = moving[r]
+        lo_p, hi_p = offsets[a], offsets[a + 1]
+        hs_a, se_a, q_a = hs[a], se[a], q[a]
+        for which in range(2):
+            if which == 0:
+                px, py, pz, sign = old_xyz[r, 0], old_xyz[r, 1], old_xyz[r, 2], -1.0
+            else:
+                px, py, pz, sign = new_xyz[r, 0], new_xyz[r, 1], new_xyz[r, 2], 1.0
+            cx, cy, cz = _cell_of(px, py, pz, glo, side, dims)
+            part = 0.0
+            for gx in range(max(cx - reach[0], 0), min(cx + reach[0] + 1, dims[0])):
+                for gy in range(max(cy - reach[1], 0), min(cy + reach[1] + 1, dims[1])):
+                    base = (gx * dims[1] + gy) * dims[2]
+                    g0 = base + max(cz - reach[2], 0)
+                    g1 = base + min(cz + reach[2] + 1, dims[2])
+                    for s in range(cell_start[g0], cell_start[g1]):
+                        dx = px - sx[s, 0]
+                        dy = py - sx[s, 1]
+                        dz = pz - sx[s, 2]
                         r2 = dx * dx + dy * dy + dz * dz
                         if r2 >= cut2:
                             continue
-                        a = moving[m]
-                        if _is_partner(partners, offsets[a], offsets[a + 1], b):
+                        b = sb[s]
+                        if _is_partner(partners, lo_p, hi_p, b):
                             continue
                         lj, el = _lj_coulomb(
-                            hs[a], hs[b], se[a], se[b], q[a], q[b],
+                            hs_a, hs[b], se_a, se[b], q_a, q[b],
                             r2, coulomb, cutoff, switch, krf, crf,
                         )  # fmt: skip
-                        total += lj + el
-    return sign * total
+                        part += lj + el
+            total += sign * part
+    return total
 
 
 @njit(cache=True)
@@ -591,8 +636,7 @@ def delta_energy(params, frame, moving, moving_mask, new_moving_xyz):
         for r in range(m):
             for d in range(3):
                 old_xyz[r, d] = frame[moving[r], d]
-        delta += _delta_grid_side(params, frame, moving, moving_mask, new_xyz, 1.0)
-        delta += _delta_grid_side(params, frame, moving, moving_mask, old_xyz, -1.0)
+        delta += _delta_pairs_cutoff(params, frame, moving, moving_mask, old_xyz, new_xyz)
     else:
         delta += _delta_pairs_all(params, frame, moving, moving_mask, new_xyz)
     return delta
