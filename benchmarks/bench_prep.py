@@ -122,6 +122,7 @@ def main() -> None:
         run_torsionkit(short, tmp / "w1.xtc", args.chunk)
         run_mdtraj(short, tmp / "w2.xtc")
         t_tk = best_of(lambda: run_torsionkit(long_, tmp / "t1.xtc", args.chunk))
+        t_tk1000 = best_of(lambda: run_torsionkit(long_, tmp / "t3.xtc", 1000))
         t_md = best_of(lambda: run_mdtraj(long_, tmp / "t2.xtc"))
         with md.formats.XTCTrajectoryFile(str(tmp / "t1.xtc")) as f1:
             a = f1.read()[0]
@@ -145,8 +146,12 @@ def main() -> None:
         print("| throughput (frames/s) | torsionkit | mdtraj | ratio |")
         print("|---|---:|---:|---:|")
         print(
-            f"| prep: select + superpose + write XTC | {n_long / t_tk:.0f} | "
+            f"| prep (chunk {args.chunk}): select + superpose + write XTC | {n_long / t_tk:.0f} | "
             f"{n_long / t_md:.0f} | {t_md / t_tk:.2f}x |"
+        )
+        print(
+            f"| prep (chunk 1000): the same | {n_long / t_tk1000:.0f} | {n_long / t_md:.0f} | "
+            f"{t_md / t_tk1000:.2f}x |"
         )
         print(
             f"| dihedrals phi,psi to CSV | {n_long / t_tab:.0f} | {n_long / t_mdtab:.0f} | "
