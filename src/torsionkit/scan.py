@@ -179,10 +179,11 @@ def _as_generator(seed) -> np.random.Generator:
 
 def _trajectory(template: md.Trajectory, xyz: np.ndarray) -> md.Trajectory:
     n = xyz.shape[0]
+    xyz = xyz if xyz.dtype == np.float32 else xyz.astype(np.float32)
     lengths = template.unitcell_lengths
     angles = template.unitcell_angles
     return md.Trajectory(
-        xyz.astype(np.float32),
+        xyz,
         template.topology,
         time=np.arange(n, dtype=np.float64),
         unitcell_lengths=None if lengths is None else np.repeat(lengths, n, axis=0),
@@ -320,12 +321,14 @@ def scan(
     radians = np.ascontiguousarray(np.deg2rad(angles))
 
     base = frame.xyz[0].astype(np.float64)
-    rigid = np.repeat(base[None], n_points, axis=0)
-    _dihedral.torsion_moves_frames(
-        rigid, scanned.quartets, scanned.moving, scanned.offsets, scanned.signs, radians, False
-    )
-    rigid_traj = _trajectory(frame, rigid)
-    rigid_energies = np.asarray(forcefield.energy(rigid_traj), dtype=np.float64)
+    # One compiled pass sets, rounds and scores every point: on small molecules the
+    # cost is the number of parallel launches and passes over memory, not arithmetic.
+    rigid32 = np.empty((n_points, frame.n_atoms, 3), dtype=np.float32)
+    rigid_energies = _relax.rigid_frames(
+        forcefield.kernel_params(), base, scanned.quartets, scanned.moving, scanned.offsets,
+        scanned.signs, radians, rigid32,
+    )  # fmt: skip
+    rigid_traj = _trajectory(frame, rigid32)
     info = {"n_relaxations": 0, "n_iterations": 0, "converged": True, "relaxed_torsions": []}
     if not relax:
         return ScanResult(
@@ -334,6 +337,10 @@ def scan(
 
     relaxed = _relaxed_torsions(relax_torsions, molecule, scanned, frame.n_atoms)
     info["relaxed_torsions"] = relaxed.labels
+    rigid = np.repeat(base[None], n_points, axis=0)
+    _dihedral.torsion_moves_frames(
+        rigid, scanned.quartets, scanned.moving, scanned.offsets, scanned.signs, radians, False
+    )
     xyz = _wavefront(
         forcefield.kernel_params(),
         rigid,

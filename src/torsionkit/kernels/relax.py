@@ -21,10 +21,10 @@ import numpy as np
 from numba import njit, prange
 
 from torsionkit.kernels.dihedral import torsion_moves
-from torsionkit.kernels.energy import delta_energy, total_energy
+from torsionkit.kernels.energy import delta_energy, energy_components, total_energy
 from torsionkit.kernels.rotation import axis_rt
 
-__all__ = ["relax_frame", "relax_frames", "splitmix64", "uniform"]
+__all__ = ["relax_frame", "relax_frames", "rigid_frames", "splitmix64", "uniform"]
 
 _GOLDEN = np.uint64(0x9E3779B97F4A7C15)
 _MIX1 = np.uint64(0xBF58476D1CE4E5B9)
@@ -211,4 +211,27 @@ def relax_frames(
             frame, held_quartets, held_moving, held_offsets, held_signs, held_values[f], False
         )
         energies[f] = total_energy(params, frame)
+    return energies
+
+
+@njit(cache=True, parallel=True)
+def rigid_frames(params, base, quartets, moving, offsets, signs, values, out):
+    """Rigid grid points in one pass: set the torsions, round, score.
+
+    For each grid point f: copy `base` (N, 3) float64, set the torsions to
+    `values[f]` (radians, (F, T)), store the result rounded to float32 in
+    `out[f]` (F, N, 3) float32, and return its energy computed from those
+    rounded coordinates, term by term as ``energy_components`` sums them, so it
+    equals the energy of the stored frame. Returns (F,) kJ/mol.
+    """
+    n_frames = out.shape[0]
+    energies = np.empty(n_frames, dtype=np.float64)
+    for f in prange(n_frames):
+        frame = base.copy()
+        torsion_moves(frame, quartets, moving, offsets, signs, values[f], False)
+        for a in range(frame.shape[0]):
+            for d in range(3):
+                out[f, a, d] = np.float32(frame[a, d])
+                frame[a, d] = np.float64(out[f, a, d])
+        energies[f] = energy_components(params, frame).sum()
     return energies
