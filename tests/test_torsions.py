@@ -206,8 +206,12 @@ def test_errors(protein, protein_mol):
         tk.set_dihedral(protein, q, float("nan"), molecule=protein_mol)
     with pytest.raises(TypeError, match="real number"):
         tk.set_dihedral(protein, q, True, molecule=protein_mol)
-    with pytest.raises(ValueError, match="four atom indices"):
+    with pytest.raises(ValueError, match=r"shape \(4,\)"):
         tk.set_dihedral(protein, q[:3], 1.0, molecule=protein_mol)
+    with pytest.raises(ValueError, match="one torsion"):
+        tk.set_dihedral(protein, np.stack([q, q]), 1.0, molecule=protein_mol)
+    with pytest.raises(TypeError, match="integer"):
+        tk.set_dihedral(protein, [float(a) for a in q], 1.0, molecule=protein_mol)
     with pytest.raises(ValueError, match="not the same system"):
         tk.set_dihedral(load("dipeptide.pdb"), [4, 6, 8, 14], 1.0, molecule=protein_mol)
     with pytest.raises(TypeError, match="Trajectory"):

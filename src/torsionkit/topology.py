@@ -12,8 +12,6 @@ holds them as flat index arrays with offsets, exactly what the kernels of
 
 from __future__ import annotations
 
-import operator
-
 import mdtraj as md
 import numpy as np
 
@@ -46,9 +44,11 @@ class TorsionSet:
         +1 where the moving side is atom l's, -1 where it is atom i's.
     labels : list of str
         One per torsion, e.g. ``"phi:ALA2"``.
+    max_atom : int
+        The largest atom index in `quartets` and `moving` (-1 if empty).
     """
 
-    __slots__ = ("labels", "moving", "offsets", "quartets", "signs")
+    __slots__ = ("labels", "max_atom", "moving", "offsets", "quartets", "signs")
 
     def __init__(self, quartets, moving, offsets, signs, labels=None) -> None:
         self.quartets = np.ascontiguousarray(quartets, dtype=np.int64).reshape(-1, 4)
@@ -61,6 +61,8 @@ class TorsionSet:
                 f"TorsionSet of {n} quartets needs offsets of shape ({n + 1},) and signs of "
                 f"shape ({n},), got {self.offsets.shape} and {self.signs.shape}"
             )
+        # the largest atom index, so a user-built set is checked against a system in O(1)
+        self.max_atom = int(max(self.quartets.max(initial=-1), self.moving.max(initial=-1)))
         self.labels = list(labels) if labels is not None else [""] * n
         if len(self.labels) != n:
             raise ValueError(f"TorsionSet of {n} quartets got {len(self.labels)} labels")
@@ -366,21 +368,23 @@ class Molecule:
 
     def torsion(self, quartet, move: str = "last") -> TorsionSet:
         """:meth:`torsions` for one quartet, cached: a repeat costs a dict lookup."""
-        try:
-            if isinstance(quartet, np.ndarray) and quartet.dtype.kind not in "iu":
-                raise TypeError  # let torsions() name the problem
-            values = quartet.tolist() if isinstance(quartet, np.ndarray) else quartet
-            if any(isinstance(q, bool) for q in values):
-                raise TypeError
-            key = (*(operator.index(q) for q in values), move)
-        except TypeError:
-            key = None
-        if key is not None and len(key) == 5:
+        key = None
+        if isinstance(quartet, np.ndarray):
+            if quartet.shape == (4,) and quartet.dtype.kind in "iu":
+                key = (*quartet.tolist(), move)
+        elif (
+            isinstance(quartet, (list, tuple))
+            and len(quartet) == 4
+            # bools and floats are not atom indices: they go to torsions() and fail there
+            and all(type(q) is int or isinstance(q, np.integer) for q in quartet)
+        ):
+            key = (*(int(q) for q in quartet), move)
+        if key is not None:
             hit = self._torsion_cache.get(key)
             if hit is not None:
                 return hit
         ts = self.torsions(quartet, move)
-        if key is not None and len(key) == 5 and len(ts) == 1:
+        if key is not None:
             self._torsion_cache[key] = ts
         return ts
 

@@ -105,21 +105,19 @@ def _coordinates(traj, molecule, inplace: bool):
 
 def _torsion_set(molecule: Molecule, torsions, move: str, one: bool) -> TorsionSet:
     if isinstance(torsions, TorsionSet):
-        if len(torsions) and (
-            torsions.quartets.max() >= molecule.n_atoms
-            or (torsions.moving.size and torsions.moving.max() >= molecule.n_atoms)
-        ):
+        if torsions.max_atom >= molecule.n_atoms:
             raise ValueError(
-                f"the TorsionSet refers to atoms beyond this molecule's {molecule.n_atoms}"
+                f"the TorsionSet refers to atom {torsions.max_atom}, beyond this molecule's "
+                f"{molecule.n_atoms} atoms"
             )
-        return torsions
-    if one:
-        if np.ndim(torsions) != 1 or np.shape(torsions) != (4,):
-            raise ValueError(
-                f"quartet must be four atom indices (i, j, k, l), got {describe(torsions)}"
-            )
-        return molecule.torsion(torsions, move)
-    return molecule.torsions(torsions, move)
+        ts = torsions
+    elif one:
+        ts = molecule.torsion(torsions, move)
+    else:
+        ts = molecule.torsions(torsions, move)
+    if one and len(ts) != 1:
+        raise ValueError(f"quartet must be one torsion (i, j, k, l), got {len(ts)}")
+    return ts
 
 
 def _values(angles, n_frames: int, n_torsions: int, name: str) -> np.ndarray:
