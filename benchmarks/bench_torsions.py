@@ -88,9 +88,11 @@ def main() -> None:
 
     for fn in (tk_inplace, tk_copy, rdkit_one):
         fn()
-    t_in = best_per_call(tk_inplace, 2000)
-    t_copy = best_per_call(tk_copy, 1000)
-    t_rd = best_per_call(rdkit_one, 200)
+    # Many short runs, best kept: on a shared machine a run that another
+    # process interrupts is discarded rather than averaged in.
+    t_in = best_per_call(tk_inplace, 200, repeats=30)
+    t_copy = best_per_call(tk_copy, 200, repeats=30)
+    t_rd = best_per_call(rdkit_one, 50, repeats=30)
 
     # 100 frames: one call against 100 conformers.
     rd_many = Chem.Mol(rd)
@@ -125,8 +127,8 @@ def main() -> None:
 
     tk_frames()
     rdkit_frames()
-    t_frames = best_per_call(tk_frames, 200)
-    t_rd_frames = best_per_call(rdkit_frames, 3, repeats=3)
+    t_frames = best_per_call(tk_frames, 5, repeats=60)
+    t_rd_frames = best_per_call(rdkit_frames, 1, repeats=10)
     print(
         f"AdK {pdb.n_atoms} atoms, {phi.labels[t]} {quartet.tolist()}, "
         f"{n_moving} moving atoms; best of repeated runs"
