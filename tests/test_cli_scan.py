@@ -112,7 +112,7 @@ def test_inputs_and_outputs_are_checked_first(tmp_path, capsys):
     assert "does not exist" in run_error(
         ["scan", DIPEPTIDE, "--named", "phi:2", "--csv", str(tmp_path / "no" / "x.csv")], capsys
     )
-    assert "cannot read" in run_error(
+    assert "malformed.pdb, line 179" in run_error(
         ["scan", str(DATA / "malformed.pdb"), "--torsion", "0 1 2 3", "--csv", "x.csv"], capsys
     )
 

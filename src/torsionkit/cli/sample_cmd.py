@@ -6,6 +6,13 @@ import argparse
 import sys
 from pathlib import Path
 
+from torsionkit.cli._common import (
+    add_forcefield_option,
+    add_input_options,
+    load_frame,
+    make_forcefield,
+)
+
 __all__ = ["register", "run"]
 
 _EPILOG = """\
@@ -32,9 +39,8 @@ def register(subparsers) -> None:
         epilog=_EPILOG,
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
-    parser.add_argument("input", metavar="IN", help="starting structure (any file mdtraj reads)")
+    add_input_options(parser)
     parser.add_argument("-o", "--output", required=True, metavar="OUT", help="trajectory to write")
-    parser.add_argument("--top", metavar="TOP", help="topology for IN, if IN has none")
     parser.add_argument("--frame", type=int, default=0, help="frame of IN to start from")
     parser.add_argument("--steps", type=int, default=10_000, metavar="N", help="production steps")
     parser.add_argument("--stride", type=int, default=100, metavar="K", help="write every K steps")
@@ -52,12 +58,7 @@ def register(subparsers) -> None:
     parser.add_argument(
         "--equilibrate", type=int, default=0, metavar="N", help="steps tuning --step first"
     )
-    parser.add_argument(
-        "--forcefield",
-        choices=("steric", "amber14"),
-        default="steric",
-        help="energy model (default steric; amber14 needs OpenMM and standard residues)",
-    )
+    add_forcefield_option(parser)
     parser.add_argument(
         "--shear", type=float, default=0.0, metavar="W", help="weight of backbone shear moves"
     )
@@ -68,27 +69,8 @@ def register(subparsers) -> None:
     parser.set_defaults(func=run)
 
 
-def _load(args):
-    import mdtraj as md
-
-    from torsionkit.cli import CommandError
-
-    source = Path(args.input)
-    if not source.exists():
-        raise CommandError(f"input {args.input!r} does not exist")
-    kwargs = {}
-    if args.top is not None:
-        if not Path(args.top).exists():
-            raise CommandError(f"topology {args.top!r} does not exist")
-        kwargs["top"] = args.top
-    try:
-        return md.load_frame(str(source), args.frame, **kwargs)
-    except (IndexError, ValueError, OSError, TypeError) as exc:
-        raise CommandError(f"cannot read {args.input!r}: {exc}") from exc
-
-
 def run(args) -> int:
-    from torsionkit import ForceField, Molecule
+    from torsionkit import Molecule
     from torsionkit.cli import CommandError
     from torsionkit.sampling import BackboneShear, MonteCarlo, ReplicaExchange, SingleTorsion
 
@@ -96,12 +78,9 @@ def run(args) -> int:
         raise CommandError(f"restart file {args.restart!r} does not exist")
     if Path(args.output).resolve() == Path(args.input).resolve():
         raise CommandError("output must not be the input file")
-    frame = _load(args)
+    frame = load_frame(args.input, args.top, args.frame)
     mol = Molecule.from_trajectory(frame)
-    if args.forcefield == "amber14":
-        forcefield = ForceField.from_openmm_xml(frame.topology, "amber14-all.xml")
-    else:
-        forcefield = ForceField.steric(mol)
+    forcefield = make_forcefield(args.forcefield, frame, mol)
     moves = [SingleTorsion()]
     if args.shear < 0:
         raise CommandError(f"--shear must not be negative, got {args.shear}")

@@ -6,6 +6,14 @@ import argparse
 import re
 from pathlib import Path
 
+from torsionkit.cli._common import (
+    add_forcefield_option,
+    add_input_options,
+    load_frame,
+    make_forcefield,
+    parse_quartet,
+)
+
 __all__ = ["register", "run"]
 
 _EPILOG = """\
@@ -39,7 +47,7 @@ def register(subparsers) -> None:
         epilog=_EPILOG,
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
-    parser.add_argument("input", metavar="IN", help="structure or trajectory file (mdtraj)")
+    add_input_options(parser)
     parser.add_argument(
         "--torsion",
         dest="torsions",
@@ -76,19 +84,13 @@ def register(subparsers) -> None:
     parser.add_argument(
         "--relax", action="store_true", help="optimise the other rotatable torsions"
     )
-    parser.add_argument(
-        "--forcefield",
-        choices=("steric", "amber14"),
-        default="steric",
-        help="energy model (default steric; amber14 needs OpenMM and standard residues)",
-    )
+    add_forcefield_option(parser)
     parser.add_argument(
         "-o", "--output", help="conformers, one frame per grid point (any mdtraj format)"
     )
     parser.add_argument("--csv", help="table of angles and energies")
     parser.add_argument("--json", help="angles and energies as JSON")
     parser.add_argument("--plot", help="1-D profile or 2-D heat map (needs matplotlib)")
-    parser.add_argument("--top", help="topology file for inputs without one (DCD, XTC, ...)")
     parser.add_argument(
         "--frame", type=int, default=0, help="frame of IN to start from (default 0)"
     )
@@ -103,13 +105,6 @@ def register(subparsers) -> None:
         "--allow-large-grid", action="store_true", help="run grids above the point limit"
     )
     parser.set_defaults(func=run)
-
-
-def _parse_quartet(text: str) -> list[int]:
-    fields = text.replace(",", " ").split()
-    if len(fields) != 4 or not all(re.fullmatch(r"\d+", f) for f in fields):
-        raise ValueError(f'--torsion needs four atom indices like "4 6 8 14", got {text!r}')
-    return [int(f) for f in fields]
 
 
 def _named(molecule, text: str):
@@ -147,37 +142,17 @@ def _check_outputs(args) -> None:
         require_matplotlib()
 
 
-def _load(args):
-    import mdtraj as md
-
-    source = Path(args.input)
-    if not source.is_file():
-        raise FileNotFoundError(f"input {args.input} does not exist")
-    if args.top is not None and not Path(args.top).is_file():
-        raise FileNotFoundError(f"topology {args.top} does not exist")
-    if args.frame < 0:
-        raise ValueError(f"--frame must be >= 0, got {args.frame}")
-    try:
-        kwargs = {} if args.top is None else {"top": args.top}
-        return md.load_frame(str(source), args.frame, **kwargs)
-    except IndexError as exc:
-        raise ValueError(f"{args.input} has no frame {args.frame}") from exc
-    except (ValueError, OSError, TypeError) as exc:
-        raise ValueError(f"cannot read {args.input}: {exc}") from exc
-
-
 def run(args) -> None:
-    from torsionkit.forcefield import ForceField
     from torsionkit.scan import scan
     from torsionkit.topology import Molecule
 
     if not args.torsions:
         raise ValueError("give the torsions to scan with --torsion or --named")
     _check_outputs(args)
-    frame = _load(args)
+    frame = load_frame(args.input, args.top, args.frame)
     molecule = Molecule.from_trajectory(frame)
     torsions = [
-        _parse_quartet(value) if kind == "quartet" else _named(molecule, value)
+        parse_quartet(value) if kind == "quartet" else _named(molecule, value)
         for kind, value in args.torsions
     ]
     n = len(torsions)
@@ -187,10 +162,7 @@ def run(args) -> None:
         if len(args.ranges) not in (1, n):
             raise ValueError(f"give --range once for all torsions or once per torsion ({n})")
         ranges = [tuple(r) for r in args.ranges] * (n if len(args.ranges) == 1 else 1)
-    if args.forcefield == "amber14":
-        forcefield = ForceField.from_openmm_xml(frame.topology, "amber14-all.xml")
-    else:
-        forcefield = ForceField.steric(molecule)
+    forcefield = make_forcefield(args.forcefield, frame, molecule)
     result = scan(
         frame,
         torsions,

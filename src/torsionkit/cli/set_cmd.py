@@ -5,23 +5,9 @@ from __future__ import annotations
 import argparse
 
 from torsionkit.cli import CommandError
-from torsionkit.cli.torsions_cmd import add_molecule_options, load_trajectory
+from torsionkit.cli._common import add_input_options, load_trajectory, parse_quartet
 
-__all__ = ["parse_quartet", "register"]
-
-
-def parse_quartet(text: str) -> list[int]:
-    """Four zero-based atom indices from ``"i j k l"`` (spaces or commas)."""
-    fields = text.replace(",", " ").split()
-    try:
-        quartet = [int(f) for f in fields]
-    except ValueError:
-        raise CommandError(
-            f'--torsion {text!r}: expected four integer atom indices, e.g. "4 6 8 14"'
-        ) from None
-    if len(quartet) != 4:
-        raise CommandError(f"--torsion {text!r}: expected four atom indices, got {len(quartet)}")
-    return quartet
+__all__ = ["register"]
 
 
 def register(subparsers) -> None:
@@ -34,7 +20,7 @@ def register(subparsers) -> None:
         "The output appears only if the whole run succeeds.",
         formatter_class=argparse.ArgumentDefaultsHelpFormatter,
     )
-    add_molecule_options(parser)
+    add_input_options(parser, infer_bonds=True)
     parser.add_argument(
         "--torsion",
         action="append",

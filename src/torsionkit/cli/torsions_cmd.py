@@ -5,33 +5,9 @@ from __future__ import annotations
 import argparse
 import sys
 
-__all__ = ["add_molecule_options", "load_trajectory", "register"]
+from torsionkit.cli._common import add_input_options, load_trajectory
 
-
-def add_molecule_options(parser: argparse.ArgumentParser) -> None:
-    """Options shared by the subcommands that build a Molecule."""
-    parser.add_argument("input", metavar="IN", help="structure or trajectory (any mdtraj format)")
-    parser.add_argument("--top", help="topology for inputs without one (XTC, DCD, ...)")
-    parser.add_argument(
-        "--infer-bonds",
-        choices=("missing", "all", "none"),
-        default="missing",
-        help="bonds from distances (covalent radii): for atoms mdtraj gave none, for all "
-        "atoms, or never",
-    )
-
-
-def load_trajectory(path: str, top=None):
-    """The whole trajectory at `path`, with errors that name the file (and PDB line)."""
-    import mdtraj as md
-
-    from torsionkit._trajstream import iter_chunks, open_input
-
-    topology, _ = open_input(path, top)
-    chunks = list(iter_chunks(path, topology, 100_000))
-    if not chunks or sum(c.n_frames for c in chunks) == 0:
-        raise ValueError(f"{path}: no frames")
-    return chunks[0] if len(chunks) == 1 else md.join(chunks, check_topology=False)
+__all__ = ["register"]
 
 
 def register(subparsers) -> None:
@@ -44,7 +20,7 @@ def register(subparsers) -> None:
         "quartets are what `torsionkit set --torsion` takes.",
         formatter_class=argparse.ArgumentDefaultsHelpFormatter,
     )
-    add_molecule_options(parser)
+    add_input_options(parser, infer_bonds=True)
     parser.add_argument(
         "--named",
         metavar="NAME",

@@ -1,0 +1,98 @@
+"""Options and loaders shared by the subcommands.
+
+Input files are read through :mod:`torsionkit._trajstream`, so a broken PDB
+is reported with its file name and line number, whichever subcommand reads it.
+"""
+
+from __future__ import annotations
+
+import argparse
+
+from torsionkit.cli import CommandError
+
+__all__ = [
+    "add_forcefield_option",
+    "add_input_options",
+    "load_frame",
+    "load_trajectory",
+    "make_forcefield",
+    "parse_quartet",
+]
+
+FORCEFIELDS = ("steric", "amber14")
+
+
+def add_input_options(parser: argparse.ArgumentParser, *, infer_bonds: bool = False) -> None:
+    """IN and --top (and --infer-bonds, for subcommands that build a Molecule)."""
+    parser.add_argument("input", metavar="IN", help="structure or trajectory (any mdtraj format)")
+    parser.add_argument("--top", metavar="TOP", help="topology for inputs without one (XTC, DCD)")
+    if infer_bonds:
+        parser.add_argument(
+            "--infer-bonds",
+            choices=("missing", "all", "none"),
+            default="missing",
+            help="bonds from distances (covalent radii): for atoms mdtraj gave none, for all "
+            "atoms, or never",
+        )
+
+
+def add_forcefield_option(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument(
+        "--forcefield",
+        choices=FORCEFIELDS,
+        default="steric",
+        help="energy model (default steric; amber14 needs OpenMM and standard residues)",
+    )
+
+
+def make_forcefield(name: str, frame, molecule):
+    """The ForceField that ``--forcefield NAME`` asks for, for this structure."""
+    from torsionkit.forcefield import ForceField
+
+    if name == "amber14":
+        return ForceField.from_openmm_xml(frame.topology, "amber14-all.xml")
+    return ForceField.steric(molecule)
+
+
+def parse_quartet(text: str, option: str = "--torsion") -> list[int]:
+    """Four zero-based atom indices from ``"i j k l"`` (spaces or commas)."""
+    fields = text.replace(",", " ").split()
+    try:
+        quartet = [int(f) for f in fields]
+    except ValueError:
+        raise CommandError(
+            f'{option} {text!r}: expected four integer atom indices, e.g. "4 6 8 14"'
+        ) from None
+    if len(quartet) != 4:
+        raise CommandError(f"{option} {text!r}: expected four atom indices, got {len(quartet)}")
+    if min(quartet) < 0:
+        raise CommandError(f"{option} {text!r}: atom indices are zero-based and not negative")
+    return quartet
+
+
+def load_trajectory(path: str, top=None):
+    """Every frame of `path`, with errors that name the file (and PDB line)."""
+    import mdtraj as md
+
+    from torsionkit._trajstream import iter_chunks, open_input
+
+    topology, _ = open_input(path, top)
+    chunks = [c for c in iter_chunks(path, topology, 100_000) if c.n_frames]
+    if not chunks:
+        raise ValueError(f"{path}: no frames")
+    return chunks[0] if len(chunks) == 1 else md.join(chunks, check_topology=False)
+
+
+def load_frame(path: str, top=None, frame: int = 0):
+    """Frame `frame` of `path`, streamed (the rest of the file is not kept in memory)."""
+    from torsionkit._trajstream import iter_chunks, open_input
+
+    if frame < 0:
+        raise CommandError(f"--frame must be >= 0, got {frame}")
+    topology, _ = open_input(path, top)
+    seen = 0
+    for chunk in iter_chunks(path, topology, 1000):
+        if frame < seen + chunk.n_frames:
+            return chunk[frame - seen]
+        seen += chunk.n_frames
+    raise CommandError(f"{path} has {seen} frame(s): there is no frame {frame}")
