@@ -75,6 +75,15 @@ R2_FLOOR = 1e-6
 # allocate a huge empty grid.
 _MAX_CELLS = 1 << 22
 
+# Inner pair loops of the no-cutoff paths: straight-line code over contiguous
+# float64 columns, so LLVM vectorises them. fastmath is limited to flags that
+# keep inf/nan semantics (a nan coordinate still gives nan); reassoc lets the
+# sums be vectorised, so results are deterministic for a build but may differ
+# from a scalar loop in the last bits. Exception partners are masked with a
+# weight of 0 rather than subtracted afterwards: an excluded 1-2 pair's
+# ordinary LJ (~1e6 kJ/mol, ~1e30 at coincidence) never enters a sum.
+_FAST = {"nsz", "arcp", "contract", "reassoc"}
+
 
 @njit(cache=True, inline="always")
 def _lj_coulomb(hs_i, hs_j, se_i, se_j, q_i, q_j, r2, coulomb, cutoff, switch, krf, crf):
@@ -158,17 +167,14 @@ def _dihedral(p):
     return math.atan2(y, x)
 
 
-@njit(cache=True)
-def _torsion_term(params, t, p):
-    return params[13][t] * (1.0 + math.cos(params[11][t] * _dihedral(p) - params[12][t]))
+# The term helpers take arrays and scalars, never the whole ``params`` tuple:
+# passing that tuple to a non-inlined call costs a reference-count update per
+# member, which made each torsion term ~20x dearer than its trigonometry.
 
 
 @njit(cache=True)
-def _cmap_term(params, c, p_phi, p_psi):
+def _cmap_term(coeff, m, size, p_phi, p_psi):
     """Bicubic CMAP energy, as OpenMM: angles taken in [0, 2 pi), patch of the grid."""
-    coeff = params[18]
-    m = params[17][c]
-    size = params[19][m]
     delta = 2.0 * math.pi / size
     phi = _dihedral(p_phi) % (2.0 * math.pi)
     psi = _dihedral(p_psi) % (2.0 * math.pi)
@@ -186,26 +192,55 @@ def _cmap_term(params, c, p_phi, p_psi):
     return e
 
 
+@njit(cache=True, fastmath=_FAST)
+def _exceptions_all(pairs, qq, sig, eps, frame):
+    """LJ and Coulomb sums of every exception, branch-free (zero parameters give 0)."""
+    lj = 0.0
+    el = 0.0
+    for e in range(pairs.shape[0]):
+        a = pairs[e, 0]
+        b = pairs[e, 1]
+        dx = np.float64(frame[a, 0]) - np.float64(frame[b, 0])
+        dy = np.float64(frame[a, 1]) - np.float64(frame[b, 1])
+        dz = np.float64(frame[a, 2]) - np.float64(frame[b, 2])
+        r2 = max(dx * dx + dy * dy + dz * dz, R2_FLOOR)
+        s6 = sig[e] * sig[e] / r2
+        s6 = s6 * s6 * s6
+        lj += eps[e] * (s6 * s6 - s6)
+        el += qq[e] / math.sqrt(r2)
+    return 4.0 * lj, el
+
+
+@njit(cache=True)
+def _torsions_all(atoms, per, phase, k, frame):
+    """Sum of k (1 + cos(n phi - phase)); one dihedral per run of terms on one quartet."""
+    p = np.empty((4, 3), dtype=np.float64)
+    total = 0.0
+    phi = 0.0
+    for t in range(atoms.shape[0]):
+        if (
+            t == 0
+            or atoms[t, 0] != atoms[t - 1, 0]
+            or atoms[t, 1] != atoms[t - 1, 1]
+            or atoms[t, 2] != atoms[t - 1, 2]
+            or atoms[t, 3] != atoms[t - 1, 3]
+        ):
+            for q in range(4):
+                for d in range(3):
+                    p[q, d] = frame[atoms[t, q], d]
+            phi = _dihedral(p)
+        total += k[t] * (1.0 + math.cos(per[t] * phi - phase[t]))
+    return total
+
+
 @njit(cache=True)
 def _bonded_terms(params, frame, out):
     """Add exceptions, torsions and CMAP of one frame to out[2:6]."""
-    exc_pairs = params[3]
-    for e in range(exc_pairs.shape[0]):
-        a = exc_pairs[e, 0]
-        b = exc_pairs[e, 1]
-        dx = np.float64(frame[a, 0]) - frame[b, 0]
-        dy = np.float64(frame[a, 1]) - frame[b, 1]
-        dz = np.float64(frame[a, 2]) - frame[b, 2]
-        lj, el = _exception(params[4][e], params[5][e], params[6][e], dx * dx + dy * dy + dz * dz)
-        out[2] += lj
-        out[3] += el
-    tor_atoms = params[10]
+    lj, el = _exceptions_all(params[3], params[4], params[5], params[6], frame)
+    out[2] += lj
+    out[3] += el
+    out[4] += _torsions_all(params[10], params[11], params[12], params[13], frame)
     p = np.empty((4, 3), dtype=np.float64)
-    for t in range(tor_atoms.shape[0]):
-        for q in range(4):
-            for d in range(3):
-                p[q, d] = frame[tor_atoms[t, q], d]
-        out[4] += _torsion_term(params, t, p)
     cmap_atoms = params[16]
     p2 = np.empty((4, 3), dtype=np.float64)
     for c in range(cmap_atoms.shape[0]):
@@ -213,41 +248,182 @@ def _bonded_terms(params, frame, out):
             for d in range(3):
                 p[q, d] = frame[cmap_atoms[c, q], d]
                 p2[q, d] = frame[cmap_atoms[c, 4 + q], d]
-        out[5] += _cmap_term(params, c, p, p2)
+        m = params[17][c]
+        out[5] += _cmap_term(params[18], m, params[19][m], p, p2)
+
+
+@njit(cache=True, fastmath=_FAST)
+def _row_lj_el(xi, yi, zi, hi, x, y, z, h, s, q, w, lo, hi_j):
+    """Sums over j in [lo, hi_j) of w s_j (s6^2 - s6) and w q_j / r (no cutoff)."""
+    lj = 0.0
+    el = 0.0
+    for j in range(lo, hi_j):
+        dx = xi - x[j]
+        dy = yi - y[j]
+        dz = zi - z[j]
+        r2 = max(dx * dx + dy * dy + dz * dz, R2_FLOOR)
+        inv_r2 = 1.0 / r2
+        sig = hi + h[j]
+        s6 = sig * sig * inv_r2
+        s6 = s6 * s6 * s6
+        lj += w[j] * s[j] * (s6 * s6 - s6)
+        el += w[j] * q[j] * math.sqrt(inv_r2)
+    return lj, el
+
+
+@njit(cache=True, fastmath=_FAST)
+def _row_lj(xi, yi, zi, hi, x, y, z, h, s, w, lo, hi_j):
+    """`_row_lj_el` without Coulomb (uncharged atom i)."""
+    lj = 0.0
+    for j in range(lo, hi_j):
+        dx = xi - x[j]
+        dy = yi - y[j]
+        dz = zi - z[j]
+        r2 = max(dx * dx + dy * dy + dz * dz, R2_FLOOR)
+        sig = hi + h[j]
+        s6 = sig * sig / r2
+        s6 = s6 * s6 * s6
+        lj += w[j] * s[j] * (s6 * s6 - s6)
+    return lj
+
+
+@njit(cache=True, fastmath=_FAST)
+def _row_el(xi, yi, zi, x, y, z, q, w, lo, hi_j):
+    """`_row_lj_el` without LJ (atom i with epsilon 0)."""
+    el = 0.0
+    for j in range(lo, hi_j):
+        dx = xi - x[j]
+        dy = yi - y[j]
+        dz = zi - z[j]
+        r2 = max(dx * dx + dy * dy + dz * dz, R2_FLOOR)
+        el += w[j] * q[j] / math.sqrt(r2)
+    return el
+
+
+@njit(cache=True, fastmath=_FAST)
+def _move_lj_el(ox, oy, oz, nx, ny, nz, hi, x, y, z, h, s, q, w, n):
+    """Before/after sums of `_row_lj_el` over [0, n): (lj_old, lj_new, el_old, el_new).
+
+    Old and new sums are kept apart (not one sum of differences), so a move to
+    the same place gives exactly 0; with exceptions masked, no term is large.
+    """
+    lj0 = 0.0
+    lj1 = 0.0
+    el0 = 0.0
+    el1 = 0.0
+    for j in range(n):
+        dx = ox - x[j]
+        dy = oy - y[j]
+        dz = oz - z[j]
+        r2o = max(dx * dx + dy * dy + dz * dz, R2_FLOOR)
+        dx = nx - x[j]
+        dy = ny - y[j]
+        dz = nz - z[j]
+        r2n = max(dx * dx + dy * dy + dz * dz, R2_FLOOR)
+        inv_o = 1.0 / r2o
+        inv_n = 1.0 / r2n
+        sig = hi + h[j]
+        sig2 = sig * sig
+        so = sig2 * inv_o
+        so = so * so * so
+        sn = sig2 * inv_n
+        sn = sn * sn * sn
+        ws = w[j] * s[j]
+        wq = w[j] * q[j]
+        lj0 += ws * (so * so - so)
+        lj1 += ws * (sn * sn - sn)
+        el0 += wq * math.sqrt(inv_o)
+        el1 += wq * math.sqrt(inv_n)
+    return lj0, lj1, el0, el1
+
+
+@njit(cache=True, fastmath=_FAST)
+def _move_lj(ox, oy, oz, nx, ny, nz, hi, x, y, z, h, s, w, n):
+    """`_move_lj_el` without Coulomb: (lj_old, lj_new)."""
+    lj0 = 0.0
+    lj1 = 0.0
+    for j in range(n):
+        dx = ox - x[j]
+        dy = oy - y[j]
+        dz = oz - z[j]
+        r2o = max(dx * dx + dy * dy + dz * dz, R2_FLOOR)
+        dx = nx - x[j]
+        dy = ny - y[j]
+        dz = nz - z[j]
+        r2n = max(dx * dx + dy * dy + dz * dz, R2_FLOOR)
+        sig = hi + h[j]
+        sig2 = sig * sig
+        so = sig2 / r2o
+        so = so * so * so
+        sn = sig2 / r2n
+        sn = sn * sn * sn
+        ws = w[j] * s[j]
+        lj0 += ws * (so * so - so)
+        lj1 += ws * (sn * sn - sn)
+    return lj0, lj1
+
+
+@njit(cache=True, fastmath=_FAST)
+def _move_el(ox, oy, oz, nx, ny, nz, x, y, z, q, w, n):
+    """`_move_lj_el` without LJ: (el_old, el_new)."""
+    el0 = 0.0
+    el1 = 0.0
+    for j in range(n):
+        dx = ox - x[j]
+        dy = oy - y[j]
+        dz = oz - z[j]
+        r2o = max(dx * dx + dy * dy + dz * dz, R2_FLOOR)
+        dx = nx - x[j]
+        dy = ny - y[j]
+        dz = nz - z[j]
+        r2n = max(dx * dx + dy * dy + dz * dz, R2_FLOOR)
+        wq = w[j] * q[j]
+        el0 += wq / math.sqrt(r2o)
+        el1 += wq / math.sqrt(r2n)
+    return el0, el1
 
 
 @njit(cache=True)
 def _pairs_all(params, frame, out):
-    """Ordinary pairs by the exact double loop; exceptions skipped with a running pointer."""
+    """Ordinary pairs by the exact double loop (no cutoff): O(N^2), vectorised rows.
+
+    Columns x, y, z, half sigma, sqrt eps, charge and a weight are gathered
+    once; row i runs over j > i with the weight 0 on i's exception partners.
+    """
     hs, se, q = params[0], params[1], params[2]
     offsets, partners = params[7], params[8]
-    coulomb, cutoff, switch, krf, crf = params[22], params[23], params[24], params[25], params[26]
     n = frame.shape[0]
+    buf = np.empty((7, n), dtype=np.float64)
+    x, y, z, h, s, qc, w = buf[0], buf[1], buf[2], buf[3], buf[4], buf[5], buf[6]
+    for a in range(n):
+        x[a] = frame[a, 0]
+        y[a] = frame[a, 1]
+        z[a] = frame[a, 2]
+        h[a] = hs[a]
+        s[a] = se[a]
+        qc[a] = q[a]
+        w[a] = 1.0
     lj_sum = 0.0
     el_sum = 0.0
-    for i in range(n):
-        xi = np.float64(frame[i, 0])
-        yi = np.float64(frame[i, 1])
-        zi = np.float64(frame[i, 2])
-        ptr = offsets[i]
-        end = offsets[i + 1]
-        while ptr < end and partners[ptr] <= i:
-            ptr += 1
-        for j in range(i + 1, n):
-            if ptr < end and partners[ptr] == j:
-                ptr += 1
-                continue
-            dx = xi - frame[j, 0]
-            dy = yi - frame[j, 1]
-            dz = zi - frame[j, 2]
-            lj, el = _lj_coulomb(
-                hs[i], hs[j], se[i], se[j], q[i], q[j],
-                dx * dx + dy * dy + dz * dz, coulomb, cutoff, switch, krf, crf,
-            )  # fmt: skip
-            lj_sum += lj
-            el_sum += el
-    out[0] += lj_sum
-    out[1] += el_sum
+    for i in range(n - 1):
+        s_i = s[i]
+        q_i = qc[i]
+        if s_i == 0.0 and q_i == 0.0:
+            continue
+        for p in range(offsets[i], offsets[i + 1]):
+            w[partners[p]] = 0.0
+        if q_i == 0.0:
+            lj_sum += s_i * _row_lj(x[i], y[i], z[i], h[i], x, y, z, h, s, w, i + 1, n)
+        elif s_i == 0.0:
+            el_sum += q_i * _row_el(x[i], y[i], z[i], x, y, z, qc, w, i + 1, n)
+        else:
+            lj, el = _row_lj_el(x[i], y[i], z[i], h[i], x, y, z, h, s, qc, w, i + 1, n)
+            lj_sum += s_i * lj
+            el_sum += q_i * el
+        for p in range(offsets[i], offsets[i + 1]):
+            w[partners[p]] = 1.0
+    out[0] += 4.0 * lj_sum
+    out[1] += params[22] * el_sum
 
 
 @njit(cache=True)
@@ -388,10 +564,18 @@ def energy_components_frames(params, xyz):
 
 
 @njit(cache=True, inline="always")
-def _pos(frame, moving_mask, slot, new_xyz, a, d, after):
-    if after and moving_mask[a]:
-        return new_xyz[slot[a], d]
-    return np.float64(frame[a, d])
+def _quartet(frame, moving_mask, slot, new_xyz, atoms, t, col, p0, p1):
+    """Positions of atoms[t, col:col + 4] before (p0) and after (p1) the move."""
+    for k in range(4):
+        b = atoms[t, col + k]
+        for d in range(3):
+            v = np.float64(frame[b, d])
+            p0[k, d] = v
+            p1[k, d] = v
+        if moving_mask[b]:
+            r = slot[b]
+            for d in range(3):
+                p1[k, d] = new_xyz[r, d]
 
 
 @njit(cache=True)
@@ -422,6 +606,7 @@ def _delta_bonded(params, frame, moving, moving_mask, new_xyz, slot):
     p0 = np.empty((4, 3), dtype=np.float64)
     p1 = np.empty((4, 3), dtype=np.float64)
     tor_atoms, tor_offsets, tor_ids = params[10], params[14], params[15]
+    tor_n, tor_phase, tor_k = params[11], params[12], params[13]
     for m in range(moving.shape[0]):
         a = moving[m]
         for r in range(tor_offsets[a], tor_offsets[a + 1]):
@@ -436,11 +621,11 @@ def _delta_bonded(params, frame, moving, moving_mask, new_xyz, slot):
                         first = tor_atoms[t, k]
             if first != a or n_moving == 4:
                 continue
-            for k in range(4):
-                for d in range(3):
-                    p0[k, d] = _pos(frame, moving_mask, slot, new_xyz, tor_atoms[t, k], d, False)
-                    p1[k, d] = _pos(frame, moving_mask, slot, new_xyz, tor_atoms[t, k], d, True)
-            delta += _torsion_term(params, t, p1) - _torsion_term(params, t, p0)
+            _quartet(frame, moving_mask, slot, new_xyz, tor_atoms, t, 0, p0, p1)
+            n_t, ph_t = tor_n[t], tor_phase[t]
+            delta += tor_k[t] * (
+                math.cos(n_t * _dihedral(p1) - ph_t) - math.cos(n_t * _dihedral(p0) - ph_t)
+            )
     cmap_atoms, cmap_offsets, cmap_ids = params[16], params[20], params[21]
     q0 = np.empty((4, 3), dtype=np.float64)
     q1 = np.empty((4, 3), dtype=np.float64)
@@ -457,54 +642,71 @@ def _delta_bonded(params, frame, moving, moving_mask, new_xyz, slot):
                         first = cmap_atoms[c, k]
             if first != a or n_moving == 8:
                 continue
-            for k in range(4):
-                for d in range(3):
-                    p0[k, d] = _pos(frame, moving_mask, slot, new_xyz, cmap_atoms[c, k], d, False)
-                    p1[k, d] = _pos(frame, moving_mask, slot, new_xyz, cmap_atoms[c, k], d, True)
-                    q0[k, d] = _pos(
-                        frame, moving_mask, slot, new_xyz, cmap_atoms[c, 4 + k], d, False
-                    )
-                    q1[k, d] = _pos(
-                        frame, moving_mask, slot, new_xyz, cmap_atoms[c, 4 + k], d, True
-                    )
-            delta += _cmap_term(params, c, p1, q1) - _cmap_term(params, c, p0, q0)
+            _quartet(frame, moving_mask, slot, new_xyz, cmap_atoms, c, 0, p0, p1)
+            _quartet(frame, moving_mask, slot, new_xyz, cmap_atoms, c, 4, q0, q1)
+            mc = params[17][c]
+            size = params[19][mc]
+            coeff = params[18]
+            delta += _cmap_term(coeff, mc, size, p1, q1) - _cmap_term(coeff, mc, size, p0, q0)
     return delta
 
 
 @njit(cache=True)
-def _delta_pairs_all(params, frame, moving, moving_mask, new_xyz):
-    """Change of ordinary pairs moving x fixed, every pair: O(M (N - M))."""
+def _delta_pairs_all(params, frame, moving, moving_mask, new_xyz, slot):
+    """Change of ordinary pairs moving x fixed, every pair (no cutoff): O(M (N - M)).
+
+    The fixed atoms are gathered once into contiguous columns (their column
+    index stored in `slot`, whose moving entries are left alone); each moving
+    atom then runs one vectorised loop over all of them, before and after,
+    with the weight 0 on its fixed exception partners.
+    """
     hs, se, q = params[0], params[1], params[2]
     offsets, partners = params[7], params[8]
-    coulomb, cutoff, switch, krf, crf = params[22], params[23], params[24], params[25], params[26]
     n = frame.shape[0]
-    delta = 0.0
+    buf = np.empty((7, n), dtype=np.float64)
+    x, y, z, h, s, qc, w = buf[0], buf[1], buf[2], buf[3], buf[4], buf[5], buf[6]
+    k = 0
+    for b in range(n):
+        if moving_mask[b]:
+            continue
+        slot[b] = k
+        x[k] = frame[b, 0]
+        y[k] = frame[b, 1]
+        z[k] = frame[b, 2]
+        h[k] = hs[b]
+        s[k] = se[b]
+        qc[k] = q[b]
+        w[k] = 1.0
+        k += 1
+    lj = 0.0
+    el = 0.0
     for m in range(moving.shape[0]):
         a = moving[m]
+        s_a = se[a]
+        q_a = q[a]
+        if s_a == 0.0 and q_a == 0.0:
+            continue
+        for p in range(offsets[a], offsets[a + 1]):
+            b = partners[p]
+            if not moving_mask[b]:
+                w[slot[b]] = 0.0
         ox, oy, oz = np.float64(frame[a, 0]), np.float64(frame[a, 1]), np.float64(frame[a, 2])
         nx, ny, nz = new_xyz[m, 0], new_xyz[m, 1], new_xyz[m, 2]
-        ptr = offsets[a]
-        end = offsets[a + 1]
-        hs_a, se_a, q_a = hs[a], se[a], q[a]
-        for b in range(n):
-            if ptr < end and partners[ptr] == b:
-                ptr += 1
-                continue
-            if moving_mask[b]:
-                continue
-            bx, by, bz = np.float64(frame[b, 0]), np.float64(frame[b, 1]), np.float64(frame[b, 2])
-            dx, dy, dz = ox - bx, oy - by, oz - bz
-            lj0, el0 = _lj_coulomb(
-                hs_a, hs[b], se_a, se[b], q_a, q[b],
-                dx * dx + dy * dy + dz * dz, coulomb, cutoff, switch, krf, crf,
-            )  # fmt: skip
-            dx, dy, dz = nx - bx, ny - by, nz - bz
-            lj1, el1 = _lj_coulomb(
-                hs_a, hs[b], se_a, se[b], q_a, q[b],
-                dx * dx + dy * dy + dz * dz, coulomb, cutoff, switch, krf, crf,
-            )  # fmt: skip
-            delta += (lj1 - lj0) + (el1 - el0)
-    return delta
+        if q_a == 0.0:
+            lj0, lj1 = _move_lj(ox, oy, oz, nx, ny, nz, hs[a], x, y, z, h, s, w, k)
+            lj += s_a * (lj1 - lj0)
+        elif s_a == 0.0:
+            el0, el1 = _move_el(ox, oy, oz, nx, ny, nz, x, y, z, qc, w, k)
+            el += q_a * (el1 - el0)
+        else:
+            lj0, lj1, el0, el1 = _move_lj_el(ox, oy, oz, nx, ny, nz, hs[a], x, y, z, h, s, qc, w, k)
+            lj += s_a * (lj1 - lj0)
+            el += q_a * (el1 - el0)
+        for p in range(offsets[a], offsets[a + 1]):
+            b = partners[p]
+            if not moving_mask[b]:
+                w[slot[b]] = 1.0
+    return 4.0 * lj + params[22] * el
 
 
 @njit(cache=True)
@@ -638,5 +840,5 @@ def delta_energy(params, frame, moving, moving_mask, new_moving_xyz):
                 old_xyz[r, d] = frame[moving[r], d]
         delta += _delta_pairs_cutoff(params, frame, moving, moving_mask, old_xyz, new_xyz)
     else:
-        delta += _delta_pairs_all(params, frame, moving, moving_mask, new_xyz)
+        delta += _delta_pairs_all(params, frame, moving, moving_mask, new_xyz, slot)
     return delta
