@@ -192,12 +192,14 @@ def _cmap_term(coeff, m, size, p_phi, p_psi):
     return e
 
 
-@njit(cache=True, fastmath=_FAST)
+@njit(cache=True)
 def _exceptions_all(pairs, qq, sig, eps, frame):
-    """LJ and Coulomb sums of every exception, branch-free (zero parameters give 0)."""
+    """LJ and Coulomb sums of every exception; pure exclusions are skipped first."""
     lj = 0.0
     el = 0.0
     for e in range(pairs.shape[0]):
+        if qq[e] == 0.0 and eps[e] == 0.0:
+            continue
         a = pairs[e, 0]
         b = pairs[e, 1]
         dx = np.float64(frame[a, 0]) - np.float64(frame[b, 0])
@@ -252,7 +254,7 @@ def _bonded_terms(params, frame, out):
         out[5] += _cmap_term(params[18], m, params[19][m], p, p2)
 
 
-@njit(cache=True, fastmath=_FAST)
+@njit(cache=True, fastmath=_FAST, inline="always")
 def _row_lj_el(xi, yi, zi, hi, x, y, z, h, s, q, w, lo, hi_j):
     """Sums over j in [lo, hi_j) of w s_j (s6^2 - s6) and w q_j / r (no cutoff)."""
     lj = 0.0
@@ -271,7 +273,7 @@ def _row_lj_el(xi, yi, zi, hi, x, y, z, h, s, q, w, lo, hi_j):
     return lj, el
 
 
-@njit(cache=True, fastmath=_FAST)
+@njit(cache=True, fastmath=_FAST, inline="always")
 def _row_lj(xi, yi, zi, hi, x, y, z, h, s, w, lo, hi_j):
     """`_row_lj_el` without Coulomb (uncharged atom i)."""
     lj = 0.0
@@ -287,7 +289,7 @@ def _row_lj(xi, yi, zi, hi, x, y, z, h, s, w, lo, hi_j):
     return lj
 
 
-@njit(cache=True, fastmath=_FAST)
+@njit(cache=True, fastmath=_FAST, inline="always")
 def _row_el(xi, yi, zi, x, y, z, q, w, lo, hi_j):
     """`_row_lj_el` without LJ (atom i with epsilon 0)."""
     el = 0.0
@@ -300,7 +302,7 @@ def _row_el(xi, yi, zi, x, y, z, q, w, lo, hi_j):
     return el
 
 
-@njit(cache=True, fastmath=_FAST)
+@njit(cache=True, fastmath=_FAST, inline="always")
 def _move_lj_el(ox, oy, oz, nx, ny, nz, hi, x, y, z, h, s, q, w, n):
     """Before/after sums of `_row_lj_el` over [0, n): (lj_old, lj_new, el_old, el_new).
 
@@ -337,7 +339,7 @@ def _move_lj_el(ox, oy, oz, nx, ny, nz, hi, x, y, z, h, s, q, w, n):
     return lj0, lj1, el0, el1
 
 
-@njit(cache=True, fastmath=_FAST)
+@njit(cache=True, fastmath=_FAST, inline="always")
 def _move_lj(ox, oy, oz, nx, ny, nz, hi, x, y, z, h, s, w, n):
     """`_move_lj_el` without Coulomb: (lj_old, lj_new)."""
     lj0 = 0.0
@@ -363,7 +365,7 @@ def _move_lj(ox, oy, oz, nx, ny, nz, hi, x, y, z, h, s, w, n):
     return lj0, lj1
 
 
-@njit(cache=True, fastmath=_FAST)
+@njit(cache=True, fastmath=_FAST, inline="always")
 def _move_el(ox, oy, oz, nx, ny, nz, x, y, z, q, w, n):
     """`_move_lj_el` without LJ: (el_old, el_new)."""
     el0 = 0.0
@@ -383,7 +385,76 @@ def _move_el(ox, oy, oz, nx, ny, nz, x, y, z, q, w, n):
     return el0, el1
 
 
+# Rows shorter than this run scalar with the exceptions skipped: LLVM's vector
+# loop (4 lanes x 4 interleaved) would leave them to its scalar remainder
+# anyway, and masked exception pairs would then cost as much as real ones.
+_MIN_VECTOR_ROW = 32
+
+
+@njit(cache=True, inline="always")
+def _row_skipping(x, y, z, h, s, q, offsets, partners, i):
+    """Row i of the pair sum (j > i), scalar, exceptions skipped: (sum s_j (..), sum q_j / r)."""
+    xi, yi, zi, hi, s_i, q_i = x[i], y[i], z[i], h[i], s[i], q[i]
+    ptr = offsets[i]
+    end = offsets[i + 1]
+    while ptr < end and partners[ptr] <= i:
+        ptr += 1
+    lj = 0.0
+    el = 0.0
+    for j in range(i + 1, x.shape[0]):
+        if ptr < end and partners[ptr] == j:
+            ptr += 1
+            continue
+        dx = xi - x[j]
+        dy = yi - y[j]
+        dz = zi - z[j]
+        r2 = max(dx * dx + dy * dy + dz * dz, R2_FLOOR)
+        inv_r2 = 1.0 / r2
+        if s_i != 0.0:
+            sig = hi + h[j]
+            s6 = sig * sig * inv_r2
+            s6 = s6 * s6 * s6
+            lj += s[j] * (s6 * s6 - s6)
+        if q_i != 0.0:
+            el += q[j] * math.sqrt(inv_r2)
+    return s_i * lj, q_i * el
+
+
 @njit(cache=True)
+def _pairs_all_scalar(params, frame, out):
+    """Ordinary pairs by the scalar double loop, exceptions skipped: fastest below ~64 atoms."""
+    hs, se, q = params[0], params[1], params[2]
+    offsets, partners = params[7], params[8]
+    coulomb, cutoff, switch, krf, crf = params[22], params[23], params[24], params[25], params[26]
+    n = frame.shape[0]
+    lj_sum = 0.0
+    el_sum = 0.0
+    for i in range(n):
+        xi = np.float64(frame[i, 0])
+        yi = np.float64(frame[i, 1])
+        zi = np.float64(frame[i, 2])
+        ptr = offsets[i]
+        end = offsets[i + 1]
+        while ptr < end and partners[ptr] <= i:
+            ptr += 1
+        for j in range(i + 1, n):
+            if ptr < end and partners[ptr] == j:
+                ptr += 1
+                continue
+            dx = xi - frame[j, 0]
+            dy = yi - frame[j, 1]
+            dz = zi - frame[j, 2]
+            lj, el = _lj_coulomb(
+                hs[i], hs[j], se[i], se[j], q[i], q[j],
+                dx * dx + dy * dy + dz * dz, coulomb, cutoff, switch, krf, crf,
+            )  # fmt: skip
+            lj_sum += lj
+            el_sum += el
+    out[0] += lj_sum
+    out[1] += el_sum
+
+
+@njit(cache=True, fastmath=_FAST)
 def _pairs_all(params, frame, out):
     """Ordinary pairs by the exact double loop (no cutoff): O(N^2), vectorised rows.
 
@@ -409,6 +480,11 @@ def _pairs_all(params, frame, out):
         s_i = s[i]
         q_i = qc[i]
         if s_i == 0.0 and q_i == 0.0:
+            continue
+        if n - i - 1 < _MIN_VECTOR_ROW:
+            lj, el = _row_skipping(x, y, z, h, s, qc, offsets, partners, i)
+            lj_sum += lj
+            el_sum += el
             continue
         for p in range(offsets[i], offsets[i + 1]):
             w[partners[p]] = 0.0
@@ -542,6 +618,8 @@ def energy_components(params, frame):
     out = np.zeros(N_COMPONENTS, dtype=np.float64)
     if params[23] > 0.0:
         _pairs_cells(params, frame, out)
+    elif frame.shape[0] < 2 * _MIN_VECTOR_ROW:
+        _pairs_all_scalar(params, frame, out)
     else:
         _pairs_all(params, frame, out)
     _bonded_terms(params, frame, out)
@@ -651,7 +729,7 @@ def _delta_bonded(params, frame, moving, moving_mask, new_xyz, slot):
     return delta
 
 
-@njit(cache=True)
+@njit(cache=True, fastmath=_FAST)
 def _delta_pairs_all(params, frame, moving, moving_mask, new_xyz, slot):
     """Change of ordinary pairs moving x fixed, every pair (no cutoff): O(M (N - M)).
 
