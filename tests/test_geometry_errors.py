@@ -116,6 +116,18 @@ def test_bad_input_is_named(call, error, words):
     assert words in str(info.value)
 
 
+def test_non_finite_coordinates_are_refused_by_compute_dihedrals():
+    xyz = np.random.default_rng(0).normal(size=(3, 6, 3))
+    xyz[2, 4, 1] = np.nan
+    with pytest.raises(ValueError, match=r"traj must be finite, got nan at index \[2, 4, 1\]"):
+        tk.compute_dihedrals(xyz, [[0, 1, 2, 3], [1, 2, 3, 4]])
+    with pytest.raises(ValueError, match="traj must be finite, got inf"):
+        tk.compute_dihedrals(np.where(np.isnan(xyz), np.inf, xyz), [[0, 1, 2, 3], [1, 2, 3, 4]])
+    # Atoms that no quartet uses cannot change an angle, and are not searched.
+    angles = tk.compute_dihedrals(xyz, [[0, 1, 2, 3]])
+    assert np.all(np.isfinite(angles))
+
+
 def test_inputs_are_never_modified():
     xyz = np.arange(12, dtype=np.float32).reshape(4, 3)
     before = xyz.copy()

@@ -18,6 +18,7 @@ __all__ = [
     "as_index_array",
     "as_point",
     "as_quartets",
+    "check_finite",
     "describe",
 ]
 
@@ -55,7 +56,9 @@ def _check_finite(array: np.ndarray, name: str) -> None:
         raise ValueError(f"{name} must be finite, got {array[tuple(bad)]} at index [{where}]")
 
 
-def as_coordinates(xyz, name: str = "xyz", *, allow_frames: bool = True) -> np.ndarray:
+def as_coordinates(
+    xyz, name: str = "xyz", *, allow_frames: bool = True, check_finite: bool = True
+) -> np.ndarray:
     """Check a coordinate array of shape (n_atoms, 3) or (n_frames, n_atoms, 3).
 
     Floating arrays keep their dtype (float32 or float64, C-contiguous);
@@ -76,8 +79,18 @@ def as_coordinates(xyz, name: str = "xyz", *, allow_frames: bool = True) -> np.n
     if array.dtype not in (np.float32, np.float64):
         array = array.astype(np.float64)
     array = np.ascontiguousarray(array)
-    _check_finite(array, name)
+    if check_finite:
+        _check_finite(array, name)
     return array
+
+
+def check_finite(array: np.ndarray, name: str) -> None:
+    """Raise a ValueError naming the first NaN or infinite entry of `array`, if any.
+
+    For callers that skip the check in :func:`as_coordinates` because their
+    result shows whether one is needed (a kernel that returns NaN for NaN input).
+    """
+    _check_finite(array, name)
 
 
 def as_point(point, name: str = "point") -> np.ndarray:

@@ -17,6 +17,7 @@ from torsionkit._validation import (
     as_index_array,
     as_point,
     as_quartets,
+    check_finite,
 )
 from torsionkit.kernels import dihedral as _dihedral
 from torsionkit.kernels import rotation as _rotation
@@ -29,14 +30,16 @@ __all__ = [
 ]
 
 
-def coordinates_of(value, name: str = "traj") -> tuple[np.ndarray, md.Trajectory | None]:
+def coordinates_of(
+    value, name: str = "traj", *, check_finite: bool = True
+) -> tuple[np.ndarray, md.Trajectory | None]:
     """Coordinates of a Trajectory or an array, as (F, N, 3), and the Trajectory if any.
 
     An (N, 3) array is taken as one frame. Arrays keep float32 or float64.
     """
     if isinstance(value, md.Trajectory):
-        return as_coordinates(value.xyz, f"{name}.xyz"), value
-    xyz = as_coordinates(value, name)
+        return as_coordinates(value.xyz, f"{name}.xyz", check_finite=check_finite), value
+    xyz = as_coordinates(value, name, check_finite=check_finite)
     return (xyz[None] if xyz.ndim == 2 else xyz), None
 
 
@@ -199,12 +202,18 @@ def compute_dihedrals(traj, quartets) -> np.ndarray:
     Raises
     ------
     TypeError, ValueError
-        If `traj` is not coordinates, or a quartet has the wrong shape, an
-        index out of range or a repeated atom.
+        If `traj` is not coordinates, a coordinate of an atom in a quartet is
+        NaN or infinite (atoms no quartet uses are not searched), or a quartet
+        has the wrong shape, an index out of range or a repeated atom.
     """
-    xyz, _ = coordinates_of(traj, "traj")
+    # NaN or infinite coordinates can only show up as NaN angles, so the whole
+    # array is searched for them only when the result has a NaN.
+    xyz, source = coordinates_of(traj, "traj", check_finite=False)
     quartets = as_quartets(quartets, xyz.shape[1], "quartets")
-    degrees = np.rad2deg(_dihedral.dihedrals(xyz, quartets))
+    degrees = _dihedral.dihedrals(xyz, quartets)
+    if np.isnan(degrees).any():
+        check_finite(xyz, "traj" if source is None else "traj.xyz")
+    np.multiply(degrees, 180.0 / np.pi, out=degrees)
     # An angle a hair above -pi can round to -180 in degrees: fold it onto +180.
     degrees[degrees <= -180.0] = 180.0
     return degrees

@@ -19,7 +19,7 @@ import math
 import numpy as np
 from numba import njit, prange
 
-from torsionkit.kernels.rotation import apply_rt_indexed, axis_rt
+from torsionkit.kernels.rotation import apply_rt_indexed, axis_rt_into
 
 __all__ = [
     "COLLINEAR_SIN",
@@ -33,7 +33,7 @@ __all__ = [
 COLLINEAR_SIN = 1e-6
 
 
-@njit(cache=True)
+@njit(cache=True, fastmath={"contract"})
 def dihedral_one(frame, i, j, k, l):  # noqa: E741 - the conventional name of the fourth atom
     """Dihedral i-j-k-l of one frame (N, 3), radians in (-pi, pi]; nan if collinear."""
     b1x = np.float64(frame[j, 0]) - frame[i, 0]
@@ -94,6 +94,9 @@ def torsion_moves(frame, quartets, moving, offsets, signs, values, relative):
     A torsion whose dihedral is undefined (collinear atoms) is left unchanged
     when setting, and so is one whose atoms j and k coincide.
     """
+    rt = np.empty(12, dtype=np.float64)
+    rot = rt[:9].reshape((3, 3))
+    trans = rt[9:]
     for t in range(quartets.shape[0]):
         j = quartets[t, 1]
         k = quartets[t, 2]
@@ -104,14 +107,15 @@ def torsion_moves(frame, quartets, moving, offsets, signs, values, relative):
             if math.isnan(current):
                 continue
             delta = values[t] - current
-        axis = np.empty(3, dtype=np.float64)
-        point = np.empty(3, dtype=np.float64)
-        for d in range(3):
-            point[d] = frame[j, d]
-            axis[d] = np.float64(frame[k, d]) - frame[j, d]
-        if axis[0] == 0.0 and axis[1] == 0.0 and axis[2] == 0.0:
+        d0 = np.float64(frame[k, 0]) - frame[j, 0]
+        d1 = np.float64(frame[k, 1]) - frame[j, 1]
+        d2 = np.float64(frame[k, 2]) - frame[j, 2]
+        if d0 == 0.0 and d1 == 0.0 and d2 == 0.0:
             continue  # j and k coincide: there is no axis to turn about
-        rot, trans = axis_rt(point, axis, signs[t] * delta)
+        axis_rt_into(
+            np.float64(frame[j, 0]), np.float64(frame[j, 1]), np.float64(frame[j, 2]),
+            d0, d1, d2, signs[t] * delta, rt,
+        )  # fmt: skip
         apply_rt_indexed(frame, moving[offsets[t] : offsets[t + 1]], rot, trans, frame)
 
 

@@ -35,6 +35,7 @@ import numpy as np
 from numba import njit, prange
 
 from torsionkit.kernels.energy import delta_energy, total_energy
+from torsionkit.kernels.rotation import axis_rt_into, gather_rt
 
 __all__ = [
     "choose_move",
@@ -70,38 +71,6 @@ def metropolis_accept(delta, beta, u):
     return u < math.exp(-beta * delta)
 
 
-@njit(cache=True)
-def _axis_rt_into(trial, j, k, theta, rt):
-    """Murray's R (row-major) and t of the turn by `theta` about j->k, into `rt` (12,).
-
-    The expressions are those of :func:`torsionkit.kernels.rotation.axis_rt`,
-    term for term, so results are bit-identical to it; it returns two new
-    arrays, and two allocations per component were a measurable share of a
-    step of a small molecule.
-    """
-    a, b, c = trial[j, 0], trial[j, 1], trial[j, 2]
-    d0 = trial[k, 0] - trial[j, 0]
-    d1 = trial[k, 1] - trial[j, 1]
-    d2 = trial[k, 2] - trial[j, 2]
-    norm = math.sqrt(d0**2 + d1**2 + d2**2)
-    u, v, w = d0 / norm, d1 / norm, d2 / norm
-    cos_t = math.cos(theta)
-    sin_t = math.sin(theta)
-    one_c = 1.0 - cos_t
-    rt[0] = u * u + (v * v + w * w) * cos_t
-    rt[1] = u * v * one_c - w * sin_t
-    rt[2] = u * w * one_c + v * sin_t
-    rt[3] = u * v * one_c + w * sin_t
-    rt[4] = v * v + (u * u + w * w) * cos_t
-    rt[5] = v * w * one_c - u * sin_t
-    rt[6] = u * w * one_c - v * sin_t
-    rt[7] = v * w * one_c + u * sin_t
-    rt[8] = w * w + (u * u + v * v) * cos_t
-    rt[9] = (a * (v * v + w * w) - u * (b * v + c * w)) * one_c + (b * w - c * v) * sin_t
-    rt[10] = (b * (u * u + w * w) - v * (a * u + c * w)) * one_c + (c * u - a * w) * sin_t
-    rt[11] = (c * (u * u + v * v) - w * (a * u + b * v)) * one_c + (a * v - b * u) * sin_t
-
-
 # Inlined into the loop: each compiled call that passes the force field's
 # `params` tuple on costs about 0.1 us, a few per cent of a small molecule's step.
 @njit(cache=True, inline="always")
@@ -133,23 +102,20 @@ def try_move(
     delta = 0.0
     for c in range(comp_offsets[move], comp_offsets[move + 1]):
         t = comp_torsion[c]
-        _axis_rt_into(trial, quartets[t, 1], quartets[t, 2], signs[t] * comp_coef[c] * theta, rt)
-        r00, r01, r02, r10, r11, r12 = rt[0], rt[1], rt[2], rt[3], rt[4], rt[5]
-        r20, r21, r22, t0, t1, t2 = rt[6], rt[7], rt[8], rt[9], rt[10], rt[11]
+        j = quartets[t, 1]
+        k = quartets[t, 2]
+        axis_rt_into(
+            trial[j, 0], trial[j, 1], trial[j, 2],
+            trial[k, 0] - trial[j, 0], trial[k, 1] - trial[j, 1], trial[k, 2] - trial[j, 2],
+            signs[t] * comp_coef[c] * theta, rt,
+        )  # fmt: skip
         lo = offsets[t]
         n = offsets[t + 1] - lo
         atoms = moving[lo : lo + n]
-        # Only the moving atoms are rotated, straight into the buffer
-        # delta_energy reads (as apply_rt_indexed would, same arithmetic).
+        # Only the moving atoms are rotated, straight into the buffer delta_energy reads.
+        gather_rt(trial, atoms, rt, buffer)
         for a in range(n):
-            i = atoms[a]
-            x = trial[i, 0]
-            y = trial[i, 1]
-            z = trial[i, 2]
-            buffer[a, 0] = r00 * x + r01 * y + r02 * z + t0
-            buffer[a, 1] = r10 * x + r11 * y + r12 * z + t1
-            buffer[a, 2] = r20 * x + r21 * y + r22 * z + t2
-            mask[i] = 1
+            mask[atoms[a]] = 1
         delta += delta_energy(params, trial, atoms, mask, buffer[:n])
         for a in range(n):
             i = atoms[a]
