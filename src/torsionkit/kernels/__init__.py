@@ -2,4 +2,49 @@
 
 Nothing here validates its input or imports the rest of the package; the
 public modules check arguments once and call these.
+
+Numba's on-disk cache (``cache=True``) checks only the source file of the
+function it compiled, yet kernels inline kernels from other files (the
+Monte Carlo loop inlines the energy terms). After an edit of one file, the
+cached code of the others would still hold the old version. So the cache of
+this folder is keyed on all of its sources together: when any of them
+changes, the whole cache is dropped before a kernel module is imported.
 """
+
+from __future__ import annotations
+
+import hashlib
+from pathlib import Path
+
+__all__: list[str] = []
+
+
+def drop_stale_cache(folder: Path) -> bool:
+    """Delete numba's cache files in ``folder/__pycache__`` unless its sources are unchanged.
+
+    Returns whether anything was dropped (the stamp was missing or different).
+    """
+    here = Path(folder)
+    digest = hashlib.sha1()
+    for source in sorted(here.glob("*.py")):
+        digest.update(source.name.encode())
+        digest.update(source.read_bytes())
+    cache = here / "__pycache__"
+    stamp = cache / "torsionkit-kernels.sha1"
+    try:
+        if stamp.read_text() == digest.hexdigest():
+            return False
+    except OSError:
+        pass
+    try:
+        for entry in cache.glob("*.nb[ic]"):
+            entry.unlink()
+        cache.mkdir(exist_ok=True)
+        stamp.write_text(digest.hexdigest())
+    except OSError:
+        # A read-only install: numba then caches elsewhere, by file, as usual.
+        pass
+    return True
+
+
+drop_stale_cache(Path(__file__).resolve().parent)
