@@ -147,6 +147,30 @@ def test_rigid_frames_match_the_numpy_reference(dipeptide, steric):
         assert abs(np.rad2deg(dihedral(ref[i], ref[j], ref[k], ref[l])) - a_psi) < 1e-9
 
 
+@settings(max_examples=5, deadline=None)
+@given(st.integers(0, 2**32 - 1))
+def test_serial_and_parallel_rigid_kernels_give_the_same_bits(dipeptide, steric, seed):
+    traj, _, phi, psi = dipeptide
+    quartets = np.vstack([phi.quartets, psi.quartets])
+    moving = np.concatenate([phi.moving, psi.moving])
+    offsets = np.array([0, phi.moving.size, phi.moving.size + psi.moving.size])
+    signs = np.concatenate([phi.signs, psi.signs])
+    values = np.random.default_rng(seed).uniform(-np.pi, np.pi, size=(7, 2))
+    base = traj.xyz[0].astype(np.float64)
+    params = steric.kernel_params()
+    out_p = np.empty((7, traj.n_atoms, 3), dtype=np.float32)
+    out_s = np.empty_like(out_p)
+    e_p = krelax.rigid_frames(params, base, quartets, moving, offsets, signs, values, out_p)
+    e_s = krelax.rigid_frames_serial(params, base, quartets, moving, offsets, signs, values, out_s)
+    np.testing.assert_array_equal(out_p, out_s)
+    np.testing.assert_array_equal(e_p, e_s)
+    np.testing.assert_array_equal(e_s, steric.energy(out_s))
+    for frame, (a_phi, a_psi) in zip(out_s, values, strict=True):
+        ref = set_torsion(base, phi.quartets[0], phi.moving_atoms(0), a_phi)
+        ref = set_torsion(ref, psi.quartets[0], psi.moving_atoms(0), a_psi)
+        np.testing.assert_allclose(frame, ref, atol=2e-6)
+
+
 def test_rigid_scan_accepts_quartets_ranges_and_leaves_input_alone(dipeptide, steric):
     traj, _, phi, _ = dipeptide
     before = traj.xyz.copy()

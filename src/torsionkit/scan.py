@@ -16,8 +16,10 @@ energies kJ/mol.
 from __future__ import annotations
 
 import numbers
+import os
 
 import mdtraj as md
+import numba
 import numpy as np
 
 from torsionkit._validation import as_finite_scalar, as_quartets, describe
@@ -33,6 +35,26 @@ __all__ = ["MAX_GRID_POINTS", "WAVEFRONT_TOLERANCE", "ScanResult", "scan"]
 WAVEFRONT_TOLERANCE = 1e-3
 
 _GAS_CONSTANT = 0.00831446261815324  # kJ/(mol K)
+
+# A rigid scan runs on threads only above this much work (grid points x atoms^2,
+# a few ns each): below it a parallel launch costs more than it saves.
+_PARALLEL_MIN_WORK = 100_000
+
+
+def _threads_free() -> bool:
+    """Whether a parallel launch can get its threads now (1-minute load below the cores).
+
+    On a shared machine whose cores are all busy, every worker of a parallel
+    loop waits for a time slice, and a launch costs milliseconds.
+    """
+    if numba.get_num_threads() < 2:
+        return False
+    try:
+        load = os.getloadavg()[0]
+    except (AttributeError, OSError):  # not available on this platform
+        return True
+    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
+    return load < (cores or 1)
 
 
 class _Torsions:
@@ -322,9 +344,12 @@ def scan(
 
     base = frame.xyz[0].astype(np.float64)
     # One compiled pass sets, rounds and scores every point: on small molecules the
-    # cost is the number of parallel launches and passes over memory, not arithmetic.
+    # cost is the number of parallel launches and passes over memory, not arithmetic;
+    # both kernels give the same bits.
     rigid32 = np.empty((n_points, frame.n_atoms, 3), dtype=np.float32)
-    rigid_energies = _relax.rigid_frames(
+    parallel = n_points * frame.n_atoms**2 >= _PARALLEL_MIN_WORK and _threads_free()
+    rigid_kernel = _relax.rigid_frames if parallel else _relax.rigid_frames_serial
+    rigid_energies = rigid_kernel(
         forcefield.kernel_params(), base, scanned.quartets, scanned.moving, scanned.offsets,
         scanned.signs, radians, rigid32,
     )  # fmt: skip

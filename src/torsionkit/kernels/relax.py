@@ -24,7 +24,14 @@ from torsionkit.kernels.dihedral import torsion_moves
 from torsionkit.kernels.energy import delta_energy, energy_components, total_energy
 from torsionkit.kernels.rotation import axis_rt
 
-__all__ = ["relax_frame", "relax_frames", "rigid_frames", "splitmix64", "uniform"]
+__all__ = [
+    "relax_frame",
+    "relax_frames",
+    "rigid_frames",
+    "rigid_frames_serial",
+    "splitmix64",
+    "uniform",
+]
 
 _GOLDEN = np.uint64(0x9E3779B97F4A7C15)
 _MIX1 = np.uint64(0xBF58476D1CE4E5B9)
@@ -214,6 +221,18 @@ def relax_frames(
     return energies
 
 
+@njit(cache=True, inline="always")
+def _rigid_point(params, base, quartets, moving, offsets, signs, values, out, f):
+    """Grid point f of a rigid scan: set, round to out[f] (float32), return the energy."""
+    frame = base.copy()
+    torsion_moves(frame, quartets, moving, offsets, signs, values[f], False)
+    for a in range(frame.shape[0]):
+        for d in range(3):
+            out[f, a, d] = np.float32(frame[a, d])
+            frame[a, d] = np.float64(out[f, a, d])
+    return energy_components(params, frame).sum()
+
+
 @njit(cache=True, parallel=True)
 def rigid_frames(params, base, quartets, moving, offsets, signs, values, out):
     """Rigid grid points in one pass: set the torsions, round, score.
@@ -227,11 +246,19 @@ def rigid_frames(params, base, quartets, moving, offsets, signs, values, out):
     n_frames = out.shape[0]
     energies = np.empty(n_frames, dtype=np.float64)
     for f in prange(n_frames):
-        frame = base.copy()
-        torsion_moves(frame, quartets, moving, offsets, signs, values[f], False)
-        for a in range(frame.shape[0]):
-            for d in range(3):
-                out[f, a, d] = np.float32(frame[a, d])
-                frame[a, d] = np.float64(out[f, a, d])
-        energies[f] = energy_components(params, frame).sum()
+        energies[f] = _rigid_point(params, base, quartets, moving, offsets, signs, values, out, f)
+    return energies
+
+
+@njit(cache=True)
+def rigid_frames_serial(params, base, quartets, moving, offsets, signs, values, out):
+    """`rigid_frames` on the calling thread: same results, no parallel launch.
+
+    A parallel launch costs tens of microseconds on an idle machine and
+    milliseconds when the other cores are busy, more than a small grid costs.
+    """
+    n_frames = out.shape[0]
+    energies = np.empty(n_frames, dtype=np.float64)
+    for f in range(n_frames):
+        energies[f] = _rigid_point(params, base, quartets, moving, offsets, signs, values, out, f)
     return energies
