@@ -16,7 +16,6 @@ energies kJ/mol.
 from __future__ import annotations
 
 import numbers
-import os
 
 import mdtraj as md
 import numba
@@ -39,22 +38,6 @@ _GAS_CONSTANT = 0.00831446261815324  # kJ/(mol K)
 # A rigid scan runs on threads only above this much work (grid points x atoms^2,
 # a few ns each): below it a parallel launch costs more than it saves.
 _PARALLEL_MIN_WORK = 100_000
-
-
-def _threads_free() -> bool:
-    """Whether a parallel launch can get its threads now (1-minute load below the cores).
-
-    On a shared machine whose cores are all busy, every worker of a parallel
-    loop waits for a time slice, and a launch costs milliseconds.
-    """
-    if numba.get_num_threads() < 2:
-        return False
-    try:
-        load = os.getloadavg()[0]
-    except (AttributeError, OSError):  # not available on this platform
-        return True
-    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
-    return load < (cores or 1)
 
 
 class _Torsions:
@@ -347,7 +330,7 @@ def scan(
     # cost is the number of parallel launches and passes over memory, not arithmetic;
     # both kernels give the same bits.
     rigid32 = np.empty((n_points, frame.n_atoms, 3), dtype=np.float32)
-    parallel = n_points * frame.n_atoms**2 >= _PARALLEL_MIN_WORK and _threads_free()
+    parallel = numba.get_num_threads() > 1 and n_points * frame.n_atoms**2 >= _PARALLEL_MIN_WORK
     rigid_kernel = _relax.rigid_frames if parallel else _relax.rigid_frames_serial
     rigid_energies = rigid_kernel(
         forcefield.kernel_params(), base, scanned.quartets, scanned.moving, scanned.offsets,
