@@ -641,6 +641,166 @@ def energy_components_frames(params, xyz):
     return out
 
 
+# Work space of delta_energy is one float64 array; its columns are padded to
+# a multiple of this many entries (weight 0), so LLVM's vector loop (4 lanes,
+# interleaved 4 ways) covers every fixed atom and no scalar remainder is run.
+_PAD = 16
+
+
+@njit(cache=True, inline="always")
+def _before_after(frame, moving_mask, slot, new_xyz, b):
+    """Position of atom b before and after the move: (x0, y0, z0, x1, y1, z1)."""
+    x0 = np.float64(frame[b, 0])
+    y0 = np.float64(frame[b, 1])
+    z0 = np.float64(frame[b, 2])
+    if moving_mask[b]:
+        r = int(slot[b])
+        return (
+            x0,
+            y0,
+            z0,
+            np.float64(new_xyz[r, 0]),
+            np.float64(new_xyz[r, 1]),
+            np.float64(new_xyz[r, 2]),
+        )
+    return x0, y0, z0, x0, y0, z0
+
+
+@njit(cache=True, inline="always")
+def _cos_sin_dihedral(ax, ay, az, bx, by, bz, cx, cy, cz, dx, dy, dz):
+    """(cos phi, sin phi) of the dihedral a-b-c-d, as `_dihedral`; (1, 0) when undefined."""
+    b1x = bx - ax
+    b1y = by - ay
+    b1z = bz - az
+    b2x = cx - bx
+    b2y = cy - by
+    b2z = cz - bz
+    b3x = dx - cx
+    b3y = dy - cy
+    b3z = dz - cz
+    n1x = b1y * b2z - b1z * b2y
+    n1y = b1z * b2x - b1x * b2z
+    n1z = b1x * b2y - b1y * b2x
+    n2x = b2y * b3z - b2z * b3y
+    n2y = b2z * b3x - b2x * b3z
+    n2z = b2x * b3y - b2y * b3x
+    len2 = math.sqrt(b2x * b2x + b2y * b2y + b2z * b2z)
+    y = len2 * (b1x * n2x + b1y * n2y + b1z * n2z)
+    x = n1x * n2x + n1y * n2y + n1z * n2z
+    rho = math.sqrt(x * x + y * y)
+    if rho == 0.0:
+        return 1.0, 0.0
+    inv = 1.0 / rho
+    return x * inv, y * inv
+
+
+# Integer periodicities up to this go by the recurrence, others by atan2 + cos.
+_MAX_RECURRENCE = 16
+
+
+@njit(cache=True, inline="always")
+def _periodic(c, s, n, phase):
+    """cos(n phi - phase) from c = cos phi, s = sin phi, without atan2 for integer n.
+
+    cos(n phi) and sin(n phi) come from n complex multiplications by
+    (c, s) (de Moivre), each adding ~1 ulp of error, so for n <= 6 the
+    result is good to ~1e-15 absolute; the phases 0 and pi (all of amber's)
+    need no trigonometry at all.
+    """
+    ni = int(n)
+    if ni != n or ni < 0 or ni > _MAX_RECURRENCE:
+        return math.cos(n * math.atan2(s, c) - phase)
+    cn = 1.0
+    sn = 0.0
+    for _ in range(ni):
+        cn, sn = cn * c - sn * s, sn * c + cn * s
+    if phase == 0.0:
+        return cn
+    if phase == math.pi:
+        return -cn
+    return cn * math.cos(phase) + sn * math.sin(phase)
+
+
+@njit(cache=True, inline="always")
+def _delta_exceptions(exc_qq, exc_sigma, exc_eps, exc_offsets, exc_partner, exc_id,
+                      frame, moving, moving_mask, new_xyz):  # fmt: skip
+    """Change of the exception terms between a moving and a fixed atom."""
+    delta = 0.0
+    for m in range(moving.shape[0]):
+        a = moving[m]
+        ax = np.float64(frame[a, 0])
+        ay = np.float64(frame[a, 1])
+        az = np.float64(frame[a, 2])
+        nx = np.float64(new_xyz[m, 0])
+        ny = np.float64(new_xyz[m, 1])
+        nz = np.float64(new_xyz[m, 2])
+        for r in range(exc_offsets[a], exc_offsets[a + 1]):
+            b = exc_partner[r]
+            if moving_mask[b]:
+                continue
+            e = exc_id[r]
+            qq, sig, eps = exc_qq[e], exc_sigma[e], exc_eps[e]
+            if qq == 0.0 and eps == 0.0:
+                continue
+            bx, by, bz = np.float64(frame[b, 0]), np.float64(frame[b, 1]), np.float64(frame[b, 2])
+            dx = ax - bx
+            dy = ay - by
+            dz = az - bz
+            lj0, el0 = _exception(qq, sig, eps, dx * dx + dy * dy + dz * dz)
+            dx = nx - bx
+            dy = ny - by
+            dz = nz - bz
+            lj1, el1 = _exception(qq, sig, eps, dx * dx + dy * dy + dz * dz)
+            delta += (lj1 - lj0) + (el1 - el0)
+    return delta
+
+
+@njit(cache=True, inline="always")
+def _delta_torsions(tor_atoms, tor_n, tor_phase, tor_k, tor_offsets, tor_ids,
+                    frame, moving, moving_mask, new_xyz, slot):  # fmt: skip
+    """Change of the torsion terms that straddle the moving set.
+
+    A term is counted once, from its first moving atom, and only if it has a
+    fixed atom too. Consecutive terms on one quartet (amber's several
+    periodicities) share one dihedral before and one after.
+    """
+    delta = 0.0
+    last = -2
+    c0 = s0 = c1 = s1 = 0.0
+    for m in range(moving.shape[0]):
+        a = moving[m]
+        for r in range(tor_offsets[a], tor_offsets[a + 1]):
+            t = tor_ids[r]
+            i, j, k, l = tor_atoms[t, 0], tor_atoms[t, 1], tor_atoms[t, 2], tor_atoms[t, 3]  # noqa: E741
+            mi, mj, mk, ml = moving_mask[i], moving_mask[j], moving_mask[k], moving_mask[l]
+            n_moving = (mi != 0) + (mj != 0) + (mk != 0) + (ml != 0)
+            if n_moving == 4:
+                continue
+            first = i if mi else (j if mj else (k if mk else l))
+            if first != a:
+                continue
+            same = (
+                t == last + 1
+                and i == tor_atoms[last, 0]
+                and j == tor_atoms[last, 1]
+                and k == tor_atoms[last, 2]
+                and l == tor_atoms[last, 3]
+            )
+            if not same:
+                ix, iy, iz, ix1, iy1, iz1 = _before_after(frame, moving_mask, slot, new_xyz, i)
+                jx, jy, jz, jx1, jy1, jz1 = _before_after(frame, moving_mask, slot, new_xyz, j)
+                kx, ky, kz, kx1, ky1, kz1 = _before_after(frame, moving_mask, slot, new_xyz, k)
+                lx, ly, lz, lx1, ly1, lz1 = _before_after(frame, moving_mask, slot, new_xyz, l)
+                c0, s0 = _cos_sin_dihedral(ix, iy, iz, jx, jy, jz, kx, ky, kz, lx, ly, lz)
+                c1, s1 = _cos_sin_dihedral(
+                    ix1, iy1, iz1, jx1, jy1, jz1, kx1, ky1, kz1, lx1, ly1, lz1
+                )
+            last = t
+            n_t, ph_t = tor_n[t], tor_phase[t]
+            delta += tor_k[t] * (_periodic(c1, s1, n_t, ph_t) - _periodic(c0, s0, n_t, ph_t))
+    return delta
+
+
 @njit(cache=True, inline="always")
 def _quartet(frame, moving_mask, slot, new_xyz, atoms, t, col, p0, p1):
     """Positions of atoms[t, col:col + 4] before (p0) and after (p1) the move."""
@@ -651,60 +811,18 @@ def _quartet(frame, moving_mask, slot, new_xyz, atoms, t, col, p0, p1):
             p0[k, d] = v
             p1[k, d] = v
         if moving_mask[b]:
-            r = slot[b]
+            r = int(slot[b])
             for d in range(3):
                 p1[k, d] = new_xyz[r, d]
 
 
 @njit(cache=True)
-def _delta_bonded(params, frame, moving, moving_mask, new_xyz, slot):
-    """Change of the exception, torsion and CMAP terms that straddle the moving set."""
+def _delta_cmap(cmap_atoms, cmap_map, coeff, cmap_size, cmap_offsets, cmap_ids,
+                frame, moving, moving_mask, new_xyz, slot):  # fmt: skip
+    """Change of the CMAP terms that straddle the moving set."""
     delta = 0.0
-    exc_offsets, exc_partner, exc_id = params[7], params[8], params[9]
-    for m in range(moving.shape[0]):
-        a = moving[m]
-        for r in range(exc_offsets[a], exc_offsets[a + 1]):
-            b = exc_partner[r]
-            if moving_mask[b]:
-                continue
-            e = exc_id[r]
-            qq, sig, eps = params[4][e], params[5][e], params[6][e]
-            if qq == 0.0 and eps == 0.0:
-                continue
-            bx, by, bz = np.float64(frame[b, 0]), np.float64(frame[b, 1]), np.float64(frame[b, 2])
-            dx = np.float64(frame[a, 0]) - bx
-            dy = np.float64(frame[a, 1]) - by
-            dz = np.float64(frame[a, 2]) - bz
-            lj0, el0 = _exception(qq, sig, eps, dx * dx + dy * dy + dz * dz)
-            dx = new_xyz[m, 0] - bx
-            dy = new_xyz[m, 1] - by
-            dz = new_xyz[m, 2] - bz
-            lj1, el1 = _exception(qq, sig, eps, dx * dx + dy * dy + dz * dz)
-            delta += (lj1 - lj0) + (el1 - el0)
     p0 = np.empty((4, 3), dtype=np.float64)
     p1 = np.empty((4, 3), dtype=np.float64)
-    tor_atoms, tor_offsets, tor_ids = params[10], params[14], params[15]
-    tor_n, tor_phase, tor_k = params[11], params[12], params[13]
-    for m in range(moving.shape[0]):
-        a = moving[m]
-        for r in range(tor_offsets[a], tor_offsets[a + 1]):
-            t = tor_ids[r]
-            # Count each term once, from its first moving atom, and only if it straddles.
-            first = -1
-            n_moving = 0
-            for k in range(4):
-                if moving_mask[tor_atoms[t, k]]:
-                    n_moving += 1
-                    if first < 0:
-                        first = tor_atoms[t, k]
-            if first != a or n_moving == 4:
-                continue
-            _quartet(frame, moving_mask, slot, new_xyz, tor_atoms, t, 0, p0, p1)
-            n_t, ph_t = tor_n[t], tor_phase[t]
-            delta += tor_k[t] * (
-                math.cos(n_t * _dihedral(p1) - ph_t) - math.cos(n_t * _dihedral(p0) - ph_t)
-            )
-    cmap_atoms, cmap_offsets, cmap_ids = params[16], params[20], params[21]
     q0 = np.empty((4, 3), dtype=np.float64)
     q1 = np.empty((4, 3), dtype=np.float64)
     for m in range(moving.shape[0]):
@@ -722,27 +840,30 @@ def _delta_bonded(params, frame, moving, moving_mask, new_xyz, slot):
                 continue
             _quartet(frame, moving_mask, slot, new_xyz, cmap_atoms, c, 0, p0, p1)
             _quartet(frame, moving_mask, slot, new_xyz, cmap_atoms, c, 4, q0, q1)
-            mc = params[17][c]
-            size = params[19][mc]
-            coeff = params[18]
+            mc = cmap_map[c]
+            size = cmap_size[mc]
             delta += _cmap_term(coeff, mc, size, p1, q1) - _cmap_term(coeff, mc, size, p0, q0)
     return delta
 
 
+# Not inlined: inlined code is compiled with its caller's flags, and these
+# loops need reassoc to vectorise while the rest of delta_energy must not
+# have it (a move to the same place must give exactly 0). Arrays only are
+# passed, so the call costs ~50 ns, not the ~0.1 us of the params tuple.
 @njit(cache=True, fastmath=_FAST)
-def _delta_pairs_all(params, frame, moving, moving_mask, new_xyz, slot):
+def _delta_pairs_all(hs, se, q, offsets, partners, frame, moving, moving_mask, new_xyz, buf):
     """Change of ordinary pairs moving x fixed, every pair (no cutoff): O(M (N - M)).
 
-    The fixed atoms are gathered once into contiguous columns (their column
-    index stored in `slot`, whose moving entries are left alone); each moving
-    atom then runs one vectorised loop over all of them, before and after,
-    with the weight 0 on its fixed exception partners.
+    The fixed atoms are gathered once into the contiguous columns buf[0:7]
+    (x, y, z, half sigma, sqrt eps, charge, weight), padded with weight-0
+    entries to a multiple of `_PAD`; buf[7] holds each fixed atom's column
+    (its moving entries, the row in `moving`, are set by the caller and left
+    alone). Each moving atom then runs one vectorised loop over the columns,
+    before and after, with the weight 0 on its fixed exception partners.
+    Returns (4 lj, el) with el still to be multiplied by the Coulomb constant.
     """
-    hs, se, q = params[0], params[1], params[2]
-    offsets, partners = params[7], params[8]
     n = frame.shape[0]
-    buf = np.empty((7, n), dtype=np.float64)
-    x, y, z, h, s, qc, w = buf[0], buf[1], buf[2], buf[3], buf[4], buf[5], buf[6]
+    x, y, z, h, s, qc, w, slot = buf[0], buf[1], buf[2], buf[3], buf[4], buf[5], buf[6], buf[7]
     k = 0
     for b in range(n):
         if moving_mask[b]:
@@ -756,6 +877,15 @@ def _delta_pairs_all(params, frame, moving, moving_mask, new_xyz, slot):
         qc[k] = q[b]
         w[k] = 1.0
         k += 1
+    kp = (k + _PAD - 1) // _PAD * _PAD
+    for c in range(k, kp):
+        x[c] = 0.0
+        y[c] = 0.0
+        z[c] = 0.0
+        h[c] = 0.0
+        s[c] = 0.0
+        qc[c] = 0.0
+        w[c] = 0.0
     lj = 0.0
     el = 0.0
     for m in range(moving.shape[0]):
@@ -767,24 +897,28 @@ def _delta_pairs_all(params, frame, moving, moving_mask, new_xyz, slot):
         for p in range(offsets[a], offsets[a + 1]):
             b = partners[p]
             if not moving_mask[b]:
-                w[slot[b]] = 0.0
+                w[int(slot[b])] = 0.0
         ox, oy, oz = np.float64(frame[a, 0]), np.float64(frame[a, 1]), np.float64(frame[a, 2])
-        nx, ny, nz = new_xyz[m, 0], new_xyz[m, 1], new_xyz[m, 2]
+        nx = np.float64(new_xyz[m, 0])
+        ny = np.float64(new_xyz[m, 1])
+        nz = np.float64(new_xyz[m, 2])
         if q_a == 0.0:
-            lj0, lj1 = _move_lj(ox, oy, oz, nx, ny, nz, hs[a], x, y, z, h, s, w, k)
+            lj0, lj1 = _move_lj(ox, oy, oz, nx, ny, nz, hs[a], x, y, z, h, s, w, kp)
             lj += s_a * (lj1 - lj0)
         elif s_a == 0.0:
-            el0, el1 = _move_el(ox, oy, oz, nx, ny, nz, x, y, z, qc, w, k)
+            el0, el1 = _move_el(ox, oy, oz, nx, ny, nz, x, y, z, qc, w, kp)
             el += q_a * (el1 - el0)
         else:
-            lj0, lj1, el0, el1 = _move_lj_el(ox, oy, oz, nx, ny, nz, hs[a], x, y, z, h, s, qc, w, k)
+            lj0, lj1, el0, el1 = _move_lj_el(
+                ox, oy, oz, nx, ny, nz, hs[a], x, y, z, h, s, qc, w, kp
+            )
             lj += s_a * (lj1 - lj0)
             el += q_a * (el1 - el0)
         for p in range(offsets[a], offsets[a + 1]):
             b = partners[p]
             if not moving_mask[b]:
-                w[slot[b]] = 1.0
-    return 4.0 * lj + params[22] * el
+                w[int(slot[b])] = 1.0
+    return 4.0 * lj, el
 
 
 @njit(cache=True)
@@ -903,20 +1037,43 @@ def delta_energy(params, frame, moving, moving_mask, new_moving_xyz):
     m = moving.shape[0]
     if m == 0:
         return 0.0
-    new_xyz = np.empty((m, 3), dtype=np.float64)
-    for r in range(m):
-        for d in range(3):
-            new_xyz[r, d] = new_moving_xyz[r, d]
-    slot = np.empty(frame.shape[0], dtype=np.int64)
+    n = frame.shape[0]
+    cutoff = params[23]
+    # One allocation for all the work space (tiny systems pay per allocation):
+    # with no cutoff, rows 0-6 are the fixed atoms' columns, row 7 `slot`;
+    # with a cutoff only `slot`. slot[a] is the row in `moving` of a moving
+    # atom a (and, with no cutoff, the column of a fixed one), stored as float.
+    rows = 8 if cutoff <= 0.0 else 1
+    buf = np.empty((rows, (n + _PAD - 1) // _PAD * _PAD), dtype=np.float64)
+    slot = buf[rows - 1]
     for r in range(m):
         slot[moving[r]] = r
-    delta = _delta_bonded(params, frame, moving, moving_mask, new_xyz, slot)
-    if params[23] > 0.0:
+    delta = _delta_exceptions(
+        params[4], params[5], params[6], params[7], params[8], params[9],
+        frame, moving, moving_mask, new_moving_xyz,
+    )  # fmt: skip
+    if params[10].shape[0] > 0:
+        delta += _delta_torsions(
+            params[10], params[11], params[12], params[13], params[14], params[15],
+            frame, moving, moving_mask, new_moving_xyz, slot,
+        )  # fmt: skip
+    if params[16].shape[0] > 0:
+        delta += _delta_cmap(
+            params[16], params[17], params[18], params[19], params[20], params[21],
+            frame, moving, moving_mask, new_moving_xyz, slot,
+        )  # fmt: skip
+    if cutoff > 0.0:
         old_xyz = np.empty((m, 3), dtype=np.float64)
+        new_xyz = np.empty((m, 3), dtype=np.float64)
         for r in range(m):
             for d in range(3):
                 old_xyz[r, d] = frame[moving[r], d]
+                new_xyz[r, d] = new_moving_xyz[r, d]
         delta += _delta_pairs_cutoff(params, frame, moving, moving_mask, old_xyz, new_xyz)
     else:
-        delta += _delta_pairs_all(params, frame, moving, moving_mask, new_xyz, slot)
+        lj, el = _delta_pairs_all(
+            params[0], params[1], params[2], params[7], params[8],
+            frame, moving, moving_mask, new_moving_xyz, buf,
+        )  # fmt: skip
+        delta += lj + params[22] * el
     return delta
