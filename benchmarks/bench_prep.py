@@ -18,7 +18,6 @@ import resource
 import subprocess
 import sys
 import tempfile
-import time
 import warnings
 from pathlib import Path
 
@@ -27,7 +26,8 @@ import numpy as np
 
 import torsionkit as tk
 
-DATA = Path(__file__).resolve().parents[1] / "data"
+from _timing import DATA, best_time
+
 TOP = DATA / "protein.pdb"
 XTC = DATA / "protein.xtc"
 SELECT = "protein and not element H"
@@ -73,15 +73,6 @@ def peak_rss(mode: str, src: Path, out: Path, chunk: int) -> float:
     return json.loads(done.stdout.strip().splitlines()[-1])["peak_mb"]
 
 
-def best_of(fn, repeats=3) -> float:
-    times = []
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - t0)
-    return min(times)
-
-
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--repeats", type=int, default=40, help="copies of the 100-frame input")
@@ -121,9 +112,9 @@ def main() -> None:
         # Throughput, same process, same input; warm up both paths first.
         run_torsionkit(short, tmp / "w1.xtc", args.chunk)
         run_mdtraj(short, tmp / "w2.xtc")
-        t_tk = best_of(lambda: run_torsionkit(long_, tmp / "t1.xtc", args.chunk))
-        t_tk1000 = best_of(lambda: run_torsionkit(long_, tmp / "t3.xtc", 1000))
-        t_md = best_of(lambda: run_mdtraj(long_, tmp / "t2.xtc"))
+        t_tk = best_time(lambda: run_torsionkit(long_, tmp / "t1.xtc", args.chunk), 3, warmup=False)
+        t_tk1000 = best_time(lambda: run_torsionkit(long_, tmp / "t3.xtc", 1000), 3, warmup=False)
+        t_md = best_time(lambda: run_mdtraj(long_, tmp / "t2.xtc"), 3, warmup=False)
         with md.formats.XTCTrajectoryFile(str(tmp / "t1.xtc")) as f1:
             a = f1.read()[0]
         with md.formats.XTCTrajectoryFile(str(tmp / "t2.xtc")) as f2:
@@ -139,10 +130,12 @@ def main() -> None:
             _, psi = md.compute_psi(traj)
             np.savetxt(tmp / "md.csv", np.rad2deg(np.hstack([phi, psi])), delimiter=",", fmt="%.4f")
 
-        t_tab = best_of(
-            lambda: tk.dihedral_table(long_, tab, top=TOP, named="phi,psi", chunk=args.chunk)
+        t_tab = best_time(
+            lambda: tk.dihedral_table(long_, tab, top=TOP, named="phi,psi", chunk=args.chunk),
+            3,
+            warmup=False,
         )
-        t_mdtab = best_of(md_table)
+        t_mdtab = best_time(md_table, 3, warmup=False)
         print("| throughput (frames/s) | torsionkit | mdtraj | ratio |")
         print("|---|---:|---:|---:|")
         print(

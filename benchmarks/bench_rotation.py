@@ -15,8 +15,6 @@ numbers less than it would a mean.
 from __future__ import annotations
 
 import argparse
-import time
-from pathlib import Path
 
 import mdtraj as md
 import numba
@@ -26,17 +24,7 @@ from threadpoolctl import threadpool_limits
 import torsionkit as tk
 from torsionkit.kernels import rotation as kr
 
-DATA = Path(__file__).resolve().parents[1] / "data"
-
-
-def best_time(fn, repeats: int) -> float:
-    fn()
-    times = []
-    for _ in range(repeats):
-        start = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - start)
-    return min(times)
+from _timing import DATA, best_time
 
 
 def rotation_table(sizes, repeats: int) -> None:

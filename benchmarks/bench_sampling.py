@@ -25,7 +25,6 @@ three.
 from __future__ import annotations
 
 import argparse
-import time
 from pathlib import Path
 
 import mdtraj as md
@@ -33,18 +32,15 @@ import numpy as np
 
 import torsionkit as tk
 
-DATA = Path(__file__).resolve().parents[1] / "data"
+from _timing import DATA, best_time
+
 KT = tk.sampling.BOLTZMANN * 300.0
 
 
 def best_rate(fn, n_steps: int, repeats: int = 3) -> float:
+    """Steps per second of ``fn(n_steps)``, after a short warm-up ``fn(100)``."""
     fn(min(n_steps, 100))
-    best = np.inf
-    for _ in range(repeats):
-        start = time.perf_counter()
-        fn(n_steps)
-        best = min(best, time.perf_counter() - start)
-    return n_steps / best
+    return 1.0 / best_time(lambda: fn(n_steps), repeats, warmup=False) * n_steps
 
 
 def rdkit_loop(path: Path):

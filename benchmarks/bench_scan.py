@@ -25,8 +25,6 @@ the best of several repeats.
 from __future__ import annotations
 
 import argparse
-import time
-from pathlib import Path
 
 import mdtraj as md
 import numba
@@ -36,17 +34,7 @@ from rdkit.Chem import rdForceFieldHelpers, rdMolTransforms
 
 import torsionkit as tk
 
-DATA = Path(__file__).resolve().parents[1] / "data"
-
-
-def best_time(fn, repeats: int) -> float:
-    fn()
-    times = []
-    for _ in range(repeats):
-        start = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - start)
-    return min(times)
+from _timing import DATA, best_time
 
 
 def rdkit_molecule(traj: md.Trajectory, mol: tk.Molecule) -> Chem.Mol:

@@ -17,9 +17,7 @@ are checked to agree before timing. Run from the repository root:
 
 from __future__ import annotations
 
-import time
 import warnings
-from pathlib import Path
 
 import mdtraj as md
 import numpy as np
@@ -29,18 +27,7 @@ from rdkit.Geometry import Point3D
 
 import torsionkit as tk
 
-DATA = Path(__file__).resolve().parents[1] / "data"
-
-
-def best_per_call(fn, n_calls: int, repeats: int = 5) -> float:
-    """Best mean seconds per call over `repeats` runs of `n_calls` calls."""
-    best = float("inf")
-    for _ in range(repeats):
-        start = time.perf_counter()
-        for _ in range(n_calls):
-            fn()
-        best = min(best, (time.perf_counter() - start) / n_calls)
-    return best
+from _timing import DATA, best_time
 
 
 def main() -> None:
@@ -90,9 +77,9 @@ def main() -> None:
         fn()
     # Many short runs, best kept: on a shared machine a run that another
     # process interrupts is discarded rather than averaged in.
-    t_in = best_per_call(tk_inplace, 200, repeats=30)
-    t_copy = best_per_call(tk_copy, 200, repeats=30)
-    t_rd = best_per_call(rdkit_one, 50, repeats=30)
+    t_in = best_time(tk_inplace, 30, calls=200)
+    t_copy = best_time(tk_copy, 30, calls=200)
+    t_rd = best_time(rdkit_one, 30, calls=50)
 
     # 100 frames: one call against 100 conformers.
     rd_many = Chem.Mol(rd)
@@ -127,8 +114,8 @@ def main() -> None:
 
     tk_frames()
     rdkit_frames()
-    t_frames = best_per_call(tk_frames, 5, repeats=60)
-    t_rd_frames = best_per_call(rdkit_frames, 1, repeats=10)
+    t_frames = best_time(tk_frames, 60, calls=5)
+    t_rd_frames = best_time(rdkit_frames, 10, calls=1)
     print(
         f"AdK {pdb.n_atoms} atoms, {phi.labels[t]} {quartet.tolist()}, "
         f"{n_moving} moving atoms; best of repeated runs"
