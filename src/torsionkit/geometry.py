@@ -7,6 +7,8 @@ and dispatches to a compiled kernel in :mod:`torsionkit.kernels`.
 
 from __future__ import annotations
 
+import os
+
 import mdtraj as md
 import numpy as np
 
@@ -39,6 +41,11 @@ def coordinates_of(
     """
     if isinstance(value, md.Trajectory):
         return as_coordinates(value.xyz, f"{name}.xyz", check_finite=check_finite), value
+    if isinstance(value, (str, os.PathLike)):
+        raise TypeError(
+            f"{name} must be an mdtraj.Trajectory or a coordinate array, got the path "
+            f"{str(value)!r}: load it first, e.g. mdtraj.load({str(value)!r})"
+        )
     xyz = as_coordinates(value, name, check_finite=check_finite)
     return (xyz[None] if xyz.ndim == 2 else xyz), None
 
@@ -134,8 +141,8 @@ def rotate_about_axis(xyz, axis_point, direction, angle, atoms=None):
     Parameters
     ----------
     xyz : array_like, shape (n_atoms, 3) or (n_frames, n_atoms, 3), or mdtraj.Trajectory
-        Coordinates; float32 and float64 keep their dtype, integers become
-        float64. The input is not modified.
+        Coordinates; float32 and float64 keep their dtype, other real types
+        (integers, float16) become float64. The input is not modified.
     axis_point : array_like, shape (3,)
         Any point on the axis, the same for every frame.
     direction : array_like, shape (3,)
