@@ -108,6 +108,11 @@ GOOD = np.zeros((4, 3))
             TypeError,
             "quartets must hold integer",
         ),
+        (
+            lambda: tk.compute_dihedrals("traj.pdb", [0, 1, 2, 3]),
+            TypeError,
+            "got the path 'traj.pdb': load it first, e.g. mdtraj.load('traj.pdb')",
+        ),
     ],
 )
 def test_bad_input_is_named(call, error, words):
