@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import csv
+import itertools
 import json
 import sys
 
@@ -91,6 +92,14 @@ def test_grid_points_are_c_order_and_neighbours_wrap():
     assert set(neighbors[0][neighbors[0] >= 0]) == {9, 3, 2, 1}
     window = scan_grid(1, 30, (150, 210))
     np.testing.assert_array_equal(grid_neighbors(window), [[1, -1], [0, 2], [1, -1]])
+
+
+@given(st.lists(st.lists(st.floats(-180.0, 180.0), min_size=1, max_size=5), min_size=1, max_size=4))
+def test_grid_points_match_itertools_product(axes):
+    expected = np.array(list(itertools.product(*axes)), dtype=np.float64).reshape(-1, len(axes))
+    got = grid_points([np.asarray(a) for a in axes])
+    np.testing.assert_array_equal(got, expected)
+    assert got.dtype == np.float64 and got.flags.c_contiguous
 
 
 def test_explicit_grids_are_wrapped_and_checked():

@@ -15,7 +15,6 @@ Grid points of an N-D scan are the Cartesian product of the axes, in C order
 
 from __future__ import annotations
 
-import itertools
 import numbers
 
 import numpy as np
@@ -213,8 +212,28 @@ def scan_grid(n_torsions: int, spacing=15.0, ranges=None, grids=None) -> tuple[n
 
 
 def grid_points(axes) -> np.ndarray:
-    """Every grid point of `axes`, C order (last axis fastest): (G, T) degrees."""
-    return np.array(list(itertools.product(*axes)), dtype=np.float64).reshape(-1, len(axes))
+    """Every grid point of `axes`, in C order (the last axis varies fastest).
+
+    Parameters
+    ----------
+    axes : sequence of T 1-D arrays
+        The angles of each axis (degrees), as :func:`scan_grid` returns them.
+
+    Returns
+    -------
+    numpy.ndarray, shape (G, T), float64
+        Row g holds the angles of grid point g, ``G = prod(len(a) for a in axes)``;
+        the same rows, in the same order, as ``itertools.product(*axes)``.
+    """
+    arrays = [np.asarray(a, dtype=np.float64).ravel() for a in axes]
+    n_axes = len(arrays)
+    out = np.empty((*(a.size for a in arrays), n_axes), dtype=np.float64)
+    # Broadcast each axis along its own dimension: no Python loop over points.
+    for t, axis in enumerate(arrays):
+        view = [1] * n_axes
+        view[t] = axis.size
+        out[..., t] = axis.reshape(view)
+    return out.reshape(-1, n_axes)
 
 
 def _is_full_circle(axis: np.ndarray) -> bool:
