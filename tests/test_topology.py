@@ -156,6 +156,39 @@ def test_broken_across_box_is_an_error():
         tk.Molecule.from_topology(traj.topology, moved)
 
 
+def _boxed(traj, length=3.0):
+    out = traj[:]
+    out.unitcell_vectors = (np.eye(3, dtype=np.float32) * length)[None]
+    return out
+
+
+def test_inferred_ligand_broken_across_box_is_an_error():
+    # HETATM without CONECT: bonds are inferred, so a split ligand has no long
+    # bond to see; the periodic image has to tell.
+    lig = _boxed(load("ligands/ibuprofen.pdb"))
+    whole = tk.Molecule.from_trajectory(lig)
+    split = lig[:]
+    side = [4, *whole._side(3, 4)]  # C5 and the ring beyond it, across the bond C4-C5
+    split.xyz[0, side] += [3.0, 0.0, 0.0]
+    with pytest.raises(
+        ValueError,
+        match=r"atoms 3 \(C4, LIG1\) and 4 \(C5, LIG1\) are bonded "
+        r"only through a periodic image.*make molecules whole",
+    ):
+        tk.Molecule.from_trajectory(split)
+    # Without the box the split cannot be told from a missing bond.
+    assert (
+        len(tk.Molecule.from_topology(split.topology, split.xyz[0]).bonds) == len(whole.bonds) - 1
+    )
+
+
+def test_box_check_does_not_flag_whole_boxes():
+    solvated = load("solvated.pdb")  # truncated octahedron, waters whole
+    assert solvated.unitcell_vectors is not None
+    mol = tk.Molecule.from_trajectory(solvated, infer_bonds="all")
+    assert len(mol.bonds) == len(tk.Molecule.from_trajectory(solvated).bonds)
+
+
 def test_construction_errors(protein):
     with pytest.raises(ValueError, match="infer_bonds"):
         tk.Molecule.from_trajectory(protein, infer_bonds="some")
@@ -330,7 +363,7 @@ def test_ring_bond_error_names_ring():
         ([4, 6, 9, 14], r"6 \(N, ALA2\) and 9 \(HA, ALA2\) \(j-k\) are not bonded"),
         ([0, 6, 8, 14], r"0 \(CH3, ACE1\) and 6 \(N, ALA2\) \(i-j\) are not bonded"),
         ([4, 6, 8, 16], r"\(k-l\) are not bonded"),
-        ([4, 6, 8, 4], "repeats an atom"),
+        ([4, 6, 8, 4], r"repeats atom 4 \(C, ACE1\)"),
         ([4, 6, 8, 99], "out of range for 22 atoms"),
     ],
 )

@@ -24,6 +24,7 @@ __all__ = [
     "COVALENT_RADII",
     "MIN_BOND_DISTANCE",
     "MULTIPLE_BOND_RATIO",
+    "bonds_across_box",
     "infer_bonds",
     "multiple_bonds",
     "radii_of",
@@ -114,6 +115,74 @@ def infer_bonds(xyz, elements, candidates, isolated) -> np.ndarray:
         taken[a[n]] = taken[b[n]] = True
     bonds = np.stack([np.minimum(a, b), np.maximum(a, b)], axis=1)[keep]
     return bonds[np.lexsort((bonds[:, 1], bonds[:, 0]))].astype(np.int64)
+
+
+def bonds_across_box(xyz, elements, candidates, isolated, box, bonds) -> np.ndarray:
+    """Candidate pairs that would be bonded through a periodic image, but are not directly.
+
+    A molecule whose bonds are inferred from distances and that is split
+    across the periodic box simply loses the bonds that cross the box face;
+    this finds them. A pair counts when, for one of the 26 lattice
+    translations ``n1 a + n2 b + n3 c`` (each ``n`` in -1, 0, 1) of `box`, its
+    distance passes the test of :func:`infer_bonds`, and neither atom is a
+    hydrogen that already has a bond in `bonds`.
+
+    Parameters
+    ----------
+    xyz : ndarray, shape (n_atoms, 3), float64
+        Coordinates in nm.
+    elements, candidates, isolated
+        As :func:`infer_bonds`.
+    box : ndarray, shape (3, 3)
+        Box vectors (rows) in nm, as ``mdtraj.Trajectory.unitcell_vectors[0]``.
+    bonds : ndarray of int64, shape (n_bonds, 2)
+        The bonds found directly.
+
+    Returns
+    -------
+    ndarray of int64, shape (n_pairs, 2)
+        Rows (a, b), a < b, sorted and unique; empty if the box is degenerate
+        (a vector shorter than 0.5 nm, e.g. a dummy CRYST1 record).
+    """
+    from scipy.spatial import cKDTree
+
+    none = np.zeros((0, 2), dtype=np.int64)
+    box = np.asarray(box, dtype=np.float64).reshape(3, 3)
+    if not np.all(np.isfinite(box)) or np.min(np.linalg.norm(box, axis=1)) < 0.5:
+        return none
+    radii = radii_of(elements)
+    usable = candidates & ~isolated & np.isfinite(radii)
+    is_h = np.array([e == "H" for e in elements], dtype=bool)
+    has_bond = np.zeros(len(elements), dtype=bool)
+    has_bond[np.asarray(bonds, dtype=np.int64).ravel()] = True
+    usable &= ~(is_h & has_bond)
+    index = np.flatnonzero(usable)
+    if index.size == 0:
+        return none
+    points = xyz[index]
+    cutoff = 2.0 * float(np.max(radii[index])) + BOND_TOLERANCE
+    tree = cKDTree(points)
+    found = []
+    for n1 in (-1, 0, 1):
+        for n2 in (-1, 0, 1):
+            for n3 in (-1, 0, 1):
+                if n1 == n2 == n3 == 0:
+                    continue
+                shift = n1 * box[0] + n2 * box[1] + n3 * box[2]
+                matrix = tree.sparse_distance_matrix(
+                    cKDTree(points + shift), cutoff, output_type="ndarray"
+                )
+                if matrix.size == 0:
+                    continue
+                a, b = index[matrix["i"]], index[matrix["j"]]
+                dist = matrix["v"]
+                ok = (dist <= radii[a] + radii[b] + BOND_TOLERANCE) & (dist >= MIN_BOND_DISTANCE)
+                ok &= a != b
+                if ok.any():
+                    found.append(np.stack([np.minimum(a, b), np.maximum(a, b)], axis=1)[ok])
+    if not found:
+        return none
+    return np.unique(np.concatenate(found), axis=0).astype(np.int64)
 
 
 def multiple_bonds(xyz, elements, bonds, degree, known_orders) -> np.ndarray:

@@ -173,17 +173,20 @@ class Molecule:
             If `traj` is not an mdtraj.Trajectory.
         ValueError
             If `infer_bonds` is unknown, the trajectory has no frames or no
-            atoms, or a bond is far longer than its covalent length (a
-            molecule split across a periodic box).
+            atoms, or the molecule looks split across a periodic box in
+            frame 0: a bond far longer than its covalent length, or (when the
+            trajectory has a box) two atoms left without their inferred bond
+            that would be bonded through a periodic image.
         """
         if not isinstance(traj, md.Trajectory):
             raise TypeError(f"traj must be an mdtraj.Trajectory, got {describe(traj)}")
         if traj.n_frames == 0:
             raise ValueError("traj has no frames")
-        return cls.from_topology(traj.topology, traj.xyz[0], infer_bonds=infer_bonds)
+        box = None if traj.unitcell_vectors is None else traj.unitcell_vectors[0]
+        return cls.from_topology(traj.topology, traj.xyz[0], infer_bonds=infer_bonds, box=box)
 
     @classmethod
-    def from_topology(cls, topology, xyz, infer_bonds: str = "missing") -> Molecule:
+    def from_topology(cls, topology, xyz, infer_bonds: str = "missing", box=None) -> Molecule:
         """The Molecule of an mdtraj Topology with reference coordinates `xyz`.
 
         Parameters
@@ -193,6 +196,12 @@ class Molecule:
             Coordinates in nm; only the first frame is used.
         infer_bonds : {"missing", "all", "none"}
             As in :meth:`from_trajectory`.
+        box : array_like, shape (3, 3), optional
+            Periodic box vectors (rows, nm), as ``traj.unitcell_vectors[0]``.
+            With it, atoms whose bonds are inferred are also checked for a
+            molecule split across the box (see
+            :func:`torsionkit._covalent.bonds_across_box`); without it, such a
+            split only shows as missing bonds.
 
         Raises
         ------
@@ -230,6 +239,8 @@ class Molecule:
                     isolated[[a.index for a in residue.atoms]] = True
             elements = [a.element.symbol if a.element is not None else "" for a in topology.atoms]
             inferred = _covalent.infer_bonds(frame, elements, candidates, isolated)
+            if box is not None:
+                _check_box_split(topology, frame, elements, candidates, isolated, box, inferred)
         all_bonds = np.concatenate([known_arr, inferred])
         all_orders = np.concatenate(
             [np.array(orders, dtype=np.int64), np.zeros(len(inferred), dtype=np.int64)]
@@ -268,8 +279,14 @@ class Molecule:
         return self._graph.neighbors(i).copy()
 
     def describe_atom(self, i: int) -> str:
-        """Atom `i` for a message: ``"12 (CA, ALA2)"``."""
-        atom = self._atoms[int(i)]
+        """Atom `i` for a message: ``"12 (CA, ALA2)"``.
+
+        Raises
+        ------
+        TypeError, ValueError
+            If `i` is not an atom index in range.
+        """
+        atom = self._atoms[self._atom_index(i, "i")]
         return f"{int(i)} ({atom.name}, {atom.residue})"
 
     def is_bonded(self, a: int, b: int) -> bool:
@@ -361,6 +378,7 @@ class Molecule:
             Every message names the atoms (index, name, residue).
         """
         _check_move(move)
+        self._check_repeats(quartets)
         array = as_quartets(quartets, self.n_atoms, "quartets")
         for row, quartet in enumerate(array.tolist()):
             self._check_quartet(quartet, f"quartets[{row}]" if len(array) > 1 else "quartet")
@@ -432,10 +450,30 @@ class Molecule:
         return ts
 
     # -------------------------------------------------------------------- internals
+    def _check_repeats(self, quartets) -> None:
+        """Name the repeated atom of an integer, in-range quartet (as_quartets cannot)."""
+        array = np.asarray(quartets)
+        if array.dtype.kind not in "iu" or array.ndim not in (1, 2) or array.shape[-1:] != (4,):
+            return  # as_quartets reports the shape or type
+        rows = array.reshape(-1, 4)
+        if rows.size == 0 or rows.min() < 0 or rows.max() >= self.n_atoms:
+            return  # as_quartets reports the index out of range
+        for row, quartet in enumerate(rows.tolist()):
+            if len(set(quartet)) != 4:
+                name = f"quartets[{row}]" if array.ndim == 2 else "quartet"
+                self._raise_repeat(quartet, name)
+
+    def _raise_repeat(self, quartet, name: str) -> None:
+        again = next(a for n, a in enumerate(quartet) if a in quartet[:n])
+        raise ValueError(
+            f"{name} = {list(quartet)} repeats atom {self.describe_atom(again)}: "
+            "a torsion needs four different atoms"
+        )
+
     def _check_quartet(self, quartet, name: str) -> None:
         i, j, k, l = quartet  # noqa: E741
         if len(set(quartet)) != 4:
-            raise ValueError(f"{name} = {list(quartet)} repeats an atom")
+            self._raise_repeat(quartet, name)
         for a, b, what in ((i, j, "i-j"), (j, k, "j-k"), (k, l, "k-l")):
             if not self.is_bonded(a, b):
                 raise ValueError(
@@ -523,6 +561,20 @@ class Molecule:
                         if self._multiple[row] or self._graph.degree[o] == 1:
                             return True
         return False
+
+
+def _check_box_split(topology, frame, elements, candidates, isolated, box, inferred) -> None:
+    """Raise if inferred-bond atoms would bond only through a periodic image."""
+    pairs = _covalent.bonds_across_box(frame, elements, candidates, isolated, box, inferred)
+    if pairs.size == 0:
+        return
+    a, b = (topology.atom(int(x)) for x in pairs[0])
+    raise ValueError(
+        f"atoms {a.index} ({a.name}, {a.residue}) and {b.index} ({b.name}, {b.residue}) are "
+        "bonded only through a periodic image: the molecule looks broken across the periodic "
+        f"box ({len(pairs)} such pairs); make molecules whole first "
+        "(mdtraj: traj.make_molecules_whole(), or image the trajectory)"
+    )
 
 
 def _check_move(move) -> None:

@@ -185,9 +185,11 @@ _RAISES = """Raises
         If an atom index is out of range or repeated, i-j, j-k or k-l is not
         a bond, j-k lies on a ring, the dihedral is undefined (collinear
         atoms), the angles have the wrong shape or are not finite, `traj`
-        and `molecule` differ in atom count, or a bond is far too long (a
-        molecule broken across a periodic box). Messages name the atoms by
-        index, name and residue."""
+        and `molecule` differ in atom count, or, when the Molecule is built
+        here, its frame 0 shows a molecule broken across a periodic box (a
+        bond far too long, or inferred-bond atoms bonded only through a
+        periodic image; later frames are not checked: make molecules whole
+        first). Messages name the atoms by index, name and residue."""
 
 
 def set_dihedral(traj, quartet, angle, move="last", inplace=False, molecule=None):
