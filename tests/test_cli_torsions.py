@@ -170,3 +170,18 @@ def test_subprocess_exit_code_and_no_traceback(tmp_path):
     assert len(proc.stderr.strip().splitlines()) == 1
     assert not out.exists()
     assert src.read_bytes() == before
+
+
+def test_listing_into_a_closed_pipe_is_quiet():
+    # `torsionkit torsions protein.pdb | head -1`: the reader leaves early.
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "torsionkit.cli", "torsions", str(DATA / "protein.pdb")],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+    )
+    first = proc.stdout.readline()
+    proc.stdout.close()
+    _, err = proc.communicate(timeout=120)
+    assert first.startswith(b"# 1246 torsions")
+    assert proc.returncode == 0
+    assert err == b""

@@ -58,8 +58,19 @@ def run(args) -> int:
             move=args.move,
         )
     values = tk.compute_dihedrals(traj[0], ts.quartets)[0] if len(ts) else []
+    try:
+        _print_table(args, traj, mol, ts, values, sys.stdout)
+    except BrokenPipeError:
+        # `torsionkit torsions big.pdb | head`: the reader left, which is not
+        # an error; point stdout at devnull so the exit-time flush stays quiet.
+        import os
+
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+    return 0
+
+
+def _print_table(args, traj, mol, ts, values, out) -> None:
     atoms = list(traj.topology.atoms)
-    out = sys.stdout
     print(
         f"# {len(ts)} torsions of {args.input}: {mol.n_atoms} atoms, {len(mol.bonds)} bonds "
         f"({len(mol.rings)} on rings); value in frame 0, degrees",
@@ -80,4 +91,4 @@ def run(args) -> int:
             f"{ts.labels[t]:<22}  {value:>8.2f}  {ts.offsets[t + 1] - ts.offsets[t]:>8}",
             file=out,
         )
-    return 0
+    out.flush()
