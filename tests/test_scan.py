@@ -314,9 +314,22 @@ def test_save_writes_mdtraj_formats(small_result, tmp_path, suffix):
 
 
 def test_failed_save_leaves_nothing_behind(small_result, tmp_path):
-    with pytest.raises((OSError, ValueError, KeyError)):
+    with pytest.raises(ValueError, match=r"scan\.nosuchformat: mdtraj has no writer.*\.dcd"):
         small_result.save(tmp_path / "scan.nosuchformat")
+    for method in (small_result.save, small_result.to_csv, small_result.to_json):
+        with pytest.raises(ValueError, match="is a directory"):
+            method(tmp_path)
     assert list(tmp_path.iterdir()) == []
+
+
+def test_csv_keeps_explicit_angles_in_full(dipeptide, steric, tmp_path):
+    traj, mol, phi, _ = dipeptide
+    res = tk.scan(traj, phi, grids=[[-63.123456789, 12.5]], forcefield=steric, molecule=mol)
+    res.to_csv(tmp_path / "scan.csv")
+    with open(tmp_path / "scan.csv") as handle:
+        _, *rows = list(csv.reader(handle))
+    assert [float(r[0]) for r in rows] == res.angles[:, 0].tolist()
+    np.testing.assert_allclose([float(r[1]) for r in rows], res.energies, rtol=1e-9)
 
 
 def test_plots_write_images(dipeptide, small_result, steric, tmp_path):
@@ -329,6 +342,46 @@ def test_plots_write_images(dipeptide, small_result, steric, tmp_path):
     assert (tmp_path / "profile.png").read_bytes()[:4] == b"\x89PNG"
     line = figure.axes[0].lines[0]
     np.testing.assert_allclose(line.get_ydata(), profile.relative_energies)
+
+
+def test_heat_map_is_labelled_and_survives_clashes(tmp_path):
+    pytest.importorskip("matplotlib")
+    # A rigid ligand scan: a quarter of the points clash at 1e5-1e8 kJ/mol.
+    traj = md.load(DATA / "ligands" / "ibuprofen.pdb")
+    mol = tk.Molecule.from_trajectory(traj)
+    rotors = mol.rotatable_torsions(exclude_hydrogen_rotors=True)[:2]
+    res = tk.scan(traj, rotors, spacing=15, ranges=[(120, 240), (-60, 60)], molecule=mol)
+    figure = res.plot(tmp_path / "map.png")
+    ax, bar = figure.axes
+    assert ax.get_xlabel() == f"{res.labels[0]} (deg)"
+    assert ax.get_ylabel() == f"{res.labels[1]} (deg)"
+    assert bar.get_ylabel() == "relative energy (kJ/mol)"
+    mesh = ax.collections[0]
+    rel = res.relative_energies
+    assert rel.max() > 1e5
+    # The colour scale shows the low half of the map, not only the clashes.
+    assert mesh.norm.vmax < 20 * np.median(rel) and mesh.norm.vmax < rel.max()
+    assert np.median(rel) / mesh.norm.vmax > 0.05
+    # The window through 180 is drawn in one piece, left to right: 120 ... 240.
+    x_edges = mesh.get_coordinates()[0, :, 0]
+    assert np.all(np.diff(x_edges) > 0) and x_edges[0] < 120 < 240 < x_edges[-1]
+
+
+def test_explicit_grid_in_any_order_is_drawn_increasing(dipeptide, steric, tmp_path):
+    pytest.importorskip("matplotlib")
+    traj, mol, phi, psi = dipeptide
+    res = tk.scan(traj, phi, grids=[[90, -90, 0, 180]], forcefield=steric, molecule=mol)
+    line = res.plot().axes[0].lines[0]
+    order = np.argsort(res.angles[:, 0])
+    np.testing.assert_array_equal(line.get_xdata(), res.angles[order, 0])
+    np.testing.assert_array_equal(line.get_ydata(), res.relative_energies[order])
+    res2 = tk.scan(traj, [phi, psi], grids=[[90, -90, 0], [60, -60]], forcefield=steric)
+    mesh = res2.plot().axes[0].collections[0]
+    expected = res2.energy_grid(relative=True)[np.ix_([1, 2, 0], [1, 0])].T
+    np.testing.assert_array_equal(np.asarray(mesh.get_array()).reshape(expected.shape), expected)
+    with pytest.raises(ValueError, match=r"scan\.bmpx: matplotlib has no writer"):
+        res2.plot(tmp_path / "scan.bmpx")
+    assert list(tmp_path.iterdir()) == []
 
 
 def test_plot_without_matplotlib_says_what_to_install(small_result, monkeypatch, tmp_path):

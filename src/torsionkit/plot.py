@@ -8,7 +8,7 @@ import numpy as np
 
 from torsionkit._io import atomic_output
 
-__all__ = ["plot_scan", "require_matplotlib"]
+__all__ = ["check_image_path", "plot_scan", "require_matplotlib"]
 
 _INSTALL = "plotting needs matplotlib, which is not installed: pip install torsionkit[plot]"
 
@@ -21,6 +21,30 @@ def require_matplotlib():
     except ImportError as exc:
         raise ImportError(_INSTALL) from exc
     return Figure
+
+
+def check_image_path(path: str | os.PathLike) -> None:
+    """Check that matplotlib can save a figure to `path`, by its extension.
+
+    Raises
+    ------
+    ImportError
+        If matplotlib is not installed (``pip install torsionkit[plot]``).
+    ValueError
+        If `path` is a directory, or matplotlib has no writer for its extension
+        (the message lists those it has).
+    """
+    figure_class = require_matplotlib()
+    name = os.fspath(path)
+    if os.path.isdir(name):
+        raise ValueError(f"{name} is a directory: give a file name such as scan.png")
+    extension = os.path.splitext(name)[1].lstrip(".").lower()
+    known = figure_class().canvas.get_supported_filetypes()
+    if extension not in known:
+        raise ValueError(
+            f"cannot save a plot to {name}: matplotlib has no writer for "
+            f"{extension or 'a name without extension'!r} (it writes {', '.join(sorted(known))})"
+        )
 
 
 def _unwrapped(axis: np.ndarray) -> np.ndarray:
@@ -41,13 +65,25 @@ def _wrap_label(value, _position=None) -> str:
 
 
 def _default_top(values: np.ndarray) -> float:
-    """Top of the colour/energy scale: a few clashing points must not flatten the rest."""
+    """Top of the colour/energy scale: clashing points must not flatten the rest.
+
+    Measured from the lowest point: the largest energy, or the 90th percentile
+    if that is far below the largest, and at most ten times the median (rigid
+    scans of ligands clash at a quarter of their points, at 1e5-1e9 kJ/mol).
+    """
     finite = values[np.isfinite(values)]
     if finite.size == 0:
         return 1.0
-    top = float(np.max(finite))
-    typical = float(np.percentile(finite, 90))
-    return typical if top > 3.0 * abs(typical) + 1e-12 else top
+    bottom = float(np.min(finite))
+    above = finite - bottom
+    top = float(np.max(above))
+    typical = float(np.percentile(above, 90))
+    if top > 3.0 * typical + 1e-12:
+        top = typical
+    median = float(np.median(above))
+    if median > 0.0 and top > 10.0 * median:
+        top = 10.0 * median
+    return bottom + top
 
 
 def plot_scan(
@@ -71,9 +107,11 @@ def plot_scan(
     ax : matplotlib.axes.Axes, optional
         Axes to draw into; by default a new figure (no pyplot state is touched).
     vmax : float, optional
-        Top of the energy scale (kJ/mol). By default the largest energy, or the
-        90th percentile when a few clashing points lie far above the rest (the
-        heat map's colour bar then says "extend max").
+        Top of the energy scale (kJ/mol, on the scale of `relative`). By default
+        the largest energy, or less when clashing points lie far above the rest
+        (the 90th percentile, at most ten times the median, counted from the
+        lowest point); the heat map's colour bar then says "extend max" and a
+        profile says how many points are off scale.
 
     Returns
     -------
@@ -84,7 +122,8 @@ def plot_scan(
     ImportError
         If matplotlib is not installed (``pip install torsionkit[plot]``).
     ValueError
-        If the scan has more than two torsions.
+        If the scan has more than two torsions, or `path` is a directory or has
+        an extension matplotlib cannot write (checked before drawing).
     OSError
         If `path` cannot be written.
     """
@@ -95,6 +134,8 @@ def plot_scan(
             f"(use energy_grid() and slice it)"
         )
     figure_class = require_matplotlib()
+    if path is not None:
+        check_image_path(path)
     from matplotlib.ticker import FuncFormatter
 
     if ax is None:
@@ -106,34 +147,38 @@ def plot_scan(
     what = "relative energy (kJ/mol)" if relative else "energy (kJ/mol)"
     kind = "relaxed" if result.relaxed else "rigid"
     top = _default_top(values) if vmax is None else float(vmax)
-    clipped = bool(np.nanmax(values) > top)
+    n_clipped = int(np.sum(values > top))
+    # Explicit grids may list angles in any order: draw them increasing.
+    coords = [_unwrapped(a) for a in result.axes]
+    orders = [np.argsort(c, kind="stable") for c in coords]
+    title = f"{kind} scan"
     if n_dims == 1:
-        x = _unwrapped(result.axes[0])
-        ax.plot(x, values, marker="o", markersize=3)
+        x = coords[0][orders[0]]
+        ax.plot(x, values[orders[0]], marker="o", markersize=3)
         ax.set_xlabel(f"{result.labels[0]} (deg)")
         ax.set_ylabel(what)
-        if clipped:
+        if n_clipped:
             bottom = float(np.nanmin(values))
             ax.set_ylim(bottom - 0.05 * (top - bottom), top + 0.05 * (top - bottom))
+            ax.text(
+                0.99, 0.98, f"{n_clipped} point(s) above {top:.4g} kJ/mol off scale",
+                transform=ax.transAxes, ha="right", va="top", fontsize=8,
+            )  # fmt: skip
         ax.xaxis.set_major_formatter(FuncFormatter(_wrap_label))
     else:
-        x = _unwrapped(result.axes[0])
-        y = _unwrapped(result.axes[1])
-        grid = values.reshape(result.shape)
+        x = coords[0][orders[0]]
+        y = coords[1][orders[1]]
+        grid = values.reshape(result.shape)[np.ix_(orders[0], orders[1])]
         mesh = ax.pcolormesh(_edges(x), _edges(y), grid.T, shading="flat", cmap="viridis", vmax=top)
-        figure.colorbar(mesh, ax=ax, label=what, extend="max" if clipped else "neither")
+        figure.colorbar(mesh, ax=ax, label=what, extend="max" if n_clipped else "neither")
         ax.set_xlabel(f"{result.labels[0]} (deg)")
         ax.set_ylabel(f"{result.labels[1]} (deg)")
         ax.xaxis.set_major_formatter(FuncFormatter(_wrap_label))
         ax.yaxis.set_major_formatter(FuncFormatter(_wrap_label))
-        low = result.minimum
-        ax.plot(
-            *(_unwrapped(result.axes[d])[np.unravel_index(low, result.shape)[d]] for d in (0, 1)),
-            marker="x",
-            color="red",
-            markersize=8,
-        )
-    ax.set_title(f"{kind} scan")
+        low = np.unravel_index(result.minimum, result.shape)
+        ax.plot(coords[0][low[0]], coords[1][low[1]], marker="x", color="red", markersize=8)
+        title += " (x: lowest point)"
+    ax.set_title(title)
     if path is not None:
         with atomic_output(path) as tmp:
             figure.savefig(tmp)

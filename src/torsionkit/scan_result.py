@@ -12,7 +12,43 @@ import numpy as np
 
 from torsionkit._io import atomic_output
 
-__all__ = ["ScanResult"]
+__all__ = ["ScanResult", "check_trajectory_path"]
+
+
+def check_trajectory_path(path: str | os.PathLike, trajectory: md.Trajectory) -> None:
+    """Check that mdtraj can write `trajectory` to `path`, by its extension.
+
+    Parameters
+    ----------
+    path : str or path-like
+        Where :meth:`ScanResult.save` would write (``scan.dcd``, ``scan.pdb.gz``, ...).
+    trajectory : mdtraj.Trajectory
+        Any trajectory (mdtraj lists its writers per instance); not written.
+
+    Raises
+    ------
+    ValueError
+        If mdtraj has no writer for the extension of `path` (the message lists
+        the extensions it has), or `path` is a directory.
+    """
+    name = _file_name(path, "scan.dcd")
+    base, extension = os.path.splitext(name)
+    if extension == ".gz":
+        extension = os.path.splitext(base)[1] + extension
+    known = trajectory._savers().keys()  # what Trajectory.save dispatches on
+    if extension not in known:
+        raise ValueError(
+            f"cannot write conformers to {name}: mdtraj has no writer for "
+            f"{extension or 'a name without extension'!r} (it writes {', '.join(sorted(known))})"
+        )
+
+
+def _file_name(path, example: str) -> str:
+    """`path` as a string; a directory there is an error (a file would replace it)."""
+    name = os.fspath(path)
+    if os.path.isdir(name):
+        raise ValueError(f"{name} is a directory: give a file name such as {example}")
+    return name
 
 
 @dataclass(frozen=True, eq=False)
@@ -99,14 +135,20 @@ class ScanResult:
         ------
         OSError
             If the file cannot be written (its directory missing, ...).
+        ValueError
+            If `path` is a directory.
         """
+        _file_name(path, "scan.csv")
         with atomic_output(path) as tmp, open(tmp, "w", newline="") as handle:
             writer = csv.writer(handle)
             writer.writerow([*self._columns(), "energy (kJ/mol)", "relative energy (kJ/mol)"])
             for angles, energy, rel in zip(
                 self.angles, self.energies, self.relative_energies, strict=True
             ):
-                writer.writerow([*(f"{a:.6g}" for a in angles), f"{energy:.8g}", f"{rel:.8g}"])
+                # Angles in full (explicit grids may have any decimals); energies to 10 digits.
+                writer.writerow(
+                    [*(repr(float(a)) for a in angles), f"{energy:.10g}", f"{rel:.10g}"]
+                )
 
     def to_dict(self) -> dict:
         """Plain Python data (lists, floats), as :meth:`to_json` writes it."""
@@ -133,7 +175,10 @@ class ScanResult:
         ------
         OSError
             If the file cannot be written.
+        ValueError
+            If `path` is a directory.
         """
+        _file_name(path, "scan.json")
         with atomic_output(path) as tmp, open(tmp, "w") as handle:
             json.dump(self.to_dict(), handle, indent=1)
             handle.write("\n")
@@ -145,9 +190,11 @@ class ScanResult:
         ------
         OSError
             If the file cannot be written.
-        ValueError, KeyError
-            If mdtraj does not know the extension.
+        ValueError
+            If mdtraj does not know the extension (checked before anything is
+            written), or `path` is a directory.
         """
+        check_trajectory_path(path, self.trajectory)
         with atomic_output(path) as tmp:
             self.trajectory.save(str(tmp))
 
