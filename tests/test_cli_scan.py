@@ -123,3 +123,42 @@ def test_failed_run_keeps_existing_output(tmp_path, capsys):
     run_error(["scan", DIPEPTIDE, "--torsion", "4 6 8 14", "--spacing", "7", "--csv", str(table)],
               capsys)  # fmt: skip
     assert table.read_text() == "precious\n"
+
+
+@pytest.mark.parametrize(
+    ("extra", "message"),
+    [
+        (["--named", "psi:2", "--torsion", "14 8 10 11", "--plot", "{d}/s.png"], "3 torsions"),
+        (["-o", "{d}/s.foo"], "mdtraj has no writer for '.foo'"),
+        (["--plot", "{d}/s.foo"], "matplotlib has no writer for 'foo'"),
+        (["--json", "{d}"], "is a directory"),
+        (["--json", "{d}/./s.csv"], "--csv and --json both write"),
+    ],
+)
+def test_unwritable_outputs_are_refused_before_scanning(tmp_path, capsys, extra, message):
+    pytest.importorskip("matplotlib")
+    table = tmp_path / "s.csv"
+    extra = [e.replace("{d}", str(tmp_path)) for e in extra]
+    argv = ["scan", DIPEPTIDE, "--named", "phi:2", "--spacing", "90", "--csv", str(table)]
+    assert message in run_error([*argv, *extra], capsys)
+    assert list(tmp_path.iterdir()) == []  # not even the table of a scan that ran
+
+
+def test_ligand_torsion_from_the_command_line(tmp_path, capsys):
+    ligand = DATA / "ligands" / "ibuprofen.pdb"
+    traj = md.load(ligand)
+    mol = tk.Molecule.from_trajectory(traj)
+    quartet = mol.rotatable_torsions(exclude_hydrogen_rotors=True).quartets[0]
+    table = tmp_path / "scan.csv"
+    out = tmp_path / "scan.pdb"
+    argv = ["scan", str(ligand), "--torsion", " ".join(map(str, quartet)), "--spacing", "30"]
+    assert main([*argv, "--relax", "--csv", str(table), "-o", str(out)]) == 0
+    assert capsys.readouterr().out.startswith("relaxed scan, 12 points")
+    _, rows = read_csv(table)
+    back = md.load(out)
+    assert back.n_frames == 12
+    measured = tk.compute_dihedrals(back, [quartet])[:, 0]
+    # PDB keeps 3 decimals of angstrom: the angles hold to a few hundredths of a degree.
+    assert np.abs((measured - rows[:, 0] + 180.0) % 360.0 - 180.0).max() < 0.1
+    rigid = tk.scan(traj, [quartet.tolist()], spacing=30, molecule=mol)
+    assert np.all(rows[:, 1] <= rigid.energies + 1e-8 * np.abs(rigid.energies))

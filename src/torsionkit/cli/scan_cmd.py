@@ -129,17 +129,26 @@ def _named(molecule, text: str):
 
 
 def _check_outputs(args) -> None:
-    paths = [p for p in (args.output, args.csv, args.json, args.plot) if p]
-    if not paths:
+    """Refuse, before any work, outputs that could not all be written."""
+    options = {"-o": args.output, "--csv": args.csv, "--json": args.json, "--plot": args.plot}
+    given = {option: path for option, path in options.items() if path}
+    if not given:
         raise ValueError("nothing to write: give -o, --csv, --json or --plot")
-    for path in paths:
+    seen: dict[Path, str] = {}
+    for option, path in given.items():
         parent = Path(path).parent
         if not parent.is_dir():
             raise FileNotFoundError(f"output directory {str(parent)!r} of {path} does not exist")
+        if Path(path).is_dir():
+            raise ValueError(f"{option} {path} is a directory: give a file name")
+        key = Path(path).resolve()
+        if key in seen:
+            raise ValueError(f"{seen[key]} and {option} both write {path}")
+        seen[key] = option
     if args.plot:
-        from torsionkit.plot import require_matplotlib
+        from torsionkit.plot import check_image_path
 
-        require_matplotlib()
+        check_image_path(args.plot)
 
 
 def run(args) -> None:
@@ -156,6 +165,15 @@ def run(args) -> None:
         for kind, value in args.torsions
     ]
     n = len(torsions)
+    if args.plot and n > 2:
+        raise ValueError(
+            f"--plot draws a 1-D profile or a 2-D heat map; this scan has {n} torsions "
+            f"(write --csv or --json instead)"
+        )
+    if args.output:
+        from torsionkit.scan_result import check_trajectory_path
+
+        check_trajectory_path(args.output, frame)
     spacing = args.spacing[0] if len(args.spacing) == 1 else args.spacing
     ranges = None
     if args.ranges:
