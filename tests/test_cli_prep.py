@@ -185,3 +185,15 @@ def test_dihedrals_needs_a_torsion_source(capsys):
     with pytest.raises(SystemExit) as stop:
         main(["dihedrals", str(NMR), "-o", "x.csv"])
     assert stop.value.code == 2
+
+
+def test_cut_xtc_is_one_line_even_from_c(tmp_path, capfd):
+    # capfd, not capsys: the xdrfile C library writes to file descriptor 2.
+    cut = tmp_path / "cut.xtc"
+    cut.write_bytes(PROTEIN_XTC.read_bytes()[:100_000])
+    out = tmp_path / "out.xtc"
+    assert main(["prep", str(cut), "--top", str(PROTEIN), "-o", str(out)]) == 2
+    err = error_line(capfd)
+    assert err.startswith("torsionkit prep: error: ") and "cut.xtc" in err
+    assert "truncated or corrupt" in err
+    assert not out.exists()

@@ -310,6 +310,25 @@ def test_missing_and_unknown_files(tmp_path):
     assert sorted(p.name for p in tmp_path.iterdir()) == ["x.foo"]
 
 
+def test_cut_binary_and_gro_files_are_named(tmp_path):
+    # mdtraj raises RuntimeError (XTC, TRR) or a bare Exception (GRO) here.
+    cut_xtc = tmp_path / "cut.xtc"
+    cut_xtc.write_bytes(PROTEIN_XTC.read_bytes()[:100_000])
+    with pytest.raises(
+        ValueError, match=r"cut\.xtc: cannot read the frames, .*truncated or corrupt"
+    ):
+        tk.prep(cut_xtc, tmp_path / "a.dcd", top=PROTEIN)
+    gro = tmp_path / "one.gro"
+    tk.prep(PROTEIN, gro)
+    cut_gro = tmp_path / "cut.gro"
+    cut_gro.write_text("".join(gro.read_text().splitlines(keepends=True)[:100]))
+    with pytest.raises(ValueError, match=r"input '.*cut\.gro': cannot read its topology"):
+        tk.prep(cut_gro, tmp_path / "a.dcd")
+    with pytest.raises(ValueError, match=r"top '.*cut\.gro': cannot read its topology"):
+        tk.prep(PROTEIN_XTC, tmp_path / "a.dcd", top=cut_gro)
+    assert not (tmp_path / "a.dcd").exists()
+
+
 def test_bad_options():
     for frames, message in [
         ("1:2:3", "START:STOP"),

@@ -18,6 +18,7 @@ from __future__ import annotations
 import contextlib
 import gzip
 import os
+import sys
 import tempfile
 import warnings
 from collections.abc import Iterator
@@ -287,9 +288,18 @@ def load_topology(path: str | os.PathLike, top=None, name: str = "input") -> md.
             raise PDBFormatError(f"{path}: no ATOM or HETATM records")
         return _load_first_model(models.header, path).topology
     if ext in _TOPOLOGY_EXTS:
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore")
-            return md.load_topology(path)
+        try:
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore")
+                return md.load_topology(path)
+        except (MemoryError, RecursionError):
+            raise
+        except Exception as exc:  # mdtraj's readers raise assorted types on a bad file
+            text = str(exc).strip()
+            raise ValueError(
+                f"{name} {path!r}: cannot read its topology, the file looks truncated or "
+                f"corrupt ({type(exc).__name__}: {text.splitlines()[0] if text else 'no message'})"
+            ) from exc
     if top is None:
         raise ValueError(f"{name} {path!r} holds no topology: give one with top= (--top)")
     if isinstance(top, md.Trajectory):
@@ -326,10 +336,18 @@ def iter_chunks(path, topology: md.Topology, chunk: int) -> Iterator[md.Trajecto
             yield traj
         return
     kwargs = {} if ext in _TOPOLOGY_EXTS else {"top": topology}
+    # The xdrfile C library prints "(xdrfile error) ..." on a cut XTC/TRR
+    # file; the error raised afterwards says it, so keep stderr to one line.
+    quiet = _quiet_c_stderr if ext in (".xtc", ".trr") else contextlib.nullcontext
     try:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
-            for traj in md.iterload(path, chunk=chunk, **kwargs):
+            chunks = md.iterload(path, chunk=chunk, **kwargs)
+            while True:
+                with quiet():
+                    traj = next(chunks, None)
+                if traj is None:
+                    return
                 yield traj
     except ValueError as exc:
         text = str(exc)
@@ -340,6 +358,35 @@ def iter_chunks(path, topology: md.Topology, chunk: int) -> Iterator[md.Trajecto
                 f"per frame, the topology has {topology.n_atoms}"
             ) from exc
         raise ValueError(f"{path}: {text.splitlines()[0] if text else 'unreadable'}") from exc
+    except (MemoryError, RecursionError):
+        raise
+    except Exception as exc:
+        # mdtraj's readers fail on a cut or corrupt file with RuntimeError
+        # (XTC, TRR), bare Exception (GRO) and others: name the file instead.
+        text = str(exc).strip()
+        raise ValueError(
+            f"{path}: cannot read the frames, the file looks truncated or corrupt "
+            f"({type(exc).__name__}: {text.splitlines()[0] if text else 'no message'})"
+        ) from exc
+
+
+@contextlib.contextmanager
+def _quiet_c_stderr():
+    """Send file descriptor 2 (what C code writes to) to /dev/null for the block."""
+    try:
+        sys.stderr.flush()
+        saved = os.dup(2)
+    except (OSError, ValueError, AttributeError):
+        yield
+        return
+    devnull = os.open(os.devnull, os.O_WRONLY)
+    try:
+        os.dup2(devnull, 2)
+        yield
+    finally:
+        os.dup2(saved, 2)
+        os.close(saved)
+        os.close(devnull)
 
 
 def _atoms_in_file(path: str) -> int | None:
