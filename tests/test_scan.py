@@ -262,6 +262,41 @@ def test_relaxed_phi_psi_minimum_is_c7eq(dipeptide, amber):
     # C7eq: phi about -80, psi about +70 degrees (bond angles here stay as in the input).
     assert -110.0 <= low_phi <= -60.0, res
     assert 30.0 <= low_psi <= 100.0, res
+    # ... and it is C7eq because the seven-membered ring closes: O(ACE1) ... H-N(NME3).
+    o_ace, h_nme = 5, 17
+    assert [str(traj.topology.atom(a)) for a in (o_ace, h_nme)] == ["ACE1-O", "NME3-H"]
+    hbond = md.compute_distances(res.trajectory[res.minimum], [[o_ace, h_nme]])[0, 0]
+    assert hbond < 0.23
+    rigid = tk.scan(traj, [phi, psi], spacing=15, forcefield=amber, molecule=mol)
+    assert np.all(res.energies <= rigid.energies)
+    measured = tk.compute_dihedrals(res.trajectory, res.quartets)
+    assert np.abs(wrapped_difference(measured, res.angles)).max() < 1e-3
+
+
+@pytest.fixture(scope="module")
+def ibuprofen():
+    traj = md.load(DATA / "ligands" / "ibuprofen.pdb")
+    mol = tk.Molecule.from_trajectory(traj)
+    return traj, mol, mol.rotatable_torsions(exclude_hydrogen_rotors=True)
+
+
+@pytest.mark.parametrize(("n_torsions", "spacing"), [(1, 30), (3, 180)])
+def test_relaxed_ligand_scans_in_1d_and_3d(ibuprofen, n_torsions, spacing):
+    traj, mol, rotors = ibuprofen
+    ff = tk.ForceField.steric(mol)
+    scanned = rotors[:n_torsions]
+    rigid = tk.scan(traj, scanned, spacing=spacing, forcefield=ff, molecule=mol)
+    res = tk.scan(traj, scanned, spacing=spacing, forcefield=ff, molecule=mol, relax=True)
+    assert res.shape == (360 // spacing,) * n_torsions
+    np.testing.assert_array_equal(res.angles, rigid.angles)
+    measured = tk.compute_dihedrals(res.trajectory, res.quartets)
+    assert np.abs(wrapped_difference(measured, res.angles)).max() < 1e-3
+    assert np.all(res.energies <= rigid.energies)
+    assert np.any(res.energies < rigid.energies - 1.0)
+    np.testing.assert_array_equal(res.energies, ff.energy(res.trajectory))
+    # The relaxed torsions are the other rotors, including the hydrogen ones, not the scanned.
+    assert set(res.info["relaxed_torsions"]).isdisjoint(res.labels)
+    assert len(res.info["relaxed_torsions"]) > len(rotors) - n_torsions
 
 
 def test_energy_upper_limit_restricts_propagation(dipeptide, steric):
@@ -272,6 +307,13 @@ def test_energy_upper_limit_restricts_propagation(dipeptide, steric):
         energy_upper_limit=1e-6,
     )  # fmt: skip
     assert tight.info["n_relaxations"] < free.info["n_relaxations"]
+    # A limit that excludes no point changes nothing, bit for bit.
+    loose = tk.scan(
+        traj, [phi, psi], spacing=90, forcefield=steric, relax=True, molecule=mol,
+        energy_upper_limit=1e12,
+    )  # fmt: skip
+    np.testing.assert_array_equal(loose.trajectory.xyz, free.trajectory.xyz)
+    assert loose.info["n_relaxations"] == free.info["n_relaxations"]
     with pytest.raises(ValueError, match="relaxed scans only"):
         tk.scan(traj, phi, forcefield=steric, energy_upper_limit=10.0)
 
