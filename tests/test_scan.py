@@ -102,6 +102,16 @@ def test_grid_points_match_itertools_product(axes):
     assert got.dtype == np.float64 and got.flags.c_contiguous
 
 
+def test_ranges_per_torsion_may_leave_one_axis_full():
+    axes = scan_grid(2, 90, [(0, 180), None])
+    np.testing.assert_array_equal(axes[0], [0.0, 90.0, 180.0])
+    np.testing.assert_array_equal(axes[1], grid_axis(90))
+    np.testing.assert_array_equal(scan_grid(2, 90, np.array([[0, 90], [-90, 0]]))[1], [-90, 0])
+    for bad in ({"ranges": 5}, {"ranges": "0 90"}, {"grids": 5}):
+        with pytest.raises(TypeError, match=f"{next(iter(bad))} must be a sequence"):
+            scan_grid(2, 90, **bad)
+
+
 def test_explicit_grids_are_wrapped_and_checked():
     axes = scan_grid(2, grids=[[0, 90, 270], [-60.0]])
     np.testing.assert_array_equal(axes[0], [0.0, 90.0, -90.0])

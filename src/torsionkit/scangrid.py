@@ -164,10 +164,16 @@ def scan_grid(n_torsions: int, spacing=15.0, ranges=None, grids=None) -> tuple[n
         For the causes :func:`grid_axis` lists, a count that does not match
         `n_torsions`, repeated explicit angles, or `grids` with `ranges`.
     """
+    for name, value in (("grids", grids), ("ranges", ranges)):
+        if value is not None and (isinstance(value, (str, bytes)) or not hasattr(value, "__len__")):
+            raise TypeError(
+                f"{name} must be a sequence with one entry per torsion"
+                f"{' (or one (lo, hi) pair)' if name == 'ranges' else ''}, got {describe(value)}"
+            )
     if grids is not None:
         if ranges is not None:
             raise ValueError("give either grids or ranges, not both (grids lists the angles)")
-        if isinstance(grids, (str, bytes)) or len(grids) != n_torsions:
+        if len(grids) != n_torsions:
             raise ValueError(
                 f"grids must hold one sequence of angles per torsion ({n_torsions}), "
                 f"got {describe(grids)}"
@@ -184,11 +190,8 @@ def scan_grid(n_torsions: int, spacing=15.0, ranges=None, grids=None) -> tuple[n
             )
     if ranges is None:
         per_range = [None] * n_torsions
-    elif (
-        np.ndim(ranges) == 1
-        and len(ranges) == 2
-        and all(isinstance(r, numbers.Real) for r in ranges)
-    ):
+    elif len(ranges) == 2 and all(isinstance(r, numbers.Real) for r in ranges):
+        # One (lo, hi) pair for every torsion; np.ndim would choke on [(lo, hi), None].
         per_range = [ranges] * n_torsions
     else:
         per_range = list(ranges)
