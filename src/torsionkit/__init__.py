@@ -12,6 +12,7 @@ from torsionkit.geometry import (
     rotate_point,
     rotation_matrix,
 )
+from torsionkit.plot import plot_scan
 from torsionkit.prep import PrepSummary, prep
 from torsionkit.sampling import (
     BackboneShear,
@@ -21,6 +22,7 @@ from torsionkit.sampling import (
     SingleTorsion,
 )
 from torsionkit.scan import ScanResult, scan
+from torsionkit.scangrid import scan_grid
 from torsionkit.topology import Molecule, TorsionSet
 from torsionkit.torsions import (
     molecule_of,
@@ -49,6 +51,7 @@ __all__ = [
     "dihedral_table",
     "molecule_of",
     "plot_dihedrals",
+    "plot_scan",
     "prep",
     "rotate_about_axis",
     "rotate_dihedral",
@@ -56,6 +59,7 @@ __all__ = [
     "rotate_point",
     "rotation_matrix",
     "scan",
+    "scan_grid",
     "set_dihedral",
     "set_dihedrals",
 ]
