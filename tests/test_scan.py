@@ -467,6 +467,21 @@ def test_ring_torsion_is_a_clear_error():
         tk.scan(traj, [outside, int(ring[0]), int(ring[1]), beyond], spacing=30)
 
 
+def test_undefined_and_non_finite_starting_torsions_are_named(dipeptide, steric):
+    traj, mol, phi, _ = dipeptide
+    i, j, k, _ = phi.quartets[0]
+    bent = traj[0]
+    bent.xyz = bent.xyz.copy()
+    bent.xyz[0, i] = 2 * bent.xyz[0, j] - bent.xyz[0, k]  # i-j-k in a straight line
+    with pytest.raises(ValueError, match=r"torsion 0 \(phi:ALA2\) is undefined.*collinear"):
+        tk.scan(bent, phi, spacing=90, forcefield=steric, molecule=mol)
+    broken = traj[0]
+    broken.xyz = broken.xyz.copy()
+    broken.xyz[0, 20, 1] = np.nan  # an atom no scanned torsion uses
+    with pytest.raises(ValueError, match=r"frame\.xyz\[0\] must be finite.*\[20, 1\]"):
+        tk.scan(broken, phi, spacing=90, forcefield=steric, molecule=mol)
+
+
 def test_bad_scan_arguments_are_named(dipeptide, steric):
     traj, _, phi, psi = dipeptide
     with pytest.raises(ValueError, match="spacing must divide 360"):

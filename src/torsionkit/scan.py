@@ -21,8 +21,7 @@ import mdtraj as md
 import numba
 import numpy as np
 
-from torsionkit._validation import as_finite_scalar, as_quartets, describe
-from torsionkit.geometry import compute_dihedrals
+from torsionkit._validation import as_finite_scalar, as_quartets, check_finite, describe
 from torsionkit.kernels import dihedral as _dihedral
 from torsionkit.kernels import relax as _relax
 from torsionkit.scan_result import ScanResult
@@ -36,8 +35,11 @@ WAVEFRONT_TOLERANCE = 1e-3
 _GAS_CONSTANT = 0.00831446261815324  # kJ/(mol K)
 
 # A rigid scan runs on threads only above this much work (grid points x atoms^2,
-# a few ns each): below it a parallel launch costs more than it saves.
-_PARALLEL_MIN_WORK = 100_000
+# a few ns each, so ~10 ms on one thread): below it a parallel launch saves at
+# most a few ms on an idle machine, and when other processes keep the cores busy
+# it waits a scheduler time slice (~10 ms measured for the 24 x 24 dipeptide
+# scan, 13x its serial time). Both kernels give the same bits.
+_PARALLEL_MIN_WORK = 2_000_000
 
 
 class _Torsions:
@@ -306,7 +308,10 @@ def scan(
             raise ValueError(f"{name} must be a non-negative integer, got {describe(value)}")
 
     scanned = _resolve_torsions(torsions, molecule, frame.n_atoms)
-    start = compute_dihedrals(frame, scanned.quartets)[0]
+    check_finite(frame.xyz[0], "frame.xyz[0]")
+    # One quartet at a time on this thread: a parallel launch for a handful of
+    # angles can wait milliseconds for a core when the machine is busy.
+    start = np.array([_dihedral.dihedral_one(frame.xyz[0], *q) for q in scanned.quartets])
     undefined = np.flatnonzero(np.isnan(start))
     if undefined.size:
         t = int(undefined[0])
