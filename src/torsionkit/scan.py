@@ -273,8 +273,9 @@ def scan(
     TypeError
         If `frame` is not a Trajectory, or an argument has the wrong type.
     ValueError
-        If `frame` has several frames; a torsion is not rotatable (in a ring,
-        not bonded, ...), repeats a bond, or is undefined (collinear atoms);
+        If `frame` has several frames or non-finite coordinates; a torsion is
+        not rotatable (in a ring, not bonded, ...), repeats a bond, or is
+        undefined (collinear atoms);
         `spacing` does not divide 360; a range is reversed or holds no grid
         point; the grid is larger than `max_grid_points` without
         `allow_large_grid`; `energy_upper_limit` is given for a rigid scan;
