@@ -132,3 +132,10 @@ def test_matches_mdtraj_on_a_real_protein_trajectory(data_dir):
     ours = tk.compute_dihedrals(traj, md.compute_omega(traj)[0])
     assert np.any(ours > 170) and np.any(ours < -170)
     assert np.all(np.sign(ours[np.abs(ours) < 179]) == np.sign(omega[np.abs(ours) < 179]))
+
+
+def test_serial_and_parallel_kernels_give_the_same_bits():
+    rng = np.random.default_rng(5)
+    xyz = rng.normal(size=(6, 20, 3)).astype(np.float32)
+    quartets = rng.permuted(np.tile(np.arange(20), (9, 1)), axis=1)[:, :4].copy()
+    np.testing.assert_array_equal(kd.dihedrals(xyz, quartets), kd.dihedrals_serial(xyz, quartets))

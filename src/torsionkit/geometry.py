@@ -24,6 +24,9 @@ from torsionkit._validation import (
 from torsionkit.kernels import dihedral as _dihedral
 from torsionkit.kernels import rotation as _rotation
 
+# Below this many dihedrals (~40 ns each) one thread beats a parallel launch.
+_PARALLEL_DIHEDRALS = 20_000
+
 __all__ = [
     "compute_dihedrals",
     "rotate_about_axis",
@@ -217,7 +220,8 @@ def compute_dihedrals(traj, quartets) -> np.ndarray:
     # array is searched for them only when the result has a NaN.
     xyz, source = coordinates_of(traj, "traj", check_finite=False)
     quartets = as_quartets(quartets, xyz.shape[1], "quartets")
-    degrees = _dihedral.dihedrals(xyz, quartets)
+    small = xyz.shape[0] < 2 or xyz.shape[0] * quartets.shape[0] < _PARALLEL_DIHEDRALS
+    degrees = (_dihedral.dihedrals_serial if small else _dihedral.dihedrals)(xyz, quartets)
     if np.isnan(degrees).any():
         check_finite(xyz, "traj" if source is None else "traj.xyz")
     np.multiply(degrees, 180.0 / np.pi, out=degrees)

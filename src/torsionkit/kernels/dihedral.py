@@ -25,6 +25,7 @@ __all__ = [
     "COLLINEAR_SIN",
     "dihedral_one",
     "dihedrals",
+    "dihedrals_serial",
     "torsion_moves",
     "torsion_moves_frames",
 ]
@@ -71,18 +72,28 @@ def dihedral_one(frame, i, j, k, l):  # noqa: E741 - the conventional name of th
     return angle
 
 
+@njit(cache=True, inline="always")
+def _frame_dihedrals(frame, quartets, out):
+    for q in range(quartets.shape[0]):
+        out[q] = dihedral_one(frame, quartets[q, 0], quartets[q, 1], quartets[q, 2], quartets[q, 3])
+
+
 @njit(cache=True, parallel=True)
 def dihedrals(xyz, quartets):
     """Dihedrals of every quartet in every frame: xyz (F, N, 3) -> (F, Q) float64 radians."""
-    n_frames = xyz.shape[0]
-    n_quartets = quartets.shape[0]
-    out = np.empty((n_frames, n_quartets), dtype=np.float64)
-    for f in prange(n_frames):
-        frame = xyz[f]
-        for q in range(n_quartets):
-            out[f, q] = dihedral_one(
-                frame, quartets[q, 0], quartets[q, 1], quartets[q, 2], quartets[q, 3]
-            )
+    out = np.empty((xyz.shape[0], quartets.shape[0]), dtype=np.float64)
+    for f in prange(xyz.shape[0]):
+        _frame_dihedrals(xyz[f], quartets, out[f])
+    return out
+
+
+@njit(cache=True)
+def dihedrals_serial(xyz, quartets):
+    """`dihedrals` on the calling thread: for small inputs, where a parallel launch
+    costs more than it saves (and on a busy machine waits for a free core)."""
+    out = np.empty((xyz.shape[0], quartets.shape[0]), dtype=np.float64)
+    for f in range(xyz.shape[0]):
+        _frame_dihedrals(xyz[f], quartets, out[f])
     return out
 
 
