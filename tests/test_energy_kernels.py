@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from numba import njit
 
 import torsionkit as tk
 from conftest import DATA
@@ -250,3 +251,47 @@ def test_empty_move_and_float32_frames():
     assert kenergy.delta_energy(params, xyz, empty, np.zeros(30, np.uint8), xyz[:0]) == 0.0
     e32 = ff.energy(xyz.astype(np.float32))[0]
     assert e32 == pytest.approx(ff.energy(xyz.astype(np.float32).astype(np.float64))[0])
+
+
+@njit
+def _deltas_reusing_work(params, frame, movings, offsets, new_xyz, mask, work):
+    """delta_energy_into over many moves with one work space, from compiled code."""
+    out = np.empty(offsets.shape[0] - 1)
+    for t in range(out.shape[0]):
+        atoms = movings[offsets[t] : offsets[t + 1]]
+        for a in atoms:
+            mask[a] = 1
+        new = new_xyz[offsets[t] : offsets[t + 1]]
+        out[t] = kenergy.delta_energy_into(params, frame, atoms, mask, new, work)
+        for a in atoms:
+            mask[a] = 0
+    return out
+
+
+@pytest.mark.parametrize("cutoff", [None, 0.9])
+def test_delta_into_reused_work_space_equals_delta_energy(cutoff):
+    # One work space, dirtied by every call (and filled with nan first), must
+    # give exactly what the allocating delta_energy gives, move after move.
+    rng = np.random.default_rng(11)
+    ff = _random_ff(70, rng, n_tors=40, cutoff=cutoff)
+    xyz = _spread_points(70, rng, box=2.0)
+    params = ff.kernel_params()
+    movings, offsets, new_xyz = [], [0], []
+    for size in rng.integers(1, 40, 25):
+        atoms = np.sort(rng.choice(70, size, replace=False))
+        movings.append(atoms)
+        offsets.append(offsets[-1] + size)
+        new_xyz.append(xyz[atoms] + rng.normal(0, 0.05, (size, 3)))
+    movings = np.concatenate(movings).astype(np.int64)
+    new_xyz = np.concatenate(new_xyz)
+    offsets = np.array(offsets, dtype=np.int64)
+    work = kenergy.delta_workspace(params, 70)
+    work[:] = np.nan
+    mask = np.zeros(70, dtype=np.uint8)
+    got = _deltas_reusing_work(params, xyz, movings, offsets, new_xyz, mask, work)
+    for t in range(len(got)):
+        atoms = movings[offsets[t] : offsets[t + 1]]
+        mask[atoms] = 1
+        want = kenergy.delta_energy(params, xyz, atoms, mask, new_xyz[offsets[t] : offsets[t + 1]])
+        mask[atoms] = 0
+        assert got[t] == want

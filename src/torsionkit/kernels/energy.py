@@ -57,6 +57,8 @@ __all__ = [
     "N_COMPONENTS",
     "R2_FLOOR",
     "delta_energy",
+    "delta_energy_into",
+    "delta_workspace",
     "energy_components",
     "energy_components_frames",
     "total_energy",
@@ -1013,6 +1015,17 @@ def _delta_pairs_cutoff(params, frame, moving, moving_mask, old_xyz, new_xyz):
 
 
 @njit(cache=True)
+def delta_workspace(params, n_atoms):
+    """Work space for `delta_energy_into` on `n_atoms` atoms: a float64 (rows, cols) array.
+
+    Its contents need no initialisation and are garbage between calls; one
+    array serves any number of sequential calls (not concurrent ones).
+    """
+    rows = 8 if params[23] <= 0.0 else 1
+    return np.empty((rows, (n_atoms + _PAD - 1) // _PAD * _PAD), dtype=np.float64)
+
+
+@njit(cache=True)
 def delta_energy(params, frame, moving, moving_mask, new_moving_xyz):
     """E(after) - E(before) when the atoms `moving` go rigidly to `new_moving_xyz`.
 
@@ -1033,19 +1046,33 @@ def delta_energy(params, frame, moving, moving_mask, new_moving_xyz):
     the result is exact for a rigid motion of the moving set (a torsion move)
     and ignores any change inside it otherwise. Cost: with no cutoff
     O(M (N - M)); with a cutoff O(N) cheap box tests plus O(M x neighbours).
+    This allocates its work space on every call; a loop of many calls passes
+    one from `delta_workspace` to `delta_energy_into` instead (same result,
+    bit for bit).
+    """
+    if moving.shape[0] == 0:
+        return 0.0
+    work = delta_workspace(params, frame.shape[0])
+    return delta_energy_into(params, frame, moving, moving_mask, new_moving_xyz, work)
+
+
+@njit(cache=True, inline="always")
+def delta_energy_into(params, frame, moving, moving_mask, new_moving_xyz, work):
+    """`delta_energy` with caller-owned work space: nothing is allocated with no cutoff.
+
+    `work` is ``delta_workspace(params, N)`` (any contents; overwritten).
+    Inlined into its caller, which saves passing `params` through one more
+    compiled call. With a cutoff, the cell search still allocates its own
+    (O(M + neighbours)) arrays.
     """
     m = moving.shape[0]
     if m == 0:
         return 0.0
-    n = frame.shape[0]
     cutoff = params[23]
-    # One allocation for all the work space (tiny systems pay per allocation):
-    # with no cutoff, rows 0-6 are the fixed atoms' columns, row 7 `slot`;
+    # With no cutoff, rows 0-6 are the fixed atoms' columns, row 7 `slot`;
     # with a cutoff only `slot`. slot[a] is the row in `moving` of a moving
     # atom a (and, with no cutoff, the column of a fixed one), stored as float.
-    rows = 8 if cutoff <= 0.0 else 1
-    buf = np.empty((rows, (n + _PAD - 1) // _PAD * _PAD), dtype=np.float64)
-    slot = buf[rows - 1]
+    slot = work[work.shape[0] - 1]
     for r in range(m):
         slot[moving[r]] = r
     delta = _delta_exceptions(
@@ -1073,7 +1100,7 @@ def delta_energy(params, frame, moving, moving_mask, new_moving_xyz):
     else:
         lj, el = _delta_pairs_all(
             params[0], params[1], params[2], params[7], params[8],
-            frame, moving, moving_mask, new_moving_xyz, buf,
+            frame, moving, moving_mask, new_moving_xyz, work,
         )  # fmt: skip
         delta += lj + params[22] * el
     return delta

@@ -34,7 +34,7 @@ import math
 import numpy as np
 from numba import njit, prange
 
-from torsionkit.kernels.energy import delta_energy, total_energy
+from torsionkit.kernels.energy import delta_energy_into, delta_workspace, total_energy
 from torsionkit.kernels.rotation import axis_rt_into, gather_rt
 
 __all__ = [
@@ -89,12 +89,14 @@ def try_move(
     comp_offsets,
     move,
     theta,
+    work,
 ):
     """Apply move `move` by angle `theta` to `trial` (N, 3) in place; return E(after) - E(before).
 
-    `buffer` (>= M, 3) float64 and `rt` (12,) float64 are work space, `mask`
-    (N,) uint8 must be all zero on entry and is all zero on return. Nothing
-    is allocated: the loop calls this once per step.
+    `buffer` (>= M, 3) float64, `rt` (12,) float64 and `work`
+    (``energy.delta_workspace(params, N)``) are work space, `mask` (N,) uint8
+    must be all zero on entry and is all zero on return. Nothing is allocated
+    (with no cutoff): the loop calls this once per step.
     """
     # Components are applied one after another to `trial`; each one's
     # energy change is that of a rigid motion of its own moving side from
@@ -116,7 +118,7 @@ def try_move(
         gather_rt(trial, atoms, rt, buffer)
         for a in range(n):
             mask[atoms[a]] = 1
-        delta += delta_energy(params, trial, atoms, mask, buffer[:n])
+        delta += delta_energy_into(params, trial, atoms, mask, buffer[:n], work)
         for a in range(n):
             i = atoms[a]
             mask[i] = 0
@@ -179,6 +181,7 @@ def run_chunk(
         max_moving = max(max_moving, offsets[t + 1] - offsets[t])
     buffer = np.empty((max_moving, 3), dtype=np.float64)
     mask = np.zeros(n_atoms, dtype=np.uint8)
+    work = delta_workspace(params, n_atoms)
     n_out = 0
     for s in range(randoms.shape[0]):
         move = choose_move(move_cdf, randoms[s, 0])
@@ -198,6 +201,7 @@ def run_chunk(
             comp_offsets,
             move,
             theta,
+            work,
         )
         move_attempts[move] += 1
         if metropolis_accept(delta, beta, randoms[s, 2]):
