@@ -371,7 +371,9 @@ def test_failed_run_leaves_no_output(dipeptide, tmp_path):
 
 def test_streamed_output_formats(dipeptide, tmp_path):
     traj, mol, ff, _ = dipeptide
-    for ext in (".xtc", ".pdb", ".nc"):
+    # .cif: mdtraj's PDBx writer keeps only the first frame of a 3-D array,
+    # so frames must go one model at a time (4 frames in one chunk here).
+    for ext in (".xtc", ".pdb", ".nc", ".cif"):
         path = tmp_path / f"s{ext}"
         res = MonteCarlo(mol, ff, seed=0).run(traj, 1_000, stride=250, output=path, progress=False)
         assert res.trajectory is None and res.path == path
@@ -407,3 +409,30 @@ def test_bad_arguments_are_named(dipeptide, tmp_path):
         mc.run(None, 400, stride=50, restart=ck, progress=False)
     with pytest.raises(ValueError, match="temperatures"):
         MonteCarlo(mol, ff, temperature=310.0).run(None, 400, stride=100, restart=ck)
+
+
+@pytest.mark.parametrize(
+    ("name", "why"),
+    [("r.rst7", "holds one frame"), ("r.ncrst", "holds one frame"), ("r.dtr", "periodic cell"),
+     ("r.lammpstrj", "periodic cell"), ("r.arc", "cannot write")],
+)  # fmt: skip
+def test_outputs_that_cannot_hold_a_run_are_refused_before_it(dipeptide, tmp_path, name, why):
+    traj, mol, ff, _ = dipeptide
+    with pytest.raises(ValueError, match=why):
+        MonteCarlo(mol, ff, seed=0).run(traj, 100, stride=10, output=tmp_path / name,
+                                        progress=False)  # fmt: skip
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_hdf5_output_names_pytables_when_missing(dipeptide, tmp_path):
+    import importlib.util
+
+    traj, mol, ff, _ = dipeptide
+    mc = MonteCarlo(mol, ff, seed=0)
+    path = tmp_path / "s.h5"
+    if importlib.util.find_spec("tables") is None:
+        with pytest.raises(ImportError, match="PyTables"):
+            mc.run(traj, 100, stride=50, output=path, progress=False)
+        assert list(tmp_path.iterdir()) == []
+    else:
+        assert mc.run(traj, 100, stride=50, output=path, progress=False).load().n_frames == 2

@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import contextlib
 import csv
+import importlib.util
 import inspect
 import os
 import tempfile
@@ -30,6 +31,7 @@ from pathlib import Path
 
 import mdtraj as md
 import numpy as np
+from mdtraj.formats import PDBxTrajectoryFile
 from mdtraj.utils import in_units_of
 
 __all__ = ["CSVLog", "Chunk", "ProgressBar", "Reporter", "TrajectoryWriter", "writable_formats"]
@@ -76,11 +78,31 @@ class Reporter:
         """Finish; `complete` is False when the run failed with an error."""
 
 
+# Extensions mdtraj registers for writing that cannot hold a sampled
+# trajectory, and why (their writers fail only at the first frame, or drop frames).
+_UNSUITABLE = {
+    ".arc": "mdtraj cannot write TINKER .arc files",
+    ".dtr": "a DESMOND .dtr needs a periodic cell and times for every frame",
+    ".lammpstrj": "a LAMMPS trajectory needs a periodic cell for every frame",
+    ".inpcrd": "an Amber restart file holds one frame",
+    ".rst7": "an Amber restart file holds one frame",
+    ".restrt": "an Amber restart file holds one frame",
+    ".ncrst": "an Amber NetCDF restart file holds one frame",
+}
+
+# Formats that need PyTables (an optional dependency of mdtraj).
+_HDF5 = (".h5", ".hdf5", ".lh5")
+
+
 def writable_formats() -> list[str]:
-    """File extensions that mdtraj can write, e.g. ``['.dcd', '.h5', ...]``."""
+    """File extensions a sampler can stream frames to, e.g. ``['.dcd', '.h5', ...]``.
+
+    Those of mdtraj's writers that can take many frames from a sampler (not
+    single-frame restart files, nor formats that need a periodic cell).
+    """
     from mdtraj.formats.registry import FormatRegistry
 
-    return sorted(FormatRegistry.fileobjects)
+    return sorted(ext for ext in FormatRegistry.fileobjects if ext not in _UNSUITABLE)
 
 
 class _TempTarget:
@@ -118,13 +140,28 @@ class TrajectoryWriter(Reporter):
     Raises
     ------
     ValueError
-        If mdtraj cannot write the extension of `path`.
+        If mdtraj cannot write the extension of `path`, or the format cannot
+        hold a sampled trajectory (Amber restart files, formats that need a
+        periodic cell).
+    ImportError
+        For HDF5 (``.h5``) when PyTables is not installed.
     FileNotFoundError
         If the directory of `path` does not exist.
     """
 
     def __init__(self, path: str | os.PathLike, topology: md.Topology):
         name = str(path).lower()
+        for ext, why in _UNSUITABLE.items():
+            if name.endswith(ext):
+                raise ValueError(
+                    f"output {str(path)!r}: {why}; pick a trajectory format such as .dcd, "
+                    ".xtc, .nc or a multi-model .pdb"
+                )
+        if name.endswith(_HDF5) and importlib.util.find_spec("tables") is None:
+            raise ImportError(
+                f"output {str(path)!r}: mdtraj writes HDF5 with PyTables, which is not "
+                "installed (pip install tables), or pick .dcd, .xtc, .nc"
+            )
         formats = writable_formats()
         if not any(name.endswith(ext) for ext in formats):
             raise ValueError(
@@ -154,8 +191,11 @@ class TrajectoryWriter(Reporter):
 
     def _plan(self, handle) -> dict:
         params = inspect.signature(handle.write).parameters
-        if "topology" in params and "modelIndex" in params:
-            self._per_frame = True  # PDB: one MODEL record per frame
+        # PDB and PDBx/mmCIF write one model per call (PDBx keeps only the
+        # first frame of a 3-D array, silently).
+        self._model_index = "modelIndex" in params
+        if "topology" in params and (self._model_index or isinstance(handle, PDBxTrajectoryFile)):
+            self._per_frame = True
         plan = {}
         for name, param in list(params.items())[1:]:
             if name in ("topology", "time", "step", "types", "modelIndex"):
@@ -176,7 +216,10 @@ class TrajectoryWriter(Reporter):
         coords = np.asarray(xyz, dtype=np.float32) * np.float32(self._scale)
         if self._per_frame:
             for f in range(coords.shape[0]):
-                self._file.write(coords[f], self.topology, modelIndex=self.n_frames + f + 1)
+                if self._model_index:
+                    self._file.write(coords[f], self.topology, modelIndex=self.n_frames + f + 1)
+                else:
+                    self._file.write(coords[f], self.topology)
         else:
             kwargs = {}
             if "topology" in self._kwargs:
