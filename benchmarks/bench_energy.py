@@ -23,8 +23,6 @@ the best of several repeats.
 from __future__ import annotations
 
 import argparse
-import time
-from pathlib import Path
 
 import mdtraj as md
 import numpy as np
@@ -36,29 +34,23 @@ import torsionkit as tk
 from torsionkit.kernels import dihedral as kdihedral
 from torsionkit.kernels import energy as kenergy
 
-DATA = Path(__file__).resolve().parents[1] / "data"
-
-
-def best_time(fn, repeats: int) -> float:
-    fn()
-    times = []
-    for _ in range(repeats):
-        start = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - start)
-    return min(times)
+from _timing import DATA, best_time
 
 
 @njit(cache=True)
 def many_deltas(params, frame, moving, offsets, new_xyz, mask):
-    """Each proposal's delta_energy from compiled code, as the Monte Carlo loop calls it."""
+    """Each proposal's change of energy from compiled code, as the Monte Carlo loop does it.
+
+    One work space serves every call (``delta_energy_into``), as in the loop.
+    """
+    work = kenergy.delta_workspace(params, frame.shape[0])
     total = 0.0
     for p in range(offsets.shape[0] - 1):
         atoms = moving[offsets[p] : offsets[p + 1]]
         for a in atoms:
             mask[a] = 1
-        total += kenergy.delta_energy(
-            params, frame, atoms, mask, new_xyz[offsets[p] : offsets[p + 1]]
+        total += kenergy.delta_energy_into(
+            params, frame, atoms, mask, new_xyz[offsets[p] : offsets[p + 1]], work
         )
         for a in atoms:
             mask[a] = 0
