@@ -19,7 +19,7 @@ Run by hand, on a quiet machine::
    the same System, whose energies match OpenMM's.
 
 Compile time is kept out (each sampler runs once first). Rates are best of
-three.
+three; ratios have one decimal, so a goal is not met by rounding.
 """
 
 from __future__ import annotations
@@ -148,7 +148,7 @@ def main() -> None:
 
     print(f"{'input':>30} {'peer':>22} {'peer steps/s':>13} {'tk steps/s':>11} {'ratio':>7}")
     for label, peer_name, peer, ours in rows:
-        print(f"{label:>30} {peer_name:>22} {peer:13.0f} {ours:11.0f} {ours / peer:6.0f}x")
+        print(f"{label:>30} {peer_name:>22} {peer:13.0f} {ours:11.0f} {ours / peer:6.1f}x")
 
 
 if __name__ == "__main__":
