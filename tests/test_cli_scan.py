@@ -88,6 +88,7 @@ def test_amber14_forcefield(tmp_path, capsys):
         (["--torsion", "4 6 8"], "four atom indices"),
         (["--named", "phi:9"], "no phi torsion in residue 9"),
         (["--named", "phi"], "NAME:RESIDUE"),
+        (["--named", "foo:2"], "--named foo:2: name must be one of phi, psi"),
         ([], "give the torsions"),
         (["--torsion", "4 6 8 14", "--energy-upper-limit", "5"], "relaxed scans only"),
     ],

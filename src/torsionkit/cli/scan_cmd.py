@@ -111,7 +111,10 @@ def _named(molecule, text: str):
     name, sep, residue = text.partition(":")
     if not sep or not name or not residue:
         raise ValueError(f"--named needs NAME:RESIDUE like phi:2 or psi:ALA2, got {text!r}")
-    torsions = molecule.named_torsions(name.lower())
+    try:
+        torsions = molecule.named_torsions(name.lower())
+    except ValueError as exc:
+        raise ValueError(f"--named {text}: {exc}") from None
     labels = list(torsions.labels)
     matches = []
     for t, label in enumerate(labels):
