@@ -73,9 +73,7 @@ def axis_rt(point, direction, theta):
     See :func:`axis_rt_into`; R and t are views of one new (12,) array.
     """
     rt = np.empty(12, dtype=np.float64)
-    axis_rt_into(
-        point[0], point[1], point[2], direction[0], direction[1], direction[2], theta, rt
-    )
+    axis_rt_into(point[0], point[1], point[2], direction[0], direction[1], direction[2], theta, rt)
     return rt[:9].reshape((3, 3)), rt[9:]
 
 
