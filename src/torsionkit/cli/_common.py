@@ -13,6 +13,7 @@ from torsionkit.cli import CommandError
 __all__ = [
     "add_forcefield_option",
     "add_input_options",
+    "add_stream_options",
     "load_frame",
     "load_trajectory",
     "make_forcefield",
@@ -34,6 +35,19 @@ def add_input_options(parser: argparse.ArgumentParser, *, infer_bonds: bool = Fa
             help="bonds from distances (covalent radii): for atoms mdtraj gave none, for all "
             "atoms, or never",
         )
+
+
+def add_stream_options(parser: argparse.ArgumentParser) -> None:
+    """IN... and --top, --stride, --frames and --chunk, for the streamed subcommands."""
+    parser.add_argument("inputs", nargs="+", metavar="IN", help="trajectory files, in order")
+    parser.add_argument("--top", help="topology for inputs without one (XTC, DCD, ...)")
+    parser.add_argument("--stride", type=int, default=1, help="keep every N-th frame")
+    parser.add_argument(
+        "--frames",
+        metavar="START:STOP",
+        help="zero-based frame range over the concatenated inputs, STOP exclusive",
+    )
+    parser.add_argument("--chunk", type=int, default=1000, help="frames in memory at a time")
 
 
 def add_forcefield_option(parser: argparse.ArgumentParser) -> None:

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import argparse
 
+from torsionkit.cli._common import add_stream_options
+
 __all__ = ["register"]
 
 
@@ -16,8 +18,7 @@ def register(subparsers) -> None:
         "atom definitions.",
         formatter_class=argparse.ArgumentDefaultsHelpFormatter,
     )
-    parser.add_argument("inputs", nargs="+", metavar="IN", help="trajectory files, in order")
-    parser.add_argument("--top", help="topology for inputs without one (XTC, DCD, ...)")
+    add_stream_options(parser)
     which = parser.add_mutually_exclusive_group(required=True)
     which.add_argument(
         "--named", metavar="NAMES", help="comma-separated: phi,psi,omega,chi1,chi2,chi3,chi4,chi5"
@@ -37,13 +38,6 @@ def register(subparsers) -> None:
     parser.add_argument(
         "--plot", metavar="PNG", help="Ramachandran plot (phi/psi) or histograms; needs matplotlib"
     )
-    parser.add_argument("--stride", type=int, default=1, help="keep every N-th frame")
-    parser.add_argument(
-        "--frames",
-        metavar="START:STOP",
-        help="zero-based frame range over the concatenated inputs, STOP exclusive",
-    )
-    parser.add_argument("--chunk", type=int, default=1000, help="frames in memory at a time")
     parser.set_defaults(func=run)
 
 

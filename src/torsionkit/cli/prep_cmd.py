@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import argparse
 
+from torsionkit.cli._common import add_stream_options
+
 __all__ = ["register"]
 
 
@@ -17,8 +19,7 @@ def register(subparsers) -> None:
         "succeeds.",
         formatter_class=argparse.ArgumentDefaultsHelpFormatter,
     )
-    parser.add_argument("inputs", nargs="+", metavar="IN", help="trajectory files, in order")
-    parser.add_argument("--top", help="topology for inputs without one (XTC, DCD, ...)")
+    add_stream_options(parser)
     parser.add_argument(
         "-o",
         "--output",
@@ -50,13 +51,6 @@ def register(subparsers) -> None:
         metavar="REF",
         help="structure to superpose onto (default: the first output frame)",
     )
-    parser.add_argument("--stride", type=int, default=1, help="keep every N-th frame")
-    parser.add_argument(
-        "--frames",
-        metavar="START:STOP",
-        help="zero-based frame range over the concatenated inputs, STOP exclusive",
-    )
-    parser.add_argument("--chunk", type=int, default=1000, help="frames in memory at a time")
     parser.set_defaults(func=run)
 
 
