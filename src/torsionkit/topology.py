@@ -390,13 +390,15 @@ class Molecule:
         if isinstance(quartet, np.ndarray):
             if quartet.shape == (4,) and quartet.dtype.kind in "iu":
                 key = (*quartet.tolist(), move)
-        elif (
-            isinstance(quartet, (list, tuple))
-            and len(quartet) == 4
-            # bools and floats are not atom indices: they go to torsions() and fail there
-            and all(type(q) is int or isinstance(q, np.integer) for q in quartet)
-        ):
-            key = (*(int(q) for q in quartet), move)
+        elif isinstance(quartet, (list, tuple)) and len(quartet) == 4:
+            i, j, k, l = quartet  # noqa: E741
+            # Bools and floats are not atom indices: they go to torsions() and fail
+            # there. Plain ints are tested first, without a generator: a repeated
+            # call on one frame costs microseconds, and this is a good part of it.
+            if type(i) is int and type(j) is int and type(k) is int and type(l) is int:
+                key = (i, j, k, l, move)
+            elif all(isinstance(q, (int, np.integer)) and type(q) is not bool for q in quartet):
+                key = (int(i), int(j), int(k), int(l), move)
         if key is not None:
             hit = self._torsion_cache.get(key)
             if hit is not None:
