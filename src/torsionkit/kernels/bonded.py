@@ -15,6 +15,7 @@ import math
 import numpy as np
 from numba import njit
 
+from torsionkit.kernels.dihedral import dihedral_yx
 from torsionkit.kernels.nonbonded import R2_FLOOR
 
 __all__ = [
@@ -46,28 +47,16 @@ def _exception(qq, sig, eps, r2):
 # Not kernels.dihedral.dihedral_one: that one is compiled with fastmath
 # "contract" (fused multiply-adds, so other last bits) and returns nan for a
 # near-collinear quartet, where an energy term needs a finite angle (this one
-# gives atan2(0, 0) = 0 there, as the torsion and CMAP terms always have).
+# gives atan2(0, 0) = 0 there, as the torsion and CMAP terms always have). Both
+# use the one formula, dihedral_yx, inlined with each caller's flags.
 @njit(cache=True)
 def _dihedral(p):
     """Dihedral of the four rows of p (4, 3), radians; 0 when undefined (as atan2(0, 0))."""
-    b1x = p[1, 0] - p[0, 0]
-    b1y = p[1, 1] - p[0, 1]
-    b1z = p[1, 2] - p[0, 2]
-    b2x = p[2, 0] - p[1, 0]
-    b2y = p[2, 1] - p[1, 1]
-    b2z = p[2, 2] - p[1, 2]
-    b3x = p[3, 0] - p[2, 0]
-    b3y = p[3, 1] - p[2, 1]
-    b3z = p[3, 2] - p[2, 2]
-    n1x = b1y * b2z - b1z * b2y
-    n1y = b1z * b2x - b1x * b2z
-    n1z = b1x * b2y - b1y * b2x
-    n2x = b2y * b3z - b2z * b3y
-    n2y = b2z * b3x - b2x * b3z
-    n2z = b2x * b3y - b2y * b3x
-    len2 = math.sqrt(b2x * b2x + b2y * b2y + b2z * b2z)
-    y = len2 * (b1x * n2x + b1y * n2y + b1z * n2z)
-    x = n1x * n2x + n1y * n2y + n1z * n2z
+    y, x, _, _ = dihedral_yx(
+        p[1, 0] - p[0, 0], p[1, 1] - p[0, 1], p[1, 2] - p[0, 2],
+        p[2, 0] - p[1, 0], p[2, 1] - p[1, 1], p[2, 2] - p[1, 2],
+        p[3, 0] - p[2, 0], p[3, 1] - p[2, 1], p[3, 2] - p[2, 2],
+    )  # fmt: skip
     return math.atan2(y, x)
 
 
@@ -180,24 +169,9 @@ def before_after(frame, moving_mask, slot, new_xyz, b):
 @njit(cache=True, inline="always")
 def cos_sin_dihedral(ax, ay, az, bx, by, bz, cx, cy, cz, dx, dy, dz):
     """(cos phi, sin phi) of the dihedral a-b-c-d, as `_dihedral`; (1, 0) when undefined."""
-    b1x = bx - ax
-    b1y = by - ay
-    b1z = bz - az
-    b2x = cx - bx
-    b2y = cy - by
-    b2z = cz - bz
-    b3x = dx - cx
-    b3y = dy - cy
-    b3z = dz - cz
-    n1x = b1y * b2z - b1z * b2y
-    n1y = b1z * b2x - b1x * b2z
-    n1z = b1x * b2y - b1y * b2x
-    n2x = b2y * b3z - b2z * b3y
-    n2y = b2z * b3x - b2x * b3z
-    n2z = b2x * b3y - b2y * b3x
-    len2 = math.sqrt(b2x * b2x + b2y * b2y + b2z * b2z)
-    y = len2 * (b1x * n2x + b1y * n2y + b1z * n2z)
-    x = n1x * n2x + n1y * n2y + n1z * n2z
+    y, x, _, _ = dihedral_yx(
+        bx - ax, by - ay, bz - az, cx - bx, cy - by, cz - bz, dx - cx, dy - cy, dz - cz
+    )
     rho = math.sqrt(x * x + y * y)
     if rho == 0.0:
         return 1.0, 0.0

@@ -24,6 +24,7 @@ from torsionkit.kernels.rotation import apply_rt_indexed, axis_rt_into
 __all__ = [
     "COLLINEAR_SIN",
     "dihedral_one",
+    "dihedral_yx",
     "dihedrals",
     "dihedrals_serial",
     "torsion_moves",
@@ -32,6 +33,29 @@ __all__ = [
 
 #: Below this sine of the i-j-k or j-k-l bond angle the dihedral is undefined (nan).
 COLLINEAR_SIN = 1e-6
+
+
+@njit(cache=True, inline="always")
+def dihedral_yx(b1x, b1y, b1z, b2x, b2y, b2z, b3x, b3y, b3z):
+    """The dihedral of bonds b1 = j - i, b2 = k - j, b3 = l - k as atan2(y, x).
+
+    Returns ``(y, x, n1_sq, n2_sq)``: y = |b2| b1 . (b2 x b3) and
+    x = (b1 x b2) . (b2 x b3), the IUPAC sign convention (as mdtraj), and the
+    squared normals |b1 x b2|^2, |b2 x b3|^2 for callers that test for
+    collinear atoms. It is inlined into each caller and so compiled with the
+    caller's own floating-point flags: the measuring kernel and the energy
+    terms share the formula, each keeping its own last bits.
+    """
+    n1x = b1y * b2z - b1z * b2y
+    n1y = b1z * b2x - b1x * b2z
+    n1z = b1x * b2y - b1y * b2x
+    n2x = b2y * b3z - b2z * b3y
+    n2y = b2z * b3x - b2x * b3z
+    n2z = b2x * b3y - b2y * b3x
+    len2 = math.sqrt(b2x * b2x + b2y * b2y + b2z * b2z)
+    y = len2 * (b1x * n2x + b1y * n2y + b1z * n2z)
+    x = n1x * n2x + n1y * n2y + n1z * n2z
+    return y, x, n1x * n1x + n1y * n1y + n1z * n1z, n2x * n2x + n2y * n2y + n2z * n2z
 
 
 @njit(cache=True, fastmath={"contract"})
@@ -46,26 +70,14 @@ def dihedral_one(frame, i, j, k, l):  # noqa: E741 - the conventional name of th
     b3x = np.float64(frame[l, 0]) - frame[k, 0]
     b3y = np.float64(frame[l, 1]) - frame[k, 1]
     b3z = np.float64(frame[l, 2]) - frame[k, 2]
-    # n1 = b1 x b2, n2 = b2 x b3
-    n1x = b1y * b2z - b1z * b2y
-    n1y = b1z * b2x - b1x * b2z
-    n1z = b1x * b2y - b1y * b2x
-    n2x = b2y * b3z - b2z * b3y
-    n2y = b2z * b3x - b2x * b3z
-    n2z = b2x * b3y - b2y * b3x
-    sq1 = b1x * b1x + b1y * b1y + b1z * b1z
-    sq2 = b2x * b2x + b2y * b2y + b2z * b2z
-    sq3 = b3x * b3x + b3y * b3y + b3z * b3z
+    y, x, n1_sq, n2_sq = dihedral_yx(b1x, b1y, b1z, b2x, b2y, b2z, b3x, b3y, b3z)
     # |b1 x b2| = |b1| |b2| sin(angle): compared squared, so no square roots are spent on it.
-    limit = COLLINEAR_SIN * COLLINEAR_SIN * sq2
+    limit = COLLINEAR_SIN * COLLINEAR_SIN * (b2x * b2x + b2y * b2y + b2z * b2z)
     if not (
-        n1x * n1x + n1y * n1y + n1z * n1z > limit * sq1
-        and n2x * n2x + n2y * n2y + n2z * n2z > limit * sq3
+        n1_sq > limit * (b1x * b1x + b1y * b1y + b1z * b1z)
+        and n2_sq > limit * (b3x * b3x + b3y * b3y + b3z * b3z)
     ):
         return np.nan
-    # atan2(|b2| b1 . n2, n1 . n2), the IUPAC sign convention (as mdtraj).
-    y = math.sqrt(sq2) * (b1x * n2x + b1y * n2y + b1z * n2z)
-    x = n1x * n2x + n1y * n2y + n1z * n2z
     angle = math.atan2(y, x)
     if angle <= -math.pi:
         angle = math.pi
