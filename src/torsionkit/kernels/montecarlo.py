@@ -34,7 +34,9 @@ import math
 import numpy as np
 from numba import njit, prange
 
+from torsionkit.kernels.bonded import delta_cmap, delta_exceptions, delta_torsions
 from torsionkit.kernels.energy import delta_energy_into, delta_workspace, total_energy
+from torsionkit.kernels.nonbonded import delta_pairs_all
 from torsionkit.kernels.rotation import axis_rt_into, gather_rt
 
 __all__ = [
@@ -128,6 +130,26 @@ def try_move(
     return delta
 
 
+@njit(cache=True, inline="always")
+def _rotate_side(xyz, buffer, mask, rt, quartets, moving, offsets, signs, t, angle):
+    """Moving side of torsion t of `xyz` turned by `angle` into `buffer`, masked; returns M."""
+    j = quartets[t, 1]
+    k = quartets[t, 2]
+    axis_rt_into(
+        xyz[j, 0], xyz[j, 1], xyz[j, 2],
+        xyz[k, 0] - xyz[j, 0], xyz[k, 1] - xyz[j, 1], xyz[k, 2] - xyz[j, 2],
+        signs[t] * angle, rt,
+    )  # fmt: skip
+    lo = offsets[t]
+    n = offsets[t + 1] - lo
+    atoms = moving[lo : lo + n]
+    # Only the moving atoms are rotated, straight into the buffer delta_energy reads.
+    gather_rt(xyz, atoms, rt, buffer)
+    for a in range(n):
+        mask[atoms[a]] = 1
+    return n
+
+
 @njit(cache=True)
 def sync(source, target, moving, offsets, comp_torsion, comp_offsets, move):
     """Copy the atoms that move `move` touches from `source` to `target` (accept or undo)."""
@@ -182,33 +204,80 @@ def run_chunk(
     buffer = np.empty((max_moving, 3), dtype=np.float64)
     mask = np.zeros(n_atoms, dtype=np.uint8)
     work = delta_workspace(params, n_atoms)
+    # The members of `params` are taken out once, before the loop: taken out
+    # per step, or passed through an inlined wrapper, each costs a reference
+    # count, together ~0.5 us of a 38-atom ligand's ~1.4 us step.
+    hs, se, q = params[0], params[1], params[2]
+    e_qq, e_sig, e_eps, e_off, e_par, e_id = (
+        params[4], params[5], params[6], params[7], params[8], params[9])  # fmt: skip
+    t_at, t_n, t_ph, t_k, t_off, t_id = (
+        params[10], params[11], params[12], params[13], params[14], params[15])  # fmt: skip
+    c_at, c_map, c_co, c_sz, c_off, c_id = (
+        params[16], params[17], params[18], params[19], params[20], params[21])  # fmt: skip
+    coulomb, cutoff = params[22], params[23]
     n_out = 0
     for s in range(randoms.shape[0]):
         move = choose_move(move_cdf, randoms[s, 0])
         theta = move_steps[move] * (2.0 * randoms[s, 1] - 1.0)
-        delta = try_move(
-            params,
-            trial,
-            buffer,
-            mask,
-            rt,
-            quartets,
-            moving,
-            offsets,
-            signs,
-            comp_torsion,
-            comp_coef,
-            comp_offsets,
-            move,
-            theta,
-            work,
-        )
-        move_attempts[move] += 1
-        if metropolis_accept(delta, beta, randoms[s, 2]):
-            move_accepts[move] += 1
-            sync(trial, frame, moving, offsets, comp_torsion, comp_offsets, move)
+        c = comp_offsets[move]
+        if comp_offsets[move + 1] == c + 1 and not cutoff > 0.0:
+            # One component (the common case): the energy change is read
+            # from the turned side in `buffer`, which is written back only
+            # on acceptance, so a rejection copies nothing.
+            t = comp_torsion[c]
+            n = _rotate_side(frame, buffer, mask, rt, quartets, moving, offsets, signs, t,
+                             comp_coef[c] * theta)  # fmt: skip
+            lo = offsets[t]
+            atoms = moving[lo : lo + n]
+            new = buffer[:n]
+            # energy.delta_energy_into with no cutoff, term by term, bit for bit.
+            slot = work[7]
+            for a in range(n):
+                slot[atoms[a]] = a
+            delta = delta_exceptions(e_qq, e_sig, e_eps, e_off, e_par, e_id,
+                                     frame, atoms, mask, new)  # fmt: skip
+            if t_at.shape[0] > 0:
+                delta += delta_torsions(t_at, t_n, t_ph, t_k, t_off, t_id,
+                                        frame, atoms, mask, new, slot)  # fmt: skip
+            if c_at.shape[0] > 0:
+                delta += delta_cmap(c_at, c_map, c_co, c_sz, c_off, c_id,
+                                    frame, atoms, mask, new, slot)  # fmt: skip
+            lj, el = delta_pairs_all(hs, se, q, e_off, e_par, frame, atoms, mask, new, work)
+            delta += lj + coulomb * el
+            for a in range(n):
+                mask[atoms[a]] = 0
+            move_attempts[move] += 1
+            if metropolis_accept(delta, beta, randoms[s, 2]):
+                move_accepts[move] += 1
+                for a in range(n):
+                    i = atoms[a]
+                    for d in range(3):
+                        frame[i, d] = buffer[a, d]
+                        trial[i, d] = buffer[a, d]
         else:
-            sync(frame, trial, moving, offsets, comp_torsion, comp_offsets, move)
+            delta = try_move(
+                params,
+                trial,
+                buffer,
+                mask,
+                rt,
+                quartets,
+                moving,
+                offsets,
+                signs,
+                comp_torsion,
+                comp_coef,
+                comp_offsets,
+                move,
+                theta,
+                work,
+            )
+            move_attempts[move] += 1
+            if metropolis_accept(delta, beta, randoms[s, 2]):
+                move_accepts[move] += 1
+                sync(trial, frame, moving, offsets, comp_torsion, comp_offsets, move)
+            else:
+                sync(frame, trial, moving, offsets, comp_torsion, comp_offsets, move)
         if (phase + s + 1) % stride == 0:
             out_xyz[n_out] = frame
             out_energy[n_out] = total_energy(params, frame)
