@@ -18,8 +18,8 @@ __all__ = [
     "as_index_array",
     "as_point",
     "as_quartets",
-    "check_finite",
     "describe",
+    "ensure_finite",
 ]
 
 
@@ -44,7 +44,13 @@ def _as_float_array(value, name: str) -> np.ndarray:
     return array
 
 
-def _check_finite(array: np.ndarray, name: str) -> None:
+def ensure_finite(array: np.ndarray, name: str) -> None:
+    """Raise a ValueError naming the first NaN or infinite entry of `array`, if any.
+
+    Public for callers that skip the check in :func:`as_coordinates` because
+    their result shows whether one is needed (a kernel that returns NaN for
+    NaN input).
+    """
     # A float64 sum is NaN or infinite exactly when some entry is (float32 and
     # float64 coordinates cannot overflow it), and it allocates nothing: the
     # full element-wise search runs only to report where the bad entry is.
@@ -80,17 +86,8 @@ def as_coordinates(
         array = array.astype(np.float64)
     array = np.ascontiguousarray(array)
     if check_finite:
-        _check_finite(array, name)
+        ensure_finite(array, name)
     return array
-
-
-def check_finite(array: np.ndarray, name: str) -> None:
-    """Raise a ValueError naming the first NaN or infinite entry of `array`, if any.
-
-    For callers that skip the check in :func:`as_coordinates` because their
-    result shows whether one is needed (a kernel that returns NaN for NaN input).
-    """
-    _check_finite(array, name)
 
 
 def as_point(point, name: str = "point") -> np.ndarray:
@@ -99,7 +96,7 @@ def as_point(point, name: str = "point") -> np.ndarray:
     if array.shape != (3,):
         raise ValueError(f"{name} must have shape (3,), got shape {array.shape}")
     array = array.astype(np.float64)
-    _check_finite(array, name)
+    ensure_finite(array, name)
     return array
 
 

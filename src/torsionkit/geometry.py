@@ -19,7 +19,7 @@ from torsionkit._validation import (
     as_index_array,
     as_point,
     as_quartets,
-    check_finite,
+    ensure_finite,
 )
 from torsionkit.kernels import dihedral as _dihedral
 from torsionkit.kernels import rotation as _rotation
@@ -223,7 +223,7 @@ def compute_dihedrals(traj, quartets) -> np.ndarray:
     small = xyz.shape[0] < 2 or xyz.shape[0] * quartets.shape[0] < _PARALLEL_DIHEDRALS
     degrees = (_dihedral.dihedrals_serial if small else _dihedral.dihedrals)(xyz, quartets)
     if np.isnan(degrees).any():
-        check_finite(xyz, "traj" if source is None else "traj.xyz")
+        ensure_finite(xyz, "traj" if source is None else "traj.xyz")
     np.multiply(degrees, 180.0 / np.pi, out=degrees)
     # An angle a hair above -pi can round to -180 in degrees: fold it onto +180.
     degrees[degrees <= -180.0] = 180.0

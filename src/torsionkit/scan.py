@@ -21,7 +21,7 @@ import mdtraj as md
 import numba
 import numpy as np
 
-from torsionkit._validation import as_finite_scalar, as_quartets, check_finite, describe
+from torsionkit._validation import as_finite_scalar, as_quartets, describe, ensure_finite
 from torsionkit.kernels import dihedral as _dihedral
 from torsionkit.kernels import relax as _relax
 from torsionkit.scan_result import ScanResult
@@ -309,7 +309,7 @@ def scan(
             raise ValueError(f"{name} must be a non-negative integer, got {describe(value)}")
 
     scanned = _resolve_torsions(torsions, molecule, frame.n_atoms)
-    check_finite(frame.xyz[0], "frame.xyz[0]")
+    ensure_finite(frame.xyz[0], "frame.xyz[0]")
     # One quartet at a time on this thread: a parallel launch for a handful of
     # angles can wait milliseconds for a core when the machine is busy.
     start = np.array([_dihedral.dihedral_one(frame.xyz[0], *q) for q in scanned.quartets])
