@@ -18,6 +18,7 @@ import numpy as np
 __all__ = [
     "boltzmann_grid",
     "bonded_distances",
+    "cutoff_pair_matrix",
     "dihedral",
     "metropolis_chain",
     "moving_side",
@@ -326,3 +327,35 @@ def boltzmann_grid(energies, beta, factor):
     n = w.shape[0] // factor
     coarse = w.reshape(n, factor, n, factor).sum(axis=(1, 3))
     return coarse / coarse.sum()
+
+
+def cutoff_pair_matrix(
+    xyz, sigma, epsilon, charge, exceptions, cutoff, switch=None, dielectric=78.3,
+    coulomb=138.93545764438198,
+) -> np.ndarray:  # fmt: skip
+    """(N, N) symmetric matrix of ordinary pair energies with a cutoff (kJ/mol).
+
+    Entry (i, j): Lorentz-Berthelot LJ (switched beyond `switch`) plus
+    reaction-field Coulomb if r^2 < cutoff^2 with r^2 = dx^2 + dy^2 + dz^2
+    summed in that order (the kernels' pair selection), else 0; 0 on the
+    diagonal and on exception pairs. The full sum is the upper triangle's sum;
+    a move's change is the moving x fixed block after minus before.
+    """
+    x = np.asarray(xyz, dtype=np.float64)
+    d = x[:, None, :] - x[None, :, :]
+    r2 = d[..., 0] ** 2 + d[..., 1] ** 2 + d[..., 2] ** 2
+    n = x.shape[0]
+    use = (r2 < cutoff * cutoff) & ~np.eye(n, dtype=bool)
+    for a, b in np.asarray(exceptions).reshape(-1, 2):
+        use[a, b] = use[b, a] = False
+    rr = np.sqrt(np.where(use, r2, 1.0))
+    sig = 0.5 * (sigma[:, None] + sigma[None, :])
+    eps = np.sqrt(epsilon[:, None] * epsilon[None, :])
+    lj = 4 * eps * ((sig / rr) ** 12 - (sig / rr) ** 6)
+    if switch is not None:
+        t = np.clip((rr - switch) / (cutoff - switch), 0, 1)
+        lj = lj * (1 - 10 * t**3 + 15 * t**4 - 6 * t**5)
+    krf = (dielectric - 1) / ((2 * dielectric + 1) * cutoff**3)
+    crf = 3 * dielectric / ((2 * dielectric + 1) * cutoff)
+    el = coulomb * charge[:, None] * charge[None, :] * (1 / rr + krf * rr**2 - crf)
+    return np.where(use, lj + el, 0.0)

@@ -295,3 +295,58 @@ def test_delta_into_reused_work_space_equals_delta_energy(cutoff):
         want = kenergy.delta_energy(params, xyz, atoms, mask, new_xyz[offsets[t] : offsets[t + 1]])
         mask[atoms] = 0
         assert got[t] == want
+
+
+def _on_the_cutoff(xyz, rng, cutoff, n_pairs):
+    """Move some atoms to exactly the cutoff (along an axis) or just inside it from another."""
+    xyz = xyz.copy()
+    n = xyz.shape[0]
+    for _ in range(n_pairs):
+        a, b = rng.choice(n, 2, replace=False)
+        axis = np.zeros(3)
+        axis[rng.integers(3)] = 1.0
+        factor = 1.0 if rng.random() < 0.5 else 1.0 - 1e-12
+        xyz[b] = xyz[a] + factor * cutoff * axis
+    return xyz
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_cutoff_kernels_match_pair_matrix_reference(seed):
+    from torsionkit.kernels import cells as kcells
+
+    from reference import cutoff_pair_matrix
+
+    rng = np.random.default_rng(100 + seed)
+    n = 150
+    cutoff = float(rng.uniform(0.5, 1.0))
+    switch = None if seed % 2 else 0.8 * cutoff
+    ff = _random_ff(n, rng, n_exc=2 * n, cutoff=cutoff, switch=switch)
+    params = ff.kernel_params()
+    xyz = _on_the_cutoff(_spread_points(n, rng, box=2.2), rng, cutoff, 10)
+
+    def matrix(coords):
+        return cutoff_pair_matrix(coords, ff.sigma, ff.epsilon, ff.charge, ff.exceptions,
+                                  cutoff, switch, ff.reaction_field_dielectric)  # fmt: skip
+
+    e = matrix(xyz)
+    out = np.zeros(kenergy.N_COMPONENTS)
+    kcells.pairs_cells(params, xyz, out)
+    want = np.triu(e).sum()
+    scale = np.abs(np.triu(e)).sum()
+    assert abs(out[0] + out[1] - want) <= 1e-11 * scale + 1e-12
+
+    moving = np.sort(rng.choice(n, int(rng.integers(1, n // 2)), replace=False)).astype(np.int64)
+    fixed = np.setdiff1d(np.arange(n), moving)
+    mask = np.zeros(n, dtype=np.uint8)
+    mask[moving] = 1
+    q, _ = np.linalg.qr(rng.normal(size=(3, 3)))
+    centre = xyz[moving].mean(axis=0)
+    after = xyz.copy()
+    after[moving] = (xyz[moving] - centre) @ q.T + centre
+    e_after = matrix(after)
+    want = e_after[np.ix_(moving, fixed)].sum() - e[np.ix_(moving, fixed)].sum()
+    scale = np.abs(e_after[np.ix_(moving, fixed)]).sum() + np.abs(e[np.ix_(moving, fixed)]).sum()
+    got = kcells.delta_pairs_cutoff(params, xyz, moving, mask, after[moving].copy())
+    assert abs(got - want) <= 1e-11 * scale + 1e-12
+    # Not moving at all changes nothing, exactly.
+    assert kcells.delta_pairs_cutoff(params, xyz, moving, mask, xyz[moving].copy()) == 0.0

@@ -3,8 +3,14 @@
 Kernels of :mod:`torsionkit.kernels.energy` (``params`` layout there) for a
 force field with a cutoff: LJ (optionally switched) and reaction-field
 Coulomb, pairs at or beyond the cutoff skipped, exceptions skipped (they are
-summed by :mod:`torsionkit.kernels.bonded`). Coordinates nm, energies
-kJ/mol, float64; kernels validate nothing.
+summed by :mod:`torsionkit.kernels.bonded`). Coordinates nm, energies kJ/mol,
+float64; kernels validate nothing.
+
+Both paths work in two passes per atom position: a scalar, branch-free pass
+over candidate atoms keeps those within the cutoff that are not exception
+partners (their cell-order slot and r^2 go into small contiguous buffers),
+then a straight-line loop over the buffer evaluates the terms (vectorised by
+LLVM). The formulas are those of `nonbonded.lj_coulomb`.
 """
 
 from __future__ import annotations
@@ -14,7 +20,7 @@ import math
 import numpy as np
 from numba import njit
 
-from torsionkit.kernels.nonbonded import lj_coulomb
+from torsionkit.kernels.nonbonded import _FAST, R2_FLOOR
 
 __all__ = [
     "delta_pairs_cutoff",
@@ -25,29 +31,27 @@ __all__ = [
 # _MAX_CELLS in all): a sparse or very elongated system would otherwise
 # allocate a huge empty grid.
 _MAX_CELLS = 1 << 22
+_CELLS_PER_ATOM = 16
 
-
-@njit(cache=True, inline="always")
-def _is_partner(partners, lo, hi, b):
-    """Whether b is in the sorted slice partners[lo:hi] (binary search)."""
-    while lo < hi:
-        mid = (lo + hi) >> 1
-        p = partners[mid]
-        if p == b:
-            return True
-        if p < b:
-            lo = mid + 1
-        else:
-            hi = mid
-    return False
+# Cell sides as fractions of the cutoff. Columns (x, y) are searched one by
+# one, so they are kept few; thin z layers let each column's z range be cut
+# to the sphere around the point (or the box of positions), which keeps the
+# candidates close to the atoms really in range.
+_SIDE_XY = 0.5
+_SIDE_Z = 0.125
+# Moving-atom positions are grouped in cubes of this side (fraction of the
+# cutoff): one column search per group, then one long branch-free pass per
+# position over the group's candidates (short per-column loops mispredict).
+_CLUSTER = 0.4
 
 
 @njit(cache=True)
-def _grid(xyz, cutoff):
-    """Cell grid of side >= cutoff over the bounding box of xyz (M, 3).
+def _grid(xyz, side_xy, side_z):
+    """Cell grid over the bounding box of xyz (M, 3), cells >= side_xy x side_xy x side_z.
 
     Returns (lo, side, dims, cell_start, order): atoms of cell c are
-    order[cell_start[c]:cell_start[c + 1]] (indices into xyz).
+    order[cell_start[c]:cell_start[c + 1]] (indices into xyz); cells are
+    numbered with z fastest, so a column's z cells are contiguous.
     """
     m = xyz.shape[0]
     lo = np.empty(3, dtype=np.float64)
@@ -60,16 +64,17 @@ def _grid(xyz, cutoff):
             v = np.float64(xyz[a, d])
             lo[d] = min(lo[d], v)
             hi[d] = max(hi[d], v)
+    target = np.array([side_xy, side_xy, side_z])
     dims = np.ones(3, dtype=np.int64)
     side = np.empty(3, dtype=np.float64)
-    cap = min(_MAX_CELLS, 4 * m + 27)
+    cap = min(_MAX_CELLS, _CELLS_PER_ATOM * m + 64)
     for d in range(3):
-        dims[d] = max(1, int((hi[d] - lo[d]) / cutoff))
+        dims[d] = max(1, int((hi[d] - lo[d]) / target[d]))
     while dims[0] * dims[1] * dims[2] > cap:
         for d in range(3):
             dims[d] = max(1, dims[d] // 2)
     for d in range(3):
-        side[d] = max((hi[d] - lo[d]) / dims[d], cutoff)
+        side[d] = max((hi[d] - lo[d]) / dims[d], target[d])
     n_cells = dims[0] * dims[1] * dims[2]
     cell = np.empty(m, dtype=np.int64)
     cell_start = np.zeros(n_cells + 1, dtype=np.int64)
@@ -91,149 +96,293 @@ def _grid(xyz, cutoff):
 
 
 @njit(cache=True, inline="always")
-def _cell_of(x, y, z, lo, side, dims):
-    """Integer cell coordinates of a point, clamped into the grid."""
-    cx = min(max(int((x - lo[0]) / side[0]), 0), dims[0] - 1)
-    cy = min(max(int((y - lo[1]) / side[1]), 0), dims[1] - 1)
-    cz = min(max(int((z - lo[2]) / side[2]), 0), dims[2] - 1)
-    return cx, cy, cz
+def _clamp_cell(v, lo, inv_side, dim):
+    """Cell index along one axis of coordinate v, clamped into [0, dim)."""
+    return min(max(math.floor((v - lo) * inv_side), 0), dim - 1)
+
+
+@njit(cache=True, inline="always")
+def _slab_gap(lo_box, hi_box, x0, width, margin):
+    """Distance from the interval [lo_box, hi_box] to the slab [x0, x0 + width], less margin."""
+    gap = max(x0 - hi_box, lo_box - (x0 + width), 0.0)
+    return max(gap - margin, 0.0)
+
+
+@njit(cache=True, inline="always")
+def _gather_box(bx0, bx1, by0, by1, bz0, bz1, cutoff, glo, side, dims, cell_start,
+                x, y, z, lx, ly, lz, ls):  # fmt: skip
+    """Copy the cell-order atoms within `cutoff` of a box into lx, ly, lz (slots in ls).
+
+    Conservative: whole cells are taken, columns and z ranges cut to the
+    sphere-swept box, with a small margin against rounding at cell borders.
+    Returns how many were copied.
+    """
+    cut2 = cutoff * cutoff
+    margin = 1e-6 * cutoff
+    reach = cutoff + margin
+    ix, iy, iz = 1.0 / side[0], 1.0 / side[1], 1.0 / side[2]
+    gx0 = _clamp_cell(bx0 - reach, glo[0], ix, dims[0])
+    gx1 = _clamp_cell(bx1 + reach, glo[0], ix, dims[0])
+    gy0 = _clamp_cell(by0 - reach, glo[1], iy, dims[1])
+    gy1 = _clamp_cell(by1 + reach, glo[1], iy, dims[1])
+    nl = 0
+    for gx in range(gx0, gx1 + 1):
+        ddx = _slab_gap(bx0, bx1, glo[0] + gx * side[0], side[0], margin)
+        for gy in range(gy0, gy1 + 1):
+            ddy = _slab_gap(by0, by1, glo[1] + gy * side[1], side[1], margin)
+            d2 = ddx * ddx + ddy * ddy
+            if d2 >= cut2:
+                continue
+            hz = math.sqrt(cut2 - d2) + margin
+            gz0 = _clamp_cell(bz0 - hz, glo[2], iz, dims[2])
+            gz1 = _clamp_cell(bz1 + hz, glo[2], iz, dims[2])
+            base = (gx * dims[1] + gy) * dims[2]
+            for t in range(cell_start[base + gz0], cell_start[base + gz1 + 1]):
+                lx[nl] = x[t]
+                ly[nl] = y[t]
+                lz[nl] = z[t]
+                ls[nl] = t
+                nl += 1
+    return nl
+
+
+@njit(cache=True, inline="always")
+def _compact(px, py, pz, lx, ly, lz, ls, nl, first, stamp, tag, cut2, idx, r2b):
+    """Keep the list entries with r^2 < cut2, slot > first - 1 and stamp != tag.
+
+    Branch-free: every entry is written at the next free place and the place
+    advances only when it is kept. Returns how many were kept in idx, r2b.
+    """
+    cnt = 0
+    for t in range(nl):
+        dx = px - lx[t]
+        dy = py - ly[t]
+        dz = pz - lz[t]
+        r2 = dx * dx + dy * dy + dz * dz
+        sl = ls[t]
+        idx[cnt] = sl
+        r2b[cnt] = r2
+        cnt += (r2 < cut2) & (stamp[sl] != tag) & (sl >= first)
+    return cnt
+
+
+# The sums are separate compiled functions (not inlined): they need reassoc to
+# vectorise, and inlined code would take its caller's flags, while the
+# selection of pairs must compute r^2 exactly as `lj_coulomb`'s callers did.
+@njit(cache=True, fastmath=_FAST)
+def _sums_rf(idx, r2b, n, h, s, q, hs_a, krf, crf):
+    """Sums over the kept pairs of s_j (s6^2 - s6) and q_j (1/r + krf r^2 - crf)."""
+    lj = 0.0
+    el = 0.0
+    for t in range(n):
+        j = idx[t]
+        r2 = max(r2b[t], R2_FLOOR)
+        inv_r2 = 1.0 / r2
+        sig = hs_a + h[j]
+        s6 = sig * sig * inv_r2
+        s6 = s6 * s6 * s6
+        lj += s[j] * (s6 * s6 - s6)
+        el += q[j] * (math.sqrt(inv_r2) + krf * r2 - crf)
+    return lj, el
+
+
+@njit(cache=True, fastmath=_FAST)
+def _sums_rf_switch(idx, r2b, n, h, s, q, hs_a, krf, crf, switch, inv_width):
+    """`_sums_rf` with LJ switched from `switch` to the cutoff (1 / width = inv_width)."""
+    lj = 0.0
+    el = 0.0
+    for t in range(n):
+        j = idx[t]
+        r2 = max(r2b[t], R2_FLOOR)
+        inv_r2 = 1.0 / r2
+        sig = hs_a + h[j]
+        s6 = sig * sig * inv_r2
+        s6 = s6 * s6 * s6
+        inv_r = math.sqrt(inv_r2)
+        # x = 0 below the switch: the polynomial is then exactly 1.
+        x = max(r2 * inv_r - switch, 0.0) * inv_width
+        lj += s[j] * (s6 * s6 - s6) * (1.0 + x * x * x * (-10.0 + x * (15.0 - 6.0 * x)))
+        el += q[j] * (inv_r + krf * r2 - crf)
+    return lj, el
+
+
+@njit(cache=True, inline="always")
+def _pair_sums(idx, r2b, n, h, s, q, hs_a, s_a, q_a, cutoff, switch, krf, crf):
+    """(LJ, Coulomb / coulomb constant) of one atom with the n kept pairs in idx, r2b."""
+    if switch < cutoff:
+        lj, el = _sums_rf_switch(
+            idx, r2b, n, h, s, q, hs_a, krf, crf, switch, 1.0 / (cutoff - switch)
+        )
+    else:
+        lj, el = _sums_rf(idx, r2b, n, h, s, q, hs_a, krf, crf)
+    return 4.0 * s_a * lj, q_a * el
+
+
+@njit(cache=True, inline="always")
+def _columns(frame, atoms, hs, se, q, cols):
+    """Columns x, y, z, half sigma, sqrt eps, charge: cols[:, t] of atom atoms[t]."""
+    for t in range(atoms.shape[0]):
+        b = atoms[t]
+        cols[0, t] = frame[b, 0]
+        cols[1, t] = frame[b, 1]
+        cols[2, t] = frame[b, 2]
+        cols[3, t] = hs[b]
+        cols[4, t] = se[b]
+        cols[5, t] = q[b]
+
+
+@njit(cache=True)
+def _cluster_pass(pos, atom_of, first_of, hs, se, q, offsets, partners, slot_of,
+                  cutoff, switch, krf, crf, glo, side, dims, cell_start, cols,
+                  lj_out, el_out):  # fmt: skip
+    """Pair sums of each position pos[p] (atom atom_of[p]) with the gridded atoms.
+
+    Gridded atoms are the cell-order columns `cols` (x, y, z, half sigma,
+    sqrt eps, charge; slot_of maps an atom to its slot, -1 if not gridded);
+    pos[p] pairs with slots >= first_of[p], not with its atom's exception
+    partners. Positions are grouped in small cubes: the candidates of a
+    group are gathered once, then each position keeps those in range.
+    Writes LJ to lj_out[p] and Coulomb (without the constant) to el_out[p].
+    """
+    k = cols.shape[1]
+    x, y, z, h, s, qc = cols[0], cols[1], cols[2], cols[3], cols[4], cols[5]
+    cut2 = cutoff * cutoff
+    stamp = np.full(k, -1, dtype=np.int64)
+    lst = np.empty((3, k), dtype=np.float64)
+    ls = np.empty(k, dtype=np.int64)
+    idx = np.empty(k, dtype=np.int64)
+    r2b = np.empty(k, dtype=np.float64)
+    _plo, _pside, _pdims, pstart, porder = _grid(pos, _CLUSTER * cutoff, _CLUSTER * cutoff)
+    for c in range(pstart.shape[0] - 1):
+        if pstart[c] == pstart[c + 1]:
+            continue
+        bx0 = by0 = bz0 = np.inf
+        bx1 = by1 = bz1 = -np.inf
+        for u in range(pstart[c], pstart[c + 1]):
+            p = porder[u]
+            bx0 = min(bx0, pos[p, 0])
+            bx1 = max(bx1, pos[p, 0])
+            by0 = min(by0, pos[p, 1])
+            by1 = max(by1, pos[p, 1])
+            bz0 = min(bz0, pos[p, 2])
+            bz1 = max(bz1, pos[p, 2])
+        nl = _gather_box(bx0, bx1, by0, by1, bz0, bz1, cutoff, glo, side, dims, cell_start,
+                         x, y, z, lst[0], lst[1], lst[2], ls)  # fmt: skip
+        for u in range(pstart[c], pstart[c + 1]):
+            p = porder[u]
+            a = atom_of[p]
+            s_a, q_a = se[a], q[a]
+            if s_a == 0.0 and q_a == 0.0:
+                lj_out[p] = 0.0
+                el_out[p] = 0.0
+                continue
+            # Stamps are set again for each position: another atom may have
+            # overwritten them since this atom's other position.
+            for pp in range(offsets[a], offsets[a + 1]):
+                t = slot_of[partners[pp]]
+                if t >= 0:
+                    stamp[t] = a
+            cnt = _compact(pos[p, 0], pos[p, 1], pos[p, 2], lst[0], lst[1], lst[2], ls, nl,
+                           first_of[p], stamp, a, cut2, idx, r2b)  # fmt: skip
+            lj, el = _pair_sums(idx, r2b, cnt, h, s, qc, hs[a], s_a, q_a, cutoff, switch, krf, crf)
+            lj_out[p] = lj
+            el_out[p] = el
 
 
 @njit(cache=True)
 def pairs_cells(params, frame, out):
-    """Ordinary pairs within the cutoff, found with a cell list: O(N) for uniform density."""
-    hs, se, q = params[0], params[1], params[2]
-    offsets, partners = params[7], params[8]
-    coulomb, cutoff, switch, krf, crf = params[22], params[23], params[24], params[25], params[26]
-    cut2 = cutoff * cutoff
-    _lo, _side, dims, cell_start, order = _grid(frame, cutoff)
-    n = frame.shape[0]
-    # Coordinates in cell order keep the inner loop on contiguous memory.
-    sx = np.empty((n, 3), dtype=np.float64)
-    for s in range(n):
-        for d in range(3):
-            sx[s, d] = frame[order[s], d]
-    lj_sum = 0.0
-    el_sum = 0.0
-    for cx in range(dims[0]):
-        for cy in range(dims[1]):
-            for cz in range(dims[2]):
-                c = (cx * dims[1] + cy) * dims[2] + cz
-                for s in range(cell_start[c], cell_start[c + 1]):
-                    i = order[s]
-                    xi, yi, zi = sx[s, 0], sx[s, 1], sx[s, 2]
-                    for nx in range(max(cx - 1, 0), min(cx + 2, dims[0])):
-                        for ny in range(max(cy - 1, 0), min(cy + 2, dims[1])):
-                            for nz in range(max(cz - 1, 0), min(cz + 2, dims[2])):
-                                c2 = (nx * dims[1] + ny) * dims[2] + nz
-                                for s2 in range(cell_start[c2], cell_start[c2 + 1]):
-                                    j = order[s2]
-                                    if j <= i:
-                                        continue
-                                    dx = xi - sx[s2, 0]
-                                    dy = yi - sx[s2, 1]
-                                    dz = zi - sx[s2, 2]
-                                    r2 = dx * dx + dy * dy + dz * dz
-                                    if r2 >= cut2:
-                                        continue
-                                    if _is_partner(partners, offsets[i], offsets[i + 1], j):
-                                        continue
-                                    lj, el = lj_coulomb(
-                                        hs[i], hs[j], se[i], se[j], q[i], q[j],
-                                        r2, coulomb, cutoff, switch, krf, crf,
-                                    )  # fmt: skip
-                                    lj_sum += lj
-                                    el_sum += el
-    out[0] += lj_sum
-    out[1] += el_sum
+    """Ordinary pairs within the cutoff, found with a cell list: O(N) for uniform density.
 
-
-@njit(cache=True)
-def delta_pairs_cutoff(params, frame, moving, moving_mask, old_xyz, new_xyz):
-    """Change of ordinary pairs moving x fixed within the cutoff.
-
-    One streaming pass over the frame keeps the fixed atoms inside the box of
-    the moving atoms (before and after) grown by the cutoff; a grid of cells
-    of about half the cutoff over those candidates is then searched around
-    each moving atom, before and after. Cost: O(N) box tests plus
-    O(M x neighbours), whatever N is.
+    Each atom is paired with the atoms after it in cell order, so each pair
+    is counted once.
     """
     hs, se, q = params[0], params[1], params[2]
     offsets, partners = params[7], params[8]
     coulomb, cutoff, switch, krf, crf = params[22], params[23], params[24], params[25], params[26]
-    cut2 = cutoff * cutoff
-    m = moving.shape[0]
-    lo = np.empty(3, dtype=np.float64)
-    hi = np.empty(3, dtype=np.float64)
-    for d in range(3):
-        lo[d] = np.inf
-        hi[d] = -np.inf
-    for r in range(m):
+    n = frame.shape[0]
+    glo, side, dims, cell_start, order = _grid(frame, _SIDE_XY * cutoff, _SIDE_Z * cutoff)
+    cols = np.empty((6, n), dtype=np.float64)
+    _columns(frame, order, hs, se, q, cols)
+    slot_of = np.empty(n, dtype=np.int64)
+    for t in range(n):
+        slot_of[order[t]] = t
+    pos = np.empty((n, 3), dtype=np.float64)
+    atom_of = np.arange(n)
+    first_of = np.empty(n, dtype=np.int64)
+    for a in range(n):
         for d in range(3):
-            lo[d] = min(lo[d], old_xyz[r, d], new_xyz[r, d])
-            hi[d] = max(hi[d], old_xyz[r, d], new_xyz[r, d])
+            pos[a, d] = frame[a, d]
+        first_of[a] = slot_of[a] + 1
+    lj = np.empty(n, dtype=np.float64)
+    el = np.empty(n, dtype=np.float64)
+    _cluster_pass(pos, atom_of, first_of, hs, se, q, offsets, partners, slot_of,
+                  cutoff, switch, krf, crf, glo, side, dims, cell_start, cols, lj, el)  # fmt: skip
+    out[0] += lj.sum()
+    out[1] += coulomb * el.sum()
+
+
+@njit(cache=True)
+def delta_pairs_cutoff(params, frame, moving, moving_mask, new_xyz):
+    """Change of ordinary pairs moving x fixed within the cutoff when `moving` go to new_xyz.
+
+    One streaming pass over the frame keeps the fixed atoms inside the box of
+    the moving atoms (before and after) grown by the cutoff; these are put on
+    a grid and each moving atom's position, before and after, is paired with
+    them. Before and after sums are kept apart per atom, so a move to the same
+    place gives exactly 0. Cost: O(N) box tests plus O(M x neighbours).
+    """
+    hs, se, q = params[0], params[1], params[2]
+    offsets, partners = params[7], params[8]
+    coulomb, cutoff, switch, krf, crf = params[22], params[23], params[24], params[25], params[26]
+    m = moving.shape[0]
+    pos = np.empty((2 * m, 3), dtype=np.float64)
+    atom_of = np.empty(2 * m, dtype=np.int64)
+    lo = np.full(3, np.inf)
+    hi = np.full(3, -np.inf)
+    for r in range(m):
+        a = moving[r]
+        atom_of[r] = a
+        atom_of[m + r] = a
+        for d in range(3):
+            pos[r, d] = frame[a, d]
+            pos[m + r, d] = new_xyz[r, d]
+            lo[d] = min(lo[d], pos[r, d], pos[m + r, d])
+            hi[d] = max(hi[d], pos[r, d], pos[m + r, d])
     for d in range(3):
         lo[d] -= cutoff
         hi[d] += cutoff
     n = frame.shape[0]
-    cand = np.empty(n, dtype=np.int64)
+    slot_of = np.full(n, -1, dtype=np.int64)
     k = 0
     for b in range(n):
-        x, y, z = frame[b, 0], frame[b, 1], frame[b, 2]
-        if x < lo[0] or y < lo[1] or z < lo[2] or x > hi[0] or y > hi[1] or z > hi[2]:
-            continue
-        if moving_mask[b]:
-            continue
-        cand[k] = b
-        k += 1
+        px, py, pz = frame[b, 0], frame[b, 1], frame[b, 2]
+        inside = (px >= lo[0]) & (py >= lo[1]) & (pz >= lo[2])
+        inside &= (px <= hi[0]) & (py <= hi[1]) & (pz <= hi[2])
+        if inside and not moving_mask[b]:
+            slot_of[b] = k
+            k += 1
     if k == 0:
         return 0.0
+    cand = np.empty(k, dtype=np.int64)
     cxyz = np.empty((k, 3), dtype=np.float64)
-    for c in range(k):
-        for d in range(3):
-            cxyz[c, d] = frame[cand[c], d]
-    glo, side, dims, cell_start, order = _grid(cxyz, 0.5 * cutoff)
-    reach = np.empty(3, dtype=np.int64)
-    for d in range(3):
-        reach[d] = min(math.ceil(cutoff / side[d]), dims[d])
-    # Candidates in cell order, so each cell's atoms are contiguous in memory.
-    sx = np.empty((k, 3), dtype=np.float64)
-    sb = np.empty(k, dtype=np.int64)
-    for s in range(k):
-        sb[s] = cand[order[s]]
-        for d in range(3):
-            sx[s, d] = cxyz[order[s], d]
+    for b in range(n):
+        c = slot_of[b]
+        if c >= 0:
+            cand[c] = b
+            for d in range(3):
+                cxyz[c, d] = frame[b, d]
+    glo, side, dims, cell_start, order = _grid(cxyz, _SIDE_XY * cutoff, _SIDE_Z * cutoff)
+    for t in range(k):
+        order[t] = cand[order[t]]
+        slot_of[order[t]] = t
+    cols = np.empty((6, k), dtype=np.float64)
+    _columns(frame, order, hs, se, q, cols)
+    first_of = np.zeros(2 * m, dtype=np.int64)
+    lj = np.empty(2 * m, dtype=np.float64)
+    el = np.empty(2 * m, dtype=np.float64)
+    _cluster_pass(pos, atom_of, first_of, hs, se, q, offsets, partners, slot_of,
+                  cutoff, switch, krf, crf, glo, side, dims, cell_start, cols, lj, el)  # fmt: skip
     total = 0.0
     for r in range(m):
-        a = moving[r]
-        lo_p, hi_p = offsets[a], offsets[a + 1]
-        hs_a, se_a, q_a = hs[a], se[a], q[a]
-        for which in range(2):
-            if which == 0:
-                px, py, pz, sign = old_xyz[r, 0], old_xyz[r, 1], old_xyz[r, 2], -1.0
-            else:
-                px, py, pz, sign = new_xyz[r, 0], new_xyz[r, 1], new_xyz[r, 2], 1.0
-            cx, cy, cz = _cell_of(px, py, pz, glo, side, dims)
-            part = 0.0
-            for gx in range(max(cx - reach[0], 0), min(cx + reach[0] + 1, dims[0])):
-                for gy in range(max(cy - reach[1], 0), min(cy + reach[1] + 1, dims[1])):
-                    base = (gx * dims[1] + gy) * dims[2]
-                    g0 = base + max(cz - reach[2], 0)
-                    g1 = base + min(cz + reach[2] + 1, dims[2])
-                    for s in range(cell_start[g0], cell_start[g1]):
-                        dx = px - sx[s, 0]
-                        dy = py - sx[s, 1]
-                        dz = pz - sx[s, 2]
-                        r2 = dx * dx + dy * dy + dz * dz
-                        if r2 >= cut2:
-                            continue
-                        b = sb[s]
-                        if _is_partner(partners, lo_p, hi_p, b):
-                            continue
-                        lj, el = lj_coulomb(
-                            hs_a, hs[b], se_a, se[b], q_a, q[b],
-                            r2, coulomb, cutoff, switch, krf, crf,
-                        )  # fmt: skip
-                        part += lj + el
-            total += sign * part
+        total += (lj[m + r] + coulomb * el[m + r]) - (lj[r] + coulomb * el[r])
     return total

@@ -195,13 +195,7 @@ def delta_energy_into(params, frame, moving, moving_mask, new_moving_xyz, work):
             frame, moving, moving_mask, new_moving_xyz, slot,
         )  # fmt: skip
     if cutoff > 0.0:
-        old_xyz = np.empty((m, 3), dtype=np.float64)
-        new_xyz = np.empty((m, 3), dtype=np.float64)
-        for r in range(m):
-            for d in range(3):
-                old_xyz[r, d] = frame[moving[r], d]
-                new_xyz[r, d] = new_moving_xyz[r, d]
-        delta += delta_pairs_cutoff(params, frame, moving, moving_mask, old_xyz, new_xyz)
+        delta += delta_pairs_cutoff(params, frame, moving, moving_mask, new_moving_xyz)
     else:
         lj, el = delta_pairs_all(
             params[0], params[1], params[2], params[7], params[8],
