@@ -27,6 +27,26 @@ def wrapped_difference(a, b):
     return (np.asarray(a) - np.asarray(b) + 180.0) % 360.0 - 180.0
 
 
+def reference_conformers(start, torsion_sets, angles):
+    """Each grid point set by the numpy reference, in float64: (G, N, 3)."""
+    out = []
+    for row in np.deg2rad(angles):
+        frame = np.asarray(start, dtype=np.float64)
+        for ts, value in zip(torsion_sets, row, strict=True):
+            frame = set_torsion(frame, ts.quartets[0], ts.moving_atoms(0), value)
+        out.append(frame)
+    return np.array(out)
+
+
+def assert_energies_of_stored_frames(energies, ff, traj):
+    """Scan energies (of float64 conformers) against the same frames stored in float32.
+
+    Rounding to float32 moves atoms by up to ~1e-7 nm, which changes an LJ
+    energy by ~1e-5 of itself (more on the steep wall of a clash).
+    """
+    np.testing.assert_allclose(ff.energy(traj), energies, rtol=1e-4, atol=1e-2)
+
+
 @pytest.fixture(scope="module")
 def dipeptide():
     traj = md.load(DATA / "dipeptide.pdb")
@@ -148,7 +168,9 @@ def test_rigid_scan_sets_the_grid_and_reports_forcefield_energies(dipeptide, ste
     assert res.shape == (12, 12) and not res.relaxed
     measured = tk.compute_dihedrals(res.trajectory, res.quartets)
     assert np.abs(wrapped_difference(measured, res.angles)).max() < 1e-3
-    np.testing.assert_array_equal(res.energies, steric.energy(res.trajectory))
+    exact = steric.energy(reference_conformers(traj.xyz[0], [phi, psi], res.angles))
+    np.testing.assert_allclose(res.energies, exact, rtol=1e-9, atol=1e-9)
+    assert_energies_of_stored_frames(res.energies, steric, res.trajectory)
     np.testing.assert_allclose(res.relative_energies, res.energies - res.energies.min())
     assert res.relative_energies.min() == 0.0
     np.testing.assert_array_equal(res.angles, grid_points(res.axes))
@@ -183,11 +205,9 @@ def test_serial_and_parallel_rigid_kernels_give_the_same_bits(dipeptide, steric,
     e_s = krelax.rigid_frames_serial(params, base, quartets, moving, offsets, signs, values, out_s)
     np.testing.assert_array_equal(out_p, out_s)
     np.testing.assert_array_equal(e_p, e_s)
-    np.testing.assert_array_equal(e_s, steric.energy(out_s))
-    for frame, (a_phi, a_psi) in zip(out_s, values, strict=True):
-        ref = set_torsion(base, phi.quartets[0], phi.moving_atoms(0), a_phi)
-        ref = set_torsion(ref, psi.quartets[0], psi.moving_atoms(0), a_psi)
-        np.testing.assert_allclose(frame, ref, atol=2e-6)
+    exact = reference_conformers(base, [phi, psi], np.rad2deg(values))
+    np.testing.assert_allclose(out_s, exact, atol=2e-6)
+    np.testing.assert_allclose(e_s, steric.energy(exact), rtol=1e-9, atol=1e-9)
 
 
 def test_rigid_scan_accepts_quartets_ranges_and_leaves_input_alone(dipeptide, steric):
@@ -222,7 +242,7 @@ def test_relaxed_scan_is_no_higher_and_holds_the_grid(dipeptide, steric):
     assert np.any(relaxed.energies < rigid.energies - 0.1)  # the methyls found better places
     measured = tk.compute_dihedrals(relaxed.trajectory, relaxed.quartets)
     assert np.abs(wrapped_difference(measured, relaxed.angles)).max() < 1e-3
-    np.testing.assert_array_equal(relaxed.energies, steric.energy(relaxed.trajectory))
+    assert_energies_of_stored_frames(relaxed.energies, steric, relaxed.trajectory)
     assert relaxed.info["converged"]
 
 
@@ -303,7 +323,7 @@ def test_relaxed_ligand_scans_in_1d_and_3d(ibuprofen, n_torsions, spacing):
     assert np.abs(wrapped_difference(measured, res.angles)).max() < 1e-3
     assert np.all(res.energies <= rigid.energies)
     assert np.any(res.energies < rigid.energies - 1.0)
-    np.testing.assert_array_equal(res.energies, ff.energy(res.trajectory))
+    assert_energies_of_stored_frames(res.energies, ff, res.trajectory)
     # The relaxed torsions are the other rotors, including the hydrogen ones, not the scanned.
     assert set(res.info["relaxed_torsions"]).isdisjoint(res.labels)
     assert len(res.info["relaxed_torsions"]) > len(rotors) - n_torsions

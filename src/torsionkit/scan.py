@@ -1,7 +1,8 @@
 """Dihedral scans, rigid and relaxed, over 1-D to N-D grids of torsion angles.
 
 A rigid scan sets the scanned torsions of the input conformation to each grid
-point, all at once in one compiled, parallel call. A relaxed scan then holds
+point, all at once in one compiled call, and scores each energy term on the
+sub-grid of the torsions it depends on. A relaxed scan then holds
 the scanned torsions at the grid values and optimises every other rotatable
 torsion in torsion space (simulated annealing followed by a greedy descent,
 :mod:`torsionkit.kernels.relax`), and improves the grid by wavefront
@@ -16,18 +17,21 @@ energies kJ/mol.
 from __future__ import annotations
 
 import numbers
+import weakref
 
 import mdtraj as md
 import numba
 import numpy as np
 
+from torsionkit._scanterms import MAX_GROUPED_ATOMS, rigid_terms
 from torsionkit._validation import as_finite_scalar, as_quartets, describe, ensure_finite
 from torsionkit.kernels import dihedral as _dihedral
 from torsionkit.kernels import relax as _relax
+from torsionkit.kernels import rigidscan as _rigidscan
 from torsionkit.scan_result import ScanResult
 from torsionkit.scangrid import MAX_GRID_POINTS, grid_neighbors, grid_points, scan_grid
 
-__all__ = ["MAX_GRID_POINTS", "WAVEFRONT_TOLERANCE", "ScanResult", "scan"]
+__all__ = ["MAX_GRID_POINTS", "MAX_GROUPED_ATOMS", "WAVEFRONT_TOLERANCE", "ScanResult", "scan"]
 
 #: A wavefront relaxation replaces a grid point only if it is lower by more than this (kJ/mol).
 WAVEFRONT_TOLERANCE = 1e-3
@@ -176,12 +180,16 @@ def _seeds(rng: np.random.Generator, n: int) -> np.ndarray:
     return rng.integers(0, np.iinfo(np.int64).max, size=n, dtype=np.int64).astype(np.uint64)
 
 
-def _as_generator(seed) -> np.random.Generator:
+def _check_seed(seed) -> None:
     if isinstance(seed, np.random.Generator):
-        return seed
+        return
     if isinstance(seed, bool) or not isinstance(seed, (numbers.Integral, np.integer)):
         raise TypeError(f"seed must be an int or a numpy.random.Generator, got {describe(seed)}")
-    return np.random.default_rng(int(seed))
+
+
+def _as_generator(seed) -> np.random.Generator:
+    _check_seed(seed)
+    return seed if isinstance(seed, np.random.Generator) else np.random.default_rng(int(seed))
 
 
 def _trajectory(template: md.Trajectory, xyz: np.ndarray) -> md.Trajectory:
@@ -265,8 +273,20 @@ def scan(
     -------
     ScanResult
         ``trajectory`` (one frame per grid point, C order over the axes),
-        ``angles`` (G, T) degrees, ``energies`` (G,) kJ/mol, equal to
-        ``forcefield.energy(result.trajectory)``.
+        ``angles`` (G, T) degrees, ``energies`` (G,) kJ/mol. The energies are
+        those of the conformations as computed, in float64;
+        ``result.trajectory`` holds them rounded to float32, as every mdtraj
+        trajectory does, so ``forcefield.energy(result.trajectory)`` agrees to
+        the precision of float32 coordinates (moves of ~1e-7 nm: about 1e-5
+        relative, 1e-3 kJ/mol on a 100 kJ/mol LJ wall).
+
+    Notes
+    -----
+    A rigid scan of up to ``MAX_GROUPED_ATOMS`` (2000) atoms scores each
+    energy term only on the grid of the scanned torsions it depends on: pairs
+    within one rigid body once, pairs across one scanned bond once per angle
+    of that bond, and so on (:mod:`torsionkit.kernels.rigidscan`). Larger
+    systems are scored point by point (with the cell list under a cutoff).
 
     Raises
     ------
@@ -303,7 +323,7 @@ def scan(
         energy_upper_limit = as_finite_scalar(energy_upper_limit, "energy_upper_limit")
         if energy_upper_limit <= 0.0:
             raise ValueError(f"energy_upper_limit must be positive, got {energy_upper_limit}")
-    rng = _as_generator(seed)
+    _check_seed(seed)
     for name, value in (("n_sweeps", n_sweeps), ("max_iterations", max_iterations)):
         if isinstance(value, bool) or not isinstance(value, numbers.Integral) or value < 0:
             raise ValueError(f"{name} must be a non-negative integer, got {describe(value)}")
@@ -332,23 +352,16 @@ def scan(
     radians = np.ascontiguousarray(np.deg2rad(angles))
 
     base = frame.xyz[0].astype(np.float64)
-    # One compiled pass sets, rounds and scores every point: on small molecules the
-    # cost is the number of parallel launches and passes over memory, not arithmetic;
-    # both kernels give the same bits.
     rigid32 = np.empty((n_points, frame.n_atoms, 3), dtype=np.float32)
-    parallel = numba.get_num_threads() > 1 and n_points * frame.n_atoms**2 >= _PARALLEL_MIN_WORK
-    rigid_kernel = _relax.rigid_frames if parallel else _relax.rigid_frames_serial
-    rigid_energies = rigid_kernel(
-        forcefield.kernel_params(), base, scanned.quartets, scanned.moving, scanned.offsets,
-        scanned.signs, radians, rigid32,
-    )  # fmt: skip
-    rigid_traj = _trajectory(frame, rigid32)
+    rigid_energies = _rigid(forcefield, base, scanned, radians, axes, rigid32)
     info = {"n_relaxations": 0, "n_iterations": 0, "converged": True, "relaxed_torsions": []}
     if not relax:
+        traj = _trajectory(frame, rigid32)
         return ScanResult(
-            rigid_traj, angles, rigid_energies, axes, scanned.quartets, scanned.labels, False, info
+            traj, angles, rigid_energies, axes, scanned.quartets, scanned.labels, False, info
         )
 
+    rng = _as_generator(seed)
     relaxed = _relaxed_torsions(relax_torsions, molecule, scanned, frame.n_atoms)
     info["relaxed_torsions"] = relaxed.labels
     rigid = np.repeat(base[None], n_points, axis=0)
@@ -368,15 +381,66 @@ def scan(
         energy_upper_limit,
         info,
     )
-    traj = _trajectory(frame, xyz)
-    energies = np.asarray(forcefield.energy(traj), dtype=np.float64)
-    # Rounding to float32 could, in principle, lift a barely relaxed point above its
-    # rigid start; such a point keeps the rigid conformation instead.
+    energies = forcefield.energy(xyz)
+    # Setting the held torsions again after a relaxation could, in principle, lift a
+    # barely relaxed point above its rigid start; such a point keeps the rigid one.
     worse = energies > rigid_energies
-    if np.any(worse):
-        traj.xyz[worse] = rigid_traj.xyz[worse]
-        energies[worse] = rigid_energies[worse]
+    xyz[worse] = rigid[worse]
+    energies[worse] = rigid_energies[worse]
+    traj = _trajectory(frame, xyz)
     return ScanResult(traj, angles, energies, axes, scanned.quartets, scanned.labels, True, info)
+
+
+# The term groups of recent rigid scans, per force field. Building them costs
+# ~0.2 ms, most of a small scan; scanning the same torsions again (another
+# grid, another start) reuses them, as an RDKit user builds a force field once
+# and scores many conformers with it.
+_GROUPED_TERMS: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
+_GROUPED_TERMS_PER_FORCEFIELD = 8
+
+
+def _grouped_terms(forcefield, scanned, sizes):
+    """``rigid_terms`` for this force field and these scanned torsions, cached."""
+    key = (
+        scanned.quartets.tobytes(), scanned.moving.tobytes(), scanned.offsets.tobytes(),
+        tuple(sizes),
+    )  # fmt: skip
+    cache = _GROUPED_TERMS.setdefault(forcefield, {})
+    if key not in cache:
+        if len(cache) >= _GROUPED_TERMS_PER_FORCEFIELD:
+            del cache[next(iter(cache))]
+        cache[key] = rigid_terms(
+            forcefield.kernel_params(), scanned.quartets, scanned.moving, scanned.offsets, sizes
+        )
+    return cache[key]
+
+
+def _rigid(forcefield, base, scanned, radians, axes, out):
+    """Set every grid point into out (G, N, 3) float32; return the energies (G,) kJ/mol.
+
+    Up to MAX_GROUPED_ATOMS atoms the terms are scored by groups, each on the
+    sub-grid of the torsions it depends on (kernels.rigidscan); larger systems
+    are scored point by point (with the cell list under a cutoff).
+    """
+    params = forcefield.kernel_params()
+    grouped = _grouped_terms(forcefield, scanned, [len(a) for a in axes])
+    threads = numba.get_num_threads() > 1
+    if grouped is None:
+        parallel = threads and radians.shape[0] * base.shape[0] ** 2 >= _PARALLEL_MIN_WORK
+        kernel = _relax.rigid_frames if parallel else _relax.rigid_frames_serial
+        return kernel(
+            params, base, scanned.quartets, scanned.moving, scanned.offsets, scanned.signs,
+            radians, out,
+        )  # fmt: skip
+    kernel = (
+        _rigidscan.rigid_grid
+        if threads and grouped.work >= _PARALLEL_MIN_WORK
+        else _rigidscan.rigid_grid_serial
+    )
+    return kernel(
+        params, base, scanned.quartets, scanned.moving, scanned.offsets, scanned.signs, radians,
+        grouped.groups, grouped.terms, out,
+    )  # fmt: skip
 
 
 def _wavefront(

@@ -21,16 +21,19 @@ from torsionkit.kernels.nonbonded import R2_FLOOR
 __all__ = [
     "before_after",
     "bonded_terms",
+    "cmap_energy",
     "cos_sin_dihedral",
     "delta_cmap",
     "delta_exceptions",
     "delta_torsions",
+    "dihedral_angle",
+    "exception_energy",
     "periodic",
 ]
 
 
 @njit(cache=True, inline="always")
-def _exception(qq, sig, eps, r2):
+def exception_energy(qq, sig, eps, r2):
     """LJ and Coulomb energy of one exception (no cutoff, plain Coulomb)."""
     r2 = max(r2, R2_FLOOR)
     lj = 0.0
@@ -50,7 +53,7 @@ def _exception(qq, sig, eps, r2):
 # gives atan2(0, 0) = 0 there, as the torsion and CMAP terms always have). Both
 # use the one formula, dihedral_yx, inlined with each caller's flags.
 @njit(cache=True)
-def _dihedral(p):
+def dihedral_angle(p):
     """Dihedral of the four rows of p (4, 3), radians; 0 when undefined (as atan2(0, 0))."""
     y, x, _, _ = dihedral_yx(
         p[1, 0] - p[0, 0], p[1, 1] - p[0, 1], p[1, 2] - p[0, 2],
@@ -66,11 +69,11 @@ def _dihedral(p):
 
 
 @njit(cache=True)
-def _cmap_term(coeff, m, size, p_phi, p_psi):
+def cmap_energy(coeff, m, size, p_phi, p_psi):
     """Bicubic CMAP energy, as OpenMM: angles taken in [0, 2 pi), patch of the grid."""
     delta = 2.0 * math.pi / size
-    phi = _dihedral(p_phi) % (2.0 * math.pi)
-    psi = _dihedral(p_psi) % (2.0 * math.pi)
+    phi = dihedral_angle(p_phi) % (2.0 * math.pi)
+    psi = dihedral_angle(p_psi) % (2.0 * math.pi)
     s = min(int(phi / delta), size - 1)
     t = min(int(psi / delta), size - 1)
     u = (phi - s * delta) / delta
@@ -123,7 +126,7 @@ def _torsions_all(atoms, per, phase, k, frame):
             for q in range(4):
                 for d in range(3):
                     p[q, d] = frame[atoms[t, q], d]
-            phi = _dihedral(p)
+            phi = dihedral_angle(p)
         total += k[t] * (1.0 + math.cos(per[t] * phi - phase[t]))
     return total
 
@@ -144,7 +147,7 @@ def bonded_terms(params, frame, out):
                 p[q, d] = frame[cmap_atoms[c, q], d]
                 p2[q, d] = frame[cmap_atoms[c, 4 + q], d]
         m = params[17][c]
-        out[5] += _cmap_term(params[18], m, params[19][m], p, p2)
+        out[5] += cmap_energy(params[18], m, params[19][m], p, p2)
 
 
 @njit(cache=True, inline="always")
@@ -231,11 +234,11 @@ def delta_exceptions(exc_qq, exc_sigma, exc_eps, exc_offsets, exc_partner, exc_i
             dx = ax - bx
             dy = ay - by
             dz = az - bz
-            lj0, el0 = _exception(qq, sig, eps, dx * dx + dy * dy + dz * dz)
+            lj0, el0 = exception_energy(qq, sig, eps, dx * dx + dy * dy + dz * dz)
             dx = nx - bx
             dy = ny - by
             dz = nz - bz
-            lj1, el1 = _exception(qq, sig, eps, dx * dx + dy * dy + dz * dz)
+            lj1, el1 = exception_energy(qq, sig, eps, dx * dx + dy * dy + dz * dz)
             delta += (lj1 - lj0) + (el1 - el0)
     return delta
 
@@ -327,5 +330,5 @@ def delta_cmap(cmap_atoms, cmap_map, coeff, cmap_size, cmap_offsets, cmap_ids,
             _quartet(frame, moving_mask, slot, new_xyz, cmap_atoms, c, 4, q0, q1)
             mc = cmap_map[c]
             size = cmap_size[mc]
-            delta += _cmap_term(coeff, mc, size, p1, q1) - _cmap_term(coeff, mc, size, p0, q0)
+            delta += cmap_energy(coeff, mc, size, p1, q1) - cmap_energy(coeff, mc, size, p0, q0)
     return delta

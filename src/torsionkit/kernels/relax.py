@@ -223,25 +223,23 @@ def relax_frames(
 
 @njit(cache=True, inline="always")
 def _rigid_point(params, base, quartets, moving, offsets, signs, values, out, f):
-    """Grid point f of a rigid scan: set, round to out[f] (float32), return the energy."""
+    """Grid point f of a rigid scan: set, store in out[f] (float32), return its energy."""
     frame = base.copy()
     torsion_moves(frame, quartets, moving, offsets, signs, values[f], False)
     for a in range(frame.shape[0]):
         for d in range(3):
             out[f, a, d] = np.float32(frame[a, d])
-            frame[a, d] = np.float64(out[f, a, d])
     return energy_components(params, frame).sum()
 
 
 @njit(cache=True, parallel=True)
 def rigid_frames(params, base, quartets, moving, offsets, signs, values, out):
-    """Rigid grid points in one pass: set the torsions, round, score.
+    """Rigid grid points in one pass, each scored in full: set the torsions, score, store.
 
     For each grid point f: copy `base` (N, 3) float64, set the torsions to
-    `values[f]` (radians, (F, T)), store the result rounded to float32 in
-    `out[f]` (F, N, 3) float32, and return its energy computed from those
-    rounded coordinates, term by term as ``energy_components`` sums them, so it
-    equals the energy of the stored frame. Returns (F,) kJ/mol.
+    `values[f]` (radians, (F, T)), store the result in `out[f]` (F, N, 3)
+    float32, and return the energy of the float64 conformation, as
+    ``energy_components`` sums it. Returns (F,) kJ/mol.
     """
     n_frames = out.shape[0]
     energies = np.empty(n_frames, dtype=np.float64)
