@@ -92,7 +92,8 @@ def test_groups_follow_the_rigid_bodies(dipeptide):
     moving = np.concatenate([phi.moving, psi.moving])
     offsets = np.array([0, phi.moving.size, moving.size])
     grouped = _scanterms.rigid_terms(ff.kernel_params(), quartets, moving, offsets, [3, 5])
-    group_tors, group_tor_off, _, sub_group, proj, full_group = grouped.groups
+    group_tors, group_tor_off, _, sub_group, proj, full_group, n_last = grouped.groups
+    assert n_last == 5
     # Groups: no torsion, phi only, psi only, both; the one of both is scored on the full grid.
     per_group = [list(group_tors[a:b]) for a, b in itertools.pairwise(group_tor_off)]
     assert per_group == [[], [0], [1], [0, 1]]

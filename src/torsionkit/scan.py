@@ -66,17 +66,17 @@ class _Torsions:
 
     @classmethod
     def concatenate(cls, parts) -> _Torsions:
-        moving, offsets, start = [], [0], 0
+        # Each part's moving atoms are one run, moving[offsets[0]:offsets[-1]].
+        moving, offsets, start = [], [np.zeros(1, dtype=np.int64)], 0
         for part in parts:
-            for t in range(len(part)):
-                atoms = part.moving[part.offsets[t] : part.offsets[t + 1]]
-                moving.append(atoms)
-                start += atoms.size
-                offsets.append(start)
+            first, last = int(part.offsets[0]), int(part.offsets[-1])
+            moving.append(part.moving[first:last])
+            offsets.append(part.offsets[1:] - first + start)
+            start += last - first
         return cls(
             np.concatenate([p.quartets for p in parts]) if parts else np.zeros((0, 4)),
             np.concatenate(moving) if moving else np.zeros(0),
-            offsets,
+            np.concatenate(offsets),
             np.concatenate([p.signs for p in parts]) if parts else np.zeros(0),
             [label for p in parts for label in p.labels],
         )

@@ -20,7 +20,7 @@ The caller sorts the terms into groups (``torsionkit._scanterms``):
   `full_group`, the one group (if any, else -1) that depends on every torsion:
   it is scored on the full conformation itself, which is built anyway;
 - the terms of group g are the slices ``[off[g]:off[g + 1]]`` of the term
-  lists in `group_energy`'s ``terms`` tuple.
+  lists in `rigid_grid`'s ``terms`` tuple.
 
 The terms and their formulas are those of :mod:`torsionkit.kernels.energy`
 (exceptions by ``exception_energy``'s formula with the per-pair constants
@@ -39,63 +39,81 @@ import numpy as np
 from numba import njit, prange
 
 from torsionkit.kernels.bonded import cmap_energy, cos_sin_dihedral, periodic
-from torsionkit.kernels.dihedral import torsion_moves
+from torsionkit.kernels.dihedral import dihedral_one, torsion_moves
 from torsionkit.kernels.nonbonded import R2_FLOOR, lj_coulomb
+from torsionkit.kernels.rotation import apply_rt_indexed, axis_rt_into
 
-__all__ = ["group_energy", "rigid_grid", "rigid_grid_serial"]
-
-
-_FAST = {"nsz", "arcp", "contract", "reassoc"}  # as kernels.nonbonded: keeps inf and nan
+__all__ = ["rigid_grid", "rigid_grid_serial"]
 
 
-# Not inlined: inlined code takes its caller's flags, and this loop needs
-# reassoc to be vectorised. Arrays only are passed, so the call is cheap.
+# Element-wise, so no reassoc is needed to vectorise: a reassociated reduction
+# in a shared compiled function may be ordered differently in the copies
+# linked into different kernels (fresh or from numba's cache), so the sum is
+# taken apart, in a fixed order.
+_FAST = {"nsz", "arcp", "contract"}
+
+
 @njit(cache=True, fastmath=_FAST)
-def _plain_sum(r2, par, lo):
-    """Sum of LJ + plain Coulomb over squared distances r2 (P,), constants par[:, lo:lo + P]."""
-    total = 0.0
+def _pair_energies(r2, par, lo):
+    """r2 (P,) squared distances -> LJ + plain Coulomb of each, constants par[:, lo:lo + P]."""
     for p in range(r2.shape[0]):
         inv_r2 = 1.0 / max(r2[p], R2_FLOOR)
         s6 = par[0, lo + p] * inv_r2
         s6 = s6 * s6 * s6
-        total += par[1, lo + p] * (s6 * s6 - s6) + par[2, lo + p] * math.sqrt(inv_r2)
+        r2[p] = par[1, lo + p] * (s6 * s6 - s6) + par[2, lo + p] * math.sqrt(inv_r2)
+
+
+@njit(cache=True, inline="always")
+def _sum(values, n):
+    """values[:n] summed in a fixed order, four running sums for speed."""
+    s0 = s1 = s2 = s3 = 0.0
+    p = 0
+    while p + 4 <= n:
+        s0 += values[p]
+        s1 += values[p + 1]
+        s2 += values[p + 2]
+        s3 += values[p + 3]
+        p += 4
+    total = (s0 + s1) + (s2 + s3)
+    while p < n:
+        total += values[p]
+        p += 1
     return total
 
 
 @njit(cache=True, inline="always")
-def _plain_pairs(frame, pairs, par, lo, hi):
+def _plain_pairs(frame, pairs, par, lo, hi, scratch):
     """Sum over pairs[lo:hi] of LJ + plain Coulomb, per-pair constants par[:, p].
 
     par rows: sigma^2, 4 eps, coulomb qq. The squared distances are gathered
-    first, so the divisions and square roots run in a contiguous loop that
-    LLVM vectorises.
+    into scratch (at least hi - lo long) first, so the divisions and square
+    roots run in a contiguous loop that LLVM vectorises.
     """
-    r2 = np.empty(hi - lo, dtype=np.float64)
+    n = hi - lo
     for p in range(lo, hi):
         a = pairs[p, 0]
         b = pairs[p, 1]
         dx = frame[a, 0] - frame[b, 0]
         dy = frame[a, 1] - frame[b, 1]
         dz = frame[a, 2] - frame[b, 2]
-        r2[p - lo] = dx * dx + dy * dy + dz * dz
-    return _plain_sum(r2, par, lo)
+        scratch[p - lo] = dx * dx + dy * dy + dz * dz
+    _pair_energies(scratch[:n], par, lo)
+    return _sum(scratch, n)
 
 
-@njit(cache=True, inline="always")
-def group_energy(frame, g, hs, se, q, coulomb, cutoff, switch, krf, crf, tor_atoms, tor_n,
-                 tor_phase, tor_k, cmap_atoms, cmap_map, coeff, cmap_size, plain, plain_par,
-                 plain_off, cut, cut_off, tors, tor_off, cmaps, cmap_off):  # fmt: skip
-    """Energy (kJ/mol) of the terms of group g in one conformation (N, 3) float64.
+# Not inlined: each array passed into an inlined function costs reference
+# counts on every call, more than the few terms most groups have here.
+@njit(cache=True)
+def _other_terms(frame, g, hs, se, q, coulomb, cutoff, switch, krf, crf, tor_atoms, tor_n,
+                 tor_phase, tor_k, cmap_atoms, cmap_map, coeff, cmap_size, cut, cut_off, tors,
+                 tor_off, cmaps, cmap_off):  # fmt: skip
+    """Energy (kJ/mol) of group g's terms other than its plain pairs, in one frame (N, 3).
 
-    The force field's arrays and scalars are those of ``params`` (taken out
-    once by the caller: unpacking a tuple costs a reference count per member);
-    the term lists (`rigid_grid`'s ``terms``) are: `plain` pairs, scored with
-    plain Coulomb and no cutoff (the exceptions, and with no cutoff the
-    ordinary pairs too), with their constants `plain_par` (3, P): sigma^2,
-    4 eps, coulomb qq; `cut`, ordinary pairs under a cutoff (scored by
-    ``lj_coulomb``); torsion terms `tors`; CMAP terms `cmaps`.
+    The force field's arrays and scalars are those of ``params``; the term
+    lists are `rigid_grid`'s: `cut`, ordinary pairs under a cutoff (scored by
+    ``lj_coulomb``), torsion terms `tors`, CMAP terms `cmaps`.
     """
-    total = _plain_pairs(frame, plain, plain_par, plain_off[g], plain_off[g + 1])
+    total = 0.0
     for p in range(cut_off[g], cut_off[g + 1]):
         a = cut[p, 0]
         b = cut[p, 1]
@@ -139,12 +157,18 @@ def _set(frame, quartets, moving, offsets, signs, row, ids):
         )  # fmt: skip
 
 
+# Grid points in C order share everything but the last torsion in runs of the
+# last axis' length; a unit is a run of up to this many of them, set from one
+# prefix frame (the other torsions set once), so each point costs one rotation.
+_RUN = 8
+
+
 # The body of both kernels: prange runs in parallel only when inlined into a
 # function compiled with parallel=True. Every point is scored on its own, in
 # the same order, so both kernels give the same bits.
 @njit(cache=True, inline="always")
 def _rigid_grid(params, base, quartets, moving, offsets, signs, values, groups, terms, out):
-    group_tors, group_tor_off, group_reps, sub_group, proj, full_group = groups
+    group_tors, group_tor_off, group_reps, sub_group, proj, full_group, n_last = groups
     plain, plain_par, plain_off, cut, cut_off, tors, tor_off, cmaps, cmap_off = terms
     hs, se, q, coulomb, cutoff = params[0], params[1], params[2], params[22], params[23]
     switch, krf, crf = params[24], params[25], params[26]
@@ -152,33 +176,74 @@ def _rigid_grid(params, base, quartets, moving, offsets, signs, values, groups, 
     cmap_atoms, cmap_map, coeff, cmap_size = params[16], params[17], params[18], params[19]
     n_sub = group_reps.shape[0]
     n_points = values.shape[0]
+    last = quartets.shape[0] - 1
+    runs_per_prefix = (n_last + _RUN - 1) // _RUN
+    n_runs = n_points // n_last * runs_per_prefix
     sub_energy = np.empty(n_sub, dtype=np.float64)
-    energies = np.empty(n_points, dtype=np.float64)
-    for s in prange(n_sub + n_points):
-        frame = base.copy()
-        if s < n_sub:
+    energies = np.zeros(n_points, dtype=np.float64)
+    longest = 0
+    n_groups = plain_off.shape[0] - 1
+    others = np.zeros(n_groups, dtype=np.bool_)
+    for g in range(n_groups):
+        longest = max(longest, plain_off[g + 1] - plain_off[g])
+        others[g] = cut_off[g + 1] > cut_off[g] or tor_off[g + 1] > tor_off[g]
+        others[g] = others[g] or cmap_off[g + 1] > cmap_off[g]
+    for unit in prange(n_sub + n_runs):
+        scratch = np.empty(longest, dtype=np.float64)
+        if unit < n_sub:
+            s = unit
             g = sub_group[s]
+            frame = base.copy()
             ids = group_tors[group_tor_off[g] : group_tor_off[g + 1]]
             _set(frame, quartets, moving, offsets, signs, values[group_reps[s]], ids)
-        else:
-            g = full_group
-            f = s - n_sub
-            torsion_moves(frame, quartets, moving, offsets, signs, values[f], False)
+            energy = _plain_pairs(frame, plain, plain_par, plain_off[g], plain_off[g + 1], scratch)
+            if others[g]:
+                energy += _other_terms(
+                    frame, g, hs, se, q, coulomb, cutoff, switch, krf, crf, tor_atoms, tor_n,
+                    tor_phase, tor_k, cmap_atoms, cmap_map, coeff, cmap_size, cut, cut_off,
+                    tors, tor_off, cmaps, cmap_off,
+                )  # fmt: skip
+            sub_energy[s] = energy
+            continue
+        run = unit - n_sub
+        first = run // runs_per_prefix * n_last + run % runs_per_prefix * _RUN
+        stop = min(first + _RUN, (run // runs_per_prefix + 1) * n_last)
+        prefix = base.copy()
+        torsion_moves(
+            prefix, quartets[:last], moving, offsets[: last + 1], signs[:last],
+            values[first, :last], False,
+        )  # fmt: skip
+        frame = prefix.copy()
+        rt = np.empty(12, dtype=np.float64)
+        j, k = quartets[last, 1], quartets[last, 2]
+        current = dihedral_one(prefix, quartets[last, 0], j, k, quartets[last, 3])
+        d0 = prefix[k, 0] - prefix[j, 0]
+        d1 = prefix[k, 1] - prefix[j, 1]
+        d2 = prefix[k, 2] - prefix[j, 2]
+        # As torsion_moves: an undefined torsion or a zero-length bond is left alone.
+        turns = not math.isnan(current) and not (d0 == 0.0 and d1 == 0.0 and d2 == 0.0)
+        atoms = moving[offsets[last] : offsets[last + 1]]
+        for f in range(first, stop):
+            if turns:
+                axis_rt_into(
+                    prefix[j, 0], prefix[j, 1], prefix[j, 2], d0, d1, d2,
+                    signs[last] * (values[f, last] - current), rt,
+                )  # fmt: skip
+                apply_rt_indexed(prefix, atoms, rt[:9].reshape((3, 3)), rt[9:], frame)
             for a in range(frame.shape[0]):
                 for d in range(3):
                     out[f, a, d] = np.float32(frame[a, d])
-            if g < 0:
-                energies[f] = 0.0
+            if full_group < 0:
                 continue
-        energy = group_energy(
-            frame, g, hs, se, q, coulomb, cutoff, switch, krf, crf, tor_atoms, tor_n,
-            tor_phase, tor_k, cmap_atoms, cmap_map, coeff, cmap_size, plain, plain_par,
-            plain_off, cut, cut_off, tors, tor_off, cmaps, cmap_off,
-        )  # fmt: skip
-        if s < n_sub:
-            sub_energy[s] = energy
-        else:
-            energies[s - n_sub] = energy
+            g = full_group
+            energy = _plain_pairs(frame, plain, plain_par, plain_off[g], plain_off[g + 1], scratch)
+            if others[g]:
+                energy += _other_terms(
+                    frame, g, hs, se, q, coulomb, cutoff, switch, krf, crf, tor_atoms, tor_n,
+                    tor_phase, tor_k, cmap_atoms, cmap_map, coeff, cmap_size, cut, cut_off,
+                    tors, tor_off, cmaps, cmap_off,
+                )  # fmt: skip
+            energies[f] = energy
     for f in range(n_points):
         for g in range(proj.shape[0]):
             if g != full_group:
@@ -193,8 +258,9 @@ def rigid_grid(params, base, quartets, moving, offsets, signs, values, groups, t
     base (N, 3) float64 is the input conformation; `values` (G, T) the target
     dihedrals (radians) of the scanned torsions at each grid point; `groups`
     the tuple (group_tors, group_tor_off, group_reps, sub_group, proj,
-    full_group) and `terms` (plain, plain_par, plain_off, cut, cut_off, tors,
-    tor_off, cmaps, cmap_off) of the module notes and `group_energy`. Grid
+    full_group, n_last: the points on the last axis) and `terms` (plain,
+    plain_par, plain_off, cut, cut_off, tors, tor_off, cmaps, cmap_off) of
+    the module notes and `group_energy`. Grid
     point f, set, goes to out[f] (G, N, 3) float32. Returns the energies (G,)
     kJ/mol of the float64 conformations.
     """
