@@ -92,16 +92,28 @@ def test_groups_follow_the_rigid_bodies(dipeptide):
     moving = np.concatenate([phi.moving, psi.moving])
     offsets = np.array([0, phi.moving.size, moving.size])
     grouped = _scanterms.rigid_terms(ff.kernel_params(), quartets, moving, offsets, [3, 5])
-    group_tors, group_tor_off, _, sub_group, proj, full_group, n_last = grouped.groups
-    assert n_last == 5
+    group_tors, group_tor_off, reps, unit_group, unit_first, unit_stop, proj, full_group, moved = (
+        grouped.groups
+    )
     # Groups: no torsion, phi only, psi only, both; the one of both is scored on the full grid.
     per_group = [list(group_tors[a:b]) for a, b in itertools.pairwise(group_tor_off)]
     assert per_group == [[], [0], [1], [0, 1]]
     assert full_group == 3
-    np.testing.assert_array_equal(np.bincount(sub_group), [1, 3, 5])
+    # Sub-grids of 1, 3, 5 and 15 points, each point represented by a full grid point.
+    starts = proj.min(axis=1)
+    np.testing.assert_array_equal(starts, [0, 1, 4, 9])
+    np.testing.assert_array_equal(reps[starts[3] :], np.arange(15))
     # proj maps each of the 15 points to the sub-grid point of its phi (or psi) value.
-    np.testing.assert_array_equal(proj[1] - proj[1].min(), np.repeat(np.arange(3), 5))
-    np.testing.assert_array_equal(proj[2] - proj[2].min(), np.tile(np.arange(5), 3))
+    np.testing.assert_array_equal(proj[1] - starts[1], np.repeat(np.arange(3), 5))
+    np.testing.assert_array_equal(proj[2] - starts[2], np.tile(np.arange(5), 3))
+    np.testing.assert_array_equal(proj[3] - starts[3], np.arange(15))
+    # Units are runs along each group's last torsion: psi's 5 points in one run each.
+    runs = [(g, b - a) for g, a, b in zip(unit_group, unit_first, unit_stop, strict=True)]
+    assert runs == [(0, 1), (1, 3), (2, 5), (3, 5), (3, 5), (3, 5)]
+    expected = np.zeros(moved.size, dtype=np.int64)
+    expected[phi.moving] |= 1
+    expected[psi.moving] |= 2
+    np.testing.assert_array_equal(moved, expected)
     # A pair with an atom on the phi bond (N or CA) does not depend on phi.
     plain, plain_off = grouped.terms[0], grouped.terms[2]
     n, ca = phi.quartets[0, 1], phi.quartets[0, 2]

@@ -14,6 +14,8 @@ from typing import NamedTuple
 
 import numpy as np
 
+from torsionkit.kernels.rigidscan import RUN_LENGTH
+
 __all__ = ["MAX_GROUPED_ATOMS", "RigidTerms", "rigid_terms"]
 
 #: Rigid scans of molecules up to this many atoms are scored by term groups;
@@ -109,7 +111,9 @@ def rigid_terms(params: tuple, quartets, moving, offsets, sizes) -> RigidTerms |
     keys = tuple(
         _dependence(moved[atoms], on_axis[atoms]) for atoms in (plain, cut, params[10], params[16])
     )
-    group_keys = np.unique(np.concatenate(keys))
+    # The group of every torsion is always there, even empty: it writes the frames.
+    every = (1 << n_torsions) - 1
+    group_keys = np.union1d(np.concatenate(keys), [every])
     lists = [_grouped(key, group_keys, item) for key, item in zip(keys, items, strict=True)]
     plain_order = np.argsort(np.searchsorted(group_keys, keys[0]), kind="stable")
     terms = (
@@ -125,39 +129,43 @@ def rigid_terms(params: tuple, quartets, moving, offsets, sizes) -> RigidTerms |
     sizes = np.asarray(sizes, dtype=np.int64)
     n_points = int(np.prod(sizes))
     digits = np.unravel_index(np.arange(n_points), tuple(sizes))
-    every = (1 << n_torsions) - 1
-    group_tors, group_tor_off, reps, sub_group = [], [0], [], []
-    proj = np.zeros((group_keys.size, n_points), dtype=np.int64)
-    full_group, work, start = -1, 0, 0
+    group_tors, group_tor_off, reps, sub_off = [], [0], [], [0]
+    units: list[tuple[int, int, int]] = []
+    proj = np.empty((group_keys.size, n_points), dtype=np.int64)
+    work = 0
     for g, key in enumerate(group_keys):
         axes = [t for t in range(n_torsions) if (int(key) >> t) & 1]
         group_tors.extend(axes)
         group_tor_off.append(len(group_tors))
-        if key == every:
-            full_group = g
-            work += n_points * int(counts[g])
-            continue
         sub = (
             np.ravel_multi_index(tuple(digits[t] for t in axes), tuple(sizes[axes]))
             if axes
             else np.zeros(n_points, dtype=np.int64)
         )
         _, first = np.unique(sub, return_index=True)
+        start = sub_off[-1]
         proj[g] = start + sub
         reps.append(first)
-        sub_group.append(np.full(first.size, g))
-        start += first.size
+        sub_off.append(start + first.size)
         work += first.size * int(counts[g])
+        # Runs along the group's last torsion, cut into pieces of RUN_LENGTH points.
+        run = int(sizes[axes[-1]]) if axes else 1
+        for block in range(0, first.size, run):
+            for lo in range(block, block + run, RUN_LENGTH):
+                units.append((g, start + lo, start + min(lo + RUN_LENGTH, block + run)))
 
-    def flat(parts):
-        return np.ascontiguousarray(np.concatenate(parts) if parts else np.zeros(0), np.int64)
-
+    unit_group, unit_first, unit_stop = (
+        np.array(c, dtype=np.int64) for c in zip(*units, strict=True)
+    )
     groups = (
         np.asarray(group_tors, dtype=np.int64),
         np.asarray(group_tor_off, dtype=np.int64),
-        flat(reps),
-        flat(sub_group),
+        np.ascontiguousarray(np.concatenate(reps), dtype=np.int64),
+        unit_group,
+        unit_first,
+        unit_stop,
         proj,
-        full_group,
+        int(np.searchsorted(group_keys, every)),
+        moved,
     )
     return RigidTerms(groups, terms, work)

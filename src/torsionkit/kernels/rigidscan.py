@@ -3,32 +3,43 @@
 Setting the scanned torsions turns rigid bodies of atoms about the scanned
 bonds. Give atom a the bit mask m(a) of the scanned torsions that move it;
 the distance of atoms a and b then depends only on the torsions in
-``m(a) ^ m(b)``, and a torsion or CMAP term only on the torsions that move
-some but not all of its atoms. A group of terms with dependency set S is so
-scored on the grid over the axes in S alone: in a 24 x 24 phi/psi scan the
-pairs inside one body are scored once, the pairs across one bond on 24
-points, and only the pairs across both bonds on all 576.
+``m(a) ^ m(b)`` (an atom on a torsion's axis counts as either side), and a
+torsion or CMAP term only on the torsions that move some but not all of its
+atoms. A group of terms with dependency set S is so scored on the grid over
+the axes in S alone: in a 24 x 24 phi/psi scan the pairs inside one body are
+scored once, the pairs across one bond on 24 points, and only the pairs
+across both bonds on all 576.
 
-The caller sorts the terms into groups (``torsionkit._scanterms``):
+Each group's sub-grid is walked in runs along its last torsion: the other
+torsions of the group are set once per run (the run's prefix frame), and as
+the last one turns by an angle a, every pair's squared distance is c0 + c1
+cos a + c2 sin a with coefficients from the prefix (`_circle_coefficients`),
+so a pair costs two multiply-adds per point before its energy.
 
-- group g depends on the torsions ``group_tors[group_tor_off[g]:group_tor_off[g + 1]]``;
-- its sub-grid points are the flat indices ``group_rep_off[g]`` up to
-  ``group_rep_off[g + 1]``; sub-grid point s is scored on the conformation of
-  the full grid point ``group_reps[s]`` with only the torsions of g set, and
-  ``sub_group[s]`` is g;
-- full grid point f adds ``sub_energy[proj[g, f]]`` for every group g except
-  `full_group`, the one group (if any, else -1) that depends on every torsion:
-  it is scored on the full conformation itself, which is built anyway;
+The caller sorts the terms into groups (``torsionkit._scanterms``); in the
+``groups`` tuple of `rigid_grid`:
+
+- group g depends on the torsions ``group_tors[group_tor_off[g]:group_tor_off[g + 1]]``
+  (ascending);
+- its sub-grid points have consecutive flat indices, in C order over its
+  torsions; sub-grid point s is scored on the conformation of the full grid
+  point ``reps[s]`` with only g's torsions set;
+- a unit of work is the run ``unit_first[u]`` to ``unit_stop[u]`` of group
+  ``unit_group[u]``: sub-grid points that differ in g's last torsion only;
+- `full_group` depends on every torsion (it may hold no terms); its sub-grid
+  is the grid, so it also writes the output frames;
+- full grid point f sums ``sub_energy[proj[g, f]]`` over the groups g in order;
+- ``moved`` (N,) int64 holds each atom's bit mask m(a);
 - the terms of group g are the slices ``[off[g]:off[g + 1]]`` of the term
-  lists in `rigid_grid`'s ``terms`` tuple.
+  lists in the ``terms`` tuple (see `_other_terms`).
 
 The terms and their formulas are those of :mod:`torsionkit.kernels.energy`
 (exceptions by ``exception_energy``'s formula with the per-pair constants
 folded in, torsion terms by the trigonometry-free recurrence of
-:func:`~torsionkit.kernels.bonded.periodic`); only the order of the sum and
-fused multiply-adds differ, so the energies agree with ``energy_components``
-of the float64 conformations to rounding. Coordinates nm, angles radians,
-energies kJ/mol; nothing is validated here.
+:func:`~torsionkit.kernels.bonded.periodic`); only the order of the sums,
+fused multiply-adds and the distances' algebra differ, so the energies agree
+with ``energy_components`` of the float64 conformations to ~1e-13 relative.
+Coordinates nm, angles radians, energies kJ/mol; nothing is validated here.
 """
 
 from __future__ import annotations
@@ -43,7 +54,7 @@ from torsionkit.kernels.dihedral import dihedral_one, torsion_moves
 from torsionkit.kernels.nonbonded import R2_FLOOR, lj_coulomb
 from torsionkit.kernels.rotation import apply_rt_indexed, axis_rt_into
 
-__all__ = ["rigid_grid", "rigid_grid_serial"]
+__all__ = ["RUN_LENGTH", "rigid_grid", "rigid_grid_serial"]
 
 
 # Element-wise, so no reassoc is needed to vectorise: a reassociated reduction
@@ -81,26 +92,6 @@ def _sum(values, n):
     return total
 
 
-@njit(cache=True, inline="always")
-def _plain_pairs(frame, pairs, par, lo, hi, scratch):
-    """Sum over pairs[lo:hi] of LJ + plain Coulomb, per-pair constants par[:, p].
-
-    par rows: sigma^2, 4 eps, coulomb qq. The squared distances are gathered
-    into scratch (at least hi - lo long) first, so the divisions and square
-    roots run in a contiguous loop that LLVM vectorises.
-    """
-    n = hi - lo
-    for p in range(lo, hi):
-        a = pairs[p, 0]
-        b = pairs[p, 1]
-        dx = frame[a, 0] - frame[b, 0]
-        dy = frame[a, 1] - frame[b, 1]
-        dz = frame[a, 2] - frame[b, 2]
-        scratch[p - lo] = dx * dx + dy * dy + dz * dz
-    _pair_energies(scratch[:n], par, lo)
-    return _sum(scratch, n)
-
-
 # Not inlined: each array passed into an inlined function costs reference
 # counts on every call, more than the few terms most groups have here.
 @njit(cache=True)
@@ -109,9 +100,13 @@ def _other_terms(frame, g, hs, se, q, coulomb, cutoff, switch, krf, crf, tor_ato
                  tor_off, cmaps, cmap_off):  # fmt: skip
     """Energy (kJ/mol) of group g's terms other than its plain pairs, in one frame (N, 3).
 
-    The force field's arrays and scalars are those of ``params``; the term
-    lists are `rigid_grid`'s: `cut`, ordinary pairs under a cutoff (scored by
-    ``lj_coulomb``), torsion terms `tors`, CMAP terms `cmaps`.
+    The force field's arrays and scalars are those of ``params``. The term
+    lists (the ``terms`` tuple of `rigid_grid`: plain, plain_par, plain_off,
+    cut, cut_off, tors, tor_off, cmaps, cmap_off) are: `plain` pairs, scored
+    with plain Coulomb and no cutoff (the exceptions, and with no cutoff the
+    ordinary pairs too), with their constants `plain_par` (3, P): sigma^2,
+    4 eps, coulomb qq; `cut`, ordinary pairs under a cutoff (scored here by
+    ``lj_coulomb``); torsion terms `tors`; CMAP terms `cmaps`.
     """
     total = 0.0
     for p in range(cut_off[g], cut_off[g + 1]):
@@ -147,56 +142,117 @@ def _other_terms(frame, g, hs, se, q, coulomb, cutoff, switch, krf, crf, tor_ato
     return total
 
 
-@njit(cache=True, inline="always")
-def _set(frame, quartets, moving, offsets, signs, row, ids):
-    """Set the torsions ids of one frame to their targets in row (T,) radians, in order."""
-    for t in ids:
-        torsion_moves(
-            frame, quartets[t : t + 1], moving, offsets[t : t + 2], signs[t : t + 1],
-            row[t : t + 1], False,
-        )  # fmt: skip
+#: Grid points per unit of work: a run along a group's last torsion is cut
+#: into pieces of at most this many points (the prefix frame is set once per piece).
+RUN_LENGTH = 32
 
 
-# Grid points in C order share everything but the last torsion in runs of the
-# last axis' length; a unit is a run of up to this many of them, set from one
-# prefix frame (the other torsions set once), so each point costs one rotation.
-_RUN = 8
+@njit(cache=True)
+def _circle_coefficients(prefix, pairs, moved, bit, j, d0, d1, d2, turns):
+    """(3, P) coefficients of each pair's squared distance as torsion `bit` turns.
+
+    When the atoms whose mask `moved` has `bit` turn by an angle a about the
+    axis through prefix[j] along d (Rodrigues: R v = v cos a + (u x v) sin a +
+    u (u . v)(1 - cos a)), a pair of one turning atom m and one other atom f,
+    taken from the axis point (m', f'), is at squared distance |f' - R m'|^2 =
+    c0 + c1 cos a + c2 sin a, with c0 = |f'|^2 + |m'|^2 - 2 (f'.u)(m'.u),
+    c1 = -2 (f'.m' - (f'.u)(m'.u)) and c2 = -2 f'.(u x m'). A pair that turns
+    together, or not at all, keeps its distance (c1 = c2 = 0), and so does
+    every pair when nothing turns (`turns` False).
+    """
+    n = pairs.shape[0]
+    coef = np.zeros((3, n), dtype=np.float64)
+    norm = math.sqrt(d0 * d0 + d1 * d1 + d2 * d2) if turns else 1.0
+    u0, u1, u2 = d0 / norm, d1 / norm, d2 / norm
+    p0, p1, p2 = prefix[j, 0], prefix[j, 1], prefix[j, 2]
+    for r in range(n):
+        a = pairs[r, 0]
+        b = pairs[r, 1]
+        turns_a = (moved[a] >> bit) & 1
+        if not turns or turns_a == (moved[b] >> bit) & 1:
+            dx = prefix[a, 0] - prefix[b, 0]
+            dy = prefix[a, 1] - prefix[b, 1]
+            dz = prefix[a, 2] - prefix[b, 2]
+            coef[0, r] = dx * dx + dy * dy + dz * dz
+            continue
+        m, f = (a, b) if turns_a else (b, a)
+        mx, my, mz = prefix[m, 0] - p0, prefix[m, 1] - p1, prefix[m, 2] - p2
+        fx, fy, fz = prefix[f, 0] - p0, prefix[f, 1] - p1, prefix[f, 2] - p2
+        fu = fx * u0 + fy * u1 + fz * u2
+        mu = mx * u0 + my * u1 + mz * u2
+        coef[0, r] = fx * fx + fy * fy + fz * fz + mx * mx + my * my + mz * mz - 2.0 * fu * mu
+        coef[1, r] = -2.0 * (fx * mx + fy * my + fz * mz - fu * mu)
+        cx = u1 * mz - u2 * my
+        cy = u2 * mx - u0 * mz
+        cz = u0 * my - u1 * mx
+        coef[2, r] = -2.0 * (fx * cx + fy * cy + fz * cz)
+    return coef
 
 
 # The body of both kernels: prange runs in parallel only when inlined into a
-# function compiled with parallel=True. Every point is scored on its own, in
-# the same order, so both kernels give the same bits.
+# function compiled with parallel=True. Every unit is scored on its own and the
+# sums are taken in a fixed order, so both kernels give the same bits.
 @njit(cache=True, inline="always")
 def _rigid_grid(params, base, quartets, moving, offsets, signs, values, groups, terms, out):
-    group_tors, group_tor_off, group_reps, sub_group, proj, full_group, n_last = groups
+    (group_tors, group_tor_off, reps, unit_group, unit_first, unit_stop, proj,
+     full_group, moved) = groups  # fmt: skip
     plain, plain_par, plain_off, cut, cut_off, tors, tor_off, cmaps, cmap_off = terms
     hs, se, q, coulomb, cutoff = params[0], params[1], params[2], params[22], params[23]
     switch, krf, crf = params[24], params[25], params[26]
     tor_atoms, tor_n, tor_phase, tor_k = params[10], params[11], params[12], params[13]
     cmap_atoms, cmap_map, coeff, cmap_size = params[16], params[17], params[18], params[19]
-    n_sub = group_reps.shape[0]
-    n_points = values.shape[0]
-    last = quartets.shape[0] - 1
-    runs_per_prefix = (n_last + _RUN - 1) // _RUN
-    n_runs = n_points // n_last * runs_per_prefix
-    sub_energy = np.empty(n_sub, dtype=np.float64)
-    energies = np.zeros(n_points, dtype=np.float64)
-    longest = 0
     n_groups = plain_off.shape[0] - 1
+    longest = 0
     others = np.zeros(n_groups, dtype=np.bool_)
     for g in range(n_groups):
         longest = max(longest, plain_off[g + 1] - plain_off[g])
         others[g] = cut_off[g + 1] > cut_off[g] or tor_off[g + 1] > tor_off[g]
         others[g] = others[g] or cmap_off[g + 1] > cmap_off[g]
-    for unit in prange(n_sub + n_runs):
-        scratch = np.empty(longest, dtype=np.float64)
-        if unit < n_sub:
-            s = unit
-            g = sub_group[s]
-            frame = base.copy()
-            ids = group_tors[group_tor_off[g] : group_tor_off[g + 1]]
-            _set(frame, quartets, moving, offsets, signs, values[group_reps[s]], ids)
-            energy = _plain_pairs(frame, plain, plain_par, plain_off[g], plain_off[g + 1], scratch)
+    sub_energy = np.empty(reps.shape[0], dtype=np.float64)
+    for u in prange(unit_group.shape[0]):
+        g = unit_group[u]
+        first = unit_first[u]
+        torsions = group_tors[group_tor_off[g] : group_tor_off[g + 1]]
+        prefix = base.copy()
+        for t in torsions[:-1]:
+            torsion_moves(
+                prefix, quartets[t : t + 1], moving, offsets[t : t + 2], signs[t : t + 1],
+                values[reps[first], t : t + 1], False,
+            )  # fmt: skip
+        last, j, current, turns = 0, 0, 0.0, False
+        d0 = d1 = d2 = 0.0
+        if torsions.shape[0] > 0:
+            last = torsions[-1]
+            j, k = quartets[last, 1], quartets[last, 2]
+            current = dihedral_one(prefix, quartets[last, 0], j, k, quartets[last, 3])
+            d0 = prefix[k, 0] - prefix[j, 0]
+            d1 = prefix[k, 1] - prefix[j, 1]
+            d2 = prefix[k, 2] - prefix[j, 2]
+            # As torsion_moves: an undefined torsion or a zero-length bond is left alone.
+            turns = not math.isnan(current) and not (d0 == 0.0 and d1 == 0.0 and d2 == 0.0)
+        lo, hi = plain_off[g], plain_off[g + 1]
+        coef = _circle_coefficients(prefix, plain[lo:hi], moved, last, j, d0, d1, d2, turns)
+        scratch = np.empty(hi - lo, dtype=np.float64)
+        needs_frame = g == full_group or others[g]
+        frame = prefix.copy()
+        rt = np.empty(12, dtype=np.float64)
+        atoms = moving[offsets[last] : offsets[last + 1]]
+        for s in range(first, unit_stop[u]):
+            angle = signs[last] * (values[reps[s], last] - current) if turns else 0.0
+            if needs_frame and turns:
+                axis_rt_into(prefix[j, 0], prefix[j, 1], prefix[j, 2], d0, d1, d2, angle, rt)
+                apply_rt_indexed(prefix, atoms, rt[:9].reshape((3, 3)), rt[9:], frame)
+            if g == full_group:
+                f = reps[s]
+                for a in range(frame.shape[0]):
+                    for d in range(3):
+                        out[f, a, d] = np.float32(frame[a, d])
+            cos_a = math.cos(angle)
+            sin_a = math.sin(angle)
+            for p in range(hi - lo):
+                scratch[p] = coef[0, p] + coef[1, p] * cos_a + coef[2, p] * sin_a
+            _pair_energies(scratch, plain_par, lo)
+            energy = _sum(scratch, hi - lo)
             if others[g]:
                 energy += _other_terms(
                     frame, g, hs, se, q, coulomb, cutoff, switch, krf, crf, tor_atoms, tor_n,
@@ -204,50 +260,11 @@ def _rigid_grid(params, base, quartets, moving, offsets, signs, values, groups, 
                     tors, tor_off, cmaps, cmap_off,
                 )  # fmt: skip
             sub_energy[s] = energy
-            continue
-        run = unit - n_sub
-        first = run // runs_per_prefix * n_last + run % runs_per_prefix * _RUN
-        stop = min(first + _RUN, (run // runs_per_prefix + 1) * n_last)
-        prefix = base.copy()
-        torsion_moves(
-            prefix, quartets[:last], moving, offsets[: last + 1], signs[:last],
-            values[first, :last], False,
-        )  # fmt: skip
-        frame = prefix.copy()
-        rt = np.empty(12, dtype=np.float64)
-        j, k = quartets[last, 1], quartets[last, 2]
-        current = dihedral_one(prefix, quartets[last, 0], j, k, quartets[last, 3])
-        d0 = prefix[k, 0] - prefix[j, 0]
-        d1 = prefix[k, 1] - prefix[j, 1]
-        d2 = prefix[k, 2] - prefix[j, 2]
-        # As torsion_moves: an undefined torsion or a zero-length bond is left alone.
-        turns = not math.isnan(current) and not (d0 == 0.0 and d1 == 0.0 and d2 == 0.0)
-        atoms = moving[offsets[last] : offsets[last + 1]]
-        for f in range(first, stop):
-            if turns:
-                axis_rt_into(
-                    prefix[j, 0], prefix[j, 1], prefix[j, 2], d0, d1, d2,
-                    signs[last] * (values[f, last] - current), rt,
-                )  # fmt: skip
-                apply_rt_indexed(prefix, atoms, rt[:9].reshape((3, 3)), rt[9:], frame)
-            for a in range(frame.shape[0]):
-                for d in range(3):
-                    out[f, a, d] = np.float32(frame[a, d])
-            if full_group < 0:
-                continue
-            g = full_group
-            energy = _plain_pairs(frame, plain, plain_par, plain_off[g], plain_off[g + 1], scratch)
-            if others[g]:
-                energy += _other_terms(
-                    frame, g, hs, se, q, coulomb, cutoff, switch, krf, crf, tor_atoms, tor_n,
-                    tor_phase, tor_k, cmap_atoms, cmap_map, coeff, cmap_size, cut, cut_off,
-                    tors, tor_off, cmaps, cmap_off,
-                )  # fmt: skip
-            energies[f] = energy
+    n_points = values.shape[0]
+    energies = np.zeros(n_points, dtype=np.float64)
     for f in range(n_points):
-        for g in range(proj.shape[0]):
-            if g != full_group:
-                energies[f] += sub_energy[proj[g, f]]
+        for g in range(n_groups):
+            energies[f] += sub_energy[proj[g, f]]
     return energies
 
 
@@ -257,12 +274,9 @@ def rigid_grid(params, base, quartets, moving, offsets, signs, values, groups, t
 
     base (N, 3) float64 is the input conformation; `values` (G, T) the target
     dihedrals (radians) of the scanned torsions at each grid point; `groups`
-    the tuple (group_tors, group_tor_off, group_reps, sub_group, proj,
-    full_group, n_last: the points on the last axis) and `terms` (plain,
-    plain_par, plain_off, cut, cut_off, tors, tor_off, cmaps, cmap_off) of
-    the module notes and `group_energy`. Grid
-    point f, set, goes to out[f] (G, N, 3) float32. Returns the energies (G,)
-    kJ/mol of the float64 conformations.
+    and `terms` the tuples of the module notes. Grid point f, set, goes to
+    out[f] (G, N, 3) float32. Returns the energies (G,) kJ/mol of the float64
+    conformations.
     """
     return _rigid_grid(params, base, quartets, moving, offsets, signs, values, groups, terms, out)
 
