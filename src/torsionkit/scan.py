@@ -16,6 +16,7 @@ energies kJ/mol.
 
 from __future__ import annotations
 
+import math
 import numbers
 import weakref
 
@@ -138,7 +139,8 @@ def _resolve_torsions(torsions, molecule, n_atoms: int) -> _Torsions:
     scanned = _Torsions.concatenate(parts)
     if len(scanned) == 0:
         raise ValueError("torsions is empty: give at least one torsion to scan")
-    as_quartets(scanned.quartets, n_atoms, "torsions")
+    if scanned.quartets.min() < 0 or scanned.quartets.max() >= n_atoms:
+        as_quartets(scanned.quartets, n_atoms, "torsions")  # raises, naming the quartet
     seen: dict[tuple[int, int], int] = {}
     for t, bond in enumerate(scanned.bonds()):
         if bond in seen:
@@ -330,9 +332,9 @@ def scan(
 
     scanned = _resolve_torsions(torsions, molecule, frame.n_atoms)
     ensure_finite(frame.xyz[0], "frame.xyz[0]")
-    # One quartet at a time on this thread: a parallel launch for a handful of
-    # angles can wait milliseconds for a core when the machine is busy.
-    start = np.array([_dihedral.dihedral_one(frame.xyz[0], *q) for q in scanned.quartets])
+    # On this thread: a parallel launch for a handful of angles can wait
+    # milliseconds for a core when the machine is busy.
+    start = _dihedral.dihedrals_serial(frame.xyz[:1], scanned.quartets)[0]
     undefined = np.flatnonzero(np.isnan(start))
     if undefined.size:
         t = int(undefined[0])
@@ -342,7 +344,7 @@ def scan(
             f"({atoms}) are collinear"
         )
     axes = scan_grid(len(scanned), spacing, ranges, grids)
-    n_points = int(np.prod([len(a) for a in axes]))
+    n_points = math.prod(len(a) for a in axes)
     if n_points > max_grid_points and not allow_large_grid:
         raise ValueError(
             f"the grid has {n_points} points, more than max_grid_points={max_grid_points}; "
