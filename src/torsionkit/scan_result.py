@@ -64,8 +64,9 @@ class ScanResult:
         The grid angle of each scanned torsion at each point, degrees in
         (-180, 180].
     energies : numpy.ndarray, shape (n_points,), float64
-        Absolute energies, kJ/mol, of the frames of `trajectory` as the force
-        field computes them (``forcefield.energy(result.trajectory)``).
+        Absolute energies, kJ/mol, of the conformations of `trajectory` as
+        computed (float64); ``forcefield.energy(result.trajectory)``, from
+        the stored float32 coordinates, agrees to float32 precision.
     axes : tuple of numpy.ndarray
         The angles of each torsion's axis, degrees.
     quartets : numpy.ndarray, shape (n_torsions, 4), int64
