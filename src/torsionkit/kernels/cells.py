@@ -20,7 +20,7 @@ import math
 import numpy as np
 from numba import njit
 
-from torsionkit.kernels.nonbonded import _FAST, R2_FLOOR
+from torsionkit.kernels.nonbonded import R2_FLOOR
 
 __all__ = [
     "delta_pairs_cutoff",
@@ -166,10 +166,10 @@ def _compact(px, py, pz, lx, ly, lz, ls, nl, first, stamp, tag, cut2, idx, r2b):
     return cnt
 
 
-# The sums are separate compiled functions (not inlined): they need reassoc to
-# vectorise, and inlined code would take its caller's flags, while the
-# selection of pairs must compute r^2 exactly as `lj_coulomb`'s callers did.
-@njit(cache=True, fastmath=_FAST)
+# Plain IEEE sums in source order, as in kernels.nonbonded (no fastmath: the
+# copies of a compiled callee must agree bit for bit); LLVM still vectorises
+# them as ordered reductions.
+@njit(cache=True)
 def _sums_rf(idx, r2b, n, h, s, q, hs_a, krf, crf):
     """Sums over the kept pairs of s_j (s6^2 - s6) and q_j (1/r + krf r^2 - crf)."""
     lj = 0.0
@@ -186,7 +186,7 @@ def _sums_rf(idx, r2b, n, h, s, q, hs_a, krf, crf):
     return lj, el
 
 
-@njit(cache=True, fastmath=_FAST)
+@njit(cache=True)
 def _sums_rf_switch(idx, r2b, n, h, s, q, hs_a, krf, crf, switch, inv_width):
     """`_sums_rf` with LJ switched from `switch` to the cutoff (1 / width = inv_width)."""
     lj = 0.0

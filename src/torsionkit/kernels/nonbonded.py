@@ -31,13 +31,18 @@ R2_FLOOR = 1e-6
 
 
 # Inner pair loops of the no-cutoff paths: straight-line code over contiguous
-# float64 columns, so LLVM vectorises them. fastmath is limited to flags that
-# keep inf/nan semantics (a nan coordinate still gives nan); reassoc lets the
-# sums be vectorised, so results are deterministic for a build but may differ
-# from a scalar loop in the last bits. Exception partners are masked with a
-# weight of 0 rather than subtracted afterwards: an excluded 1-2 pair's
-# ordinary LJ (~1e6 kJ/mol, ~1e30 at coincidence) never enters a sum.
-_FAST = {"nsz", "arcp", "contract", "reassoc"}
+# float64 columns, so LLVM vectorises them. Their arithmetic is plain IEEE,
+# with no fastmath flag: a compiled callee such as `delta_pairs_all` exists in
+# several copies (its own, and one linked into each kernel calling it, which
+# numba's cache stores with that kernel), and with reassoc (or contract, arcp)
+# LLVM may order or fuse the copies' sums differently, so the same kernel gave
+# results ~1 ulp apart depending on whether it was compiled in the process or
+# loaded from the cache. Now every copy adds in source order, bit for bit; the
+# loops are still vectorised (terms 4 wide, then added in order) because the
+# kernels package turns on LLVM's ordered reductions (kernels/__init__.py).
+# Exception partners are masked with a weight of 0 rather than subtracted
+# afterwards: an excluded 1-2 pair's ordinary LJ (~1e6 kJ/mol, ~1e30 at
+# coincidence) never enters a sum.
 
 
 # Work space of delta_energy is one float64 array; its columns are padded to
@@ -74,7 +79,7 @@ def lj_coulomb(hs_i, hs_j, se_i, se_j, q_i, q_j, r2, coulomb, cutoff, switch, kr
     return lj, el
 
 
-@njit(cache=True, fastmath=_FAST, inline="always")
+@njit(cache=True, inline="always")
 def _row_lj_el(xi, yi, zi, hi, x, y, z, h, s, q, w, lo, hi_j):
     """Sums over j in [lo, hi_j) of w s_j (s6^2 - s6) and w q_j / r (no cutoff)."""
     lj = 0.0
@@ -93,7 +98,7 @@ def _row_lj_el(xi, yi, zi, hi, x, y, z, h, s, q, w, lo, hi_j):
     return lj, el
 
 
-@njit(cache=True, fastmath=_FAST, inline="always")
+@njit(cache=True, inline="always")
 def _row_lj(xi, yi, zi, hi, x, y, z, h, s, w, lo, hi_j):
     """`_row_lj_el` without Coulomb (uncharged atom i)."""
     lj = 0.0
@@ -109,7 +114,7 @@ def _row_lj(xi, yi, zi, hi, x, y, z, h, s, w, lo, hi_j):
     return lj
 
 
-@njit(cache=True, fastmath=_FAST, inline="always")
+@njit(cache=True, inline="always")
 def _row_el(xi, yi, zi, x, y, z, q, w, lo, hi_j):
     """`_row_lj_el` without LJ (atom i with epsilon 0)."""
     el = 0.0
@@ -122,7 +127,7 @@ def _row_el(xi, yi, zi, x, y, z, q, w, lo, hi_j):
     return el
 
 
-@njit(cache=True, fastmath=_FAST, inline="always")
+@njit(cache=True, inline="always")
 def _move_lj_el(ox, oy, oz, nx, ny, nz, hi, x, y, z, h, s, q, w, n):
     """Before/after sums of `_row_lj_el` over [0, n): (lj_old, lj_new, el_old, el_new).
 
@@ -159,7 +164,7 @@ def _move_lj_el(ox, oy, oz, nx, ny, nz, hi, x, y, z, h, s, q, w, n):
     return lj0, lj1, el0, el1
 
 
-@njit(cache=True, fastmath=_FAST, inline="always")
+@njit(cache=True, inline="always")
 def _move_lj(ox, oy, oz, nx, ny, nz, hi, x, y, z, h, s, w, n):
     """`_move_lj_el` without Coulomb: (lj_old, lj_new)."""
     lj0 = 0.0
@@ -185,7 +190,7 @@ def _move_lj(ox, oy, oz, nx, ny, nz, hi, x, y, z, h, s, w, n):
     return lj0, lj1
 
 
-@njit(cache=True, fastmath=_FAST, inline="always")
+@njit(cache=True, inline="always")
 def _move_el(ox, oy, oz, nx, ny, nz, x, y, z, q, w, n):
     """`_move_lj_el` without LJ: (el_old, el_new)."""
     el0 = 0.0
@@ -274,7 +279,7 @@ def pairs_all_scalar(params, frame, out):
     out[1] += el_sum
 
 
-@njit(cache=True, fastmath=_FAST)
+@njit(cache=True)
 def pairs_all(params, frame, out):
     """Ordinary pairs by the exact double loop (no cutoff): O(N^2), vectorised rows.
 
@@ -322,11 +327,9 @@ def pairs_all(params, frame, out):
     out[1] += params[22] * el_sum
 
 
-# Not inlined: inlined code is compiled with its caller's flags, and these
-# loops need reassoc to vectorise while the rest of delta_energy must not
-# have it (a move to the same place must give exactly 0). Arrays only are
-# passed, so the call costs ~50 ns, not the ~0.1 us of the params tuple.
-@njit(cache=True, fastmath=_FAST)
+# Arrays only are passed, so the call costs ~50 ns, not the ~0.1 us of the
+# params tuple.
+@njit(cache=True)
 def delta_pairs_all(hs, se, q, offsets, partners, frame, moving, moving_mask, new_xyz, buf):
     """Change of ordinary pairs moving x fixed, every pair (no cutoff): O(M (N - M)).
 
