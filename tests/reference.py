@@ -23,6 +23,8 @@ __all__ = [
     "metropolis_chain",
     "moving_side",
     "nonbonded_energy",
+    "ordered_delta_pairs",
+    "ordered_pairs",
     "reachable",
     "ring_bonds",
     "rotate",
@@ -359,3 +361,129 @@ def cutoff_pair_matrix(
     crf = 3 * dielectric / ((2 * dielectric + 1) * cutoff)
     el = coulomb * charge[:, None] * charge[None, :] * (1 / rr + krf * rr**2 - crf)
     return np.where(use, lj + el, 0.0)
+
+
+# Squared distances are floored here (nm^2), as kernels.nonbonded.R2_FLOOR.
+_R2_FLOOR = 1e-6
+
+
+def _in_order(terms) -> float:
+    """Sum of `terms` added one by one, first to last, from 0.0."""
+    total = 0.0
+    for v in terms:
+        total += float(v)
+    return total
+
+
+def ordered_pairs(hs, se, q, offsets, partners, xyz, coulomb, min_vector_row=32):
+    """(LJ, Coulomb) of ordinary pairs as ``kernels.nonbonded.pairs_all`` adds them.
+
+    Not an independent energy (`nonbonded_energy` is one): it pins the order
+    of every addition, so the compiled sums can be compared bit for bit.
+    Row i (atoms j > i, skipped if atom i has neither LJ nor charge) is one
+    left-to-right sum; a row shorter than `min_vector_row` skips exception
+    partners, a longer one gives them weight 0, and uses the formula variant
+    (LJ only, Coulomb only, both) of the kernel. Parameters are the columns of
+    ``ForceField.kernel_params()`` (half sigma, sqrt epsilon, charge, the
+    exception graph as offsets/partners).
+    """
+    x = np.asarray(xyz, dtype=np.float64)
+    n = x.shape[0]
+    lj_sum = 0.0
+    el_sum = 0.0
+    for i in range(n - 1):
+        s_i, q_i = se[i], q[i]
+        if s_i == 0.0 and q_i == 0.0:
+            continue
+        partner = set(partners[offsets[i] : offsets[i + 1]].tolist())
+        j = np.arange(i + 1, n)
+        d = x[i] - x[j]
+        r2 = np.maximum(d[:, 0] * d[:, 0] + d[:, 1] * d[:, 1] + d[:, 2] * d[:, 2], _R2_FLOOR)
+        sig = hs[i] + hs[j]
+        if n - i - 1 < min_vector_row:
+            keep = np.array([b not in partner for b in j], dtype=bool)
+            inv = 1.0 / r2
+            s6 = sig * sig * inv
+            s6 = s6 * s6 * s6
+            lj = _in_order((se[j] * (s6 * s6 - s6))[keep]) if s_i != 0.0 else 0.0
+            el = _in_order((q[j] * np.sqrt(inv))[keep]) if q_i != 0.0 else 0.0
+            lj_sum += s_i * lj
+            el_sum += q_i * el
+            continue
+        w = np.array([0.0 if b in partner else 1.0 for b in j])
+        if q_i == 0.0:
+            s6 = sig * sig / r2
+            s6 = s6 * s6 * s6
+            lj_sum += s_i * _in_order(w * se[j] * (s6 * s6 - s6))
+        elif s_i == 0.0:
+            el_sum += q_i * _in_order(w * q[j] / np.sqrt(r2))
+        else:
+            inv = 1.0 / r2
+            s6 = sig * sig * inv
+            s6 = s6 * s6 * s6
+            lj_sum += s_i * _in_order(w * se[j] * (s6 * s6 - s6))
+            el_sum += q_i * _in_order(w * q[j] * np.sqrt(inv))
+    return 4.0 * lj_sum, coulomb * el_sum
+
+
+def ordered_delta_pairs(hs, se, q, offsets, partners, xyz, moving, new_xyz, pad=16):
+    """(4 LJ, Coulomb / coulomb) change as ``kernels.nonbonded.delta_pairs_all`` adds it.
+
+    Like `ordered_pairs`, it pins the order of the additions: the fixed atoms
+    in index order, padded with weight-0 entries to a multiple of `pad`; for
+    each moving atom in order (skipped with neither LJ nor charge) one
+    left-to-right sum before and one after, weight 0 on its exception
+    partners (for an uncharged atom, the two halves of the columns summed
+    apart, then added), then ``s_a (after - before)`` (resp. ``q_a``) added up.
+    """
+    x = np.asarray(xyz, dtype=np.float64)
+    new = np.asarray(new_xyz, dtype=np.float64)
+    is_moving = np.zeros(x.shape[0], dtype=bool)
+    is_moving[moving] = True
+    fixed = np.flatnonzero(~is_moving)
+    k = fixed.size
+    cols = np.zeros((7, -(-k // pad) * pad))
+    cols[0:3, :k] = x[fixed].T
+    cols[3, :k] = hs[fixed]
+    cols[4, :k] = se[fixed]
+    cols[5, :k] = q[fixed]
+    cols[6, :k] = 1.0
+    fx, fy, fz, h, s, qc, ones = cols
+    lj = 0.0
+    el = 0.0
+    for m, a in enumerate(moving):
+        s_a, q_a = se[a], q[a]
+        if s_a == 0.0 and q_a == 0.0:
+            continue
+        partner = set(partners[offsets[a] : offsets[a + 1]].tolist())
+        w = ones.copy()
+        w[[t for t, b in enumerate(fixed) if b in partner]] = 0.0
+        sums = []
+        for px, py, pz in (x[a], new[m]):
+            dx, dy, dz = px - fx, py - fy, pz - fz
+            r2 = np.maximum(dx * dx + dy * dy + dz * dz, _R2_FLOOR)
+            sig = hs[a] + h
+            sig2 = sig * sig
+            if q_a == 0.0:
+                so = sig2 / r2
+                so = so * so * so
+                # Two halves, each in order, as the kernel's LJ-only loop.
+                t = w * s * (so * so - so)
+                half = t.size // 2
+                sums.append((_in_order(t[:half]) + _in_order(t[half:]), 0.0))
+            elif s_a == 0.0:
+                sums.append((0.0, _in_order(w * qc / np.sqrt(r2))))
+            else:
+                inv = 1.0 / r2
+                so = sig2 * inv
+                so = so * so * so
+                sums.append((_in_order(w * s * (so * so - so)), _in_order(w * qc * np.sqrt(inv))))
+        (lj0, el0), (lj1, el1) = sums
+        if q_a == 0.0:
+            lj += s_a * (lj1 - lj0)
+        elif s_a == 0.0:
+            el += q_a * (el1 - el0)
+        else:
+            lj += s_a * (lj1 - lj0)
+            el += q_a * (el1 - el0)
+    return 4.0 * lj, el

@@ -22,6 +22,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 pytest.importorskip("openmm")
 
@@ -76,3 +78,60 @@ def test_probe_really_moves_and_measures(runs):
         assert np.isfinite(values).all(), key
         assert got["accepted"] > 0, key
         assert np.unique(values).size > values.size // 2, key
+
+
+# ----------------------------------------------------------------- in process
+# The pair sums are plain IEEE arithmetic added in source order, so every
+# compiled copy gives the bits of a left-to-right loop; with fastmath reassoc
+# back in, LLVM's vectorised order would not match these references.
+
+
+@pytest.fixture(scope="module")
+def peptide():
+    import mdtraj as md
+
+    import torsionkit as tk
+    from conftest import DATA
+
+    traj = md.load(DATA / "peptide.pdb")
+    mol = tk.Molecule.from_trajectory(traj)
+    ffs = {
+        "steric": tk.ForceField.steric(mol),
+        "amber14": tk.ForceField.from_openmm_xml(traj.topology, "amber14-all.xml"),
+    }
+    return mol, traj.xyz[0].astype(np.float64), ffs
+
+
+@settings(max_examples=12, deadline=None)
+@given(seed=st.integers(0, 2**32 - 1), name=st.sampled_from(["steric", "amber14"]))
+def test_pair_sums_are_left_to_right_sums(peptide, seed, name):
+    from torsionkit.kernels import energy as kenergy
+    from torsionkit.kernels import nonbonded as knb
+
+    from reference import ordered_delta_pairs, ordered_pairs
+
+    mol, frame, ffs = peptide
+    params = ffs[name].kernel_params()
+    rng = np.random.default_rng(seed)
+    xyz = frame + rng.normal(0.0, 0.02, frame.shape)
+    out = np.zeros(kenergy.N_COMPONENTS)
+    knb.pairs_all(params, xyz, out)
+    hs, se, q, offsets, partners = params[0], params[1], params[2], params[7], params[8]
+    want = ordered_pairs(hs, se, q, offsets, partners, xyz, params[22], knb.MIN_VECTOR_ROW)
+    assert (out[0].hex(), out[1].hex()) == (want[0].hex(), want[1].hex())
+
+    ts = mol.rotatable_torsions(move="smaller")
+    moving = np.ascontiguousarray(ts.moving_atoms(int(rng.integers(len(ts)))), dtype=np.int64)
+    mask = np.zeros(xyz.shape[0], dtype=np.uint8)
+    mask[moving] = 1
+    new = np.ascontiguousarray(xyz[moving] + rng.normal(0.0, 0.05, (moving.size, 3)))
+    work = kenergy.delta_workspace(params, xyz.shape[0])
+    work[7, moving] = np.arange(moving.size)
+    got = knb.delta_pairs_all(hs, se, q, offsets, partners, xyz, moving, mask, new, work)
+    want = ordered_delta_pairs(hs, se, q, offsets, partners, xyz, moving, new, knb.PAD)
+    assert (got[0].hex(), got[1].hex()) == (want[0].hex(), want[1].hex())
+    # The same place: before and after sums are the same sums, so exactly 0.
+    same = knb.delta_pairs_all(
+        hs, se, q, offsets, partners, xyz, moving, mask, np.ascontiguousarray(xyz[moving]), work
+    )
+    assert same == (0.0, 0.0)
