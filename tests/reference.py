@@ -433,8 +433,7 @@ def ordered_delta_pairs(hs, se, q, offsets, partners, xyz, moving, new_xyz, pad=
     in index order, padded with weight-0 entries to a multiple of `pad`; for
     each moving atom in order (skipped with neither LJ nor charge) one
     left-to-right sum before and one after, weight 0 on its exception
-    partners (for an uncharged atom, the two halves of the columns summed
-    apart, then added), then ``s_a (after - before)`` (resp. ``q_a``) added up.
+    partners, then ``s_a (after - before)`` (resp. ``q_a``) added up.
     """
     x = np.asarray(xyz, dtype=np.float64)
     new = np.asarray(new_xyz, dtype=np.float64)
@@ -467,10 +466,7 @@ def ordered_delta_pairs(hs, se, q, offsets, partners, xyz, moving, new_xyz, pad=
             if q_a == 0.0:
                 so = sig2 / r2
                 so = so * so * so
-                # Two halves, each in order, as the kernel's LJ-only loop.
-                t = w * s * (so * so - so)
-                half = t.size // 2
-                sums.append((_in_order(t[:half]) + _in_order(t[half:]), 0.0))
+                sums.append((_in_order(w * s * (so * so - so)), 0.0))
             elif s_a == 0.0:
                 sums.append((0.0, _in_order(w * qc / np.sqrt(r2))))
             else:

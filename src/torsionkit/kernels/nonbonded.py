@@ -165,48 +165,29 @@ def _move_lj_el(ox, oy, oz, nx, ny, nz, hi, x, y, z, h, s, q, w, n):
 
 
 @njit(cache=True, inline="always")
-def _lj_before_after(ox, oy, oz, nx, ny, nz, hi, x, y, z, h, s, w, j):
-    """LJ terms w s_j (s6^2 - s6) of fixed atom j with the old and the new position."""
-    dx = ox - x[j]
-    dy = oy - y[j]
-    dz = oz - z[j]
-    r2o = max(dx * dx + dy * dy + dz * dz, R2_FLOOR)
-    dx = nx - x[j]
-    dy = ny - y[j]
-    dz = nz - z[j]
-    r2n = max(dx * dx + dy * dy + dz * dz, R2_FLOOR)
-    sig = hi + h[j]
-    sig2 = sig * sig
-    so = sig2 / r2o
-    so = so * so * so
-    sn = sig2 / r2n
-    sn = sn * sn * sn
-    ws = w[j] * s[j]
-    return ws * (so * so - so), ws * (sn * sn - sn)
-
-
-@njit(cache=True, inline="always")
 def _move_lj(ox, oy, oz, nx, ny, nz, hi, x, y, z, h, s, w, n):
-    """`_move_lj_el` without Coulomb: (lj_old, lj_new).
-
-    Each sum is two in-order sums, over [0, n/2) and [n/2, n), added at the
-    end: with no reassoc a single running sum is one long chain of dependent
-    additions, which here (two divisions per term, no square root) cost more
-    than the divisions (a small molecule's Monte Carlo step ~10% slower).
-    """
-    half = n // 2
-    a0 = 0.0
-    a1 = 0.0
-    b0 = 0.0
-    b1 = 0.0
-    for j in range(half):
-        t0, t1 = _lj_before_after(ox, oy, oz, nx, ny, nz, hi, x, y, z, h, s, w, j)
-        a0 += t0
-        b0 += t1
-        t0, t1 = _lj_before_after(ox, oy, oz, nx, ny, nz, hi, x, y, z, h, s, w, j + half)
-        a1 += t0
-        b1 += t1
-    return a0 + a1, b0 + b1
+    """`_move_lj_el` without Coulomb: (lj_old, lj_new)."""
+    lj0 = 0.0
+    lj1 = 0.0
+    for j in range(n):
+        dx = ox - x[j]
+        dy = oy - y[j]
+        dz = oz - z[j]
+        r2o = max(dx * dx + dy * dy + dz * dz, R2_FLOOR)
+        dx = nx - x[j]
+        dy = ny - y[j]
+        dz = nz - z[j]
+        r2n = max(dx * dx + dy * dy + dz * dz, R2_FLOOR)
+        sig = hi + h[j]
+        sig2 = sig * sig
+        so = sig2 / r2o
+        so = so * so * so
+        sn = sig2 / r2n
+        sn = sn * sn * sn
+        ws = w[j] * s[j]
+        lj0 += ws * (so * so - so)
+        lj1 += ws * (sn * sn - sn)
+    return lj0, lj1
 
 
 @njit(cache=True, inline="always")
