@@ -57,14 +57,12 @@ from torsionkit.kernels.rotation import apply_rt_indexed, axis_rt_into
 __all__ = ["RUN_LENGTH", "rigid_grid", "rigid_grid_serial"]
 
 
-# Element-wise, so no reassoc is needed to vectorise: a reassociated reduction
-# in a shared compiled function may be ordered differently in the copies
-# linked into different kernels (fresh or from numba's cache), so the sum is
-# taken apart, in a fixed order.
-_FAST = {"nsz", "arcp", "contract"}
-
-
-@njit(cache=True, fastmath=_FAST)
+# Plain IEEE arithmetic, no fastmath flag: a compiled callee exists in several
+# copies (its own, and one linked into each kernel and cached with it), and a
+# flag such as reassoc or contract may let LLVM round the copies differently
+# (see kernels.nonbonded). This loop is element-wise, so it vectorises anyway,
+# and the sum is taken apart, in a fixed order.
+@njit(cache=True)
 def _pair_energies(r2, par, lo):
     """r2 (P,) squared distances -> LJ + plain Coulomb of each, constants par[:, lo:lo + P]."""
     for p in range(r2.shape[0]):
