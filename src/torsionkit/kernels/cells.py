@@ -6,9 +6,10 @@ Coulomb, pairs at or beyond the cutoff skipped, exceptions skipped (they are
 summed by :mod:`torsionkit.kernels.bonded`). Coordinates nm, energies kJ/mol,
 float64; kernels validate nothing.
 
-Both paths work in two passes per atom position: a scalar, branch-free pass
-over candidate atoms keeps those within the cutoff that are not exception
-partners (their cell-order slot and r^2 go into small contiguous buffers),
+Both paths work in passes per atom position over the candidates of its
+group of positions: a vectorised pass writes every candidate's r^2, exception
+partners are set out of range, a scalar branch-free pass keeps those within
+the cutoff (their cell-order slot and r^2 go into small contiguous buffers),
 then a straight-line loop over the buffer evaluates the terms (vectorised by
 LLVM). The formulas are those of `nonbonded.lj_coulomb`.
 """
@@ -147,22 +148,30 @@ def _gather_box(bx0, bx1, by0, by1, bz0, bz1, cutoff, glo, side, dims, cell_star
 
 
 @njit(cache=True, inline="always")
-def _compact(px, py, pz, lx, ly, lz, ls, nl, first, stamp, tag, cut2, idx, r2b):
-    """Keep the list entries with r^2 < cut2, slot > first - 1 and stamp != tag.
-
-    Branch-free: every entry is written at the next free place and the place
-    advances only when it is kept. Returns how many were kept in idx, r2b.
-    """
-    cnt = 0
-    for t in range(nl):
+def _r2_pass(px, py, pz, lx, ly, lz, r2l):
+    """r2l[t] = squared distance of (px, py, pz) to list entry t (vectorised)."""
+    # Loops from a literal 0 over views: with a start of unknown sign numba
+    # wraps negative indices, and LLVM turns the loads into gathers.
+    for t in range(r2l.shape[0]):
         dx = px - lx[t]
         dy = py - ly[t]
         dz = pz - lz[t]
-        r2 = dx * dx + dy * dy + dz * dz
-        sl = ls[t]
-        idx[cnt] = sl
+        r2l[t] = dx * dx + dy * dy + dz * dz
+
+
+@njit(cache=True, inline="always")
+def _compact(r2l, ls, cut2, idx, r2b):
+    """Keep the list entries t with r2l[t] < cut2: slots ls[t] in idx, r^2 in r2b.
+
+    Branch-free: every entry is written at the next free place and the place
+    advances only when it is kept. Returns how many were kept.
+    """
+    cnt = 0
+    for t in range(r2l.shape[0]):
+        r2 = r2l[t]
+        idx[cnt] = ls[t]
         r2b[cnt] = r2
-        cnt += (r2 < cut2) & (stamp[sl] != tag) & (sl >= first)
+        cnt += r2 < cut2
     return cnt
 
 
@@ -241,15 +250,19 @@ def _cluster_pass(pos, atom_of, first_of, hs, se, q, offsets, partners, slot_of,
     sqrt eps, charge; slot_of maps an atom to its slot, -1 if not gridded);
     pos[p] pairs with slots >= first_of[p], not with its atom's exception
     partners. Positions are grouped in small cubes: the candidates of a
-    group are gathered once, then each position keeps those in range.
+    group are gathered once (in slot order), then each position keeps those
+    in range.
     Writes LJ to lj_out[p] and Coulomb (without the constant) to el_out[p].
     """
     k = cols.shape[1]
     x, y, z, h, s, qc = cols[0], cols[1], cols[2], cols[3], cols[4], cols[5]
     cut2 = cutoff * cutoff
-    stamp = np.full(k, -1, dtype=np.int64)
     lst = np.empty((3, k), dtype=np.float64)
     ls = np.empty(k, dtype=np.int64)
+    # List place of each slot in the current group's list (checked against ls
+    # before use, so stale places of earlier groups are harmless).
+    place = np.zeros(k, dtype=np.int64)
+    r2l = np.empty(k, dtype=np.float64)
     idx = np.empty(k, dtype=np.int64)
     r2b = np.empty(k, dtype=np.float64)
     _plo, _pside, _pdims, pstart, porder = _grid(pos, _CLUSTER * cutoff, _CLUSTER * cutoff)
@@ -268,6 +281,8 @@ def _cluster_pass(pos, atom_of, first_of, hs, se, q, offsets, partners, slot_of,
             bz1 = max(bz1, pos[p, 2])
         nl = _gather_box(bx0, bx1, by0, by1, bz0, bz1, cutoff, glo, side, dims, cell_start,
                          x, y, z, lst[0], lst[1], lst[2], ls)  # fmt: skip
+        for t in range(nl):
+            place[ls[t]] = t
         for u in range(pstart[c], pstart[c + 1]):
             p = porder[u]
             a = atom_of[p]
@@ -276,14 +291,22 @@ def _cluster_pass(pos, atom_of, first_of, hs, se, q, offsets, partners, slot_of,
                 lj_out[p] = 0.0
                 el_out[p] = 0.0
                 continue
-            # Stamps are set again for each position: another atom may have
-            # overwritten them since this atom's other position.
+            # The list is in slot order (columns in grid order, each a run of
+            # contiguous cells), so the slots >= first are a tail of it.
+            t0 = 0
+            if first_of[p] > 0:
+                t0 = np.searchsorted(ls[:nl], first_of[p])
+            r2t = r2l[t0:nl]
+            _r2_pass(pos[p, 0], pos[p, 1], pos[p, 2], lst[0, t0:nl], lst[1, t0:nl],
+                     lst[2, t0:nl], r2t)  # fmt: skip
+            # Exception partners in the tail are pushed out of range.
             for pp in range(offsets[a], offsets[a + 1]):
-                t = slot_of[partners[pp]]
-                if t >= 0:
-                    stamp[t] = a
-            cnt = _compact(pos[p, 0], pos[p, 1], pos[p, 2], lst[0], lst[1], lst[2], ls, nl,
-                           first_of[p], stamp, a, cut2, idx, r2b)  # fmt: skip
+                sl = slot_of[partners[pp]]
+                if sl >= 0:
+                    t = place[sl]
+                    if t >= t0 and t < nl and ls[t] == sl:
+                        r2l[t] = np.inf
+            cnt = _compact(r2t, ls[t0:nl], cut2, idx, r2b)
             lj, el = _pair_sums(idx, r2b, cnt, h, s, qc, hs[a], s_a, q_a, cutoff, switch, krf, crf)
             lj_out[p] = lj
             el_out[p] = el
