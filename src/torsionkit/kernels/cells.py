@@ -263,7 +263,9 @@ def _cluster_pass(pos, atom_of, first_of, hs, se, q, offsets, partners, slot_of,
     # before use, so stale places of earlier groups are harmless).
     place = np.zeros(k, dtype=np.int64)
     r2l = np.empty(k, dtype=np.float64)
-    idx = np.empty(k, dtype=np.int64)
+    # Unsigned slots: numba then does not wrap negative indices, which keeps
+    # the selects out of the vectorised gathers in the sums.
+    idx = np.empty(k, dtype=np.uint64)
     r2b = np.empty(k, dtype=np.float64)
     _plo, _pside, _pdims, pstart, porder = _grid(pos, _CLUSTER * cutoff, _CLUSTER * cutoff)
     for c in range(pstart.shape[0] - 1):
