@@ -6,7 +6,10 @@ Run by hand, on a quiet machine::
 
 Table 1: on the capped peptide (amber14, no cutoff) and on the AdK protein
 (amber14, CutoffNonPeriodic 1.0 nm, reaction field), the change of energy of
-one torsion move — ``kernels.energy.delta_energy`` — against what an OpenMM
+one torsion move — ``kernels.energy.delta_energy_into``, and with no cutoff
+``delta_energy_cached_into`` against the frame's pair cache, as the Monte
+Carlo loop computes it (the cache, built once per chunk of steps, costs
+~30 us for the peptide and is built outside the timing) — against what an OpenMM
 user does for the same conformer, ``setPositions`` + ``getState(getEnergy=
 True)``, on the Reference and CPU platforms; and the full energy, torsionkit's
 ``total_energy`` against the same OpenMM call. Both see the same conformers.
@@ -33,25 +36,30 @@ from openmm import app, unit
 import torsionkit as tk
 from torsionkit.kernels import dihedral as kdihedral
 from torsionkit.kernels import energy as kenergy
+from torsionkit.kernels import paircache as kpaircache
 
 from _timing import DATA, best_time
 
 
 @njit(cache=True)
-def many_deltas(params, frame, moving, offsets, new_xyz, mask):
+def many_deltas(params, frame, moving, offsets, new_xyz, mask, cache):
     """Each proposal's change of energy from compiled code, as the Monte Carlo loop does it.
 
-    One work space serves every call (``delta_energy_into``), as in the loop.
+    One work space serves every call, as in the loop; with no cutoff the pair
+    terms are taken against the frame's pair cache (``kernels.paircache``),
+    which the loop builds once per chunk (``cache`` is None with a cutoff).
     """
     work = kenergy.delta_workspace(params, frame.shape[0])
     total = 0.0
     for p in range(offsets.shape[0] - 1):
         atoms = moving[offsets[p] : offsets[p + 1]]
+        new = new_xyz[offsets[p] : offsets[p + 1]]
         for a in atoms:
             mask[a] = 1
-        total += kenergy.delta_energy_into(
-            params, frame, atoms, mask, new_xyz[offsets[p] : offsets[p + 1]], work
-        )
+        if cache is None:
+            total += kenergy.delta_energy_into(params, frame, atoms, mask, new, work)
+        else:
+            total += kenergy.delta_energy_cached_into(params, frame, atoms, mask, new, work, cache)
         for a in atoms:
             mask[a] = 0
     return total
@@ -115,7 +123,14 @@ def openmm_table(repeats: int) -> None:
         new_flat = np.concatenate([p[1] for p in props])
         frames = np.array([p[2] for p in props])
 
-        def tk_delta(args=(params, frame, moving_flat, offsets, new_flat, mask)):
+        cache = None
+        if cutoff is None:
+            matrix, cols = kpaircache.pair_cache(
+                params[0], params[1], params[2], params[7], params[8], params[22], frame
+            )
+            cache = (matrix, cols, np.empty((np.diff(offsets).max(), cols.shape[1])))
+
+        def tk_delta(args=(params, frame, moving_flat, offsets, new_flat, mask, cache)):
             many_deltas(*args)
 
         def tk_full(params=params, frames=frames):

@@ -66,11 +66,13 @@ from torsionkit.kernels.nonbonded import (
     pairs_all,
     pairs_all_scalar,
 )
+from torsionkit.kernels.paircache import delta_pairs_cached
 
 __all__ = [
     "N_COMPONENTS",
     "R2_FLOOR",
     "delta_energy",
+    "delta_energy_cached_into",
     "delta_energy_into",
     "delta_workspace",
     "energy_components",
@@ -178,7 +180,42 @@ def delta_energy_into(params, frame, moving, moving_mask, new_moving_xyz, work):
     # with a cutoff only `slot`. slot[a] is the row in `moving` of a moving
     # atom a (and, with no cutoff, the column of a fixed one), stored as float.
     slot = work[work.shape[0] - 1]
-    for r in range(m):
+    delta = _delta_bonded(params, frame, moving, moving_mask, new_moving_xyz, slot)
+    if cutoff > 0.0:
+        delta += delta_pairs_cutoff(params, frame, moving, moving_mask, new_moving_xyz)
+    else:
+        lj, el = delta_pairs_all(
+            params[0], params[1], params[2], params[7], params[8],
+            frame, moving, moving_mask, new_moving_xyz, work,
+        )  # fmt: skip
+        delta += lj + params[22] * el
+    return delta
+
+
+@njit(cache=True, inline="always")
+def delta_energy_cached_into(params, frame, moving, moving_mask, new_moving_xyz, work, cache):
+    """`delta_energy_into` with no cutoff, the pair terms against the frame's pair cache.
+
+    `cache` is (matrix, cols, after): ``kernels.paircache.pair_cache(...)`` of
+    `frame` and an ``after`` (M, cols.shape[1]) float64 array, which receives
+    the new pair energies for ``paircache.accept_pairs``. The result equals
+    `delta_energy_into`'s to rounding (~1e-13 relative); a move to the same
+    place gives exactly 0.
+    """
+    if moving.shape[0] == 0:
+        return 0.0
+    matrix, cols, after = cache
+    slot = work[work.shape[0] - 1]
+    delta = _delta_bonded(params, frame, moving, moving_mask, new_moving_xyz, slot)
+    return delta + delta_pairs_cached(
+        params[7], params[8], params[22], moving, moving_mask, new_moving_xyz, matrix, cols, after
+    )
+
+
+@njit(cache=True, inline="always")
+def _delta_bonded(params, frame, moving, moving_mask, new_moving_xyz, slot):
+    """Change of the exceptions, torsion and CMAP terms; fills slot[moving] first."""
+    for r in range(moving.shape[0]):
         slot[moving[r]] = r
     delta = delta_exceptions(
         params[4], params[5], params[6], params[7], params[8], params[9],
@@ -194,12 +231,4 @@ def delta_energy_into(params, frame, moving, moving_mask, new_moving_xyz, work):
             params[16], params[17], params[18], params[19], params[20], params[21],
             frame, moving, moving_mask, new_moving_xyz, slot,
         )  # fmt: skip
-    if cutoff > 0.0:
-        delta += delta_pairs_cutoff(params, frame, moving, moving_mask, new_moving_xyz)
-    else:
-        lj, el = delta_pairs_all(
-            params[0], params[1], params[2], params[7], params[8],
-            frame, moving, moving_mask, new_moving_xyz, work,
-        )  # fmt: skip
-        delta += lj + params[22] * el
     return delta

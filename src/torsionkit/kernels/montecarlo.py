@@ -37,6 +37,13 @@ from numba import njit, prange
 from torsionkit.kernels.bonded import delta_cmap, delta_exceptions, delta_torsions
 from torsionkit.kernels.energy import delta_energy_into, delta_workspace, total_energy
 from torsionkit.kernels.nonbonded import delta_pairs_all
+from torsionkit.kernels.paircache import (
+    MAX_CACHED_ATOMS,
+    accept_pairs,
+    delta_pairs_cached,
+    pair_cache,
+    refresh_rows,
+)
 from torsionkit.kernels.rotation import axis_rt_into, gather_rt
 
 __all__ = [
@@ -215,6 +222,14 @@ def run_chunk(
     c_at, c_map, c_co, c_sz, c_off, c_id = (
         params[16], params[17], params[18], params[19], params[20], params[21])  # fmt: skip
     coulomb, cutoff = params[22], params[23]
+    # With no cutoff, the pair energies of the current frame are kept
+    # (kernels.paircache): a step then computes only the pairs' new energies.
+    cached = not cutoff > 0.0 and n_atoms <= MAX_CACHED_ATOMS
+    if cached:
+        matrix, cols = pair_cache(hs, se, q, e_off, e_par, coulomb, frame)
+    else:
+        matrix, cols = np.zeros((1, 1)), np.zeros((7, 1))
+    after = np.empty((max_moving, cols.shape[1]), dtype=np.float64)
     n_out = 0
     for s in range(randoms.shape[0]):
         move = choose_move(move_cdf, randoms[s, 0])
@@ -230,7 +245,8 @@ def run_chunk(
             lo = offsets[t]
             atoms = moving[lo : lo + n]
             new = buffer[:n]
-            # energy.delta_energy_into with no cutoff, term by term, bit for bit.
+            # energy.delta_energy_into with no cutoff, term by term (its pair
+            # terms from the cache when there is one).
             slot = work[7]
             for a in range(n):
                 slot[atoms[a]] = a
@@ -242,18 +258,25 @@ def run_chunk(
             if c_at.shape[0] > 0:
                 delta += delta_cmap(c_at, c_map, c_co, c_sz, c_off, c_id,
                                     frame, atoms, mask, new, slot)  # fmt: skip
-            lj, el = delta_pairs_all(hs, se, q, e_off, e_par, frame, atoms, mask, new, work)
-            delta += lj + coulomb * el
-            for a in range(n):
-                mask[atoms[a]] = 0
+            if cached:
+                delta += delta_pairs_cached(
+                    e_off, e_par, coulomb, atoms, mask, new, matrix, cols, after
+                )
+            else:
+                lj, el = delta_pairs_all(hs, se, q, e_off, e_par, frame, atoms, mask, new, work)
+                delta += lj + coulomb * el
             move_attempts[move] += 1
             if metropolis_accept(delta, beta, randoms[s, 2]):
                 move_accepts[move] += 1
+                if cached:
+                    accept_pairs(e_off, e_par, coulomb, atoms, mask, new, matrix, cols, after)
                 for a in range(n):
                     i = atoms[a]
                     for d in range(3):
                         frame[i, d] = buffer[a, d]
                         trial[i, d] = buffer[a, d]
+            for a in range(n):
+                mask[atoms[a]] = 0
         else:
             delta = try_move(
                 params,
@@ -276,6 +299,11 @@ def run_chunk(
             if metropolis_accept(delta, beta, randoms[s, 2]):
                 move_accepts[move] += 1
                 sync(trial, frame, moving, offsets, comp_torsion, comp_offsets, move)
+                if cached:
+                    for k in range(comp_offsets[move], comp_offsets[move + 1]):
+                        t = comp_torsion[k]
+                        atoms = moving[offsets[t] : offsets[t + 1]]
+                        refresh_rows(e_off, e_par, coulomb, frame, atoms, matrix, cols)
             else:
                 sync(frame, trial, moving, offsets, comp_torsion, comp_offsets, move)
         if (phase + s + 1) % stride == 0:
