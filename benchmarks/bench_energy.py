@@ -34,6 +34,7 @@ from numba import njit
 from openmm import app, unit
 
 import torsionkit as tk
+from torsionkit.kernels import crossing as kcrossing
 from torsionkit.kernels import dihedral as kdihedral
 from torsionkit.kernels import energy as kenergy
 from torsionkit.kernels import paircache as kpaircache
@@ -42,12 +43,13 @@ from _timing import DATA, best_time
 
 
 @njit(cache=True)
-def many_deltas(params, frame, moving, offsets, new_xyz, mask, cache):
+def many_deltas(params, frame, moving, offsets, new_xyz, mask, aids):
     """Each proposal's change of energy from compiled code, as the Monte Carlo loop does it.
 
-    One work space serves every call, as in the loop; with no cutoff the pair
-    terms are taken against the frame's pair cache (``kernels.paircache``),
-    which the loop builds once per chunk (``cache`` is None with a cutoff).
+    One work space serves every call, as in the loop. With no cutoff `aids`
+    holds what the loop keeps per chunk: the frame's pair cache
+    (``kernels.paircache``) and the bonded terms crossing each proposal's
+    torsion (``kernels.crossing``); with a cutoff it is None.
     """
     work = kenergy.delta_workspace(params, frame.shape[0])
     total = 0.0
@@ -56,10 +58,15 @@ def many_deltas(params, frame, moving, offsets, new_xyz, mask, cache):
         new = new_xyz[offsets[p] : offsets[p + 1]]
         for a in atoms:
             mask[a] = 1
-        if cache is None:
+        if aids is None:
             total += kenergy.delta_energy_into(params, frame, atoms, mask, new, work)
         else:
-            total += kenergy.delta_energy_cached_into(params, frame, atoms, mask, new, work, cache)
+            cache, (torsion, tor_ids, tor_off, exc_ids, exc_off) = aids
+            t = torsion[p]
+            crossing = (tor_ids[tor_off[t] : tor_off[t + 1]], exc_ids[exc_off[t] : exc_off[t + 1]])
+            total += kenergy.delta_energy_cached_into(
+                params, frame, atoms, mask, new, work, cache, crossing
+            )
         for a in atoms:
             mask[a] = 0
     return total
@@ -74,7 +81,7 @@ def many_totals(params, frames):
 
 
 def proposals(traj, n, seed):
-    """n single-torsion proposals from the first frame: (moving, new positions, conformer)."""
+    """n single-torsion proposals from the first frame: (moving, new positions, conformer, t)."""
     mol = tk.Molecule.from_trajectory(traj)
     ts = mol.rotatable_torsions(move="smaller")
     rng = np.random.default_rng(seed)
@@ -88,7 +95,7 @@ def proposals(traj, n, seed):
             after, ts.quartets[t : t + 1], moving, np.array([0, moving.size]),
             ts.signs[t : t + 1], np.array([rng.uniform(-np.pi, np.pi)]), True,
         )  # fmt: skip
-        out.append((moving, after[moving].copy(), after))
+        out.append((moving, after[moving].copy(), after, t))
     return frame, out
 
 
@@ -123,14 +130,17 @@ def openmm_table(repeats: int) -> None:
         new_flat = np.concatenate([p[1] for p in props])
         frames = np.array([p[2] for p in props])
 
-        cache = None
+        aids = None
         if cutoff is None:
             matrix, cols = kpaircache.pair_cache(
                 params[0], params[1], params[2], params[7], params[8], params[22], frame
             )
             cache = (matrix, cols, np.empty((np.diff(offsets).max(), cols.shape[1])))
+            ts = tk.Molecule.from_trajectory(traj).rotatable_torsions(move="smaller")
+            crossing = kcrossing.crossing_terms(params, ts.moving, ts.offsets)
+            aids = (cache, (np.array([p[3] for p in props]), *crossing))
 
-        def tk_delta(args=(params, frame, moving_flat, offsets, new_flat, mask, cache)):
+        def tk_delta(args=(params, frame, moving_flat, offsets, new_flat, mask, aids)):
             many_deltas(*args)
 
         def tk_full(params=params, frames=frames):
@@ -145,7 +155,7 @@ def openmm_table(repeats: int) -> None:
             )
 
             def omm_energy(ctx=ctx, props=props):
-                for _, _, after in props:
+                for _, _, after, _ in props:
                     ctx.setPositions(after)
                     ctx.getState(getEnergy=True).getPotentialEnergy()
 

@@ -1,4 +1,4 @@
-"""The pair-energy cache of the Monte Carlo loop (kernels.paircache) against the numpy reference."""
+"""The Monte Carlo loop's aids: the pair cache (kernels.paircache) and the crossing terms."""
 
 from __future__ import annotations
 
@@ -9,6 +9,8 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 import torsionkit as tk
+from torsionkit.kernels import bonded as kbonded
+from torsionkit.kernels import crossing as kcrossing
 from torsionkit.kernels import dihedral as kdihedral
 from torsionkit.kernels import energy as kenergy
 from torsionkit.kernels import paircache as kcache
@@ -117,6 +119,9 @@ def test_cached_energy_change_on_the_amber_peptide():
     frame = traj.xyz[0].astype(np.float64)
     torsions = mol.rotatable_torsions(move="smaller")
     matrix, cols = cache_of(params, frame)
+    tor_ids, tor_off, exc_ids, exc_off = kcrossing.crossing_terms(
+        params, torsions.moving, torsions.offsets
+    )
     work = kenergy.delta_workspace(params, traj.n_atoms)
     mask = np.zeros(traj.n_atoms, dtype=np.uint8)
     for t in range(0, len(torsions), 7):
@@ -129,7 +134,10 @@ def test_cached_energy_change_on_the_amber_peptide():
         new = after_xyz[moving]
         mask[moving] = 1
         cache = (matrix, cols, np.empty((moving.size, cols.shape[1])))
-        got = kenergy.delta_energy_cached_into(params, frame, moving, mask, new, work, cache)
+        crossing = (tor_ids[tor_off[t] : tor_off[t + 1]], exc_ids[exc_off[t] : exc_off[t + 1]])
+        got = kenergy.delta_energy_cached_into(
+            params, frame, moving, mask, new, work, cache, crossing
+        )
         plain = kenergy.delta_energy_into(params, frame, moving, mask, new, work)
         mask[moving] = 0
         moved = frame.copy()
@@ -137,3 +145,54 @@ def test_cached_energy_change_on_the_amber_peptide():
         full = ff.energy(moved)[0] - ff.energy(frame)[0]
         assert got == pytest.approx(plain, rel=1e-12, abs=1e-9)
         assert got == pytest.approx(full, rel=1e-6, abs=1e-6)
+
+
+def test_crossing_terms_give_the_generic_bonded_change():
+    pytest.importorskip("openmm")
+    traj = md.load(DATA / "peptide.pdb")
+    mol = tk.Molecule.from_trajectory(traj)
+    ff = tk.ForceField.from_openmm_xml(traj.topology, "amber14-all.xml")
+    params = ff.kernel_params()
+    frame = traj.xyz[0].astype(np.float64)
+    torsions = mol.rotatable_torsions(move="smaller")
+    tor_ids, tor_off, exc_ids, exc_off = kcrossing.crossing_terms(
+        params, torsions.moving, torsions.offsets
+    )
+    slot = np.zeros(traj.n_atoms)
+    mask = np.zeros(traj.n_atoms, dtype=np.uint8)
+    for t in range(len(torsions)):
+        moving = torsions.moving_atoms(t)
+        # The listed terms are exactly those with atoms on both sides.
+        side = np.isin(params[10], moving).sum(axis=1)
+        crossing = np.flatnonzero((side > 0) & (side < 4))
+        np.testing.assert_array_equal(tor_ids[tor_off[t] : tor_off[t + 1]], crossing)
+        pairs = params[3]
+        one_side = np.isin(pairs, moving).sum(axis=1) == 1
+        live = (params[4] != 0.0) | (params[6] != 0.0)
+        np.testing.assert_array_equal(
+            np.sort(exc_ids[exc_off[t] : exc_off[t + 1]]), np.flatnonzero(one_side & live)
+        )
+        after = frame.copy()
+        kdihedral.torsion_moves(
+            after, torsions.quartets[t : t + 1], moving, np.array([0, moving.size]),
+            torsions.signs[t : t + 1], np.array([1.1]), True,
+        )  # fmt: skip
+        new = after[moving]
+        mask[moving] = 1
+        slot[moving] = np.arange(moving.size)
+        listed = kcrossing.delta_crossing_torsions(
+            params[10], params[11], params[12], params[13], tor_ids[tor_off[t] : tor_off[t + 1]],
+            frame, mask, new, slot,
+        ) + kcrossing.delta_crossing_exceptions(
+            params[3], params[4], params[5], params[6], exc_ids[exc_off[t] : exc_off[t + 1]],
+            frame, mask, new, slot,
+        )  # fmt: skip
+        generic = kbonded.delta_torsions(
+            params[10], params[11], params[12], params[13], params[14], params[15],
+            frame, moving, mask, new, slot,
+        ) + kbonded.delta_exceptions(
+            params[4], params[5], params[6], params[7], params[8], params[9],
+            frame, moving, mask, new,
+        )  # fmt: skip
+        mask[moving] = 0
+        assert listed == pytest.approx(generic, rel=1e-12, abs=1e-10)

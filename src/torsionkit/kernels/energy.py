@@ -58,6 +58,7 @@ from numba import njit, prange
 
 from torsionkit.kernels.bonded import bonded_terms, delta_cmap, delta_exceptions, delta_torsions
 from torsionkit.kernels.cells import delta_pairs_cutoff, pairs_cells
+from torsionkit.kernels.crossing import delta_crossing_exceptions, delta_crossing_torsions
 from torsionkit.kernels.nonbonded import (
     MIN_VECTOR_ROW,
     PAD,
@@ -193,20 +194,40 @@ def delta_energy_into(params, frame, moving, moving_mask, new_moving_xyz, work):
 
 
 @njit(cache=True, inline="always")
-def delta_energy_cached_into(params, frame, moving, moving_mask, new_moving_xyz, work, cache):
-    """`delta_energy_into` with no cutoff, the pair terms against the frame's pair cache.
+def delta_energy_cached_into(params, frame, moving, moving_mask, new_moving_xyz, work, cache,
+                             crossing):  # fmt: skip
+    """The change of energy of one torsion's turn with no cutoff, as the Monte Carlo loop has it.
 
-    `cache` is (matrix, cols, after): ``kernels.paircache.pair_cache(...)`` of
-    `frame` and an ``after`` (M, cols.shape[1]) float64 array, which receives
-    the new pair energies for ``paircache.accept_pairs``. The result equals
+    As `delta_energy_into`, with two aids the loop keeps: `cache`, (matrix,
+    cols, after) with ``kernels.paircache.pair_cache(...)`` of `frame` and an
+    ``after`` (M, cols.shape[1]) float64 array (it receives the new pair
+    energies, for ``paircache.accept_pairs``), so the pairs' old energies are
+    read, not computed; and `crossing`, (tor_ids, exc_ids), this torsion's
+    slices of ``kernels.crossing.crossing_terms``, so only the bonded terms
+    that cross its moving side are visited. The result equals
     `delta_energy_into`'s to rounding (~1e-13 relative); a move to the same
     place gives exactly 0.
     """
     if moving.shape[0] == 0:
         return 0.0
     matrix, cols, after = cache
+    tor_ids, exc_ids = crossing
     slot = work[work.shape[0] - 1]
-    delta = _delta_bonded(params, frame, moving, moving_mask, new_moving_xyz, slot)
+    for r in range(moving.shape[0]):
+        slot[moving[r]] = r
+    delta = delta_crossing_exceptions(
+        params[3], params[4], params[5], params[6], exc_ids,
+        frame, moving_mask, new_moving_xyz, slot,
+    )  # fmt: skip
+    delta += delta_crossing_torsions(
+        params[10], params[11], params[12], params[13], tor_ids,
+        frame, moving_mask, new_moving_xyz, slot,
+    )  # fmt: skip
+    if params[16].shape[0] > 0:
+        delta += delta_cmap(
+            params[16], params[17], params[18], params[19], params[20], params[21],
+            frame, moving, moving_mask, new_moving_xyz, slot,
+        )  # fmt: skip
     return delta + delta_pairs_cached(
         params[7], params[8], params[22], moving, moving_mask, new_moving_xyz, matrix, cols, after
     )

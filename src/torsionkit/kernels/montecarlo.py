@@ -34,7 +34,12 @@ import math
 import numpy as np
 from numba import njit, prange
 
-from torsionkit.kernels.bonded import delta_cmap, delta_exceptions, delta_torsions
+from torsionkit.kernels.bonded import delta_cmap
+from torsionkit.kernels.crossing import (
+    crossing_terms,
+    delta_crossing_exceptions,
+    delta_crossing_torsions,
+)
 from torsionkit.kernels.energy import delta_energy_into, delta_workspace, total_energy
 from torsionkit.kernels.nonbonded import delta_pairs_all
 from torsionkit.kernels.paircache import (
@@ -215,10 +220,9 @@ def run_chunk(
     # per step, or passed through an inlined wrapper, each costs a reference
     # count, together ~0.5 us of a 38-atom ligand's ~1.4 us step.
     hs, se, q = params[0], params[1], params[2]
-    e_qq, e_sig, e_eps, e_off, e_par, e_id = (
-        params[4], params[5], params[6], params[7], params[8], params[9])  # fmt: skip
-    t_at, t_n, t_ph, t_k, t_off, t_id = (
-        params[10], params[11], params[12], params[13], params[14], params[15])  # fmt: skip
+    e_pairs, e_qq, e_sig, e_eps, e_off, e_par = (
+        params[3], params[4], params[5], params[6], params[7], params[8])  # fmt: skip
+    t_at, t_n, t_ph, t_k = params[10], params[11], params[12], params[13]
     c_at, c_map, c_co, c_sz, c_off, c_id = (
         params[16], params[17], params[18], params[19], params[20], params[21])  # fmt: skip
     coulomb, cutoff = params[22], params[23]
@@ -230,6 +234,7 @@ def run_chunk(
     else:
         matrix, cols = np.zeros((1, 1)), np.zeros((7, 1))
     after = np.empty((max_moving, cols.shape[1]), dtype=np.float64)
+    x_tor, x_tor_off, x_exc, x_exc_off = crossing_terms(params, moving, offsets)
     n_out = 0
     for s in range(randoms.shape[0]):
         move = choose_move(move_cdf, randoms[s, 0])
@@ -250,11 +255,16 @@ def run_chunk(
             slot = work[7]
             for a in range(n):
                 slot[atoms[a]] = a
-            delta = delta_exceptions(e_qq, e_sig, e_eps, e_off, e_par, e_id,
-                                     frame, atoms, mask, new)  # fmt: skip
+            # The bonded terms crossing torsion t, listed once per chunk.
+            delta = delta_crossing_exceptions(
+                e_pairs, e_qq, e_sig, e_eps, x_exc[x_exc_off[t] : x_exc_off[t + 1]],
+                frame, mask, new, slot,
+            )  # fmt: skip
             if t_at.shape[0] > 0:
-                delta += delta_torsions(t_at, t_n, t_ph, t_k, t_off, t_id,
-                                        frame, atoms, mask, new, slot)  # fmt: skip
+                delta += delta_crossing_torsions(
+                    t_at, t_n, t_ph, t_k, x_tor[x_tor_off[t] : x_tor_off[t + 1]],
+                    frame, mask, new, slot,
+                )  # fmt: skip
             if c_at.shape[0] > 0:
                 delta += delta_cmap(c_at, c_map, c_co, c_sz, c_off, c_id,
                                     frame, atoms, mask, new, slot)  # fmt: skip
