@@ -44,6 +44,7 @@ from torsionkit.kernels.energy import delta_energy_into, delta_workspace, total_
 from torsionkit.kernels.nonbonded import delta_pairs_all
 from torsionkit.kernels.paircache import (
     MAX_CACHED_ATOMS,
+    MIN_CACHED_ATOMS,
     accept_pairs,
     delta_pairs_cached,
     pair_cache,
@@ -228,7 +229,7 @@ def run_chunk(
     coulomb, cutoff = params[22], params[23]
     # With no cutoff, the pair energies of the current frame are kept
     # (kernels.paircache): a step then computes only the pairs' new energies.
-    cached = not cutoff > 0.0 and n_atoms <= MAX_CACHED_ATOMS
+    cached = not cutoff > 0.0 and MIN_CACHED_ATOMS <= n_atoms <= MAX_CACHED_ATOMS
     if cached:
         matrix, cols = pair_cache(hs, se, q, e_off, e_par, coulomb, frame)
     else:

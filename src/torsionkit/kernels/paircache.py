@@ -35,6 +35,7 @@ from torsionkit.kernels.nonbonded import PAD, R2_FLOOR
 
 __all__ = [
     "MAX_CACHED_ATOMS",
+    "MIN_CACHED_ATOMS",
     "accept_pairs",
     "delta_pairs_cached",
     "pair_cache",
@@ -44,6 +45,10 @@ __all__ = [
 
 #: Systems up to this many atoms keep the pair matrix (32 MiB at the limit).
 MAX_CACHED_ATOMS = 2048
+
+#: ... and from this many: below it the updates on acceptance cost more than
+#: the cache saves (a 38-atom ligand ran 25% slower with it).
+MIN_CACHED_ATOMS = 64
 
 
 @njit(cache=True, inline="always")
