@@ -22,6 +22,7 @@ __all__ = [
     "before_after",
     "bonded_terms",
     "cmap_energy",
+    "cos_sin_before_after",
     "cos_sin_dihedral",
     "delta_cmap",
     "delta_exceptions",
@@ -182,6 +183,18 @@ def cos_sin_dihedral(ax, ay, az, bx, by, bz, cx, cy, cz, dx, dy, dz):
     return x * inv, y * inv
 
 
+@njit(cache=True, inline="always")
+def cos_sin_before_after(frame, moving_mask, slot, new_xyz, i, j, k, l):  # noqa: E741
+    """(cos, sin) of the dihedral i-j-k-l before and after a move: (c0, s0, c1, s1)."""
+    ix, iy, iz, ix1, iy1, iz1 = before_after(frame, moving_mask, slot, new_xyz, i)
+    jx, jy, jz, jx1, jy1, jz1 = before_after(frame, moving_mask, slot, new_xyz, j)
+    kx, ky, kz, kx1, ky1, kz1 = before_after(frame, moving_mask, slot, new_xyz, k)
+    lx, ly, lz, lx1, ly1, lz1 = before_after(frame, moving_mask, slot, new_xyz, l)
+    c0, s0 = cos_sin_dihedral(ix, iy, iz, jx, jy, jz, kx, ky, kz, lx, ly, lz)
+    c1, s1 = cos_sin_dihedral(ix1, iy1, iz1, jx1, jy1, jz1, kx1, ky1, kz1, lx1, ly1, lz1)
+    return c0, s0, c1, s1
+
+
 # Integer periodicities up to this go by the recurrence, others by atan2 + cos.
 _MAX_RECURRENCE = 16
 
@@ -275,14 +288,7 @@ def delta_torsions(tor_atoms, tor_n, tor_phase, tor_k, tor_offsets, tor_ids,
                 and l == tor_atoms[last, 3]
             )
             if not same:
-                ix, iy, iz, ix1, iy1, iz1 = before_after(frame, moving_mask, slot, new_xyz, i)
-                jx, jy, jz, jx1, jy1, jz1 = before_after(frame, moving_mask, slot, new_xyz, j)
-                kx, ky, kz, kx1, ky1, kz1 = before_after(frame, moving_mask, slot, new_xyz, k)
-                lx, ly, lz, lx1, ly1, lz1 = before_after(frame, moving_mask, slot, new_xyz, l)
-                c0, s0 = cos_sin_dihedral(ix, iy, iz, jx, jy, jz, kx, ky, kz, lx, ly, lz)
-                c1, s1 = cos_sin_dihedral(
-                    ix1, iy1, iz1, jx1, jy1, jz1, kx1, ky1, kz1, lx1, ly1, lz1
-                )
+                c0, s0, c1, s1 = cos_sin_before_after(frame, moving_mask, slot, new_xyz, i, j, k, l)
             last = t
             n_t, ph_t = tor_n[t], tor_phase[t]
             delta += tor_k[t] * (periodic(c1, s1, n_t, ph_t) - periodic(c0, s0, n_t, ph_t))

@@ -16,7 +16,12 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from torsionkit.kernels.bonded import before_after, cos_sin_dihedral, exception_energy, periodic
+from torsionkit.kernels.bonded import (
+    before_after,
+    cos_sin_before_after,
+    exception_energy,
+    periodic,
+)
 
 __all__ = ["crossing_terms", "delta_crossing_exceptions", "delta_crossing_torsions"]
 
@@ -97,12 +102,7 @@ def delta_crossing_torsions(tor_atoms, tor_n, tor_phase, tor_k, ids, frame, movi
                 and l == tor_atoms[u, 3]
             )
         if not same:
-            ix, iy, iz, ix1, iy1, iz1 = before_after(frame, moving_mask, slot, new_xyz, i)
-            jx, jy, jz, jx1, jy1, jz1 = before_after(frame, moving_mask, slot, new_xyz, j)
-            kx, ky, kz, kx1, ky1, kz1 = before_after(frame, moving_mask, slot, new_xyz, k)
-            lx, ly, lz, lx1, ly1, lz1 = before_after(frame, moving_mask, slot, new_xyz, l)
-            c0, s0 = cos_sin_dihedral(ix, iy, iz, jx, jy, jz, kx, ky, kz, lx, ly, lz)
-            c1, s1 = cos_sin_dihedral(ix1, iy1, iz1, jx1, jy1, jz1, kx1, ky1, kz1, lx1, ly1, lz1)
+            c0, s0, c1, s1 = cos_sin_before_after(frame, moving_mask, slot, new_xyz, i, j, k, l)
         n_t, ph_t = tor_n[t], tor_phase[t]
         delta += tor_k[t] * (periodic(c1, s1, n_t, ph_t) - periodic(c0, s0, n_t, ph_t))
     return delta
