@@ -48,7 +48,10 @@ not change them.
 The terms are computed in :mod:`torsionkit.kernels.nonbonded` (ordinary
 pairs, no cutoff), :mod:`torsionkit.kernels.cells` (ordinary pairs within a
 cutoff) and :mod:`torsionkit.kernels.bonded` (exceptions, torsions, CMAP);
-the entry points here dispatch to them.
+the entry points here dispatch to them. The Monte Carlo loop's aids, the pair
+energies of the current frame (:mod:`torsionkit.kernels.paircache`) and the
+bonded terms crossing each torsion (:mod:`torsionkit.kernels.crossing`), are
+used by `delta_energy_cached_into`.
 """
 
 from __future__ import annotations
