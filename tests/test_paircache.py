@@ -110,28 +110,37 @@ def test_refresh_rows_after_any_motion(seed):
     np.testing.assert_array_equal(cols, fresh_cols)
 
 
-def test_cached_energy_change_on_the_amber_peptide():
+@pytest.fixture(scope="module")
+def amber_peptide():
+    """The capped peptide under amber14, its rotatable torsions and their crossing terms."""
     pytest.importorskip("openmm")
     traj = md.load(DATA / "peptide.pdb")
-    mol = tk.Molecule.from_trajectory(traj)
     ff = tk.ForceField.from_openmm_xml(traj.topology, "amber14-all.xml")
     params = ff.kernel_params()
-    frame = traj.xyz[0].astype(np.float64)
-    torsions = mol.rotatable_torsions(move="smaller")
+    torsions = tk.Molecule.from_trajectory(traj).rotatable_torsions(move="smaller")
+    crossing = kcrossing.crossing_terms(params, torsions.moving, torsions.offsets)
+    return ff, params, traj.xyz[0].astype(np.float64), torsions, crossing
+
+
+def turned(frame, torsions, t, angle):
+    """The new positions of torsion t's moving side after a rigid turn by angle (float64)."""
+    moving = torsions.moving_atoms(t)
+    after = frame.copy()
+    kdihedral.torsion_moves(
+        after, torsions.quartets[t : t + 1], moving, np.array([0, moving.size]),
+        torsions.signs[t : t + 1], np.array([angle]), True,
+    )  # fmt: skip
+    return moving, after[moving]
+
+
+def test_cached_energy_change_on_the_amber_peptide(amber_peptide):
+    ff, params, frame, torsions, (tor_ids, tor_off, exc_ids, exc_off) = amber_peptide
+    n_atoms = frame.shape[0]
     matrix, cols = cache_of(params, frame)
-    tor_ids, tor_off, exc_ids, exc_off = kcrossing.crossing_terms(
-        params, torsions.moving, torsions.offsets
-    )
-    work = kenergy.delta_workspace(params, traj.n_atoms)
-    mask = np.zeros(traj.n_atoms, dtype=np.uint8)
+    work = kenergy.delta_workspace(params, n_atoms)
+    mask = np.zeros(n_atoms, dtype=np.uint8)
     for t in range(0, len(torsions), 7):
-        moving = torsions.moving_atoms(t)
-        after_xyz = frame.copy()  # a rigid turn in float64
-        kdihedral.torsion_moves(
-            after_xyz, torsions.quartets[t : t + 1], moving, np.array([0, moving.size]),
-            torsions.signs[t : t + 1], np.array([0.7]), True,
-        )  # fmt: skip
-        new = after_xyz[moving]
+        moving, new = turned(frame, torsions, t, 0.7)
         mask[moving] = 1
         cache = (matrix, cols, np.empty((moving.size, cols.shape[1])))
         crossing = (tor_ids[tor_off[t] : tor_off[t + 1]], exc_ids[exc_off[t] : exc_off[t + 1]])
@@ -147,37 +156,23 @@ def test_cached_energy_change_on_the_amber_peptide():
         assert got == pytest.approx(full, rel=1e-6, abs=1e-6)
 
 
-def test_crossing_terms_give_the_generic_bonded_change():
-    pytest.importorskip("openmm")
-    traj = md.load(DATA / "peptide.pdb")
-    mol = tk.Molecule.from_trajectory(traj)
-    ff = tk.ForceField.from_openmm_xml(traj.topology, "amber14-all.xml")
-    params = ff.kernel_params()
-    frame = traj.xyz[0].astype(np.float64)
-    torsions = mol.rotatable_torsions(move="smaller")
-    tor_ids, tor_off, exc_ids, exc_off = kcrossing.crossing_terms(
-        params, torsions.moving, torsions.offsets
-    )
-    slot = np.zeros(traj.n_atoms)
-    mask = np.zeros(traj.n_atoms, dtype=np.uint8)
+def test_crossing_terms_give_the_generic_bonded_change(amber_peptide):
+    _, params, frame, torsions, (tor_ids, tor_off, exc_ids, exc_off) = amber_peptide
+    n_atoms = frame.shape[0]
+    slot = np.zeros(n_atoms)
+    mask = np.zeros(n_atoms, dtype=np.uint8)
     for t in range(len(torsions)):
         moving = torsions.moving_atoms(t)
         # The listed terms are exactly those with atoms on both sides.
         side = np.isin(params[10], moving).sum(axis=1)
         crossing = np.flatnonzero((side > 0) & (side < 4))
         np.testing.assert_array_equal(tor_ids[tor_off[t] : tor_off[t + 1]], crossing)
-        pairs = params[3]
-        one_side = np.isin(pairs, moving).sum(axis=1) == 1
+        one_side = np.isin(params[3], moving).sum(axis=1) == 1
         live = (params[4] != 0.0) | (params[6] != 0.0)
         np.testing.assert_array_equal(
             np.sort(exc_ids[exc_off[t] : exc_off[t + 1]]), np.flatnonzero(one_side & live)
         )
-        after = frame.copy()
-        kdihedral.torsion_moves(
-            after, torsions.quartets[t : t + 1], moving, np.array([0, moving.size]),
-            torsions.signs[t : t + 1], np.array([1.1]), True,
-        )  # fmt: skip
-        new = after[moving]
+        moving, new = turned(frame, torsions, t, 1.1)
         mask[moving] = 1
         slot[moving] = np.arange(moving.size)
         listed = kcrossing.delta_crossing_torsions(
