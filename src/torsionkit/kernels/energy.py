@@ -184,7 +184,22 @@ def delta_energy_into(params, frame, moving, moving_mask, new_moving_xyz, work):
     # with a cutoff only `slot`. slot[a] is the row in `moving` of a moving
     # atom a (and, with no cutoff, the column of a fixed one), stored as float.
     slot = work[work.shape[0] - 1]
-    delta = _delta_bonded(params, frame, moving, moving_mask, new_moving_xyz, slot)
+    for r in range(m):
+        slot[moving[r]] = r
+    delta = delta_exceptions(
+        params[4], params[5], params[6], params[7], params[8], params[9],
+        frame, moving, moving_mask, new_moving_xyz,
+    )  # fmt: skip
+    if params[10].shape[0] > 0:
+        delta += delta_torsions(
+            params[10], params[11], params[12], params[13], params[14], params[15],
+            frame, moving, moving_mask, new_moving_xyz, slot,
+        )  # fmt: skip
+    if params[16].shape[0] > 0:
+        delta += delta_cmap(
+            params[16], params[17], params[18], params[19], params[20], params[21],
+            frame, moving, moving_mask, new_moving_xyz, slot,
+        )  # fmt: skip
     if cutoff > 0.0:
         delta += delta_pairs_cutoff(params, frame, moving, moving_mask, new_moving_xyz)
     else:
@@ -234,25 +249,3 @@ def delta_energy_cached_into(params, frame, moving, moving_mask, new_moving_xyz,
     return delta + delta_pairs_cached(
         params[7], params[8], params[22], moving, moving_mask, new_moving_xyz, matrix, cols, after
     )
-
-
-@njit(cache=True, inline="always")
-def _delta_bonded(params, frame, moving, moving_mask, new_moving_xyz, slot):
-    """Change of the exceptions, torsion and CMAP terms; fills slot[moving] first."""
-    for r in range(moving.shape[0]):
-        slot[moving[r]] = r
-    delta = delta_exceptions(
-        params[4], params[5], params[6], params[7], params[8], params[9],
-        frame, moving, moving_mask, new_moving_xyz,
-    )  # fmt: skip
-    if params[10].shape[0] > 0:
-        delta += delta_torsions(
-            params[10], params[11], params[12], params[13], params[14], params[15],
-            frame, moving, moving_mask, new_moving_xyz, slot,
-        )  # fmt: skip
-    if params[16].shape[0] > 0:
-        delta += delta_cmap(
-            params[16], params[17], params[18], params[19], params[20], params[21],
-            frame, moving, moving_mask, new_moving_xyz, slot,
-        )  # fmt: skip
-    return delta

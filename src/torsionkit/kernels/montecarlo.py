@@ -251,8 +251,8 @@ def run_chunk(
             lo = offsets[t]
             atoms = moving[lo : lo + n]
             new = buffer[:n]
-            # energy.delta_energy_into with no cutoff, term by term (its pair
-            # terms from the cache when there is one).
+            # energy.delta_energy_cached_into, term by term; below 64 atoms
+            # the pairs as in energy.delta_energy_into.
             slot = work[7]
             for a in range(n):
                 slot[atoms[a]] = a
