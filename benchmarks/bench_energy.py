@@ -34,10 +34,10 @@ from numba import njit
 from openmm import app, unit
 
 import torsionkit as tk
-from torsionkit.kernels import crossing as kcrossing
 from torsionkit.kernels import dihedral as kdihedral
-from torsionkit.kernels import energy as kenergy
-from torsionkit.kernels import paircache as kpaircache
+from torsionkit.kernels.energy import crossing as kcrossing
+from torsionkit.kernels.energy import paircache as kpaircache
+from torsionkit.kernels.energy import total as kenergy
 
 from _timing import DATA, best_time
 

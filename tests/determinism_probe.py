@@ -25,10 +25,10 @@ import numpy as np
 from numba import njit
 
 import torsionkit as tk
-from torsionkit.kernels import cells as kcells
-from torsionkit.kernels import energy as kenergy
 from torsionkit.kernels import montecarlo as kmc
-from torsionkit.kernels import nonbonded as knb
+from torsionkit.kernels.energy import cells as kcells
+from torsionkit.kernels.energy import nonbonded as knb
+from torsionkit.kernels.energy import total as kenergy
 
 __all__ = ["main"]
 

@@ -105,8 +105,8 @@ def peptide():
 @settings(max_examples=12, deadline=None)
 @given(seed=st.integers(0, 2**32 - 1), name=st.sampled_from(["steric", "amber14"]))
 def test_pair_sums_are_left_to_right_sums(peptide, seed, name):
-    from torsionkit.kernels import energy as kenergy
-    from torsionkit.kernels import nonbonded as knb
+    from torsionkit.kernels.energy import nonbonded as knb
+    from torsionkit.kernels.energy import total as kenergy
 
     from reference import ordered_delta_pairs, ordered_pairs
 

@@ -13,7 +13,7 @@ import torsionkit as tk
 from conftest import DATA
 from torsionkit.forcefield import exclusion_pairs
 from torsionkit.kernels import dihedral as kdihedral
-from torsionkit.kernels import energy as kenergy
+from torsionkit.kernels.energy import total as kenergy
 
 from reference import bonded_distances, nonbonded_energy, torsion_energy
 
@@ -312,7 +312,7 @@ def _on_the_cutoff(xyz, rng, cutoff, n_pairs):
 
 @pytest.mark.parametrize("seed", range(6))
 def test_cutoff_kernels_match_pair_matrix_reference(seed):
-    from torsionkit.kernels import cells as kcells
+    from torsionkit.kernels.energy import cells as kcells
 
     from reference import cutoff_pair_matrix
 

@@ -10,7 +10,7 @@ import pytest
 
 import torsionkit as tk
 from conftest import DATA
-from torsionkit._uff import UFF_NONBOND
+from torsionkit.forcefield.steric import UFF_NONBOND
 from torsionkit.kernels import dihedral as kdihedral
 
 openmm = pytest.importorskip("openmm")
@@ -167,7 +167,7 @@ def test_from_openmm_ignores_bonds_and_angles():
 
 
 def test_missing_openmm_gives_install_hint(monkeypatch):
-    from torsionkit import _openmm
+    from torsionkit.forcefield import openmm as _openmm
 
     monkeypatch.setitem(sys.modules, "openmm", None)
     with pytest.raises(ImportError, match=r"pip install torsionkit\[openmm\]"):

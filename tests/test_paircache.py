@@ -9,11 +9,11 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 import torsionkit as tk
-from torsionkit.kernels import bonded as kbonded
-from torsionkit.kernels import crossing as kcrossing
 from torsionkit.kernels import dihedral as kdihedral
-from torsionkit.kernels import energy as kenergy
-from torsionkit.kernels import paircache as kcache
+from torsionkit.kernels.energy import bonded as kbonded
+from torsionkit.kernels.energy import crossing as kcrossing
+from torsionkit.kernels.energy import paircache as kcache
+from torsionkit.kernels.energy import total as kenergy
 
 from conftest import DATA  # isort: skip
 from reference import nonbonded_energy, rotate

@@ -12,7 +12,7 @@ from hypothesis import strategies as st
 
 import torsionkit as tk
 from conftest import DATA
-from torsionkit._trajstream import iter_chunks, load_topology
+from torsionkit.io.stream import iter_chunks, load_topology
 from torsionkit.prep import parse_frames, select_atoms
 
 NMR = DATA / "nmr_ensemble.pdb"

@@ -11,9 +11,9 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 import torsionkit as tk
-from torsionkit import _scanterms
 from torsionkit.kernels import relax as krelax
 from torsionkit.kernels import rigidscan as krigid
+from torsionkit.scan import terms as _scanterms
 
 from conftest import DATA  # isort: skip
 from reference import set_torsion

@@ -15,7 +15,7 @@ from hypothesis import strategies as st
 
 import torsionkit as tk
 from torsionkit.kernels import relax as krelax
-from torsionkit.scangrid import grid_axis, grid_neighbors, grid_points, scan_grid
+from torsionkit.scan.grid import grid_axis, grid_neighbors, grid_points, scan_grid
 
 from conftest import DATA  # isort: skip
 from reference import dihedral, scan_axis, set_torsion, splitmix64

@@ -22,7 +22,7 @@ from torsionkit.sampling import (
     SingleTorsion,
 )
 from torsionkit.scan import ScanResult, scan
-from torsionkit.scangrid import scan_grid
+from torsionkit.scan.grid import scan_grid
 from torsionkit.topology import Molecule, TorsionSet
 from torsionkit.torsions import (
     molecule_of,

@@ -11,6 +11,8 @@ import numbers
 
 import numpy as np
 
+from torsionkit.errors import InputError, InputTypeError
+
 __all__ = [
     "as_coordinates",
     "as_direction",
@@ -32,15 +34,15 @@ def describe(value) -> str:
 
 def _as_float_array(value, name: str) -> np.ndarray:
     if isinstance(value, (str, bytes)):
-        raise TypeError(f"{name} must be an array of numbers, got {describe(value)}")
+        raise InputTypeError(f"{name} must be an array of numbers, got {describe(value)}")
     try:
         array = np.asarray(value)
     except Exception as exc:  # ragged lists and other junk
-        raise TypeError(f"{name} must be an array of numbers, got {describe(value)}") from exc
+        raise InputTypeError(f"{name} must be an array of numbers, got {describe(value)}") from exc
     if array.dtype == object or not (
         np.issubdtype(array.dtype, np.floating) or np.issubdtype(array.dtype, np.integer)
     ):
-        raise TypeError(f"{name} must be an array of real numbers, got {describe(array)}")
+        raise InputTypeError(f"{name} must be an array of real numbers, got {describe(array)}")
     return array
 
 
@@ -59,7 +61,7 @@ def ensure_finite(array: np.ndarray, name: str) -> None:
     if not np.all(np.isfinite(array)):
         bad = np.argwhere(~np.isfinite(array))[0]
         where = ", ".join(str(int(i)) for i in bad)
-        raise ValueError(f"{name} must be finite, got {array[tuple(bad)]} at index [{where}]")
+        raise InputError(f"{name} must be finite, got {array[tuple(bad)]} at index [{where}]")
 
 
 def as_coordinates(
@@ -81,7 +83,7 @@ def as_coordinates(
     shapes = "(n_atoms, 3) or (n_frames, n_atoms, 3)" if allow_frames else "(n_atoms, 3)"
     ndims = (2, 3) if allow_frames else (2,)
     if array.ndim not in ndims or array.shape[-1] != 3:
-        raise ValueError(f"{name} must have shape {shapes}, got shape {array.shape}")
+        raise InputError(f"{name} must have shape {shapes}, got shape {array.shape}")
     if array.dtype not in (np.float32, np.float64):
         array = array.astype(np.float64)
     array = np.ascontiguousarray(array)
@@ -94,7 +96,7 @@ def as_point(point, name: str = "point") -> np.ndarray:
     """Check a finite 3-vector; returns float64 of shape (3,)."""
     array = _as_float_array(point, name)
     if array.shape != (3,):
-        raise ValueError(f"{name} must have shape (3,), got shape {array.shape}")
+        raise InputError(f"{name} must have shape (3,), got shape {array.shape}")
     array = array.astype(np.float64)
     ensure_finite(array, name)
     return array
@@ -105,7 +107,7 @@ def as_direction(direction, name: str = "direction") -> np.ndarray:
     array = as_point(direction, name)
     scale = float(np.max(np.abs(array)))
     if scale == 0.0:
-        raise ValueError(f"{name} must have non-zero length, got {array.tolist()}")
+        raise InputError(f"{name} must have non-zero length, got {array.tolist()}")
     # Scaling by the largest component first keeps tiny directions from underflowing.
     array = array / scale
     return array / np.sqrt(np.dot(array, array))
@@ -114,10 +116,10 @@ def as_direction(direction, name: str = "direction") -> np.ndarray:
 def as_finite_scalar(value, name: str) -> float:
     """Check a finite real number and return it as a Python float."""
     if isinstance(value, bool) or not isinstance(value, (numbers.Real, np.number)):
-        raise TypeError(f"{name} must be a real number, got {describe(value)}")
+        raise InputTypeError(f"{name} must be a real number, got {describe(value)}")
     result = float(value)
     if not np.isfinite(result):
-        raise ValueError(f"{name} must be finite, got {result}")
+        raise InputError(f"{name} must be finite, got {result}")
     return result
 
 
@@ -135,12 +137,12 @@ def as_index_array(atoms, n_atoms: int, name: str = "atoms") -> np.ndarray:
     if array.size == 0:
         return np.zeros(0, dtype=np.int64)
     if not np.issubdtype(array.dtype, np.integer):
-        raise TypeError(f"{name} must hold integer atom indices, got {describe(array)}")
+        raise InputTypeError(f"{name} must hold integer atom indices, got {describe(array)}")
     if array.ndim != 1:
-        raise ValueError(f"{name} must be one-dimensional, got shape {array.shape}")
+        raise InputError(f"{name} must be one-dimensional, got shape {array.shape}")
     bad = (array < 0) | (array >= n_atoms)
     if np.any(bad):
-        raise ValueError(
+        raise InputError(
             f"{name} holds atom index {int(array[bad][0])}, out of range for {n_atoms} atoms"
         )
     return np.ascontiguousarray(array, dtype=np.int64)
@@ -160,16 +162,16 @@ def as_quartets(quartets, n_atoms: int, name: str = "quartets") -> np.ndarray:
     if array.ndim == 1 and array.shape == (4,):
         array = array[None, :]
     if array.ndim != 2 or array.shape[1] != 4:
-        raise ValueError(f"{name} must have shape (4,) or (n, 4), got shape {array.shape}")
+        raise InputError(f"{name} must have shape (4,) or (n, 4), got shape {array.shape}")
     if array.size and not np.issubdtype(array.dtype, np.integer):
-        raise TypeError(f"{name} must hold integer atom indices, got {describe(array)}")
+        raise InputTypeError(f"{name} must hold integer atom indices, got {describe(array)}")
     array = np.ascontiguousarray(array, dtype=np.int64)
     out_of_range = np.any((array < 0) | (array >= n_atoms), axis=1)
     if np.any(out_of_range):
         row = int(np.argmax(out_of_range))
         quartet = array[row]
         bad = quartet[(quartet < 0) | (quartet >= n_atoms)][0]
-        raise ValueError(
+        raise InputError(
             f"{name}[{row}] = {quartet.tolist()} holds atom index {int(bad)}, "
             f"out of range for {n_atoms} atoms"
         )
@@ -177,5 +179,5 @@ def as_quartets(quartets, n_atoms: int, name: str = "quartets") -> np.ndarray:
     repeats = np.any(ordered[:, 1:] == ordered[:, :-1], axis=1)
     if np.any(repeats):
         row = int(np.argmax(repeats))
-        raise ValueError(f"{name}[{row}] = {array[row].tolist()} repeats an atom")
+        raise InputError(f"{name}[{row}] = {array[row].tolist()} repeats an atom")
     return array

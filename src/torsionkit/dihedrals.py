@@ -18,9 +18,10 @@ from dataclasses import dataclass, field
 import mdtraj as md
 import numpy as np
 
-from torsionkit._io import atomic_output
 from torsionkit._validation import as_quartets, describe
+from torsionkit.errors import InputError, InputFileNotFoundError, InputTypeError, MissingExtraError
 from torsionkit.geometry import compute_dihedrals
+from torsionkit.io.atomic import atomic_output
 from torsionkit.prep import iter_frames
 
 __all__ = [
@@ -153,19 +154,19 @@ def named_quartets(topology: md.Topology, names) -> tuple[np.ndarray, list[str]]
         names = [n.strip() for n in names.split(",") if n.strip()]
     names = list(names)
     if not names:
-        raise ValueError("named must list at least one of " + ", ".join(NAMED_TORSIONS))
+        raise InputError("named must list at least one of " + ", ".join(NAMED_TORSIONS))
     probe = md.Trajectory(np.zeros((1, topology.n_atoms, 3), np.float32), topology)
     quartets, labels = [], []
     for name in names:
         key = str(name).lower()
         if key not in NAMED_TORSIONS:
-            raise ValueError(f"unknown named torsion {name!r}; known: {', '.join(NAMED_TORSIONS)}")
+            raise InputError(f"unknown named torsion {name!r}; known: {', '.join(NAMED_TORSIONS)}")
         indices, _ = NAMED_TORSIONS[key](probe, periodic=False)
         for quartet in indices:
             quartets.append(quartet)
             labels.append(f"{key}:{topology.atom(int(quartet[2])).residue}")
     if not quartets:
-        raise ValueError(
+        raise InputError(
             f"the topology ({topology.n_residues} residues) has no {', '.join(names)} torsion"
         )
     return np.asarray(quartets, dtype=np.int64).reshape(-1, 4), _unique(labels)
@@ -180,11 +181,11 @@ def _parse_torsions(torsions, n_atoms: int) -> np.ndarray:
             for part in text.split(","):
                 fields = part.split()
                 if len(fields) != 4:
-                    raise ValueError(f"a torsion is four atom indices 'i j k l', got {part!r}")
+                    raise InputError(f"a torsion is four atom indices 'i j k l', got {part!r}")
                 try:
                     rows.append([int(f) for f in fields])
                 except ValueError:
-                    raise ValueError(
+                    raise InputError(
                         f"a torsion is four integer atom indices, got {part!r}"
                     ) from None
         torsions = rows
@@ -195,12 +196,12 @@ def _rotatable(first: md.Trajectory):
     try:
         from torsionkit.topology import Molecule
     except ImportError as exc:
-        raise ImportError(
+        raise MissingExtraError(
             "rotatable torsions need torsionkit.topology, which this installation lacks"
         ) from exc
     ts = Molecule.from_trajectory(first[0]).rotatable_torsions()
     if len(ts) == 0:
-        raise ValueError("the molecule has no rotatable torsion")
+        raise InputError("the molecule has no rotatable torsion")
     return np.asarray(ts.quartets, dtype=np.int64), _unique(list(ts.labels))
 
 
@@ -255,18 +256,18 @@ def dihedral_table(
     t0 = time.perf_counter()
     sources = sum([named is not None, bool(rotatable), torsions is not None])
     if sources != 1:
-        raise ValueError("give exactly one of named, rotatable or torsions")
+        raise InputError("give exactly one of named, rotatable or torsions")
     ext = None
     if output is not None:
         output = os.fspath(output)
         ext = os.path.splitext(output)[1].lower()
         if ext not in _OUTPUT_EXTS:
-            raise ValueError(f"output {output!r} must end in .csv or .npz, got {ext or 'none'!r}")
+            raise InputError(f"output {output!r} must end in .csv or .npz, got {ext or 'none'!r}")
         directory = os.path.dirname(output) or "."
         if not os.path.isdir(directory):
-            raise FileNotFoundError(f"output directory {directory!r} does not exist")
+            raise InputFileNotFoundError(f"output directory {directory!r} does not exist")
     if named is not None and not isinstance(named, (str, list, tuple)):
-        raise TypeError(f"named must be a string or a list of names, got {describe(named)}")
+        raise InputTypeError(f"named must be a string or a list of names, got {describe(named)}")
     counter: dict = {}
     stream = iter_frames(inputs, top, stride, frames, chunk, counter)
     quartets = labels = None
@@ -316,7 +317,7 @@ def dihedral_table(
 
 def _check_rows(blocks, counter, frames, stride) -> None:
     if not blocks:
-        raise ValueError(
+        raise InputError(
             f"no frame selected: frames={frames!r}, stride={stride} of "
             f"{counter.get('n_frames_in', 0)} frames"
         )
@@ -413,13 +414,13 @@ def check_plot_path(path) -> None:
     ext = os.path.splitext(path)[1].lower().lstrip(".")
     known = figure_class().canvas.get_supported_filetypes()
     if ext not in known:
-        raise ValueError(
+        raise InputError(
             f"plot {path!r}: matplotlib cannot write {ext or 'no extension'!r}; "
             f"use one of {', '.join(sorted(known))}"
         )
     directory = os.path.dirname(path) or "."
     if not os.path.isdir(directory):
-        raise FileNotFoundError(f"plot directory {directory!r} does not exist")
+        raise InputFileNotFoundError(f"plot directory {directory!r} does not exist")
 
 
 def require_matplotlib():
@@ -427,7 +428,7 @@ def require_matplotlib():
     try:
         from matplotlib.figure import Figure
     except ImportError as exc:
-        raise ImportError(
+        raise MissingExtraError(
             "plotting needs matplotlib, which is not installed: pip install 'torsionkit[plot]'"
         ) from exc
     return Figure

@@ -21,6 +21,7 @@ from torsionkit._validation import (
     as_quartets,
     ensure_finite,
 )
+from torsionkit.errors import InputError, InputTypeError
 from torsionkit.kernels import dihedral as _dihedral
 from torsionkit.kernels import rotation as _rotation
 
@@ -45,7 +46,7 @@ def coordinates_of(
     if isinstance(value, md.Trajectory):
         return as_coordinates(value.xyz, f"{name}.xyz", check_finite=check_finite), value
     if isinstance(value, (str, os.PathLike)):
-        raise TypeError(
+        raise InputTypeError(
             f"{name} must be an mdtraj.Trajectory or a coordinate array, got the path "
             f"{str(value)!r}: load it first, e.g. mdtraj.load({str(value)!r})"
         )
@@ -129,12 +130,12 @@ def _per_frame_angles(angle, n_frames: int) -> np.ndarray:
         return np.full(n_frames, np.deg2rad(as_finite_scalar(angle, "angle")))
     values = np.asarray(angle, dtype=np.float64)
     if values.shape != (n_frames,):
-        raise ValueError(
+        raise InputError(
             f"angle must be a number or one value per frame, shape ({n_frames},); "
             f"got shape {values.shape}"
         )
     if not np.all(np.isfinite(values)):
-        raise ValueError(f"angle must be finite, got {values[~np.isfinite(values)][0]}")
+        raise InputError(f"angle must be finite, got {values[~np.isfinite(values)][0]}")
     return np.deg2rad(values)
 
 

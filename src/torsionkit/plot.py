@@ -6,7 +6,8 @@ import os
 
 import numpy as np
 
-from torsionkit._io import atomic_output
+from torsionkit.errors import InputError, MissingExtraError
+from torsionkit.io.atomic import atomic_output
 
 __all__ = ["check_image_path", "plot_scan", "require_matplotlib"]
 
@@ -19,7 +20,7 @@ def require_matplotlib():
         import matplotlib  # noqa: F401
         from matplotlib.figure import Figure
     except ImportError as exc:
-        raise ImportError(_INSTALL) from exc
+        raise MissingExtraError(_INSTALL) from exc
     return Figure
 
 
@@ -37,11 +38,11 @@ def check_image_path(path: str | os.PathLike) -> None:
     figure_class = require_matplotlib()
     name = os.fspath(path)
     if os.path.isdir(name):
-        raise ValueError(f"{name} is a directory: give a file name such as scan.png")
+        raise InputError(f"{name} is a directory: give a file name such as scan.png")
     extension = os.path.splitext(name)[1].lstrip(".").lower()
     known = figure_class().canvas.get_supported_filetypes()
     if extension not in known:
-        raise ValueError(
+        raise InputError(
             f"cannot save a plot to {name}: matplotlib has no writer for "
             f"{extension or 'a name without extension'!r} (it writes {', '.join(sorted(known))})"
         )
@@ -129,7 +130,7 @@ def plot_scan(
     """
     n_dims = len(result.axes)
     if n_dims > 2:
-        raise ValueError(
+        raise InputError(
             f"plot draws 1-D profiles and 2-D heat maps; this scan has {n_dims} torsions "
             f"(use energy_grid() and slice it)"
         )

@@ -19,15 +19,16 @@ from dataclasses import dataclass, field
 import mdtraj as md
 import numpy as np
 
-from torsionkit._io import atomic_output
-from torsionkit._trajstream import (
+from torsionkit._validation import describe
+from torsionkit.errors import InputError, InputTypeError
+from torsionkit.io.atomic import atomic_output
+from torsionkit.io.stream import (
     ChunkWriter,
     check_output_format,
     describe_atom,
     iter_chunks,
     load_topology,
 )
-from torsionkit._validation import describe
 
 __all__ = ["PrepSummary", "iter_frames", "parse_frames", "prep", "select_atoms"]
 
@@ -91,55 +92,55 @@ def parse_frames(frames) -> tuple[int, int | None]:
     if isinstance(frames, str):
         parts = frames.split(":")
         if len(parts) != 2:
-            raise ValueError(f"frames must be START:STOP, got {frames!r}")
+            raise InputError(f"frames must be START:STOP, got {frames!r}")
         try:
             start = int(parts[0]) if parts[0].strip() else 0
             stop = int(parts[1]) if parts[1].strip() else None
         except ValueError:
-            raise ValueError(f"frames must be START:STOP with integers, got {frames!r}") from None
+            raise InputError(f"frames must be START:STOP with integers, got {frames!r}") from None
     elif isinstance(frames, slice):
         if frames.step not in (None, 1):
-            raise ValueError("frames must be a slice without a step; use stride for the step")
+            raise InputError("frames must be a slice without a step; use stride for the step")
         start = 0 if frames.start is None else frames.start
         stop = frames.stop
     elif isinstance(frames, Sequence) and len(frames) == 2:
         start, stop = frames
         start = 0 if start is None else start
     else:
-        raise TypeError(
+        raise InputTypeError(
             f"frames must be 'START:STOP', a slice or (start, stop), got {describe(frames)}"
         )
     for label, value in (("start", start), ("stop", stop)):
         if value is not None and (
             isinstance(value, bool) or not isinstance(value, (int, np.integer))
         ):
-            raise TypeError(f"frames {label} must be an integer, got {describe(value)}")
+            raise InputTypeError(f"frames {label} must be an integer, got {describe(value)}")
         if value is not None and value < 0:
-            raise ValueError(
+            raise InputError(
                 f"frames {label} must be >= 0 (the length of a streamed "
                 f"trajectory is not known in advance), got {value}"
             )
     if stop is not None and stop < start:
-        raise ValueError(f"frames stop ({stop}) is before start ({start})")
+        raise InputError(f"frames stop ({stop}) is before start ({start})")
     return int(start), None if stop is None else int(stop)
 
 
 def _positive_int(value, name: str) -> int:
     if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 1:
-        raise ValueError(f"{name} must be a positive integer, got {describe(value)}")
+        raise InputError(f"{name} must be a positive integer, got {describe(value)}")
     return int(value)
 
 
 def _agree(reference: md.Topology, other: md.Topology, ref_name: str, name: str) -> None:
     """Raise naming the first atom where two topologies differ."""
     if reference.n_atoms != other.n_atoms:
-        raise ValueError(
+        raise InputError(
             f"topologies disagree: {name} has {other.n_atoms} atoms, {ref_name} has "
             f"{reference.n_atoms}"
         )
     for a, b in zip(reference.atoms, other.atoms, strict=True):
         if a.name != b.name or a.residue.name != b.residue.name:
-            raise ValueError(
+            raise InputError(
                 f"topologies disagree at atom {a.index}: {describe_atom(reference, a.index)} "
                 f"in {ref_name}, {describe_atom(other, b.index)} in {name}"
             )
@@ -166,16 +167,18 @@ def select_atoms(
     keep = np.ones(topology.n_atoms, dtype=bool)
     if select is not None:
         if not isinstance(select, str):
-            raise TypeError(f"select must be an mdtraj selection string, got {describe(select)}")
+            raise InputTypeError(
+                f"select must be an mdtraj selection string, got {describe(select)}"
+            )
         try:
             chosen = topology.select(select)
         except Exception as exc:  # mdtraj raises assorted parser errors
             first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
-            raise ValueError(
+            raise InputError(
                 f"select {select!r} is not a valid mdtraj selection: {first}"
             ) from None
         if chosen.size == 0:
-            raise ValueError(
+            raise InputError(
                 f"select {select!r} matches no atom of {source} ({topology.n_atoms} atoms)"
             )
         mask = np.zeros_like(keep)
@@ -192,7 +195,7 @@ def select_atoms(
         what += ["strip_solvent"] * bool(strip_solvent) + ["strip_hydrogens"] * bool(
             strip_hydrogens
         )
-        raise ValueError(f"no atom of {source} is left after {', '.join(what)}")
+        raise InputError(f"no atom of {source} is left after {', '.join(what)}")
     return np.flatnonzero(keep).astype(np.int64)
 
 
@@ -201,7 +204,7 @@ def _topologies(inputs: Sequence, top) -> tuple[list[str], md.Topology]:
         inputs = [inputs]
     paths = [os.fspath(p) for p in inputs]
     if not paths:
-        raise ValueError("inputs must name at least one trajectory file")
+        raise InputError("inputs must name at least one trajectory file")
     if isinstance(top, (str, os.PathLike)):
         top = load_topology(top, name="top")  # once, not once per input
     topology = None
@@ -287,7 +290,7 @@ def _reference(reference, top, topology: md.Topology) -> md.Trajectory:
     ref_top = load_topology(path, top if top is not None else topology, "reference")
     for traj in iter_chunks(path, ref_top, 1):
         return traj[0]
-    raise ValueError(f"reference {path!r} holds no frame")
+    raise InputError(f"reference {path!r} holds no frame")
 
 
 def prep(
@@ -377,11 +380,11 @@ def prep(
     ref = ref_fit = None
     if reference is not None:
         if superpose is None:
-            raise ValueError("reference is only used with superpose: give a selection to fit")
+            raise InputError("reference is only used with superpose: give a selection to fit")
         ref = _reference(reference, top, topology)
         ref_fit = select_atoms(ref.topology, superpose, source=os.fspath(reference))
         if ref_fit.size != fit.size:
-            raise ValueError(
+            raise InputError(
                 f"superpose {superpose!r} picks {fit.size} atoms of {paths[0]} but "
                 f"{ref_fit.size} of the reference {os.fspath(reference)}"
             )
@@ -405,7 +408,7 @@ def prep(
             for traj, _ in iter_frames(resolved, top, stride, frames, chunk, counter):
                 if make_whole:
                     if traj.unitcell_vectors is None:
-                        raise ValueError("make_whole needs a periodic box; the input has none")
+                        raise InputError("make_whole needs a periodic box; the input has none")
                     traj.make_molecules_whole(inplace=True)
                 if fit is not None and not late_fit:
                     if ref is None:
@@ -429,13 +432,13 @@ def prep(
                     warnings.simplefilter("ignore")
                     writer.write(traj)
             if counter.get("n_frames_in", 0) == 0:
-                raise ValueError(f"{', '.join(paths)}: no frame to read")
+                raise InputError(f"{', '.join(paths)}: no frame to read")
             writer.close()
         except BaseException:
             writer.abort()
             raise
         if writer.n_frames == 0:
-            raise ValueError(
+            raise InputError(
                 f"no frame selected: frames={frames!r}, stride={stride} of "
                 f"{counter['n_frames_in']} frames"
             )

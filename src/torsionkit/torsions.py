@@ -22,6 +22,7 @@ import mdtraj as md
 import numpy as np
 
 from torsionkit._validation import as_finite_scalar, describe
+from torsionkit.errors import InputError, InputTypeError
 from torsionkit.geometry import with_coordinates
 from torsionkit.kernels import dihedral as _dihedral
 from torsionkit.topology import Molecule, TorsionSet
@@ -46,7 +47,7 @@ def molecule_of(traj: md.Trajectory) -> Molecule:
         As :meth:`Molecule.from_trajectory`.
     """
     if not isinstance(traj, md.Trajectory):
-        raise TypeError(f"traj must be an mdtraj.Trajectory, got {describe(traj)}")
+        raise InputTypeError(f"traj must be an mdtraj.Trajectory, got {describe(traj)}")
     top = traj.topology
     key = id(top)
     entry = _MOLECULES.get(key)
@@ -74,23 +75,23 @@ def _coordinates(traj, molecule, inplace: bool):
         single = False
     elif isinstance(traj, np.ndarray) and molecule is not None:
         if traj.ndim not in (2, 3) or traj.shape[-1] != 3 or traj.dtype.kind != "f":
-            raise ValueError(
+            raise InputError(
                 f"traj must be an mdtraj.Trajectory or a float array of shape (n_atoms, 3) "
                 f"or (n_frames, n_atoms, 3), got {describe(traj)}"
             )
         single = traj.ndim == 2
         xyz = traj[None] if single else traj
         if inplace and not xyz.flags.c_contiguous:
-            raise ValueError("traj must be C-contiguous to be changed in place")
+            raise InputError("traj must be C-contiguous to be changed in place")
     else:
-        raise TypeError(
+        raise InputTypeError(
             "traj must be an mdtraj.Trajectory (or a coordinate array with molecule=), "
             f"got {describe(traj)}"
         )
     if not isinstance(molecule, Molecule):
-        raise TypeError(f"molecule must be a torsionkit.Molecule, got {describe(molecule)}")
+        raise InputTypeError(f"molecule must be a torsionkit.Molecule, got {describe(molecule)}")
     if xyz.shape[1] != molecule.n_atoms:
-        raise ValueError(
+        raise InputError(
             f"traj has {xyz.shape[1]} atoms but molecule has {molecule.n_atoms}: "
             "they are not the same system"
         )
@@ -106,7 +107,7 @@ def _coordinates(traj, molecule, inplace: bool):
 def _torsion_set(molecule: Molecule, torsions, move: str, one: bool) -> TorsionSet:
     if isinstance(torsions, TorsionSet):
         if torsions.max_atom >= molecule.n_atoms:
-            raise ValueError(
+            raise InputError(
                 f"the TorsionSet refers to atom {torsions.max_atom}, beyond this molecule's "
                 f"{molecule.n_atoms} atoms"
             )
@@ -116,7 +117,7 @@ def _torsion_set(molecule: Molecule, torsions, move: str, one: bool) -> TorsionS
     else:
         ts = molecule.torsions(torsions, move)
     if one and len(ts) != 1:
-        raise ValueError(f"quartet must be one torsion (i, j, k, l), got {len(ts)}")
+        raise InputError(f"quartet must be one torsion (i, j, k, l), got {len(ts)}")
     return ts
 
 
@@ -131,19 +132,19 @@ def _values(angles, n_frames: int, n_torsions: int, name: str) -> np.ndarray:
         return np.full((n_frames, n_torsions), np.deg2rad(as_finite_scalar(angles, name)))
     values = np.asarray(angles)
     if values.dtype.kind not in "fiu":
-        raise TypeError(f"{name} must hold real numbers, got {describe(values)}")
+        raise InputTypeError(f"{name} must hold real numbers, got {describe(values)}")
     values = values.astype(np.float64)
     if values.shape == (n_torsions,):
         values = np.broadcast_to(values, (n_frames, n_torsions))
     elif values.shape == (n_frames,) and n_torsions == 1:
         values = values[:, None]
     elif values.shape != (n_frames, n_torsions):
-        raise ValueError(
+        raise InputError(
             f"{name} must be a number, one value per torsion ({n_torsions},) or per frame "
             f"and torsion ({n_frames}, {n_torsions}); got shape {values.shape}"
         )
     if not np.isfinite(values).all():
-        raise ValueError(f"{name} must be finite, got {values[~np.isfinite(values)][0]}")
+        raise InputError(f"{name} must be finite, got {values[~np.isfinite(values)][0]}")
     return np.ascontiguousarray(np.deg2rad(values))
 
 

@@ -2,15 +2,25 @@
 
 Each subcommand lives in its own module with ``register(subparsers)``, which
 adds its parser and sets ``func`` to a function taking the parsed arguments.
-Errors the user can fix (bad files, bad options, impossible requests) are
-reported as one line on stderr with exit status 2 and no traceback.
+Errors the user can fix (torsionkit's own exception classes for bad files,
+bad options and impossible requests, and the operating system's refusals
+such as a full disk or a read-only folder) are reported as one line on
+stderr with exit status 2 and no traceback. Anything else is a bug: one line
+"internal error" naming the file that holds the traceback (or the traceback
+itself with ``--debug``), exit status 3.
 """
 
 from __future__ import annotations
 
 import argparse
+import datetime
 import importlib
+import os
 import sys
+import tempfile
+import traceback
+
+from torsionkit.errors import InputError, TorsionkitError
 
 __all__ = ["main"]
 
@@ -19,8 +29,12 @@ __all__ = ["main"]
 _SUBCOMMANDS = ("torsions", "set", "dihedrals", "scan", "sample", "prep")
 
 
-class CommandError(Exception):
-    """An error the user can fix; printed as one line, exit status 2."""
+#: Exit statuses of the command.
+EXIT_OK, EXIT_SOME_FAILED, EXIT_USAGE, EXIT_INTERNAL, EXIT_INTERRUPTED = 0, 1, 2, 3, 130
+
+
+class CommandError(InputError):
+    """A bad command line the user can fix; printed as one line, exit status 2."""
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -32,6 +46,11 @@ def build_parser() -> argparse.ArgumentParser:
         "trajectory preprocessing. Angles in degrees, lengths in nm, energies in kJ/mol.",
     )
     parser.add_argument("--version", action="version", version=f"torsionkit {__version__}")
+    parser.add_argument(
+        "--debug",
+        action="store_true",
+        help="on an internal error, print the whole traceback instead of saving it to a file",
+    )
     subparsers = parser.add_subparsers(dest="command", metavar="COMMAND")
     for name in _SUBCOMMANDS:
         module_name = f"torsionkit.cli.{name.replace('-', '_')}_cmd"
@@ -46,23 +65,55 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
-    """Run the command line; returns the exit status."""
+    """Run the command line; returns the exit status.
+
+    0: success; 1: a batch in which some tasks failed; 2: bad input or a bad
+    command line; 3: an internal error (a bug); 130: interrupted.
+    """
     parser = build_parser()
     args = parser.parse_args(argv)
     if getattr(args, "func", None) is None:
         parser.print_help(sys.stderr)
-        return 2
+        return EXIT_USAGE
     try:
         result = args.func(args)
     except KeyboardInterrupt:
         print(f"torsionkit {args.command}: interrupted", file=sys.stderr)
-        return 130
-    except (CommandError, ValueError, TypeError, OSError, ImportError) as exc:
-        text = str(exc).strip()
-        message = text.splitlines()[0] if text else type(exc).__name__
-        print(f"torsionkit {args.command}: error: {message}", file=sys.stderr)
-        return 2
-    return 0 if result is None else int(result)
+        return EXIT_INTERRUPTED
+    except (TorsionkitError, OSError) as exc:
+        print(f"torsionkit {args.command}: error: {_first_line(exc)}", file=sys.stderr)
+        return EXIT_USAGE
+    except Exception as exc:
+        if args.debug:
+            traceback.print_exc()
+        else:
+            saved = _save_traceback(args.command)
+            where = f"traceback saved to {saved}" if saved else "run with --debug for the traceback"
+            print(
+                f"torsionkit {args.command}: internal error: {type(exc).__name__}: "
+                f"{_first_line(exc)} ({where}; please report it)",
+                file=sys.stderr,
+            )
+        return EXIT_INTERNAL
+    return EXIT_OK if result is None else int(result)
+
+
+def _first_line(exc: BaseException) -> str:
+    text = str(exc).strip()
+    return text.splitlines()[0] if text else type(exc).__name__
+
+
+def _save_traceback(command: str) -> str | None:
+    """Write the current exception's traceback to a new file in the temporary folder."""
+    stamp = datetime.datetime.now().strftime("%Y%m%d-%H%M%S")
+    try:
+        fd, path = tempfile.mkstemp(prefix=f"torsionkit-{command}-{stamp}-", suffix=".txt")
+        with os.fdopen(fd, "w") as handle:
+            handle.write(f"torsionkit {command}: {' '.join(sys.argv)}\n")
+            traceback.print_exc(file=handle)
+    except OSError:
+        return None
+    return path
 
 
 if __name__ == "__main__":  # pragma: no cover

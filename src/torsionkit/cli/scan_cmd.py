@@ -13,6 +13,7 @@ from torsionkit.cli._common import (
     make_forcefield,
     parse_quartet,
 )
+from torsionkit.errors import InputError, InputFileNotFoundError
 
 __all__ = ["register", "run"]
 
@@ -110,11 +111,11 @@ def register(subparsers) -> None:
 def _named(molecule, text: str):
     name, sep, residue = text.partition(":")
     if not sep or not name or not residue:
-        raise ValueError(f"--named needs NAME:RESIDUE like phi:2 or psi:ALA2, got {text!r}")
+        raise InputError(f"--named needs NAME:RESIDUE like phi:2 or psi:ALA2, got {text!r}")
     try:
         torsions = molecule.named_torsions(name.lower())
     except ValueError as exc:
-        raise ValueError(f"--named {text}: {exc}") from None
+        raise InputError(f"--named {text}: {exc}") from None
     labels = list(torsions.labels)
     matches = []
     for t, label in enumerate(labels):
@@ -124,10 +125,10 @@ def _named(molecule, text: str):
             matches.append(t)
     if not matches:
         known = ", ".join(labels[:8]) + (" ..." if len(labels) > 8 else "") or "none"
-        raise ValueError(f"--named {text}: no {name} torsion in residue {residue} (found: {known})")
+        raise InputError(f"--named {text}: no {name} torsion in residue {residue} (found: {known})")
     if len(matches) > 1:
         found = ", ".join(labels[t] for t in matches)
-        raise ValueError(f"--named {text} is ambiguous ({found}); use NAME:RESNAME+NUMBER")
+        raise InputError(f"--named {text} is ambiguous ({found}); use NAME:RESNAME+NUMBER")
     return torsions[matches[0] : matches[0] + 1]
 
 
@@ -136,17 +137,19 @@ def _check_outputs(args) -> None:
     options = {"-o": args.output, "--csv": args.csv, "--json": args.json, "--plot": args.plot}
     given = {option: path for option, path in options.items() if path}
     if not given:
-        raise ValueError("nothing to write: give -o, --csv, --json or --plot")
+        raise InputError("nothing to write: give -o, --csv, --json or --plot")
     seen: dict[Path, str] = {}
     for option, path in given.items():
         parent = Path(path).parent
         if not parent.is_dir():
-            raise FileNotFoundError(f"output directory {str(parent)!r} of {path} does not exist")
+            raise InputFileNotFoundError(
+                f"output directory {str(parent)!r} of {path} does not exist"
+            )
         if Path(path).is_dir():
-            raise ValueError(f"{option} {path} is a directory: give a file name")
+            raise InputError(f"{option} {path} is a directory: give a file name")
         key = Path(path).resolve()
         if key in seen:
-            raise ValueError(f"{seen[key]} and {option} both write {path}")
+            raise InputError(f"{seen[key]} and {option} both write {path}")
         seen[key] = option
     if args.plot:
         from torsionkit.plot import check_image_path
@@ -159,7 +162,7 @@ def run(args) -> None:
     from torsionkit.topology import Molecule
 
     if not args.torsions:
-        raise ValueError("give the torsions to scan with --torsion or --named")
+        raise InputError("give the torsions to scan with --torsion or --named")
     _check_outputs(args)
     frame = load_frame(args.input, args.top, args.frame)
     molecule = Molecule.from_trajectory(frame)
@@ -169,19 +172,19 @@ def run(args) -> None:
     ]
     n = len(torsions)
     if args.plot and n > 2:
-        raise ValueError(
+        raise InputError(
             f"--plot draws a 1-D profile or a 2-D heat map; this scan has {n} torsions "
             f"(write --csv or --json instead)"
         )
     if args.output:
-        from torsionkit.scan_result import check_trajectory_path
+        from torsionkit.scan.result import check_trajectory_path
 
         check_trajectory_path(args.output, frame)
     spacing = args.spacing[0] if len(args.spacing) == 1 else args.spacing
     ranges = None
     if args.ranges:
         if len(args.ranges) not in (1, n):
-            raise ValueError(f"give --range once for all torsions or once per torsion ({n})")
+            raise InputError(f"give --range once for all torsions or once per torsion ({n})")
         ranges = [tuple(r) for r in args.ranges] * (n if len(args.ranges) == 1 else 1)
     forcefield = make_forcefield(args.forcefield, frame, molecule)
     result = scan(

@@ -55,8 +55,8 @@ def run(args) -> int:
     import numpy as np
 
     import torsionkit as tk
-    from torsionkit._io import atomic_output
-    from torsionkit._trajstream import check_output_format
+    from torsionkit.io.atomic import atomic_output
+    from torsionkit.io.stream import check_output_format
 
     quartets = [parse_quartet(text) for text in args.torsion]
     if len(args.angle) != len(quartets):

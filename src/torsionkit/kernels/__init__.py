@@ -31,8 +31,8 @@ def drop_stale_cache(folder: Path) -> bool:
     """
     here = Path(folder)
     digest = hashlib.sha1()
-    for source in sorted(here.glob("*.py")):
-        digest.update(source.name.encode())
+    for source in sorted(here.rglob("*.py")):
+        digest.update(source.relative_to(here).as_posix().encode())
         digest.update(source.read_bytes())
     cache = here / "__pycache__"
     stamp = cache / "torsionkit-kernels.sha1"
@@ -42,7 +42,7 @@ def drop_stale_cache(folder: Path) -> bool:
     except OSError:
         pass
     try:
-        for entry in cache.glob("*.nb[ic]"):
+        for entry in here.rglob("__pycache__/*.nb[ic]"):
             entry.unlink()
         cache.mkdir(exist_ok=True)
         stamp.write_text(digest.hexdigest())

@@ -22,7 +22,7 @@ Torsions are given as in :mod:`torsionkit.kernels.dihedral` (quartets, moving,
 offsets, signs). The energy change of a component is ``delta_energy`` of the
 rigid motion of its moving side, so components of one move add up exactly even
 when their moving sides overlap. State is float64 (N, 3); kernels validate
-nothing. The energy is that of :mod:`torsionkit.kernels.energy`, whose
+nothing. The energy is that of :mod:`torsionkit.kernels.energy.total`, whose
 ``params`` layout is shared by the built-in and OpenMM-imported force fields,
 so one compiled loop serves both.
 """
@@ -34,15 +34,14 @@ import math
 import numpy as np
 from numba import njit, prange
 
-from torsionkit.kernels.bonded import delta_cmap
-from torsionkit.kernels.crossing import (
+from torsionkit.kernels.energy.bonded import delta_cmap
+from torsionkit.kernels.energy.crossing import (
     crossing_terms,
     delta_crossing_exceptions,
     delta_crossing_torsions,
 )
-from torsionkit.kernels.energy import delta_energy_into, delta_workspace, total_energy
-from torsionkit.kernels.nonbonded import delta_pairs_all
-from torsionkit.kernels.paircache import (
+from torsionkit.kernels.energy.nonbonded import delta_pairs_all
+from torsionkit.kernels.energy.paircache import (
     MAX_CACHED_ATOMS,
     MIN_CACHED_ATOMS,
     accept_pairs,
@@ -50,6 +49,7 @@ from torsionkit.kernels.paircache import (
     pair_cache,
     refresh_rows,
 )
+from torsionkit.kernels.energy.total import delta_energy_into, delta_workspace, total_energy
 from torsionkit.kernels.rotation import axis_rt_into, gather_rt
 
 __all__ = [

@@ -6,7 +6,7 @@ greedy pattern search (turn each torsion by +-step while that lowers the
 energy, halving the step when nothing does). The lowest conformation seen is
 kept, so a frame never comes back higher than it went in.
 
-Energies come from :mod:`torsionkit.kernels.energy`; a move is scored by
+Energies come from :mod:`torsionkit.kernels.energy.total`; a move is scored by
 ``delta_energy``, which only touches the terms that couple the moving side
 with the rest. Randomness is a splitmix64 stream per frame, seeded by the
 caller, so the result does not depend on how prange shares out the frames.
@@ -21,7 +21,7 @@ import numpy as np
 from numba import njit, prange
 
 from torsionkit.kernels.dihedral import torsion_moves
-from torsionkit.kernels.energy import delta_energy, energy_components, total_energy
+from torsionkit.kernels.energy.total import delta_energy, energy_components, total_energy
 from torsionkit.kernels.rotation import axis_rt
 
 __all__ = [

@@ -16,7 +16,7 @@ the last one turns by an angle a, every pair's squared distance is c0 + c1
 cos a + c2 sin a with coefficients from the prefix (`_circle_coefficients`),
 so a pair costs two multiply-adds per point before its energy.
 
-The caller sorts the terms into groups (``torsionkit._scanterms``); in the
+The caller sorts the terms into groups (``torsionkit.scan.terms``); in the
 ``groups`` tuple of `rigid_grid`:
 
 - group g depends on the torsions ``group_tors[group_tor_off[g]:group_tor_off[g + 1]]``
@@ -33,10 +33,10 @@ The caller sorts the terms into groups (``torsionkit._scanterms``); in the
 - the terms of group g are the slices ``[off[g]:off[g + 1]]`` of the term
   lists in the ``terms`` tuple (see `_other_terms`).
 
-The terms and their formulas are those of :mod:`torsionkit.kernels.energy`
+The terms and their formulas are those of :mod:`torsionkit.kernels.energy.total`
 (exceptions by ``exception_energy``'s formula with the per-pair constants
 folded in, torsion terms by the trigonometry-free recurrence of
-:func:`~torsionkit.kernels.bonded.periodic`); only the order of the sums,
+:func:`~torsionkit.kernels.energy.bonded.periodic`); only the order of the sums,
 fused multiply-adds and the distances' algebra differ, so the energies agree
 with ``energy_components`` of the float64 conformations to ~1e-13 relative.
 Coordinates nm, angles radians, energies kJ/mol; nothing is validated here.
@@ -49,9 +49,9 @@ import math
 import numpy as np
 from numba import njit, prange
 
-from torsionkit.kernels.bonded import cmap_energy, cos_sin_dihedral, periodic
 from torsionkit.kernels.dihedral import dihedral_one, torsion_moves
-from torsionkit.kernels.nonbonded import R2_FLOOR, lj_coulomb
+from torsionkit.kernels.energy.bonded import cmap_energy, cos_sin_dihedral, periodic
+from torsionkit.kernels.energy.nonbonded import R2_FLOOR, lj_coulomb
 from torsionkit.kernels.rotation import apply_rt_indexed, axis_rt_into
 
 __all__ = ["RUN_LENGTH", "rigid_grid", "rigid_grid_serial"]

@@ -15,7 +15,8 @@ from pathlib import Path
 
 import numpy as np
 
-from torsionkit._io import atomic_output
+from torsionkit.errors import InputError, InputFileNotFoundError
+from torsionkit.io.atomic import atomic_output
 
 __all__ = ["FORMAT_VERSION", "load_checkpoint", "restore_generator", "save_checkpoint"]
 
@@ -73,16 +74,16 @@ def load_checkpoint(path: str | os.PathLike) -> dict:
     if not source.exists() and source.with_name(source.name + ".npz").exists():
         source = source.with_name(source.name + ".npz")
     if not source.exists():
-        raise FileNotFoundError(f"checkpoint {str(path)!r} does not exist")
+        raise InputFileNotFoundError(f"checkpoint {str(path)!r} does not exist")
     try:
         with np.load(source, allow_pickle=False) as data:
             out = {k: data[k] for k in data.files}
     except (OSError, ValueError) as exc:
-        raise ValueError(f"{str(source)!r} is not a torsionkit checkpoint: {exc}") from exc
+        raise InputError(f"{str(source)!r} is not a torsionkit checkpoint: {exc}") from exc
     if "rng_state" not in out or "format_version" not in out:
-        raise ValueError(f"{str(source)!r} is not a torsionkit checkpoint (no generator state)")
+        raise InputError(f"{str(source)!r} is not a torsionkit checkpoint (no generator state)")
     if int(out["format_version"]) != FORMAT_VERSION:
-        raise ValueError(
+        raise InputError(
             f"checkpoint {str(source)!r} has format version {int(out['format_version'])}, "
             f"this torsionkit reads version {FORMAT_VERSION}"
         )
@@ -103,7 +104,7 @@ def restore_generator(rng: np.random.Generator, state: dict) -> None:
     """
     mine = type(rng.bit_generator).__name__
     if state.get("bit_generator") != mine:
-        raise ValueError(
+        raise InputError(
             f"checkpoint holds the state of a {state.get('bit_generator')} generator, "
             f"the sampler uses {mine}"
         )

@@ -23,6 +23,8 @@ import mdtraj as md
 import numpy as np
 
 from torsionkit._validation import as_coordinates, as_finite_scalar, describe
+from torsionkit.constants import MOLAR_GAS_CONSTANT
+from torsionkit.errors import InputError, InputTypeError
 from torsionkit.kernels import montecarlo as _mc
 from torsionkit.sampling.checkpoint import load_checkpoint, restore_generator, save_checkpoint
 from torsionkit.sampling.moves import as_moves
@@ -32,7 +34,7 @@ from torsionkit.topology import TorsionSet
 __all__ = ["BOLTZMANN", "MonteCarlo", "SamplingResult", "as_generator"]
 
 #: Molar gas constant in kJ/(mol K), as OpenMM's MOLAR_GAS_CONSTANT_R.
-BOLTZMANN = 0.008314462618
+BOLTZMANN = MOLAR_GAS_CONSTANT  # k_B per mole, kJ/(mol K)
 
 # Steps per compiled call when the stride allows it, and memory for one
 # chunk's stored frames: enough to keep Python's share negligible.
@@ -54,7 +56,7 @@ def as_generator(seed) -> np.random.Generator:
         return seed
     if seed is None or (isinstance(seed, (int, np.integer)) and not isinstance(seed, bool)):
         return np.random.default_rng(seed)
-    raise TypeError(f"seed must be an int or a numpy.random.Generator, got {describe(seed)}")
+    raise InputTypeError(f"seed must be an int or a numpy.random.Generator, got {describe(seed)}")
 
 
 @dataclass
@@ -162,7 +164,7 @@ class MonteCarlo:
     ):
         for attr in ("topology", "n_atoms", "rotatable_torsions"):
             if not hasattr(mol, attr):
-                raise TypeError(
+                raise InputTypeError(
                     f"mol must be a torsionkit.Molecule (with .{attr}), got {describe(mol)}"
                 )
         self.mol = mol
@@ -171,11 +173,11 @@ class MonteCarlo:
 
             forcefield = ForceField.steric(mol)
         if not hasattr(forcefield, "kernel_params"):
-            raise TypeError(
+            raise InputTypeError(
                 f"forcefield must be a torsionkit.ForceField, got {describe(forcefield)}"
             )
         if forcefield.n_atoms != mol.n_atoms:
-            raise ValueError(
+            raise InputError(
                 f"forcefield is for {forcefield.n_atoms} atoms, the molecule has {mol.n_atoms}"
             )
         self.forcefield = forcefield
@@ -184,7 +186,7 @@ class MonteCarlo:
         if torsions is None:
             torsions = mol.rotatable_torsions(exclude_amides=True, move="smaller")
         if not isinstance(torsions, TorsionSet):
-            raise TypeError(f"torsions must be a TorsionSet, got {describe(torsions)}")
+            raise InputTypeError(f"torsions must be a TorsionSet, got {describe(torsions)}")
         self.moves = as_moves(moves)
         self._build_moves(torsions)
         self.rng = as_generator(seed)
@@ -196,7 +198,7 @@ class MonteCarlo:
             name = "temperature" if len(temperatures) == 1 else f"temperatures[{n}]"
             value = as_finite_scalar(t, name)
             if value <= 0:
-                raise ValueError(f"{name} must be a positive number of kelvin, got {value}")
+                raise InputError(f"{name} must be a positive number of kelvin, got {value}")
             temps.append(value)
         self.temperatures = np.array(temps, dtype=np.float64)
         self.betas = 1.0 / (BOLTZMANN * self.temperatures)
@@ -224,7 +226,7 @@ class MonteCarlo:
                 steps.append(self.step if move.step is None else float(move.step))
             base += len(table.torsions)
         if not weights:
-            raise ValueError("the molecule has no torsion to turn (no rotatable bond)")
+            raise InputError("the molecule has no torsion to turn (no rotatable bond)")
         ts = TorsionSet.concatenate(sets)
         self.move_torsions = ts
         self._comp_torsion = np.array(comp_t, dtype=np.int64)
@@ -266,14 +268,14 @@ class MonteCarlo:
     def _start_xyz(self, frame) -> np.ndarray:
         if isinstance(frame, md.Trajectory):
             if frame.n_atoms != self.mol.n_atoms:
-                raise ValueError(
+                raise InputError(
                     f"frame has {frame.n_atoms} atoms, the molecule has {self.mol.n_atoms}"
                 )
             xyz = as_coordinates(frame.xyz[0], "frame.xyz", allow_frames=False)
         else:
             xyz = as_coordinates(frame, "frame", allow_frames=False)
             if xyz.shape[0] != self.mol.n_atoms:
-                raise ValueError(
+                raise InputError(
                     f"frame has {xyz.shape[0]} atoms, the molecule has {self.mol.n_atoms}"
                 )
         return np.ascontiguousarray(xyz, dtype=np.float64)
@@ -380,7 +382,7 @@ class MonteCarlo:
         equilibrate = _as_count(equilibrate, "equilibrate", minimum=0)
         target = as_finite_scalar(target_acceptance, "target_acceptance")
         if not 0 < target < 1:
-            raise ValueError(f"target_acceptance must be in (0, 1), got {target}")
+            raise InputError(f"target_acceptance must be in (0, 1), got {target}")
         r = self.n_replicas
         attempts = np.zeros((r, self.n_moves), dtype=np.int64)
         accepts = np.zeros_like(attempts)
@@ -503,20 +505,20 @@ class MonteCarlo:
         xyz = np.ascontiguousarray(state["xyz"], dtype=np.float64)
         want = (self.n_replicas, self.mol.n_atoms, 3)
         if xyz.shape != want:
-            raise ValueError(
+            raise InputError(
                 f"checkpoint holds coordinates of shape {xyz.shape}, this sampler needs {want}"
             )
         if int(state["stride"]) != stride:
-            raise ValueError(
+            raise InputError(
                 f"checkpoint was written with stride {int(state['stride'])}, got stride {stride}"
             )
         if not np.array_equal(state["temperatures"], self.temperatures):
-            raise ValueError(
+            raise InputError(
                 f"checkpoint is for temperatures {np.asarray(state['temperatures']).tolist()}, "
                 f"this sampler has {self.temperatures.tolist()}"
             )
         if not np.array_equal(state["quartets"], self.move_torsions.quartets):
-            raise ValueError("checkpoint was written for other torsions or moves")
+            raise InputError("checkpoint was written for other torsions or moves")
         restore_generator(self.rng, state["rng_state"])
         return state
 
@@ -534,14 +536,14 @@ def _close(sinks, complete: bool) -> None:
 
 def _as_count(value, name: str, minimum: int) -> int:
     if isinstance(value, bool) or not isinstance(value, (int, np.integer)):
-        raise TypeError(f"{name} must be an integer, got {describe(value)}")
+        raise InputTypeError(f"{name} must be an integer, got {describe(value)}")
     if value < minimum:
-        raise ValueError(f"{name} must be at least {minimum}, got {int(value)}")
+        raise InputError(f"{name} must be at least {minimum}, got {int(value)}")
     return int(value)
 
 
 def _as_step(value, name: str) -> float:
     step = as_finite_scalar(value, name)
     if not 0 < step <= 180:
-        raise ValueError(f"{name} must be in (0, 180] degrees, got {step}")
+        raise InputError(f"{name} must be in (0, 180] degrees, got {step}")
     return step

@@ -30,6 +30,7 @@ from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
 
+from torsionkit.errors import InputError, InputTypeError
 from torsionkit.topology import TorsionSet
 
 __all__ = ["BackboneShear", "Move", "MoveTable", "SingleTorsion", "as_moves"]
@@ -131,7 +132,7 @@ class BackboneShear:
             if p is not None and int(psi.quartets[p][3]) == int(q[1]):
                 components.append(((n_psi + f, 1.0), (p, -1.0)))
         if not components:
-            raise ValueError(
+            raise InputError(
                 "BackboneShear needs a residue with phi whose previous residue has psi; "
                 "this molecule has none"
             )
@@ -161,15 +162,15 @@ def as_moves(moves) -> list:
         moves = [moves]
     moves = list(moves)
     if not moves:
-        raise ValueError("moves must hold at least one move, got an empty list")
+        raise InputError("moves must hold at least one move, got an empty list")
     for n, move in enumerate(moves):
         if not isinstance(move, Move):
-            raise TypeError(
+            raise InputTypeError(
                 f"moves[{n}] must have weight, step and build(mol, torsions), got {move!r}"
             )
         weight = move.weight
         if not (isinstance(weight, (int, float)) and np.isfinite(weight) and weight > 0):
-            raise ValueError(f"moves[{n}].weight must be a positive number, got {weight!r}")
+            raise InputError(f"moves[{n}].weight must be a positive number, got {weight!r}")
         if move.step is not None and not (0 < move.step <= 180):
-            raise ValueError(f"moves[{n}].step must be in (0, 180] degrees, got {move.step!r}")
+            raise InputError(f"moves[{n}].step must be in (0, 180] degrees, got {move.step!r}")
     return moves

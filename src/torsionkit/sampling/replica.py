@@ -16,6 +16,7 @@ import math
 
 import numpy as np
 
+from torsionkit.errors import InputError
 from torsionkit.sampling.montecarlo import MonteCarlo, _as_count
 
 __all__ = ["ReplicaExchange"]
@@ -64,12 +65,12 @@ class ReplicaExchange(MonteCarlo):
         super().__init__(mol, forcefield, 300.0, torsions, step, seed, moves)
         temps = list(np.atleast_1d(np.asarray(temperatures, dtype=object)))
         if len(temps) < 2:
-            raise ValueError(f"temperatures must hold at least two values, got {len(temps)}")
+            raise InputError(f"temperatures must hold at least two values, got {len(temps)}")
         self._set_temperatures(temps)
         order = np.argsort(self.temperatures, kind="stable")
         self._set_temperatures(self.temperatures[order].tolist())
         if np.any(np.diff(self.temperatures) == 0):
-            raise ValueError(f"temperatures must differ, got {self.temperatures.tolist()}")
+            raise InputError(f"temperatures must differ, got {self.temperatures.tolist()}")
         self.exchange_every = _as_count(exchange_every, "exchange_every", minimum=1)
 
     @property

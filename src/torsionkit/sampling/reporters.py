@@ -34,6 +34,8 @@ import numpy as np
 from mdtraj.formats import PDBxTrajectoryFile
 from mdtraj.utils import in_units_of
 
+from torsionkit.errors import InputError, InputFileNotFoundError, MissingExtraError
+
 __all__ = ["CSVLog", "Chunk", "ProgressBar", "Reporter", "TrajectoryWriter", "writable_formats"]
 
 
@@ -112,7 +114,7 @@ class _TempTarget:
         self.target = Path(path)
         directory = self.target.parent if str(self.target.parent) else Path(".")
         if not directory.is_dir():
-            raise FileNotFoundError(f"output directory {str(directory)!r} does not exist")
+            raise InputFileNotFoundError(f"output directory {str(directory)!r} does not exist")
         suffix = "".join(self.target.suffixes) or ".tmp"
         fd, name = tempfile.mkstemp(prefix=f".{self.target.stem}.", suffix=suffix, dir=directory)
         os.close(fd)
@@ -153,18 +155,18 @@ class TrajectoryWriter(Reporter):
         name = str(path).lower()
         for ext, why in _UNSUITABLE.items():
             if name.endswith(ext):
-                raise ValueError(
+                raise InputError(
                     f"output {str(path)!r}: {why}; pick a trajectory format such as .dcd, "
                     ".xtc, .nc or a multi-model .pdb"
                 )
         if name.endswith(_HDF5) and importlib.util.find_spec("tables") is None:
-            raise ImportError(
+            raise MissingExtraError(
                 f"output {str(path)!r}: mdtraj writes HDF5 with PyTables, which is not "
                 "installed (pip install tables), or pick .dcd, .xtc, .nc"
             )
         formats = writable_formats()
         if not any(name.endswith(ext) for ext in formats):
-            raise ValueError(
+            raise InputError(
                 f"output {str(path)!r}: mdtraj writes no format with this extension "
                 f"(known: {' '.join(formats)})"
             )
@@ -201,7 +203,7 @@ class TrajectoryWriter(Reporter):
             if name in ("topology", "time", "step", "types", "modelIndex"):
                 plan[name] = True
             elif param.default is inspect.Parameter.empty:
-                raise ValueError(
+                raise InputError(
                     f"output {str(self._temp.target)!r}: mdtraj's {type(handle).__name__} "
                     f"needs {name!r}, which a sampler does not have; pick another format"
                 )

@@ -20,6 +20,7 @@ import numbers
 import numpy as np
 
 from torsionkit._validation import as_finite_scalar, describe
+from torsionkit.errors import InputError, InputTypeError
 
 __all__ = ["MAX_GRID_POINTS", "grid_axis", "grid_neighbors", "grid_points", "scan_grid"]
 
@@ -42,10 +43,10 @@ def _wrap(angles: np.ndarray) -> np.ndarray:
 def _check_spacing(spacing, name: str) -> tuple[float, int]:
     value = as_finite_scalar(spacing, name)
     if value <= 0.0:
-        raise ValueError(f"{name} must be a positive number of degrees, got {value}")
+        raise InputError(f"{name} must be a positive number of degrees, got {value}")
     n = round(360.0 / value)
     if n < 1 or abs(n * value - 360.0) > 1e-6:
-        raise ValueError(
+        raise InputError(
             f"{name} must divide 360 degrees (15, 30, 7.5, ...), got {value}: "
             f"360 / {value} = {360.0 / value:.6g} is not a whole number"
         )
@@ -88,23 +89,23 @@ def grid_axis(
         return lattice
     where = range_name
     if isinstance(range_, (str, bytes)) or np.ndim(range_) != 1 or len(range_) != 2:
-        raise TypeError(f"{where} must be a pair (lo, hi) of degrees, got {describe(range_)}")
+        raise InputTypeError(f"{where} must be a pair (lo, hi) of degrees, got {describe(range_)}")
     lo = as_finite_scalar(range_[0], f"{where}[0]")
     hi = as_finite_scalar(range_[1], f"{where}[1]")
     if not -180.0 <= lo <= 180.0:
-        raise ValueError(f"{where} = ({lo:g}, {hi:g}): lo must lie in [-180, 180]")
+        raise InputError(f"{where} = ({lo:g}, {hi:g}): lo must lie in [-180, 180]")
     if hi < lo:
-        raise ValueError(
+        raise InputError(
             f"{where} = ({lo:g}, {hi:g}) is empty (hi < lo); a window through 180 "
             f"is written with hi above 180, e.g. (150, 210)"
         )
     if hi - lo >= 360.0:
-        raise ValueError(f"{where} = ({lo:g}, {hi:g}) spans 360 degrees or more; omit it")
+        raise InputError(f"{where} = ({lo:g}, {hi:g}) spans 360 degrees or more; omit it")
     # Lattice points on the unwrapped stretch [-180, 540), walked upwards from lo.
     unwrapped = -180.0 + step * np.arange(1, 2 * n + 1)
     inside = unwrapped[(unwrapped >= lo - _TOL) & (unwrapped <= hi + _TOL)]
     if inside.size == 0:
-        raise ValueError(
+        raise InputError(
             f"{where} = ({lo:g}, {hi:g}) holds no grid point of spacing {step:g} "
             f"(grid angles are -180 + k * {step:g})"
         )
@@ -113,23 +114,23 @@ def grid_axis(
 
 def _explicit_axis(values, name: str) -> np.ndarray:
     if isinstance(values, (str, bytes, numbers.Number)):
-        raise TypeError(f"{name} must be a 1-D sequence of angles, got {describe(values)}")
+        raise InputTypeError(f"{name} must be a 1-D sequence of angles, got {describe(values)}")
     array = np.asarray(values)
     if array.dtype == object or not np.issubdtype(array.dtype, np.number):
-        raise TypeError(f"{name} must hold numbers (degrees), got {describe(array)}")
+        raise InputTypeError(f"{name} must hold numbers (degrees), got {describe(array)}")
     if array.ndim != 1 or array.size == 0:
-        raise ValueError(
+        raise InputError(
             f"{name} must be a non-empty 1-D sequence of angles, got shape {array.shape}"
         )
     array = array.astype(np.float64)
     if not np.all(np.isfinite(array)):
-        raise ValueError(f"{name} must be finite, got {array[~np.isfinite(array)][0]}")
+        raise InputError(f"{name} must be finite, got {array[~np.isfinite(array)][0]}")
     wrapped = _wrap(array)
     for a in range(wrapped.size):
         for b in range(a):
             gap = abs(wrapped[a] - wrapped[b])
             if min(gap, 360.0 - gap) < 1e-6:
-                raise ValueError(
+                raise InputError(
                     f"{name} repeats an angle: entries {b} and {a} ({array[b]:g} and "
                     f"{array[a]:g}) are the same torsion angle"
                 )
@@ -166,15 +167,15 @@ def scan_grid(n_torsions: int, spacing=15.0, ranges=None, grids=None) -> tuple[n
     """
     for name, value in (("grids", grids), ("ranges", ranges)):
         if value is not None and (isinstance(value, (str, bytes)) or not hasattr(value, "__len__")):
-            raise TypeError(
+            raise InputTypeError(
                 f"{name} must be a sequence with one entry per torsion"
                 f"{' (or one (lo, hi) pair)' if name == 'ranges' else ''}, got {describe(value)}"
             )
     if grids is not None:
         if ranges is not None:
-            raise ValueError("give either grids or ranges, not both (grids lists the angles)")
+            raise InputError("give either grids or ranges, not both (grids lists the angles)")
         if len(grids) != n_torsions:
-            raise ValueError(
+            raise InputError(
                 f"grids must hold one sequence of angles per torsion ({n_torsions}), "
                 f"got {describe(grids)}"
             )
@@ -184,7 +185,7 @@ def scan_grid(n_torsions: int, spacing=15.0, ranges=None, grids=None) -> tuple[n
     else:
         spacings = list(spacing)
         if len(spacings) != n_torsions:
-            raise ValueError(
+            raise InputError(
                 f"spacing must be one number or one per torsion ({n_torsions}), "
                 f"got {len(spacings)} values"
             )
@@ -196,7 +197,7 @@ def scan_grid(n_torsions: int, spacing=15.0, ranges=None, grids=None) -> tuple[n
     else:
         per_range = list(ranges)
         if len(per_range) != n_torsions:
-            raise ValueError(
+            raise InputError(
                 f"ranges must be one (lo, hi) pair or one per torsion ({n_torsions}), "
                 f"got {len(per_range)} entries"
             )

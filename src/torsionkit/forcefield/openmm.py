@@ -13,6 +13,7 @@ from __future__ import annotations
 import numpy as np
 
 from torsionkit._validation import describe
+from torsionkit.errors import InputError, InputTypeError, MissingExtraError
 
 __all__ = ["from_openmm", "from_openmm_xml", "require_openmm"]
 
@@ -24,7 +25,7 @@ def require_openmm():
     try:
         import openmm
     except ImportError as exc:  # pragma: no cover - depends on the environment
-        raise ImportError(
+        raise MissingExtraError(
             "ForceField.from_openmm needs OpenMM, an optional dependency: install it with "
             "`pip install torsionkit[openmm]` or `conda install -c conda-forge openmm`"
         ) from exc
@@ -61,11 +62,11 @@ def from_openmm(cls, system):
     from openmm import unit
 
     if not isinstance(system, openmm.System):
-        raise TypeError(f"system must be an openmm.System, got {describe(system)}")
+        raise InputTypeError(f"system must be an openmm.System, got {describe(system)}")
     n = system.getNumParticles()
     for i in range(n):
         if system.isVirtualSite(i):
-            raise ValueError(
+            raise InputError(
                 f"particle {i} is a virtual site; torsionkit cannot place virtual sites"
             )
     nonbonded = []
@@ -80,13 +81,13 @@ def from_openmm(cls, system):
         elif isinstance(force, openmm.CMAPTorsionForce):
             cmap_forces.append(force)
         elif name not in _IGNORED:
-            raise ValueError(
+            raise InputError(
                 f"the system holds a {name}, which torsionkit cannot reproduce; supported: "
                 "NonbondedForce, PeriodicTorsionForce, CMAPTorsionForce (HarmonicBondForce, "
                 "HarmonicAngleForce and CMMotionRemover are ignored)"
             )
     if len(nonbonded) > 1:
-        raise ValueError(f"the system holds {len(nonbonded)} NonbondedForces; expected one")
+        raise InputError(f"the system holds {len(nonbonded)} NonbondedForces; expected one")
 
     nm, kj, e = unit.nanometer, unit.kilojoule_per_mole, unit.elementary_charge
     sigma = np.zeros(n)
@@ -130,7 +131,7 @@ def from_openmm(cls, system):
 
     cmap = None
     if len(cmap_forces) > 1:
-        raise ValueError(f"the system holds {len(cmap_forces)} CMAPTorsionForces; expected one")
+        raise InputError(f"the system holds {len(cmap_forces)} CMAPTorsionForces; expected one")
     if cmap_forces:
         cf = cmap_forces[0]
         maps = []
@@ -170,12 +171,12 @@ def _check_nonbonded(nb, openmm):
             openmm.NonbondedForce.PME: "PME",
             openmm.NonbondedForce.LJPME: "LJPME",
         }
-        raise ValueError(
+        raise InputError(
             f"NonbondedForce uses {names.get(method, method)}, a periodic method; torsionkit "
             "supports NoCutoff and CutoffNonPeriodic (createSystem(nonbondedMethod=NoCutoff))"
         )
     if nb.getNumParticleParameterOffsets() or nb.getNumExceptionParameterOffsets():
-        raise ValueError("NonbondedForce parameter offsets are not supported")
+        raise InputError("NonbondedForce parameter offsets are not supported")
 
 
 def from_openmm_xml(cls, topology, *xml_files, cutoff=None, **kwargs):
@@ -207,7 +208,7 @@ def from_openmm_xml(cls, topology, *xml_files, cutoff=None, **kwargs):
     from openmm import app, unit
 
     if not xml_files:
-        raise ValueError(
+        raise InputError(
             "from_openmm_xml needs at least one force-field file, e.g. amber14-all.xml"
         )
     top = _openmm_topology(topology, app)
@@ -220,7 +221,7 @@ def from_openmm_xml(cls, topology, *xml_files, cutoff=None, **kwargs):
     try:
         system = ff.createSystem(top, **kwargs)
     except (ValueError, openmm.OpenMMException) as exc:
-        raise ValueError(f"OpenMM could not parametrise the topology: {exc}") from exc
+        raise InputError(f"OpenMM could not parametrise the topology: {exc}") from exc
     return from_openmm(cls, system)
 
 
@@ -236,7 +237,7 @@ def _openmm_topology(topology, app):
     inner = getattr(topology, "topology", None)
     if isinstance(inner, md.Topology):
         return inner.to_openmm()
-    raise TypeError(
+    raise InputTypeError(
         "topology must be an openmm.app.Topology, mdtraj.Topology, mdtraj.Trajectory or "
         f"torsionkit.Molecule, got {describe(topology)}"
     )

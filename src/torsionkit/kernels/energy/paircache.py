@@ -13,14 +13,14 @@ The cache of a conformation (N atoms, P = N padded to a multiple of
 
 - ``matrix`` (N, P): ``matrix[a, b]`` the LJ + Coulomb energy (kJ/mol, no
   cutoff) of the ordinary pair a, b; 0 on the diagonal, on exception pairs
-  (summed apart, by :mod:`torsionkit.kernels.bonded`) and in the padding;
+  (summed apart, by :mod:`torsionkit.kernels.energy.bonded`) and in the padding;
 - ``cols`` (7, P): x, y, z, half sigma, sqrt epsilon, charge and a weight (1
   on atoms, 0 in the padding) of every atom, as contiguous columns.
 
 `pair_energy` is symmetric bit for bit in its two atoms, so an entry is the
 same whichever atom moved last; the sums before and after add the same
 columns in the same order, so a move to the same place gives exactly 0. No
-fastmath flag is used (see :mod:`torsionkit.kernels.nonbonded`). Kernels
+fastmath flag is used (see :mod:`torsionkit.kernels.energy.nonbonded`). Kernels
 validate nothing.
 """
 
@@ -31,7 +31,7 @@ import math
 import numpy as np
 from numba import njit
 
-from torsionkit.kernels.nonbonded import PAD, R2_FLOOR
+from torsionkit.kernels.energy.nonbonded import PAD, R2_FLOOR
 
 __all__ = [
     "MAX_CACHED_ATOMS",

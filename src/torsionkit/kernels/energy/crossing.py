@@ -7,7 +7,7 @@ visiting every term of every moving atom (on a 140-atom peptide ~185 visits
 for ~19 crossing terms per move); the Monte Carlo loop, which turns the same
 torsions over and over, lists the crossing terms of each torsion once per
 chunk, and a step evaluates only those. Each term is evaluated as in
-:mod:`torsionkit.kernels.bonded`; only the order of the sum differs. Kernels
+:mod:`torsionkit.kernels.energy.bonded`; only the order of the sum differs. Kernels
 validate nothing.
 """
 
@@ -16,7 +16,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from torsionkit.kernels.bonded import (
+from torsionkit.kernels.energy.bonded import (
     before_after,
     cos_sin_before_after,
     exception_energy,

@@ -10,7 +10,8 @@ from dataclasses import dataclass, field
 import mdtraj as md
 import numpy as np
 
-from torsionkit._io import atomic_output
+from torsionkit.errors import InputError
+from torsionkit.io.atomic import atomic_output
 
 __all__ = ["ScanResult", "check_trajectory_path"]
 
@@ -37,7 +38,7 @@ def check_trajectory_path(path: str | os.PathLike, trajectory: md.Trajectory) ->
         extension = os.path.splitext(base)[1] + extension
     known = trajectory._savers().keys()  # what Trajectory.save dispatches on
     if extension not in known:
-        raise ValueError(
+        raise InputError(
             f"cannot write conformers to {name}: mdtraj has no writer for "
             f"{extension or 'a name without extension'!r} (it writes {', '.join(sorted(known))})"
         )
@@ -47,7 +48,7 @@ def _file_name(path, example: str) -> str:
     """`path` as a string; a directory there is an error (a file would replace it)."""
     name = os.fspath(path)
     if os.path.isdir(name):
-        raise ValueError(f"{name} is a directory: give a file name such as {example}")
+        raise InputError(f"{name} is a directory: give a file name such as {example}")
     return name
 
 

@@ -1,6 +1,6 @@
 """Exceptions, periodic torsions and CMAP: their sums in a frame and change in a move.
 
-Kernels of :mod:`torsionkit.kernels.energy` (``params`` layout there).
+Kernels of :mod:`torsionkit.kernels.energy.total` (``params`` layout there).
 Exceptions (excluded and scaled 1-4 pairs) have their own charge product,
 sigma and epsilon, plain Coulomb and no cutoff, as OpenMM's. A move's change
 counts only the terms that couple a moving atom with a fixed one.
@@ -16,7 +16,7 @@ import numpy as np
 from numba import njit
 
 from torsionkit.kernels.dihedral import dihedral_yx
-from torsionkit.kernels.nonbonded import R2_FLOOR
+from torsionkit.kernels.energy.nonbonded import R2_FLOOR
 
 __all__ = [
     "before_after",

@@ -10,7 +10,7 @@ propagation as TorsionDrive does: each point is re-relaxed from the relaxed
 conformations of its neighbours, and that repeats from the points that got
 lower until none does.
 
-Grids follow TorsionDrive (see :mod:`torsionkit.scangrid`). Angles are degrees,
+Grids follow TorsionDrive (see :mod:`torsionkit.scan.grid`). Angles are degrees,
 energies kJ/mol.
 """
 
@@ -24,20 +24,21 @@ import mdtraj as md
 import numba
 import numpy as np
 
-from torsionkit._scanterms import MAX_GROUPED_ATOMS, rigid_terms
 from torsionkit._validation import as_finite_scalar, as_quartets, describe, ensure_finite
+from torsionkit.constants import MOLAR_GAS_CONSTANT
+from torsionkit.errors import InputError, InputTypeError
 from torsionkit.kernels import dihedral as _dihedral
 from torsionkit.kernels import relax as _relax
 from torsionkit.kernels import rigidscan as _rigidscan
-from torsionkit.scan_result import ScanResult
-from torsionkit.scangrid import MAX_GRID_POINTS, grid_neighbors, grid_points, scan_grid
+from torsionkit.scan.grid import MAX_GRID_POINTS, grid_neighbors, grid_points, scan_grid
+from torsionkit.scan.result import ScanResult
+from torsionkit.scan.terms import MAX_GROUPED_ATOMS, rigid_terms
 
 __all__ = ["MAX_GRID_POINTS", "MAX_GROUPED_ATOMS", "WAVEFRONT_TOLERANCE", "ScanResult", "scan"]
 
 #: A wavefront relaxation replaces a grid point only if it is lower by more than this (kJ/mol).
 WAVEFRONT_TOLERANCE = 1e-3
 
-_GAS_CONSTANT = 0.00831446261815324  # kJ/(mol K)
 
 # A rigid scan runs on threads only above this much work (grid points x atoms^2,
 # a few ns each, so ~10 ms on one thread): below it a parallel launch saves at
@@ -123,7 +124,7 @@ def _resolve_torsions(torsions, molecule, n_atoms: int) -> _Torsions:
     elif isinstance(torsions, (list, tuple)) and torsions:
         items = list(torsions)
     else:
-        raise TypeError(
+        raise InputTypeError(
             "torsions must be a TorsionSet, a quartet (i, j, k, l), an (n, 4) array of "
             f"quartets or a list of these, got {describe(torsions)}"
         )
@@ -138,14 +139,14 @@ def _resolve_torsions(torsions, molecule, n_atoms: int) -> _Torsions:
         parts.append(part)
     scanned = _Torsions.concatenate(parts)
     if len(scanned) == 0:
-        raise ValueError("torsions is empty: give at least one torsion to scan")
+        raise InputError("torsions is empty: give at least one torsion to scan")
     if scanned.quartets.min() < 0 or scanned.quartets.max() >= n_atoms:
         as_quartets(scanned.quartets, n_atoms, "torsions")  # raises, naming the quartet
     seen: dict[tuple[int, int], int] = {}
     for t, bond in enumerate(scanned.bonds()):
         if bond in seen:
             first = seen[bond]
-            raise ValueError(
+            raise InputError(
                 f"torsions {first} ({scanned.labels[first]}) and {t} ({scanned.labels[t]}) "
                 f"turn the same bond {molecule.describe_atom(bond[0])} - "
                 f"{molecule.describe_atom(bond[1])}; scan each bond once"
@@ -170,9 +171,11 @@ def _relaxed_torsions(relax_torsions, molecule, scanned: _Torsions, n_atoms: int
 
 def _one_frame(frame) -> md.Trajectory:
     if not isinstance(frame, md.Trajectory):
-        raise TypeError(f"frame must be an mdtraj.Trajectory of one frame, got {describe(frame)}")
+        raise InputTypeError(
+            f"frame must be an mdtraj.Trajectory of one frame, got {describe(frame)}"
+        )
     if frame.n_frames != 1:
-        raise ValueError(
+        raise InputError(
             f"frame must hold exactly one frame, got {frame.n_frames}; pass traj[i] to pick one"
         )
     return frame
@@ -186,7 +189,9 @@ def _check_seed(seed) -> None:
     if isinstance(seed, np.random.Generator):
         return
     if isinstance(seed, bool) or not isinstance(seed, (numbers.Integral, np.integer)):
-        raise TypeError(f"seed must be an int or a numpy.random.Generator, got {describe(seed)}")
+        raise InputTypeError(
+            f"seed must be an int or a numpy.random.Generator, got {describe(seed)}"
+        )
 
 
 def _as_generator(seed) -> np.random.Generator:
@@ -310,25 +315,27 @@ def scan(
     if molecule is None:
         molecule = Molecule.from_trajectory(frame)
     elif molecule.n_atoms != frame.n_atoms:
-        raise ValueError(f"molecule has {molecule.n_atoms} atoms but frame has {frame.n_atoms}")
+        raise InputError(f"molecule has {molecule.n_atoms} atoms but frame has {frame.n_atoms}")
     if forcefield is None:
         forcefield = ForceField.steric(molecule)
     elif not isinstance(forcefield, ForceField):
-        raise TypeError(f"forcefield must be a torsionkit.ForceField, got {describe(forcefield)}")
+        raise InputTypeError(
+            f"forcefield must be a torsionkit.ForceField, got {describe(forcefield)}"
+        )
     if forcefield.n_atoms != frame.n_atoms:
-        raise ValueError(
+        raise InputError(
             f"forcefield is for {forcefield.n_atoms} atoms but frame has {frame.n_atoms}"
         )
     if energy_upper_limit is not None:
         if not relax:
-            raise ValueError("energy_upper_limit applies to relaxed scans only (relax=True)")
+            raise InputError("energy_upper_limit applies to relaxed scans only (relax=True)")
         energy_upper_limit = as_finite_scalar(energy_upper_limit, "energy_upper_limit")
         if energy_upper_limit <= 0.0:
-            raise ValueError(f"energy_upper_limit must be positive, got {energy_upper_limit}")
+            raise InputError(f"energy_upper_limit must be positive, got {energy_upper_limit}")
     _check_seed(seed)
     for name, value in (("n_sweeps", n_sweeps), ("max_iterations", max_iterations)):
         if isinstance(value, bool) or not isinstance(value, numbers.Integral) or value < 0:
-            raise ValueError(f"{name} must be a non-negative integer, got {describe(value)}")
+            raise InputError(f"{name} must be a non-negative integer, got {describe(value)}")
 
     scanned = _resolve_torsions(torsions, molecule, frame.n_atoms)
     ensure_finite(frame.xyz[0], "frame.xyz[0]")
@@ -339,14 +346,14 @@ def scan(
     if undefined.size:
         t = int(undefined[0])
         atoms = ", ".join(molecule.describe_atom(int(a)) for a in scanned.quartets[t])
-        raise ValueError(
+        raise InputError(
             f"torsion {t} ({scanned.labels[t]}) is undefined in frame: three of its atoms "
             f"({atoms}) are collinear"
         )
     axes = scan_grid(len(scanned), spacing, ranges, grids)
     n_points = math.prod(len(a) for a in axes)
     if n_points > max_grid_points and not allow_large_grid:
-        raise ValueError(
+        raise InputError(
             f"the grid has {n_points} points, more than max_grid_points={max_grid_points}; "
             f"pass allow_large_grid=True to run it anyway, or use a coarser spacing or ranges"
         )
@@ -452,8 +459,8 @@ def _wavefront(
 
     Returns the relaxed coordinates (G, N, 3) float64; fills ``info``.
     """
-    kt_hot = _GAS_CONSTANT * 600.0
-    kt_cold = _GAS_CONSTANT * 10.0
+    kt_hot = MOLAR_GAS_CONSTANT * 600.0
+    kt_cold = MOLAR_GAS_CONSTANT * 10.0
     step_hot, step_cold = np.deg2rad(60.0), np.deg2rad(5.0)
     greedy_step, greedy_min = np.deg2rad(10.0), np.deg2rad(0.1)
 

@@ -29,6 +29,8 @@ import numpy as np
 from mdtraj.core.trajectory import _TOPOLOGY_EXTS, _get_extension
 from mdtraj.formats.registry import FormatRegistry
 
+from torsionkit.errors import FileFormatError, InputError, InputFileNotFoundError, MissingExtraError
+
 __all__ = [
     "ChunkWriter",
     "PDBFormatError",
@@ -43,7 +45,7 @@ _COORD_RECORDS = ("ATOM  ", "HETATM")
 _PDB_EXTS = (".pdb", ".pdb.gz")
 
 
-class PDBFormatError(ValueError):
+class PDBFormatError(FileFormatError):
     """A PDB line that cannot be read; the message names the file and the line."""
 
 
@@ -61,13 +63,13 @@ def check_input_format(path: str | os.PathLike, name: str = "input") -> str:
     """Check that `path` exists and mdtraj reads its format; returns the extension."""
     path = os.fspath(path)
     if not os.path.exists(path):
-        raise FileNotFoundError(f"{name} {path!r} does not exist")
+        raise InputFileNotFoundError(f"{name} {path!r} does not exist")
     if os.path.isdir(path):
-        raise IsADirectoryError(f"{name} {path!r} is a directory, not a trajectory file")
+        raise InputError(f"{name} {path!r} is a directory, not a trajectory file")
     ext = _extension(path)
     if ext not in FormatRegistry.loaders:
         known = " ".join(sorted(FormatRegistry.loaders))
-        raise ValueError(
+        raise InputError(
             f"{name} {path!r}: unknown format {ext or '(no extension)'!r}; mdtraj reads {known}"
         )
     return ext
@@ -78,7 +80,7 @@ def check_output_format(path: str | os.PathLike, name: str = "output") -> str:
     ext = _extension(path)
     if ext not in ChunkWriter.streamed and ext not in _savers():
         known = " ".join(sorted(set(ChunkWriter.streamed) | set(_savers())))
-        raise ValueError(
+        raise InputError(
             f"{name} {os.fspath(path)!r}: mdtraj cannot write format "
             f"{ext or '(no extension)'!r}; it writes {known}"
         )
@@ -86,7 +88,7 @@ def check_output_format(path: str | os.PathLike, name: str = "output") -> str:
         import importlib.util
 
         if importlib.util.find_spec("tables") is None:
-            raise ImportError(
+            raise MissingExtraError(
                 f"{name} {os.fspath(path)!r}: mdtraj writes {ext} with PyTables, "
                 "which is not installed (pip install tables)"
             )
@@ -296,12 +298,12 @@ def load_topology(path: str | os.PathLike, top=None, name: str = "input") -> md.
             raise
         except Exception as exc:  # mdtraj's readers raise assorted types on a bad file
             text = str(exc).strip()
-            raise ValueError(
+            raise InputError(
                 f"{name} {path!r}: cannot read its topology, the file looks truncated or "
                 f"corrupt ({type(exc).__name__}: {text.splitlines()[0] if text else 'no message'})"
             ) from exc
     if top is None:
-        raise ValueError(f"{name} {path!r} holds no topology: give one with top= (--top)")
+        raise InputError(f"{name} {path!r} holds no topology: give one with top= (--top)")
     if isinstance(top, md.Trajectory):
         return top.topology
     if isinstance(top, md.Topology):
@@ -330,7 +332,7 @@ def iter_chunks(path, topology: md.Topology, chunk: int) -> Iterator[md.Trajecto
     if ext in _PDB_EXTS:
         for traj in _iter_pdb(path, chunk):
             if traj.n_atoms != topology.n_atoms:
-                raise ValueError(
+                raise InputError(
                     f"{path} has {traj.n_atoms} atoms, the topology has {topology.n_atoms}"
                 )
             yield traj
@@ -353,18 +355,18 @@ def iter_chunks(path, topology: md.Topology, chunk: int) -> Iterator[md.Trajecto
         text = str(exc)
         if "must be shape" in text or "n_atoms" in text or "atoms" in text:
             n_file = _atoms_in_file(path)
-            raise ValueError(
+            raise InputError(
                 f"{path} has {n_file if n_file is not None else 'a different number of'} atoms "
                 f"per frame, the topology has {topology.n_atoms}"
             ) from exc
-        raise ValueError(f"{path}: {text.splitlines()[0] if text else 'unreadable'}") from exc
+        raise InputError(f"{path}: {text.splitlines()[0] if text else 'unreadable'}") from exc
     except (MemoryError, RecursionError):
         raise
     except Exception as exc:
         # mdtraj's readers fail on a cut or corrupt file with RuntimeError
         # (XTC, TRR), bare Exception (GRO) and others: name the file instead.
         text = str(exc).strip()
-        raise ValueError(
+        raise InputError(
             f"{path}: cannot read the frames, the file looks truncated or corrupt "
             f"({type(exc).__name__}: {text.splitlines()[0] if text else 'no message'})"
         ) from exc
@@ -490,7 +492,7 @@ class ChunkWriter:
                 self._handle = opener(path, "w", force_overwrite=True)
             except ImportError as exc:
                 lines = [ln.strip() for ln in str(exc).splitlines() if ln.strip()]
-                raise ImportError(
+                raise MissingExtraError(
                     f"writing {ext} files: {lines[0] if lines else 'a module is missing'}"
                 ) from None
             if ext == ".h5":

@@ -1,9 +1,9 @@
 """Ordinary pair terms within a cutoff, found with a cell list, and their change in a move.
 
-Kernels of :mod:`torsionkit.kernels.energy` (``params`` layout there) for a
+Kernels of :mod:`torsionkit.kernels.energy.total` (``params`` layout there) for a
 force field with a cutoff: LJ (optionally switched) and reaction-field
 Coulomb, pairs at or beyond the cutoff skipped, exceptions skipped (they are
-summed by :mod:`torsionkit.kernels.bonded`). Coordinates nm, energies kJ/mol,
+summed by :mod:`torsionkit.kernels.energy.bonded`). Coordinates nm, energies kJ/mol,
 float64; kernels validate nothing.
 
 Both paths work in passes per atom position over the candidates of its
@@ -21,7 +21,7 @@ import math
 import numpy as np
 from numba import njit
 
-from torsionkit.kernels.nonbonded import R2_FLOOR
+from torsionkit.kernels.energy.nonbonded import R2_FLOOR
 
 __all__ = [
     "delta_pairs_cutoff",

@@ -18,15 +18,17 @@ from __future__ import annotations
 
 import numpy as np
 
-from torsionkit._cmap import cmap_coefficients
-from torsionkit._uff import uff_sigma_epsilon
 from torsionkit._validation import as_coordinates, describe
-from torsionkit.kernels import energy as _energy
+from torsionkit.constants import COULOMB_CONSTANT
+from torsionkit.errors import InputError, InputTypeError
+from torsionkit.forcefield.cmap import cmap_coefficients
+from torsionkit.forcefield.steric import uff_sigma_epsilon
+from torsionkit.kernels.energy import total as _energy
 
 __all__ = ["COMPONENTS", "ONE_4PI_EPS0", "ForceField", "exclusion_pairs"]
 
 #: Coulomb's constant in kJ nm / (mol e^2), the value OpenMM 8 uses.
-ONE_4PI_EPS0 = 138.93545764438198
+ONE_4PI_EPS0 = COULOMB_CONSTANT  # OpenMM's name for it
 
 #: Names of the energy terms, in the order of :meth:`ForceField.components`.
 COMPONENTS = ("lj", "coulomb", "lj14", "coulomb14", "torsion", "cmap")
@@ -35,10 +37,10 @@ COMPONENTS = ("lj", "coulomb", "lj14", "coulomb14", "torsion", "cmap")
 def _float_array(value, name, shape0):
     array = np.ascontiguousarray(value, dtype=np.float64)
     if array.ndim != 1 or array.shape[0] != shape0:
-        raise ValueError(f"{name} must have shape ({shape0},), got shape {array.shape}")
+        raise InputError(f"{name} must have shape ({shape0},), got shape {array.shape}")
     if not np.all(np.isfinite(array)):
         bad = int(np.flatnonzero(~np.isfinite(array))[0])
-        raise ValueError(f"{name} must be finite, got {array[bad]} at index {bad}")
+        raise InputError(f"{name} must be finite, got {array[bad]} at index {bad}")
     return array
 
 
@@ -47,13 +49,13 @@ def _pairs_array(value, name, n_atoms, width):
     if array.size == 0:
         return np.zeros((0, width), dtype=np.int64)
     if not np.issubdtype(array.dtype, np.integer):
-        raise TypeError(f"{name} must hold integer atom indices, got {describe(array)}")
+        raise InputTypeError(f"{name} must hold integer atom indices, got {describe(array)}")
     if array.ndim != 2 or array.shape[1] != width:
-        raise ValueError(f"{name} must have shape (n, {width}), got shape {array.shape}")
+        raise InputError(f"{name} must have shape (n, {width}), got shape {array.shape}")
     bad = (array < 0) | (array >= n_atoms)
     if np.any(bad):
         row = int(np.argwhere(bad)[0][0])
-        raise ValueError(
+        raise InputError(
             f"{name}[{row}] = {array[row].tolist()} holds an atom index out of range "
             f"for {n_atoms} atoms"
         )
@@ -140,19 +142,19 @@ class ForceField:
     ):
         sigma_arr = np.asarray(sigma)
         if sigma_arr.ndim != 1:
-            raise ValueError(f"sigma must be one-dimensional, got shape {sigma_arr.shape}")
+            raise InputError(f"sigma must be one-dimensional, got shape {sigma_arr.shape}")
         n = sigma_arr.shape[0]
         self.n_atoms = int(n)
         self.sigma = _float_array(sigma, "sigma", n)
         self.epsilon = _float_array(epsilon, "epsilon", n)
         self.charge = _float_array(charge, "charge", n)
         if np.any(self.sigma < 0) or np.any(self.epsilon < 0):
-            raise ValueError("sigma and epsilon must be non-negative")
+            raise InputError("sigma and epsilon must be non-negative")
 
         pairs = _pairs_array(exceptions, "exceptions", n, 2)
         if pairs.shape[0] and np.any(pairs[:, 0] == pairs[:, 1]):
             row = int(np.flatnonzero(pairs[:, 0] == pairs[:, 1])[0])
-            raise ValueError(f"exceptions[{row}] pairs atom {pairs[row, 0]} with itself")
+            raise InputError(f"exceptions[{row}] pairs atom {pairs[row, 0]} with itself")
         pairs = np.sort(pairs, axis=1)
         e = pairs.shape[0]
         if exception_params is None:
@@ -160,12 +162,12 @@ class ForceField:
         else:
             exc = np.asarray(exception_params, dtype=np.float64)
             if exc.shape != (e, 3):
-                raise ValueError(f"exception_params must have shape ({e}, 3), got {exc.shape}")
+                raise InputError(f"exception_params must have shape ({e}, 3), got {exc.shape}")
         key = pairs[:, 0] * n + pairs[:, 1]
         _uniq, first, counts = np.unique(key, return_index=True, return_counts=True)
         if np.any(counts > 1):
             dup = pairs[first[np.flatnonzero(counts > 1)[0]]]
-            raise ValueError(f"exceptions list the pair {dup.tolist()} more than once")
+            raise InputError(f"exceptions list the pair {dup.tolist()} more than once")
         self.exceptions = pairs
         self.exception_charge_prod = _float_array(exc[:, 0], "exception charge products", e)
         self.exception_sigma = _float_array(exc[:, 1], "exception sigmas", e)
@@ -175,7 +177,7 @@ class ForceField:
         t = self.torsions.shape[0]
         tp = np.zeros((t, 3)) if torsion_params is None else np.asarray(torsion_params, float)
         if tp.shape != (t, 3):
-            raise ValueError(f"torsion_params must have shape ({t}, 3), got {tp.shape}")
+            raise InputError(f"torsion_params must have shape ({t}, 3), got {tp.shape}")
         self.torsion_periodicity = _float_array(tp[:, 0], "torsion periodicities", t)
         self.torsion_phase = _float_array(tp[:, 1], "torsion phases", t)
         self.torsion_k = _float_array(tp[:, 2], "torsion force constants", t)
@@ -185,14 +187,14 @@ class ForceField:
         if cutoff is not None:
             cutoff = float(cutoff)
             if not (np.isfinite(cutoff) and cutoff > 0):
-                raise ValueError(f"cutoff must be a positive distance in nm, got {cutoff}")
+                raise InputError(f"cutoff must be a positive distance in nm, got {cutoff}")
         self.cutoff = cutoff
         if switch_distance is not None:
             if cutoff is None:
-                raise ValueError("switch_distance needs a cutoff")
+                raise InputError("switch_distance needs a cutoff")
             switch_distance = float(switch_distance)
             if not 0 <= switch_distance < cutoff:
-                raise ValueError(
+                raise InputError(
                     f"switch_distance must be in [0, cutoff={cutoff}), got {switch_distance}"
                 )
         self.switch_distance = switch_distance
@@ -210,15 +212,15 @@ class ForceField:
         self.cmap_maps = [np.asarray(m, dtype=np.float64) for m in maps]
         for k, grid in enumerate(self.cmap_maps):
             if grid.ndim != 2 or grid.shape[0] != grid.shape[1] or grid.shape[0] < 2:
-                raise ValueError(f"CMAP map {k} must be a square grid, got shape {grid.shape}")
+                raise InputError(f"CMAP map {k} must be a square grid, got shape {grid.shape}")
         self.cmap_atoms = _pairs_array(atoms, "CMAP atoms", n, 8)
         self.cmap_map = np.ascontiguousarray(map_index, dtype=np.int64).reshape(-1)
         if self.cmap_map.shape[0] != self.cmap_atoms.shape[0]:
-            raise ValueError("CMAP atoms and map indices differ in length")
+            raise InputError("CMAP atoms and map indices differ in length")
         if self.cmap_map.size and (
             self.cmap_map.min() < 0 or self.cmap_map.max() >= len(self.cmap_maps)
         ):
-            raise ValueError(f"CMAP map index out of range for {len(self.cmap_maps)} maps")
+            raise InputError(f"CMAP map index out of range for {len(self.cmap_maps)} maps")
 
     def __repr__(self) -> str:
         cut = "no cutoff" if self.cutoff is None else f"cutoff {self.cutoff} nm"
@@ -285,7 +287,7 @@ class ForceField:
         """
         for attr in ("topology", "bonds", "n_atoms"):
             if not hasattr(mol, attr):
-                raise TypeError(
+                raise InputTypeError(
                     f"mol must be a torsionkit.Molecule (with .{attr}), got {describe(mol)}"
                 )
         n = int(mol.n_atoms)
@@ -293,7 +295,7 @@ class ForceField:
             atom.element.symbol if atom.element is not None else "" for atom in mol.topology.atoms
         ]
         if len(symbols) != n:
-            raise ValueError(f"mol.topology has {len(symbols)} atoms, mol.n_atoms is {n}")
+            raise InputError(f"mol.topology has {len(symbols)} atoms, mol.n_atoms is {n}")
         sigma, epsilon, _ = uff_sigma_epsilon(symbols)
         charge = np.zeros(n) if charges is None else _float_array(charges, "charges", n)
         bonds = _pairs_array(np.asarray(mol.bonds), "mol.bonds", n, 2)
@@ -315,8 +317,8 @@ class ForceField:
 
     @classmethod
     def from_openmm(cls, system) -> ForceField:
-        """Import an OpenMM ``System``: see :func:`torsionkit._openmm.from_openmm`."""
-        from torsionkit._openmm import from_openmm
+        """Import an OpenMM ``System``: see :func:`torsionkit.forcefield.openmm.from_openmm`."""
+        from torsionkit.forcefield.openmm import from_openmm
 
         return from_openmm(cls, system)
 
@@ -324,9 +326,9 @@ class ForceField:
     def from_openmm_xml(cls, topology, *xml_files, cutoff=None, **kwargs) -> ForceField:
         """Parametrise `topology` with OpenMM force-field files and import the result.
 
-        See :func:`torsionkit._openmm.from_openmm_xml`.
+        See :func:`torsionkit.forcefield.openmm.from_openmm_xml`.
         """
-        from torsionkit._openmm import from_openmm_xml
+        from torsionkit.forcefield.openmm import from_openmm_xml
 
         return from_openmm_xml(cls, topology, *xml_files, cutoff=cutoff, **kwargs)
 
@@ -334,7 +336,7 @@ class ForceField:
     def kernel_params(self) -> tuple:
         """The tuple of contiguous arrays and floats the energy kernels take.
 
-        Its layout is documented in :mod:`torsionkit.kernels.energy`; it is
+        Its layout is documented in :mod:`torsionkit.kernels.energy.total`; it is
         built once and cached (the force field is not meant to be mutated).
         """
         if self._params is None:
@@ -403,7 +405,7 @@ class ForceField:
         if xyz.ndim == 2:
             xyz = xyz[None]
         if xyz.shape[1] != self.n_atoms:
-            raise ValueError(
+            raise InputError(
                 f"traj_or_xyz has {xyz.shape[1]} atoms, the force field {self.n_atoms}"
             )
         return np.ascontiguousarray(xyz, dtype=np.float64)

@@ -3,7 +3,7 @@
 A :class:`Molecule` holds the bond graph of a system once: mdtraj's bonds
 (standard residue templates, CONECT records) plus bonds inferred from
 distances with the covalent radii of Cordero et al. (2008) where mdtraj has
-none (ligands, HETATM records without CONECT); see :mod:`torsionkit._covalent`
+none (ligands, HETATM records without CONECT); see :mod:`torsionkit.topology.covalent`
 for the table and the tolerance. From it come the ring bonds, the rotatable
 torsions and, for every torsion, the atoms that move: a :class:`TorsionSet`
 holds them as flat index arrays with offsets, exactly what the kernels of
@@ -15,9 +15,10 @@ from __future__ import annotations
 import mdtraj as md
 import numpy as np
 
-from torsionkit import _covalent
-from torsionkit._graph import BondGraph
 from torsionkit._validation import as_coordinates, as_quartets, describe
+from torsionkit.errors import InputError, InputTypeError
+from torsionkit.topology import covalent as _covalent
+from torsionkit.topology.graph import BondGraph
 
 __all__ = ["NAMED_TORSIONS", "Molecule", "TorsionSet"]
 
@@ -57,7 +58,7 @@ class TorsionSet:
         self.signs = np.ascontiguousarray(signs, dtype=np.float64)
         n = self.quartets.shape[0]
         if self.offsets.shape != (n + 1,) or self.signs.shape != (n,):
-            raise ValueError(
+            raise InputError(
                 f"TorsionSet of {n} quartets needs offsets of shape ({n + 1},) and signs of "
                 f"shape ({n},), got {self.offsets.shape} and {self.signs.shape}"
             )
@@ -65,7 +66,7 @@ class TorsionSet:
         self.max_atom = int(max(self.quartets.max(initial=-1), self.moving.max(initial=-1)))
         self.labels = list(labels) if labels is not None else [""] * n
         if len(self.labels) != n:
-            raise ValueError(f"TorsionSet of {n} quartets got {len(self.labels)} labels")
+            raise InputError(f"TorsionSet of {n} quartets got {len(self.labels)} labels")
 
     def __len__(self) -> int:
         return self.quartets.shape[0]
@@ -179,9 +180,9 @@ class Molecule:
             that would be bonded through a periodic image.
         """
         if not isinstance(traj, md.Trajectory):
-            raise TypeError(f"traj must be an mdtraj.Trajectory, got {describe(traj)}")
+            raise InputTypeError(f"traj must be an mdtraj.Trajectory, got {describe(traj)}")
         if traj.n_frames == 0:
-            raise ValueError("traj has no frames")
+            raise InputError("traj has no frames")
         box = None if traj.unitcell_vectors is None else traj.unitcell_vectors[0]
         return cls.from_topology(traj.topology, traj.xyz[0], infer_bonds=infer_bonds, box=box)
 
@@ -200,7 +201,7 @@ class Molecule:
             Periodic box vectors (rows, nm), as ``traj.unitcell_vectors[0]``.
             With it, atoms whose bonds are inferred are also checked for a
             molecule split across the box (see
-            :func:`torsionkit._covalent.bonds_across_box`); without it, such a
+            :func:`torsionkit.topology.covalent.bonds_across_box`); without it, such a
             split only shows as missing bonds.
 
         Raises
@@ -209,16 +210,16 @@ class Molecule:
             As :meth:`from_trajectory`, and if `xyz` does not match the topology.
         """
         if not isinstance(topology, md.Topology):
-            raise TypeError(f"topology must be an mdtraj.Topology, got {describe(topology)}")
+            raise InputTypeError(f"topology must be an mdtraj.Topology, got {describe(topology)}")
         if infer_bonds not in ("missing", "all", "none"):
-            raise ValueError(f"infer_bonds must be 'missing', 'all' or 'none', got {infer_bonds!r}")
+            raise InputError(f"infer_bonds must be 'missing', 'all' or 'none', got {infer_bonds!r}")
         frames = as_coordinates(xyz, "xyz")
         frame = np.array(frames[0] if frames.ndim == 3 else frames, dtype=np.float64)
         n = topology.n_atoms
         if n == 0:
-            raise ValueError("topology has no atoms")
+            raise InputError("topology has no atoms")
         if frame.shape[0] != n:
-            raise ValueError(f"xyz has {frame.shape[0]} atoms, the topology {n}")
+            raise InputError(f"xyz has {frame.shape[0]} atoms, the topology {n}")
         known = []
         orders = []
         if infer_bonds != "all":
@@ -258,7 +259,7 @@ class Molecule:
             broken = length > _covalent.BROKEN_BOND_FACTOR * (radii[a] + radii[b])
         if np.any(broken):
             n = int(np.flatnonzero(broken)[0])
-            raise ValueError(
+            raise InputError(
                 f"bond {self.describe_atom(a[n])} - {self.describe_atom(b[n])} is "
                 f"{length[n]:.3f} nm long, far longer than its covalent length "
                 f"{radii[a[n]] + radii[b[n]]:.3f} nm: the molecule looks broken across the "
@@ -299,9 +300,9 @@ class Molecule:
 
     def _atom_index(self, i, name: str) -> int:
         if isinstance(i, bool) or not isinstance(i, (int, np.integer)):
-            raise TypeError(f"{name} must be an atom index, got {describe(i)}")
+            raise InputTypeError(f"{name} must be an atom index, got {describe(i)}")
         if not 0 <= int(i) < self.n_atoms:
-            raise ValueError(f"{name} = {int(i)} is out of range for {self.n_atoms} atoms")
+            raise InputError(f"{name} = {int(i)} is out of range for {self.n_atoms} atoms")
         return int(i)
 
     # --------------------------------------------------------------------- torsions
@@ -314,7 +315,7 @@ class Molecule:
         """Every rotatable bond as a torsion, with its moving atoms.
 
         A bond j-k is rotatable when it is single (see
-        :func:`torsionkit._covalent.multiple_bonds`), not on a ring, each of j
+        :func:`torsionkit.topology.covalent.multiple_bonds`), not on a ring, each of j
         and k has another neighbour, and neither is linear (sp: two neighbours
         at more than 170 degrees). This is RDKit's non-strict definition
         (``CalcNumRotatableBonds(mol, strict=False)``) on molecules with
@@ -433,7 +434,7 @@ class Molecule:
             quartet is not rotatable.
         """
         if name not in NAMED_TORSIONS:
-            raise ValueError(f"name must be one of {', '.join(NAMED_TORSIONS)}; got {name!r}")
+            raise InputError(f"name must be one of {', '.join(NAMED_TORSIONS)}; got {name!r}")
         _check_move(move)
         probe = md.Trajectory(self.xyz[None].astype(np.float32), self.topology)
         found, _ = getattr(md, f"compute_{name}")(probe)
@@ -467,7 +468,7 @@ class Molecule:
 
     def _raise_repeat(self, quartet, name: str) -> None:
         again = next(a for n, a in enumerate(quartet) if a in quartet[:n])
-        raise ValueError(
+        raise InputError(
             f"{name} = {list(quartet)} repeats atom {self.describe_atom(again)}: "
             "a torsion needs four different atoms"
         )
@@ -478,21 +479,21 @@ class Molecule:
             self._raise_repeat(quartet, name)
         for a, b, what in ((i, j, "i-j"), (j, k, "j-k"), (k, l, "k-l")):
             if not self.is_bonded(a, b):
-                raise ValueError(
+                raise InputError(
                     f"{name}: atoms {self.describe_atom(a)} and {self.describe_atom(b)} "
                     f"({what}) are not bonded"
                 )
         if self.in_ring(j, k):
             ring = self._graph.shortest_cycle(j, k)
             atoms = ", ".join(self.describe_atom(a) for a in ring)
-            raise ValueError(
+            raise InputError(
                 f"{name}: bond {self.describe_atom(j)} - {self.describe_atom(k)} lies on a "
                 f"{len(ring)}-membered ring ({atoms}) and cannot be rotated"
             )
         for a, b, c in ((i, j, k), (j, k, l)):
             angle = _angle(self.xyz, a, b, c)
             if angle > LINEAR_ANGLE:
-                raise ValueError(
+                raise InputError(
                     f"{name}: atoms {self.describe_atom(a)}, {self.describe_atom(b)}, "
                     f"{self.describe_atom(c)} are collinear (bond angle {angle:.1f} degrees), "
                     "so the dihedral is undefined"
@@ -571,7 +572,7 @@ def _check_box_split(topology, frame, elements, candidates, isolated, box, infer
     if pairs.size == 0:
         return
     a, b = (topology.atom(int(x)) for x in pairs[0])
-    raise ValueError(
+    raise InputError(
         f"atoms {a.index} ({a.name}, {a.residue}) and {b.index} ({b.name}, {b.residue}) are "
         "bonded only through a periodic image: the molecule looks broken across the periodic "
         f"box ({len(pairs)} such pairs); make molecules whole first "
@@ -581,7 +582,7 @@ def _check_box_split(topology, frame, elements, candidates, isolated, box, infer
 
 def _check_move(move) -> None:
     if move not in _MOVES:
-        raise ValueError(f"move must be 'last' or 'smaller', got {move!r}")
+        raise InputError(f"move must be 'last' or 'smaller', got {move!r}")
 
 
 def _bond_order(bond) -> int:

@@ -13,6 +13,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from torsionkit.constants import KCAL_TO_KJ
+
 __all__ = ["FALLBACK", "UFF_NONBOND", "uff_sigma_epsilon"]
 
 #: element symbol -> (x_i in Å, D_i in kcal/mol), Rappé et al. 1992, Table 1.
@@ -40,7 +42,6 @@ UFF_NONBOND = {
     "Fr": (4.900, 0.050), "Ra": (3.677, 0.404),
 }  # fmt: skip
 
-_KCAL = 4.184
 _TWO_SIXTH = 2.0 ** (1.0 / 6.0)
 
 #: Used for atoms whose element is unknown or missing from the table (virtual
@@ -65,5 +66,5 @@ def uff_sigma_epsilon(symbols) -> tuple[np.ndarray, np.ndarray, list[int]]:
             key = FALLBACK.lower()
         x, d = table[key]
         sigma[n] = 0.1 * x / _TWO_SIXTH
-        epsilon[n] = d * _KCAL
+        epsilon[n] = d * KCAL_TO_KJ
     return sigma, epsilon, fell_back

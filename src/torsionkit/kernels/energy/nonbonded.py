@@ -1,10 +1,10 @@
 """Ordinary LJ and Coulomb pair terms with no cutoff, and their change in a move.
 
-Kernels of :mod:`torsionkit.kernels.energy` (``params`` layout there): the
+Kernels of :mod:`torsionkit.kernels.energy.total` (``params`` layout there): the
 all-pairs sum of one frame, vectorised rows or a scalar double loop for
 small systems, and the moving x fixed pair sum of a rigid move. Also the
 energy of one ordinary pair, shared with the cutoff paths of
-:mod:`torsionkit.kernels.cells`. Coordinates nm, energies kJ/mol, float64;
+:mod:`torsionkit.kernels.energy.cells`. Coordinates nm, energies kJ/mol, float64;
 kernels validate nothing.
 """
 

@@ -45,12 +45,12 @@ with their own charge product, sigma and epsilon, plain Coulomb and no cutoff,
 as OpenMM does. Bonds and angles are absent: a rigid turn about a bond does
 not change them.
 
-The terms are computed in :mod:`torsionkit.kernels.nonbonded` (ordinary
-pairs, no cutoff), :mod:`torsionkit.kernels.cells` (ordinary pairs within a
-cutoff) and :mod:`torsionkit.kernels.bonded` (exceptions, torsions, CMAP);
+The terms are computed in :mod:`torsionkit.kernels.energy.nonbonded` (ordinary
+pairs, no cutoff), :mod:`torsionkit.kernels.energy.cells` (ordinary pairs within a
+cutoff) and :mod:`torsionkit.kernels.energy.bonded` (exceptions, torsions, CMAP);
 the entry points here dispatch to them. The Monte Carlo loop's aids, the pair
-energies of the current frame (:mod:`torsionkit.kernels.paircache`) and the
-bonded terms crossing each torsion (:mod:`torsionkit.kernels.crossing`), are
+energies of the current frame (:mod:`torsionkit.kernels.energy.paircache`) and the
+bonded terms crossing each torsion (:mod:`torsionkit.kernels.energy.crossing`), are
 used by `delta_energy_cached_into`.
 """
 
@@ -59,10 +59,15 @@ from __future__ import annotations
 import numpy as np
 from numba import njit, prange
 
-from torsionkit.kernels.bonded import bonded_terms, delta_cmap, delta_exceptions, delta_torsions
-from torsionkit.kernels.cells import delta_pairs_cutoff, pairs_cells
-from torsionkit.kernels.crossing import delta_crossing_exceptions, delta_crossing_torsions
-from torsionkit.kernels.nonbonded import (
+from torsionkit.kernels.energy.bonded import (
+    bonded_terms,
+    delta_cmap,
+    delta_exceptions,
+    delta_torsions,
+)
+from torsionkit.kernels.energy.cells import delta_pairs_cutoff, pairs_cells
+from torsionkit.kernels.energy.crossing import delta_crossing_exceptions, delta_crossing_torsions
+from torsionkit.kernels.energy.nonbonded import (
     MIN_VECTOR_ROW,
     PAD,
     R2_FLOOR,
@@ -70,7 +75,7 @@ from torsionkit.kernels.nonbonded import (
     pairs_all,
     pairs_all_scalar,
 )
-from torsionkit.kernels.paircache import delta_pairs_cached
+from torsionkit.kernels.energy.paircache import delta_pairs_cached
 
 __all__ = [
     "N_COMPONENTS",

@@ -8,6 +8,8 @@ import tempfile
 from collections.abc import Iterator
 from pathlib import Path
 
+from torsionkit.errors import InputFileNotFoundError
+
 __all__ = ["atomic_output"]
 
 
@@ -28,7 +30,7 @@ def atomic_output(path: str | os.PathLike) -> Iterator[Path]:
     target = Path(path)
     directory = target.parent if str(target.parent) else Path(".")
     if not directory.is_dir():
-        raise FileNotFoundError(f"output directory {str(directory)!r} does not exist")
+        raise InputFileNotFoundError(f"output directory {str(directory)!r} does not exist")
     suffix = "".join(target.suffixes) or ".tmp"
     fd, tmp_name = tempfile.mkstemp(prefix=f".{target.stem}.", suffix=suffix, dir=directory)
     os.close(fd)
