@@ -23,6 +23,7 @@ from torsionkit.errors import InputError, InputFileNotFoundError, InputTypeError
 from torsionkit.geometry import compute_dihedrals
 from torsionkit.io.atomic import atomic_output
 from torsionkit.prep import iter_frames
+from torsionkit.topology.named import NAMED_TORSIONS, find_named_torsions
 
 __all__ = [
     "NAMED_TORSIONS",
@@ -34,19 +35,6 @@ __all__ = [
     "require_matplotlib",
 ]
 
-# name -> the mdtraj function that finds its quartets. A column is labelled by
-# the residue of atom k, as Molecule.named_torsions does: phi, psi and chi of
-# residue i, and omega of the residue whose N it holds (CA_i-C_i-N_i+1-CA_i+1).
-NAMED_TORSIONS = {
-    "phi": md.compute_phi,
-    "psi": md.compute_psi,
-    "omega": md.compute_omega,
-    "chi1": md.compute_chi1,
-    "chi2": md.compute_chi2,
-    "chi3": md.compute_chi3,
-    "chi4": md.compute_chi4,
-    "chi5": md.compute_chi5,
-}
 
 _OUTPUT_EXTS = (".csv", ".npz")
 
@@ -161,7 +149,7 @@ def named_quartets(topology: md.Topology, names) -> tuple[np.ndarray, list[str]]
         key = str(name).lower()
         if key not in NAMED_TORSIONS:
             raise InputError(f"unknown named torsion {name!r}; known: {', '.join(NAMED_TORSIONS)}")
-        indices, _ = NAMED_TORSIONS[key](probe, periodic=False)
+        indices = find_named_torsions(probe, key)
         for quartet in indices:
             quartets.append(quartet)
             labels.append(f"{key}:{topology.atom(int(quartet[2])).residue}")

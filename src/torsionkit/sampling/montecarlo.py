@@ -29,9 +29,10 @@ from torsionkit.kernels import montecarlo as _mc
 from torsionkit.sampling.checkpoint import load_checkpoint, restore_generator, save_checkpoint
 from torsionkit.sampling.moves import as_moves
 from torsionkit.sampling.reporters import Chunk, CSVLog, ProgressBar, TrajectoryWriter
+from torsionkit.seeding import as_generator
 from torsionkit.topology import TorsionSet
 
-__all__ = ["BOLTZMANN", "MonteCarlo", "SamplingResult", "as_generator"]
+__all__ = ["BOLTZMANN", "MonteCarlo", "SamplingResult"]
 
 #: Molar gas constant in kJ/(mol K), as OpenMM's MOLAR_GAS_CONSTANT_R.
 BOLTZMANN = MOLAR_GAS_CONSTANT  # k_B per mole, kJ/(mol K)
@@ -42,21 +43,6 @@ _CHUNK_STEPS = 20_000
 _CHUNK_BYTES = 16 * 2**20
 # Equilibration adjusts the step after every block of this many steps.
 _TUNE_BLOCK = 1_000
-
-
-def as_generator(seed) -> np.random.Generator:
-    """A numpy Generator from an int seed, a Generator (used as is) or None (fresh entropy).
-
-    Raises
-    ------
-    TypeError
-        If `seed` is none of these.
-    """
-    if isinstance(seed, np.random.Generator):
-        return seed
-    if seed is None or (isinstance(seed, (int, np.integer)) and not isinstance(seed, bool)):
-        return np.random.default_rng(seed)
-    raise InputTypeError(f"seed must be an int or a numpy.random.Generator, got {describe(seed)}")
 
 
 @dataclass

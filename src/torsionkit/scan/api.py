@@ -33,6 +33,8 @@ from torsionkit.kernels import rigidscan as _rigidscan
 from torsionkit.scan.grid import MAX_GRID_POINTS, grid_neighbors, grid_points, scan_grid
 from torsionkit.scan.result import ScanResult
 from torsionkit.scan.terms import MAX_GROUPED_ATOMS, rigid_terms
+from torsionkit.seeding import as_generator
+from torsionkit.topology import TorsionSet
 
 __all__ = ["MAX_GRID_POINTS", "MAX_GROUPED_ATOMS", "WAVEFRONT_TOLERANCE", "ScanResult", "scan"]
 
@@ -48,61 +50,13 @@ WAVEFRONT_TOLERANCE = 1e-3
 _PARALLEL_MIN_WORK = 2_000_000
 
 
-class _Torsions:
-    """Flat torsion arrays, as the kernels take them, with labels."""
-
-    def __init__(self, quartets, moving, offsets, signs, labels):
-        self.quartets = np.ascontiguousarray(quartets, dtype=np.int64).reshape(-1, 4)
-        self.moving = np.ascontiguousarray(moving, dtype=np.int64)
-        self.offsets = np.ascontiguousarray(offsets, dtype=np.int64)
-        self.signs = np.ascontiguousarray(signs, dtype=np.float64)
-        self.labels = list(labels)
-
-    @classmethod
-    def of(cls, torsion_set) -> _Torsions:
-        quartets = np.asarray(torsion_set.quartets, dtype=np.int64).reshape(-1, 4)
-        labels = list(getattr(torsion_set, "labels", None) or [])
-        if len(labels) != len(quartets):
-            labels = ["-".join(str(int(a)) for a in q) for q in quartets]
-        return cls(quartets, torsion_set.moving, torsion_set.offsets, torsion_set.signs, labels)
-
-    @classmethod
-    def concatenate(cls, parts) -> _Torsions:
-        # Each part's moving atoms are one run, moving[offsets[0]:offsets[-1]].
-        moving, offsets, start = [], [np.zeros(1, dtype=np.int64)], 0
-        for part in parts:
-            first, last = int(part.offsets[0]), int(part.offsets[-1])
-            moving.append(part.moving[first:last])
-            offsets.append(part.offsets[1:] - first + start)
-            start += last - first
-        return cls(
-            np.concatenate([p.quartets for p in parts]) if parts else np.zeros((0, 4)),
-            np.concatenate(moving) if moving else np.zeros(0),
-            np.concatenate(offsets),
-            np.concatenate([p.signs for p in parts]) if parts else np.zeros(0),
-            [label for p in parts for label in p.labels],
+def _as_torsion_set(value) -> TorsionSet:
+    """A labelled TorsionSet of a TorsionSet or any object with its four arrays."""
+    if not isinstance(value, TorsionSet):
+        value = TorsionSet(
+            value.quartets, value.moving, value.offsets, value.signs, getattr(value, "labels", None)
         )
-
-    def subset(self, keep) -> _Torsions:
-        keep = [int(t) for t in keep]
-        moving, offsets = [], [0]
-        for t in keep:
-            atoms = self.moving[self.offsets[t] : self.offsets[t + 1]]
-            moving.append(atoms)
-            offsets.append(offsets[-1] + atoms.size)
-        return _Torsions(
-            self.quartets[keep],
-            np.concatenate(moving) if moving else np.zeros(0),
-            offsets,
-            self.signs[keep],
-            [self.labels[t] for t in keep],
-        )
-
-    def __len__(self) -> int:
-        return int(self.quartets.shape[0])
-
-    def bonds(self) -> list[tuple[int, int]]:
-        return [tuple(sorted((int(q[1]), int(q[2])))) for q in self.quartets]
+    return value.labelled()
 
 
 def _is_torsion_set(value) -> bool:
@@ -117,7 +71,7 @@ def _is_quartet(value) -> bool:
     )
 
 
-def _resolve_torsions(torsions, molecule, n_atoms: int) -> _Torsions:
+def _resolve_torsions(torsions, molecule, n_atoms: int) -> TorsionSet:
     """Scanned torsions from a TorsionSet, quartets, or a list mixing both."""
     if _is_torsion_set(torsions) or isinstance(torsions, np.ndarray) or _is_quartet(torsions):
         items = [torsions]
@@ -131,13 +85,13 @@ def _resolve_torsions(torsions, molecule, n_atoms: int) -> _Torsions:
     parts = []
     for position, item in enumerate(items):
         if _is_torsion_set(item):
-            part = _Torsions.of(item)
+            part = _as_torsion_set(item)
         else:
             quartets = as_quartets(item, n_atoms, f"torsions[{position}]")
             # Molecule.torsions names ring bonds, unbonded atoms, ... in its errors.
-            part = _Torsions.of(molecule.torsions(quartets, move="last"))
+            part = _as_torsion_set(molecule.torsions(quartets, move="last"))
         parts.append(part)
-    scanned = _Torsions.concatenate(parts)
+    scanned = TorsionSet.concatenate(parts)
     if len(scanned) == 0:
         raise InputError("torsions is empty: give at least one torsion to scan")
     if scanned.quartets.min() < 0 or scanned.quartets.max() >= n_atoms:
@@ -155,18 +109,20 @@ def _resolve_torsions(torsions, molecule, n_atoms: int) -> _Torsions:
     return scanned
 
 
-def _relaxed_torsions(relax_torsions, molecule, scanned: _Torsions, n_atoms: int) -> _Torsions:
+def _relaxed_torsions(relax_torsions, molecule, scanned: TorsionSet, n_atoms: int) -> TorsionSet:
     """The torsions a relaxed scan optimises: all rotatable ones not on a scanned bond."""
     if relax_torsions is None:
-        candidates = _Torsions.of(molecule.rotatable_torsions(exclude_amides=True, move="smaller"))
+        candidates = _as_torsion_set(
+            molecule.rotatable_torsions(exclude_amides=True, move="smaller")
+        )
     elif _is_torsion_set(relax_torsions):
-        candidates = _Torsions.of(relax_torsions)
+        candidates = _as_torsion_set(relax_torsions)
     else:
         quartets = as_quartets(relax_torsions, n_atoms, "relax_torsions")
-        candidates = _Torsions.of(molecule.torsions(quartets, move="smaller"))
+        candidates = _as_torsion_set(molecule.torsions(quartets, move="smaller"))
     held = set(scanned.bonds())
     keep = [t for t, bond in enumerate(candidates.bonds()) if bond not in held]
-    return candidates.subset(keep)
+    return candidates[np.asarray(keep, dtype=np.int64)]
 
 
 def _one_frame(frame) -> md.Trajectory:
@@ -183,20 +139,6 @@ def _one_frame(frame) -> md.Trajectory:
 
 def _seeds(rng: np.random.Generator, n: int) -> np.ndarray:
     return rng.integers(0, np.iinfo(np.int64).max, size=n, dtype=np.int64).astype(np.uint64)
-
-
-def _check_seed(seed) -> None:
-    if isinstance(seed, np.random.Generator):
-        return
-    if isinstance(seed, bool) or not isinstance(seed, (numbers.Integral, np.integer)):
-        raise InputTypeError(
-            f"seed must be an int or a numpy.random.Generator, got {describe(seed)}"
-        )
-
-
-def _as_generator(seed) -> np.random.Generator:
-    _check_seed(seed)
-    return seed if isinstance(seed, np.random.Generator) else np.random.default_rng(int(seed))
 
 
 def _trajectory(template: md.Trajectory, xyz: np.ndarray) -> md.Trajectory:
@@ -332,7 +274,7 @@ def scan(
         energy_upper_limit = as_finite_scalar(energy_upper_limit, "energy_upper_limit")
         if energy_upper_limit <= 0.0:
             raise InputError(f"energy_upper_limit must be positive, got {energy_upper_limit}")
-    _check_seed(seed)
+    rng = as_generator(seed)
     for name, value in (("n_sweeps", n_sweeps), ("max_iterations", max_iterations)):
         if isinstance(value, bool) or not isinstance(value, numbers.Integral) or value < 0:
             raise InputError(f"{name} must be a non-negative integer, got {describe(value)}")
@@ -370,7 +312,6 @@ def scan(
             traj, angles, rigid_energies, axes, scanned.quartets, scanned.labels, False, info
         )
 
-    rng = _as_generator(seed)
     relaxed = _relaxed_torsions(relax_torsions, molecule, scanned, frame.n_atoms)
     info["relaxed_torsions"] = relaxed.labels
     rigid = np.repeat(base[None], n_points, axis=0)

@@ -19,11 +19,11 @@ from torsionkit._validation import as_coordinates, as_quartets, describe
 from torsionkit.errors import InputError, InputTypeError
 from torsionkit.topology import covalent as _covalent
 from torsionkit.topology.graph import BondGraph
+from torsionkit.topology.named import NAMED_TORSIONS, find_named_torsions
 
 __all__ = ["NAMED_TORSIONS", "Molecule", "TorsionSet"]
 
 #: Torsion names understood by :meth:`Molecule.named_torsions` (mdtraj's definitions).
-NAMED_TORSIONS = ("phi", "psi", "omega", "chi1", "chi2", "chi3", "chi4", "chi5")
 
 _MOVES = ("last", "smaller")
 #: Above this i-j-k (or j-k-l) bond angle an atom counts as linear (sp), degrees.
@@ -97,6 +97,20 @@ class TorsionSet:
             [self.labels[t] for t in picked],
         )
 
+    def bonds(self) -> list[tuple[int, int]]:
+        """The rotation axis (j, k) of each torsion as a sorted pair of atoms."""
+        return [tuple(sorted((int(q[1]), int(q[2])))) for q in self.quartets]
+
+    def labelled(self) -> TorsionSet:
+        """This set, with ``"i-j-k-l"`` labels where it has none (itself if all are set)."""
+        if all(self.labels):
+            return self
+        labels = [
+            label or "-".join(str(int(a)) for a in q)
+            for label, q in zip(self.labels, self.quartets, strict=True)
+        ]
+        return TorsionSet(self.quartets, self.moving, self.offsets, self.signs, labels)
+
     @classmethod
     def concatenate(cls, sets) -> TorsionSet:
         """One TorsionSet of several, in order."""
@@ -108,7 +122,8 @@ class TorsionSet:
         np.cumsum(lengths, out=offsets[1:])
         return cls(
             np.concatenate([s.quartets for s in sets]),
-            np.concatenate([s.moving for s in sets]),
+            # a set's moving atoms are moving[offsets[0]:offsets[-1]] (offsets need not start at 0)
+            np.concatenate([s.moving[s.offsets[0] : s.offsets[-1]] for s in sets]),
             offsets,
             np.concatenate([s.signs for s in sets]),
             [label for s in sets for label in s.labels],
@@ -433,13 +448,10 @@ class Molecule:
             If `name` or `move` is unknown, or (with ``skip_invalid=False``) a
             quartet is not rotatable.
         """
-        if name not in NAMED_TORSIONS:
-            raise InputError(f"name must be one of {', '.join(NAMED_TORSIONS)}; got {name!r}")
         _check_move(move)
         probe = md.Trajectory(self.xyz[None].astype(np.float32), self.topology)
-        found, _ = getattr(md, f"compute_{name}")(probe)
         quartets, labels = [], []
-        for quartet in np.asarray(found, dtype=np.int64).reshape(-1, 4).tolist():
+        for quartet in find_named_torsions(probe, name).tolist():
             try:
                 self._check_quartet(quartet, f"{name} quartet")
             except ValueError:
