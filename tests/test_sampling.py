@@ -12,8 +12,8 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-import torsionkit.sampling.montecarlo as mc_module
 from conftest import DATA
+from torsionkit import config
 from torsionkit.forcefield import ForceField
 from torsionkit.kernels import montecarlo as kmc
 from torsionkit.sampling import (
@@ -310,7 +310,8 @@ class _StopAt:
 
 def test_interrupt_leaves_valid_output_and_restart_is_bit_for_bit(dipeptide, tmp_path, monkeypatch):
     traj, mol, ff, _ = dipeptide
-    monkeypatch.setattr(mc_module, "_CHUNK_STEPS", 1_000)
+    monkeypatch.setattr(config, "MC_MAX_CHUNK_STEPS", 1_000)
+    monkeypatch.setattr(config, "MC_FIRST_CHUNK_STEPS", 1_000)
     full = MonteCarlo(mol, ff, seed=13).run(traj, 10_000, stride=100, progress=False)
     assert full.trajectory.n_frames == 100
 

@@ -4,13 +4,19 @@ A checkpoint is an ``.npz`` archive of plain arrays plus the JSON of the
 numpy Generator's ``bit_generator.state``; nothing is pickled, so loading one
 runs no code. It is written at a chunk boundary, through a temporary file
 renamed over the target, so a crash while writing leaves the previous
-checkpoint intact.
+checkpoint intact. It carries a SHA-256 checksum of its contents, so a
+damaged file is refused, and the sampler stores a fingerprint of what it
+samples (molecule, force field, moves, settings), so a checkpoint of another
+run is refused too.
 """
 
 from __future__ import annotations
 
+import hashlib
 import json
 import os
+import zipfile
+import zlib
 from pathlib import Path
 
 import numpy as np
@@ -18,10 +24,16 @@ import numpy as np
 from torsionkit.errors import InputError, InputFileNotFoundError
 from torsionkit.io.atomic import atomic_output
 
-__all__ = ["FORMAT_VERSION", "load_checkpoint", "restore_generator", "save_checkpoint"]
+__all__ = [
+    "FORMAT_VERSION",
+    "checksum",
+    "load_checkpoint",
+    "restore_generator",
+    "save_checkpoint",
+]
 
 #: Bumped when the layout of a checkpoint changes.
-FORMAT_VERSION = 1
+FORMAT_VERSION = 2
 
 
 def save_checkpoint(path: str | os.PathLike, rng: np.random.Generator, **arrays) -> None:
@@ -45,13 +57,23 @@ def save_checkpoint(path: str | os.PathLike, rng: np.random.Generator, **arrays)
     if target.suffix != ".npz":
         target = target.with_name(target.name + ".npz")
     state = json.dumps(rng.bit_generator.state, default=int)
+    contents = {
+        "format_version": np.int64(FORMAT_VERSION),
+        "rng_state": np.array(state),
+        **{k: np.asarray(v) for k, v in arrays.items()},
+    }
     with atomic_output(target) as tmp, open(tmp, "wb") as handle:
-        np.savez(
-            handle,
-            format_version=np.int64(FORMAT_VERSION),
-            rng_state=np.array(state),
-            **{k: np.asarray(v) for k, v in arrays.items()},
-        )
+        np.savez(handle, checksum=np.array(checksum(contents)), **contents)
+
+
+def checksum(arrays: dict) -> str:
+    """SHA-256 of named arrays: their names, dtypes, shapes and bytes, in name order."""
+    digest = hashlib.sha256()
+    for key in sorted(arrays):
+        value = np.ascontiguousarray(arrays[key])
+        digest.update(f"{key}|{value.dtype.str}|{value.shape}|".encode())
+        digest.update(value.tobytes())
+    return digest.hexdigest()
 
 
 def load_checkpoint(path: str | os.PathLike) -> dict:
@@ -75,22 +97,31 @@ def load_checkpoint(path: str | os.PathLike) -> dict:
         source = source.with_name(source.name + ".npz")
     if not source.exists():
         raise InputFileNotFoundError(f"checkpoint {str(path)!r} does not exist")
+    name = repr(str(source))
     try:
         with np.load(source, allow_pickle=False) as data:
             out = {k: data[k] for k in data.files}
-    except (OSError, ValueError) as exc:
-        raise InputError(f"{str(source)!r} is not a torsionkit checkpoint: {exc}") from exc
+    except (OSError, ValueError, EOFError, KeyError, zipfile.BadZipFile, zlib.error) as exc:
+        raise InputError(f"checkpoint {name} is damaged or not a checkpoint: {exc}") from None
+    except (AttributeError, TypeError):  # np.load of a non-archive gives an array
+        raise InputError(f"checkpoint {name} is not an .npz archive") from None
     if "rng_state" not in out or "format_version" not in out:
-        raise InputError(f"{str(source)!r} is not a torsionkit checkpoint (no generator state)")
-    if int(out["format_version"]) != FORMAT_VERSION:
+        raise InputError(f"{name} is not a torsionkit checkpoint (no generator state)")
+    if out["format_version"].shape != () or int(out["format_version"]) != FORMAT_VERSION:
         raise InputError(
-            f"checkpoint {str(source)!r} has format version {int(out['format_version'])}, "
+            f"checkpoint {name} has format version {out['format_version']}, "
             f"this torsionkit reads version {FORMAT_VERSION}"
         )
+    stored = out.pop("checksum", None)
+    if stored is None or stored.shape != () or str(stored) != checksum(out):
+        raise InputError(f"checkpoint {name} is damaged: its checksum does not match its contents")
     for key, value in list(out.items()):
         if value.ndim == 0:
             out[key] = value.item()
-    out["rng_state"] = json.loads(out["rng_state"])
+    try:
+        out["rng_state"] = json.loads(out["rng_state"])
+    except (TypeError, ValueError) as exc:
+        raise InputError(f"checkpoint {name} holds no readable generator state: {exc}") from None
     return out
 
 
@@ -103,9 +134,11 @@ def restore_generator(rng: np.random.Generator, state: dict) -> None:
         If the state is of another bit generator than `rng`'s.
     """
     mine = type(rng.bit_generator).__name__
-    if state.get("bit_generator") != mine:
+    if not isinstance(state, dict) or state.get("bit_generator") != mine:
         raise InputError(
-            f"checkpoint holds the state of a {state.get('bit_generator')} generator, "
-            f"the sampler uses {mine}"
+            f"checkpoint holds no state of a {mine} generator, the sampler uses {mine}"
         )
-    rng.bit_generator.state = state
+    try:
+        rng.bit_generator.state = state
+    except (TypeError, ValueError, KeyError) as exc:
+        raise InputError(f"checkpoint holds a damaged generator state: {exc}") from None

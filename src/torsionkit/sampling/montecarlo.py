@@ -15,16 +15,21 @@ continues bit for bit as the uninterrupted run would have.
 
 from __future__ import annotations
 
+import hashlib
 import os
+import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import mdtraj as md
 import numpy as np
 
+from torsionkit import config
 from torsionkit._validation import as_coordinates, as_finite_scalar, describe
 from torsionkit.constants import MOLAR_GAS_CONSTANT
 from torsionkit.errors import InputError, InputTypeError
+from torsionkit.interrupts import deferred_interrupts
+from torsionkit.io.stream import describe_atom
 from torsionkit.kernels import montecarlo as _mc
 from torsionkit.sampling.checkpoint import load_checkpoint, restore_generator, save_checkpoint
 from torsionkit.sampling.moves import as_moves
@@ -37,12 +42,9 @@ __all__ = ["BOLTZMANN", "MonteCarlo", "SamplingResult"]
 #: Molar gas constant in kJ/(mol K), as OpenMM's MOLAR_GAS_CONSTANT_R.
 BOLTZMANN = MOLAR_GAS_CONSTANT  # k_B per mole, kJ/(mol K)
 
-# Steps per compiled call when the stride allows it, and memory for one
-# chunk's stored frames: enough to keep Python's share negligible.
-_CHUNK_STEPS = 20_000
-_CHUNK_BYTES = 16 * 2**20
-# Equilibration adjusts the step after every block of this many steps.
 _TUNE_BLOCK = 1_000
+# A bond shorter than this (nm) has no direction to turn about.
+_MIN_AXIS_LENGTH = 1e-6
 
 
 @dataclass
@@ -239,11 +241,24 @@ class MonteCarlo:
         """Number of elementary moves."""
         return self._move_cdf.shape[0]
 
-    def _chunk_steps(self, stride: int) -> int:
-        max_frames = max(1, _CHUNK_BYTES // (24 * self.mol.n_atoms * self.n_replicas))
-        if stride <= _CHUNK_STEPS:
-            return stride * max(1, min(max_frames, _CHUNK_STEPS // stride))
-        return _CHUNK_STEPS
+    def _chunk_steps(self, stride: int, last_steps: int = 0, last_seconds: float = 0.0) -> int:
+        """Steps of the next compiled call: about ``config.MC_CHUNK_SECONDS`` of work.
+
+        The first call runs ``config.MC_FIRST_CHUNK_STEPS``; later ones are
+        sized by the speed measured on the one before. Every size is a
+        multiple of `stride` (unless `stride` is above the largest call) and
+        within the memory for one call's frames. Results do not depend on it.
+        """
+        cap = config.MC_MAX_CHUNK_STEPS
+        if stride > cap:
+            return cap
+        max_frames = max(1, config.MC_CHUNK_BYTES // (24 * self.mol.n_atoms * self.n_replicas))
+        if last_steps <= 0:
+            wanted = config.MC_FIRST_CHUNK_STEPS
+        else:
+            wanted = last_steps * config.MC_CHUNK_SECONDS / max(last_seconds, 1e-6)
+        frames = min(max_frames, cap // stride, max(1, int(wanted) // stride))
+        return stride * max(1, frames)
 
     def _kernel_args(self):
         ts = self.move_torsions
@@ -266,6 +281,20 @@ class MonteCarlo:
                 )
         return np.ascontiguousarray(xyz, dtype=np.float64)
 
+    def _check_axes(self, xyz: np.ndarray) -> None:
+        """Refuse a torsion whose axis atoms j and k coincide: it has no axis to turn about."""
+        quartets = self.move_torsions.quartets
+        lengths = np.linalg.norm(xyz[quartets[:, 2]] - xyz[quartets[:, 1]], axis=1)
+        bad = np.flatnonzero(~(lengths > _MIN_AXIS_LENGTH))
+        if bad.size:
+            j, k = (int(a) for a in quartets[bad[0], 1:3])
+            top = self.mol.topology
+            raise InputError(
+                f"atoms {describe_atom(top, j)} and {describe_atom(top, k)} coincide "
+                f"({lengths[bad[0]]:.3g} nm apart): torsion {quartets[bad[0]].tolist()} has no "
+                f"axis to turn about ({bad.size} such torsion(s))"
+            )
+
     def _advance(self, xyz, n, stride, phase, scale, attempts, accepts):
         """Run n steps on every replica: frames (R, F, N, 3), energies (R, F), final E (R,)."""
         n_frames = (phase + n) // stride - phase // stride
@@ -286,7 +315,7 @@ class MonteCarlo:
                              out_xyz, out_e, attempts, accepts, final)  # fmt: skip
         return out_xyz, out_e, final
 
-    def _exchange(self, xyz, energies, round_index, counts) -> None:
+    def _exchange(self, xyz, energies, done, counts) -> None:
         """Replica exchange hook; plain Monte Carlo has one replica and nothing to swap."""
 
     def _equilibrate(self, xyz, n_steps, target) -> float:
@@ -374,15 +403,16 @@ class MonteCarlo:
         accepts = np.zeros_like(attempts)
         swaps = np.zeros((2, max(r - 1, 0)), dtype=np.int64)
         if restart is not None:
-            state = self._restore(load_checkpoint(restart), stride)
-            xyz, done, scale, chunk = state["xyz"], state["step"], state["scale"], state["chunk"]
+            state = self._restore(load_checkpoint(restart), stride, n_steps, restart)
+            xyz, done, scale = state["xyz"], state["step"], state["scale"]
             attempts[:], accepts[:], swaps[:] = state["attempts"], state["accepts"], state["swaps"]
         else:
             start = self._start_xyz(frame)
             xyz = np.ascontiguousarray(np.repeat(start[None], r, axis=0))
             done = 0
-            chunk = self._chunk_steps(stride)
             scale = self._equilibrate(xyz, equilibrate, target) if equilibrate else 1.0
+        self._check_axes(xyz[0])
+        chunk = self._chunk_steps(stride)
         step_deg = float(min(self.step * scale, 180.0))
 
         sinks = []
@@ -398,10 +428,12 @@ class MonteCarlo:
             sinks.append(ProgressBar(n_steps, done, disable=not progress))
             while done < n_steps:
                 n = min(chunk, n_steps - done)
+                started = time.perf_counter()
                 frames, energies, final = self._advance(
                     xyz, n, stride, done, scale, attempts, accepts
                 )
-                self._exchange(xyz, final, done // chunk, swaps)
+                chunk = self._chunk_steps(stride, n, time.perf_counter() - started)
+                self._exchange(xyz, final, done, swaps)
                 first = (done // stride + 1) * stride
                 frame_steps = np.arange(first, done + n + 1, stride, dtype=np.int64)
                 done += n
@@ -411,13 +443,14 @@ class MonteCarlo:
                 kept_e.append(energies)
                 report = Chunk(done, n_steps, frame_steps, frames[0], energies[0],
                                accepts[0].sum() / max(1, attempts[0].sum()), step_deg)  # fmt: skip
-                for sink in sinks:
-                    if sink is writer or isinstance(sink, CSVLog):
-                        sink.report(report)
-                if checkpoint is not None:
-                    self._save(
-                        checkpoint, xyz, done, scale, chunk, stride, attempts, accepts, swaps
-                    )
+                # The frames and the checkpoint that matches them are written
+                # together: an interrupt waits until both are.
+                with deferred_interrupts():
+                    for sink in sinks:
+                        if sink is writer or isinstance(sink, CSVLog):
+                            sink.report(report)
+                    if checkpoint is not None:
+                        self._save(checkpoint, xyz, done, scale, stride, attempts, accepts, swaps)
                 for sink in sinks:
                     if sink is not writer and not isinstance(sink, CSVLog):
                         sink.report(report)
@@ -471,14 +504,29 @@ class MonteCarlo:
             temperatures=self.temperatures.copy(),
         )
 
-    def _save(self, path, xyz, done, scale, chunk, stride, attempts, accepts, swaps) -> None:
+    def _fingerprint(self, stride: int) -> str:
+        """SHA-256 of what a checkpoint must belong to: molecule, force field, moves, settings."""
+        digest = hashlib.sha256(type(self).__name__.encode())
+        top = self.mol.topology
+        digest.update(" ".join(f"{a.name}:{a.element}" for a in top.atoms).encode())
+        digest.update(np.asarray(self.mol.bonds, dtype=np.int64).tobytes())
+        for item in self.forcefield.kernel_params():
+            digest.update(np.ascontiguousarray(item).tobytes())
+        ts = self.move_torsions
+        for item in (ts.quartets, ts.moving, ts.offsets, ts.signs, *self._kernel_args()[4:],
+                     self._move_steps_deg, self.temperatures, np.int64(stride)):  # fmt: skip
+            digest.update(np.ascontiguousarray(item).tobytes())
+        digest.update(str(getattr(self, "exchange_every", "")).encode())
+        return digest.hexdigest()
+
+    def _save(self, path, xyz, done, scale, stride, attempts, accepts, swaps) -> None:
         save_checkpoint(
             path,
             self.rng,
+            fingerprint=np.array(self._fingerprint(stride)),
             xyz=xyz,
             step=np.int64(done),
             scale=np.float64(scale),
-            chunk=np.int64(chunk),
             stride=np.int64(stride),
             attempts=attempts,
             accepts=accepts,
@@ -487,24 +535,51 @@ class MonteCarlo:
             quartets=self.move_torsions.quartets,
         )
 
-    def _restore(self, state: dict, stride: int) -> dict:
+    def _restore(self, state: dict, stride: int, n_steps: int, path) -> dict:
+        where = f"checkpoint {str(path)!r}"
+        missing = {"fingerprint", "xyz", "step", "scale", "stride", "attempts", "accepts",
+                   "swaps", "temperatures", "quartets"} - set(state)  # fmt: skip
+        if missing:
+            raise InputError(f"{where} lacks {', '.join(sorted(missing))}")
         xyz = np.ascontiguousarray(state["xyz"], dtype=np.float64)
         want = (self.n_replicas, self.mol.n_atoms, 3)
         if xyz.shape != want:
             raise InputError(
-                f"checkpoint holds coordinates of shape {xyz.shape}, this sampler needs {want}"
+                f"{where} holds coordinates of shape {xyz.shape}, this run needs {want}"
             )
         if int(state["stride"]) != stride:
             raise InputError(
-                f"checkpoint was written with stride {int(state['stride'])}, got stride {stride}"
+                f"{where} was written with stride {int(state['stride'])}, got stride {stride}"
             )
         if not np.array_equal(state["temperatures"], self.temperatures):
             raise InputError(
-                f"checkpoint is for temperatures {np.asarray(state['temperatures']).tolist()}, "
+                f"{where} is for temperatures {np.asarray(state['temperatures']).tolist()}, "
                 f"this sampler has {self.temperatures.tolist()}"
             )
         if not np.array_equal(state["quartets"], self.move_torsions.quartets):
-            raise InputError("checkpoint was written for other torsions or moves")
+            raise InputError(f"{where} was written for other torsions or moves")
+        if state["fingerprint"] != self._fingerprint(stride):
+            raise InputError(
+                f"{where} belongs to another run (molecule, force field, moves or settings differ)"
+            )
+        if not np.isfinite(xyz).all():
+            raise InputError(f"{where} holds non-finite coordinates")
+        step, scale = state["step"], state["scale"]
+        if not isinstance(step, int) or not 0 <= step <= config.MAX_STEPS:
+            raise InputError(f"{where} holds an impossible step count {step!r}")
+        if step >= n_steps:
+            raise InputError(
+                f"{where} is at step {step}, and the run asks for {n_steps} steps in all: "
+                "nothing is left to do (ask for more steps)"
+            )
+        if not isinstance(scale, float) or not (0.0 < scale < np.inf):
+            raise InputError(f"{where} holds an impossible step scale {scale!r}")
+        for key, shape in (("attempts", (self.n_replicas, self.n_moves)),
+                           ("accepts", (self.n_replicas, self.n_moves)),
+                           ("swaps", (2, max(self.n_replicas - 1, 0)))):  # fmt: skip
+            value = np.asarray(state[key])
+            if value.shape != shape or value.dtype.kind not in "iu" or (value < 0).any():
+                raise InputError(f"{where} holds impossible {key} counts")
         restore_generator(self.rng, state["rng_state"])
         return state
 
@@ -525,6 +600,8 @@ def _as_count(value, name: str, minimum: int) -> int:
         raise InputTypeError(f"{name} must be an integer, got {describe(value)}")
     if value < minimum:
         raise InputError(f"{name} must be at least {minimum}, got {int(value)}")
+    if value > config.MAX_STEPS:
+        raise InputError(f"{name} must be at most {config.MAX_STEPS}, got {int(value)}")
     return int(value)
 
 

@@ -77,10 +77,12 @@ class ReplicaExchange(MonteCarlo):
     def n_replicas(self) -> int:
         return self.temperatures.shape[0]
 
-    def _chunk_steps(self, stride: int) -> int:
+    def _chunk_steps(self, stride: int, last_steps: int = 0, last_seconds: float = 0.0) -> int:
+        # Replicas are swapped between compiled calls, so a call is one exchange round.
         return self.exchange_every
 
-    def _exchange(self, xyz, energies, round_index, counts) -> None:
+    def _exchange(self, xyz, energies, done, counts) -> None:
+        round_index = done // self.exchange_every
         # One uniform per neighbour pair every round, used or not, so the
         # generator advances the same way whatever the outcome.
         uniforms = self.rng.random(self.n_replicas - 1)

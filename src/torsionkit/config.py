@@ -1,0 +1,27 @@
+"""Tunable thresholds, in one place (each is read where it is used, at call time)."""
+
+from __future__ import annotations
+
+__all__ = [
+    "MAX_STEPS",
+    "MC_CHUNK_BYTES",
+    "MC_CHUNK_SECONDS",
+    "MC_FIRST_CHUNK_STEPS",
+    "MC_MAX_CHUNK_STEPS",
+]
+
+#: Wall time a compiled Monte Carlo call aims at, seconds: it bounds how long
+#: Ctrl-C waits and how far the checkpoint lags, while keeping Python's share small.
+MC_CHUNK_SECONDS = 1.0
+
+#: Steps of the first call, which measures the speed the later ones are sized by.
+MC_FIRST_CHUNK_STEPS = 1_000
+
+#: The most steps one compiled call runs (its random numbers take 24 bytes a step).
+MC_MAX_CHUNK_STEPS = 200_000
+
+#: Memory for one call's stored frames, bytes.
+MC_CHUNK_BYTES = 16 * 2**20
+
+#: The largest step count a run accepts (the kernels count steps in int64).
+MAX_STEPS = 2**53
