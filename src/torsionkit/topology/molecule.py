@@ -147,6 +147,9 @@ class Molecule:
         Rows (a, b) with a < b, sorted.
     rings : ndarray of int64, shape (n_ring_bonds, 2)
         The bonds that lie on a cycle (not rotatable).
+    chemistry : torsionkit.topology.rdkit.RDKitChemistry or None
+        Bond orders, formal charges and aromaticity from RDKit, set by
+        :func:`torsionkit.from_rdkit`; None for a Molecule from a trajectory.
     """
 
     def __init__(self, topology: md.Topology, xyz: np.ndarray, bonds: np.ndarray, orders):
@@ -169,6 +172,7 @@ class Molecule:
         self._is_h = np.array([e == "H" for e in self._elements], dtype=bool)
         self._side_cache: dict[tuple[int, int], np.ndarray] = {}
         self._torsion_cache: dict[tuple, TorsionSet] = {}
+        self.chemistry = None
 
     # ----------------------------------------------------------------- construction
     @classmethod

@@ -1,0 +1,204 @@
+"""MMFF94 parameters from RDKit, held to RDKit's own MMFF energies term by term.
+
+RDKit's force field is built with one term switched on at a time; the numpy
+reference (tests/reference_mmff.py) evaluates the same term from torsionkit's
+parameter structure. Both see the same conformations: the CDK2 ligands of
+data/cdk2.sdf, then random rigid turns of their rotatable bonds.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+Chem = pytest.importorskip("rdkit.Chem")
+from rdkit.Chem import AllChem, rdForceFieldHelpers  # noqa: E402
+
+from reference_mmff import mmff_terms  # noqa: E402
+from torsionkit.errors import InputError, InputTypeError  # noqa: E402
+from torsionkit.forcefield.mmff import MMFFParameters, mmff94_parameters  # noqa: E402
+from torsionkit.topology.rdkit import from_rdkit  # noqa: E402
+
+KCAL = 4.184
+TERMS = ("torsion", "vdw", "electrostatic")
+SETTINGS = [
+    ("MMFF94", "constant", 1.0),
+    ("MMFF94", "distance", 1.0),
+    ("MMFF94s", "constant", 1.0),
+    ("MMFF94s", "distance", 4.0),
+]
+# A rotatable bond: single, not in a ring, both ends with another heavy neighbour... or H
+_ROTATABLE = Chem.MolFromSmarts("[!D1&!$(*#*)]-&!@[!D1&!$(*#*)]")
+
+
+@pytest.fixture(scope="module")
+def cdk2(data_dir):
+    mols = []
+    for mol in Chem.SDMolSupplier(str(data_dir / "cdk2.sdf"), removeHs=False):
+        assert mol is not None
+        mol = Chem.AddHs(mol, addCoords=True)
+        if len(Chem.GetMolFrags(mol)) == 1:
+            mols.append(mol)
+    assert len(mols) >= 20
+    return mols
+
+
+def _rdkit_term(mol, variant, dielectric, constant, term):
+    """RDKit's MMFF force field with only `term` on."""
+    props = rdForceFieldHelpers.MMFFGetMoleculeProperties(mol, mmffVariant=variant)
+    props.SetMMFFDielectricModel(1 if dielectric == "constant" else 2)
+    props.SetMMFFDielectricConstant(constant)
+    for name in ("Bond", "Angle", "StretchBend", "Oop", "Torsion", "VdW", "Ele"):
+        getattr(props, f"SetMMFF{name}Term")(False)
+    getattr(props, {"torsion": "SetMMFFTorsionTerm", "vdw": "SetMMFFVdWTerm"}.get(
+        term, "SetMMFFEleTerm"
+    ))(True)
+    return rdForceFieldHelpers.MMFFGetMoleculeForceField(mol, props)
+
+
+def _side(mol, j, k):
+    """Atoms reached from k without crossing j-k (k included)."""
+    seen, todo = {k}, [k]
+    while todo:
+        a = todo.pop()
+        for nb in mol.GetAtomWithIdx(a).GetNeighbors():
+            b = nb.GetIdx()
+            if b not in seen and not (a == k and b == j):
+                seen.add(b)
+                todo.append(b)
+    return np.array(sorted(seen - {k}), dtype=np.int64)
+
+
+def _turn(xyz, j, k, atoms, angle):
+    """Rodrigues rotation of `atoms` about the axis j -> k by `angle` radians."""
+    axis = xyz[k] - xyz[j]
+    axis = axis / np.linalg.norm(axis)
+    p = xyz[atoms] - xyz[k]
+    c, s = np.cos(angle), np.sin(angle)
+    rotated = p * c + np.cross(axis, p) * s + np.outer(p @ axis, axis) * (1 - c)
+    out = xyz.copy()
+    out[atoms] = rotated + xyz[k]
+    return out
+
+
+def _conformations(mol, rng, n_moves):
+    """The start conformation and `n_moves` cumulative random torsion turns (Angstrom)."""
+    xyz = mol.GetConformer().GetPositions()
+    bonds = [(j, k) for j, k in mol.GetSubstructMatches(_ROTATABLE)]
+    frames = [xyz]
+    for _ in range(n_moves if bonds else 0):
+        j, k = bonds[rng.integers(len(bonds))]
+        xyz = _turn(xyz, j, k, _side(mol, j, k), rng.uniform(-np.pi, np.pi))
+        frames.append(xyz)
+    return frames
+
+
+@pytest.mark.parametrize(("variant", "dielectric", "constant"), SETTINGS)
+def test_energy_changes_match_rdkit_term_by_term(cdk2, variant, dielectric, constant):
+    rng = np.random.default_rng(20240611)
+    n_compared = 0
+    for mol in cdk2:
+        params = mmff94_parameters(mol, variant, dielectric, constant)
+        forcefields = {t: _rdkit_term(mol, variant, dielectric, constant, t) for t in TERMS}
+        frames = _conformations(mol, rng, n_moves=6)
+        ours = [mmff_terms(params, f * 0.1) for f in frames]
+        theirs = [
+            {t: ff.CalcEnergy(f.ravel().tolist()) * KCAL for t, ff in forcefields.items()}
+            for f in frames
+        ]
+        for term in TERMS:
+            e_ours = np.array([e[term] for e in ours])
+            e_theirs = np.array([e[term] for e in theirs])
+            # absolute energies agree (same terms, same pairs) ...
+            np.testing.assert_allclose(e_ours, e_theirs, rtol=1e-6, atol=1e-7, err_msg=term)
+            # ... and so do the changes under the moves, relative to their size
+            d_ours, d_theirs = e_ours[1:] - e_ours[0], e_theirs[1:] - e_theirs[0]
+            scale = np.maximum(np.abs(d_theirs), 1e-3 * max(1.0, abs(e_theirs[0])))
+            assert np.all(np.abs(d_ours - d_theirs) <= 1e-6 * scale), (term, d_ours, d_theirs)
+        n_compared += len(frames) > 1
+    assert n_compared >= 20
+
+
+def test_parameters_in_torsionkit_units(cdk2):
+    mol = cdk2[0]
+    params = mmff94_parameters(mol)
+    props = rdForceFieldHelpers.MMFFGetMoleculeProperties(Chem.Mol(mol))
+    n = mol.GetNumAtoms()
+    assert isinstance(params, MMFFParameters)
+    assert params.charges.shape == params.atom_types.shape == params.type_index.shape == (n,)
+    np.testing.assert_allclose(params.charges, [props.GetMMFFPartialCharge(i) for i in range(n)])
+    i, j = 0, n - 1
+    r, e = params.vdw_pair(i, j)
+    _, _, r_rd, e_rd = props.GetMMFFVdWParams(i, j)
+    assert r == pytest.approx(r_rd / 10) and e == pytest.approx(e_rd * KCAL)
+    q = params.torsions[0]
+    _, *v = props.GetMMFFTorsionParams(mol, *(int(a) for a in q))
+    np.testing.assert_allclose(params.torsion_v[0], np.array(v) * KCAL)
+    assert params.electrostatic_exponent == 1 and params.electrostatic_buffer == 0.005
+    assert params.electrostatic_constant == pytest.approx(332.0716 * KCAL / 10)
+    assert mmff94_parameters(mol, dielectric="distance").electrostatic_constant == pytest.approx(
+        332.0716 * KCAL / 100
+    )
+    # the caller's molecule is not changed by MMFF's aromaticity perception
+    assert Chem.MolToSmiles(mol) == Chem.MolToSmiles(cdk2[0])
+
+
+def test_vdw_tables_hold_for_every_pair(cdk2):
+    mol = cdk2[5]
+    params = mmff94_parameters(mol)
+    props = rdForceFieldHelpers.MMFFGetMoleculeProperties(Chem.Mol(mol))
+    for i in range(mol.GetNumAtoms()):
+        for j in range(i + 1, mol.GetNumAtoms()):
+            _, _, r, e = props.GetMMFFVdWParams(i, j)
+            assert params.vdw_pair(i, j) == pytest.approx((r / 10, e * KCAL), rel=1e-12)
+
+
+def test_molecule_from_rdkit_gives_the_same_parameters(cdk2):
+    mol = cdk2[3]
+    _, molecule = from_rdkit(mol)
+    a, b = mmff94_parameters(mol, "MMFF94s"), mmff94_parameters(molecule, "MMFF94s")
+    np.testing.assert_array_equal(a.torsions, b.torsions)
+    np.testing.assert_array_equal(a.charges, b.charges)
+    np.testing.assert_array_equal(a.pairs14, b.pairs14)
+
+
+def _embedded(smiles):
+    mol = Chem.AddHs(Chem.MolFromSmiles(smiles))
+    AllChem.EmbedMolecule(mol, randomSeed=7)
+    return mol
+
+
+def test_boronic_acid_is_refused_naming_the_boron():
+    with pytest.raises(InputError, match=r"MMFF94 cannot type atom 1 \(B\)"):
+        mmff94_parameters(_embedded("OB(O)c1ccccc1"))
+
+
+def test_metal_is_refused_naming_the_metal():
+    with pytest.raises(ValueError, match=r"cannot type atom 0 \(Pt\)"):
+        mmff94_parameters(Chem.AddHs(Chem.MolFromSmiles("[Pt](Cl)(Cl)(N)N")), "MMFF94s")
+
+
+def test_bad_arguments():
+    mol = _embedded("CCO")
+    with pytest.raises(InputError, match="variant"):
+        mmff94_parameters(mol, variant="MMFF95")
+    with pytest.raises(InputError, match="dielectric must be"):
+        mmff94_parameters(mol, dielectric="vacuum")
+    with pytest.raises(InputError, match="positive"):
+        mmff94_parameters(mol, dielectric_constant=0.0)
+    with pytest.raises(InputTypeError):
+        mmff94_parameters(mol, dielectric_constant="4")
+    with pytest.raises(InputTypeError, match="RDKit Mol"):
+        mmff94_parameters("CCO")
+    with pytest.raises(InputError, match="explicit hydrogens"):
+        mmff94_parameters(Chem.MolFromSmiles("CCO"))
+
+
+def test_molecule_without_rdkit_chemistry_is_refused(data_dir):
+    import mdtraj as md
+
+    from torsionkit import Molecule
+
+    traj = md.load(str(data_dir / "ligands" / "aspirin.pdb"))
+    with pytest.raises(InputError, match="from_rdkit"):
+        mmff94_parameters(Molecule.from_trajectory(traj))
