@@ -24,7 +24,9 @@ __all__ = ["mmff_electrostatic", "mmff_terms", "mmff_torsion", "mmff_vdw"]
 def mmff_torsion(params, xyz) -> float:
     """Torsion energy (kJ/mol) of one frame `xyz` (n_atoms, 3) in nm."""
     total = 0.0
-    for (i, j, k, l), (v1, v2, v3) in zip(params.torsions, params.torsion_v, strict=True):
+    for (i, j, k, l), (v1, v2, v3) in zip(  # noqa: E741
+        params.torsions, params.torsion_v, strict=True
+    ):
         b1 = xyz[j] - xyz[i]
         b2 = xyz[k] - xyz[j]
         b3 = xyz[l] - xyz[k]
@@ -33,9 +35,9 @@ def mmff_torsion(params, xyz) -> float:
         cos_phi = np.dot(n1, n2) / (np.linalg.norm(n1) * np.linalg.norm(n2))
         cos_phi = min(1.0, max(-1.0, cos_phi))
         phi = np.arccos(cos_phi)  # the sign of phi does not enter cosines
-        total += 0.5 * (
-            v1 * (1.0 + np.cos(phi)) + v2 * (1.0 - np.cos(2.0 * phi)) + v3 * (1.0 + np.cos(3.0 * phi))
-        )
+        total += 0.5 * v1 * (1.0 + np.cos(phi))
+        total += 0.5 * v2 * (1.0 - np.cos(2.0 * phi))
+        total += 0.5 * v3 * (1.0 + np.cos(3.0 * phi))
     return float(total)
 
 

@@ -50,9 +50,10 @@ def _rdkit_term(mol, variant, dielectric, constant, term):
     props.SetMMFFDielectricConstant(constant)
     for name in ("Bond", "Angle", "StretchBend", "Oop", "Torsion", "VdW", "Ele"):
         getattr(props, f"SetMMFF{name}Term")(False)
-    getattr(props, {"torsion": "SetMMFFTorsionTerm", "vdw": "SetMMFFVdWTerm"}.get(
-        term, "SetMMFFEleTerm"
-    ))(True)
+    getattr(
+        props,
+        {"torsion": "SetMMFFTorsionTerm", "vdw": "SetMMFFVdWTerm"}.get(term, "SetMMFFEleTerm"),
+    )(True)
     return rdForceFieldHelpers.MMFFGetMoleculeForceField(mol, props)
 
 

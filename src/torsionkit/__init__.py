@@ -24,6 +24,7 @@ from torsionkit.sampling import (
 from torsionkit.scan import ScanResult, scan
 from torsionkit.scan.grid import scan_grid
 from torsionkit.topology import Molecule, TorsionSet
+from torsionkit.topology.rdkit import from_rdkit, to_rdkit
 from torsionkit.torsions import (
     molecule_of,
     rotate_dihedral,
@@ -49,6 +50,7 @@ __all__ = [
     "__version__",
     "compute_dihedrals",
     "dihedral_table",
+    "from_rdkit",
     "molecule_of",
     "plot_dihedrals",
     "plot_scan",
@@ -62,4 +64,5 @@ __all__ = [
     "scan_grid",
     "set_dihedral",
     "set_dihedrals",
+    "to_rdkit",
 ]

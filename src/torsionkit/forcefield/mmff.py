@@ -205,9 +205,7 @@ def _untyped_atoms(mol, variant: str) -> list[int]:
     with tempfile.TemporaryFile() as capture:
         try:
             os.dup2(capture.fileno(), 1)
-            rdForceFieldHelpers.MMFFGetMoleculeProperties(
-                mol, mmffVariant=variant, mmffVerbosity=2
-            )
+            rdForceFieldHelpers.MMFFGetMoleculeProperties(mol, mmffVariant=variant, mmffVerbosity=2)
             with contextlib.suppress(Exception):  # C stdio may buffer C++'s cout
                 import ctypes
 
@@ -366,6 +364,7 @@ def mmff94_parameters(
     ).reshape(-1, 2)
     excluded, pairs14 = exclusion_pairs(n, bonds)
     exponent = 1 if dielectric == "constant" else 2
+    coulomb = MMFF_ELECTROSTATIC_CONSTANT * KCAL_TO_KJ / _ANGSTROM_PER_NM**exponent
     return MMFFParameters(
         variant=variant,
         dielectric=dielectric,
@@ -381,7 +380,7 @@ def mmff94_parameters(
         scale14_electrostatic=MMFF_SCALE14_ELECTROSTATIC,
         torsions=torsions,
         torsion_v=v * KCAL_TO_KJ,
-        electrostatic_constant=MMFF_ELECTROSTATIC_CONSTANT * KCAL_TO_KJ / _ANGSTROM_PER_NM**exponent,
+        electrostatic_constant=coulomb,
         electrostatic_buffer=MMFF_ELECTROSTATIC_BUFFER / _ANGSTROM_PER_NM,
         electrostatic_exponent=exponent,
     )

@@ -80,9 +80,8 @@ def _names_and_residues(mol):
             for i in infos
         ]
         names = [i.GetName().strip() for i in infos]
-        seen = set()
-        unique = all(n and (k, n) not in seen and not seen.add((k, n)) for k, n in zip(keys, names))
-        if unique:
+        labels = set(zip(keys, names, strict=True))
+        if all(names) and len(labels) == len(names):  # unique within each residue
             return names, keys
     counts: dict[str, int] = {}
     names = []
