@@ -203,3 +203,40 @@ def test_molecule_without_rdkit_chemistry_is_refused(data_dir):
     traj = md.load(str(data_dir / "ligands" / "aspirin.pdb"))
     with pytest.raises(InputError, match="from_rdkit"):
         mmff94_parameters(Molecule.from_trajectory(traj))
+
+
+@pytest.mark.parametrize(
+    "smiles",
+    [
+        "CC#CC(C)C1CC1",  # alkyne: no torsion about bonds to sp atoms; cyclopropane
+        "N#Cc1ccccc1CC(=O)[O-]",  # nitrile, carboxylate
+        "C=C=CCO",  # allene: sp centre
+        "C[N+](C)(C)CC(=O)N1CCC1",  # ammonium, amide, four-membered ring
+        "O=[N+]([O-])c1ccc(S(=O)(=O)N)cc1",  # nitro, sulfonamide
+    ],
+)
+@pytest.mark.parametrize(("variant", "dielectric", "constant"), SETTINGS[::3])
+def test_special_groups_match_rdkit(smiles, variant, dielectric, constant):
+    mol = _embedded(smiles)
+    params = mmff94_parameters(mol, variant, dielectric, constant)
+    xyz = mol.GetConformer().GetPositions()
+    ours = mmff_terms(params, xyz * 0.1)
+    for term in TERMS:
+        ff = _rdkit_term(mol, variant, dielectric, constant, term)
+        theirs = ff.CalcEnergy(xyz.ravel().tolist()) * KCAL
+        assert ours[term] == pytest.approx(theirs, rel=1e-6, abs=1e-7), term
+
+
+def test_fragments_all_count():
+    # RDKit drops pairs between fragments by default; torsionkit counts every pair
+    mol = _embedded("CC(=O)[O-].[NH4+]")
+    params = mmff94_parameters(mol)
+    xyz = mol.GetConformer().GetPositions()
+    ours = mmff_terms(params, xyz * 0.1)["electrostatic"]
+    props = rdForceFieldHelpers.MMFFGetMoleculeProperties(mol)
+    for name in ("Bond", "Angle", "StretchBend", "Oop", "Torsion", "VdW"):
+        getattr(props, f"SetMMFF{name}Term")(False)
+    ff = rdForceFieldHelpers.MMFFGetMoleculeForceField(
+        mol, props, ignoreInterfragInteractions=False
+    )
+    assert ours == pytest.approx(ff.CalcEnergy(xyz.ravel().tolist()) * KCAL, rel=1e-6)
