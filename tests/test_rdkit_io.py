@@ -165,6 +165,10 @@ def test_from_rdkit_errors():
         tk.from_rdkit(Chem.AddHs(Chem.MolFromSmiles("CCO")))
     with pytest.raises(InputTypeError, match="RDKit Mol"):
         tk.from_rdkit("CCO")
+    flat = Chem.MolFromSmiles("CCO")
+    AllChem.Compute2DCoords(flat)
+    with pytest.raises(InputError, match="2D"):
+        tk.from_rdkit(flat)
     with pytest.raises(InputError, match="no atoms"):
         tk.from_rdkit(Chem.Mol())
 

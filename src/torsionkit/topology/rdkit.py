@@ -153,8 +153,8 @@ def from_rdkit(rdmol) -> tuple[md.Trajectory, Molecule]:
     TypeError
         If `rdmol` is not an RDKit Mol.
     ValueError
-        If it has no atoms or no conformer (embed one first:
-        ``AllChem.EmbedMolecule(mol)``), an atom has no chemical element, or
+        If it has no atoms, no conformer or a 2D one (embed 3D coordinates
+        first: ``AllChem.EmbedMolecule(mol)``), an atom has no chemical element, or
         a bond is far longer than a covalent bond.
     MissingExtraError
         If RDKit is not installed.
@@ -168,6 +168,12 @@ def from_rdkit(rdmol) -> tuple[md.Trajectory, Molecule]:
         raise InputError(
             "rdmol has no conformer, so no coordinates: embed one first, e.g. "
             "mol = Chem.AddHs(mol); AllChem.EmbedMolecule(mol, randomSeed=0)"
+        )
+    flat = [c.GetId() for c in rdmol.GetConformers() if not c.Is3D()]
+    if flat:
+        raise InputError(
+            f"conformer {flat[0]} of rdmol is 2D (a drawing, no z coordinates): torsion moves "
+            "need 3D coordinates; embed them first, e.g. AllChem.EmbedMolecule(mol, randomSeed=0)"
         )
     top, orders = _topology(Chem, rdmol)
     xyz = np.stack([conf.GetPositions() for conf in rdmol.GetConformers()])
