@@ -21,6 +21,7 @@ import tempfile
 import traceback
 
 from torsionkit.errors import InputError, TorsionkitError
+from torsionkit.interrupts import sigterm_as_interrupt
 
 __all__ = ["main"]
 
@@ -37,10 +38,17 @@ class CommandError(InputError):
     """A bad command line the user can fix; printed as one line, exit status 2."""
 
 
+class _Parser(argparse.ArgumentParser):
+    """argparse, with a bad command line reported in one line (exit 2), like every other error."""
+
+    def error(self, message: str):
+        self.exit(EXIT_USAGE, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
+
+
 def build_parser() -> argparse.ArgumentParser:
     from torsionkit import __version__
 
-    parser = argparse.ArgumentParser(
+    parser = _Parser(
         prog="torsionkit",
         description="Torsion moves, dihedral scans, torsion-space Monte Carlo and "
         "trajectory preprocessing. Angles in degrees, lengths in nm, energies in kJ/mol.",
@@ -51,7 +59,7 @@ def build_parser() -> argparse.ArgumentParser:
         action="store_true",
         help="on an internal error, print the whole traceback instead of saving it to a file",
     )
-    subparsers = parser.add_subparsers(dest="command", metavar="COMMAND")
+    subparsers = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
     for name in _SUBCOMMANDS:
         module_name = f"torsionkit.cli.{name.replace('-', '_')}_cmd"
         try:
@@ -76,9 +84,11 @@ def main(argv: list[str] | None = None) -> int:
         parser.print_help(sys.stderr)
         return EXIT_USAGE
     try:
-        result = args.func(args)
-    except KeyboardInterrupt:
-        print(f"torsionkit {args.command}: interrupted", file=sys.stderr)
+        with sigterm_as_interrupt():
+            result = args.func(args)
+    except KeyboardInterrupt as exc:
+        how = f" by {exc}" if str(exc) else ""
+        print(f"torsionkit {args.command}: interrupted{how}", file=sys.stderr)
         return EXIT_INTERRUPTED
     except (TorsionkitError, OSError) as exc:
         print(f"torsionkit {args.command}: error: {_first_line(exc)}", file=sys.stderr)

@@ -1,0 +1,239 @@
+"""Interrupts and checkpoints: Ctrl-C at any moment, SIGTERM, SIGKILL, damaged checkpoints."""
+
+from __future__ import annotations
+
+import os
+import random
+import signal
+import subprocess
+import sys
+import threading
+import time
+import zipfile
+
+import mdtraj as md
+import numpy as np
+import pytest
+
+from torsionkit import config
+from torsionkit.forcefield import ForceField
+from torsionkit.sampling import MonteCarlo, load_checkpoint, save_checkpoint
+from torsionkit.topology import Molecule
+
+from conftest import DATA  # isort: skip
+
+DIPEPTIDE = DATA / "dipeptide.pdb"
+N_STEPS, STRIDE = 4_000, 20
+
+
+@pytest.fixture(scope="module")
+def system():
+    traj = md.load(str(DIPEPTIDE))
+    mol = Molecule.from_trajectory(traj)
+    return traj, mol, ForceField.steric(mol)
+
+
+@pytest.fixture(scope="module")
+def full_run(system):
+    traj, mol, ff = system
+    return MonteCarlo(mol, ff, seed=5).run(traj, N_STEPS, stride=STRIDE, progress=False)
+
+
+@pytest.fixture
+def small_chunks(monkeypatch):
+    monkeypatch.setattr(config, "MC_MAX_CHUNK_STEPS", 100)
+    monkeypatch.setattr(config, "MC_FIRST_CHUNK_STEPS", 100)
+
+
+def _interrupt_after(seconds: float) -> threading.Timer:
+    timer = threading.Timer(seconds, os.kill, (os.getpid(), signal.SIGINT))
+    timer.start()
+    return timer
+
+
+def test_ctrl_c_at_random_moments_then_restart_joins_the_uninterrupted_run(
+    system, full_run, small_chunks, tmp_path
+):
+    traj, mol, ff = system
+    rng = random.Random(0)
+    # One uninterrupted run takes ~this long with these chunks; interrupts land inside it.
+    start = time.perf_counter()
+    MonteCarlo(mol, ff, seed=5).run(traj, N_STEPS, stride=STRIDE, progress=False)
+    span = time.perf_counter() - start
+    interrupted = 0
+    for trial in range(50):
+        folder = tmp_path / f"t{trial}"
+        folder.mkdir()
+        out, ck = folder / "part.dcd", folder / "state.npz"
+        timer = _interrupt_after(rng.uniform(0.0, span))
+        try:
+            try:
+                MonteCarlo(mol, ff, seed=5).run(
+                    traj, N_STEPS, stride=STRIDE, output=out, checkpoint=ck, progress=False
+                )
+            finally:
+                timer.cancel()
+                timer.join()
+                time.sleep(0.02)  # a signal sent as the run ended lands here, not later
+        except KeyboardInterrupt:
+            interrupted += 1
+        assert [p.name for p in folder.iterdir() if p.name.startswith(".")] == []
+        if not ck.exists():  # interrupted before the first checkpoint: start again
+            assert not out.exists() or md.load(str(out), top=traj.topology).n_frames == 0
+            continue
+        done = load_checkpoint(ck)["step"]
+        part = md.load(str(out), top=traj.topology)
+        assert part.n_frames == done // STRIDE, f"trial {trial}: output and checkpoint disagree"
+        # DCD stores Angstrom in float32: the frames read back to that precision
+        np.testing.assert_allclose(part.xyz, full_run.trajectory.xyz[: part.n_frames], atol=1e-5)
+        if done == N_STEPS:
+            continue
+        rest = MonteCarlo(mol, ff, seed=99).run(
+            None, N_STEPS, stride=STRIDE, restart=ck, progress=False
+        )
+        np.testing.assert_array_equal(rest.steps, full_run.steps[part.n_frames :])
+        np.testing.assert_array_equal(rest.trajectory.xyz, full_run.trajectory.xyz[part.n_frames :])
+    assert interrupted >= 25, "the interrupts mostly missed the runs"
+
+
+def _sample_cmd(folder, *extra):
+    return [sys.executable, "-m", "torsionkit.cli", "sample", str(DIPEPTIDE), "-o", "s.dcd",
+            "--seed", "3", "--stride", "100", "--no-progress", *extra]  # fmt: skip
+
+
+def _wait_for(path, proc, timeout=120.0):
+    deadline = time.monotonic() + timeout
+    while not path.exists():
+        assert proc.poll() is None, proc.communicate()
+        assert time.monotonic() < deadline, "no checkpoint appeared"
+        time.sleep(0.05)
+    time.sleep(0.3)
+
+
+def test_sigterm_is_handled_like_ctrl_c(tmp_path):
+    cmd = _sample_cmd(tmp_path, "--steps", "100000000", "--checkpoint", "ck.npz")
+    proc = subprocess.Popen(cmd, cwd=tmp_path, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            text=True)  # fmt: skip
+    _wait_for(tmp_path / "ck.npz", proc)
+    proc.send_signal(signal.SIGTERM)
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 130, err
+    assert "interrupted" in err and "Traceback" not in err
+    done = load_checkpoint(tmp_path / "ck.npz")["step"]
+    frames = md.load(str(tmp_path / "s.dcd"), top=str(DIPEPTIDE)).n_frames
+    assert frames == done // 100
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["ck.npz", "s.dcd"]
+
+
+def test_sigkill_then_rerun_cleans_up_and_restart_continues(tmp_path):
+    cmd = _sample_cmd(tmp_path, "--steps", "100000000", "--checkpoint", "ck.npz")
+    proc = subprocess.Popen(cmd, cwd=tmp_path, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    _wait_for(tmp_path / "ck.npz", proc)
+    proc.kill()
+    proc.communicate(timeout=60)
+    done = load_checkpoint(tmp_path / "ck.npz")["step"]
+    restart = subprocess.run(
+        _sample_cmd(tmp_path, "--steps", str(done + 2_000), "--restart", "ck.npz"),
+        cwd=tmp_path, capture_output=True, text=True, timeout=120,
+    )  # fmt: skip
+    assert restart.returncode == 0, restart.stderr
+    assert md.load(str(tmp_path / "s.dcd"), top=str(DIPEPTIDE)).n_frames == 20
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["ck.npz", "s.dcd"]
+
+
+# ------------------------------------------------------------------ checkpoints
+
+
+@pytest.fixture(scope="module")
+def checkpoint(system, tmp_path_factory):
+    traj, mol, ff = system
+    path = tmp_path_factory.mktemp("ck") / "state.npz"
+    MonteCarlo(mol, ff, seed=1).run(traj, 1_000, stride=100, checkpoint=path, progress=False)
+    return path
+
+
+def _resave(source, target, **changes):
+    with np.load(source) as data:
+        arrays = {k: data[k] for k in data.files if k not in ("checksum", "format_version")}
+    state = arrays.pop("rng_state")
+    arrays.update(changes)
+    rng = np.random.default_rng()
+    rng.bit_generator.state = __import__("json").loads(str(state))
+    save_checkpoint(target, rng, **arrays)
+
+
+def _restart(system, path, n_steps=2_000):
+    _, mol, ff = system
+    return MonteCarlo(mol, ff, seed=0).run(None, n_steps, stride=100, restart=path,
+                                           progress=False)  # fmt: skip
+
+
+@pytest.mark.parametrize("damage", ["truncate", "empty", "flip", "not-zip"])
+def test_damaged_checkpoint_is_refused_with_the_reason(system, checkpoint, tmp_path, damage):
+    data = checkpoint.read_bytes()
+    bad = tmp_path / "bad.npz"
+    if damage == "truncate":
+        bad.write_bytes(data[: len(data) // 2])
+    elif damage == "empty":
+        bad.write_bytes(b"")
+    elif damage == "flip":
+        flipped = bytearray(data)
+        with zipfile.ZipFile(checkpoint) as z:
+            info = z.getinfo("xyz.npy")
+        at = info.header_offset + 30 + len(info.filename) + 200  # inside the stored array
+        flipped[at] ^= 0x10
+        bad.write_bytes(bytes(flipped))
+    else:
+        bad.write_bytes(b"step,energy\n1,2\n")
+    with pytest.raises(ValueError, match=r"checkpoint .* (damaged|not)"):
+        _restart(system, bad)
+
+
+@pytest.mark.parametrize(
+    ("change", "message"),
+    [
+        (dict(xyz=np.full((1, 22, 3), np.nan)), "non-finite coordinates"),
+        (dict(step=np.int64(-5)), "impossible step count"),
+        (dict(step=np.int64(2**62)), "impossible step count"),
+        (dict(scale=np.float64(0.0)), "impossible step scale"),
+        (dict(scale=np.float64(np.nan)), "impossible step scale"),
+        (dict(fingerprint=np.array("0" * 64)), "belongs to another run"),
+    ],
+)
+def test_impossible_or_foreign_checkpoint_is_refused(system, checkpoint, tmp_path, change, message):
+    bad = tmp_path / "bad.npz"
+    _resave(checkpoint, bad, **change)
+    with pytest.raises(ValueError, match=message):
+        _restart(system, bad)
+
+
+def test_checkpoint_missing_a_key_is_refused(system, checkpoint, tmp_path):
+    bad = tmp_path / "bad.npz"
+    with np.load(checkpoint) as data:
+        arrays = {k: data[k] for k in data.files if k not in ("checksum", "format_version")}
+    rng = np.random.default_rng()
+    rng.bit_generator.state = __import__("json").loads(str(arrays.pop("rng_state")))
+    del arrays["scale"]
+    save_checkpoint(bad, rng, **arrays)
+    with pytest.raises(ValueError, match="lacks scale"):
+        _restart(system, bad)
+
+
+def test_checkpoint_of_another_temperature_is_refused(system, checkpoint):
+    _, mol, ff = system
+    with pytest.raises(ValueError, match="temperatures"):
+        MonteCarlo(mol, ff, temperature=350.0).run(None, 2_000, 100, restart=checkpoint,
+                                                   progress=False)  # fmt: skip
+
+
+def test_restart_with_no_steps_left_is_refused(system, checkpoint):
+    with pytest.raises(ValueError, match="nothing is left to do"):
+        _restart(system, checkpoint, n_steps=1_000)
+
+
+def test_coincident_axis_atoms_are_refused_by_name(system):
+    traj, mol, ff = system
+    xyz = traj.xyz[0].astype(np.float64)
+    xyz[8] = xyz[6]  # N and CA of the alanine on top of each other
+    with pytest.raises(ValueError, match=r"atoms 6 \(N, ALA2\) and 8 \(CA, ALA2\) coincide"):
+        MonteCarlo(mol, ff, seed=0).run(xyz, 100, stride=10, progress=False)
