@@ -11,6 +11,7 @@ import pytest
 
 import torsionkit as tk
 from conftest import DATA
+from torsionkit.topology import UnbondedAtomWarning
 
 from reference import moving_side, reachable, ring_bonds
 
@@ -387,3 +388,10 @@ def test_collinear_quartet_is_an_error():
     # C1-C2-C3#N: the dihedral C1-C2-C3-N is undefined (C2-C3-N is linear)
     with pytest.raises(ValueError, match="collinear"):
         mol.torsions([0, 1, 2, 3])
+
+
+def test_an_atom_far_from_the_rest_of_its_residue_is_reported():
+    lig = md.load(str(DATA / "ligands" / "ibuprofen.pdb"))
+    lig.xyz[0, 5] += 1e7  # 1e8 Angstrom away
+    with pytest.warns(UnbondedAtomWarning, match=r"atom 5 \(C6, LIG1\) has no bond"):
+        tk.Molecule.from_trajectory(lig)

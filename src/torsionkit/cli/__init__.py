@@ -19,6 +19,7 @@ import os
 import sys
 import tempfile
 import traceback
+import warnings
 
 from torsionkit.errors import InputError, TorsionkitError
 from torsionkit.interrupts import sigterm_as_interrupt
@@ -84,7 +85,8 @@ def main(argv: list[str] | None = None) -> int:
         parser.print_help(sys.stderr)
         return EXIT_USAGE
     try:
-        with sigterm_as_interrupt():
+        with sigterm_as_interrupt(), warnings.catch_warnings():
+            warnings.showwarning = _one_line_warning(args.command)
             result = args.func(args)
     except KeyboardInterrupt as exc:
         how = f" by {exc}" if str(exc) else ""
@@ -106,6 +108,16 @@ def main(argv: list[str] | None = None) -> int:
             )
         return EXIT_INTERNAL
     return EXIT_OK if result is None else int(result)
+
+
+def _one_line_warning(command: str):
+    """A ``warnings.showwarning`` that prints ``torsionkit CMD: warning: ...`` on one line."""
+
+    def show(message, category, filename, lineno, file=None, line=None):
+        text = " ".join(str(message).split())
+        print(f"torsionkit {command}: warning: {text}", file=sys.stderr)
+
+    return show
 
 
 def _first_line(exc: BaseException) -> str:

@@ -12,6 +12,8 @@ holds them as flat index arrays with offsets, exactly what the kernels of
 
 from __future__ import annotations
 
+import warnings
+
 import mdtraj as md
 import numpy as np
 
@@ -21,13 +23,17 @@ from torsionkit.topology import covalent as _covalent
 from torsionkit.topology.graph import BondGraph
 from torsionkit.topology.named import NAMED_TORSIONS, find_named_torsions
 
-__all__ = ["NAMED_TORSIONS", "Molecule", "TorsionSet"]
+__all__ = ["NAMED_TORSIONS", "Molecule", "TorsionSet", "UnbondedAtomWarning"]
 
 #: Torsion names understood by :meth:`Molecule.named_torsions` (mdtraj's definitions).
 
 _MOVES = ("last", "smaller")
 #: Above this i-j-k (or j-k-l) bond angle an atom counts as linear (sp), degrees.
 LINEAR_ANGLE = 170.0
+
+
+class UnbondedAtomWarning(UserWarning):
+    """An atom of a residue of several atoms has no bond: a misplaced atom, or a missing bond."""
 
 
 class TorsionSet:
@@ -266,6 +272,8 @@ class Molecule:
             [np.array(orders, dtype=np.int64), np.zeros(len(inferred), dtype=np.int64)]
         )
         uniq, first = np.unique(all_bonds, axis=0, return_index=True)
+        if infer_bonds != "none":
+            _warn_unbonded(topology, frame, uniq)
         return cls(topology, frame, uniq.reshape(-1, 2).astype(np.int64), all_orders[first])
 
     def _check_lengths(self) -> None:
@@ -580,6 +588,26 @@ class Molecule:
                         if self._multiple[row] or self._graph.degree[o] == 1:
                             return True
         return False
+
+
+def _warn_unbonded(topology: md.Topology, frame: np.ndarray, bonds: np.ndarray) -> None:
+    """Warn of atoms with no bond in a residue of several atoms: likely misplaced, not an ion."""
+    bonded = np.zeros(topology.n_atoms, dtype=bool)
+    bonded[bonds.ravel()] = True
+    lone = [a.index for a in topology.atoms if not bonded[a.index] and a.residue.n_atoms > 1]
+    if not lone:
+        return
+    a = lone[0]
+    others = np.delete(frame, a, axis=0)
+    nearest = float(np.sqrt(((others - frame[a]) ** 2).sum(axis=1).min())) if len(others) else 0.0
+    atom = topology.atom(a)
+    warnings.warn(
+        f"atom {a} ({atom.name}, {atom.residue}) has no bond (its nearest atom is "
+        f"{nearest:.3g} nm away) and is treated as a separate fragment"
+        + (f"; {len(lone) - 1} more such atoms" if len(lone) > 1 else ""),
+        UnbondedAtomWarning,
+        stacklevel=3,
+    )
 
 
 def _check_box_split(topology, frame, elements, candidates, isolated, box, inferred) -> None:
