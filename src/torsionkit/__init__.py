@@ -4,6 +4,7 @@ Angles are in degrees, lengths in nanometres, energies in kJ/mol and
 temperatures in kelvin throughout the public API.
 """
 
+from torsionkit.conformers import ConformerSet, conformers
 from torsionkit.dihedrals import DihedralTable, dihedral_table, plot_dihedrals
 from torsionkit.forcefield import ForceField
 from torsionkit.geometry import (
@@ -37,6 +38,7 @@ __version__ = "0.1.0"
 
 __all__ = [
     "BackboneShear",
+    "ConformerSet",
     "DihedralTable",
     "ForceField",
     "Molecule",
@@ -49,6 +51,7 @@ __all__ = [
     "TorsionSet",
     "__version__",
     "compute_dihedrals",
+    "conformers",
     "dihedral_table",
     "from_rdkit",
     "molecule_of",

@@ -28,7 +28,7 @@ __all__ = ["main"]
 
 # Subcommand modules, in the order ``--help`` lists them. A module missing from
 # an older checkout is skipped, so each job can land on its own.
-_SUBCOMMANDS = ("torsions", "set", "dihedrals", "scan", "sample", "prep")
+_SUBCOMMANDS = ("torsions", "set", "dihedrals", "scan", "sample", "conformers", "prep")
 
 
 #: Exit statuses of the command.

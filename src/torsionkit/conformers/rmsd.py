@@ -1,0 +1,110 @@
+"""RMSD after optimal superposition, least over atom permutations (symmetry-aware).
+
+The optimal rotation of one centred point set onto another is Kabsch's
+(W. Kabsch, Acta Cryst. A32, 922, 1976; A34, 827, 1978): with H = B^T A and
+singular values s1 >= s2 >= s3 of H, the least sum of squared distances is
+|A|^2 + |B|^2 - 2 (s1 + s2 + d s3), d = sign(det H), so that the rotation is
+proper (no reflection). Permuting atoms does not move the centroid, so every
+permutation is scored from one centring. Lengths are nm.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from torsionkit._validation import as_coordinates
+from torsionkit.errors import InputError
+
+__all__ = ["kabsch_rmsd", "symmetric_rmsd"]
+
+# Permuted copies scored per numpy call: bounds memory to ~ this x n_atoms x 24 bytes.
+_BLOCK = 4096
+
+
+def kabsch_rmsd(reference, others) -> np.ndarray:
+    """RMSD of each of `others` to `reference` after optimal superposition, nm.
+
+    Parameters
+    ----------
+    reference : array_like, shape (n, 3)
+        Coordinates, nm.
+    others : array_like, shape (n, 3) or (K, n, 3)
+        Coordinates of the same n atoms, nm.
+
+    Returns
+    -------
+    ndarray of float64, shape (K,)
+
+    Raises
+    ------
+    ValueError
+        If the arrays are not finite coordinates of the same atoms.
+    """
+    return symmetric_rmsd(reference, others, None)
+
+
+def symmetric_rmsd(reference, others, permutations=None) -> np.ndarray:
+    """Least RMSD over `permutations` of each of `others` to `reference`, nm.
+
+    Each of `others` is superposed on `reference` (translation and proper
+    rotation, Kabsch) once per permutation; the least RMSD is returned.
+
+    Parameters
+    ----------
+    reference : array_like, shape (n, 3)
+        Coordinates, nm.
+    others : array_like, shape (n, 3) or (K, n, 3)
+        Coordinates of the same n atoms, nm.
+    permutations : array_like of int, shape (P, n), optional
+        Atom ``i`` of `reference` is compared with atom ``permutations[p, i]``
+        of the other; e.g. ``automorphisms(mol).permutations``. Default: the
+        identity only (plain Kabsch RMSD).
+
+    Returns
+    -------
+    ndarray of float64, shape (K,)
+
+    Raises
+    ------
+    ValueError
+        If the arrays are not finite coordinates of the same atoms, or a
+        permutation row is not a permutation of ``range(n)``.
+    """
+    ref = as_coordinates(reference, "reference", allow_frames=False).astype(np.float64)
+    other = as_coordinates(others, "others").astype(np.float64)
+    if other.ndim == 2:
+        other = other[None]
+    n = ref.shape[0]
+    if other.shape[1] != n:
+        raise InputError(f"others has {other.shape[1]} atoms, reference has {n}")
+    if permutations is None:
+        perms = np.arange(n, dtype=np.int64)[None]
+    else:
+        perms = np.asarray(permutations, dtype=np.int64).reshape(-1, n)
+        if perms.shape[0] == 0 or not np.array_equal(
+            np.sort(perms, axis=1), np.broadcast_to(np.arange(n), perms.shape)
+        ):
+            raise InputError("permutations must be rows that each permute range(n_atoms)")
+    if n == 0:
+        return np.zeros(other.shape[0])
+    a = ref - ref.mean(axis=0)
+    b = other - other.mean(axis=1, keepdims=True)
+    return _least_rmsd(a, b, perms)
+
+
+def _least_rmsd(a: np.ndarray, b: np.ndarray, perms: np.ndarray) -> np.ndarray:
+    """Least Kabsch RMSD over perms; a (n, 3) and b (K, n, 3) centred, float64."""
+    k, n = b.shape[0], a.shape[0]
+    squares = np.einsum("ij,ij->", a, a) + np.einsum("kij,kij->k", b, b)
+    best = np.full(k, np.inf)
+    per_block = max(1, _BLOCK // max(k, 1))
+    for start in range(0, perms.shape[0], per_block):
+        block = perms[start : start + per_block]
+        # h[k, p] = B_k[perm_p]^T A
+        h = np.einsum("kpni,nj->kpij", b[:, block], a)
+        s = np.linalg.svd(h, compute_uv=False)
+        d = np.sign(np.linalg.det(h))
+        d[d == 0] = 1.0
+        trace = s[..., 0] + s[..., 1] + d * s[..., 2]
+        best = np.minimum(best, np.min(squares[:, None] - 2.0 * trace, axis=1))
+    return np.sqrt(np.maximum(best, 0.0) / n)

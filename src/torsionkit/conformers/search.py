@@ -1,0 +1,283 @@
+"""Conformer ensembles: search in torsion space, minimise, prune by symmetric RMSD.
+
+:func:`conformers` finds distinct low-energy conformers of one molecule:
+
+1. **search**: replica exchange Monte Carlo (:class:`torsionkit.ReplicaExchange`)
+   over the rotatable torsions from each start structure; a frame of the
+   lowest temperature every `stride` steps is a candidate, and so is each
+   start itself;
+2. **minimise**: each candidate is minimised in torsion space
+   (:func:`torsionkit.conformers.minimise.minimise_torsions`, the relaxed
+   scan's annealing and greedy descent);
+3. **prune**: candidates in order of energy are kept unless their heavy-atom
+   RMSD after optimal superposition, least over the automorphisms of the
+   heavy-atom bond graph (:mod:`torsionkit.conformers.symmetry`), to one
+   already kept is at most `rmsd` (nm); those more than `energy_window`
+   above the lowest are dropped, and at most `n` are kept.
+
+Only torsions turn: bond lengths, bond angles and ring conformations
+(puckers, chair or boat) are those of the start structures. To sample rings
+too, pass several starts with different ring conformations (e.g. RDKit ETKDG
+conformers) as `starts`.
+"""
+
+from __future__ import annotations
+
+import math
+import numbers
+import warnings
+
+import mdtraj as md
+import numpy as np
+
+from torsionkit._validation import as_finite_scalar, describe, ensure_finite
+from torsionkit.conformers.minimise import minimise_torsions
+from torsionkit.conformers.result import ConformerSet
+from torsionkit.conformers.rmsd import _least_rmsd
+from torsionkit.conformers.symmetry import MAX_AUTOMORPHISMS, automorphisms
+from torsionkit.errors import InputError, InputTypeError
+
+__all__ = ["DEFAULT_TEMPERATURES", "conformers"]
+
+#: Replica exchange ladder of the search, kelvin; candidates come from the lowest.
+DEFAULT_TEMPERATURES = (300.0, 500.0, 800.0, 1300.0)
+
+# Candidates per conformer asked for, by default, and their floor.
+_OVERSAMPLE, _MIN_CANDIDATES = 5, 50
+
+
+def conformers(
+    frame,
+    n: int = 50,
+    molecule=None,
+    forcefield=None,
+    rmsd: float = 0.05,
+    energy_window=None,
+    seed=0,
+    *,
+    starts=None,
+    n_candidates=None,
+    stride=None,
+    temperatures=DEFAULT_TEMPERATURES,
+    step: float = 45.0,
+    max_automorphisms: int = MAX_AUTOMORPHISMS,
+    progress: bool = False,
+) -> ConformerSet:
+    """Distinct low-energy conformers of one molecule, by search in torsion space.
+
+    Parameters
+    ----------
+    frame : mdtraj.Trajectory
+        One frame: the start structure (``traj[0]``), nm. Not modified. Its
+        bond lengths, angles and ring conformations are kept.
+    n : int
+        At most this many conformers are returned.
+    molecule : torsionkit.Molecule, optional
+        The bond graph of `frame`; built from it by default.
+    forcefield : torsionkit.ForceField, optional
+        The energy; default ``ForceField.steric(molecule)``.
+    rmsd : float
+        Pruning threshold in **nm** (0.05 nm = 0.5 Angstrom): every two
+        conformers returned differ by more than this heavy-atom RMSD after
+        optimal superposition, least over the molecule's symmetries.
+    energy_window : float, optional
+        kJ/mol: drop conformers more than this above the lowest found.
+    seed : int or numpy.random.Generator
+        All randomness derives from it (through ``numpy.random.SeedSequence``);
+        the same seed gives the same conformers, bit for bit.
+    starts : mdtraj.Trajectory, optional
+        Further start structures of the same atoms, e.g. ETKDG conformers with
+        other ring conformations; the search runs from `frame` and from each
+        of these, sharing the candidates.
+    n_candidates : int, optional
+        Candidates minimised in all (default ``max(5 n, 50)``).
+    stride : int, optional
+        Monte Carlo steps per replica between candidates (default 10 per
+        torsion, at least 50).
+    temperatures : sequence of float
+        Replica exchange ladder, kelvin (default :data:`DEFAULT_TEMPERATURES`);
+        one temperature runs plain Metropolis Monte Carlo.
+    step : float
+        Half-width of a Monte Carlo torsion move, degrees.
+    max_automorphisms : int
+        Cap on the symmetries enumerated (default 1000). If a molecule has
+        more, a warning says so and the RMSD is least over the first ones
+        only, so a few symmetry-equivalent conformers may both be kept.
+    progress : bool
+        Show the sampler's progress bar.
+
+    Returns
+    -------
+    ConformerSet
+        ``trajectory`` (lowest energy first), ``energies`` (ascending, kJ/mol,
+        equal to ``forcefield.energy(trajectory)``), ``info``.
+
+    Raises
+    ------
+    TypeError
+        If `frame` is not a Trajectory, `starts` not a Trajectory, `seed`
+        not an int or Generator, or `forcefield` not a ForceField.
+    ValueError
+        If `frame` holds more than one frame or non-finite coordinates; `n`,
+        `n_candidates` or `stride` is not a positive integer; `rmsd` or
+        `energy_window` is negative; the molecule, force field or `starts`
+        are for another number of atoms.
+
+    Notes
+    -----
+    Amide C-N bonds are not turned (as in :class:`torsionkit.MonteCarlo`):
+    their cis or trans form is that of the starts. Hydrogen rotors
+    (methyl, hydroxyl) are turned, but hydrogens do not count in the RMSD.
+    """
+    from torsionkit.forcefield import ForceField
+    from torsionkit.sampling import MonteCarlo, ReplicaExchange
+    from torsionkit.topology import Molecule
+
+    frame = _one_frame(frame)
+    n = _positive_int(n, "n")
+    rmsd = as_finite_scalar(rmsd, "rmsd")
+    if rmsd < 0:
+        raise InputError(f"rmsd must not be negative (nm), got {rmsd}")
+    if energy_window is not None:
+        energy_window = as_finite_scalar(energy_window, "energy_window")
+        if energy_window < 0:
+            raise InputError(f"energy_window must not be negative (kJ/mol), got {energy_window}")
+    root = _seed_sequence(seed)
+    if molecule is None:
+        molecule = Molecule.from_trajectory(frame)
+    elif getattr(molecule, "n_atoms", None) != frame.n_atoms:
+        raise InputError(
+            f"molecule has {getattr(molecule, 'n_atoms', None)} atoms but frame has {frame.n_atoms}"
+        )
+    if forcefield is None:
+        forcefield = ForceField.steric(molecule)
+    elif not isinstance(forcefield, ForceField):
+        raise InputTypeError(
+            f"forcefield must be a torsionkit.ForceField, got {describe(forcefield)}"
+        )
+    if forcefield.n_atoms != frame.n_atoms:
+        raise InputError(
+            f"forcefield is for {forcefield.n_atoms} atoms but frame has {frame.n_atoms}"
+        )
+    start_xyz = _starts(frame, starts)
+    n_candidates = (
+        max(_OVERSAMPLE * n, _MIN_CANDIDATES)
+        if n_candidates is None
+        else _positive_int(n_candidates, "n_candidates")
+    )
+    torsions = molecule.rotatable_torsions(exclude_amides=True, move="smaller")
+    n_torsions = len(torsions)
+    stride = max(50, 10 * n_torsions) if stride is None else _positive_int(stride, "stride")
+    temps = [as_finite_scalar(t, "temperatures") for t in np.atleast_1d(temperatures)]
+
+    # One child sequence per start's sampler, one for the minimisation.
+    children = root.spawn(len(start_xyz) + 1)
+    candidates = [start_xyz]
+    if n_torsions:
+        per_start = math.ceil(max(n_candidates - len(start_xyz), 0) / len(start_xyz))
+        for start, child in zip(start_xyz, children, strict=False):
+            if per_start == 0:
+                break
+            rng = np.random.default_rng(child)
+            common = dict(torsions=torsions, step=step, seed=rng)
+            if len(temps) == 1:
+                sampler = MonteCarlo(molecule, forcefield, temperature=temps[0], **common)
+            else:
+                sampler = ReplicaExchange(
+                    molecule, forcefield, temperatures=temps, exchange_every=stride, **common
+                )
+            run = sampler.run(start, n_steps=per_start * stride, stride=stride, progress=progress)
+            candidates.append(run.trajectory.xyz.astype(np.float64))
+    xyz = np.ascontiguousarray(np.concatenate(candidates), dtype=np.float64)
+    if n_torsions:
+        seeds = np.random.default_rng(children[-1]).integers(
+            0, np.iinfo(np.int64).max, size=xyz.shape[0], dtype=np.int64
+        )
+        minimise_torsions(forcefield, xyz, torsions, seeds.astype(np.uint64))
+    xyz32 = xyz.astype(np.float32)
+    # The energies of the coordinates returned, as forcefield.energy gives them.
+    energies = forcefield.energy(xyz32)
+
+    symmetry = automorphisms(molecule, max_automorphisms)
+    if symmetry.capped:
+        warnings.warn(
+            f"the molecule has more than {max_automorphisms} heavy-atom symmetries; the "
+            f"RMSD is least over the first {max_automorphisms} only, so some "
+            "symmetry-equivalent conformers may be kept (raise max_automorphisms)",
+            stacklevel=2,
+        )
+    keep = _prune(xyz32, energies, symmetry, rmsd, energy_window, n)
+    traj = md.Trajectory(xyz32[keep], frame.topology, time=np.arange(len(keep), dtype=np.float64))
+    info = {
+        "n_candidates": int(xyz.shape[0]),
+        "n_starts": len(start_xyz),
+        "n_torsions": n_torsions,
+        "n_automorphisms": len(symmetry),
+        "automorphisms_capped": symmetry.capped,
+        "seed": seed if isinstance(seed, numbers.Integral) else None,
+    }
+    return ConformerSet(traj, energies[keep].copy(), molecule, rmsd, info)
+
+
+def _prune(xyz32, energies, symmetry, rmsd, energy_window, n) -> np.ndarray:
+    """Indices kept: ascending energy, within the window, > rmsd from each other, at most n."""
+    order = np.lexsort((np.arange(energies.size), energies))
+    limit = np.inf if energy_window is None else energies[order[0]] + energy_window
+    heavy = xyz32[:, symmetry.atoms].astype(np.float64)
+    heavy -= heavy.mean(axis=1, keepdims=True)
+    perms = symmetry.permutations
+    kept: list[int] = []
+    for index in order.tolist():
+        if len(kept) >= n or energies[index] > limit:
+            break
+        if kept and _least_rmsd(heavy[index], heavy[kept], perms).min() <= rmsd:
+            continue
+        kept.append(index)
+    return np.asarray(kept, dtype=np.int64)
+
+
+def _one_frame(frame) -> md.Trajectory:
+    if not isinstance(frame, md.Trajectory):
+        raise InputTypeError(
+            f"frame must be an mdtraj.Trajectory of one frame, got {describe(frame)}"
+        )
+    if frame.n_frames != 1:
+        raise InputError(
+            f"frame must hold exactly one frame, got {frame.n_frames}; pass traj[i] to pick "
+            "one, and the others as starts="
+        )
+    ensure_finite(frame.xyz, "frame.xyz")
+    return frame
+
+
+def _starts(frame, starts) -> np.ndarray:
+    """Start coordinates (S, N, 3) float64: frame, then each frame of starts."""
+    xyz = [frame.xyz[:1].astype(np.float64)]
+    if starts is not None:
+        if not isinstance(starts, md.Trajectory):
+            raise InputTypeError(f"starts must be an mdtraj.Trajectory, got {describe(starts)}")
+        if starts.n_atoms != frame.n_atoms:
+            raise InputError(f"starts has {starts.n_atoms} atoms but frame has {frame.n_atoms}")
+        ensure_finite(starts.xyz, "starts.xyz")
+        xyz.append(starts.xyz.astype(np.float64))
+    return np.ascontiguousarray(np.concatenate(xyz))
+
+
+def _positive_int(value, name: str) -> int:
+    if isinstance(value, bool) or not isinstance(value, numbers.Integral):
+        raise InputTypeError(f"{name} must be a positive integer, got {describe(value)}")
+    if value < 1:
+        raise InputError(f"{name} must be a positive integer, got {int(value)}")
+    return int(value)
+
+
+def _seed_sequence(seed) -> np.random.SeedSequence:
+    if isinstance(seed, np.random.Generator):
+        return np.random.SeedSequence(int(seed.integers(0, np.iinfo(np.int64).max)))
+    if isinstance(seed, bool) or not isinstance(seed, numbers.Integral):
+        raise InputTypeError(
+            f"seed must be an int or a numpy.random.Generator, got {describe(seed)}"
+        )
+    if seed < 0:
+        raise InputError(f"seed must not be negative, got {int(seed)}")
+    return np.random.SeedSequence(int(seed))
