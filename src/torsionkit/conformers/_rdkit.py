@@ -9,13 +9,10 @@ them and RDKit's ``DetermineBondOrders`` (neutral molecule) otherwise.
 
 from __future__ import annotations
 
-import os
-import tempfile
-from pathlib import Path
-
 import numpy as np
 
 from torsionkit.errors import MissingExtraError
+from torsionkit.io.atomic import atomic_output
 
 __all__ = ["conformer_mol", "write_conformers"]
 
@@ -45,31 +42,30 @@ def conformer_mol(traj, molecule, energies):
     return rdmol
 
 
-def write_conformers(path, traj, molecule, energies) -> None:
-    """Write one SDF record per frame, with ``energy`` (kJ/mol) and ``rank``; atomically."""
+def write_conformers(path, sets) -> None:
+    """Write the conformers of each ConformerSet in `sets` to one SDF file, atomically.
+
+    One record per conformer, lowest energy first within each set, with the
+    properties ``energy`` (kJ/mol), ``energy_unit`` and ``rank``.
+    """
     Chem = _chem()
-    rdmol = conformer_mol(traj, molecule, energies)
-    path = Path(path)
-    name = rdmol.GetProp("_Name") if rdmol.HasProp("_Name") else ""
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent or ".")
-    os.close(fd)
-    try:
-        writer = Chem.SDWriter(tmp)
+    with atomic_output(path) as tmp:
+        writer = Chem.SDWriter(str(tmp))
         try:
-            confs = list(rdmol.GetConformers())
-            for rank, (conf, energy) in enumerate(zip(confs, energies, strict=True)):
-                record = Chem.Mol(rdmol, False, conf.GetId())
-                record.SetProp("_Name", name or f"conformer {rank}")
-                record.SetProp("energy", repr(float(energy)))
-                record.SetProp("energy_unit", "kJ/mol")
-                record.SetIntProp("rank", rank)
-                writer.write(record)
+            for conformer_set in sets:
+                energies = conformer_set.energies
+                rdmol = conformer_mol(conformer_set.trajectory, conformer_set.molecule, energies)
+                name = rdmol.GetProp("_Name") if rdmol.HasProp("_Name") else ""
+                confs = list(rdmol.GetConformers())
+                for rank, (conf, energy) in enumerate(zip(confs, energies, strict=True)):
+                    record = Chem.Mol(rdmol, False, conf.GetId())
+                    record.SetProp("_Name", name or f"conformer {rank}")
+                    record.SetProp("energy", repr(float(energy)))
+                    record.SetProp("energy_unit", "kJ/mol")
+                    record.SetIntProp("rank", rank)
+                    writer.write(record)
         finally:
             writer.close()
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
 
 
 def _rebuild(traj, molecule):

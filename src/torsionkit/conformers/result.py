@@ -8,7 +8,7 @@ from dataclasses import dataclass, field
 import mdtraj as md
 import numpy as np
 
-__all__ = ["ConformerSet"]
+__all__ = ["ConformerSet", "write_sdf"]
 
 
 @dataclass
@@ -80,6 +80,23 @@ class ConformerSet:
         OSError
             If the file cannot be written.
         """
-        from torsionkit.conformers._rdkit import write_conformers
+        write_sdf(path, [self])
 
-        write_conformers(path, self.trajectory, self.molecule, self.energies)
+
+def write_sdf(path: str | os.PathLike, conformer_sets) -> None:
+    """Write several ConformerSets (e.g. of the records of one SDF) to one SDF file.
+
+    The records follow the sets in order, each set lowest energy first, each
+    record with its ``energy`` (kJ/mol), ``energy_unit`` and ``rank`` within
+    its set. The file is written whole or not at all.
+
+    Raises
+    ------
+    ImportError
+        (MissingExtraError) if RDKit is not installed.
+    OSError
+        If the file cannot be written.
+    """
+    from torsionkit.conformers._rdkit import write_conformers
+
+    write_conformers(path, list(conformer_sets))

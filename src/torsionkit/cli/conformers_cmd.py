@@ -1,0 +1,161 @@
+"""``torsionkit conformers``: distinct low-energy conformers, written to SDF."""
+
+from __future__ import annotations
+
+import argparse
+import importlib.util
+import math
+import sys
+from pathlib import Path
+
+from torsionkit.cli._common import add_forcefield_option, load_frame, make_forcefield
+from torsionkit.errors import MissingExtraError
+
+__all__ = ["register", "run"]
+
+_MOLECULE_FORMATS = (".sdf", ".mol", ".mol2")
+
+_EPILOG = """\
+examples:
+  torsionkit conformers data/ligands/imatinib.pdb -o imatinib_confs.sdf -n 30 --seed 1
+  torsionkit conformers ligands.sdf -o confs.sdf --rmsd 0.1 --window 20
+  torsionkit conformers data/ligands/ibuprofen.pdb -o confs.pdb
+
+The search turns the rotatable torsions only (replica exchange Monte Carlo,
+then a minimisation in torsion space): bond lengths, angles and ring
+conformations are those of IN. Conformers are pruned by heavy-atom RMSD after
+optimal superposition, least over the molecule's symmetries; --rmsd is in nm
+like every length in torsionkit (0.05 nm = 0.5 Angstrom). Energies in kJ/mol.
+Every record of an SDF input is searched; the output holds their conformers
+in order, lowest energy first within each, with the energy as a property.
+An output that does not end in .sdf is written by mdtraj (one molecule only).
+The same --seed gives the same file, bit for bit.
+"""
+
+
+def register(subparsers) -> None:
+    parser = subparsers.add_parser(
+        "conformers",
+        help="distinct low-energy conformers by torsion-space search, pruned by RMSD",
+        description="Search the rotatable torsions for low-energy conformers, minimise "
+        "them, and keep those that differ by more than --rmsd (nm, symmetry-aware).",
+        epilog=_EPILOG,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    parser.add_argument(
+        "input", metavar="IN", help="structure: .sdf/.mol/.mol2 or any format mdtraj reads"
+    )
+    parser.add_argument("--top", metavar="TOP", help="topology for inputs without one (XTC, DCD)")
+    parser.add_argument("--frame", type=int, default=0, help="frame of IN to start from")
+    parser.add_argument(
+        "-o", "--output", required=True, metavar="OUT", help="conformers to write (.sdf)"
+    )
+    parser.add_argument("-n", type=int, default=50, metavar="N", help="at most N conformers")
+    parser.add_argument(
+        "--rmsd",
+        type=float,
+        default=0.05,
+        metavar="NM",
+        help="prune at this heavy-atom RMSD in nm (default 0.05 nm = 0.5 Angstrom)",
+    )
+    parser.add_argument(
+        "--window",
+        type=float,
+        default=None,
+        metavar="KJ",
+        help="keep conformers at most KJ kJ/mol above the lowest",
+    )
+    add_forcefield_option(parser)
+    parser.add_argument("--seed", type=int, default=0, metavar="S", help="random seed (default 0)")
+    parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+    parser.set_defaults(func=run)
+
+
+def _check_options(args) -> None:
+    from torsionkit.cli import CommandError
+
+    if args.n < 1:
+        raise CommandError(f"-n must be at least 1, got {args.n}")
+    if not math.isfinite(args.rmsd) or args.rmsd < 0:
+        raise CommandError(f"--rmsd must be a non-negative length in nm, got {args.rmsd}")
+    if args.window is not None and (not math.isfinite(args.window) or args.window < 0):
+        raise CommandError(f"--window must be a non-negative energy in kJ/mol, got {args.window}")
+    if args.seed < 0:
+        raise CommandError(f"--seed must not be negative, got {args.seed}")
+    if not Path(args.input).exists():
+        raise CommandError(f"input {args.input!r} does not exist")
+    if Path(args.output).resolve() == Path(args.input).resolve():
+        raise CommandError("output must not be the input file")
+
+
+def _molecules(args):
+    """(frame, molecule or None) for each molecule of the input."""
+    from torsionkit.cli import CommandError
+
+    if Path(args.input).suffix.lower() not in _MOLECULE_FORMATS:
+        yield load_frame(args.input, args.top, args.frame), None
+        return
+    try:
+        from torsionkit.io.molfiles import read_molecules
+    except ModuleNotFoundError as exc:
+        if exc.name != "torsionkit.io.molfiles":
+            raise
+        raise CommandError(
+            f"{args.input}: this torsionkit cannot read {Path(args.input).suffix} files"
+        ) from None
+    for record in read_molecules(args.input):
+        yield record.trajectory[args.frame], record.molecule
+
+
+def run(args) -> int:
+    from torsionkit import Molecule, conformers
+    from torsionkit.cli import CommandError
+    from torsionkit.conformers.result import write_sdf
+    from torsionkit.io.atomic import atomic_output
+    from torsionkit.io.stream import check_output_format
+
+    _check_options(args)
+    to_sdf = Path(args.output).suffix.lower() == ".sdf"
+    if not to_sdf:
+        check_output_format(args.output, "output")
+    elif importlib.util.find_spec("rdkit") is None:
+        raise MissingExtraError(
+            f"output {args.output!r}: writing SDF needs RDKit: pip install 'torsionkit[rdkit]'"
+        )
+    results = []
+    for frame, molecule in _molecules(args):
+        if molecule is None:
+            molecule = Molecule.from_trajectory(frame)
+        forcefield = make_forcefield(args.forcefield, frame, molecule)
+        results.append(
+            conformers(
+                frame,
+                n=args.n,
+                molecule=molecule,
+                forcefield=forcefield,
+                rmsd=args.rmsd,
+                energy_window=args.window,
+                seed=args.seed,
+                progress=not args.no_progress,
+            )
+        )
+    if not results:
+        raise CommandError(f"{args.input}: no molecule")
+    if to_sdf:
+        write_sdf(args.output, results)
+    elif len(results) > 1:
+        raise CommandError(f"{args.input} holds {len(results)} molecules: write them to an .sdf")
+    else:
+        with atomic_output(args.output) as tmp:
+            results[0].trajectory.save(str(tmp))
+    for n, res in enumerate(results):
+        where = f"molecule {n + 1}: " if len(results) > 1 else ""
+        spread = res.relative_energies[-1] if len(res) else 0.0
+        print(
+            f"{where}{len(res)} conformers from {res.info['n_candidates']} candidates "
+            f"({res.info['n_torsions']} torsions), energies {res.energies[0]:.2f} to "
+            f"+{spread:.2f} kJ/mol",
+            file=sys.stdout,
+        )
+    print(f"wrote {sum(len(r) for r in results)} conformers to {args.output}", file=sys.stdout)
+    return 0
