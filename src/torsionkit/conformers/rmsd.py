@@ -5,7 +5,10 @@ The optimal rotation of one centred point set onto another is Kabsch's
 singular values s1 >= s2 >= s3 of H, the least sum of squared distances is
 |A|^2 + |B|^2 - 2 (s1 + s2 + d s3), d = sign(det H), so that the rotation is
 proper (no reflection). Permuting atoms does not move the centroid, so every
-permutation is scored from one centring. Lengths are nm.
+permutation is scored from one centring. The closed form subtracts nearly
+equal numbers for nearly identical structures, so an RMSD near zero comes out
+to within ~1e-8 nm (square root of machine epsilon times the size), far below
+any pruning threshold. Lengths are nm.
 """
 
 from __future__ import annotations
