@@ -24,13 +24,13 @@ def minimise_torsions(
     torsions,
     seeds: np.ndarray,
     *,
-    n_sweeps: int = 8,
+    n_sweeps: int = 2,
     temperature_hot: float = 300.0,
     temperature_cold: float = 10.0,
-    step_hot: float = 30.0,
-    step_cold: float = 2.0,
-    greedy_step: float = 10.0,
-    min_step: float = 0.1,
+    step_hot: float = 20.0,
+    step_cold: float = 5.0,
+    greedy_step: float = 20.0,
+    min_step: float = 1.0,
 ) -> np.ndarray:
     """Minimise every frame of `xyz` in place over `torsions`; returns the energies.
 
@@ -48,7 +48,9 @@ def minimise_torsions(
         `temperature_hot` to `temperature_cold` (K), with steps from
         `step_hot` to `step_cold` (degrees).
     greedy_step, min_step : float
-        First and last step of the greedy descent, degrees.
+        First and last step of the greedy descent, degrees. The default last
+        step, 1 degree, places each torsion to within a degree of its
+        minimum: finer than conformer pruning needs (0.5 Angstrom).
 
     Returns
     -------

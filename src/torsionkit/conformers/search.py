@@ -2,13 +2,16 @@
 
 :func:`conformers` finds distinct low-energy conformers of one molecule:
 
-1. **search**: replica exchange Monte Carlo (:class:`torsionkit.ReplicaExchange`)
-   over the rotatable torsions from each start structure; a frame of the
-   lowest temperature every `stride` steps is a candidate, and so is each
-   start itself;
-2. **minimise**: each candidate is minimised in torsion space
+1. **search**: a Metropolis Monte Carlo chain (:class:`torsionkit.MonteCarlo`)
+   over the rotatable torsions from each start structure, at a high
+   temperature (2000 K by default) so that it crosses torsion barriers; a
+   frame every `stride` steps is a candidate, and so is each start itself.
+   With several `temperatures` the chain is replica exchange
+   (:class:`torsionkit.ReplicaExchange`) and candidates come from the lowest;
+2. **minimise**: each candidate is annealed briefly (300 K down to 10 K) and
+   minimised by a greedy descent in torsion space
    (:func:`torsionkit.conformers.minimise.minimise_torsions`, the relaxed
-   scan's annealing and greedy descent);
+   scan's compiled loop);
 3. **prune**: candidates in order of energy are kept unless their heavy-atom
    RMSD after optimal superposition, least over the automorphisms of the
    heavy-atom bond graph (:mod:`torsionkit.conformers.symmetry`), to one
@@ -39,11 +42,12 @@ from torsionkit.errors import InputError, InputTypeError
 
 __all__ = ["DEFAULT_TEMPERATURES", "conformers"]
 
-#: Replica exchange ladder of the search, kelvin; candidates come from the lowest.
-DEFAULT_TEMPERATURES = (300.0, 500.0, 800.0, 1300.0)
+#: Temperature of the search chain, kelvin: hot, so that it crosses torsion
+#: barriers and each candidate starts in another basin.
+DEFAULT_TEMPERATURES = (2000.0,)
 
 # Candidates per conformer asked for, by default, and their floor.
-_OVERSAMPLE, _MIN_CANDIDATES = 5, 50
+_OVERSAMPLE, _MIN_CANDIDATES = 3, 30
 
 
 def conformers(
@@ -90,13 +94,14 @@ def conformers(
         other ring conformations; the search runs from `frame` and from each
         of these, sharing the candidates.
     n_candidates : int, optional
-        Candidates minimised in all (default ``max(5 n, 50)``).
+        Candidates minimised in all, starts included (default ``max(3 n, 30)``).
     stride : int, optional
-        Monte Carlo steps per replica between candidates (default 10 per
-        torsion, at least 50).
+        Monte Carlo steps (per replica) between candidates (default 2 per
+        torsion).
     temperatures : sequence of float
-        Replica exchange ladder, kelvin (default :data:`DEFAULT_TEMPERATURES`);
-        one temperature runs plain Metropolis Monte Carlo.
+        Kelvin. One temperature (default 2000 K, :data:`DEFAULT_TEMPERATURES`):
+        a Metropolis chain; several: replica exchange, candidates from the
+        lowest.
     step : float
         Half-width of a Monte Carlo torsion move, degrees.
     max_automorphisms : int
@@ -167,7 +172,7 @@ def conformers(
     )
     torsions = molecule.rotatable_torsions(exclude_amides=True, move="smaller")
     n_torsions = len(torsions)
-    stride = max(50, 10 * n_torsions) if stride is None else _positive_int(stride, "stride")
+    stride = max(1, 2 * n_torsions) if stride is None else _positive_int(stride, "stride")
     temps = [as_finite_scalar(t, "temperatures") for t in np.atleast_1d(temperatures)]
 
     # One child sequence per start's sampler, one for the minimisation.
