@@ -3,17 +3,13 @@
 from __future__ import annotations
 
 import argparse
-import importlib.util
 import math
 import sys
 from pathlib import Path
 
 from torsionkit.cli._common import add_forcefield_option, load_frame, make_forcefield
-from torsionkit.errors import MissingExtraError
 
 __all__ = ["register", "run"]
-
-_MOLECULE_FORMATS = (".sdf", ".mol", ".mol2")
 
 _EPILOG = """\
 examples:
@@ -80,6 +76,8 @@ def _check_options(args) -> None:
         raise CommandError(f"--rmsd must be a non-negative length in nm, got {args.rmsd}")
     if args.window is not None and (not math.isfinite(args.window) or args.window < 0):
         raise CommandError(f"--window must be a non-negative energy in kJ/mol, got {args.window}")
+    if args.frame < 0:
+        raise CommandError(f"--frame must be >= 0, got {args.frame}")
     if args.seed < 0:
         raise CommandError(f"--seed must not be negative, got {args.seed}")
     if not Path(args.input).exists():
@@ -90,21 +88,21 @@ def _check_options(args) -> None:
 
 def _molecules(args):
     """(frame, molecule or None) for each molecule of the input."""
+    from torsionkit import from_rdkit
     from torsionkit.cli import CommandError
+    from torsionkit.io.molfiles import MOLECULE_EXTS, read_molecules
 
-    if Path(args.input).suffix.lower() not in _MOLECULE_FORMATS:
+    if Path(args.input).suffix.lower() not in MOLECULE_EXTS:
         yield load_frame(args.input, args.top, args.frame), None
         return
-    try:
-        from torsionkit.io.molfiles import read_molecules
-    except ModuleNotFoundError as exc:
-        if exc.name != "torsionkit.io.molfiles":
-            raise
-        raise CommandError(
-            f"{args.input}: this torsionkit cannot read {Path(args.input).suffix} files"
-        ) from None
-    for record in read_molecules(args.input):
-        yield record.trajectory[args.frame], record.molecule
+    for rdmol in read_molecules(args.input):
+        traj, molecule = from_rdkit(rdmol)
+        if args.frame >= traj.n_frames:
+            raise CommandError(
+                f"{args.input}: a record has {traj.n_frames} conformer(s): there is no "
+                f"--frame {args.frame}"
+            )
+        yield traj[args.frame], molecule
 
 
 def run(args) -> int:
@@ -112,16 +110,15 @@ def run(args) -> int:
     from torsionkit.cli import CommandError
     from torsionkit.conformers.result import write_sdf
     from torsionkit.io.atomic import atomic_output
+    from torsionkit.io.molfiles import require_rdkit
     from torsionkit.io.stream import check_output_format
 
     _check_options(args)
     to_sdf = Path(args.output).suffix.lower() == ".sdf"
     if not to_sdf:
         check_output_format(args.output, "output")
-    elif importlib.util.find_spec("rdkit") is None:
-        raise MissingExtraError(
-            f"output {args.output!r}: writing SDF needs RDKit: pip install 'torsionkit[rdkit]'"
-        )
+    else:
+        require_rdkit(f"writing {args.output!r}")
     results = []
     for frame, molecule in _molecules(args):
         if molecule is None:

@@ -55,48 +55,67 @@ class ConformerSet:
     def to_rdkit(self):
         """An RDKit Mol with one conformer per frame (Angstrom, as RDKit has them).
 
-        Each conformer carries its energy as the property ``energy`` (kJ/mol).
-        Needs the ``rdkit`` extra.
+        Through :func:`torsionkit.to_rdkit`: a molecule read from RDKit comes
+        back with its bond orders, charges and properties; any other gets
+        RDKit's bond-order assignment. Conformer ``i`` is frame ``i`` and
+        carries its energy (kJ/mol) as the double property ``energy``.
 
         Raises
         ------
         ImportError
             (MissingExtraError) if RDKit is not installed.
+        ValueError
+            If the molecule is not from RDKit and RDKit cannot assign its
+            bond orders.
         """
-        from torsionkit.conformers._rdkit import conformer_mol
+        from torsionkit.topology.rdkit import to_rdkit
 
-        return conformer_mol(self.trajectory, self.molecule, self.energies)
+        rdmol = to_rdkit(self.trajectory, self.molecule)
+        for conf, energy in zip(rdmol.GetConformers(), self.energies.tolist(), strict=True):
+            conf.SetDoubleProp("energy", float(energy))
+        return rdmol
 
-    def to_sdf(self, path: str | os.PathLike) -> None:
+    def to_sdf(self, path: str | os.PathLike) -> int:
         """Write the conformers to an SDF file, one record per conformer, lowest first.
 
-        Each record carries its energy (kJ/mol) and its rank. Needs the
-        ``rdkit`` extra. The file is written whole or not at all.
+        Each record carries its energy (kJ/mol, property
+        ``torsionkit_energy_kj_mol``) and its ``rank`` (0 = lowest), written
+        by :func:`torsionkit.io.molfiles.write_sdf`: whole or not at all.
+        Returns the number of records.
 
         Raises
         ------
         ImportError
             (MissingExtraError) if RDKit is not installed.
+        ValueError
+            As :meth:`to_rdkit`, or if `path` does not end in ``.sdf``.
         OSError
             If the file cannot be written.
         """
-        write_sdf(path, [self])
+        return write_sdf(path, [self])
 
 
-def write_sdf(path: str | os.PathLike, conformer_sets) -> None:
+def write_sdf(path: str | os.PathLike, conformer_sets) -> int:
     """Write several ConformerSets (e.g. of the records of one SDF) to one SDF file.
 
     The records follow the sets in order, each set lowest energy first, each
-    record with its ``energy`` (kJ/mol), ``energy_unit`` and ``rank`` within
-    its set. The file is written whole or not at all.
+    record with its energy (kJ/mol, ``torsionkit_energy_kj_mol``) and its
+    ``rank`` within its set, through :func:`torsionkit.io.molfiles.write_sdf`
+    (whole or not at all). Returns the number of records.
 
     Raises
     ------
     ImportError
         (MissingExtraError) if RDKit is not installed.
+    ValueError
+        As :meth:`ConformerSet.to_sdf`.
     OSError
         If the file cannot be written.
     """
-    from torsionkit.conformers._rdkit import write_conformers
+    from torsionkit.io import molfiles
 
-    write_conformers(path, list(conformer_sets))
+    sets = list(conformer_sets)
+    mols = [s.to_rdkit() for s in sets]
+    energies = np.concatenate([s.energies for s in sets]) if sets else np.zeros(0)
+    ranks = [rank for s in sets for rank in range(len(s))]
+    return molfiles.write_sdf(path, mols, energies, properties={"rank": ranks})

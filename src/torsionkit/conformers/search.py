@@ -39,6 +39,7 @@ from torsionkit.conformers.result import ConformerSet
 from torsionkit.conformers.rmsd import _least_rmsd
 from torsionkit.conformers.symmetry import MAX_AUTOMORPHISMS, automorphisms
 from torsionkit.errors import InputError, InputTypeError
+from torsionkit.seeding import as_seed_sequence
 
 __all__ = ["DEFAULT_TEMPERATURES", "conformers"]
 
@@ -86,9 +87,11 @@ def conformers(
         optimal superposition, least over the molecule's symmetries.
     energy_window : float, optional
         kJ/mol: drop conformers more than this above the lowest found.
-    seed : int or numpy.random.Generator
-        All randomness derives from it (through ``numpy.random.SeedSequence``);
-        the same seed gives the same conformers, bit for bit.
+    seed : int, numpy.random.SeedSequence, numpy.random.Generator or None
+        All randomness derives from it (one ``SeedSequence``, spawned per
+        start and for the minimisation; see :mod:`torsionkit.seeding`): the
+        same int seed gives the same conformers, bit for bit; None is fresh
+        entropy.
     starts : mdtraj.Trajectory, optional
         Further start structures of the same atoms, e.g. ETKDG conformers with
         other ring conformations; the search runs from `frame` and from each
@@ -121,9 +124,11 @@ def conformers(
     ------
     TypeError
         If `frame` is not a Trajectory, `starts` not a Trajectory, `seed`
-        not an int or Generator, or `forcefield` not a ForceField.
+        not a seed (see :mod:`torsionkit.seeding`), or `forcefield` not a
+        ForceField.
     ValueError
-        If `frame` holds more than one frame or non-finite coordinates; `n`,
+        If `frame` holds more than one frame or non-finite coordinates; `seed`
+        is a negative int; `n`,
         `n_candidates` or `stride` is not a positive integer; `rmsd` or
         `energy_window` is negative; the molecule, force field or `starts`
         are for another number of atoms.
@@ -147,7 +152,7 @@ def conformers(
         energy_window = as_finite_scalar(energy_window, "energy_window")
         if energy_window < 0:
             raise InputError(f"energy_window must not be negative (kJ/mol), got {energy_window}")
-    root = _seed_sequence(seed)
+    root = as_seed_sequence(seed)
     if molecule is None:
         molecule = Molecule.from_trajectory(frame)
     elif getattr(molecule, "n_atoms", None) != frame.n_atoms:
@@ -274,15 +279,3 @@ def _positive_int(value, name: str) -> int:
     if value < 1:
         raise InputError(f"{name} must be a positive integer, got {int(value)}")
     return int(value)
-
-
-def _seed_sequence(seed) -> np.random.SeedSequence:
-    if isinstance(seed, np.random.Generator):
-        return np.random.SeedSequence(int(seed.integers(0, np.iinfo(np.int64).max)))
-    if isinstance(seed, bool) or not isinstance(seed, numbers.Integral):
-        raise InputTypeError(
-            f"seed must be an int or a numpy.random.Generator, got {describe(seed)}"
-        )
-    if seed < 0:
-        raise InputError(f"seed must not be negative, got {int(seed)}")
-    return np.random.SeedSequence(int(seed))

@@ -9,9 +9,10 @@ symmetric RMSD is the least RMSD over them.
 
 Atom labels are the element and the number of hydrogens bonded to the atom
 (so a carboxylic acid's OH and C=O differ, hydrogens being left out of the
-graph). Bond labels are the orders mdtraj's topology holds (aromatic apart
-from single and double; a bond of unknown order, such as one inferred from
-distances, is "unknown"), with one normalisation taken from RDKit's
+graph). Bond labels are RDKit's bond orders for a molecule read through
+:func:`torsionkit.from_rdkit`, else the orders mdtraj's topology holds
+(aromatic apart from single and double; a bond of unknown order, such as
+one inferred from distances, is "unknown"), with one normalisation taken from RDKit's
 ``symmetrizeConjugatedTerminalGroups``: terminal atoms of one element (no
 other neighbour, hydrogens included) on the same centre, bonded by single,
 double or aromatic bonds, get one common label, so the Kekulé forms of a
@@ -117,8 +118,16 @@ def _elements(molecule) -> list[str]:
     ]
 
 
-def _topology_orders(molecule) -> dict[tuple[int, int], int]:
-    """Bond labels from the mdtraj topology: 1-3 by order, aromatic, else unknown."""
+def _bond_labels(molecule) -> dict[tuple[int, int], int]:
+    """Bond labels: 1-3 by order, aromatic, else unknown; RDKit's orders when known."""
+    chemistry = getattr(molecule, "chemistry", None)
+    known = getattr(chemistry, "bond_orders", None)
+    if known is not None and len(known) == len(molecule.bonds):
+        labels = {1.0: 1, 2.0: 2, 3.0: 3, 1.5: _AROMATIC}
+        return {
+            (int(a), int(b)): labels.get(float(order), _UNKNOWN)
+            for (a, b), order in zip(molecule.bonds.tolist(), known, strict=True)
+        }
     orders = {}
     for bond in molecule.topology.bonds:
         a, b = sorted((bond.atom1.index, bond.atom2.index))
@@ -149,7 +158,7 @@ def _labelled_graph(molecule, atoms: np.ndarray):
             hydrogens[b] += 1
         if elements[b] == "H":
             hydrogens[a] += 1
-    orders = _topology_orders(molecule)
+    orders = _bond_labels(molecule)
     adjacency: list[dict[int, int]] = [{} for _ in range(atoms.size)]
     for a, b in bonds.tolist():
         if position[a] < 0 or position[b] < 0:
