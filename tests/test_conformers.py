@@ -296,6 +296,12 @@ def test_same_seed_same_bits_other_seed_other_set(ibuprofen, ibuprofen_set):
     assert len(gen) >= 1 and gen.info["seed"] is None
 
 
+def test_capped_symmetries_warn_and_say_so(ibuprofen):
+    with pytest.warns(UserWarning, match="more than 2 heavy-atom symmetries"):
+        res = tk.conformers(ibuprofen, n=3, seed=0, n_candidates=10, max_automorphisms=2)
+    assert res.info["automorphisms_capped"] and res.info["n_automorphisms"] == 2
+
+
 def test_starts_add_start_structures(ibuprofen):
     res = tk.conformers(ibuprofen, n=5, seed=0, n_candidates=20)
     starts = res.trajectory[:2]

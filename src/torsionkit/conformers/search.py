@@ -128,8 +128,8 @@ def conformers(
         ForceField.
     ValueError
         If `frame` holds more than one frame or non-finite coordinates; `seed`
-        is a negative int; `n`,
-        `n_candidates` or `stride` is not a positive integer; `rmsd` or
+        is a negative int; `n`, `n_candidates`, `stride` or
+        `max_automorphisms` is not a positive integer; `rmsd` or
         `energy_window` is negative; the molecule, force field or `starts`
         are for another number of atoms.
 
@@ -170,6 +170,7 @@ def conformers(
             f"forcefield is for {forcefield.n_atoms} atoms but frame has {frame.n_atoms}"
         )
     start_xyz = _starts(frame, starts)
+    max_automorphisms = _positive_int(max_automorphisms, "max_automorphisms")
     n_candidates = (
         max(_OVERSAMPLE * n, _MIN_CANDIDATES)
         if n_candidates is None
