@@ -3,6 +3,9 @@
 from __future__ import annotations
 
 import itertools
+import os
+import subprocess
+import sys
 
 import mdtraj as md
 import numpy as np
@@ -353,6 +356,20 @@ def test_cli_writes_conformers_same_seed_same_file(tmp_path, capsys):
     assert "conformers to" in out
     assert md.load(str(a)).n_frames == len(tk.conformers(
         md.load(str(LIGANDS / "ibuprofen.pdb")), n=5, rmsd=0.03, seed=2))  # fmt: skip
+
+
+def test_cli_same_file_on_one_thread_in_another_process(tmp_path):
+    here, there = tmp_path / "here.pdb", tmp_path / "there.pdb"
+    args = ["conformers", str(LIGANDS / "salbutamol.pdb"), "-n", "6", "--seed", "8",
+            "--no-progress"]  # fmt: skip
+    assert main([*args, "-o", str(here)]) == 0
+    env = dict(os.environ, NUMBA_NUM_THREADS="1")
+    done = subprocess.run(
+        [sys.executable, "-m", "torsionkit.cli", *args, "-o", str(there)],
+        env=env, capture_output=True, text=True, timeout=600,
+    )  # fmt: skip
+    assert done.returncode == 0, done.stderr
+    assert here.read_bytes() == there.read_bytes()
 
 
 def test_cli_help_says_rmsd_is_in_nm(capsys):
