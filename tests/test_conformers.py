@@ -17,7 +17,12 @@ from mdtraj.core.topology import Aromatic, Single
 import torsionkit as tk
 from conftest import DATA
 from torsionkit.cli import main
-from torsionkit.conformers.rmsd import kabsch_rmsd, symmetric_rmsd
+from torsionkit.conformers.rmsd import (
+    atom_classes,
+    kabsch_rmsd,
+    rmsd_lower_bound,
+    symmetric_rmsd,
+)
 from torsionkit.conformers.symmetry import automorphisms
 
 LIGANDS = DATA / "ligands"
@@ -207,6 +212,24 @@ def test_symmetric_rmsd_is_invariant_to_superposition(case):
     relabelled = np.empty_like(a)
     relabelled[perm] = a @ random_rotation(rng).T
     assert symmetric_rmsd(a, relabelled, perms)[0] == pytest.approx(0.0, abs=1e-6)
+
+
+@settings(max_examples=100)
+@given(clouds_and_permutations())
+def test_centroid_distance_bound_is_below_the_symmetric_rmsd(case):
+    a, b, perms, rng = case
+    classes = atom_classes(perms)
+    for perm in perms:  # every permutation keeps every class
+        assert np.array_equal(classes[perm], classes)
+    others = np.stack([b, b @ random_rotation(rng).T, a[rng.permutation(len(a))]])
+    bound = rmsd_lower_bound(a, others, classes)
+    assert np.all(bound <= symmetric_rmsd(a, others, perms) + 1e-7)
+
+
+def test_atom_classes_of_symmetric_groups():
+    assert np.unique(atom_classes(automorphisms(build_molecule(*BENZENE)).permutations)).size == 1
+    tbu = atom_classes(automorphisms(build_molecule(*TERT_BUTANOL)).permutations)
+    assert tbu[1] == tbu[2] == tbu[3] and len({tbu[0], tbu[1], tbu[4]}) == 3
 
 
 def test_symmetric_rmsd_batches_and_checks_arguments():

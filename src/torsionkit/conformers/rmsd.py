@@ -18,7 +18,7 @@ import numpy as np
 from torsionkit._validation import as_coordinates
 from torsionkit.errors import InputError
 
-__all__ = ["kabsch_rmsd", "symmetric_rmsd"]
+__all__ = ["atom_classes", "class_radii", "kabsch_rmsd", "rmsd_lower_bound", "symmetric_rmsd"]
 
 # Permuted copies scored per numpy call: bounds memory to ~ this x n_atoms x 24 bytes.
 _BLOCK = 4096
@@ -93,6 +93,87 @@ def symmetric_rmsd(reference, others, permutations=None) -> np.ndarray:
     a = ref - ref.mean(axis=0)
     b = other - other.mean(axis=1, keepdims=True)
     return _least_rmsd(a, b, perms)
+
+
+def atom_classes(permutations) -> np.ndarray:
+    """Label of each atom's class: atoms that some permutation maps one onto the other.
+
+    Parameters
+    ----------
+    permutations : array_like of int, shape (P, n)
+
+    Returns
+    -------
+    ndarray of int64, shape (n,)
+        Equal labels for atoms joined by ``i -> permutations[p, i]`` for any p;
+        every permutation maps each class onto itself.
+    """
+    perms = np.asarray(permutations, dtype=np.int64)
+    n = perms.shape[1]
+    parent = np.arange(n)
+
+    def root(i):
+        while parent[i] != i:
+            parent[i] = parent[parent[i]]
+            i = parent[i]
+        return i
+
+    for row in perms:
+        for i, j in zip(range(n), row.tolist(), strict=True):
+            a, b = root(i), root(j)
+            if a != b:
+                parent[max(a, b)] = min(a, b)
+    return np.array([root(i) for i in range(n)], dtype=np.int64)
+
+
+def class_radii(xyz, classes) -> np.ndarray:
+    """Each structure's distances to its centroid, sorted within each atom class, nm.
+
+    Parameters
+    ----------
+    xyz : ndarray, shape (K, n, 3) or (n, 3)
+    classes : ndarray of int64, shape (n,)
+        From :func:`atom_classes`.
+
+    Returns
+    -------
+    ndarray of float64, shape (K, n)
+        Classes in ascending label order, each sorted ascending.
+    """
+    xyz = np.asarray(xyz, dtype=np.float64)
+    xyz = xyz[None] if xyz.ndim == 2 else xyz
+    classes = np.asarray(classes)
+    order = np.argsort(classes, kind="stable")
+    radii = np.linalg.norm(xyz - xyz.mean(axis=1, keepdims=True), axis=2)[:, order]
+    # One sort keeps the classes apart once each is lifted above the one before.
+    step = 1.0 + radii.max(initial=0.0)
+    lift = np.cumsum(np.r_[0.0, np.diff(classes[order]) != 0]) * step
+    return np.sort(radii + lift, axis=1) - lift
+
+
+def rmsd_lower_bound(reference, others, classes) -> np.ndarray:
+    """A lower bound of :func:`symmetric_rmsd`, from distances to the centroid, nm.
+
+    Superposition keeps each atom's distance to the centroid (and moving an
+    atom by d changes that distance by at most d); a permutation that maps
+    each class (:func:`atom_classes`) onto itself pairs distances within
+    classes, and pairing them in sorted order is the closest any can do.
+    O(n log n) per structure and no SVD, so pruning can skip the conformers
+    that cannot be within a threshold.
+
+    Parameters
+    ----------
+    reference : ndarray, shape (n, 3)
+    others : ndarray, shape (K, n, 3)
+    classes : ndarray of int64, shape (n,)
+
+    Returns
+    -------
+    ndarray of float64, shape (K,)
+    """
+    a = class_radii(reference, classes)
+    b = class_radii(others, classes)
+    return np.sqrt(np.mean((b - a) ** 2, axis=1))
 
 
 def _least_rmsd(a: np.ndarray, b: np.ndarray, perms: np.ndarray) -> np.ndarray:

@@ -36,7 +36,7 @@ import numpy as np
 from torsionkit._validation import as_finite_scalar, describe, ensure_finite
 from torsionkit.conformers.minimise import minimise_torsions
 from torsionkit.conformers.result import ConformerSet
-from torsionkit.conformers.rmsd import _least_rmsd
+from torsionkit.conformers.rmsd import _least_rmsd, atom_classes, class_radii
 from torsionkit.conformers.symmetry import MAX_AUTOMORPHISMS, automorphisms
 from torsionkit.errors import InputError, InputTypeError
 from torsionkit.seeding import as_seed_sequence
@@ -237,12 +237,20 @@ def _prune(xyz32, energies, symmetry, rmsd, energy_window, n) -> np.ndarray:
     heavy = xyz32[:, symmetry.atoms].astype(np.float64)
     heavy -= heavy.mean(axis=1, keepdims=True)
     perms = symmetry.permutations
+    # A cheap lower bound of the symmetric RMSD rules out most kept conformers
+    # before any superposition (which costs an SVD per kept one and symmetry).
+    radii = class_radii(heavy, atom_classes(perms))
+    n_atoms = max(heavy.shape[1], 1)
     kept: list[int] = []
     for index in order.tolist():
         if len(kept) >= n or energies[index] > limit:
             break
-        if kept and _least_rmsd(heavy[index], heavy[kept], perms).min() <= rmsd:
-            continue
+        if kept:
+            bound = np.sum((radii[kept] - radii[index]) ** 2, axis=1) / n_atoms
+            cut = rmsd * rmsd * (1.0 + 1e-9) + 1e-18  # rounding must not rule out a near one
+            near = [k for k, b in zip(kept, bound.tolist(), strict=True) if b <= cut]
+            if near and _least_rmsd(heavy[index], heavy[near], perms).min() <= rmsd:
+                continue
         kept.append(index)
     return np.asarray(kept, dtype=np.int64)
 
