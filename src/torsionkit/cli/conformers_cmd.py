@@ -17,14 +17,17 @@ examples:
   torsionkit conformers ligands.sdf -o confs.sdf --rmsd 0.1 --window 20
   torsionkit conformers data/ligands/ibuprofen.pdb -o confs.pdb
 
-The search turns the rotatable torsions only (replica exchange Monte Carlo,
-then a minimisation in torsion space): bond lengths, angles and ring
-conformations are those of IN. Conformers are pruned by heavy-atom RMSD after
-optimal superposition, least over the molecule's symmetries; --rmsd is in nm
-like every length in torsionkit (0.05 nm = 0.5 Angstrom). Energies in kJ/mol.
+The search turns the rotatable torsions only (a hot Metropolis Monte Carlo
+chain, then a short anneal and a greedy minimisation of each candidate in
+torsion space): bond lengths, angles and ring conformations are those of IN.
+Conformers are pruned by heavy-atom RMSD after optimal superposition, least
+over the molecule's symmetries; --rmsd is in nm like every length in
+torsionkit (0.05 nm = 0.5 Angstrom). Energies in kJ/mol.
 Every record of an SDF input is searched; the output holds their conformers
 in order, lowest energy first within each, with the energy as a property.
 An output that does not end in .sdf is written by mdtraj (one molecule only).
+A structure without bond orders (PDB) gets them from RDKit for the SDF
+(neutral molecule); an SDF input keeps its own.
 The same --seed gives the same file, bit for bit.
 """
 
@@ -44,9 +47,15 @@ def register(subparsers) -> None:
     parser.add_argument("--top", metavar="TOP", help="topology for inputs without one (XTC, DCD)")
     parser.add_argument("--frame", type=int, default=0, help="frame of IN to start from")
     parser.add_argument(
-        "-o", "--output", required=True, metavar="OUT", help="conformers to write (.sdf)"
+        "-o",
+        "--output",
+        required=True,
+        metavar="OUT",
+        help="conformers to write: .sdf, or any format mdtraj writes",
     )
-    parser.add_argument("-n", type=int, default=50, metavar="N", help="at most N conformers")
+    parser.add_argument(
+        "-n", type=int, default=50, metavar="N", help="at most N conformers (default 50)"
+    )
     parser.add_argument(
         "--rmsd",
         type=float,
@@ -106,7 +115,7 @@ def _molecules(args):
 
 
 def run(args) -> int:
-    from torsionkit import Molecule, conformers
+    from torsionkit import Molecule, conformers, to_rdkit
     from torsionkit.cli import CommandError
     from torsionkit.conformers.result import write_sdf
     from torsionkit.io.atomic import atomic_output
@@ -123,6 +132,8 @@ def run(args) -> int:
     for frame, molecule in _molecules(args):
         if molecule is None:
             molecule = Molecule.from_trajectory(frame)
+        if to_sdf:  # bond orders for the SDF: fail now, not after the search
+            to_rdkit(frame, molecule)
         forcefield = make_forcefield(args.forcefield, frame, molecule)
         results.append(
             conformers(
