@@ -179,6 +179,8 @@ def rmsd_lower_bound(reference, others, classes) -> np.ndarray:
 def _least_rmsd(a: np.ndarray, b: np.ndarray, perms: np.ndarray) -> np.ndarray:
     """Least Kabsch RMSD over perms; a (n, 3) and b (K, n, 3) centred, float64."""
     k, n = b.shape[0], a.shape[0]
+    if n == 0:
+        return np.zeros(k)
     squares = np.einsum("ij,ij->", a, a) + np.einsum("kij,kij->k", b, b)
     best = np.full(k, np.inf)
     per_block = max(1, _BLOCK // max(k, 1))
