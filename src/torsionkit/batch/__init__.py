@@ -1,0 +1,30 @@
+"""Batches: many independent tasks (files, SDF records) in this process, on a
+concurrent.futures executor, or on a Dask cluster, with the same result whatever runs them.
+
+- :func:`run_tasks`: the engine (seeds by task index, input order, failures
+  reported not fatal, bounded tasks in flight, resume from a work folder);
+- :class:`Task`, :class:`TaskContext`, :class:`TaskFailure`: what a batch is made of;
+- :class:`WorkDir`: finished results on disk;
+- :func:`local_cluster`, :func:`connect`: Dask clients (the ``distributed`` extra).
+"""
+
+from torsionkit.batch.backends import connect, local_cluster, require_distributed
+from torsionkit.batch.engine import BatchSummary, run_tasks
+from torsionkit.batch.tasks import Task, TaskContext, TaskFailure, seed_sequence, task_seed
+from torsionkit.batch.workdir import WorkDir, task_key, work_folder_for
+
+__all__ = [
+    "BatchSummary",
+    "Task",
+    "TaskContext",
+    "TaskFailure",
+    "WorkDir",
+    "connect",
+    "local_cluster",
+    "require_distributed",
+    "run_tasks",
+    "seed_sequence",
+    "task_key",
+    "task_seed",
+    "work_folder_for",
+]

@@ -1,0 +1,195 @@
+"""Where tasks run: in this process, on a concurrent.futures executor, or on Dask.
+
+Each backend submits :func:`~torsionkit.batch.tasks.call_task` calls and
+hands back finished ones in whatever order they finish; the engine puts
+them back in input order. Dask (``dask.distributed``) is optional: it is
+imported only here, and only when a client or a local cluster is asked for.
+"""
+
+from __future__ import annotations
+
+import concurrent.futures as cf
+import contextlib
+import logging
+import os
+from collections import deque
+
+from torsionkit.batch.tasks import call_task
+from torsionkit.errors import InputError, MissingExtraError
+
+__all__ = ["connect", "local_cluster", "make_backend", "require_distributed"]
+
+
+def require_distributed():
+    """The ``distributed`` module, or MissingExtraError naming the extra to install."""
+    try:
+        import distributed
+    except ImportError as exc:
+        raise MissingExtraError(
+            "running on Dask (--workers, --scheduler, client=) needs dask.distributed: "
+            "pip install 'torsionkit[distributed]'"
+        ) from exc
+    return distributed
+
+
+@contextlib.contextmanager
+def local_cluster(n_workers: int, *, dashboard: str | None = None, retries: int = 2):
+    """A Client on a new local Dask cluster of `n_workers` single-thread worker processes.
+
+    The scheduler and workers listen on 127.0.0.1 only (nobody else can send
+    them work); the dashboard is off unless `dashboard` gives an address such
+    as ``"127.0.0.1:8787"``. A task whose worker dies is rerun on another
+    worker up to `retries` times (the scheduler's ``allowed-failures``).
+    The cluster is closed when the block ends, however it ends.
+
+    Raises
+    ------
+    InputError
+        If `n_workers` is not a positive int.
+    MissingExtraError
+        If dask.distributed is not installed.
+    """
+    if isinstance(n_workers, bool) or not isinstance(n_workers, int) or n_workers < 1:
+        raise InputError(f"workers must be a positive int, got {n_workers!r}")
+    distributed = require_distributed()
+    import dask
+
+    with dask.config.set({"distributed.scheduler.allowed-failures": int(retries)}):
+        cluster = distributed.LocalCluster(
+            n_workers=n_workers,
+            threads_per_worker=1,
+            processes=True,
+            host="127.0.0.1",
+            dashboard_address=dashboard,
+            silence_logs=logging.ERROR,
+        )
+        try:
+            client = distributed.Client(cluster, set_as_default=False)
+            try:
+                yield client
+            finally:
+                client.close()
+        finally:
+            cluster.close()
+
+
+def connect(address: str):
+    """A Client on the running scheduler at `address` (``tcp://`` or ``tls://``).
+
+    TLS certificates come from Dask's own configuration
+    (``distributed.comm.tls.*``, e.g. ``DASK_DISTRIBUTED__COMM__TLS__CA_FILE``),
+    as the cluster's admins set it up.
+    """
+    distributed = require_distributed()
+    try:
+        return distributed.Client(address, set_as_default=False, timeout="30s")
+    except OSError as exc:
+        raise InputError(f"cannot reach the Dask scheduler at {address}: {exc}") from None
+
+
+class InProcess:
+    """Runs each task at once, here; the reference every other backend must match."""
+
+    def __init__(self):
+        self._done: deque = deque()
+
+    def default_window(self) -> int:
+        return 1
+
+    def submit(self, fn, payload, context):
+        handle = object()
+        self._done.append((handle, call_task(fn, payload, context)))
+        return handle
+
+    def wait_any(self):
+        yield self._done.popleft()
+
+    def cancel_all(self) -> None:
+        self._done.clear()
+
+
+class ExecutorBackend:
+    """Any concurrent.futures.Executor (ProcessPoolExecutor, MPIPoolExecutor, ...)."""
+
+    def __init__(self, executor: cf.Executor):
+        self.executor = executor
+        self._pending: set = set()
+
+    def default_window(self) -> int:
+        workers = getattr(self.executor, "_max_workers", None) or os.cpu_count() or 1
+        return 2 * int(workers)
+
+    def submit(self, fn, payload, context):
+        future = self.executor.submit(call_task, fn, payload, context)
+        self._pending.add(future)
+        return future
+
+    def wait_any(self):
+        done, self._pending = cf.wait(self._pending, return_when=cf.FIRST_COMPLETED)
+        for future in done:
+            exc = future.exception()
+            yield future, (exc if exc is not None else future.result())
+
+    def cancel_all(self) -> None:
+        for future in self._pending:
+            future.cancel()
+        self._pending = set()
+
+
+class DaskBackend:
+    """A dask.distributed Client; futures are released as soon as they are read."""
+
+    def __init__(self, client, retries: int):
+        distributed = require_distributed()
+        self.client = client
+        self.retries = int(retries)
+        self._completed = distributed.as_completed(loop=client.loop)
+        self._pending: set = set()
+
+    def default_window(self) -> int:
+        threads = sum(self.client.nthreads().values()) or 1
+        return 2 * int(threads)
+
+    def submit(self, fn, payload, context):
+        future = self.client.submit(
+            call_task, fn, payload, context, pure=False, retries=self.retries
+        )
+        self._pending.add(future)
+        self._completed.add(future)
+        return future
+
+    def wait_any(self):
+        future = next(self._completed)
+        self._pending.discard(future)
+        if future.status == "finished":
+            outcome = future.result()
+        elif future.status == "cancelled":
+            outcome = RuntimeError("the Dask task was cancelled (scheduler or worker lost)")
+        else:
+            outcome = future.exception()
+        future.release()
+        yield future, outcome
+
+    def cancel_all(self) -> None:
+        if self._pending:
+            with contextlib.suppress(Exception):
+                self.client.cancel(list(self._pending))
+        self._pending = set()
+
+
+def make_backend(client=None, executor=None, retries: int = 2):
+    """The backend for ``client=`` / ``executor=`` (both None: in-process)."""
+    if client is not None and executor is not None:
+        raise InputError("give client= or executor=, not both")
+    if client is not None:
+        return DaskBackend(client, retries)
+    if executor is not None:
+        if not isinstance(executor, cf.Executor):
+            from torsionkit._validation import describe
+            from torsionkit.errors import InputTypeError
+
+            raise InputTypeError(
+                f"executor must be a concurrent.futures.Executor, got {describe(executor)}"
+            )
+        return ExecutorBackend(executor)
+    return InProcess()

@@ -1,0 +1,148 @@
+"""What a batch is made of: tasks, their seeds, and the outcome of each.
+
+A task is a picklable top-level function and a payload. The function is
+called as ``fn(payload, context)`` where `context` (:class:`TaskContext`)
+carries the task's number, title, its own random stream and, when the batch
+keeps a work folder, a scratch folder for the files it writes. Whatever runs
+it (this process, a process pool, a Dask worker on another machine), the
+task sees the same context, so it gives the same result.
+"""
+
+from __future__ import annotations
+
+import traceback
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+__all__ = [
+    "Task",
+    "TaskContext",
+    "TaskFailure",
+    "as_tasks",
+    "call_task",
+    "seed_sequence",
+    "task_seed",
+]
+
+
+@dataclass
+class Task:
+    """One unit of a batch.
+
+    Attributes
+    ----------
+    index : int
+        Zero-based position in the input (a record number, a file's place on
+        the command line); outputs are written in this order and the task's
+        random stream is child `index` of the batch's SeedSequence.
+    title : str
+        What to call the task in reports (a molecule's title, a file name).
+    payload : object
+        The function's input; must pickle.
+    error : Exception, optional
+        Set when the input could not even be read (a broken SDF record): the
+        task is reported failed without being run.
+    """
+
+    index: int
+    title: str = ""
+    payload: Any = None
+    error: BaseException | None = None
+
+
+@dataclass
+class TaskContext:
+    """What a task function is told about itself (picklable)."""
+
+    index: int
+    title: str
+    seed: np.random.SeedSequence
+    scratch: str | None = None
+
+    def rng(self) -> np.random.Generator:
+        """A numpy Generator on this task's own stream."""
+        return np.random.Generator(np.random.PCG64(self.seed))
+
+    def int_seed(self) -> int:
+        """This task's stream as one non-negative int (for APIs that take ``seed=int``)."""
+        return int(self.seed.generate_state(1, np.uint64)[0])
+
+
+@dataclass
+class TaskFailure:
+    """Why a task failed: exception type and message, and the traceback text."""
+
+    index: int
+    title: str
+    kind: str
+    message: str
+    details: str = ""
+
+    @property
+    def reason(self) -> str:
+        text = self.message.strip().splitlines()
+        return f"{self.kind}: {text[0]}" if text else self.kind
+
+    @classmethod
+    def from_exception(cls, task_or_ctx, exc: BaseException) -> TaskFailure:
+        details = "".join(traceback.format_exception(type(exc), exc, exc.__traceback__))
+        return cls(task_or_ctx.index, task_or_ctx.title, type(exc).__name__, str(exc), details)
+
+
+def seed_sequence(seed) -> np.random.SeedSequence:
+    """The batch's root SeedSequence from an int, a SeedSequence or None (fresh entropy)."""
+    if isinstance(seed, np.random.SeedSequence):
+        return seed
+    if seed is None or (isinstance(seed, (int, np.integer)) and not isinstance(seed, bool)):
+        if seed is not None and seed < 0:
+            from torsionkit.errors import InputError
+
+            raise InputError(f"seed must not be negative, got {seed}")
+        return np.random.SeedSequence(seed)
+    from torsionkit._validation import describe
+    from torsionkit.errors import InputTypeError
+
+    raise InputTypeError(f"a batch seed must be an int or a SeedSequence, got {describe(seed)}")
+
+
+def task_seed(root: np.random.SeedSequence, index: int) -> np.random.SeedSequence:
+    """Child `index` of `root`: equal to ``root.spawn(n)[index]`` on a fresh `root`.
+
+    Built directly from the spawn key, so it needs neither the number of tasks
+    (a record iterator may not know it) nor any shared state: a task's stream
+    depends on its index only, never on which worker ran it or when.
+    """
+    return np.random.SeedSequence(
+        root.entropy, spawn_key=(*root.spawn_key, int(index)), pool_size=root.pool_size
+    )
+
+
+def as_tasks(items):
+    """Tasks from `items`: Task objects, ``(index, title, payload_or_exception)`` records
+    (as an SDF record iterator yields), or bare payloads (numbered in order)."""
+    for position, item in enumerate(items):
+        if isinstance(item, Task):
+            yield item
+        elif isinstance(item, tuple) and len(item) == 3 and isinstance(item[0], (int, np.integer)):
+            index, title, value = item
+            if isinstance(value, BaseException):
+                yield Task(int(index), str(title or ""), None, value)
+            else:
+                yield Task(int(index), str(title or ""), value)
+        else:
+            yield Task(position, f"task {position}", item)
+
+
+def call_task(fn, payload, context: TaskContext):
+    """Run one task where it was sent; an exception comes back as a TaskFailure.
+
+    Catching here (not on the client) keeps the reason and traceback of the
+    worker, and keeps a poisoned record from being retried: retries are for
+    workers that die, not for inputs that cannot work.
+    """
+    try:
+        return fn(payload, context)
+    except Exception as exc:
+        return TaskFailure.from_exception(context, exc)
