@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 
+from torsionkit.cli._batch import BatchSpec, add_batch_options, is_batch, run_batch
 from torsionkit.cli._common import add_stream_options
 
 __all__ = ["register"]
@@ -38,10 +39,15 @@ def register(subparsers) -> None:
     parser.add_argument(
         "--plot", metavar="PNG", help="Ramachandran plot (phi/psi) or histograms; needs matplotlib"
     )
+    add_batch_options(
+        parser, BatchSpec("dihedrals", inputs="inputs", combined="output", not_in_batch=("plot",))
+    )
     parser.set_defaults(func=run)
 
 
 def run(args) -> int:
+    if is_batch(args):
+        return run_batch(args, single=run)
     import torsionkit as tk
     from torsionkit.dihedrals import check_plot_path
 

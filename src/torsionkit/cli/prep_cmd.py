@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 
+from torsionkit.cli._batch import BatchSpec, add_batch_options, is_batch, run_batch
 from torsionkit.cli._common import add_stream_options
 
 __all__ = ["register"]
@@ -51,10 +52,15 @@ def register(subparsers) -> None:
         metavar="REF",
         help="structure to superpose onto (default: the first output frame)",
     )
+    add_batch_options(
+        parser, BatchSpec("prep", inputs="inputs", per_input={"output": "trajectory"})
+    )
     parser.set_defaults(func=run)
 
 
 def run(args) -> int:
+    if is_batch(args):
+        return run_batch(args, single=run)
     import torsionkit as tk
 
     summary = tk.prep(

@@ -6,6 +6,7 @@ import argparse
 import sys
 from pathlib import Path
 
+from torsionkit.cli._batch import BatchSpec, add_batch_options, is_batch, run_batch
 from torsionkit.cli._common import (
     add_forcefield_option,
     add_input_options,
@@ -66,10 +67,21 @@ def register(subparsers) -> None:
     parser.add_argument("--restart", metavar="F", help="continue from this checkpoint")
     parser.add_argument("--log", metavar="CSV", help="CSV log: step, energy, acceptance, step")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+    add_batch_options(
+        parser,
+        BatchSpec(
+            "sample",
+            per_input={"output": "trajectory", "log": "file"},
+            not_in_batch=("checkpoint", "restart"),
+            seed="seed",
+        ),
+    )
     parser.set_defaults(func=run)
 
 
 def run(args) -> int:
+    if is_batch(args):
+        return run_batch(args, single=run)
     from torsionkit import Molecule
     from torsionkit.cli import CommandError
     from torsionkit.sampling import BackboneShear, MonteCarlo, ReplicaExchange, SingleTorsion

@@ -6,6 +6,7 @@ import argparse
 import re
 from pathlib import Path
 
+from torsionkit.cli._batch import BatchSpec, add_batch_options, is_batch, run_batch
 from torsionkit.cli._common import (
     add_forcefield_option,
     add_input_options,
@@ -105,6 +106,14 @@ def register(subparsers) -> None:
     parser.add_argument(
         "--allow-large-grid", action="store_true", help="run grids above the point limit"
     )
+    add_batch_options(
+        parser,
+        BatchSpec(
+            "scan",
+            per_input={"output": "trajectory", "csv": "file", "json": "file", "plot": "file"},
+            seed="seed",
+        ),
+    )
     parser.set_defaults(func=run)
 
 
@@ -157,7 +166,9 @@ def _check_outputs(args) -> None:
         check_image_path(args.plot)
 
 
-def run(args) -> None:
+def run(args) -> int | None:
+    if is_batch(args):
+        return run_batch(args, single=run)
     from torsionkit.scan import scan
     from torsionkit.topology import Molecule
 

@@ -1,0 +1,428 @@
+"""Many inputs, one task each: the batch options of the subcommands and their runner.
+
+A subcommand opts in with :func:`add_batch_options` and starts ``run`` with
+``if is_batch(args): return run_batch(args, single=run)``. The batch then runs
+``single`` once per input file, on a copy of the arguments in which the input
+is that one file, each output is a file in the task's scratch folder, and the
+seed is the task's own (child `i` of ``SeedSequence(--seed)``). Outputs:
+
+- per input (``sample -o``, ``prep -o``, ``scan -o/--csv/--json/--plot``): the
+  option is a pattern, ``-o 'out/{stem}.dcd'`` (fields ``{stem}``, ``{name}``,
+  ``{index}``), needed when there is more than one input;
+- combined (``dihedrals -o``): one table in input order, with a ``file`` column.
+
+Finished tasks are kept in ``.OUT.torsionkit-work/`` next to the output, so
+the same command run again after an interruption continues where it stopped.
+The outputs appear when the batch ends; the work folder is removed when every
+task succeeded. Exit status 0: all succeeded; 1: some failed (listed on stderr
+and in ``--failures``); 2: a bad command line.
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import csv
+import io
+import os
+import pickle
+import shutil
+import string
+import sys
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from torsionkit.cli import EXIT_OK, EXIT_SOME_FAILED, CommandError
+
+__all__ = ["BatchSpec", "add_batch_options", "is_batch", "run_batch", "run_cli_task"]
+
+# Arguments that say how to run the batch, not what it computes: they are not
+# part of a task's identity, so a rerun on more workers still resumes.
+_CONTROL = ("workers", "scheduler", "failures", "dashboard", "no_progress", "debug", "each")
+_FIELDS = ("stem", "name", "index")
+
+
+@dataclass(frozen=True)
+class BatchSpec:
+    """How a subcommand's arguments map onto a batch.
+
+    Attributes
+    ----------
+    command : str
+        Subcommand name (messages, and the identity of its tasks).
+    inputs : str
+        Dest of the input positional: ``"input"`` (one file; made to take
+        several) or ``"inputs"`` (already several, concatenated; batches need
+        ``--each``).
+    per_input : dict
+        Dest of each per-input output option -> ``"trajectory"`` or ``"file"``.
+    combined : str, optional
+        Dest of the one output the tasks' tables are merged into (dihedrals).
+    not_in_batch : tuple of str
+        Options refused in a batch (``--restart``: a batch resumes by itself).
+    seed : str, optional
+        Dest of the seed option.
+    """
+
+    command: str
+    inputs: str = "input"
+    per_input: dict = field(default_factory=dict)
+    combined: str | None = None
+    not_in_batch: tuple = ()
+    seed: str | None = None
+
+
+def add_batch_options(parser: argparse.ArgumentParser, spec: BatchSpec) -> None:
+    """--workers, --scheduler, --dashboard, --failures (and --each); IN takes many files."""
+    group = parser.add_argument_group(
+        "many inputs (one task per file; see docs/scaling.md)",
+        "Outputs per input are patterns: -o 'out/{stem}.dcd' ({stem}, {name}, {index}). "
+        "A rerun of an interrupted batch continues it. Exit 1 when some inputs failed.",
+    )
+    if spec.inputs == "input":
+        # The single-file positional becomes IN...; is_batch() turns one file
+        # back into a path, so the single-file code path is unchanged.
+        for action in parser._actions:
+            if action.dest == "input":
+                action.nargs = "+"
+                action.help = "input file(s); several run as a batch, one task each"
+    else:
+        group.add_argument(
+            "--each",
+            action="store_true",
+            help="one task per input file instead of one concatenated trajectory",
+        )
+    group.add_argument(
+        "--workers",
+        type=int,
+        metavar="N",
+        help="run on a local Dask cluster of N worker processes (127.0.0.1 only)",
+    )
+    group.add_argument(
+        "--scheduler",
+        metavar="ADDRESS",
+        help="run on this Dask scheduler (tcp:// or tls://; TLS from Dask's configuration)",
+    )
+    group.add_argument(
+        "--dashboard",
+        metavar="HOST:PORT",
+        help="with --workers: serve Dask's dashboard here (default: no dashboard)",
+    )
+    group.add_argument(
+        "--failures", metavar="FILE", help="write the inputs that failed here, one per line"
+    )
+    if not any(a.dest == "no_progress" for a in parser._actions):
+        group.add_argument("--no-progress", action="store_true", help="no progress bar")
+    parser.set_defaults(batch_spec=spec)
+
+
+def is_batch(args) -> bool:
+    """Whether `args` ask for a batch; for one plain input, ``args.input`` becomes its path.
+
+    Raises
+    ------
+    CommandError
+        For batch options that contradict each other or the subcommand.
+    """
+    spec: BatchSpec = args.batch_spec
+    inputs = getattr(args, spec.inputs)
+    if isinstance(inputs, (str, os.PathLike)):  # a task's own arguments
+        return False
+    asked = [f"--{d}" for d in ("workers", "scheduler", "failures") if getattr(args, d, None)]
+    if args.workers is not None and args.scheduler is not None:
+        raise CommandError("give --workers or --scheduler, not both")
+    if args.workers is not None and args.workers < 1:
+        raise CommandError(f"--workers must be at least 1, got {args.workers}")
+    if args.dashboard is not None and args.workers is None:
+        raise CommandError("--dashboard is for the local cluster of --workers")
+    if spec.inputs == "inputs":
+        if not args.each and asked:
+            raise CommandError(
+                f"{asked[0]} runs one task per input file: add --each (without it the "
+                f"inputs are one concatenated trajectory)"
+            )
+        return bool(args.each)
+    if len(inputs) == 1 and not asked:
+        args.input = inputs[0]
+        return False
+    return True
+
+
+@dataclass
+class _Payload:
+    single: object
+    arguments: dict
+    spec: BatchSpec
+    path: str
+    names: dict  # dest -> file name inside the task's scratch folder
+
+
+def run_cli_task(payload: _Payload, context):
+    """One input of a batch: ``single`` on that file, outputs in the task's scratch folder.
+
+    Returns ``(scratch, files, stdout)`` (the output files by dest); runs on a worker.
+    """
+    spec = payload.spec
+    args = argparse.Namespace(**payload.arguments)
+    for dest in _CONTROL:  # the task itself runs here, as one plain input
+        setattr(args, dest, None)
+    args.each = args.debug = False
+    args.no_progress = True
+    setattr(args, spec.inputs, payload.path if spec.inputs == "input" else [payload.path])
+    files = {}
+    for dest, name in payload.names.items():
+        files[dest] = os.path.join(context.scratch, name)
+        setattr(args, dest, files[dest])
+    if spec.seed is not None:
+        setattr(args, spec.seed, context.int_seed())
+    captured = io.StringIO()
+    with contextlib.redirect_stdout(captured):
+        status = payload.single(args)
+    if status not in (None, 0):
+        raise RuntimeError(f"{spec.command} exited with status {status}: {captured.getvalue()}")
+    return context.scratch, files, captured.getvalue()
+
+
+def _pattern_names(option: str, pattern: str, inputs: list[str]) -> list[str]:
+    try:
+        fields = {f for _, f, _, _ in string.Formatter().parse(pattern) if f is not None}
+    except ValueError as exc:
+        raise CommandError(f"{option} {pattern!r}: {exc}") from None
+    unknown = sorted(fields - set(_FIELDS))
+    if unknown:
+        raise CommandError(
+            f"{option} {pattern!r}: unknown field {{{unknown[0]}}}; use {{stem}}, {{name}} "
+            f"or {{index}}"
+        )
+    if len(inputs) > 1 and not fields:
+        raise CommandError(
+            f"{option} {pattern!r} would be written by each of the {len(inputs)} inputs: "
+            f"make it a pattern such as 'out_{{stem}}{Path(pattern).suffix}'"
+        )
+    names = [
+        pattern.format(stem=Path(p).stem, name=Path(p).name, index=i) for i, p in enumerate(inputs)
+    ]
+    seen: dict = {}
+    for name, path in zip(names, inputs, strict=True):
+        if name in seen:
+            raise CommandError(
+                f"{option} {pattern!r} names {name} for both {seen[name]} and {path}: "
+                f"add {{index}} to the pattern"
+            )
+        seen[name] = path
+        if Path(name).resolve() in {Path(p).resolve() for p in inputs}:
+            raise CommandError(f"{option} {name} would overwrite an input")
+        if not Path(name).parent.is_dir():
+            raise CommandError(f"output directory of {name} does not exist")
+    return names
+
+
+def _plan(args, spec: BatchSpec, inputs: list[str]):
+    """Final names per input and dest; the one output that names the work folder."""
+    for dest in spec.not_in_batch:
+        if getattr(args, dest, None):
+            option = "--" + dest.replace("_", "-")
+            raise CommandError(f"{option} is for one input; a batch resumes by itself when rerun")
+    finals: dict = {}
+    for dest, kind in spec.per_input.items():
+        pattern = getattr(args, dest, None)
+        if pattern is None:
+            continue
+        option = "-o" if dest == "output" else "--" + dest.replace("_", "-")
+        finals[dest] = _pattern_names(option, pattern, inputs)
+        if kind == "trajectory":
+            from torsionkit.io.stream import check_output_format
+
+            check_output_format(finals[dest][0], option)
+    anchor = None
+    if spec.combined is not None:
+        anchor = getattr(args, spec.combined)
+        ext = Path(anchor).suffix.lower()
+        if ext not in (".csv", ".npz"):
+            raise CommandError(f"-o {anchor!r} must end in .csv or .npz")
+        if not Path(anchor).resolve().parent.is_dir():
+            raise CommandError(f"output directory of {anchor} does not exist")
+    else:
+        anchor = next((getattr(args, d) for d in spec.per_input if getattr(args, d, None)), None)
+    if anchor is None:
+        raise CommandError("nothing to write: give an output")
+    return finals, anchor
+
+
+def _identity(payload: _Payload) -> bytes:
+    """The arguments that change results, and the input file as it is now."""
+    stat = os.stat(payload.path)
+    arguments = {k: v for k, v in sorted(payload.arguments.items()) if k not in (*_CONTROL, "func")}
+    record = (os.path.abspath(payload.path), stat.st_size, stat.st_mtime_ns)
+    return pickle.dumps((payload.spec.command, repr(arguments), record), protocol=5)
+
+
+class _Table:
+    """dihedrals: the tasks' tables merged into one, in input order, with a file column."""
+
+    def __init__(self, path: str):
+        self.path, self.npz = path, path.lower().endswith(".npz")
+        self.header = None
+        self.handle = None
+        self.parts: list = []
+
+    def add(self, task, files) -> None:
+        from torsionkit.errors import InputError
+
+        source = files["output"]
+        if self.npz:
+            import numpy as np
+
+            with np.load(source) as data:
+                part = {k: data[k] for k in data.files}
+            labels = list(part["labels"])
+        else:
+            with open(source) as handle:
+                first = handle.readline().rstrip("\n")
+                rows = handle.read()
+            labels = first.split(",")[1:]
+        if self.header is None:
+            self.header = labels
+            if not self.npz:
+                self.handle.write("file," + first + "\n")
+        elif labels != self.header:
+            raise InputError(
+                f"{task.title}: its columns ({', '.join(labels[:4])} ...) differ from the first "
+                f"file's ({', '.join(self.header[:4])} ...)"
+            )
+        if self.npz:
+            self.parts.append((task.title, part))
+            return
+        buffer = io.StringIO()
+        writer = csv.writer(buffer, lineterminator="")
+        writer.writerow([task.title])
+        prefix = buffer.getvalue() + ","
+        self.handle.writelines(prefix + line + "\n" for line in rows.splitlines() if line)
+
+    def finish_npz(self, tmp) -> None:
+        import numpy as np
+
+        first = self.parts[0][1]
+        np.savez(
+            tmp,
+            angles=np.concatenate([p["angles"] for _, p in self.parts], axis=0),
+            frames=np.concatenate([p["frames"] for _, p in self.parts]),
+            file_index=np.concatenate(
+                [np.full(len(p["frames"]), i, np.int64) for i, (_, p) in enumerate(self.parts)]
+            ),
+            files=np.array([t for t, _ in self.parts]),
+            quartets=first["quartets"],
+            labels=first["labels"],
+        )
+
+
+class _NothingToWrite(Exception):
+    pass
+
+
+@contextlib.contextmanager
+def _client(args):
+    if args.workers is not None:
+        from torsionkit.batch import local_cluster
+
+        with local_cluster(args.workers, dashboard=args.dashboard) as client:
+            yield client
+    elif args.scheduler is not None:
+        from torsionkit.batch import connect
+
+        client = connect(args.scheduler)
+        try:
+            yield client
+        finally:
+            client.close()
+    else:
+        yield None
+
+
+def run_batch(args, *, single) -> int:
+    """Run ``single`` once per input of `args` as a batch; returns the exit status."""
+    from torsionkit.batch import Task, WorkDir, run_tasks, work_folder_for
+    from torsionkit.io.atomic import atomic_output
+
+    spec: BatchSpec = args.batch_spec
+    inputs = [os.fspath(p) for p in getattr(args, spec.inputs)]
+    for path in inputs:
+        if not Path(path).is_file():
+            raise CommandError(f"input {path!r} does not exist")
+    finals, anchor = _plan(args, spec, inputs)
+    if args.failures and Path(args.failures).resolve() in {Path(p).resolve() for p in inputs}:
+        raise CommandError("--failures would overwrite an input")
+    arguments = {k: v for k, v in vars(args).items() if k not in _CONTROL}
+    names = {dest: Path(paths[0]).name for dest, paths in finals.items()}
+    if spec.combined is not None:
+        names[spec.combined] = "table" + Path(anchor).suffix.lower()
+    tasks = [
+        Task(i, path, _Payload(single, arguments, spec, path, names))
+        for i, path in enumerate(inputs)
+    ]
+    for dest, paths in finals.items():  # each task's file keeps its final name's extension
+        for task, final in zip(tasks, paths, strict=True):
+            task.payload.names = {**task.payload.names, dest: Path(final).name}
+
+    moves: list = []
+    table = _Table(anchor) if spec.combined is not None else None
+
+    def on_result(task, result) -> None:
+        _, files, _ = result
+        if table is not None:
+            table.add(task, files)
+        for dest, paths in finals.items():
+            moves.append((files[dest], paths[task.index]))
+
+    def on_failure(task, failure) -> None:
+        print(
+            f"torsionkit {spec.command}: input {task.index + 1} of {len(tasks)} ({task.title}) "
+            f"failed: {failure.reason}",
+            file=sys.stderr,
+        )
+
+    seed = getattr(args, spec.seed) if spec.seed else 0
+    with WorkDir(work_folder_for(anchor)) as workdir, _client(args) as client:
+        common = dict(
+            seed=seed,
+            client=client,
+            workdir=workdir,
+            key=lambda task: _identity(task.payload),
+            on_result=on_result,
+            on_failure=on_failure,
+            progress=not args.no_progress,
+        )
+        if table is None:
+            summary = run_tasks(run_cli_task, tasks, **common)
+        else:
+            try:
+                with atomic_output(anchor) as tmp:
+                    with open(tmp, "w") as table.handle:
+                        summary = run_tasks(run_cli_task, tasks, **common)
+                    if table.header is None:
+                        raise _NothingToWrite
+                    if table.npz:
+                        os.unlink(tmp)
+                        table.finish_npz(tmp)
+            except _NothingToWrite:
+                pass
+        keep = not summary.ok
+        for source, final in moves:
+            # With failures the work folder stays (a rerun retries only those),
+            # so its files are copied rather than moved.
+            with atomic_output(final) as tmp:
+                (shutil.copyfile if keep else os.replace)(source, tmp)
+        if args.failures:
+            with atomic_output(args.failures) as tmp, open(tmp, "w") as handle:
+                handle.writelines(f"{f.title}\n" for f in summary.failures)
+    if summary.ok:
+        workdir.remove()
+    wrote = anchor if table is not None else ", ".join(getattr(args, d) for d in finals)
+    line = f"torsionkit {spec.command}: {summary}; wrote {wrote}"
+    if not summary.ok:
+        line += (
+            f"; the same command again retries the {summary.n_failed} failed input(s) only "
+            f"(finished ones are kept in {workdir.path})"
+        )
+    print(line)
+    return EXIT_OK if summary.ok else EXIT_SOME_FAILED
