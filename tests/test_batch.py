@@ -1,0 +1,216 @@
+"""The batch engine: same results on every backend, input order, failures, resume, retries.
+
+Task functions are top-level here so that worker processes can import them.
+The Dask tests run on a real two-process LocalCluster on 127.0.0.1.
+"""
+
+from __future__ import annotations
+
+import os
+import pickle
+from concurrent.futures import ProcessPoolExecutor
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from torsionkit.batch import Task, TaskFailure, WorkDir, run_tasks, task_seed
+from torsionkit.errors import InputError, InputTypeError, MissingExtraError
+
+distributed = pytest.importorskip("distributed")
+
+
+def draw(payload, context):
+    """A random task: its numbers depend on its own stream only."""
+    if payload == "poison":
+        raise ValueError("cannot type atom 3 (B)")
+    rng = context.rng()
+    # Uneven work, so tasks finish out of input order on a pool.
+    n = 1000 * (1 + (context.index * 7) % 5)
+    return rng.standard_normal(n).sum(), rng.integers(0, 2**62, 4), context.title
+
+
+def count_calls(payload, context):
+    """Leaves one file per call in `payload`, so a test can see what ran."""
+    folder = Path(payload)
+    (folder / f"call-{context.index}-{os.getpid()}-{len(list(folder.iterdir()))}").touch()
+    return context.int_seed()
+
+
+def die_once(payload, context):
+    """Kills its worker process on the first attempt, succeeds on the next."""
+    marker = Path(payload) / f"attempt-{context.index}"
+    if context.index == 1 and not marker.exists():
+        marker.touch()
+        os._exit(13)
+    return context.index, context.int_seed()
+
+
+@pytest.fixture(scope="module")
+def client():
+    cluster = distributed.LocalCluster(
+        n_workers=2,
+        processes=True,
+        threads_per_worker=1,
+        host="127.0.0.1",
+        dashboard_address=None,
+    )
+    client = distributed.Client(cluster, set_as_default=False)
+    yield client
+    client.close()
+    cluster.close()
+
+
+@pytest.fixture(scope="module")
+def pool():
+    with ProcessPoolExecutor(2) as executor:
+        yield executor
+
+
+def _same(a, b) -> None:
+    assert len(a) == len(b)
+    for x, y in zip(a, b, strict=True):
+        if x is None or y is None:
+            assert x is None and y is None
+            continue
+        assert pickle.dumps(x) == pickle.dumps(y)
+
+
+ITEMS = [f"m{i}" for i in range(12)]
+
+
+def test_task_seed_is_the_spawned_child():
+    children = np.random.SeedSequence(42).spawn(5)
+    for i, child in enumerate(children):
+        own = task_seed(np.random.SeedSequence(42), i)
+        assert (own.generate_state(8) == child.generate_state(8)).all()
+
+
+@pytest.mark.parametrize("backend", ["pool", "dask"])
+def test_same_results_in_input_order_on_every_backend(backend, request):
+    reference = run_tasks(draw, ITEMS, seed=7)
+    assert reference.ok and reference.n_done == len(ITEMS)
+    order = []
+    kwargs = (
+        {"executor": request.getfixturevalue("pool")}
+        if backend == "pool"
+        else {"client": request.getfixturevalue("client")}
+    )
+    other = run_tasks(
+        draw, ITEMS, seed=7, on_result=lambda task, result: order.append(task.index), **kwargs
+    )
+    assert order == list(range(len(ITEMS)))
+    assert other.results is None and other.n_done == len(ITEMS)
+    again = run_tasks(draw, ITEMS, seed=7, max_in_flight=3, **kwargs)
+    _same(reference.results, again.results)
+    different = run_tasks(draw, ITEMS, seed=8)
+    assert pickle.dumps(different.results) != pickle.dumps(reference.results)
+
+
+@pytest.mark.parametrize("backend", ["inprocess", "dask"])
+def test_a_poisoned_task_is_reported_and_the_rest_complete(backend, request):
+    kwargs = {} if backend == "inprocess" else {"client": request.getfixturevalue("client")}
+    unreadable = InputError("record 4: truncated molblock")
+    records = [
+        (0, "aspirin", "m0"),
+        (1, "boronic acid", "poison"),
+        (2, "caffeine", "m2"),
+        (3, "broken", unreadable),  # as an SDF record iterator yields it
+        (4, "ibuprofen", "m4"),
+    ]
+    failed = []
+    summary = run_tasks(
+        draw,
+        records,
+        seed=3,
+        on_failure=lambda task, failure: failed.append((task.index, task.title, failure)),
+        **kwargs,
+    )
+    assert (summary.n_tasks, summary.n_done, summary.n_failed) == (5, 3, 2)
+    assert [(i, t) for i, t, _ in failed] == [(1, "boronic acid"), (3, "broken")]
+    assert failed[0][2].reason == "ValueError: cannot type atom 3 (B)"
+    assert "draw" in failed[0][2].details  # the worker's traceback came back
+    assert failed[1][2].reason == "InputError: record 4: truncated molblock"
+    assert summary.results[1] is None and summary.results[3] is None
+    # The good records have exactly the results they have in a clean batch.
+    clean = run_tasks(draw, [(0, "aspirin", "m0"), (2, "caffeine", "m2")], seed=3)
+    _same([summary.results[0], summary.results[2]], clean.results)
+
+
+def test_items_are_drawn_lazily_within_the_window(pool):
+    emitted = []
+    gaps = []
+
+    def items():
+        for i in range(40):
+            gaps.append(i - len(emitted))
+            yield Task(i, f"t{i}", f"m{i}")
+
+    run_tasks(
+        draw, items(), seed=0, executor=pool, max_in_flight=3, on_result=lambda t, r: emitted.append(t)
+    )
+    assert len(emitted) == 40
+    # Never more than the window in flight plus the results held for their turn.
+    assert max(gaps) <= 3 + 4 * 3
+
+
+def test_resume_from_the_work_folder_runs_only_what_is_missing(tmp_path):
+    calls = tmp_path / "calls"
+    calls.mkdir()
+    work = tmp_path / "work"
+    first = run_tasks(count_calls, [str(calls)] * 3, seed=5, workdir=work)
+    assert len(list(calls.iterdir())) == 3
+    more = [str(calls)] * 5
+    with WorkDir(work) as store:
+        summary = run_tasks(count_calls, more, seed=5, workdir=store)
+        with pytest.raises(InputError, match="in use by another"):
+            WorkDir(work).__enter__()
+    assert summary.n_resumed == 3 and summary.n_done == 5
+    assert len(list(calls.iterdir())) == 5  # only tasks 3 and 4 ran again
+    assert summary.results[:3] == first.results
+    # Another seed is another batch: nothing is reused.
+    other = run_tasks(count_calls, more, seed=6, workdir=work)
+    assert other.n_resumed == 0 and len(list(calls.iterdir())) == 10
+    assert summary.results == run_tasks(count_calls, more, seed=5).results
+
+
+def test_no_seed_draws_entropy_once_per_work_folder(tmp_path):
+    calls = tmp_path / "calls"
+    calls.mkdir()
+    a = run_tasks(count_calls, [str(calls)] * 2, seed=None, workdir=tmp_path / "w")
+    b = run_tasks(count_calls, [str(calls)] * 3, seed=None, workdir=tmp_path / "w")
+    assert b.n_resumed == 2 and b.results[:2] == a.results
+
+
+def test_a_killed_worker_has_its_task_retried(client, tmp_path):
+    summary = run_tasks(die_once, [str(tmp_path)] * 4, seed=1, client=client, retries=2)
+    assert (tmp_path / "attempt-1").exists()  # the first attempt did die
+    assert summary.ok and summary.n_done == 4
+    assert summary.results == run_tasks(die_once, [str(tmp_path)] * 4, seed=1).results
+
+
+def test_bad_arguments(pool, tmp_path):
+    with pytest.raises(InputError, match="not both"):
+        run_tasks(draw, ITEMS, client=object(), executor=pool)
+    with pytest.raises(InputTypeError, match="Executor"):
+        run_tasks(draw, ITEMS, executor=object())
+    with pytest.raises(InputError, match="max_in_flight"):
+        run_tasks(draw, ITEMS, max_in_flight=0)
+    with pytest.raises(InputError, match="negative"):
+        run_tasks(draw, ITEMS, seed=-1)
+    with pytest.raises(InputTypeError, match="seed"):
+        run_tasks(draw, ITEMS, seed=1.5)
+
+
+def test_failure_reason_is_one_line():
+    failure = TaskFailure(0, "x", "ValueError", "first\nsecond")
+    assert failure.reason == "ValueError: first"
+
+
+def test_without_distributed_the_extra_is_named(monkeypatch):
+    from torsionkit.batch import local_cluster
+
+    monkeypatch.setitem(__import__("sys").modules, "distributed", None)
+    with pytest.raises(MissingExtraError, match=r"torsionkit\[distributed\]"):
+        with local_cluster(2):
+            pass
