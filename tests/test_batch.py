@@ -8,6 +8,8 @@ from __future__ import annotations
 
 import os
 import pickle
+import urllib.error
+import urllib.request
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
@@ -147,7 +149,12 @@ def test_items_are_drawn_lazily_within_the_window(pool):
             yield Task(i, f"t{i}", f"m{i}")
 
     run_tasks(
-        draw, items(), seed=0, executor=pool, max_in_flight=3, on_result=lambda t, r: emitted.append(t)
+        draw,
+        items(),
+        seed=0,
+        executor=pool,
+        max_in_flight=3,
+        on_result=lambda t, r: emitted.append(t),
     )
     assert len(emitted) == 40
     # Never more than the window in flight plus the results held for their turn.
@@ -211,6 +218,29 @@ def test_without_distributed_the_extra_is_named(monkeypatch):
     from torsionkit.batch import local_cluster
 
     monkeypatch.setitem(__import__("sys").modules, "distributed", None)
-    with pytest.raises(MissingExtraError, match=r"torsionkit\[distributed\]"):
-        with local_cluster(2):
-            pass
+    with pytest.raises(MissingExtraError, match=r"torsionkit\[distributed\]"), local_cluster(2):
+        pass
+
+
+def test_the_local_cluster_listens_on_loopback_only():
+    from torsionkit.batch import local_cluster
+
+    with local_cluster(1) as client:
+        info = client.scheduler_info()
+        addresses = [info["address"], *info["workers"]]
+        assert all(a.startswith("tcp://127.0.0.1:") for a in addresses), addresses
+        # The scheduler's HTTP routes (health, metrics) are up, its dashboard is not.
+        port = info["services"]["dashboard"]
+        with urllib.request.urlopen(f"http://127.0.0.1:{port}/health", timeout=10) as page:
+            assert page.read() == b"ok"
+        with pytest.raises(urllib.error.HTTPError, match="404"):
+            urllib.request.urlopen(f"http://127.0.0.1:{port}/status", timeout=10)
+        psutil = pytest.importorskip("psutil")
+        me = psutil.Process()
+        listening = {
+            c.laddr.ip
+            for p in [me, *me.children(recursive=True)]
+            for c in p.net_connections(kind="inet")
+            if c.status == psutil.CONN_LISTEN
+        }
+        assert listening == {"127.0.0.1"}

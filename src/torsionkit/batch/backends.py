@@ -61,6 +61,11 @@ def local_cluster(n_workers: int, *, dashboard: str | None = None, retries: int 
             processes=True,
             host="127.0.0.1",
             dashboard_address=dashboard,
+            # The scheduler always serves a few HTTP routes (health, metrics):
+            # without a dashboard, on a free loopback port rather than 8787.
+            scheduler_kwargs=None
+            if dashboard
+            else {"dashboard": False, "dashboard_address": "127.0.0.1:0"},
             silence_logs=logging.ERROR,
         )
         try:
