@@ -1,0 +1,133 @@
+"""Batches: 64 short Monte Carlo runs in-process against 2 local Dask workers.
+
+Run by hand, on a quiet machine::
+
+    python benchmarks/bench_batch.py [--tasks 64] [--steps 20000] [--workers 2]
+
+Each task is one molecule of data/ligands/*.pdb (the seven drug-like
+ligands in turn; bonds inferred, built-in steric model): build the Molecule
+and ForceField, then ``MonteCarlo.run`` for --steps steps from the task's
+own seed (child i of ``SeedSequence(0)``), which is what one record of a
+screening library costs. The same 64 tasks run through
+:func:`torsionkit.batch.run_tasks` in this process, on a
+``ProcessPoolExecutor`` and on a local Dask cluster; the results must be the
+same bits everywhere (checked). Kernel loading is kept out: every backend
+first runs one warm-up task per worker.
+
+Printed: seconds, molecules per second per core, the speed-up of the
+workers over in-process (goal >= 1.8x on 2 cores), the scheduler's overhead
+per task (64 trivial tasks, ms) and the resident memory of a worker.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import pickle
+import time
+from concurrent.futures import ProcessPoolExecutor
+
+import numpy as np
+
+from _timing import DATA
+
+LIGANDS = sorted((DATA / "ligands").glob("*.pdb"))
+
+
+def mc_task(payload, context):
+    """One molecule: Molecule, steric ForceField, a short MC run from the task's seed."""
+    import mdtraj as md
+
+    import torsionkit as tk
+
+    path, steps = payload
+    frame = md.load(str(path))
+    mol = tk.Molecule.from_trajectory(frame)
+    forcefield = tk.ForceField.steric(mol)
+    mc = tk.MonteCarlo(mol, forcefield=forcefield, temperature=300.0, seed=context.rng())
+    out = mc.run(frame, n_steps=steps, stride=max(1, steps // 10), progress=False)
+    return float(out.acceptance), np.asarray(out.energies), np.asarray(out.trajectory.xyz[-1])
+
+
+def trivial(payload, context):
+    return context.index
+
+
+def rss_mb() -> float:
+    import resource
+
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+
+
+def same_bits(a, b) -> bool:
+    """Task by task (pickling a whole list also compares which objects are shared)."""
+    return len(a.results) == len(b.results) and all(
+        pickle.dumps(x) == pickle.dumps(y) for x, y in zip(a.results, b.results, strict=True)
+    )
+
+
+def timed(run) -> tuple[float, object]:
+    start = time.perf_counter()
+    value = run()
+    return time.perf_counter() - start, value
+
+
+def main() -> None:
+    from torsionkit.batch import local_cluster, run_tasks
+
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--tasks", type=int, default=64)
+    parser.add_argument("--steps", type=int, default=20_000)
+    parser.add_argument("--workers", type=int, default=2)
+    options = parser.parse_args()
+    items = [(str(LIGANDS[i % len(LIGANDS)]), options.steps) for i in range(options.tasks)]
+    warm = items[: options.workers]
+    n = options.tasks
+    print(
+        f"{n} tasks: MonteCarlo, {options.steps} steps each, on {len(LIGANDS)} ligands "
+        f"(21-76 atoms); {options.workers} workers; {os.cpu_count()} cores"
+    )
+
+    run_tasks(mc_task, warm, seed=0)
+    t_in, ref = timed(lambda: run_tasks(mc_task, items, seed=0))
+    t_in_trivial, _ = timed(lambda: run_tasks(trivial, range(n), seed=0))
+    print(f"in-process      {t_in:7.2f} s  {n / t_in:7.1f} molecules/s/core")
+
+    with ProcessPoolExecutor(options.workers) as pool:
+        run_tasks(mc_task, warm * 2, seed=0, executor=pool)
+        t_pool, pool_res = timed(lambda: run_tasks(mc_task, items, seed=0, executor=pool))
+        t_pool_trivial, _ = timed(lambda: run_tasks(trivial, range(n), seed=0, executor=pool))
+    same_pool = same_bits(pool_res, ref)
+    print(
+        f"process pool    {t_pool:7.2f} s  speed-up {t_in / t_pool:4.2f}x  (same bits: {same_pool})"
+    )
+
+    start = time.perf_counter()
+    with local_cluster(options.workers) as client:
+        t_start = time.perf_counter() - start
+        run_tasks(mc_task, warm * 2, seed=0, client=client)
+        t_dask, dask_res = timed(lambda: run_tasks(mc_task, items, seed=0, client=client))
+        t_dask_trivial, _ = timed(lambda: run_tasks(trivial, range(n), seed=0, client=client))
+        memory = client.run(rss_mb)
+    same_dask = same_bits(dask_res, ref)
+    per_core = n / t_dask / options.workers
+    print(
+        f"dask {options.workers} workers  {t_dask:7.2f} s  {per_core:7.1f} molecules/s/core  "
+        f"speed-up {t_in / t_dask:4.2f}x (goal >= 1.8x)  (same bits: {same_dask})"
+    )
+    print(f"cluster start   {t_start:7.2f} s (scheduler + {options.workers} workers, once)")
+    print(
+        "overhead/task   "
+        f"in-process {1e3 * t_in_trivial / n:6.3f} ms, "
+        f"process pool {1e3 * t_pool_trivial / n:6.3f} ms, "
+        f"dask {1e3 * t_dask_trivial / n:6.3f} ms (64 trivial tasks)"
+    )
+    print(
+        "worker memory   "
+        + ", ".join(f"{mb:.0f} MB" for mb in memory.values())
+        + " peak resident (after the batch)"
+    )
+
+
+if __name__ == "__main__":
+    main()
