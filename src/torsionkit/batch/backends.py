@@ -54,7 +54,19 @@ def local_cluster(n_workers: int, *, dashboard: str | None = None, retries: int 
     distributed = require_distributed()
     import dask
 
-    with dask.config.set({"distributed.scheduler.allowed-failures": int(retries)}):
+    # One task per worker process at a time, each on one core: numba's
+    # parallel kernels would otherwise start a thread per core in every
+    # worker (N workers x all cores threads on N cores). Set before the worker
+    # process starts, since numba reads it once, on import.
+    one_thread = {"NUMBA_NUM_THREADS": "1", "OMP_NUM_THREADS": "1"}
+    settings = {
+        "distributed.scheduler.allowed-failures": int(retries),
+        "distributed.nanny.pre-spawn-environ": {
+            **dask.config.get("distributed.nanny.pre-spawn-environ", {}),
+            **one_thread,
+        },
+    }
+    with dask.config.set(settings):
         cluster = distributed.LocalCluster(
             n_workers=n_workers,
             threads_per_worker=1,

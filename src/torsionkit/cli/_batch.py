@@ -382,7 +382,7 @@ def run_batch(args, *, single) -> int:
         )
 
     seed = getattr(args, spec.seed) if spec.seed else 0
-    with WorkDir(work_folder_for(anchor)) as workdir, _client(args) as client:
+    with _client(args) as client, WorkDir(work_folder_for(anchor)) as workdir:
         common = dict(
             seed=seed,
             client=client,
