@@ -160,12 +160,18 @@ class DaskBackend:
         distributed = require_distributed()
         self.client = client
         self.retries = int(retries)
-        self._completed = distributed.as_completed(loop=client.loop)
+        # with_results: the results are gathered as tasks finish, in the
+        # background, instead of one round trip per result when it is read.
+        self._completed = distributed.as_completed(
+            loop=client.loop, with_results=True, raise_errors=False
+        )
         self._pending: set = set()
 
     def default_window(self) -> int:
+        # Four per worker thread: enough to hide the round trip to the
+        # scheduler behind running tasks, few enough to bound memory.
         threads = sum(self.client.nthreads().values()) or 1
-        return 2 * int(threads)
+        return 4 * int(threads)
 
     def submit(self, fn, payload, context):
         future = self.client.submit(
@@ -176,14 +182,12 @@ class DaskBackend:
         return future
 
     def wait_any(self):
-        future = next(self._completed)
+        future, outcome = next(self._completed)
         self._pending.discard(future)
-        if future.status == "finished":
-            outcome = future.result()
+        if future.status == "error":
+            outcome = outcome[1] if isinstance(outcome, tuple) else future.exception()
         elif future.status == "cancelled":
             outcome = RuntimeError("the Dask task was cancelled (scheduler or worker lost)")
-        else:
-            outcome = future.exception()
         future.release()
         yield future, outcome
 
