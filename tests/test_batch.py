@@ -139,6 +139,37 @@ def test_a_poisoned_task_is_reported_and_the_rest_complete(backend, request):
     _same([summary.results[0], summary.results[2]], clean.results)
 
 
+def heavy_atoms(mol, context):
+    """An RDKit molecule's heavy-atom count and a draw from the task's stream."""
+    if mol.GetNumAtoms() > 40:
+        raise ValueError(f"{mol.GetNumAtoms()} atoms: too large for this test")
+    return mol.GetNumHeavyAtoms(), int(context.rng().integers(0, 2**62))
+
+
+def test_sdf_records_run_in_record_order(tmp_path, data_dir, client):
+    pytest.importorskip("rdkit")
+    from torsionkit.io.molfiles import iter_records
+
+    text = (data_dir / "cdk2.sdf").read_text().split("$$$$\n")[:6]
+    text[2] = "\n".join(text[2].splitlines()[:9]) + "\n"  # a truncated record
+    path = tmp_path / "library.sdf"
+    path.write_text("$$$$\n".join(text) + "$$$$\n")
+    here = run_tasks(heavy_atoms, iter_records(path), seed=2)
+    there = run_tasks(heavy_atoms, iter_records(path), seed=2, client=client)
+    _same(here.results, there.results)
+    records = list(iter_records(path))
+    assert here.n_tasks == len(records) == 6
+    assert [f.index for f in here.failures] == [
+        r.index - 1 for r in records if r.error is not None or r.mol.GetNumAtoms() > 40
+    ]
+    failure = here.failures[0]
+    assert failure.index == 2 and failure.title == records[2].title
+    assert "record 3" in failure.reason
+    for record, result in zip(records, here.results, strict=True):
+        if result is not None:
+            assert result[0] == record.mol.GetNumHeavyAtoms()
+
+
 def test_items_are_drawn_lazily_within_the_window(pool):
     emitted = []
     gaps = []
@@ -203,7 +234,7 @@ def test_bad_arguments(pool, tmp_path):
         run_tasks(draw, ITEMS, executor=object())
     with pytest.raises(InputError, match="max_in_flight"):
         run_tasks(draw, ITEMS, max_in_flight=0)
-    with pytest.raises(InputError, match="negative"):
+    with pytest.raises(InputError, match=">= 0"):
         run_tasks(draw, ITEMS, seed=-1)
     with pytest.raises(InputTypeError, match="seed"):
         run_tasks(draw, ITEMS, seed=1.5)

@@ -92,19 +92,10 @@ class TaskFailure:
 
 
 def seed_sequence(seed) -> np.random.SeedSequence:
-    """The batch's root SeedSequence from an int, a SeedSequence or None (fresh entropy)."""
-    if isinstance(seed, np.random.SeedSequence):
-        return seed
-    if seed is None or (isinstance(seed, (int, np.integer)) and not isinstance(seed, bool)):
-        if seed is not None and seed < 0:
-            from torsionkit.errors import InputError
+    """The batch's root SeedSequence (:func:`torsionkit.seeding.as_seed_sequence`)."""
+    from torsionkit.seeding import as_seed_sequence
 
-            raise InputError(f"seed must not be negative, got {seed}")
-        return np.random.SeedSequence(seed)
-    from torsionkit._validation import describe
-    from torsionkit.errors import InputTypeError
-
-    raise InputTypeError(f"a batch seed must be an int or a SeedSequence, got {describe(seed)}")
+    return as_seed_sequence(seed)
 
 
 def task_seed(root: np.random.SeedSequence, index: int) -> np.random.SeedSequence:
@@ -120,11 +111,21 @@ def task_seed(root: np.random.SeedSequence, index: int) -> np.random.SeedSequenc
 
 
 def as_tasks(items):
-    """Tasks from `items`: Task objects, ``(index, title, payload_or_exception)`` records
-    (as an SDF record iterator yields), or bare payloads (numbered in order)."""
+    """Tasks from `items`, which may be:
+
+    - :class:`Task` objects, used as they are;
+    - records ``(number, title, mol, error)`` as :func:`torsionkit.io.molfiles.iter_records`
+      yields them (numbered from 1): task ``number - 1``, failed without running
+      when `error` is set;
+    - ``(index, title, payload_or_exception)`` triples, zero-based;
+    - anything else: a bare payload, numbered by its position.
+    """
     for position, item in enumerate(items):
         if isinstance(item, Task):
             yield item
+        elif isinstance(item, tuple) and hasattr(item, "mol") and hasattr(item, "error"):
+            index, title = int(item[0]) - 1, str(item[1] or "")
+            yield Task(index, title, item.mol, item.error)
         elif isinstance(item, tuple) and len(item) == 3 and isinstance(item[0], (int, np.integer)):
             index, title, value = item
             if isinstance(value, BaseException):
