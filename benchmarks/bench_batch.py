@@ -53,6 +53,14 @@ def trivial(payload, context):
     return context.index
 
 
+def cpu_seconds() -> float:
+    """User + system CPU time of this process so far."""
+    import resource
+
+    usage = resource.getrusage(resource.RUSAGE_SELF)
+    return usage.ru_utime + usage.ru_stime
+
+
 def rss_mb() -> float:
     import resource
 
@@ -82,6 +90,7 @@ def main() -> None:
     options = parser.parse_args()
     items = [(str(LIGANDS[i % len(LIGANDS)]), options.steps) for i in range(options.tasks)]
     warm = items[: options.workers]
+    load = os.getloadavg()[0]
     n = options.tasks
     print(
         f"{n} tasks: MonteCarlo, {options.steps} steps each, on {len(LIGANDS)} ligands "
@@ -89,9 +98,14 @@ def main() -> None:
     )
 
     run_tasks(mc_task, warm, seed=0)
+    cpu0 = cpu_seconds()
     t_in, ref = timed(lambda: run_tasks(mc_task, items, seed=0))
+    cpu_in = cpu_seconds() - cpu0
     t_in_trivial, _ = timed(lambda: run_tasks(trivial, range(n), seed=0))
-    print(f"in-process      {t_in:7.2f} s  {n / t_in:7.1f} molecules/s/core")
+    print(
+        f"in-process      {t_in:7.2f} s  {n / t_in:7.1f} molecules/s/core  "
+        f"({n / cpu_in:.1f} molecules per CPU second)"
+    )
 
     with ProcessPoolExecutor(options.workers) as pool:
         run_tasks(mc_task, warm * 2, seed=0, executor=pool)
@@ -106,7 +120,10 @@ def main() -> None:
     with local_cluster(options.workers) as client:
         t_start = time.perf_counter() - start
         run_tasks(mc_task, warm * 2, seed=0, client=client)
+        before = client.run(cpu_seconds)
         t_dask, dask_res = timed(lambda: run_tasks(mc_task, items, seed=0, client=client))
+        after = client.run(cpu_seconds)
+        cpu_dask = sum(after[w] - before[w] for w in after)
         t_dask_trivial, _ = timed(lambda: run_tasks(trivial, range(n), seed=0, client=client))
         memory = client.run(rss_mb)
     same_dask = same_bits(dask_res, ref)
@@ -115,6 +132,15 @@ def main() -> None:
         f"dask {options.workers} workers  {t_dask:7.2f} s  {per_core:7.1f} molecules/s/core  "
         f"speed-up {t_in / t_dask:4.2f}x (goal >= 1.8x)  (same bits: {same_dask})"
     )
+    print(
+        f"                {n / cpu_dask:7.1f} molecules per worker CPU second; the workers had "
+        f"{cpu_dask / t_dask:.2f} of {options.workers} cores (load average before: "
+        f"{load:.1f})"
+    )
+    # On a busy machine the wall-clock ratio measures the share of the CPUs the
+    # workers got; the CPU rates give what the same workers do on idle cores.
+    projected = options.workers * (n / cpu_dask) / (n / cpu_in)
+    print(f"                speed-up on idle cores, from CPU time: {projected:4.2f}x")
     print(f"cluster start   {t_start:7.2f} s (scheduler + {options.workers} workers, once)")
     print(
         "overhead/task   "
