@@ -210,3 +210,14 @@ def test_an_interrupted_batch_resumes_to_the_same_files(tmp_path, data_dir, how,
     assert _outputs(tmp_path) == _outputs(uninterrupted)
     assert not list(tmp_path.glob(".*torsionkit-work"))
     assert os.listdir(tmp_path / "in") == os.listdir(uninterrupted.parent / "in")
+
+
+def test_prep_each_writes_what_single_runs_write(tmp_path, data_dir):
+    inputs = _inputs(tmp_path / "in", data_dir, NAMES[:3])
+    options = ["--select", "not element H"]
+    argv = ["prep", *inputs, "--each", "--no-progress", "-o", str(tmp_path / "dry_{stem}.xtc")]
+    assert main(argv + options) == 0
+    for path in inputs:
+        single = tmp_path / f"single_{Path(path).stem}.xtc"
+        assert main(["prep", path, "-o", str(single), *options]) == 0
+        assert (tmp_path / f"dry_{Path(path).stem}.xtc").read_bytes() == single.read_bytes()

@@ -76,8 +76,9 @@ def add_batch_options(parser: argparse.ArgumentParser, spec: BatchSpec) -> None:
     """--workers, --scheduler, --dashboard, --failures (and --each); IN takes many files."""
     group = parser.add_argument_group(
         "many inputs (one task per file; see docs/scaling.md)",
-        "Outputs per input are patterns: -o 'out/{stem}.dcd' ({stem}, {name}, {index}). "
-        "A rerun of an interrupted batch continues it. Exit 1 when some inputs failed.",
+        "Outputs per input are patterns: -o 'out/{stem}.xtc' ({stem}, {name},\n"
+        "{index}). A rerun of an interrupted batch continues it. Exit status 1\n"
+        "when some inputs failed (listed on stderr and in --failures).",
     )
     if spec.inputs == "input":
         # The single-file positional becomes IN...; is_batch() turns one file
