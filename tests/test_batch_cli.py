@@ -180,7 +180,7 @@ def test_without_distributed_workers_names_the_extra(tmp_path, data_dir, monkeyp
 
 def _interrupt(tmp_path, inputs, how) -> subprocess.CompletedProcess:
     """Start the batch as a command, stop it after two finished tasks, return the run."""
-    argv = [sys.executable, "-m", "torsionkit.cli", *_sample(tmp_path, inputs, steps=30000)]
+    argv = [sys.executable, "-m", "torsionkit.cli", *_sample(tmp_path, inputs, steps=60000)]
     process = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     results = tmp_path / ".out_{stem}.xtc.torsionkit-work" / "results"
     deadline = time.monotonic() + 60
@@ -202,11 +202,11 @@ def test_an_interrupted_batch_resumes_to_the_same_files(tmp_path, data_dir, how,
     assert not list(tmp_path.glob("out_*"))  # nothing half-written in place
     done = len(list(tmp_path.glob(".*torsionkit-work/results/*.pkl")))
     assert 2 <= done < len(NAMES)
-    assert main(_sample(tmp_path, inputs, steps=30000)) == 0
+    assert main(_sample(tmp_path, inputs, steps=60000)) == 0
     assert f"({done} from an earlier run)" in capsys.readouterr().out
     uninterrupted = tmp_path / "clean"
     uninterrupted.mkdir()
-    assert main(_sample(uninterrupted, inputs, steps=30000)) == 0
+    assert main(_sample(uninterrupted, inputs, steps=60000)) == 0
     assert _outputs(tmp_path) == _outputs(uninterrupted)
     assert not list(tmp_path.glob(".*torsionkit-work"))
     assert os.listdir(tmp_path / "in") == os.listdir(uninterrupted.parent / "in")
