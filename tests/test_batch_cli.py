@@ -221,3 +221,16 @@ def test_prep_each_writes_what_single_runs_write(tmp_path, data_dir):
         single = tmp_path / f"single_{Path(path).stem}.xtc"
         assert main(["prep", path, "-o", str(single), *options]) == 0
         assert (tmp_path / f"dry_{Path(path).stem}.xtc").read_bytes() == single.read_bytes()
+
+
+def test_scan_of_many_inputs_writes_one_table_each(tmp_path, data_dir):
+    inputs = _inputs(tmp_path / "in", data_dir, NAMES[:2])
+    options = ["--named", "phi:2", "--spacing", "60"]
+    pattern = str(tmp_path / "scan_{index}_{stem}.csv")
+    assert main(["scan", *inputs, *options, "--csv", pattern, "--no-progress"]) == 0
+    single = tmp_path / "single.csv"
+    assert main(["scan", inputs[0], *options, "--csv", str(single)]) == 0
+    # A rigid scan draws no random numbers: the batch's files are the single run's.
+    for i, path in enumerate(inputs):
+        written = tmp_path / f"scan_{i}_{Path(path).stem}.csv"
+        assert written.read_bytes() == single.read_bytes()
