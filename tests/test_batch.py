@@ -275,3 +275,13 @@ def test_the_local_cluster_listens_on_loopback_only():
             if c.status == psutil.CONN_LISTEN
         }
         assert listening == {"127.0.0.1"}
+
+
+def test_a_broken_process_pool_fails_its_tasks_not_the_batch(tmp_path):
+    with ProcessPoolExecutor(1) as executor:
+        summary = run_tasks(
+            die_once, [str(tmp_path)] * 4, seed=1, executor=executor, max_in_flight=1
+        )
+    # Task 0 ran; task 1 killed the only process; the pool took nothing after.
+    assert summary.n_done == 1 and [f.index for f in summary.failures] == [1, 2, 3]
+    assert all(f.kind == "BrokenProcessPool" for f in summary.failures)

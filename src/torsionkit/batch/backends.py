@@ -137,7 +137,13 @@ class ExecutorBackend:
         return 2 * int(workers)
 
     def submit(self, fn, payload, context):
-        future = self.executor.submit(call_task, fn, payload, context)
+        try:
+            future = self.executor.submit(call_task, fn, payload, context)
+        except cf.BrokenExecutor as exc:
+            # A pool whose process died takes no more work: the task fails
+            # (a rerun of the batch retries it) instead of the whole batch.
+            future = cf.Future()
+            future.set_exception(exc)
         self._pending.add(future)
         return future
 
