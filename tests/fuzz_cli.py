@@ -132,6 +132,42 @@ def text_mutations(rng: random.Random, data: bytes) -> tuple[str, bytes]:
     return pick, b"".join(lines)
 
 
+def line_mutations(rng: random.Random, data: bytes) -> tuple[str, bytes]:
+    """One damaged copy of a line-oriented file (SDF, MOL2): lines cut, doubled, garbled."""
+    lines = _lines(data) or [b""]
+    pick = rng.choice(
+        ["truncate", "flip", "duplicate-line", "delete-line", "bom", "empty", "garbage-line",
+         "huge-coordinate", "nan-coordinate"]
+    )  # fmt: skip
+    i = rng.randrange(len(lines))
+    if pick == "truncate":
+        return pick, data[: rng.randrange(0, max(1, len(data)))]
+    if pick == "flip":
+        out = bytearray(data)
+        for _ in range(rng.randint(1, 8)):
+            k = rng.randrange(max(1, len(out)))
+            out[k] ^= 1 << rng.randrange(8)
+        return pick, bytes(out)
+    if pick == "bom":
+        return pick, b"\xef\xbb\xbf" + data
+    if pick == "empty":
+        return pick, b""
+    if pick == "duplicate-line":
+        lines.insert(i, lines[i])
+    elif pick == "delete-line":
+        del lines[i]
+    elif pick == "garbage-line":
+        lines.insert(i, bytes(rng.randrange(32, 127) for _ in range(60)) + b"\n")
+    else:  # an atom line of a V2000 block: x in columns 1-10
+        atoms = [k for k, ln in enumerate(lines) if len(ln) > 60 and ln[:10].strip()[:1] in
+                 (b"-", b"0", b"1", b"2", b"3", b"4", b"5", b"6", b"7", b"8", b"9")]  # fmt: skip
+        if atoms:
+            k = rng.choice(atoms)
+            value = b"9.9e+30" if pick == "huge-coordinate" else b"nan"
+            lines[k] = value.rjust(10) + lines[k][10:]
+    return pick, b"".join(lines)
+
+
 def binary_mutations(rng: random.Random, data: bytes, ext: str) -> tuple[str, bytes]:
     """One damaged copy of an XTC or DCD file's bytes."""
     pick = rng.choice(["truncate", "flip", "header-atoms", "empty"])
@@ -175,6 +211,7 @@ def _base_inputs(cache: Path) -> dict[str, tuple[Path, Path | None]]:
         traj = md.load(str(dipeptide))
         traj.save_gro(str(gro))
         md.join([traj] * 5).save_dcd(str(dcd))
+    out["ibuprofen.sdf"] = (DATA / "ligands" / "ibuprofen.sdf", None)
     out["dipeptide.gro"] = (gro, None)
     out["dipeptide.dcd"] = (dcd, dipeptide)
     return out
@@ -202,7 +239,47 @@ def _commands(inp: str, top: str | None, rng: random.Random) -> list[tuple[str, 
             ["out.dcd"],
         ),
         ("prep", ["prep", inp, *t, "-o", "out.xtc"], ["out.xtc"]),
+        (
+            "conformers",
+            ["conformers", inp, *t, "-o", "out.sdf", "-n", "3", "--no-progress"],
+            ["out.sdf"],
+        ),
     ]
+
+
+#: Bad values of each command's options: (command, option, values).
+BAD_ARGUMENTS = [
+    ("sample", "--steps", ["0", "-1", "1e20", "100000000000000000000"]),
+    ("sample", "--stride", ["0", "1e30", "99999999999999999999", "5000"]),
+    ("sample", "--seed", ["-1", "x", "1.5"]),
+    ("sample", "--shear", ["nan", "-1", "inf"]),
+    ("sample", "--temperature", ["0", "nan", "-5", "inf"]),
+    ("sample", "--step", ["0", "nan", "200"]),
+    ("sample", "--frame", ["-1", "7", "1e9"]),
+    ("dihedrals", "--chunk", ["0", "1e12", "1000000000000"]),
+    ("dihedrals", "--stride", ["0", "-3", "1000000000000"]),
+    ("dihedrals", "--frames", ["5:2", "x", "3:", "-1:4"]),
+    ("scan", "--spacing", ["1e-9", "0", "7", "nan", "-15"]),
+    ("scan", "--seed", ["-1"]),
+    ("prep", "--chunk", ["0", "1000000000000"]),
+    ("prep", "--stride", ["0", "1e30"]),
+    ("prep", "--select", ["name ZZZ", "((("]),
+    ("set", "--angle", ["nan", "inf", "1e400"]),
+    ("set", "--torsion", ["1 2 3", "0 1 2 99999", "a b c d", "4 4 4 4"]),
+    ("conformers", "-n", ["0", "-2", "1e30"]),
+    ("conformers", "--rmsd", ["-0.1", "nan", "inf"]),
+    ("conformers", "--window", ["-5", "nan"]),
+]
+
+#: Outputs a command cannot write: (name, how it is laid out).
+BAD_OUTPUTS = ["existing-directory", "under-a-file", "missing-folder", "unknown-format"]
+
+
+def _with_option(argv: list[str], option: str, value: str) -> list[str]:
+    if option in argv:
+        at = argv.index(option)
+        return [*argv[: at + 1], value, *argv[at + 2 :]]
+    return [*argv, option, value]
 
 
 def generate(n: int, seed: int, cache: Path) -> list[tuple[Case, dict[str, bytes], str]]:
@@ -224,25 +301,46 @@ def generate(n: int, seed: int, cache: Path) -> list[tuple[Case, dict[str, bytes
         cmds = _commands(inp, top, rng)
         cmd_name, argv, outputs = rng.choice(cmds)
         special = ""
-        roll = rng.random()
-        if roll < 0.12 and outputs:
+        bad_options = [b for b in BAD_ARGUMENTS if b[0] == cmd_name]
+        kind = rng.choices(
+            ["option", "output", "same-file", "special-file", "damaged-file"],
+            weights=[15 if bad_options else 0, 5 if outputs else 0, 12 if outputs else 0, 8, 60],
+        )[0]
+        if kind == "option":
+            _, option, values = rng.choice(bad_options)
+            value = rng.choice(values)
+            argv = _with_option(argv, option, value)
+            what = f"{option} {value}"
+        elif kind == "output":
+            special = rng.choice(BAD_OUTPUTS)
+            old = outputs[0]
+            bad = {
+                "existing-directory": "adir" + Path(old).suffix,
+                "under-a-file": f"{inp}/x{Path(old).suffix}",
+                "missing-folder": f"nothere/x{Path(old).suffix}",
+                "unknown-format": "x.rst7" if old.endswith((".xtc", ".dcd")) else "x.qqq",
+            }[special]
+            argv = [bad if a == old else a for a in argv]
+            outputs = outputs[1:]
+            what = f"output {old} -> {bad}"
+        elif kind == "same-file":
             # an output that is an input, spelled differently
             target = rng.choice([inp] + ([top] if top else []))
             spelling = rng.choice([target, f"./{target}", f"sub/../{target}", "link" + ext])
-            special = "link" if spelling.startswith("link") else "sub"
-            which = rng.randrange(len(outputs))
-            old = outputs[which]
+            special = ("link" if spelling.startswith("link") else "sub") + f":{target}"
+            old = outputs[rng.randrange(len(outputs))]
             argv = [spelling if a == old else a for a in argv]
             outputs = [o for o in outputs if o != old]
             what = f"output {old} -> {spelling} (= {target})"
-            special += f":{target}"
-        elif roll < 0.20:
+        elif kind == "special-file":
             special = rng.choice(["directory", "fifo", "symlink-loop", "missing"])
             what = special
         else:
             victim = inp if top is None or rng.random() < 0.7 else top
             if victim.endswith((".xtc", ".dcd")):
                 what, files[victim] = binary_mutations(rng, files[victim], Path(victim).suffix)
+            elif victim.endswith(".sdf"):
+                what, files[victim] = line_mutations(rng, files[victim])
             else:
                 what, files[victim] = text_mutations(rng, files[victim])
             what = f"{victim}: {what}"
@@ -261,6 +359,9 @@ def _lay_out(folder: Path, files: dict[str, bytes], special: str, case: Case) ->
         target = special.split(":", 1)[1]
         link = next(a for a in case.argv if a.startswith("link"))
         os.symlink(target, folder / link)
+    elif special == "existing-directory":
+        bad = next(a for a in case.argv if a.startswith("adir"))
+        (folder / bad).mkdir()
     elif special == "directory":
         (folder / inp).unlink()
         (folder / inp).mkdir()
@@ -341,6 +442,15 @@ def _check_output(path: Path, case: Case, folder: Path) -> str:
 
     if path.suffix == ".csv":
         return "" if path.stat().st_size > 0 else "empty CSV"
+    if path.suffix == ".sdf":
+        from rdkit import Chem
+
+        mols = list(Chem.SDMolSupplier(str(path), removeHs=False))
+        if not mols or any(m is None for m in mols):
+            return "an SDF record does not read back"
+        if not all(np.isfinite(m.GetConformer().GetPositions()).all() for m in mols):
+            return "non-finite coordinates"
+        return ""
     saved = os.dup(1)
     quiet = os.open(os.devnull, os.O_WRONLY)
     os.dup2(quiet, 1)  # mdtraj's DCD plugin prints on the C-level stdout
