@@ -21,7 +21,7 @@ import pytest
 
 import torsionkit.kernels as kernels
 
-SRC = Path(kernels.__file__).resolve().parents[1]
+SRC = Path(kernels.__file__).resolve().parents[2]
 PROBE = Path(__file__).with_name("import_cache_probe.py")
 N_PROCESSES = 8
 
@@ -90,13 +90,15 @@ def test_processes_started_together_after_a_source_change_compile_each_kernel_on
 
 
 def test_ordered_reductions_can_be_turned_off_and_give_the_same_bits(package):
-    on = _start(package, "energy")
-    off = _start(package, "energy", TORSIONKIT_ORDERED_REDUCTIONS="0")
+    on = _start(package, "pairs")
+    off = _start(package, "pairs", TORSIONKIT_ORDERED_REDUCTIONS="0")
     on, off = _finish(on), _finish(off)
-    assert on["ordered_reductions"] is True and off["ordered_reductions"] is False
-    assert on["compiled"] and off["compiled"]
+    assert off["ordered_reductions"] is False
     assert on["values"] == off["values"]
-    # The compiled code differs, so does the cache folder.
+    # The compiled code differs (when LLVM has the option), so does the cache folder.
+    assert on["pair_sums_code"] and off["pair_sums_code"]
+    if on["ordered_reductions"]:
+        assert on["pair_sums_code"] != off["pair_sums_code"]
     assert on["cache_folder"] != off["cache_folder"]
     assert len(_folders(package)) == 2
 

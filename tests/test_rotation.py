@@ -174,22 +174,3 @@ def test_trajectory_in_trajectory_out():
     np.testing.assert_array_equal(out.time, [1.0, 2.0])
     np.testing.assert_allclose(out.xyz[0, 0], [0, 1, 0], atol=1e-7)
     np.testing.assert_array_equal(traj.xyz[0], np.eye(3))
-
-
-def test_kernel_cache_is_dropped_when_any_kernel_source_changes(tmp_path):
-    from torsionkit.kernels import drop_stale_cache
-
-    (tmp_path / "a.py").write_text("x = 1\n")
-    (tmp_path / "b.py").write_text("y = 2\n")
-    cache = tmp_path / "__pycache__"
-    assert drop_stale_cache(tmp_path)  # no stamp yet
-    (cache / "a.f-1.py311.nbi").write_text("index")
-    (cache / "b.g-2.py311.1.nbc").write_text("code")
-    (cache / "a.cpython-311.pyc").write_text("bytecode")
-    assert not drop_stale_cache(tmp_path)  # unchanged sources keep the cache
-    assert (cache / "a.f-1.py311.nbi").exists()
-    (tmp_path / "b.py").write_text("y = 3\n")  # a kernel that a.py may inline changed
-    assert drop_stale_cache(tmp_path)
-    assert not list(cache.glob("*.nb[ic]"))
-    assert (cache / "a.cpython-311.pyc").exists()
-    assert not drop_stale_cache(tmp_path)

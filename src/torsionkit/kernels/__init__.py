@@ -21,6 +21,7 @@ docs/reproducibility.md):
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import inspect
 import os
@@ -242,14 +243,27 @@ class CompileLock:
 
     @property
     def held(self) -> bool:
-        """Whether this process holds the lock (so it may write the cache)."""
-        return self._handle is not None
+        """Whether this process holds the lock (so it may write the cache).
+
+        False too if the lock file was deleted meanwhile (its folder pruned by
+        a process of other sources): another process may then hold a new one.
+        """
+        if self._handle is None:
+            return False
+        if isinstance(self._handle, _NoLock):
+            return True
+        try:
+            return os.stat(self.path).st_ino == os.fstat(self._handle.fileno()).st_ino
+        except OSError:
+            return False
 
     def acquire(self) -> None:
         if self._pid != os.getpid():  # a forked child does not hold its parent's lock
             self._pid, self.depth, self._handle = os.getpid(), 0, None
         self.depth += 1
         if self.depth == 1:
+            with contextlib.suppress(OSError):
+                self.path.parent.mkdir(parents=True, exist_ok=True)
             self._handle = _lock(self.path, self.timeout)
 
     def release(self) -> None:
