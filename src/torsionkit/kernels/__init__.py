@@ -260,11 +260,11 @@ class CompileLock:
     def acquire(self) -> None:
         if self._pid != os.getpid():  # a forked child does not hold its parent's lock
             self._pid, self.depth, self._handle = os.getpid(), 0, None
-        self.depth += 1
-        if self.depth == 1:
+        if self.depth == 0:
             with contextlib.suppress(OSError):
                 self.path.parent.mkdir(parents=True, exist_ok=True)
             self._handle = _lock(self.path, self.timeout)
+        self.depth += 1  # only once the wait is over (it may be interrupted)
 
     def release(self) -> None:
         if self.depth == 0:
@@ -326,8 +326,12 @@ class KernelCache(FunctionCache):
         if data is not None:
             return data
         LOCK.acquire()
-        # Another process may have saved it while this one waited.
-        data = super().load_overload(sig, target_context)
+        try:
+            # Another process may have saved it while this one waited.
+            data = super().load_overload(sig, target_context)
+        except BaseException:
+            LOCK.release()
+            raise
         if data is not None:
             LOCK.release()
         # Else numba compiles now, holding the lock, and calls save_overload.
