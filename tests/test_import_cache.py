@@ -103,6 +103,32 @@ def test_ordered_reductions_can_be_turned_off_and_give_the_same_bits(package):
     assert len(_folders(package)) == 2
 
 
+def test_a_kernel_file_edited_after_the_key_was_taken_is_not_cached(package):
+    # Its module's code is newer than the key: cached under it, it would be stale
+    # for the next process. (torsionkit's own __init__ imports every kernel at once;
+    # here the kernels package is imported alone.)
+    script = """
+import sys, types
+sys.modules["torsionkit"] = types.ModuleType("torsionkit")
+sys.modules["torsionkit"].__path__ = [sys.argv[1]]
+import torsionkit.kernels as k
+with open(k.HERE / "rotation.py", "a") as source:
+    source.write("# edited meanwhile\\n")
+from torsionkit.kernels import dihedral, rotation
+print(type(rotation.murray_matrix._cache).__name__, type(dihedral.dihedrals._cache).__name__)
+"""
+    done = subprocess.run(
+        [sys.executable, "-c", script, str(package / "torsionkit")],
+        env=_environment(package),
+        capture_output=True,
+        text=True,
+        timeout=300,
+        check=False,
+    )
+    assert done.returncode == 0, done.stderr[-3000:]
+    assert done.stdout.split() == ["NullCache", "KernelCache"]
+
+
 def test_a_bad_setting_of_the_variable_is_an_error_naming_it():
     assert kernels.ordered_reductions_wanted({}) is True
     assert kernels.ordered_reductions_wanted({"TORSIONKIT_ORDERED_REDUCTIONS": "off"}) is False

@@ -96,13 +96,19 @@ def ordered_reductions() -> bool:
     return True
 
 
-def sources_key(folder: Path, options: str = "") -> str:
-    """Hex digest of every ``*.py`` under `folder` (paths and bytes) and of `options`."""
+def sources_key(folder: Path, options: str = "", files: dict | None = None) -> str:
+    """Hex digest of every ``*.py`` under `folder` (paths and bytes) and of `options`.
+
+    `files`, if given, gets the digest of each file's bytes, by resolved path.
+    """
     here = Path(folder)
     digest = hashlib.sha1(options.encode())
     for source in sorted(here.rglob("*.py")):
+        data = source.read_bytes()
         digest.update(source.relative_to(here).as_posix().encode())
-        digest.update(source.read_bytes())
+        digest.update(data)
+        if files is not None:
+            files[source.resolve()] = hashlib.sha1(data).hexdigest()
     return digest.hexdigest()[:20]
 
 
@@ -362,11 +368,27 @@ class _FailedCompiles(event.Listener):
             LOCK.release()
 
 
-def _is_kernel(py_func) -> bool:
+def _source(py_func) -> Path | None:
+    """The resolved source file of `py_func` if it is under kernels/, else None."""
     try:
-        return Path(inspect.getfile(py_func)).resolve().is_relative_to(HERE)
+        path = Path(inspect.getfile(py_func)).resolve()
     except (TypeError, OSError):
-        return False
+        return None
+    return path if path.is_relative_to(HERE) else None
+
+
+def _unchanged(path: Path) -> bool:
+    """Whether the source `path` (read when its module is imported) is the one KEY covers.
+
+    A kernel module imported after an edit of its file would else be cached
+    under the key of the sources before the edit.
+    """
+    if path not in _IMPORTED:
+        try:
+            _IMPORTED[path] = hashlib.sha1(path.read_bytes()).hexdigest()
+        except OSError:
+            _IMPORTED[path] = None
+    return _IMPORTED[path] is not None and _IMPORTED[path] == _KEYED.get(path)
 
 
 def _install() -> None:
@@ -374,10 +396,11 @@ def _install() -> None:
     numba_enable_caching = CPUDispatcher.enable_caching
 
     def enable_caching(self):
-        if not _is_kernel(self.py_func):
+        path = _source(self.py_func)
+        if path is None:
             numba_enable_caching(self)
-        elif FOLDER is None:
-            self._cache = NullCache()
+        elif FOLDER is None or not _unchanged(path):
+            self._cache = NullCache()  # compiled in memory, in every process
         else:
             self._cache = KernelCache(self.py_func)
 
@@ -387,7 +410,9 @@ def _install() -> None:
 
 
 ORDERED_REDUCTIONS = ordered_reductions_wanted() and ordered_reductions()
-KEY = sources_key(HERE, f"ordered-reductions={ORDERED_REDUCTIONS}")
+_KEYED: dict = {}  # digest of each kernel source as KEY saw it
+_IMPORTED: dict = {}  # ... and as its module was imported
+KEY = sources_key(HERE, f"ordered-reductions={ORDERED_REDUCTIONS}", _KEYED)
 FOLDER = choose_folder(KEY, cache_roots())
 LOCK = CompileLock(FOLDER / LOCK_NAME if FOLDER is not None else HERE / LOCK_NAME)
 if FOLDER is not None:
