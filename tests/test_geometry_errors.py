@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 import torsionkit as tk
+from torsionkit.errors import InputError, InputTypeError
 
 GOOD = np.zeros((4, 3))
 
@@ -119,6 +120,80 @@ def test_bad_input_is_named(call, error, words):
     with pytest.raises(error) as info:
         call()
     assert words in str(info.value)
+
+
+OUT_CASES = [
+    (np.zeros((4, 2)), InputError, "out must have shape (4, 3), got shape (4, 2)"),
+    (np.zeros((1, 4, 3)), InputError, "out must have shape (4, 3), got shape (1, 4, 3)"),
+    (np.zeros((4, 3), np.float32), InputTypeError, "out must have dtype float64 (the result's)"),
+    ([[0.0] * 3] * 4, InputTypeError, "out must be a numpy array, got list"),
+    (np.zeros((3, 4)).T, InputError, "out must be C-contiguous"),
+]
+
+
+@pytest.mark.parametrize(("out", "error", "words"), OUT_CASES)
+def test_bad_out_is_named(out, error, words):
+    with pytest.raises(error) as info:
+        tk.rotate_about_axis(GOOD, [0, 0, 0], [0, 0, 1], 1, out=out)
+    assert words in str(info.value)
+
+
+def test_read_only_or_overlapping_out_and_bad_inplace_targets_are_refused():
+    xyz = np.arange(24.0).reshape(8, 3)
+    locked = np.zeros((8, 3))
+    locked.flags.writeable = False
+    with pytest.raises(ValueError, match="out is read-only"):
+        tk.rotate_about_axis(xyz, [0, 0, 0], [0, 0, 1], 1, out=locked)
+    shifted = np.zeros(27)
+    shifted[:24] = xyz.reshape(-1)
+    with pytest.raises(ValueError, match="out overlaps xyz"):
+        tk.rotate_about_axis(
+            shifted[:24].reshape(8, 3), [0, 0, 0], [0, 0, 1], 1, out=shifted[3:].reshape(8, 3)
+        )
+    with pytest.raises(ValueError, match="out and inplace=True were both given"):
+        tk.rotate_about_axis(xyz, [0, 0, 0], [0, 0, 1], 1, out=np.zeros((8, 3)), inplace=True)
+    with pytest.raises(TypeError, match="xyz must be float32 or float64 to be rotated in place"):
+        tk.rotate_about_axis(np.arange(24).reshape(8, 3), [0, 0, 0], [0, 0, 1], 1, inplace=True)
+    with pytest.raises(TypeError, match=r"xyz must be a numpy array or an mdtraj\.Trajectory"):
+        tk.rotate_about_axis([[0.0, 0.0, 0.0]], [0, 0, 0], [0, 0, 1], 1, inplace=True)
+    with pytest.raises(ValueError, match="C-contiguous and writeable"):
+        tk.rotate_about_axis(xyz[::2], [0, 0, 0], [0, 0, 1], 1, inplace=True)
+    with pytest.raises(ValueError, match=r"xyz must have shape \(n_atoms, 3\)"):
+        tk.rotate_about_axis(np.zeros((4, 2)), [0, 0, 0], [0, 0, 1], 1, inplace=True)
+
+
+@pytest.mark.parametrize("bad", [np.nan, np.inf, -np.inf])
+@pytest.mark.parametrize("shape", [(6, 3), (3, 6, 3)])
+def test_non_finite_coordinates_are_refused_however_the_result_is_written(bad, shape):
+    xyz = np.random.default_rng(0).normal(size=shape)
+    where = (4, 1) if len(shape) == 2 else (2, 4, 1)
+    xyz[where] = bad
+    before = xyz.copy()
+    message = f"xyz must be finite, got {bad} at index [{', '.join(map(str, where))}]"
+    for kwargs in ({}, {"out": np.empty(shape)}, {"inplace": True}, {"atoms": [0, 4]}):
+        with pytest.raises(ValueError) as info:
+            tk.rotate_about_axis(xyz, [0, 0, 0], [0, 0, 1], 30.0, **kwargs)
+        assert message in str(info.value), kwargs
+        np.testing.assert_array_equal(xyz, before)  # in place too: nothing changed
+    with pytest.raises(ValueError, match="xyz must be finite"):
+        tk.rotate_about_axis(xyz.astype(np.float32), [0, 0, 0], [0, 0, 1], 30.0, inplace=True)
+    with pytest.raises(ValueError, match="xyz must be finite"):
+        tk.rotate_about_axis(xyz, [0, 0, 0], [0, 0, 1], 30.0, out=xyz)
+
+
+def test_non_finite_trajectory_coordinates_are_named_as_its_xyz():
+    import mdtraj as md
+
+    top = md.Topology()
+    res = top.add_residue("UNK", top.add_chain())
+    for name in "AB":
+        top.add_atom(name, md.element.carbon, res)
+    traj = md.Trajectory(np.array([[[0, 0, 0], [1, np.nan, 0]]], dtype=np.float32), top)
+    for kwargs in ({}, {"inplace": True}):
+        with pytest.raises(
+            ValueError, match=r"xyz.xyz must be finite, got nan at index \[0, 1, 1\]"
+        ):
+            tk.rotate_about_axis(traj, [0, 0, 0], [0, 0, 1], 30.0, **kwargs)
 
 
 def test_non_finite_coordinates_are_refused_by_compute_dihedrals():

@@ -142,22 +142,119 @@ def test_right_hand_rule_about_each_axis(direction, start, expected):
     np.testing.assert_allclose(got, expected, atol=1e-15)
 
 
-def test_kernels_rotate_in_place_and_into_an_output():
-    rng = np.random.default_rng(1)
-    xyz = rng.normal(size=(50, 3))
-    rot, trans = kr.axis_rt(np.array([0.1, 0.2, 0.3]), np.array([1.0, 2.0, 2.0]), 0.7)
-    ref = xyz @ rot.T + trans
+@given(point_clouds(), points, directions, angles, st.sampled_from([np.float32, np.float64]))
+def test_flat_kernels_match_reference_and_the_indexed_kernel_bit_for_bit(
+    xyz, point, direction, angle, dtype
+):
+    xyz = xyz.astype(dtype)
+    rt = kr.axis_rts(point, direction / np.linalg.norm(direction), np.deg2rad([angle]))[0]
+    rot, trans = rt[:9].reshape(3, 3), rt[9:]
+    # the scalar kernel through an index: what the flat, vectorised ones must equal
+    indexed = xyz.copy()
+    kr.apply_rt_indexed(xyz, np.arange(len(xyz)), rot, trans, indexed)
     out = np.empty_like(xyz)
-    kr.apply_rt(xyz, rot, trans, out)
-    np.testing.assert_allclose(out, ref, atol=1e-14)
+    assert kr.rotate_flat(xyz.reshape(-1), rt, out.reshape(-1))
+    np.testing.assert_array_equal(out, indexed)
     inplace = xyz.copy()
-    kr.apply_rt(inplace, rot, trans, inplace)
+    assert kr.rotate_flat_inplace(inplace.reshape(-1), rt)
+    np.testing.assert_array_equal(inplace, indexed)
+    runs = xyz.copy()
+    kr.rotate_runs(runs.reshape(-1), np.array([[0, len(xyz)]]), rt)
+    np.testing.assert_array_equal(runs, indexed)
+    ref = rotate(xyz.astype(np.float64), point, direction, np.deg2rad(angle))
+    tol = RTOL * scale_of(xyz, point) if dtype == np.float64 else 1e-6 * scale_of(ref, point)
+    np.testing.assert_allclose(out, ref, rtol=0, atol=tol)
+
+
+@given(point_clouds(), st.data())
+def test_runs_turn_exactly_the_atoms_of_their_slices(xyz, data):
+    n = len(xyz)
+    atoms = np.array(sorted(data.draw(st.sets(st.integers(0, n - 1)))), dtype=np.int64)
+    ts = tk.TorsionSet([[0, 0, 0, 0]], atoms, [0, atoms.size], [1.0])
+    assert np.array_equal(np.concatenate([np.arange(a, b) for a, b in ts.runs] or [[]]), atoms)
+    assert np.all(ts.runs[1:, 0] > ts.runs[:-1, 1])  # maximal: runs never touch
+    rt = kr.axis_rts(np.array([0.1, 0.2, 0.3]), np.array([0.0, 0.6, 0.8]), np.array([0.7]))[0]
+    expected = xyz.copy()
+    kr.apply_rt_indexed(xyz, atoms, rt[:9].reshape(3, 3), rt[9:], expected)
+    got = xyz.copy()
+    kr.rotate_runs(got.reshape(-1), ts.runs, rt)
+    np.testing.assert_array_equal(got, expected)
+
+
+def test_frame_kernels_report_non_finite_input_and_in_place_ones_change_nothing():
+    rng = np.random.default_rng(1)
+    xyz = rng.normal(size=(3, 50, 3))
+    rts = kr.axis_rts(np.array([0.1, 0.2, 0.3]), np.array([0.6, 0.0, 0.8]), np.array([0.7, 1, 2]))
+    out = np.empty_like(xyz)
+    assert kr.rotate_frames(xyz.reshape(3, -1), rts, out.reshape(3, -1))
+    for f in range(3):
+        np.testing.assert_allclose(out[f], xyz[f] @ rts[f, :9].reshape(3, 3).T + rts[f, 9:])
+    inplace = xyz.copy()
+    assert kr.rotate_frames_inplace(inplace.reshape(3, -1), rts)
     np.testing.assert_array_equal(inplace, out)
-    frames = np.stack([xyz, 2 * xyz]).astype(np.float32)
-    rots = np.stack([rot, rot])
-    transes = np.stack([trans, trans])
-    kr.apply_rt_frames(frames, rots, transes, frames)
-    np.testing.assert_allclose(frames[1], (2 * xyz) @ rot.T + trans, atol=1e-5)
+    for bad in (np.nan, np.inf, -np.inf):
+        broken = xyz.copy()
+        broken[2, 17, 1] = bad
+        before = broken.copy()
+        assert not kr.rotate_frames(broken.reshape(3, -1), rts, out.reshape(3, -1))
+        assert not kr.rotate_flat(broken[2].reshape(-1), rts[2], out[2].reshape(-1))
+        assert not kr.rotate_frames_inplace(broken.reshape(3, -1), rts)
+        assert not kr.rotate_flat_inplace(broken[2].reshape(-1), rts[2])
+        np.testing.assert_array_equal(broken, before)  # not a bit changed
+    huge = np.full((1, 4, 3), 1e308)  # finite, though R x + t may overflow
+    assert kr.rotate_frames(huge.reshape(1, -1), rts[:1], np.empty((1, 12)))
+
+
+# ------------------------------------------------------- out= and inplace=True
+
+
+@pytest.mark.parametrize("dtype", [np.float32, np.float64])
+@pytest.mark.parametrize("shape", [(7, 3), (1, 7, 3), (4, 7, 3)])
+def test_out_and_inplace_give_the_bits_of_a_new_array(dtype, shape):
+    rng = np.random.default_rng(2)
+    xyz = rng.normal(size=shape).astype(dtype)
+    angle = 33.0 if len(shape) == 2 else rng.uniform(-180, 180, shape[0])
+    args = ([0.1, -0.2, 0.3], [1.0, 2.0, -0.5], angle)
+    new = tk.rotate_about_axis(xyz, *args)
+    out = np.full_like(xyz, np.nan)
+    assert tk.rotate_about_axis(xyz, *args, out=out) is out
+    np.testing.assert_array_equal(out, new)
+    work = xyz.copy()
+    assert tk.rotate_about_axis(work, *args, inplace=True) is work
+    np.testing.assert_array_equal(work, new)
+    alias = xyz.copy()
+    assert tk.rotate_about_axis(alias, *args, out=alias) is alias  # out is xyz: in place
+    np.testing.assert_array_equal(alias, new)
+    view = xyz.copy()
+    flat_view = view.reshape(-1, 3)  # another view of the same memory
+    tk.rotate_about_axis(view, *args, out=flat_view.reshape(view.shape))
+    np.testing.assert_array_equal(view, new)
+    atoms = [5, 1, 1, 3]  # unsorted, repeated: each atom is turned once
+    picked = tk.rotate_about_axis(xyz, *args, atoms=atoms)
+    work = xyz.copy()
+    tk.rotate_about_axis(work, *args, atoms=atoms, inplace=True)
+    np.testing.assert_array_equal(work, picked)
+    out = np.full_like(xyz, np.nan)
+    tk.rotate_about_axis(xyz, *args, atoms=atoms, out=out)
+    np.testing.assert_array_equal(out, picked)
+
+
+def test_inplace_on_a_trajectory_and_out_for_one():
+    import mdtraj as md
+
+    top = md.Topology()
+    res = top.add_residue("UNK", top.add_chain())
+    for name in "ABC":
+        top.add_atom(name, md.element.carbon, res)
+    traj = md.Trajectory(np.eye(3, dtype=np.float32)[None].repeat(2, 0), top)
+    expected = tk.rotate_about_axis(traj, [0, 0, 0], [0, 0, 1], 90.0).xyz
+    out = np.empty((2, 3, 3), dtype=np.float32)
+    assert tk.rotate_about_axis(traj, [0, 0, 0], [0, 0, 1], 90.0, out=out) is out
+    np.testing.assert_array_equal(out, expected)
+    xyz = traj.xyz
+    assert tk.rotate_about_axis(traj, [0, 0, 0], [0, 0, 1], 90.0, inplace=True) is traj
+    assert traj.xyz is xyz
+    np.testing.assert_array_equal(traj.xyz, expected)
 
 
 def test_trajectory_in_trajectory_out():

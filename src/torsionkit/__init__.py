@@ -27,7 +27,9 @@ from torsionkit.scan.grid import scan_grid
 from torsionkit.topology import Molecule, TorsionSet
 from torsionkit.topology.rdkit import from_rdkit, to_rdkit
 from torsionkit.torsions import (
+    PreparedTorsion,
     molecule_of,
+    prepare_torsion,
     rotate_dihedral,
     rotate_dihedrals,
     set_dihedral,
@@ -44,6 +46,7 @@ __all__ = [
     "Molecule",
     "MonteCarlo",
     "PrepSummary",
+    "PreparedTorsion",
     "ReplicaExchange",
     "SamplingResult",
     "ScanResult",
@@ -58,6 +61,7 @@ __all__ = [
     "plot_dihedrals",
     "plot_scan",
     "prep",
+    "prepare_torsion",
     "rotate_about_axis",
     "rotate_dihedral",
     "rotate_dihedrals",

@@ -18,6 +18,7 @@ __all__ = [
     "as_direction",
     "as_finite_scalar",
     "as_index_array",
+    "as_output",
     "as_point",
     "as_quartets",
     "describe",
@@ -90,6 +91,31 @@ def as_coordinates(
     if check_finite:
         ensure_finite(array, name)
     return array
+
+
+def as_output(out, shape: tuple, dtype, name: str = "out") -> np.ndarray:
+    """Check a caller's array to write a result of `shape` and `dtype` into.
+
+    Raises
+    ------
+    TypeError
+        If `out` is not a numpy array or has another dtype (no casting).
+    ValueError
+        If its shape differs, or it is not C-contiguous or not writeable.
+    """
+    if not isinstance(out, np.ndarray):
+        raise InputTypeError(f"{name} must be a numpy array, got {describe(out)}")
+    if out.dtype != dtype:
+        raise InputTypeError(
+            f"{name} must have dtype {np.dtype(dtype)} (the result's), got {describe(out)}"
+        )
+    if out.shape != tuple(shape):
+        raise InputError(f"{name} must have shape {tuple(shape)}, got shape {out.shape}")
+    if not out.flags.c_contiguous:
+        raise InputError(f"{name} must be C-contiguous")
+    if not out.flags.writeable:
+        raise InputError(f"{name} is read-only")
+    return out
 
 
 def as_point(point, name: str = "point") -> np.ndarray:

@@ -17,8 +17,10 @@ from torsionkit._validation import (
     as_direction,
     as_finite_scalar,
     as_index_array,
+    as_output,
     as_point,
     as_quartets,
+    describe,
     ensure_finite,
 )
 from torsionkit.errors import InputError, InputTypeError
@@ -139,14 +141,51 @@ def _per_frame_angles(angle, n_frames: int) -> np.ndarray:
     return np.deg2rad(values)
 
 
-def rotate_about_axis(xyz, axis_point, direction, angle, atoms=None):
+def _own_frames(xyz) -> np.ndarray:
+    """The (F, N, 3) view of `xyz`'s own memory, to be rotated in place."""
+    if isinstance(xyz, md.Trajectory):
+        frames, name = xyz.xyz, "xyz.xyz"
+    elif isinstance(xyz, np.ndarray):
+        frames, name = xyz, "xyz"
+    else:
+        raise InputTypeError(
+            f"xyz must be a numpy array or an mdtraj.Trajectory to be rotated in place, "
+            f"got {describe(xyz)}"
+        )
+    if frames.dtype != np.float32 and frames.dtype != np.float64:
+        raise InputTypeError(
+            f"{name} must be float32 or float64 to be rotated in place, got {describe(frames)}"
+        )
+    if frames.ndim not in (2, 3) or frames.shape[-1] != 3:
+        raise InputError(
+            f"{name} must have shape (n_atoms, 3) or (n_frames, n_atoms, 3), "
+            f"got shape {frames.shape}"
+        )
+    if not frames.flags.c_contiguous or not frames.flags.writeable:
+        raise InputError(f"{name} must be C-contiguous and writeable to be rotated in place")
+    return frames[None] if frames.ndim == 2 else frames
+
+
+def _same_memory(a: np.ndarray, b: np.ndarray) -> bool:
+    """Whether two arrays are views of exactly the same elements in the same layout."""
+    return (
+        a.__array_interface__["data"][0] == b.__array_interface__["data"][0]
+        and a.size == b.size
+        and a.dtype == b.dtype
+        and a.flags.c_contiguous
+        and b.flags.c_contiguous
+    )
+
+
+def rotate_about_axis(xyz, axis_point, direction, angle, atoms=None, *, out=None, inplace=False):
     """Rotate atoms about the line through `axis_point` along `direction`.
 
     Parameters
     ----------
     xyz : array_like, shape (n_atoms, 3) or (n_frames, n_atoms, 3), or mdtraj.Trajectory
         Coordinates; float32 and float64 keep their dtype, other real types
-        (integers, float16) become float64. The input is not modified.
+        (integers, float16) become float64. Not modified unless `inplace`
+        (or `out` is `xyz`).
     axis_point : array_like, shape (3,)
         Any point on the axis, the same for every frame.
     direction : array_like, shape (3,)
@@ -157,40 +196,96 @@ def rotate_about_axis(xyz, axis_point, direction, angle, atoms=None):
     atoms : array_like of int, optional
         Zero-based indices of the atoms to rotate (default: all). The others
         are copied unchanged, bit for bit.
+    out : numpy.ndarray, optional
+        Where to write the result, instead of a new array: the shape of `xyz`
+        and the result's dtype, C-contiguous. Saves allocating (and the first
+        touch of) new memory on every call. It may be `xyz` itself (then as
+        ``inplace=True``), but must not otherwise overlap it. If an error is
+        raised after the checks of the arguments (non-finite coordinates),
+        `out` may hold part of a result.
+    inplace : bool
+        Rotate `xyz` (a float32 or float64 C-contiguous array, or a
+        Trajectory's ``xyz``) in place and return it. The coordinates are
+        checked to be finite before any is changed.
 
     Returns
     -------
     numpy.ndarray or mdtraj.Trajectory
         A new array of the input's shape and dtype (a new Trajectory for a
-        Trajectory input). Arithmetic is float64; float32 results are rounded
-        once.
+        Trajectory input), or `out`, or `xyz` itself with ``inplace=True``.
+        Arithmetic is float64; float32 results are rounded once.
 
     Raises
     ------
-    TypeError, ValueError
-        Wrong shape or dtype, non-finite values, zero-length `direction`, an
-        atom index out of range, or `angle` of the wrong length.
+    TypeError
+        `xyz` is not numeric (for ``inplace``, not a float32 or float64 array
+        or Trajectory), `out` is not an array of the result's dtype, or an
+        index or angle has the wrong type.
+    ValueError
+        Wrong shape of `xyz`, `out` or `angle`; non-finite coordinates (the
+        first one is named; with ``inplace`` or `out`, the error says which
+        argument); zero-length `direction`; an atom index out of range; `out`
+        not C-contiguous, read-only or overlapping `xyz`; `out` given with
+        ``inplace=True``.
     """
-    frames, traj = coordinates_of(xyz, "xyz")
-    single = traj is None and np.ndim(xyz) == 2
+    if out is not None and not inplace:
+        source = xyz.xyz if isinstance(xyz, md.Trajectory) else xyz
+        inplace = out is source
+    elif out is not None:
+        raise InputError("out and inplace=True were both given: pass one of them")
+    returned = xyz if inplace else out
+    if inplace:
+        frames, traj = _own_frames(xyz), None
+        single = isinstance(xyz, np.ndarray) and xyz.ndim == 2
+    else:
+        frames, traj = coordinates_of(xyz, "xyz", check_finite=False)
+        single = traj is None and np.ndim(xyz) == 2
+    name = "xyz.xyz" if isinstance(xyz, md.Trajectory) else "xyz"
     n_frames, n_atoms = frames.shape[:2]
     axis_point = as_point(axis_point, "axis_point")
     direction = as_direction(direction, "direction")
-    thetas = _per_frame_angles(angle, n_frames)
-    rot = np.empty((n_frames, 3, 3))
-    trans = np.empty((n_frames, 3))
-    for f, theta in enumerate(thetas):
-        rot[f], trans[f] = _rotation.axis_rt(axis_point, direction, theta)
-    if atoms is None:
-        out = np.empty_like(frames)
-        _rotation.apply_rt_frames(frames, rot, trans, out)
+    rts = _rotation.axis_rts(axis_point, direction, _per_frame_angles(angle, n_frames))
+    indices = None if atoms is None else as_index_array(atoms, n_atoms, "atoms")
+    if inplace:
+        result = frames
+    elif out is not None:
+        shape = frames.shape[1:] if single else frames.shape
+        result = as_output(out, shape, frames.dtype, "out").reshape(frames.shape)
+        if _same_memory(result, frames):
+            inplace = True  # out is another view of xyz's own memory
+        elif np.may_share_memory(result, frames):
+            raise InputError("out overlaps xyz: pass a separate array, or inplace=True")
     else:
-        indices = as_index_array(atoms, n_atoms, "atoms")
-        out = frames.copy()
-        _rotation.apply_rt_frames_indexed(frames, indices, rot, trans, out)
+        result = np.empty_like(frames)
+    flat_in = frames.reshape(n_frames, -1)
+    flat_out = result.reshape(n_frames, -1)
+    shown = frames[0] if single else frames  # the input's own shape, for messages
+    if indices is not None:
+        ensure_finite(shown, name)
+        if inplace:
+            # each atom once: an atom listed twice would be turned twice
+            if indices.size > 1 and not np.all(indices[1:] > indices[:-1]):
+                indices = np.unique(indices)
+        else:
+            np.copyto(result, frames)
+        _rotation.apply_rt_frames_indexed(frames, indices, rts, result)
+        finite = True
+    elif n_frames == 1 and inplace:
+        finite = _rotation.rotate_flat_inplace(flat_in[0], rts[0])
+    elif n_frames == 1:
+        finite = _rotation.rotate_flat(flat_in[0], rts[0], flat_out[0])
+    elif inplace:
+        finite = _rotation.rotate_frames_inplace(flat_in, rts)
+    else:
+        finite = _rotation.rotate_frames(flat_in, rts, flat_out)
+    if not finite:
+        ensure_finite(shown, name)
+        raise RuntimeError("the rotation kernel reported non-finite input that is not there")
+    if returned is not None:
+        return returned
     if traj is not None:
-        return with_coordinates(traj, out)
-    return out[0] if single else out
+        return with_coordinates(traj, result)
+    return result[0] if single else result
 
 
 def compute_dihedrals(traj, quartets) -> np.ndarray:

@@ -10,6 +10,12 @@ A torsion move is described by flat arrays, built once per molecule:
   torsion t are ``moving[offsets[t]:offsets[t + 1]]``;
 - ``signs`` (T,) float64: +1 when the moving side is that of l, -1 when it is
   that of i (turning i's side by +θ about j -> k changes the dihedral by -θ).
+
+The ``*_runs`` kernels take the moving atoms as runs of consecutive indices
+instead (``runs`` (R, 2) int64 [start, stop), torsion t owning the rows
+``run_offsets[t]:run_offsets[t + 1]``; see ``TorsionSet.runs``): a run is
+turned as one vectorised slice, not atom by atom through an index. Atom for
+atom they compute the same bits as ``torsion_moves``.
 """
 
 from __future__ import annotations
@@ -19,7 +25,7 @@ import math
 import numpy as np
 from numba import njit, prange
 
-from torsionkit.kernels.rotation import apply_rt_indexed, axis_rt_into
+from torsionkit.kernels.rotation import apply_rt_indexed, axis_rt_into, rotate_runs
 
 __all__ = [
     "COLLINEAR_SIN",
@@ -29,6 +35,9 @@ __all__ = [
     "dihedrals_serial",
     "torsion_moves",
     "torsion_moves_frames",
+    "torsion_runs",
+    "torsion_runs_frames",
+    "turn_torsion",
 ]
 
 #: Below this sine of the i-j-k or j-k-l bond angle the dihedral is undefined (nan).
@@ -147,3 +156,65 @@ def torsion_moves_frames(xyz, quartets, moving, offsets, signs, values, relative
     """`torsion_moves` on every frame of xyz (F, N, 3) in place; `values` is (F, T)."""
     for f in prange(xyz.shape[0]):
         torsion_moves(xyz[f], quartets, moving, offsets, signs, values[f], relative)
+
+
+@njit(cache=True, inline="always")
+def _turn_runs(frame, i, j, k, l, runs, sign, value, relative, rt):  # noqa: E741
+    """One torsion of one frame (N, 3), in place, as `torsion_moves` does it."""
+    if relative:
+        delta = value
+    else:
+        current = dihedral_one(frame, i, j, k, l)
+        if math.isnan(current):
+            return
+        delta = value - current
+    d0 = np.float64(frame[k, 0]) - frame[j, 0]
+    d1 = np.float64(frame[k, 1]) - frame[j, 1]
+    d2 = np.float64(frame[k, 2]) - frame[j, 2]
+    if d0 == 0.0 and d1 == 0.0 and d2 == 0.0:
+        return
+    axis_rt_into(
+        np.float64(frame[j, 0]), np.float64(frame[j, 1]), np.float64(frame[j, 2]),
+        d0, d1, d2, sign * delta, rt,
+    )  # fmt: skip
+    rotate_runs(frame.reshape(-1), runs, rt)
+
+
+@njit(cache=True)
+def turn_torsion(xyz, i, j, k, l, runs, sign, value, relative):  # noqa: E741
+    """Set (or turn by) one torsion to `value` radians in every frame of xyz (F, N, 3).
+
+    The one-torsion, one-value case of `torsion_runs`, with scalars for
+    arguments: a call on one frame costs little more than the rotation.
+    """
+    rt = np.empty(12, dtype=np.float64)
+    for f in range(xyz.shape[0]):
+        _turn_runs(xyz[f], i, j, k, l, runs, sign, value, relative, rt)
+
+
+@njit(cache=True)
+def _frame_runs(frame, quartets, runs, run_offsets, signs, values, relative, rt):
+    for t in range(quartets.shape[0]):
+        _turn_runs(
+            frame, quartets[t, 0], quartets[t, 1], quartets[t, 2], quartets[t, 3],
+            runs[run_offsets[t] : run_offsets[t + 1]], signs[t], values[t], relative, rt,
+        )  # fmt: skip
+
+
+@njit(cache=True)
+def torsion_runs(xyz, quartets, runs, run_offsets, signs, values, relative):
+    """`torsion_moves` on every frame of xyz (F, N, 3), serially, moving sides as runs.
+
+    `values` (F, T) radians. For one frame or a few: no parallel launch.
+    """
+    rt = np.empty(12, dtype=np.float64)
+    for f in range(xyz.shape[0]):
+        _frame_runs(xyz[f], quartets, runs, run_offsets, signs, values[f], relative, rt)
+
+
+@njit(cache=True, parallel=True)
+def torsion_runs_frames(xyz, quartets, runs, run_offsets, signs, values, relative):
+    """`torsion_runs` with the frames shared among threads."""
+    for f in prange(xyz.shape[0]):
+        rt = np.empty(12, dtype=np.float64)
+        _frame_runs(xyz[f], quartets, runs, run_offsets, signs, values[f], relative, rt)

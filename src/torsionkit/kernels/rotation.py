@@ -9,6 +9,12 @@ rounding per coordinate.
 A rotation is applied as ``x' = R x + t`` with ``t = p - R p``: building R and t
 once per axis and applying them costs 9 multiply-adds per atom, which keeps the
 loop bound by memory bandwidth rather than arithmetic.
+
+The fast kernels (``rotate_flat*``, ``rotate_runs``) take coordinates as flat
+(3N,) views and index them ``3 * i + c``: LLVM then knows the rows are three
+values apart and vectorises the loop (the (N, 3) form hides the row stride in
+the array's runtime strides, so it stays scalar). Per atom they do exactly the
+arithmetic of `apply_rt_indexed`, so their results are the same bits.
 """
 
 from __future__ import annotations
@@ -23,15 +29,19 @@ from numba import njit, prange
 _FMA = {"contract"}
 
 __all__ = [
-    "apply_rt",
-    "apply_rt_frames",
     "apply_rt_frames_indexed",
     "apply_rt_indexed",
     "axis_rt",
     "axis_rt_into",
+    "axis_rts",
     "gather_rt",
     "murray_matrix",
+    "rotate_flat",
+    "rotate_flat_inplace",
+    "rotate_frames",
+    "rotate_frames_inplace",
     "rotate_point",
+    "rotate_runs",
 ]
 
 
@@ -78,6 +88,18 @@ def axis_rt(point, direction, theta):
 
 
 @njit(cache=True)
+def axis_rts(point, direction, thetas):
+    """R and t packed as by `axis_rt_into`, one row (12,) per angle: (F, 12) float64."""
+    rts = np.empty((thetas.shape[0], 12), dtype=np.float64)
+    for f in range(thetas.shape[0]):
+        axis_rt_into(
+            point[0], point[1], point[2], direction[0], direction[1], direction[2],
+            thetas[f], rts[f],
+        )  # fmt: skip
+    return rts
+
+
+@njit(cache=True)
 def murray_matrix(point, direction, theta):
     """The (4, 4) affine matrix of the rotation by `theta` about the axis."""
     rot, trans = axis_rt(point, direction, theta)
@@ -119,19 +141,94 @@ def rotate_point(xyz, point, direction, theta):
 
 
 @njit(cache=True, fastmath=_FMA)
-def apply_rt(xyz, rot, trans, out):
-    """out[i] = R xyz[i] + t for every atom; `out` may be `xyz` (in place)."""
-    r00, r01, r02 = rot[0, 0], rot[0, 1], rot[0, 2]
-    r10, r11, r12 = rot[1, 0], rot[1, 1], rot[1, 2]
-    r20, r21, r22 = rot[2, 0], rot[2, 1], rot[2, 2]
-    t0, t1, t2 = trans[0], trans[1], trans[2]
-    for i in range(xyz.shape[0]):
-        x = np.float64(xyz[i, 0])
-        y = np.float64(xyz[i, 1])
-        z = np.float64(xyz[i, 2])
-        out[i, 0] = r00 * x + r01 * y + r02 * z + t0
-        out[i, 1] = r10 * x + r11 * y + r12 * z + t1
-        out[i, 2] = r20 * x + r21 * y + r22 * z + t2
+def rotate_flat(xyz, rt, out):
+    """out = R xyz + t, atom by atom, for flat (3N,) arrays; R and t packed in `rt` (12,).
+
+    `out` may be `xyz` (then the loop runs scalar: use `rotate_flat_inplace`).
+    Returns whether every coordinate of `xyz` is finite; `out` is written
+    either way. The test rides along the rotation's single pass over memory.
+    """
+    r00, r01, r02, r10, r11, r12 = rt[0], rt[1], rt[2], rt[3], rt[4], rt[5]
+    r20, r21, r22, t0, t1, t2 = rt[6], rt[7], rt[8], rt[9], rt[10], rt[11]
+    bad = False
+    for i in range(xyz.shape[0] // 3):
+        x = np.float64(xyz[3 * i])
+        y = np.float64(xyz[3 * i + 1])
+        z = np.float64(xyz[3 * i + 2])
+        out[3 * i] = r00 * x + r01 * y + r02 * z + t0
+        out[3 * i + 1] = r10 * x + r11 * y + r12 * z + t1
+        out[3 * i + 2] = r20 * x + r21 * y + r22 * z + t2
+        # x - x is 0 for a finite x and NaN for NaN or infinity (no fastmath
+        # flag lets LLVM fold it); an OR of booleans vectorises, a float sum would not.
+        bad |= ((x - x) + (y - y) + (z - z)) != 0.0
+    return not bad
+
+
+@njit(cache=True)
+def _all_finite(flat):
+    bad = False
+    for m in range(flat.shape[0]):
+        bad |= (flat[m] - flat[m]) != 0.0
+    return not bad
+
+
+@njit(cache=True, fastmath=_FMA)
+def _rotate_in_place(flat, rt):
+    r00, r01, r02, r10, r11, r12 = rt[0], rt[1], rt[2], rt[3], rt[4], rt[5]
+    r20, r21, r22, t0, t1, t2 = rt[6], rt[7], rt[8], rt[9], rt[10], rt[11]
+    for i in range(flat.shape[0] // 3):
+        x = np.float64(flat[3 * i])
+        y = np.float64(flat[3 * i + 1])
+        z = np.float64(flat[3 * i + 2])
+        flat[3 * i] = r00 * x + r01 * y + r02 * z + t0
+        flat[3 * i + 1] = r10 * x + r11 * y + r12 * z + t1
+        flat[3 * i + 2] = r20 * x + r21 * y + r22 * z + t2
+
+
+@njit(cache=True)
+def rotate_flat_inplace(flat, rt):
+    """`rotate_flat` of a flat (3N,) array into itself, if every coordinate is finite.
+
+    Returns False, with `flat` unchanged, if one is not: the test must come
+    first here, since the input is the output.
+    """
+    if not _all_finite(flat):
+        return False
+    _rotate_in_place(flat, rt)
+    return True
+
+
+@njit(cache=True)
+def rotate_runs(flat, runs, rt):
+    """Rotate, in place, the atoms ``runs[r, 0] <= a < runs[r, 1]`` of a flat (3N,) frame.
+
+    Contiguous runs of atoms are turned as slices (see the module notes);
+    nothing is checked. A chain's moving side is a few long runs.
+    """
+    for r in range(runs.shape[0]):
+        _rotate_in_place(flat[3 * runs[r, 0] : 3 * runs[r, 1]], rt)
+
+
+@njit(cache=True, parallel=True)
+def rotate_frames(xyz, rts, out):
+    """`rotate_flat` of each frame: xyz and out (F, 3N), rts (F, 12); whether all finite."""
+    finite = np.empty(xyz.shape[0], dtype=np.bool_)
+    for f in prange(xyz.shape[0]):
+        finite[f] = rotate_flat(xyz[f], rts[f], out[f])
+    return finite.all()
+
+
+@njit(cache=True, parallel=True)
+def rotate_frames_inplace(xyz, rts):
+    """`rotate_flat_inplace` of each frame of xyz (F, 3N); all or none are changed."""
+    finite = np.empty(xyz.shape[0], dtype=np.bool_)
+    for f in prange(xyz.shape[0]):
+        finite[f] = _all_finite(xyz[f])
+    if not finite.all():
+        return False
+    for f in prange(xyz.shape[0]):
+        _rotate_in_place(xyz[f], rts[f])
+    return True
 
 
 @njit(cache=True, fastmath=_FMA)
@@ -171,14 +268,11 @@ def gather_rt(xyz, atoms, rt, out):
 
 
 @njit(cache=True, parallel=True)
-def apply_rt_frames(xyz, rot, trans, out):
-    """Per-frame rotation of every atom: xyz (F, N, 3), rot (F, 3, 3), trans (F, 3)."""
-    for f in prange(xyz.shape[0]):
-        apply_rt(xyz[f], rot[f], trans[f], out[f])
+def apply_rt_frames_indexed(xyz, atoms, rts, out):
+    """Per-frame rotation of the atoms in `atoms` only; other rows of `out` untouched.
 
-
-@njit(cache=True, parallel=True)
-def apply_rt_frames_indexed(xyz, atoms, rot, trans, out):
-    """Per-frame rotation of the atoms in `atoms` only; other rows of `out` untouched."""
+    xyz and out (F, N, 3), rts (F, 12) as by `axis_rts`.
+    """
     for f in prange(xyz.shape[0]):
-        apply_rt_indexed(xyz[f], atoms, rot[f], trans[f], out[f])
+        rt = rts[f]
+        apply_rt_indexed(xyz[f], atoms, rt[:9].reshape((3, 3)), rt[9:], out[f])

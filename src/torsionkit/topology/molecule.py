@@ -53,9 +53,14 @@ class TorsionSet:
         One per torsion, e.g. ``"phi:ALA2"``.
     max_atom : int
         The largest atom index in `quartets` and `moving` (-1 if empty).
+    runs, run_offsets : ndarray of int64, shapes (R, 2) and (T + 1,)
+        The moving atoms as runs of consecutive indices, derived on first use
+        and kept: torsion t moves the atoms ``runs[r, 0] <= a < runs[r, 1]``
+        for r in ``run_offsets[t]:run_offsets[t+1]`` (the kernels turn a run
+        as one slice).
     """
 
-    __slots__ = ("labels", "max_atom", "moving", "offsets", "quartets", "signs")
+    __slots__ = ("_runs", "labels", "max_atom", "moving", "offsets", "quartets", "signs")
 
     def __init__(self, quartets, moving, offsets, signs, labels=None) -> None:
         self.quartets = np.ascontiguousarray(quartets, dtype=np.int64).reshape(-1, 4)
@@ -73,6 +78,35 @@ class TorsionSet:
         self.labels = list(labels) if labels is not None else [""] * n
         if len(self.labels) != n:
             raise InputError(f"TorsionSet of {n} quartets got {len(self.labels)} labels")
+        self._runs = None
+
+    def _derive_runs(self) -> tuple[np.ndarray, np.ndarray]:
+        moving, offsets = self.moving, self.offsets
+        # A run starts at each torsion's first atom and wherever an index is not
+        # its predecessor + 1; it ends where the next one starts.
+        first = np.ones(moving.size, dtype=bool)
+        first[1:] = moving[1:] != moving[:-1] + 1
+        nonempty = offsets[:-1][offsets[1:] > offsets[:-1]]
+        first[nonempty] = True
+        starts = np.flatnonzero(first)
+        ends = np.append(starts[1:], moving.size)
+        runs = np.empty((starts.size, 2), dtype=np.int64)
+        runs[:, 0] = moving[starts]
+        runs[:, 1] = moving[ends - 1] + 1 if starts.size else 0
+        run_offsets = np.searchsorted(starts, offsets).astype(np.int64)
+        return runs, run_offsets
+
+    @property
+    def runs(self) -> np.ndarray:
+        if self._runs is None:
+            self._runs = self._derive_runs()
+        return self._runs[0]
+
+    @property
+    def run_offsets(self) -> np.ndarray:
+        if self._runs is None:
+            self._runs = self._derive_runs()
+        return self._runs[1]
 
     def __len__(self) -> int:
         return self.quartets.shape[0]
