@@ -139,3 +139,65 @@ def test_serial_and_parallel_kernels_give_the_same_bits():
     xyz = rng.normal(size=(6, 20, 3)).astype(np.float32)
     quartets = rng.permuted(np.tile(np.arange(20), (9, 1)), axis=1)[:, :4].copy()
     np.testing.assert_array_equal(kd.dihedrals(xyz, quartets), kd.dihedrals_serial(xyz, quartets))
+
+
+@pytest.fixture(scope="module")
+def peptide():
+    import warnings
+
+    from conftest import DATA
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        traj = md.load(str(DATA / "peptide.pdb"))
+    return traj, tk.Molecule.from_trajectory(traj)
+
+
+@pytest.mark.parametrize("dtype", [np.float32, np.float64])
+@pytest.mark.parametrize("move", ["last", "smaller"])
+@given(seed=st.integers(0, 2**32 - 1), relative=st.booleans())
+def test_run_kernels_equal_the_indexed_kernel_bit_for_bit(peptide, dtype, move, seed, relative):
+    traj, mol = peptide
+    ts = mol.rotatable_torsions(move=move)
+    rng = np.random.default_rng(seed)
+    picked = ts[rng.permutation(len(ts))[: rng.integers(1, 6)]]
+    start = np.stack([traj.xyz[0], traj.xyz[0] + 0.01]).astype(dtype)
+    values = rng.uniform(-np.pi, np.pi, size=(2, len(picked)))
+    expected = start.copy()
+    for f in range(2):
+        kd.torsion_moves(
+            expected[f], picked.quartets, picked.moving, picked.offsets, picked.signs,
+            values[f], relative,
+        )  # fmt: skip
+    args = (picked.quartets, picked.runs, picked.run_offsets, picked.signs, values, relative)
+    serial = start.copy()
+    kd.torsion_runs(serial, *args)
+    np.testing.assert_array_equal(serial, expected)
+    parallel = start.copy()
+    kd.torsion_runs_frames(parallel, *args)
+    np.testing.assert_array_equal(parallel, expected)
+    one = picked[:1]
+    single = start.copy()
+    i, j, k, l = one.quartets[0].tolist()  # noqa: E741
+    kd.turn_torsion(single, i, j, k, l, one.runs, one.signs[0], values[0, 0], relative)
+    indexed = start.copy()
+    for f in range(2):
+        kd.torsion_moves(
+            indexed[f], one.quartets, one.moving, one.offsets, one.signs, values[0, :1], relative
+        )
+    np.testing.assert_array_equal(single, indexed)
+
+
+def test_run_kernels_leave_undefined_torsions_alone():
+    # i, j, k collinear: the dihedral is undefined, so setting it changes nothing
+    xyz = np.array([[[0.0, 0, 0], [1, 0, 0], [2, 0, 0], [2, 1, 0], [3, 1, 0]]])
+    runs = np.array([[3, 5]])
+    before = xyz.copy()
+    kd.turn_torsion(xyz, 0, 1, 2, 3, runs, 1.0, 1.0, False)
+    np.testing.assert_array_equal(xyz, before)
+    kd.turn_torsion(xyz, 0, 1, 2, 3, runs, 1.0, 1.0, True)  # turning needs only the axis
+    assert not np.array_equal(xyz, before)
+    same = np.array([[[0.0, 0, 0], [1, 0, 0], [1, 0, 0], [2, 1, 0], [3, 1, 0]]])  # j = k
+    copy = same.copy()
+    kd.turn_torsion(same, 0, 1, 2, 3, runs, 1.0, 1.0, True)
+    np.testing.assert_array_equal(same, copy)

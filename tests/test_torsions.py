@@ -195,6 +195,106 @@ def peptide_case():
     return traj, tk.Molecule.from_trajectory(traj)
 
 
+def test_moving_side_runs_rebuild_the_moving_atoms(protein_mol):
+    ts = tk.TorsionSet.concatenate(
+        [protein_mol.named_torsions("phi"), protein_mol.named_torsions("chi1", move="smaller")]
+    )
+    for t in range(len(ts)):
+        rows = ts.runs[ts.run_offsets[t] : ts.run_offsets[t + 1]]
+        atoms = np.concatenate([np.arange(a, b) for a, b in rows])
+        assert np.array_equal(atoms, ts.moving_atoms(t))
+        assert np.all(rows[1:, 0] > rows[:-1, 1])  # maximal runs
+    phi = protein_mol.named_torsions("phi")
+    t = len(phi) // 2
+    assert phi.run_offsets[t + 1] - phi.run_offsets[t] <= 3  # a chain's side: a few runs
+
+
+@pytest.mark.parametrize("relative", [False, True])
+def test_prepared_torsion_equals_set_dihedral_bit_for_bit(trajectory, protein_mol, relative):
+    call = tk.rotate_dihedral if relative else tk.set_dihedral
+    rng = np.random.default_rng(5)
+    for name, t, move in [("phi", 107, "last"), ("psi", 40, "smaller"), ("chi1", 9, "last")]:
+        quartet = protein_mol.named_torsions(name).quartets[t]
+        h = tk.prepare_torsion(trajectory, quartet, move=move, molecule=protein_mol)
+        assert h.quartet == tuple(quartet.tolist())
+        for frames in (trajectory[3], trajectory[:5]):
+            for angle in (float(rng.uniform(-180, 180)), np.float32(-12.5), 7):
+                expected = call(frames, quartet, angle, move=move, molecule=protein_mol)
+                work = frames[:]
+                got = (h.rotate if relative else h.set)(work, angle)
+                assert got is work
+                np.testing.assert_array_equal(work.xyz, expected.xyz)
+            per_frame = rng.uniform(-180, 180, frames.n_frames)
+            expected = call(frames, quartet, per_frame, move=move, molecule=protein_mol)
+            work = frames[:]
+            (h.rotate if relative else h.set)(work, per_frame)
+            np.testing.assert_array_equal(work.xyz, expected.xyz)
+            array = frames.xyz.astype(np.float64)
+            (h.rotate if relative else h.set)(array, 33.0)
+            expected = call(frames.xyz.astype(np.float64), quartet, 33.0, move=move,
+                            molecule=protein_mol)  # fmt: skip
+            np.testing.assert_array_equal(array, expected)
+        one = trajectory.xyz[0].copy()
+        assert (h.rotate if relative else h.set)(one, 10.0) is one  # (n_atoms, 3) works
+
+
+def test_set_dihedral_equals_the_indexed_kernel_scans_use(protein, protein_mol):
+    from torsionkit.kernels import dihedral as kd
+
+    phi = protein_mol.named_torsions("phi")
+    for t in (3, len(phi) // 2):
+        got = tk.set_dihedral(protein, phi.quartets[t], -75.0, molecule=protein_mol)
+        expected = protein.xyz[0].copy()
+        one = phi[t]
+        kd.torsion_moves(
+            expected, one.quartets, one.moving, one.offsets, one.signs, np.deg2rad([-75.0]), False
+        )
+        np.testing.assert_array_equal(got.xyz[0], expected)
+
+
+def test_prepared_torsion_checks_its_target(protein, protein_mol):
+    q = protein_mol.named_torsions("phi").quartets[4]
+    h = tk.prepare_torsion(protein, q, molecule=protein_mol)
+    assert "PreparedTorsion" in repr(h) and h.torsion.labels[0] in repr(h)
+    with pytest.raises(ValueError, match=r"traj must have shape \(n_frames, 3341, 3\)"):
+        h.set(np.zeros((5, 3), np.float32), 1.0)
+    with pytest.raises(TypeError, match="float32 or float64"):
+        h.set(np.zeros((3341, 3), np.int64), 1.0)
+    with pytest.raises(ValueError, match="C-contiguous and writeable"):
+        h.set(np.zeros((3341, 6), np.float32)[:, ::2], 1.0)
+    locked = protein.xyz.copy()
+    locked.flags.writeable = False
+    with pytest.raises(ValueError, match="C-contiguous and writeable"):
+        h.set(locked, 1.0)
+    with pytest.raises(TypeError, match="Trajectory or a coordinate array"):
+        h.set("frame.pdb", 1.0)
+    work = protein[:]
+    with pytest.raises(ValueError, match="finite"):
+        h.set(work, float("inf"))
+    with pytest.raises(TypeError, match="real number"):
+        h.set(work, "90")
+    with pytest.raises(ValueError, match="per frame"):
+        h.set(work, [1.0, 2.0])
+    np.testing.assert_array_equal(work.xyz, protein.xyz)  # refused calls changed nothing
+    with pytest.raises(ValueError, match="ring"):
+        tk.prepare_torsion(load("ligands/caffeine.pdb"), [0, 1, 2, 3])
+    with pytest.raises(TypeError, match="molecule="):
+        tk.prepare_torsion(protein.xyz, q)
+    with pytest.raises(ValueError, match="one torsion"):
+        tk.prepare_torsion(protein, np.stack([q, q]), molecule=protein_mol)
+
+
+def test_in_place_set_dihedral_refuses_arrays_it_cannot_change(protein, protein_mol):
+    q = protein_mol.named_torsions("phi").quartets[4]
+    locked = protein.xyz[0].copy()
+    locked.flags.writeable = False
+    with pytest.raises(ValueError, match="read-only"):
+        tk.set_dihedral(locked, q, 1.0, molecule=protein_mol, inplace=True)
+    with pytest.raises(TypeError, match="float32 or float64 to be changed in place"):
+        tk.set_dihedral(protein.xyz[0].astype(np.float16), q, 1.0, molecule=protein_mol,
+                        inplace=True)  # fmt: skip
+
+
 # ---------------------------------------------------------------------- errors
 
 
