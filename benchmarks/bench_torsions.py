@@ -4,8 +4,9 @@ On the bundled AdK protein (3341 atoms with hydrogens), a mid-chain backbone
 phi whose moving side has more than 1000 atoms:
 
 1. one frame, one call: torsionkit (Molecule built once, ``inplace=True``,
-   and the copying call) against ``rdMolTransforms.SetDihedralRad`` on the
-   same structure read with ``Chem.MolFromPDBFile(removeHs=False)``;
+   the copying call, and the handle of ``tk.prepare_torsion``) against
+   ``rdMolTransforms.SetDihedralRad`` on the same structure read with
+   ``Chem.MolFromPDBFile(removeHs=False)``;
 2. the same torsion set in all 100 frames of protein.xtc: one torsionkit
    call against RDKit over 100 conformers.
 
@@ -69,6 +70,17 @@ def main() -> None:
     def tk_copy():
         tk.set_dihedral(pdb, quartet, 70.0, molecule=mol)
 
+    prepared = getattr(tk, "prepare_torsion", None)  # absent before it was added
+    handle = prepared(work, quartet, molecule=mol) if prepared else None
+    if handle:
+        check = pdb[:]
+        handle.set(check, target)
+        assert np.array_equal(check.xyz, ours.xyz), "the handle and set_dihedral disagree"
+
+    def tk_handle():
+        state["n"] ^= 1
+        handle.set(work, 50.0 + 20.0 * state["n"])
+
     def rdkit_one():
         state["n"] ^= 1
         rdMolTransforms.SetDihedralRad(conf, i, j, k, l, float(angles[state["n"]]))
@@ -77,9 +89,10 @@ def main() -> None:
         fn()
     # Many short runs, best kept: on a shared machine a run that another
     # process interrupts is discarded rather than averaged in.
-    t_in = best_time(tk_inplace, 30, calls=200)
-    t_copy = best_time(tk_copy, 30, calls=200)
-    t_rd = best_time(rdkit_one, 30, calls=50)
+    t_in = best_time(tk_inplace, 60, calls=200)
+    t_copy = best_time(tk_copy, 60, calls=200)
+    t_handle = best_time(tk_handle, 60, calls=200) if handle else float("nan")
+    t_rd = best_time(rdkit_one, 60, calls=50)
 
     # 100 frames: one call against 100 conformers.
     rd_many = Chem.Mol(rd)
@@ -123,6 +136,7 @@ def main() -> None:
     print(f"{'case':<44} {'torsionkit':>12} {'RDKit':>12} {'speed-up':>9}")
     rows = [
         ("1 frame, inplace=True (per call)", t_in, t_rd),
+        ("1 frame, prepare_torsion handle .set", t_handle, t_rd),
         ("1 frame, new Trajectory (per call)", t_copy, t_rd),
         ("100 frames, one call vs 100 conformers", t_frames, t_rd_frames),
     ]

@@ -7,6 +7,7 @@ what it got, in the manner of ``mdtraj.utils.ensure_type``.
 
 from __future__ import annotations
 
+import math
 import numbers
 
 import numpy as np
@@ -40,9 +41,8 @@ def _as_float_array(value, name: str) -> np.ndarray:
         array = np.asarray(value)
     except Exception as exc:  # ragged lists and other junk
         raise InputTypeError(f"{name} must be an array of numbers, got {describe(value)}") from exc
-    if array.dtype == object or not (
-        np.issubdtype(array.dtype, np.floating) or np.issubdtype(array.dtype, np.integer)
-    ):
+    # floating or integer kinds (not bool, complex, object, strings)
+    if array.dtype.kind not in "fiu":
         raise InputTypeError(f"{name} must be an array of real numbers, got {describe(array)}")
     return array
 
@@ -124,27 +124,35 @@ def as_point(point, name: str = "point") -> np.ndarray:
     if array.shape != (3,):
         raise InputError(f"{name} must have shape (3,), got shape {array.shape}")
     array = array.astype(np.float64)
-    ensure_finite(array, name)
+    x, y, z = array.tolist()
+    # three floats are checked faster in Python than by a numpy reduction
+    if not (math.isfinite(x) and math.isfinite(y) and math.isfinite(z)):
+        ensure_finite(array, name)
     return array
 
 
 def as_direction(direction, name: str = "direction") -> np.ndarray:
     """Check a finite, non-zero 3-vector; returns it as a float64 unit vector."""
-    array = as_point(direction, name)
-    scale = float(np.max(np.abs(array)))
+    x, y, z = as_point(direction, name).tolist()
+    scale = max(abs(x), abs(y), abs(z))
     if scale == 0.0:
-        raise InputError(f"{name} must have non-zero length, got {array.tolist()}")
+        raise InputError(f"{name} must have non-zero length, got {[x, y, z]}")
     # Scaling by the largest component first keeps tiny directions from underflowing.
-    array = array / scale
-    return array / np.sqrt(np.dot(array, array))
+    # Python floats: three numbers cost less so than as numpy calls, and the
+    # sum does not depend on which BLAS kernel np.dot would pick.
+    x, y, z = x / scale, y / scale, z / scale
+    norm = math.sqrt(x * x + y * y + z * z)
+    return np.array([x / norm, y / norm, z / norm])
 
 
 def as_finite_scalar(value, name: str) -> float:
     """Check a finite real number and return it as a Python float."""
-    if isinstance(value, bool) or not isinstance(value, (numbers.Real, np.number)):
+    if type(value) is not float and (
+        isinstance(value, bool) or not isinstance(value, (numbers.Real, np.number))
+    ):
         raise InputTypeError(f"{name} must be a real number, got {describe(value)}")
     result = float(value)
-    if not np.isfinite(result):
+    if not math.isfinite(result):
         raise InputError(f"{name} must be finite, got {result}")
     return result
 

@@ -7,6 +7,7 @@ and dispatches to a compiled kernel in :mod:`torsionkit.kernels`.
 
 from __future__ import annotations
 
+import math
 import os
 
 import mdtraj as md
@@ -128,8 +129,10 @@ def rotate_point(point, axis_point, direction, angle) -> np.ndarray:
 
 def _per_frame_angles(angle, n_frames: int) -> np.ndarray:
     """Angles in radians, shape (n_frames,), from a scalar or one value per frame."""
-    if np.ndim(angle) == 0:
-        return np.full(n_frames, np.deg2rad(as_finite_scalar(angle, "angle")))
+    if isinstance(angle, float) or np.ndim(angle) == 0:
+        thetas = np.empty(n_frames)
+        thetas.fill(math.radians(as_finite_scalar(angle, "angle")))
+        return thetas
     values = np.asarray(angle, dtype=np.float64)
     if values.shape != (n_frames,):
         raise InputError(
@@ -251,10 +254,10 @@ def rotate_about_axis(xyz, axis_point, direction, angle, atoms=None, *, out=None
     elif out is not None:
         shape = frames.shape[1:] if single else frames.shape
         result = as_output(out, shape, frames.dtype, "out").reshape(frames.shape)
-        if _same_memory(result, frames):
+        if np.may_share_memory(result, frames):
+            if not _same_memory(result, frames):
+                raise InputError("out overlaps xyz: pass a separate array, or inplace=True")
             inplace = True  # out is another view of xyz's own memory
-        elif np.may_share_memory(result, frames):
-            raise InputError("out overlaps xyz: pass a separate array, or inplace=True")
     else:
         result = np.empty_like(frames)
     flat_in = frames.reshape(n_frames, -1)
