@@ -138,11 +138,10 @@ def as_direction(direction, name: str = "direction") -> np.ndarray:
     if scale == 0.0:
         raise InputError(f"{name} must have non-zero length, got {[x, y, z]}")
     # Scaling by the largest component first keeps tiny directions from underflowing.
-    # Python floats: three numbers cost less so than as numpy calls, and the
-    # sum does not depend on which BLAS kernel np.dot would pick.
-    x, y, z = x / scale, y / scale, z / scale
-    norm = math.sqrt(x * x + y * y + z * z)
-    return np.array([x / norm, y / norm, z / norm])
+    # The squared length is numpy's dot, as it always was, so that a direction
+    # keeps its last bits from one release to the next.
+    scaled = np.array([x / scale, y / scale, z / scale])
+    return scaled / math.sqrt(np.dot(scaled, scaled))
 
 
 def as_finite_scalar(value, name: str) -> float:

@@ -118,6 +118,32 @@ def dihedrals_serial(xyz, quartets):
     return out
 
 
+@njit(cache=True, inline="always")
+def _torsion_rt(frame, i, j, k, l, sign, value, relative, rt):  # noqa: E741
+    """Write into `rt` the R and t that set (or turn by) one torsion of frame (N, 3).
+
+    Returns False, and leaves the torsion alone, when setting one whose
+    dihedral is undefined (collinear atoms), or when atoms j and k coincide.
+    """
+    if relative:
+        delta = value
+    else:
+        current = dihedral_one(frame, i, j, k, l)
+        if math.isnan(current):
+            return False
+        delta = value - current
+    d0 = np.float64(frame[k, 0]) - frame[j, 0]
+    d1 = np.float64(frame[k, 1]) - frame[j, 1]
+    d2 = np.float64(frame[k, 2]) - frame[j, 2]
+    if d0 == 0.0 and d1 == 0.0 and d2 == 0.0:
+        return False  # j and k coincide: there is no axis to turn about
+    axis_rt_into(
+        np.float64(frame[j, 0]), np.float64(frame[j, 1]), np.float64(frame[j, 2]),
+        d0, d1, d2, sign * delta, rt,
+    )  # fmt: skip
+    return True
+
+
 @njit(cache=True)
 def torsion_moves(frame, quartets, moving, offsets, signs, values, relative):
     """Set (or, if `relative`, turn by) each torsion of one frame in turn, in place.
@@ -130,25 +156,9 @@ def torsion_moves(frame, quartets, moving, offsets, signs, values, relative):
     rot = rt[:9].reshape((3, 3))
     trans = rt[9:]
     for t in range(quartets.shape[0]):
-        j = quartets[t, 1]
-        k = quartets[t, 2]
-        if relative:
-            delta = values[t]
-        else:
-            current = dihedral_one(frame, quartets[t, 0], j, k, quartets[t, 3])
-            if math.isnan(current):
-                continue
-            delta = values[t] - current
-        d0 = np.float64(frame[k, 0]) - frame[j, 0]
-        d1 = np.float64(frame[k, 1]) - frame[j, 1]
-        d2 = np.float64(frame[k, 2]) - frame[j, 2]
-        if d0 == 0.0 and d1 == 0.0 and d2 == 0.0:
-            continue  # j and k coincide: there is no axis to turn about
-        axis_rt_into(
-            np.float64(frame[j, 0]), np.float64(frame[j, 1]), np.float64(frame[j, 2]),
-            d0, d1, d2, signs[t] * delta, rt,
-        )  # fmt: skip
-        apply_rt_indexed(frame, moving[offsets[t] : offsets[t + 1]], rot, trans, frame)
+        q = quartets[t]
+        if _torsion_rt(frame, q[0], q[1], q[2], q[3], signs[t], values[t], relative, rt):
+            apply_rt_indexed(frame, moving[offsets[t] : offsets[t + 1]], rot, trans, frame)
 
 
 @njit(cache=True, parallel=True)
@@ -161,23 +171,8 @@ def torsion_moves_frames(xyz, quartets, moving, offsets, signs, values, relative
 @njit(cache=True, inline="always")
 def _turn_runs(frame, i, j, k, l, runs, sign, value, relative, rt):  # noqa: E741
     """One torsion of one frame (N, 3), in place, as `torsion_moves` does it."""
-    if relative:
-        delta = value
-    else:
-        current = dihedral_one(frame, i, j, k, l)
-        if math.isnan(current):
-            return
-        delta = value - current
-    d0 = np.float64(frame[k, 0]) - frame[j, 0]
-    d1 = np.float64(frame[k, 1]) - frame[j, 1]
-    d2 = np.float64(frame[k, 2]) - frame[j, 2]
-    if d0 == 0.0 and d1 == 0.0 and d2 == 0.0:
-        return
-    axis_rt_into(
-        np.float64(frame[j, 0]), np.float64(frame[j, 1]), np.float64(frame[j, 2]),
-        d0, d1, d2, sign * delta, rt,
-    )  # fmt: skip
-    rotate_runs(frame.reshape(-1), runs, rt)
+    if _torsion_rt(frame, i, j, k, l, sign, value, relative, rt):
+        rotate_runs(frame.reshape(-1), runs, rt)
 
 
 @njit(cache=True)
