@@ -98,12 +98,14 @@ class TorsionSet:
 
     @property
     def runs(self) -> np.ndarray:
+        """(R, 2) int64 [start, stop) of the moving atoms' runs (see the class notes)."""
         if self._runs is None:
             self._runs = self._derive_runs()
         return self._runs[0]
 
     @property
     def run_offsets(self) -> np.ndarray:
+        """(T + 1,) int64: torsion t's runs are rows run_offsets[t]:run_offsets[t + 1]."""
         if self._runs is None:
             self._runs = self._derive_runs()
         return self._runs[1]
