@@ -46,9 +46,7 @@ def small_chunks(monkeypatch):
 
 
 def _interrupt_after(seconds: float) -> threading.Timer:
-    timer = threading.Timer(seconds, os.kill, (os.getpid(), signal.SIGINT))
-    timer.start()
-    return timer
+    return threading.Timer(seconds, os.kill, (os.getpid(), signal.SIGINT))
 
 
 def test_ctrl_c_at_random_moments_then_restart_joins_the_uninterrupted_run(
@@ -68,6 +66,7 @@ def test_ctrl_c_at_random_moments_then_restart_joins_the_uninterrupted_run(
         timer = _interrupt_after(rng.uniform(0.0, span))
         try:
             try:
+                timer.start()  # inside the try: an early signal can land in start()
                 MonteCarlo(mol, ff, seed=5).run(
                     traj, N_STEPS, stride=STRIDE, output=out, checkpoint=ck, progress=False
                 )
