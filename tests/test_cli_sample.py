@@ -54,7 +54,7 @@ def test_replica_exchange_from_the_command_line(tmp_path, capsys):
 @pytest.mark.parametrize(
     ("extra", "message"),
     [
-        (["-o", "x.abc"], "mdtraj writes no format"),
+        (["-o", "x.abc"], "mdtraj cannot write format"),
         (["-o", "x.dcd", "--temperature", "-5"], "temperature must be a positive"),
         (["-o", "x.dcd", "--steps", "-1"], "n_steps must be at least 0"),
         (["-o", "x.dcd", "--restart", "nothere.npz"], "restart file 'nothere.npz' does not exist"),

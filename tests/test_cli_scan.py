@@ -130,10 +130,10 @@ def test_failed_run_keeps_existing_output(tmp_path, capsys):
     ("extra", "message"),
     [
         (["--named", "psi:2", "--torsion", "14 8 10 11", "--plot", "{d}/s.png"], "3 torsions"),
-        (["-o", "{d}/s.foo"], "mdtraj has no writer for '.foo'"),
+        (["-o", "{d}/s.foo"], "mdtraj cannot write format '.foo'"),
         (["--plot", "{d}/s.foo"], "matplotlib has no writer for 'foo'"),
         (["--json", "{d}"], "is a directory"),
-        (["--json", "{d}/./s.csv"], "--csv and --json both write"),
+        (["--json", "{d}/./s.csv"], "are the same file"),
     ],
 )
 def test_unwritable_outputs_are_refused_before_scanning(tmp_path, capsys, extra, message):

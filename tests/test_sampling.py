@@ -398,7 +398,7 @@ def test_bad_arguments_are_named(dipeptide, tmp_path):
         mc.run(np.zeros((3, 3)), 10)
     with pytest.raises(ValueError, match="n_steps"):
         mc.run(traj, -1)
-    with pytest.raises(ValueError, match="mdtraj writes no format"):
+    with pytest.raises(ValueError, match="mdtraj cannot write format"):
         mc.run(traj, 10, output=tmp_path / "x.abc", progress=False)
     with pytest.raises(FileNotFoundError, match="checkpoint"):
         mc.run(None, 10, restart=tmp_path / "missing.npz")

@@ -386,7 +386,7 @@ def test_save_writes_mdtraj_formats(small_result, tmp_path, suffix):
 
 
 def test_failed_save_leaves_nothing_behind(small_result, tmp_path):
-    with pytest.raises(ValueError, match=r"scan\.nosuchformat: mdtraj has no writer.*\.dcd"):
+    with pytest.raises(ValueError, match=r"scan\.nosuchformat.: mdtraj cannot write format.*\.dcd"):
         small_result.save(tmp_path / "scan.nosuchformat")
     for method in (small_result.save, small_result.to_csv, small_result.to_json):
         with pytest.raises(ValueError, match="is a directory"):
@@ -459,7 +459,7 @@ def test_explicit_grid_in_any_order_is_drawn_increasing(dipeptide, steric, tmp_p
 def test_plot_without_matplotlib_says_what_to_install(small_result, monkeypatch, tmp_path):
     monkeypatch.setitem(sys.modules, "matplotlib", None)
     monkeypatch.setitem(sys.modules, "matplotlib.figure", None)
-    with pytest.raises(ImportError, match=r"pip install torsionkit\[plot\]"):
+    with pytest.raises(ImportError, match=r"pip install 'torsionkit\[plot\]'"):
         small_result.plot(tmp_path / "x.png")
     assert not (tmp_path / "x.png").exists()
 

@@ -19,10 +19,12 @@ import mdtraj as md
 import numpy as np
 
 from torsionkit._validation import as_quartets, describe
-from torsionkit.errors import InputError, InputFileNotFoundError, InputTypeError, MissingExtraError
+from torsionkit.errors import InputError, InputTypeError, MissingExtraError
 from torsionkit.geometry import compute_dihedrals
-from torsionkit.io.atomic import atomic_output
-from torsionkit.prep import iter_frames
+from torsionkit.io.atomic import Transaction, atomic_output, check_output_path
+from torsionkit.io.paths import check_outputs
+from torsionkit.io.stream import iter_frames, resolve_inputs
+from torsionkit.plot import require_matplotlib
 from torsionkit.topology.named import NAMED_TORSIONS, find_named_torsions
 
 __all__ = [
@@ -89,6 +91,13 @@ class DihedralTable:
                 quartets=self.quartets,
                 labels=np.array(self.labels),
             )
+
+    def save(self, path) -> None:
+        """Write the table as ``.csv`` or ``.npz``, by the extension of `path`, atomically."""
+        if check_table_path(path) == ".csv":
+            self.to_csv(path)
+        else:
+            self.to_npz(path)
 
     def plot(self, path) -> None:
         """See :func:`plot_dihedrals`."""
@@ -248,16 +257,18 @@ def dihedral_table(
     ext = None
     if output is not None:
         output = os.fspath(output)
-        ext = os.path.splitext(output)[1].lower()
-        if ext not in _OUTPUT_EXTS:
-            raise InputError(f"output {output!r} must end in .csv or .npz, got {ext or 'none'!r}")
-        directory = os.path.dirname(output) or "."
-        if not os.path.isdir(directory):
-            raise InputFileNotFoundError(f"output directory {directory!r} does not exist")
+        ext = check_table_path(output)
     if named is not None and not isinstance(named, (str, list, tuple)):
         raise InputTypeError(f"named must be a string or a list of names, got {describe(named)}")
+    in_paths = [inputs] if isinstance(inputs, (str, os.PathLike)) else list(inputs)
+    check_outputs(
+        inputs=[("input", in_paths), ("top", top if isinstance(top, (str, os.PathLike)) else None)],
+        outputs=[("output", output)],
+    )
+    # Inputs are opened (and their topologies checked) before any output exists.
+    resolved = resolve_inputs(in_paths, top)
     counter: dict = {}
-    stream = iter_frames(inputs, top, stride, frames, chunk, counter)
+    stream = iter_frames(resolved, None, stride, frames, chunk, counter)
     quartets = labels = None
     blocks, indices = [], []
 
@@ -284,7 +295,7 @@ def dihedral_table(
             indices.append(index)
 
     if ext == ".csv":
-        with atomic_output(output) as tmp, open(tmp, "w") as handle:
+        with Transaction() as transaction, open(transaction.add(output), "w") as handle:
             run(handle)
             _check_rows(blocks, counter, frames, stride)
     else:
@@ -387,6 +398,22 @@ def plot_dihedrals(table: DihedralTable, path) -> None:
         fig.savefig(tmp, dpi=120, format=os.path.splitext(os.fspath(path))[1][1:] or "png")
 
 
+def check_table_path(path) -> str:
+    """Check a table output (.csv or .npz, its folder exists); returns the extension.
+
+    Raises
+    ------
+    ValueError, FileNotFoundError
+        For another extension, a folder, or a missing folder.
+    """
+    path = os.fspath(path)
+    ext = os.path.splitext(path)[1].lower()
+    if ext not in _OUTPUT_EXTS:
+        raise InputError(f"output {path!r} must end in .csv or .npz, got {ext or 'none'!r}")
+    check_output_path(path)
+    return ext
+
+
 def check_plot_path(path) -> None:
     """Fail early on a plot path matplotlib cannot write (before any work is done).
 
@@ -397,26 +424,6 @@ def check_plot_path(path) -> None:
     ValueError, FileNotFoundError
         For an image format matplotlib does not write, or a missing directory.
     """
-    figure_class = require_matplotlib()
-    path = os.fspath(path)
-    ext = os.path.splitext(path)[1].lower().lstrip(".")
-    known = figure_class().canvas.get_supported_filetypes()
-    if ext not in known:
-        raise InputError(
-            f"plot {path!r}: matplotlib cannot write {ext or 'no extension'!r}; "
-            f"use one of {', '.join(sorted(known))}"
-        )
-    directory = os.path.dirname(path) or "."
-    if not os.path.isdir(directory):
-        raise InputFileNotFoundError(f"plot directory {directory!r} does not exist")
+    from torsionkit.plot import check_image_path
 
-
-def require_matplotlib():
-    """matplotlib's Figure class, or an ImportError saying what to install."""
-    try:
-        from matplotlib.figure import Figure
-    except ImportError as exc:
-        raise MissingExtraError(
-            "plotting needs matplotlib, which is not installed: pip install 'torsionkit[plot]'"
-        ) from exc
-    return Figure
+    check_image_path(path)

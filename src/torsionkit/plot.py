@@ -7,11 +7,11 @@ import os
 import numpy as np
 
 from torsionkit.errors import InputError, MissingExtraError
-from torsionkit.io.atomic import atomic_output
+from torsionkit.io.atomic import atomic_output, check_output_path
 
 __all__ = ["check_image_path", "plot_scan", "require_matplotlib"]
 
-_INSTALL = "plotting needs matplotlib, which is not installed: pip install torsionkit[plot]"
+_INSTALL = "plotting needs matplotlib, which is not installed: pip install 'torsionkit[plot]'"
 
 
 def require_matplotlib():
@@ -34,11 +34,14 @@ def check_image_path(path: str | os.PathLike) -> None:
     ValueError
         If `path` is a directory, or matplotlib has no writer for its extension
         (the message lists those it has).
+    FileNotFoundError
+        If the folder of `path` does not exist.
     """
     figure_class = require_matplotlib()
     name = os.fspath(path)
     if os.path.isdir(name):
         raise InputError(f"{name} is a directory: give a file name such as scan.png")
+    check_output_path(name, "plot")
     extension = os.path.splitext(name)[1].lstrip(".").lower()
     known = figure_class().canvas.get_supported_filetypes()
     if extension not in known:

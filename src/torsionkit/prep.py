@@ -13,7 +13,6 @@ from __future__ import annotations
 import os
 import time
 import warnings
-from collections.abc import Iterator, Sequence
 from dataclasses import dataclass, field
 
 import mdtraj as md
@@ -21,21 +20,22 @@ import numpy as np
 
 from torsionkit._validation import describe
 from torsionkit.errors import InputError, InputTypeError
-from torsionkit.io.atomic import atomic_output
+from torsionkit.io.atomic import Transaction
+from torsionkit.io.formats import check_output_format
+from torsionkit.io.mdtraj_compat import SOLVENT_TYPES
+from torsionkit.io.paths import check_outputs
 from torsionkit.io.stream import (
-    ChunkWriter,
-    check_output_format,
-    describe_atom,
     iter_chunks,
+    iter_frames,
     load_topology,
+    parse_frames,
+    positive_int,
+    resolve_inputs,
 )
+from torsionkit.io.writer import ChunkWriter
 
+# iter_frames and parse_frames live in torsionkit.io.stream; named here as before.
 __all__ = ["PrepSummary", "iter_frames", "parse_frames", "prep", "select_atoms"]
-
-try:  # the residue names mdtraj's remove_solvent drops
-    from mdtraj.core.residue_names import _SOLVENT_TYPES
-except ImportError:  # pragma: no cover - older or newer mdtraj layout
-    _SOLVENT_TYPES = frozenset(("HOH", "WAT", "SOL", "TIP3", "TIP3P", "T3P", "SPC", "NA", "CL"))
 
 
 @dataclass
@@ -73,77 +73,6 @@ class PrepSummary:
             f"{self.n_frames_out} frames x {self.n_atoms_out} atoms out to {self.output}"
             f"{steps} ({self.seconds:.2f} s)"
         )
-
-
-def parse_frames(frames) -> tuple[int, int | None]:
-    """Frame range as (start, stop) from None, "START:STOP", a slice or a pair.
-
-    Either end may be empty (``":100"``, ``"10:"``); indices are zero-based,
-    STOP exclusive, over the concatenated inputs.
-
-    Raises
-    ------
-    ValueError
-        For a negative index, STOP before START, a step in the slice, or text
-        that is not ``START:STOP``.
-    """
-    if frames is None:
-        return 0, None
-    if isinstance(frames, str):
-        parts = frames.split(":")
-        if len(parts) != 2:
-            raise InputError(f"frames must be START:STOP, got {frames!r}")
-        try:
-            start = int(parts[0]) if parts[0].strip() else 0
-            stop = int(parts[1]) if parts[1].strip() else None
-        except ValueError:
-            raise InputError(f"frames must be START:STOP with integers, got {frames!r}") from None
-    elif isinstance(frames, slice):
-        if frames.step not in (None, 1):
-            raise InputError("frames must be a slice without a step; use stride for the step")
-        start = 0 if frames.start is None else frames.start
-        stop = frames.stop
-    elif isinstance(frames, Sequence) and len(frames) == 2:
-        start, stop = frames
-        start = 0 if start is None else start
-    else:
-        raise InputTypeError(
-            f"frames must be 'START:STOP', a slice or (start, stop), got {describe(frames)}"
-        )
-    for label, value in (("start", start), ("stop", stop)):
-        if value is not None and (
-            isinstance(value, bool) or not isinstance(value, (int, np.integer))
-        ):
-            raise InputTypeError(f"frames {label} must be an integer, got {describe(value)}")
-        if value is not None and value < 0:
-            raise InputError(
-                f"frames {label} must be >= 0 (the length of a streamed "
-                f"trajectory is not known in advance), got {value}"
-            )
-    if stop is not None and stop < start:
-        raise InputError(f"frames stop ({stop}) is before start ({start})")
-    return int(start), None if stop is None else int(stop)
-
-
-def _positive_int(value, name: str) -> int:
-    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 1:
-        raise InputError(f"{name} must be a positive integer, got {describe(value)}")
-    return int(value)
-
-
-def _agree(reference: md.Topology, other: md.Topology, ref_name: str, name: str) -> None:
-    """Raise naming the first atom where two topologies differ."""
-    if reference.n_atoms != other.n_atoms:
-        raise InputError(
-            f"topologies disagree: {name} has {other.n_atoms} atoms, {ref_name} has "
-            f"{reference.n_atoms}"
-        )
-    for a, b in zip(reference.atoms, other.atoms, strict=True):
-        if a.name != b.name or a.residue.name != b.residue.name:
-            raise InputError(
-                f"topologies disagree at atom {a.index}: {describe_atom(reference, a.index)} "
-                f"in {ref_name}, {describe_atom(other, b.index)} in {name}"
-            )
 
 
 def select_atoms(
@@ -185,7 +114,7 @@ def select_atoms(
         mask[chosen] = True
         keep &= mask
     if strip_solvent:
-        keep &= np.array([a.residue.name not in _SOLVENT_TYPES for a in topology.atoms])
+        keep &= np.array([a.residue.name not in SOLVENT_TYPES for a in topology.atoms])
     if strip_hydrogens:
         keep &= np.array(
             [a.element is None or a.element.symbol not in ("H", "D") for a in topology.atoms]
@@ -197,92 +126,6 @@ def select_atoms(
         )
         raise InputError(f"no atom of {source} is left after {', '.join(what)}")
     return np.flatnonzero(keep).astype(np.int64)
-
-
-def _topologies(inputs: Sequence, top) -> tuple[list[str], md.Topology]:
-    if isinstance(inputs, (str, os.PathLike)):
-        inputs = [inputs]
-    paths = [os.fspath(p) for p in inputs]
-    if not paths:
-        raise InputError("inputs must name at least one trajectory file")
-    if isinstance(top, (str, os.PathLike)):
-        top = load_topology(top, name="top")  # once, not once per input
-    topology = None
-    for i, path in enumerate(paths):
-        name = "input" if len(paths) == 1 else f"input {i + 1}"
-        this = load_topology(path, top, name)
-        if topology is None:
-            topology = this
-        else:
-            _agree(topology, this, paths[0], path)
-    return paths, topology
-
-
-@dataclass
-class _Resolved:
-    """Inputs whose topology was already loaded and checked (no second reading)."""
-
-    paths: list[str]
-    topology: md.Topology
-
-
-def iter_frames(
-    inputs,
-    top=None,
-    stride: int = 1,
-    frames=None,
-    chunk: int = 1000,
-    counter: dict | None = None,
-) -> Iterator[tuple[md.Trajectory, np.ndarray]]:
-    """Chunks of the concatenated inputs, after the frame range and stride.
-
-    Yields (trajectory, frame indices in the concatenated input). Used by
-    :func:`prep` and :func:`torsionkit.dihedral_table`.
-
-    Parameters
-    ----------
-    inputs : path or sequence of paths
-    top : path, mdtraj.Topology or mdtraj.Trajectory, optional
-        Topology for inputs whose format has none (XTC, DCD, ...).
-    stride : int
-    frames : str, slice or (start, stop), optional
-        See :func:`parse_frames`.
-    chunk : int
-        Frames read at a time.
-    counter : dict, optional
-        Filled with ``n_frames_in``, ``n_atoms_in``, ``n_chunks`` and ``topology``.
-
-    Raises
-    ------
-    FileNotFoundError, ValueError
-        As :func:`prep`.
-    """
-    stride = _positive_int(stride, "stride")
-    chunk = _positive_int(chunk, "chunk")
-    start, stop = parse_frames(frames)
-    if isinstance(inputs, _Resolved):
-        paths, topology = inputs.paths, inputs.topology
-    else:
-        paths, topology = _topologies(inputs, top)
-    counter = {} if counter is None else counter
-    counter.update(n_frames_in=0, n_atoms_in=topology.n_atoms, n_chunks=0, topology=topology)
-    offset = 0  # index of the chunk's first frame in the concatenated input
-    for path in paths:
-        for traj in iter_chunks(path, topology, chunk):
-            counter["n_frames_in"] += traj.n_frames
-            counter["n_chunks"] += 1
-            index = np.arange(offset, offset + traj.n_frames)
-            offset += traj.n_frames
-            keep = (index >= start) & ((index - start) % stride == 0)
-            if stop is not None:
-                keep &= index < stop
-            if keep.any():
-                picked = np.flatnonzero(keep)
-                sub = traj if picked.size == traj.n_frames else traj[picked]
-                sub.topology = topology
-                yield sub, index[picked]
-            if stop is not None and offset >= stop:
-                return
 
 
 def _reference(reference, top, topology: md.Topology) -> md.Trajectory:
@@ -367,10 +210,17 @@ def prep(
     t0 = time.perf_counter()
     output = os.fspath(output)
     check_output_format(output)
-    stride = _positive_int(stride, "stride")
-    chunk = _positive_int(chunk, "chunk")
+    stride = positive_int(stride, "stride")
+    chunk = positive_int(chunk, "chunk")
     parse_frames(frames)
-    paths, topology = _topologies(inputs, top)
+    in_paths = [inputs] if isinstance(inputs, (str, os.PathLike)) else list(inputs)
+    check_outputs(
+        inputs=[("input", in_paths), ("top", top if isinstance(top, (str, os.PathLike)) else None),
+                ("reference", reference)],
+        outputs=[("output", output)],
+    )  # fmt: skip
+    resolved = resolve_inputs(in_paths, top)
+    paths, topology = resolved.paths, resolved.topology
     keep = select_atoms(topology, select, strip_solvent, strip_hydrogens, paths[0])
     subset = None if keep.size == topology.n_atoms else keep
     out_topology = topology if subset is None else topology.subset(subset)
@@ -401,10 +251,9 @@ def prep(
         steps.append(f"kept {keep.size} atoms")
     summary = PrepSummary(inputs=paths, output=output, n_atoms_out=int(keep.size), steps=steps)
     counter: dict = {}
-    with atomic_output(output) as tmp:
-        writer = ChunkWriter(tmp)
+    with Transaction() as transaction:
+        writer = ChunkWriter(transaction.add(output), output)
         try:
-            resolved = _Resolved(paths, topology)
             for traj, _ in iter_frames(resolved, top, stride, frames, chunk, counter):
                 if make_whole:
                     if traj.unitcell_vectors is None:

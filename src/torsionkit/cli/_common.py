@@ -1,6 +1,6 @@
 """Options and loaders shared by the subcommands.
 
-Input files are read through :mod:`torsionkit.io.stream`, so a broken PDB
+Input files are read through :mod:`torsionkit.io`, so a broken PDB
 is reported with its file name and line number, whichever subcommand reads it.
 """
 
@@ -89,7 +89,7 @@ def load_trajectory(path: str, top=None):
     """Every frame of `path`, with errors that name the file (and PDB line)."""
     import mdtraj as md
 
-    from torsionkit.io.stream import iter_chunks, open_input
+    from torsionkit.io import iter_chunks, open_input
 
     topology, _ = open_input(path, top)
     chunks = [c for c in iter_chunks(path, topology, 100_000) if c.n_frames]
@@ -100,7 +100,7 @@ def load_trajectory(path: str, top=None):
 
 def load_frame(path: str, top=None, frame: int = 0):
     """Frame `frame` of `path`, streamed (the rest of the file is not kept in memory)."""
-    from torsionkit.io.stream import iter_chunks, open_input
+    from torsionkit.io import iter_chunks, open_input
 
     if frame < 0:
         raise CommandError(f"--frame must be >= 0, got {frame}")

@@ -49,13 +49,19 @@ def run(args) -> int:
     if is_batch(args):
         return run_batch(args, single=run)
     import torsionkit as tk
-    from torsionkit.dihedrals import check_plot_path
+    from torsionkit.dihedrals import check_plot_path, check_table_path
+    from torsionkit.io import Transaction, check_outputs
 
+    check_table_path(args.output)
     if args.plot is not None:
         check_plot_path(args.plot)  # fail before the work, not after it
+    check_outputs(
+        inputs={"IN": args.inputs, "--top": args.top},
+        outputs={"-o": args.output, "--plot": args.plot},
+    )
     table = tk.dihedral_table(
         args.inputs,
-        args.output,
+        None,
         top=args.top,
         named=args.named,
         rotatable=args.rotatable,
@@ -64,8 +70,13 @@ def run(args) -> int:
         frames=args.frames,
         chunk=args.chunk,
     )
-    if args.plot is not None:
-        table.plot(args.plot)
+    # Table and plot are renamed into place together, after both are written.
+    with Transaction() as transaction:
+        tmp = transaction.add(args.output, "-o")
+        plot_tmp = None if args.plot is None else transaction.add(args.plot, "--plot")
+        table.save(tmp)
+        if plot_tmp is not None:
+            table.plot(plot_tmp)
     plot = f" and {args.plot}" if args.plot else ""
     print(
         f"torsionkit dihedrals: {len(table.labels)} torsions x {len(table)} frames "

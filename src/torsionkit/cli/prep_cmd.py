@@ -62,7 +62,13 @@ def run(args) -> int:
     if is_batch(args):
         return run_batch(args, single=run)
     import torsionkit as tk
+    from torsionkit.io import check_output_format, check_outputs
 
+    check_output_format(args.output, "-o")
+    check_outputs(
+        inputs={"IN": args.inputs, "--top": args.top, "--reference": args.reference},
+        outputs={"-o": args.output},
+    )
     summary = tk.prep(
         args.inputs,
         args.output,

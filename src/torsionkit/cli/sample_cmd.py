@@ -84,12 +84,22 @@ def run(args) -> int:
         return run_batch(args, single=run)
     from torsionkit import Molecule
     from torsionkit.cli import CommandError
+    from torsionkit.io import check_output_format, check_outputs
     from torsionkit.sampling import BackboneShear, MonteCarlo, ReplicaExchange, SingleTorsion
 
     if args.restart is not None and not Path(args.restart).exists():
         raise CommandError(f"restart file {args.restart!r} does not exist")
-    if Path(args.output).resolve() == Path(args.input).resolve():
-        raise CommandError("output must not be the input file")
+    # Sampled frames have no periodic cell: the rules of the one writer, before the work.
+    check_output_format(args.output, "-o", has_box=False)
+    checkpoint = args.checkpoint
+    if checkpoint is not None and not checkpoint.endswith(".npz"):
+        checkpoint += ".npz"  # what save_checkpoint writes
+    check_outputs(
+        inputs={"IN": args.input, "--top": args.top, "--restart": args.restart},
+        outputs={"-o": args.output, "--log": args.log, "--checkpoint": checkpoint},
+        # Continuing a run may update its own checkpoint: it is read whole first.
+        allow=[("--checkpoint", "--restart")],
+    )
     frame = load_frame(args.input, args.top, args.frame)
     mol = Molecule.from_trajectory(frame)
     forcefield = make_forcefield(args.forcefield, frame, mol)

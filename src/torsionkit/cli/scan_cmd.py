@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import argparse
 import re
-from pathlib import Path
 
 from torsionkit.cli._batch import BatchSpec, add_batch_options, is_batch, run_batch
 from torsionkit.cli._common import (
@@ -14,7 +13,7 @@ from torsionkit.cli._common import (
     make_forcefield,
     parse_quartet,
 )
-from torsionkit.errors import InputError, InputFileNotFoundError
+from torsionkit.errors import InputError
 
 __all__ = ["register", "run"]
 
@@ -143,23 +142,12 @@ def _named(molecule, text: str):
 
 def _check_outputs(args) -> None:
     """Refuse, before any work, outputs that could not all be written."""
+    from torsionkit.io import check_outputs
+
     options = {"-o": args.output, "--csv": args.csv, "--json": args.json, "--plot": args.plot}
-    given = {option: path for option, path in options.items() if path}
-    if not given:
+    if not any(options.values()):
         raise InputError("nothing to write: give -o, --csv, --json or --plot")
-    seen: dict[Path, str] = {}
-    for option, path in given.items():
-        parent = Path(path).parent
-        if not parent.is_dir():
-            raise InputFileNotFoundError(
-                f"output directory {str(parent)!r} of {path} does not exist"
-            )
-        if Path(path).is_dir():
-            raise InputError(f"{option} {path} is a directory: give a file name")
-        key = Path(path).resolve()
-        if key in seen:
-            raise InputError(f"{seen[key]} and {option} both write {path}")
-        seen[key] = option
+    check_outputs(inputs={"IN": args.input, "--top": args.top}, outputs=options)
     if args.plot:
         from torsionkit.plot import check_image_path
 
@@ -210,14 +198,8 @@ def run(args) -> int | None:
         molecule=molecule,
         allow_large_grid=args.allow_large_grid,
     )
-    if args.output:
-        result.save(args.output)
-    if args.csv:
-        result.to_csv(args.csv)
-    if args.json:
-        result.to_json(args.json)
-    if args.plot:
-        result.plot(args.plot)
+    # All outputs or none: renamed into place together once every one is written.
+    result.write(output=args.output, csv=args.csv, json=args.json, plot=args.plot)
     low = result.minimum
     where = ", ".join(
         f"{label}={angle:g}" for label, angle in zip(result.labels, result.angles[low], strict=True)

@@ -50,13 +50,10 @@ def register(subparsers) -> None:
 
 
 def run(args) -> int:
-    import os
-
     import numpy as np
 
     import torsionkit as tk
-    from torsionkit.io.atomic import atomic_output
-    from torsionkit.io.stream import check_output_format
+    from torsionkit.io import atomic_output, check_output_format, check_outputs, write_trajectory
 
     quartets = [parse_quartet(text) for text in args.torsion]
     if len(args.angle) != len(quartets):
@@ -66,20 +63,18 @@ def run(args) -> int:
         )
     if not all(np.isfinite(args.angle)):
         raise CommandError(f"--angle must be finite, got {args.angle}")
-    check_output_format(args.output)
-    if (
-        os.path.exists(args.input)
-        and os.path.exists(args.output)
-        and os.path.samefile(args.input, args.output)
-    ):
-        raise CommandError(f"output {args.output!r} is the input: write to another file")
+    check_output_format(args.output, "-o")
+    check_outputs(inputs={"IN": args.input, "--top": args.top}, outputs={"-o": args.output})
     traj = load_trajectory(args.input, args.top)
+    check_output_format(
+        args.output, "-o", n_frames=traj.n_frames, has_box=traj.unitcell_vectors is not None
+    )
     mol = tk.Molecule.from_trajectory(traj, infer_bonds=args.infer_bonds)
     torsions = mol.torsions(np.array(quartets, dtype=np.int64), move=args.move)
     move = tk.rotate_dihedrals if args.rotate else tk.set_dihedrals
     move(traj, torsions, np.array(args.angle), inplace=True, molecule=mol)
-    with atomic_output(args.output) as tmp:
-        traj.save(str(tmp))
+    with atomic_output(args.output, "-o") as tmp:
+        write_trajectory(traj, tmp, args.output)
     verb = "turned" if args.rotate else "set"
     print(
         f"torsionkit set: {verb} {len(torsions)} torsion(s) in {traj.n_frames} frame(s); "

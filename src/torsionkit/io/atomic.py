@@ -1,45 +1,169 @@
-"""File helpers shared by the jobs: atomic output and trajectory loading."""
+"""All-or-nothing output: temporaries beside the targets, renamed into place together.
+
+A :class:`Transaction` hands out one temporary path per output, beside its
+target and with its extension (so mdtraj and matplotlib pick the same
+format). Every folder is checked, and a temporary file is created there and
+removed, before the work; when the block succeeds every temporary is renamed
+onto its target, and on any failure (or interruption) every temporary is
+removed, so a failed run leaves no output, whole or partial.
+
+Temporaries are named ``.<target name>.tktmp-<pid>-<random><ext>``. A process
+killed outright (SIGKILL) cannot remove its own; the next run writing the
+same target removes those whose process is gone.
+"""
 
 from __future__ import annotations
 
 import contextlib
 import os
-import tempfile
+import secrets
 from collections.abc import Iterator
 from pathlib import Path
 
-from torsionkit.errors import InputFileNotFoundError
+from torsionkit.errors import InputError, InputFileNotFoundError
+from torsionkit.io import mdtraj_compat as compat
 
-__all__ = ["atomic_output"]
+__all__ = ["Transaction", "atomic_output", "check_output_path", "remove_stale_temporaries"]
+
+_TAG = ".tktmp-"
+
+
+def _folder(target: Path) -> Path:
+    return target.parent if str(target.parent) else Path(".")
+
+
+def check_output_path(path: str | os.PathLike, name: str = "output") -> Path:
+    """Check that `path` can be written: its folder exists, it is not a folder itself.
+
+    Raises
+    ------
+    FileNotFoundError
+        If the folder of `path` does not exist.
+    ValueError
+        If `path` is a folder, or its folder is not a folder.
+    """
+    target = Path(path)
+    folder = _folder(target)
+    if not folder.exists():
+        raise InputFileNotFoundError(
+            f"{name} {str(target)!r}: output directory {str(folder)!r} does not exist"
+        )
+    if not folder.is_dir():
+        raise InputError(f"{name} {str(target)!r}: {str(folder)!r} is not a directory")
+    if target.is_dir():
+        raise InputError(f"{name} {str(target)!r} is a directory: give a file name")
+    return target
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except (PermissionError, OSError):
+        return True
+    return True
+
+
+def remove_stale_temporaries(path: str | os.PathLike) -> list[Path]:
+    """Remove temporaries of `path` left by runs that were killed; returns those removed.
+
+    Only files named as this module names them, whose process no longer
+    exists, are removed: a run writing the same target at the same time keeps
+    its files.
+    """
+    target = Path(path)
+    removed = []
+    for candidate in _folder(target).glob(f".{target.name}{_TAG}*"):
+        pid_text = candidate.name[len(target.name) + 1 + len(_TAG) :].split("-", 1)[0]
+        if not pid_text.isdigit() or int(pid_text) == os.getpid() or _alive(int(pid_text)):
+            continue
+        with contextlib.suppress(FileNotFoundError, IsADirectoryError, PermissionError):
+            candidate.unlink()
+            removed.append(candidate)
+    return removed
+
+
+class Transaction:
+    """Several outputs written to temporaries and renamed into place together.
+
+    Use as a context manager: the renames happen when the block ends without
+    an exception; otherwise every temporary is removed.
+
+    Examples
+    --------
+    >>> with Transaction() as out:                       # doctest: +SKIP
+    ...     traj.save(out.add("scan.dcd"))
+    ...     write_table(out.add("scan.csv"))
+    """
+
+    def __init__(self):
+        self._temps: dict[Path, Path] = {}
+
+    def add(self, path: str | os.PathLike, name: str = "output") -> Path:
+        """Check `path` and return the temporary path to write instead.
+
+        Raises
+        ------
+        FileNotFoundError, ValueError
+            As :func:`check_output_path`.
+        OSError
+            If no file can be created in the folder (read-only, full, ...).
+        """
+        target = check_output_path(path, name)
+        if target in self._temps:
+            return self._temps[target]
+        remove_stale_temporaries(target)
+        suffix = compat.extension(target) or target.suffix or ".tmp"
+        token = secrets.token_hex(4)
+        tmp = _folder(target) / f".{target.name}{_TAG}{os.getpid()}-{token}{suffix}"
+        # Probe the folder now, not after the work: a read-only folder fails here.
+        with open(tmp, "x"):
+            pass
+        os.unlink(tmp)  # mdtraj's writers refuse to overwrite an existing file
+        self._temps[target] = tmp
+        return tmp
+
+    def commit(self) -> None:
+        """Rename every temporary that was written onto its target."""
+        try:
+            for target, tmp in self._temps.items():
+                if tmp.exists():
+                    os.replace(tmp, target)
+        finally:
+            self.abort()
+
+    def abort(self) -> None:
+        """Remove every temporary (and files a writer added beside one)."""
+        for tmp in self._temps.values():
+            for leftover in [tmp, *tmp.parent.glob(tmp.name + ".*")]:
+                with contextlib.suppress(FileNotFoundError, IsADirectoryError):
+                    leftover.unlink()
+        self._temps = {}
+
+    def __enter__(self) -> Transaction:
+        return self
+
+    def __exit__(self, exc_type, exc, tb) -> None:
+        if exc_type is None:
+            self.commit()
+        else:
+            self.abort()
 
 
 @contextlib.contextmanager
-def atomic_output(path: str | os.PathLike) -> Iterator[Path]:
+def atomic_output(path: str | os.PathLike, name: str = "output") -> Iterator[Path]:
     """Yield a temporary path beside `path`; rename it onto `path` on success.
 
-    The temporary file keeps the extension of `path`, so mdtraj picks the same
-    format from it. If the body raises (or is interrupted), the temporary file
-    is removed and `path` is left as it was: a failed run never leaves a
-    half-written output behind.
+    A :class:`Transaction` of one output: if the body raises (or is
+    interrupted), the temporary file is removed and `path` is left as it was.
 
     Raises
     ------
     FileNotFoundError
         If the directory of `path` does not exist.
+    ValueError
+        If `path` is a directory.
     """
-    target = Path(path)
-    directory = target.parent if str(target.parent) else Path(".")
-    if not directory.is_dir():
-        raise InputFileNotFoundError(f"output directory {str(directory)!r} does not exist")
-    suffix = "".join(target.suffixes) or ".tmp"
-    fd, tmp_name = tempfile.mkstemp(prefix=f".{target.stem}.", suffix=suffix, dir=directory)
-    os.close(fd)
-    # mdtraj refuses to overwrite an existing file, so hand it a fresh name.
-    os.unlink(tmp_name)
-    tmp = Path(tmp_name)
-    try:
-        yield tmp
-        os.replace(tmp, target)
-    finally:
-        with contextlib.suppress(FileNotFoundError):
-            tmp.unlink()
+    with Transaction() as transaction:
+        yield transaction.add(path, name)

@@ -1,52 +1,46 @@
-"""Chunked trajectory reading and writing for the streaming jobs (prep, dihedrals).
+"""Streamed reading of trajectories: topologies, chunks of frames, concatenated inputs.
 
-mdtraj reads every format, but its ``iterload`` loads a whole PDB file before
-cutting it into chunks, and its PDB parser reports a broken line as a bare
-``could not convert string to float``. PDB input is therefore read here model by
-model: the topology (and box) comes from mdtraj's reader on the first model, the
-coordinates of every model are parsed from columns 31-54 and checked line by
-line, so an error names the file and the line. Other formats go through
-``mdtraj.iterload``.
-
-Writing keeps one open mdtraj file object per output and appends each chunk,
-with the unit conversions of ``mdtraj.Trajectory.save_*``; formats whose mdtraj
-writer cannot append are collected and saved once at the end.
+PDB files go through the line-checking reader of :mod:`torsionkit.io.pdb`;
+other formats through ``mdtraj.iterload``. Every chunk is checked for
+non-finite coordinates, and the atom count of XTC and DCD files is read from
+their header before any frame is, so a mismatch with the topology is an
+error naming both counts, not a failed allocation.
 """
 
 from __future__ import annotations
 
 import contextlib
-import gzip
 import os
+import struct
 import sys
-import tempfile
 import warnings
-from collections.abc import Iterator
-from pathlib import Path
+from collections.abc import Iterator, Sequence
+from dataclasses import dataclass
 
 import mdtraj as md
 import numpy as np
-from mdtraj.core.trajectory import _TOPOLOGY_EXTS, _get_extension
-from mdtraj.formats.registry import FormatRegistry
 
-from torsionkit.errors import FileFormatError, InputError, InputFileNotFoundError, MissingExtraError
+from torsionkit._validation import describe
+from torsionkit.errors import FileFormatError, InputError, InputTypeError, TorsionkitError
+from torsionkit.io import mdtraj_compat as compat
+from torsionkit.io.formats import (
+    PDB_EXTS,
+    check_input_format,
+    check_topology_format,
+)
+from torsionkit.io.pdb import iter_pdb, pdb_topology
 
 __all__ = [
-    "ChunkWriter",
-    "PDBFormatError",
-    "check_output_format",
+    "Resolved",
     "describe_atom",
     "iter_chunks",
+    "iter_frames",
     "load_topology",
     "open_input",
+    "parse_frames",
+    "positive_int",
+    "resolve_inputs",
 ]
-
-_COORD_RECORDS = ("ATOM  ", "HETATM")
-_PDB_EXTS = (".pdb", ".pdb.gz")
-
-
-class PDBFormatError(FileFormatError):
-    """A PDB line that cannot be read; the message names the file and the line."""
 
 
 def describe_atom(topology: md.Topology, index: int) -> str:
@@ -55,223 +49,50 @@ def describe_atom(topology: md.Topology, index: int) -> str:
     return f"{index} ({atom.name}, {atom.residue})"
 
 
-def _extension(path: str | os.PathLike) -> str:
-    return _get_extension(os.fspath(path)).lower()
-
-
-def check_input_format(path: str | os.PathLike, name: str = "input") -> str:
-    """Check that `path` exists and mdtraj reads its format; returns the extension."""
-    path = os.fspath(path)
-    if not os.path.exists(path):
-        raise InputFileNotFoundError(f"{name} {path!r} does not exist")
-    if os.path.isdir(path):
-        raise InputError(f"{name} {path!r} is a directory, not a trajectory file")
-    ext = _extension(path)
-    if ext not in FormatRegistry.loaders:
-        known = " ".join(sorted(FormatRegistry.loaders))
-        raise InputError(
-            f"{name} {path!r}: unknown format {ext or '(no extension)'!r}; mdtraj reads {known}"
-        )
-    return ext
-
-
-def check_output_format(path: str | os.PathLike, name: str = "output") -> str:
-    """Check that mdtraj writes the format of `path`; returns the extension."""
-    ext = _extension(path)
-    if ext not in ChunkWriter.streamed and ext not in _savers():
-        known = " ".join(sorted(set(ChunkWriter.streamed) | set(_savers())))
-        raise InputError(
-            f"{name} {os.fspath(path)!r}: mdtraj cannot write format "
-            f"{ext or '(no extension)'!r}; it writes {known}"
-        )
-    if ext in (".h5", ".lh5"):
-        import importlib.util
-
-        if importlib.util.find_spec("tables") is None:
-            raise MissingExtraError(
-                f"{name} {os.fspath(path)!r}: mdtraj writes {ext} with PyTables, "
-                "which is not installed (pip install tables)"
-            )
-    return ext
-
-
-def _savers() -> dict:
-    # The saver table is built per instance; an empty trajectory is enough to ask.
-    return md.Trajectory(np.zeros((0, 0, 3), np.float32), md.Topology())._savers()
-
-
-# ---------------------------------------------------------------- PDB reading
-
-
-def _open_text(path: str):
-    if path.lower().endswith(".gz"):
-        return gzip.open(path, "rt")
-    return open(path)
-
-
-def _coordinates(lines: list[str], linenos: list[int], path: str) -> np.ndarray:
-    """Coordinates (n, 3) in nm, float32, of ATOM/HETATM lines; mdtraj's rounding."""
+def _read_topology(path: str, name: str) -> md.Topology:
+    """``mdtraj.load_topology`` of a file whose format holds one (checked by the caller)."""
+    if compat.extension(path) in PDB_EXTS:
+        return pdb_topology(path)
     try:
-        angstrom = np.array([(s[30:38], s[38:46], s[46:54]) for s in lines], dtype=np.float64)
-    except ValueError:
-        angstrom = None
-    if angstrom is None or not np.all(np.isfinite(angstrom)):
-        for line, lineno in zip(lines, linenos, strict=True):
-            _check_coordinate_line(line, lineno, path)
-        raise PDBFormatError(f"{path}: unreadable coordinates")  # pragma: no cover
-    # mdtraj parses to float64 Angstrom, converts to nm, then stores float32.
-    return (angstrom / 10.0).astype(np.float32)
-
-
-def _check_coordinate_line(line: str, lineno: int, path: str) -> None:
-    body = line.rstrip("\r\n")
-    record = body[:6].strip()
-    if len(body) < 54:
-        raise PDBFormatError(
-            f"{path}, line {lineno}: {record} record is truncated after column {len(body)} "
-            f"(x, y, z need columns 31-54): {body!r}"
-        )
-    for label, field in (("x", body[30:38]), ("y", body[38:46]), ("z", body[46:54])):
-        try:
-            value = float(field)
-        except ValueError:
-            value = None
-        if value is None or not np.isfinite(value):
-            raise PDBFormatError(
-                f"{path}, line {lineno}: {record} record has an unreadable {label} coordinate "
-                f"{field!r} in columns 31-54 {body[30:54]!r}"
-            )
-
-
-class _PDBModels:
-    """Iterate over the models of a PDB file: (coordinate lines, their line numbers)."""
-
-    def __init__(self, path: str):
-        self.path = path
-        self.header: list[str] = []  # every line before the first model ends
-
-    def __iter__(self) -> Iterator[tuple[list[str], list[int], int]]:
-        lines: list[str] = []
-        linenos: list[int] = []
-        in_first = True
-        last = 0
-        with _open_text(self.path) as handle:
-            for lineno, line in enumerate(handle, start=1):
-                last = lineno
-                record = line[:6]
-                if in_first:
-                    self.header.append(line)
-                if record in _COORD_RECORDS:
-                    if len(line.rstrip("\r\n")) < 54:
-                        _check_coordinate_line(line, lineno, self.path)
-                    lines.append(line)
-                    linenos.append(lineno)
-                elif record.startswith("ENDMDL") or (record.startswith("MODEL") and lines):
-                    if lines:
-                        yield lines, linenos, lineno
-                    lines, linenos = [], []
-                    in_first = False
-        if lines:
-            yield lines, linenos, last
-
-
-def _conect_lines(path: str, header: list[str]) -> list[str]:
-    """CONECT records after the first model (files put them after the last one)."""
-    skip = len(header)
-    with _open_text(path) as handle:
-        return [
-            line
-            for number, line in enumerate(handle)
-            if number >= skip and line.startswith("CONECT")
-        ]
-
-
-def _load_first_model(header: list[str], path: str) -> md.Trajectory:
-    """mdtraj's reading of the header and first model: topology, box, bonds."""
-    header = header + _conect_lines(path, header)
-    fd, tmp = tempfile.mkstemp(suffix=".pdb", prefix=".torsionkit-model1-")
-    try:
-        with os.fdopen(fd, "w") as handle:
-            handle.writelines(header)
-            handle.write("\nEND\n")
-        with warnings.catch_warnings():
+        with warnings.catch_warnings(), _quiet_fd(1), _quiet_fd(2):
             warnings.simplefilter("ignore")
-            return md.load_pdb(tmp)
-    except ValueError as exc:
-        raise PDBFormatError(f"{path}: mdtraj cannot read the first model: {exc}") from exc
-    finally:
-        with contextlib.suppress(FileNotFoundError):
-            os.unlink(tmp)
+            return md.load_topology(path)
+    except (MemoryError, RecursionError):
+        raise
+    except ImportError as exc:
+        raise _missing_package(path, name, exc) from None
+    except Exception as exc:  # mdtraj's readers raise assorted types on a bad file
+        text = str(exc).strip()
+        raise FileFormatError(
+            f"{name} {path!r}: cannot read its topology, the file looks truncated or "
+            f"corrupt ({type(exc).__name__}: {text.splitlines()[0] if text else 'no message'})"
+        ) from exc
 
 
-def _scan_pdb(path: str) -> None:
-    """Check every coordinate line of a PDB file; raises naming the first bad line."""
-    with _open_text(path) as handle:
-        for lineno, line in enumerate(handle, start=1):
-            if line[:6] in _COORD_RECORDS:
-                _check_coordinate_line(line, lineno, path)
+def _missing_package(path: str, name: str, exc: ImportError):
+    from torsionkit.errors import MissingExtraError
 
-
-def _iter_pdb(path: str, chunk: int) -> Iterator[md.Trajectory]:
-    models = _PDBModels(path)
-    iterator = iter(models)
-    try:
-        lines, linenos, _ = next(iterator)
-    except StopIteration:
-        raise PDBFormatError(f"{path}: no ATOM or HETATM records") from None
-    xyz0 = _coordinates(lines, linenos, path)
-    first = _load_first_model(models.header, path)
-    n_atoms = first.n_atoms
-    if first.n_atoms != len(lines) or not np.array_equal(first.xyz[0], xyz0):
-        # Alternate locations or atoms out of residue order: mdtraj's reader
-        # drops or reorders lines, so line-by-line parsing would not match it.
-        # Check the lines, then let mdtraj read the whole file.
-        iterator.close()
-        _scan_pdb(path)
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore")
-            traj = md.load_pdb(path)
-        for start in range(0, traj.n_frames, chunk):
-            yield traj[start : start + chunk]
-        return
-    topology = first.topology
-    box = (first.unitcell_lengths, first.unitcell_angles)
-    frames = [xyz0]
-    n_models = 1
-
-    def emit(frames, first_index):
-        xyz = np.stack(frames)
-        n = len(frames)
-        return md.Trajectory(
-            xyz,
-            topology,
-            time=np.arange(first_index, first_index + n, dtype=np.float64),
-            unitcell_lengths=None if box[0] is None else np.repeat(box[0][:1], n, axis=0),
-            unitcell_angles=None if box[1] is None else np.repeat(box[1][:1], n, axis=0),
-        )
-
-    emitted = 0
-    for lines, linenos, end_line in iterator:
-        n_models += 1
-        if len(lines) != n_atoms:
-            raise PDBFormatError(
-                f"{path}, line {end_line}: model {n_models} has {len(lines)} atoms, "
-                f"model 1 has {n_atoms}"
-            )
-        frames.append(_coordinates(lines, linenos, path))
-        if len(frames) == chunk:
-            yield emit(frames, emitted)
-            emitted += len(frames)
-            frames = []
-    if frames:
-        yield emit(frames, emitted)
-
-
-# ---------------------------------------------------------------- input
+    module = getattr(exc, "name", None) or "a package"
+    if "PyTables" in str(exc):
+        module = "tables (PyTables)"
+    return MissingExtraError(
+        f"{name} {path!r}: mdtraj reads {compat.extension(path)} files with {module}, which "
+        f"is not installed (pip install {module.split()[0]})"
+    )
 
 
 def load_topology(path: str | os.PathLike, top=None, name: str = "input") -> md.Topology:
     """The topology of an input: its own if its format has one, else `top`'s.
+
+    Parameters
+    ----------
+    path : path-like
+        A trajectory in any format mdtraj reads.
+    top : path, mdtraj.Topology or mdtraj.Trajectory, optional
+        Topology for formats without one: any file ``mdtraj.load_topology``
+        reads (PSF, prmtop/parm7, GRO, MOL2, PDB, mmCIF, HDF5, ...).
+    name : str
+        What to call `path` in messages.
 
     Raises
     ------
@@ -281,40 +102,39 @@ def load_topology(path: str | os.PathLike, top=None, name: str = "input") -> md.
     """
     path = os.fspath(path)
     ext = check_input_format(path, name)
-    if ext in _PDB_EXTS:
-        models = _PDBModels(path)
-        for lines, linenos, _ in models:
-            _coordinates(lines, linenos, path)
-            break
-        else:
-            raise PDBFormatError(f"{path}: no ATOM or HETATM records")
-        return _load_first_model(models.header, path).topology
-    if ext in _TOPOLOGY_EXTS:
-        try:
-            with warnings.catch_warnings():
-                warnings.simplefilter("ignore")
-                return md.load_topology(path)
-        except (MemoryError, RecursionError):
-            raise
-        except Exception as exc:  # mdtraj's readers raise assorted types on a bad file
-            text = str(exc).strip()
-            raise InputError(
-                f"{name} {path!r}: cannot read its topology, the file looks truncated or "
-                f"corrupt ({type(exc).__name__}: {text.splitlines()[0] if text else 'no message'})"
-            ) from exc
+    if ext in compat.topology_extensions():
+        return _read_topology(path, name)
     if top is None:
         raise InputError(f"{name} {path!r} holds no topology: give one with top= (--top)")
+    return as_topology(top)
+
+
+def as_topology(top, name: str = "top") -> md.Topology:
+    """A topology from a path (any format ``mdtraj.load_topology`` reads), Topology or Trajectory.
+
+    Raises
+    ------
+    FileNotFoundError, ValueError, TypeError
+        For a missing or unreadable file, or another type.
+    """
     if isinstance(top, md.Trajectory):
         return top.topology
     if isinstance(top, md.Topology):
         return top
-    return load_topology(top, name="top")
+    if not isinstance(top, (str, os.PathLike)):
+        raise InputTypeError(f"{name} must be a path or an mdtraj Topology, got {describe(top)}")
+    path = os.fspath(top)
+    check_topology_format(path, name)
+    return _read_topology(path, name)
 
 
 def open_input(path, top=None, name: str = "input") -> tuple[md.Topology, str]:
     """Validate an input file and return (topology, extension)."""
     topology = load_topology(path, top, name)
-    return topology, _extension(path)
+    return topology, compat.extension(path)
+
+
+# ---------------------------------------------------------------- chunks
 
 
 def iter_chunks(path, topology: md.Topology, chunk: int) -> Iterator[md.Trajectory]:
@@ -328,28 +148,36 @@ def iter_chunks(path, topology: md.Topology, chunk: int) -> Iterator[md.Trajecto
         If the file's atom count differs from the topology's.
     """
     path = os.fspath(path)
-    ext = _extension(path)
-    if ext in _PDB_EXTS:
-        for traj in _iter_pdb(path, chunk):
+    ext = compat.extension(path)
+    if ext in PDB_EXTS:
+        for traj in iter_pdb(path, chunk):
             if traj.n_atoms != topology.n_atoms:
                 raise InputError(
                     f"{path} has {traj.n_atoms} atoms, the topology has {topology.n_atoms}"
                 )
             yield traj
         return
-    kwargs = {} if ext in _TOPOLOGY_EXTS else {"top": topology}
-    # The xdrfile C library prints "(xdrfile error) ..." on a cut XTC/TRR
-    # file; the error raised afterwards says it, so keep stderr to one line.
-    quiet = _quiet_c_stderr if ext in (".xtc", ".trr") else contextlib.nullcontext
+    kwargs = {} if ext in compat.topology_extensions() else {"top": topology}
+    n_file = _header_atoms(path, ext)
+    if n_file is not None and n_file != topology.n_atoms:
+        raise InputError(
+            f"{path} has {n_file} atoms per frame, the topology has {topology.n_atoms}"
+        )
+    offset = 0
     try:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
-            chunks = md.iterload(path, chunk=chunk, **kwargs)
+            # C readers print on their own: xdrfile "(xdrfile error) ..." on a
+            # cut XTC/TRR (stderr), the DCD plugin "dcdplugin) ..." (stdout).
+            with _quiet_fd(1), _quiet_fd(2):
+                chunks = md.iterload(path, chunk=chunk, **kwargs)
             while True:
-                with quiet():
+                with _quiet_fd(1), _quiet_fd(2):
                     traj = next(chunks, None)
                 if traj is None:
                     return
+                check_finite(traj.xyz, path, offset, topology)
+                offset += traj.n_frames
                 yield traj
     except ValueError as exc:
         text = str(exc)
@@ -360,8 +188,10 @@ def iter_chunks(path, topology: md.Topology, chunk: int) -> Iterator[md.Trajecto
                 f"per frame, the topology has {topology.n_atoms}"
             ) from exc
         raise InputError(f"{path}: {text.splitlines()[0] if text else 'unreadable'}") from exc
-    except (MemoryError, RecursionError):
+    except (MemoryError, RecursionError, TorsionkitError):
         raise
+    except ImportError as exc:
+        raise _missing_package(path, "input", exc) from None
     except Exception as exc:
         # mdtraj's readers fail on a cut or corrupt file with RuntimeError
         # (XTC, TRR), bare Exception (GRO) and others: name the file instead.
@@ -372,191 +202,240 @@ def iter_chunks(path, topology: md.Topology, chunk: int) -> Iterator[md.Trajecto
         ) from exc
 
 
+def check_finite(xyz: np.ndarray, path: str, first_frame: int, topology: md.Topology) -> None:
+    """Raise naming the first frame and atom whose coordinates are NaN or infinite."""
+    finite = np.isfinite(xyz)
+    if finite.all():
+        return
+    frame, atom = (int(v) for v in np.argwhere(~finite.all(axis=2))[0])
+    raise FileFormatError(
+        f"{path}, frame {first_frame + frame}: atom {describe_atom(topology, atom)} has "
+        f"non-finite coordinates {xyz[frame, atom].tolist()}"
+    )
+
+
 @contextlib.contextmanager
-def _quiet_c_stderr():
-    """Send file descriptor 2 (what C code writes to) to /dev/null for the block."""
+def _quiet_fd(fd: int):
+    """Send file descriptor `fd` (what C code writes to) to /dev/null for the block."""
+    stream = sys.stdout if fd == 1 else sys.stderr
     try:
-        sys.stderr.flush()
-        saved = os.dup(2)
+        stream.flush()
+        saved = os.dup(fd)
     except (OSError, ValueError, AttributeError):
         yield
         return
     devnull = os.open(os.devnull, os.O_WRONLY)
     try:
-        os.dup2(devnull, 2)
+        os.dup2(devnull, fd)
         yield
     finally:
-        os.dup2(saved, 2)
+        os.dup2(saved, fd)
         os.close(saved)
         os.close(devnull)
 
 
+def _header_atoms(path: str, ext: str) -> int | None:
+    """Atoms per frame from an XTC or DCD header (None for other formats or a bad header)."""
+    try:
+        with open(path, "rb") as handle:
+            head = handle.read(512)
+    except OSError:
+        return None
+    if ext == ".xtc" and len(head) >= 8:
+        magic, n_atoms = struct.unpack(">ii", head[:8])
+        return n_atoms if magic == 1995 else None
+    if ext == ".dcd" and len(head) >= 100:
+        for order in "<>":
+            (first,) = struct.unpack(order + "i", head[:4])
+            if first == 84 and head[4:8] == b"CORD":
+                at = 4 + 84 + 4  # end of the first record
+                (size,) = struct.unpack(order + "i", head[at : at + 4])
+                at += 4 + size + 4  # the title record
+                if at + 12 > len(head):
+                    return None
+                marker, n_atoms = struct.unpack(order + "ii", head[at : at + 8])
+                return n_atoms if marker == 4 else None
+    return None
+
+
 def _atoms_in_file(path: str) -> int | None:
-    with contextlib.suppress(Exception), md.open(path) as handle:
+    with contextlib.suppress(Exception), _quiet_fd(1), _quiet_fd(2), md.open(path) as handle:
         xyz = handle.read(n_frames=1)
         xyz = xyz[0] if isinstance(xyz, tuple) else xyz
         return int(np.asarray(xyz).shape[1])
     return None
 
 
-# ---------------------------------------------------------------- output
+# ---------------------------------------------------------------- concatenated inputs
 
 
-def _units(values, file_handle):
-    from mdtraj.utils import in_units_of
+def parse_frames(frames) -> tuple[int, int | None]:
+    """Frame range as (start, stop) from None, "START:STOP", a slice or a pair.
 
-    return in_units_of(values, md.Trajectory._distance_unit, file_handle.distance_unit)
+    Either end may be empty (``":100"``, ``"10:"``); indices are zero-based,
+    STOP exclusive, over the concatenated inputs.
 
-
-class ChunkWriter:
-    """Append trajectory chunks to one output file in any format mdtraj writes.
-
-    Formats in `streamed` are written chunk by chunk through an open mdtraj
-    file object; other formats are collected in memory and saved by
-    ``Trajectory.save`` on close.
+    Raises
+    ------
+    ValueError
+        For a negative index, STOP before START, a step in the slice, or text
+        that is not ``START:STOP``.
     """
-
-    streamed = (
-        ".xtc",
-        ".trr",
-        ".dcd",
-        ".h5",
-        ".nc",
-        ".ncdf",
-        ".netcdf",
-        ".pdb",
-        ".pdb.gz",
-        ".gro",
-        ".xyz",
-        ".lammpstrj",
-    )
-
-    def __init__(self, path: str | os.PathLike):
-        self.path = Path(path)
-        self.ext = check_output_format(path)
-        self.n_frames = 0
-        self._handle = None
-        self._held: list[md.Trajectory] = []
-
-    def write(self, traj: md.Trajectory) -> None:
-        """Append the frames of `traj` (its topology must be the output's)."""
-        if traj.n_frames == 0:
-            return
-        if self.ext not in self.streamed:
-            self._held.append(traj)
-        elif self.ext in _PDB_EXTS and self._handle is None:
-            # A single-frame PDB is written without MODEL records, as
-            # mdtraj's save_pdb does; so hold frame 0 until a second comes.
-            self._held.append(traj)
-            if sum(t.n_frames for t in self._held) > 1:
-                self._flush_held()
-        else:
-            self._append(traj)
-
-    def _flush_held(self) -> None:
-        held, self._held = self._held, []
-        for traj in held:
-            self._append(traj, multi=True)
-
-    def _append(self, traj: md.Trajectory, multi: bool = True) -> None:
-        from mdtraj.formats import (
-            DCDTrajectoryFile,
-            GroTrajectoryFile,
-            HDF5TrajectoryFile,
-            LAMMPSTrajectoryFile,
-            NetCDFTrajectoryFile,
-            PDBTrajectoryFile,
-            TRRTrajectoryFile,
-            XTCTrajectoryFile,
-            XYZTrajectoryFile,
-        )
-
-        ext = self.ext
-        path = os.fspath(self.path)
-        if self._handle is None:
-            opener = {
-                ".xtc": XTCTrajectoryFile,
-                ".trr": TRRTrajectoryFile,
-                ".dcd": DCDTrajectoryFile,
-                ".h5": HDF5TrajectoryFile,
-                ".nc": NetCDFTrajectoryFile,
-                ".ncdf": NetCDFTrajectoryFile,
-                ".netcdf": NetCDFTrajectoryFile,
-                ".pdb": PDBTrajectoryFile,
-                ".pdb.gz": PDBTrajectoryFile,
-                ".gro": GroTrajectoryFile,
-                ".xyz": XYZTrajectoryFile,
-                ".lammpstrj": LAMMPSTrajectoryFile,
-            }[ext]
-            try:
-                self._handle = opener(path, "w", force_overwrite=True)
-            except ImportError as exc:
-                lines = [ln.strip() for ln in str(exc).splitlines() if ln.strip()]
-                raise MissingExtraError(
-                    f"writing {ext} files: {lines[0] if lines else 'a module is missing'}"
-                ) from None
-            if ext == ".h5":
-                self._handle.topology = traj.topology
-        f = self._handle
-        box = traj.unitcell_vectors
-        lengths, angles = traj.unitcell_lengths, traj.unitcell_angles
-        if ext in (".xtc", ".trr"):
-            f.write(xyz=_units(traj.xyz, f), time=traj.time, box=_units(box, f))
-        elif ext == ".dcd" or ext == ".lammpstrj":
-            f.write(xyz=_units(traj.xyz, f), cell_lengths=_units(lengths, f), cell_angles=angles)
-        elif ext in (".h5", ".nc", ".ncdf", ".netcdf"):
-            f.write(
-                coordinates=_units(traj.xyz, f),
-                time=traj.time,
-                cell_lengths=_units(lengths, f),
-                cell_angles=angles,
-            )
-        elif ext in _PDB_EXTS:
-            for i in range(traj.n_frames):
-                cell = (
-                    {}
-                    if lengths is None
-                    else {"unitcell_lengths": _units(lengths[i], f), "unitcell_angles": angles[i]}
-                )
-                f.write(
-                    _units(traj.xyz[i], f),
-                    traj.topology,
-                    modelIndex=self.n_frames if multi else None,
-                    **cell,
-                )
-                self.n_frames += 1
-            return
-        elif ext == ".gro":
-            f.write(traj.xyz, traj.topology, traj.time, box)
-        elif ext == ".xyz":
-            f.write(xyz=_units(traj.xyz, f), types=[a.name for a in traj.topology.atoms])
-        self.n_frames += traj.n_frames
-
-    def close(self) -> None:
-        """Write what is held and close the file (also on the error path)."""
+    if frames is None:
+        return 0, None
+    if isinstance(frames, str):
+        parts = frames.split(":")
+        if len(parts) != 2:
+            raise InputError(f"frames must be START:STOP, got {frames!r}")
         try:
-            if self._held and self.ext in _PDB_EXTS and self._handle is None:
-                held, self._held = self._held, []
-                if sum(t.n_frames for t in held) == 1:
-                    self._append(held[0], multi=False)
-                else:
-                    for traj in held:
-                        self._append(traj)
-            elif self._held:
-                held, self._held = self._held, []
-                with warnings.catch_warnings():
-                    warnings.simplefilter("ignore")
-                    md.join(held, check_topology=False).save(os.fspath(self.path))
-                self.n_frames = sum(t.n_frames for t in held)
-        finally:
-            if self._handle is not None:
-                self._handle.close()
-                self._handle = None
+            start = int(parts[0]) if parts[0].strip() else 0
+            stop = int(parts[1]) if parts[1].strip() else None
+        except ValueError:
+            raise InputError(f"frames must be START:STOP with integers, got {frames!r}") from None
+    elif isinstance(frames, slice):
+        if frames.step not in (None, 1):
+            raise InputError("frames must be a slice without a step; use stride for the step")
+        start = 0 if frames.start is None else frames.start
+        stop = frames.stop
+    elif isinstance(frames, Sequence) and len(frames) == 2:
+        start, stop = frames
+        start = 0 if start is None else start
+    else:
+        raise InputTypeError(
+            f"frames must be 'START:STOP', a slice or (start, stop), got {describe(frames)}"
+        )
+    for label, value in (("start", start), ("stop", stop)):
+        if value is not None and (
+            isinstance(value, bool) or not isinstance(value, (int, np.integer))
+        ):
+            raise InputTypeError(f"frames {label} must be an integer, got {describe(value)}")
+        if value is not None and value < 0:
+            raise InputError(
+                f"frames {label} must be >= 0 (the length of a streamed "
+                f"trajectory is not known in advance), got {value}"
+            )
+    if stop is not None and stop < start:
+        raise InputError(f"frames stop ({stop}) is before start ({start})")
+    return int(start), None if stop is None else int(stop)
 
-    def abort(self) -> None:
-        """Close without writing what is held (the run failed)."""
-        self._held = []
-        if self._handle is not None:
-            with contextlib.suppress(Exception):
-                self._handle.close()
-            self._handle = None
+
+def positive_int(value, name: str) -> int:
+    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 1:
+        raise InputError(f"{name} must be a positive integer, got {describe(value)}")
+    return int(value)
+
+
+def _agree(reference: md.Topology, other: md.Topology, ref_name: str, name: str) -> None:
+    """Raise naming the first atom where two topologies differ."""
+    if reference.n_atoms != other.n_atoms:
+        raise InputError(
+            f"topologies disagree: {name} has {other.n_atoms} atoms, {ref_name} has "
+            f"{reference.n_atoms}"
+        )
+    for a, b in zip(reference.atoms, other.atoms, strict=True):
+        if a.name != b.name or a.residue.name != b.residue.name:
+            raise InputError(
+                f"topologies disagree at atom {a.index}: {describe_atom(reference, a.index)} "
+                f"in {ref_name}, {describe_atom(other, b.index)} in {name}"
+            )
+
+
+@dataclass
+class Resolved:
+    """Input paths whose topologies were loaded and agree (no second reading)."""
+
+    paths: list[str]
+    topology: md.Topology
+
+
+def resolve_inputs(inputs, top=None) -> Resolved:
+    """Check every input and load its topology; they must agree.
+
+    Parameters
+    ----------
+    inputs : path, sequence of paths, or Resolved
+    top : path, mdtraj.Topology or mdtraj.Trajectory, optional
+        Topology for inputs whose format has none.
+
+    Raises
+    ------
+    FileNotFoundError, ValueError
+        For a missing or unreadable input, no input, or topologies that
+        disagree (names the first differing atom).
+    """
+    if isinstance(inputs, Resolved):
+        return inputs
+    if isinstance(inputs, (str, os.PathLike)):
+        inputs = [inputs]
+    paths = [os.fspath(p) for p in inputs]
+    if not paths:
+        raise InputError("inputs must name at least one trajectory file")
+    if isinstance(top, (str, os.PathLike)):
+        top = as_topology(top)  # once, not once per input
+    topology = None
+    for i, path in enumerate(paths):
+        name = "input" if len(paths) == 1 else f"input {i + 1}"
+        this = load_topology(path, top, name)
+        if topology is None:
+            topology = this
+        else:
+            _agree(topology, this, paths[0], path)
+    return Resolved(paths, topology)
+
+
+def iter_frames(
+    inputs,
+    top=None,
+    stride: int = 1,
+    frames=None,
+    chunk: int = 1000,
+    counter: dict | None = None,
+) -> Iterator[tuple[md.Trajectory, np.ndarray]]:
+    """Chunks of the concatenated inputs, after the frame range and stride.
+
+    Yields (trajectory, frame indices in the concatenated input). Used by
+    :func:`torsionkit.prep` and :func:`torsionkit.dihedral_table`.
+
+    Parameters
+    ----------
+    inputs : path, sequence of paths, or Resolved
+        A :class:`Resolved` (from :func:`resolve_inputs`) is not read again.
+    top : path, mdtraj.Topology or mdtraj.Trajectory, optional
+        Topology for inputs whose format has none (XTC, DCD, ...).
+    stride : int
+    frames : str, slice or (start, stop), optional
+        See :func:`parse_frames`.
+    chunk : int
+        Frames read at a time.
+    counter : dict, optional
+        Filled with ``n_frames_in``, ``n_atoms_in``, ``n_chunks`` and ``topology``.
+
+    Raises
+    ------
+    FileNotFoundError, ValueError
+        As :func:`prep`.
+    """
+    stride = positive_int(stride, "stride")
+    chunk = positive_int(chunk, "chunk")
+    start, stop = parse_frames(frames)
+    resolved = resolve_inputs(inputs, top)
+    paths, topology = resolved.paths, resolved.topology
+    counter = {} if counter is None else counter
+    counter.update(n_frames_in=0, n_atoms_in=topology.n_atoms, n_chunks=0, topology=topology)
+    offset = 0  # index of the chunk's first frame in the concatenated input
+    for path in paths:
+        for traj in iter_chunks(path, topology, chunk):
+            counter["n_frames_in"] += traj.n_frames
+            counter["n_chunks"] += 1
+            index = np.arange(offset, offset + traj.n_frames)
+            offset += traj.n_frames
+            keep = (index >= start) & ((index - start) % stride == 0)
+            if stop is not None:
+                keep &= index < stop
+            if keep.any():
+                picked = np.flatnonzero(keep)
+                sub = traj if picked.size == traj.n_frames else traj[picked]
+                sub.topology = topology
+                yield sub, index[picked]
+            if stop is not None and offset >= stop:
+                return

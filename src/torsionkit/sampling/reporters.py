@@ -6,8 +6,8 @@ A reporter is any object with ``report(chunk)`` taking a :class:`Chunk` and
 Built in:
 
 - :class:`TrajectoryWriter` streams frames to any trajectory format mdtraj
-  writes (DCD, XTC, TRR, H5, NetCDF, multi-model PDB, GRO, XYZ ...), holding
-  no more than one chunk in memory;
+  writes (DCD, XTC, TRR, H5, NetCDF, multi-model PDB, GRO, XYZ ...) through
+  :class:`torsionkit.io.ChunkWriter`, the writer prep, set and scan use;
 - :class:`CSVLog` writes step, energy, acceptance and step size per frame;
 - :class:`ProgressBar` shows a tqdm bar.
 
@@ -20,21 +20,18 @@ error removes its temporary files and leaves the target as it was.
 
 from __future__ import annotations
 
-import contextlib
 import csv
-import importlib.util
-import inspect
 import os
-import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 
 import mdtraj as md
 import numpy as np
-from mdtraj.formats import PDBxTrajectoryFile
-from mdtraj.utils import in_units_of
 
-from torsionkit.errors import InputError, InputFileNotFoundError, MissingExtraError
+from torsionkit.errors import InputError
+from torsionkit.io import formats
+from torsionkit.io.atomic import Transaction
+from torsionkit.io.writer import ChunkWriter
 
 __all__ = ["CSVLog", "Chunk", "ProgressBar", "Reporter", "TrajectoryWriter", "writable_formats"]
 
@@ -80,62 +77,29 @@ class Reporter:
         """Finish; `complete` is False when the run failed with an error."""
 
 
-# Extensions mdtraj registers for writing that cannot hold a sampled
-# trajectory, and why (their writers fail only at the first frame, or drop frames).
-_UNSUITABLE = {
-    ".arc": "mdtraj cannot write TINKER .arc files",
-    ".dtr": "a DESMOND .dtr needs a periodic cell and times for every frame",
-    ".lammpstrj": "a LAMMPS trajectory needs a periodic cell for every frame",
-    ".inpcrd": "an Amber restart file holds one frame",
-    ".rst7": "an Amber restart file holds one frame",
-    ".restrt": "an Amber restart file holds one frame",
-    ".ncrst": "an Amber NetCDF restart file holds one frame",
-}
-
-# Formats that need PyTables (an optional dependency of mdtraj).
-_HDF5 = (".h5", ".hdf5", ".lh5")
-
-
 def writable_formats() -> list[str]:
     """File extensions a sampler can stream frames to, e.g. ``['.dcd', '.h5', ...]``.
 
-    Those of mdtraj's writers that can take many frames from a sampler (not
-    single-frame restart files, nor formats that need a periodic cell).
+    Every format :class:`torsionkit.io.ChunkWriter` writes, except restart
+    files (one frame) and formats that need a periodic cell (sampled frames
+    have none).
     """
-    from mdtraj.formats.registry import FormatRegistry
-
-    return sorted(ext for ext in FormatRegistry.fileobjects if ext not in _UNSUITABLE)
-
-
-class _TempTarget:
-    """A temporary path beside `path`, renamed onto it by ``finish(keep=True)``."""
-
-    def __init__(self, path: str | os.PathLike):
-        self.target = Path(path)
-        directory = self.target.parent if str(self.target.parent) else Path(".")
-        if not directory.is_dir():
-            raise InputFileNotFoundError(f"output directory {str(directory)!r} does not exist")
-        suffix = "".join(self.target.suffixes) or ".tmp"
-        fd, name = tempfile.mkstemp(prefix=f".{self.target.stem}.", suffix=suffix, dir=directory)
-        os.close(fd)
-        os.unlink(name)  # mdtraj will not overwrite an existing file
-        self.tmp = Path(name)
-
-    def finish(self, keep: bool) -> None:
-        if keep and self.tmp.exists():
-            os.replace(self.tmp, self.target)
-        with contextlib.suppress(FileNotFoundError):
-            self.tmp.unlink()
+    return [
+        ext
+        for ext in formats.writable_extensions()
+        if ext not in formats.SINGLE_FRAME and ext not in formats.NEEDS_BOX
+    ]
 
 
 class TrajectoryWriter(Reporter):
-    """Stream sampled frames to a trajectory file in any format mdtraj writes.
+    """Stream sampled frames to a trajectory file (a Reporter over the one writer).
 
     Parameters
     ----------
     path : path-like
         Output file; its extension picks the format (``.dcd``, ``.xtc``,
-        ``.h5``, ``.pdb`` for a multi-model PDB, ...).
+        ``.h5``, ``.pdb`` for a multi-model PDB, ...), with the rules every
+        writer of torsionkit applies.
     topology : mdtraj.Topology
         Topology of the frames (written into formats that hold one).
 
@@ -143,8 +107,8 @@ class TrajectoryWriter(Reporter):
     ------
     ValueError
         If mdtraj cannot write the extension of `path`, or the format cannot
-        hold a sampled trajectory (Amber restart files, formats that need a
-        periodic cell).
+        hold a sampled trajectory (Amber restart files hold one frame; LAMMPS
+        and DESMOND files need a periodic cell, which sampled frames lack).
     ImportError
         For HDF5 (``.h5``) when PyTables is not installed.
     FileNotFoundError
@@ -152,106 +116,49 @@ class TrajectoryWriter(Reporter):
     """
 
     def __init__(self, path: str | os.PathLike, topology: md.Topology):
-        name = str(path).lower()
-        for ext, why in _UNSUITABLE.items():
-            if name.endswith(ext):
-                raise InputError(
-                    f"output {str(path)!r}: {why}; pick a trajectory format such as .dcd, "
-                    ".xtc, .nc or a multi-model .pdb"
-                )
-        if name.endswith(_HDF5) and importlib.util.find_spec("tables") is None:
-            raise MissingExtraError(
-                f"output {str(path)!r}: mdtraj writes HDF5 with PyTables, which is not "
-                "installed (pip install tables), or pick .dcd, .xtc, .nc"
-            )
-        formats = writable_formats()
-        if not any(name.endswith(ext) for ext in formats):
+        target = os.fspath(path)
+        ext = formats.check_output_format(target, has_box=False)
+        if ext in formats.SINGLE_FRAME:
             raise InputError(
-                f"output {str(path)!r}: mdtraj writes no format with this extension "
-                f"(known: {' '.join(formats)})"
+                f"output {target!r}: {formats.SINGLE_FRAME[ext]}, a sampler writes a frame "
+                "every stride steps; pick a trajectory format such as .dcd, .xtc or .nc"
             )
         self.topology = topology
+        self._target = Path(target)
+        self._transaction = Transaction()
+        self._writer = ChunkWriter(self._transaction.add(target), target)
         self.n_frames = 0
-        self._temp = _TempTarget(path)
-        self._file = None
-        self._per_frame = False
-        try:
-            self._file = md.open(str(self._temp.tmp), "w")
-            self._kwargs = self._plan(self._file)
-            self._scale = in_units_of(1.0, "nanometers", self._file.distance_unit)
-        except BaseException:
-            if self._file is not None:
-                with contextlib.suppress(Exception):
-                    self._file.close()
-            self._temp.finish(keep=False)
-            raise
 
     @property
     def path(self) -> Path:
         """The target path (the file appears there when the writer closes)."""
-        return self._temp.target
-
-    def _plan(self, handle) -> dict:
-        params = inspect.signature(handle.write).parameters
-        # PDB and PDBx/mmCIF write one model per call (PDBx keeps only the
-        # first frame of a 3-D array, silently).
-        self._model_index = "modelIndex" in params
-        if "topology" in params and (self._model_index or isinstance(handle, PDBxTrajectoryFile)):
-            self._per_frame = True
-        plan = {}
-        for name, param in list(params.items())[1:]:
-            if name in ("topology", "time", "step", "types", "modelIndex"):
-                plan[name] = True
-            elif param.default is inspect.Parameter.empty:
-                raise InputError(
-                    f"output {str(self._temp.target)!r}: mdtraj's {type(handle).__name__} "
-                    f"needs {name!r}, which a sampler does not have; pick another format"
-                )
-        if hasattr(handle, "topology") and "topology" not in params:
-            handle.topology = self.topology  # HDF5 keeps the topology as an attribute
-        return plan
+        return self._target
 
     def write(self, xyz: np.ndarray, steps: np.ndarray) -> None:
         """Append frames xyz (F, N, 3) nm, taken at the given step numbers (F,)."""
-        if xyz.shape[0] == 0:
-            return
-        coords = np.asarray(xyz, dtype=np.float32) * np.float32(self._scale)
-        if self._per_frame:
-            for f in range(coords.shape[0]):
-                if self._model_index:
-                    self._file.write(coords[f], self.topology, modelIndex=self.n_frames + f + 1)
-                else:
-                    self._file.write(coords[f], self.topology)
-        else:
-            kwargs = {}
-            if "topology" in self._kwargs:
-                kwargs["topology"] = self.topology
-            if "time" in self._kwargs:
-                kwargs["time"] = np.asarray(steps, dtype=np.float32)
-            if "step" in self._kwargs:
-                kwargs["step"] = np.asarray(steps, dtype=np.int32)
-            if "types" in self._kwargs:
-                kwargs["types"] = [
-                    a.element.symbol if a.element is not None else a.name
-                    for a in self.topology.atoms
-                ]
-            self._file.write(coords, **kwargs)
-        self.n_frames += coords.shape[0]
-        flush = getattr(self._file, "flush", None)
-        if callable(flush):
-            flush()
+        self._writer.write_xyz(xyz, self.topology, time=steps)
+        self._writer.flush()
+        self.n_frames += int(np.shape(xyz)[0])
 
     def report(self, chunk: Chunk) -> None:
         self.write(chunk.xyz, chunk.frame_steps)
 
     def close(self, complete: bool = True) -> None:
-        if self._file is None:
+        if self._writer is None:
             return
+        writer, self._writer = self._writer, None
         try:
-            self._file.close()
-        finally:
-            self._file = None
-            self._temp.finish(keep=complete)
+            if complete:
+                writer.close()
+            else:
+                writer.abort()
+        except BaseException:
+            self._transaction.abort()
+            raise
+        if complete:
+            self._transaction.commit()
+        else:
+            self._transaction.abort()
 
 
 class CSVLog(Reporter):
@@ -268,9 +175,10 @@ class CSVLog(Reporter):
     columns = ("step", "energy_kj_mol", "acceptance", "step_size_deg")
 
     def __init__(self, path: str | os.PathLike, extra: dict | None = None):
-        self._temp = _TempTarget(path)
+        self._transaction = Transaction()
+        tmp = self._transaction.add(path, "log")
         self._extra = dict(extra or {})
-        self._handle = open(self._temp.tmp, "w", newline="")  # noqa: SIM115 - open across chunks
+        self._handle = open(tmp, "w", newline="")  # noqa: SIM115 - open across chunks
         self._writer = csv.writer(self._handle)
         self._writer.writerow([*self.columns, *self._extra])
 
@@ -294,7 +202,10 @@ class CSVLog(Reporter):
             self._handle.close()
         finally:
             self._handle = None
-            self._temp.finish(keep=complete)
+            if complete:
+                self._transaction.commit()
+            else:
+                self._transaction.abort()
 
 
 class ProgressBar(Reporter):

@@ -11,37 +11,37 @@ import mdtraj as md
 import numpy as np
 
 from torsionkit.errors import InputError
-from torsionkit.io.atomic import atomic_output
+from torsionkit.io.atomic import Transaction, atomic_output
+from torsionkit.io.formats import check_output_format
+from torsionkit.io.writer import write_trajectory
 
 __all__ = ["ScanResult", "check_trajectory_path"]
 
 
 def check_trajectory_path(path: str | os.PathLike, trajectory: md.Trajectory) -> None:
-    """Check that mdtraj can write `trajectory` to `path`, by its extension.
+    """Check that `trajectory` can be written to `path`, by its extension.
+
+    The rules of :func:`torsionkit.io.check_output_format`, the one check
+    every trajectory writer applies.
 
     Parameters
     ----------
     path : str or path-like
         Where :meth:`ScanResult.save` would write (``scan.dcd``, ``scan.pdb.gz``, ...).
     trajectory : mdtraj.Trajectory
-        Any trajectory (mdtraj lists its writers per instance); not written.
+        The frames to write (their count and box matter for some formats); not written.
 
     Raises
     ------
     ValueError
         If mdtraj has no writer for the extension of `path` (the message lists
-        the extensions it has), or `path` is a directory.
+        the extensions it has), the format cannot hold these frames, or `path`
+        is a directory.
     """
     name = _file_name(path, "scan.dcd")
-    base, extension = os.path.splitext(name)
-    if extension == ".gz":
-        extension = os.path.splitext(base)[1] + extension
-    known = trajectory._savers().keys()  # what Trajectory.save dispatches on
-    if extension not in known:
-        raise InputError(
-            f"cannot write conformers to {name}: mdtraj has no writer for "
-            f"{extension or 'a name without extension'!r} (it writes {', '.join(sorted(known))})"
-        )
+    check_output_format(
+        name, n_frames=trajectory.n_frames, has_box=trajectory.unitcell_vectors is not None
+    )
 
 
 def _file_name(path, example: str) -> str:
@@ -141,7 +141,11 @@ class ScanResult:
             If `path` is a directory.
         """
         _file_name(path, "scan.csv")
-        with atomic_output(path) as tmp, open(tmp, "w", newline="") as handle:
+        with atomic_output(path, "csv") as tmp:
+            self._write_csv(tmp)
+
+    def _write_csv(self, tmp) -> None:
+        with open(tmp, "w", newline="") as handle:
             writer = csv.writer(handle)
             writer.writerow([*self._columns(), "energy (kJ/mol)", "relative energy (kJ/mol)"])
             for angles, energy, rel in zip(
@@ -181,7 +185,11 @@ class ScanResult:
             If `path` is a directory.
         """
         _file_name(path, "scan.json")
-        with atomic_output(path) as tmp, open(tmp, "w") as handle:
+        with atomic_output(path, "json") as tmp:
+            self._write_json(tmp)
+
+    def _write_json(self, tmp) -> None:
+        with open(tmp, "w") as handle:
             json.dump(self.to_dict(), handle, indent=1)
             handle.write("\n")
 
@@ -198,7 +206,52 @@ class ScanResult:
         """
         check_trajectory_path(path, self.trajectory)
         with atomic_output(path) as tmp:
-            self.trajectory.save(str(tmp))
+            write_trajectory(self.trajectory, tmp, path)
+
+    def write(self, output=None, csv=None, json=None, plot=None) -> None:
+        """Write several outputs at once, all or nothing.
+
+        Each is checked first; all are written to temporaries that are renamed
+        into place only when every one is written, so a failure (a full disk, a
+        read-only folder) leaves none of them.
+
+        Parameters
+        ----------
+        output, csv, json, plot : path-like, optional
+            As :meth:`save`, :meth:`to_csv`, :meth:`to_json`, :meth:`plot`.
+
+        Raises
+        ------
+        ValueError, OSError, ImportError
+            As the single writers; nothing is written then.
+        """
+        figure = None
+        if output is not None:
+            check_trajectory_path(output, self.trajectory)
+        for value, example in ((csv, "scan.csv"), (json, "scan.json")):
+            if value is not None:
+                _file_name(value, example)
+        if plot is not None:
+            from torsionkit.plot import check_image_path
+
+            check_image_path(plot)
+        with Transaction() as transaction:
+            temps = {
+                key: transaction.add(value, key)
+                for key, value in (("output", output), ("csv", csv), ("json", json), ("plot", plot))
+                if value is not None
+            }
+            if plot is not None:
+                figure = self.plot(None)
+            if output is not None:
+                write_trajectory(self.trajectory, temps["output"], output)
+            if csv is not None:
+                self._write_csv(temps["csv"])
+            if json is not None:
+                self._write_json(temps["json"])
+            if figure is not None:
+                fmt = os.path.splitext(os.fspath(plot))[1].lstrip(".").lower() or "png"
+                figure.savefig(temps["plot"], format=fmt)
 
     def plot(
         self, path: str | os.PathLike | None = None, *, relative: bool = True, ax=None, vmax=None
