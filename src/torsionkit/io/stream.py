@@ -229,6 +229,8 @@ def _quiet_fd(fd: int):
         os.dup2(devnull, fd)
         yield
     finally:
+        with contextlib.suppress(OSError, ValueError):
+            stream.flush()  # what Python code printed meanwhile goes to /dev/null too
         os.dup2(saved, fd)
         os.close(saved)
         os.close(devnull)
