@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import contextlib
 import os
+import re
 import struct
 import sys
 import warnings
@@ -72,8 +73,10 @@ def _read_topology(path: str, name: str) -> md.Topology:
 def _missing_package(path: str, name: str, exc: ImportError):
     from torsionkit.errors import MissingExtraError
 
-    module = getattr(exc, "name", None) or "a package"
-    if "PyTables" in str(exc):
+    # mdtraj's delayed imports raise a banner that ends "# pip install X".
+    found = re.search(r"pip install (\w+)", str(exc))
+    module = getattr(exc, "name", None) or (found.group(1) if found else "a missing package")
+    if module == "tables" or "PyTables" in str(exc):
         module = "tables (PyTables)"
     return MissingExtraError(
         f"{name} {path!r}: mdtraj reads {compat.extension(path)} files with {module}, which "
