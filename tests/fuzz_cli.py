@@ -456,6 +456,12 @@ def _check_output(path: Path, case: Case, folder: Path) -> str:
     os.dup2(quiet, 1)  # mdtraj's DCD plugin prints on the C-level stdout
     try:
         top = folder / (case.top or case.inputs[0])
+        if top.suffix == ".pdb" and top.read_bytes().startswith(b"\xef\xbb\xbf"):
+            # mdtraj drops the first atom of a PDB that starts with a UTF-8 BOM;
+            # torsionkit keeps it, so read back against the file without the mark.
+            plain = folder / ".fuzz-nobom.pdb"
+            plain.write_bytes(top.read_bytes()[3:])
+            top = plain
         traj = md.load(str(path), top=str(top)) if path.suffix != ".pdb" else md.load(str(path))
     except Exception as exc:
         return f"does not read back: {type(exc).__name__}: {exc}"

@@ -193,6 +193,15 @@ def test_symlink_loop_and_dangling_link_are_named(tmp_path):
         load_topology(DCD, top=loop)
 
 
+def test_named_pipe_input_is_refused_not_waited_on(tmp_path):
+    fifo = tmp_path / "in.pdb"
+    os.mkfifo(fifo)
+    code, _, stderr = cli("prep", fifo, "-o", tmp_path / "o.dcd")
+    assert code == 2 and "not a regular file" in one_line(stderr)
+    with pytest.raises(ValueError, match="not a regular file"):
+        load_topology(DCD, top=fifo)
+
+
 @pytest.mark.parametrize(("traj", "wrong"), [(DCD, PROTEIN), (PROTEIN_XTC, PSF)])
 def test_header_atom_count_differs_from_topology(traj, wrong):
     topology = load_topology(traj, wrong)

@@ -11,6 +11,7 @@ from __future__ import annotations
 import errno
 import importlib.util
 import os
+import stat
 
 from torsionkit.errors import InputError, InputFileNotFoundError, MissingExtraError
 from torsionkit.io import mdtraj_compat as compat
@@ -66,11 +67,11 @@ def check_readable(path: str | os.PathLike, name: str = "input") -> str:
     FileNotFoundError
         If nothing is there (also for a dangling symbolic link, said so).
     ValueError
-        For a folder, or a loop of symbolic links.
+        For a folder, a loop of symbolic links, or a pipe, socket or device.
     """
     path = os.fspath(path)
     try:
-        os.stat(path)
+        st = os.stat(path)
     except OSError as exc:
         if exc.errno == errno.ELOOP:
             raise InputError(f"{name} {path!r} is a loop of symbolic links") from None
@@ -81,8 +82,11 @@ def check_readable(path: str | os.PathLike, name: str = "input") -> str:
         if exc.errno == errno.ENOENT:
             raise InputFileNotFoundError(f"{name} {path!r} does not exist") from None
         raise
-    if os.path.isdir(path):
+    if stat.S_ISDIR(st.st_mode):
         raise InputError(f"{name} {path!r} is a directory, not a file")
+    if not stat.S_ISREG(st.st_mode):
+        # Reading a named pipe would wait for a writer forever; a device never ends.
+        raise InputError(f"{name} {path!r} is not a regular file (a pipe, socket or device)")
     return path
 
 
