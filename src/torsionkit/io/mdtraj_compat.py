@@ -19,6 +19,7 @@ __all__ = [
     "file_classes",
     "loader_extensions",
     "saver_extensions",
+    "to_file_units",
     "topology_extensions",
 ]
 
@@ -57,6 +58,13 @@ def saver_extensions() -> frozenset[str]:
     """Extensions ``mdtraj.Trajectory.save`` writes."""
     # The saver table is built per instance; an empty trajectory is enough to ask.
     return frozenset(md.Trajectory(np.zeros((0, 0, 3), np.float32), md.Topology())._savers())
+
+
+def to_file_units(values, file_handle):
+    """Lengths in nm (mdtraj's unit) converted to the unit `file_handle` stores (None stays)."""
+    from mdtraj.utils import in_units_of
+
+    return in_units_of(values, md.Trajectory._distance_unit, file_handle.distance_unit)
 
 
 def file_classes() -> dict:

@@ -78,10 +78,7 @@ def check_frames(
     )
 
 
-def _units(values, file_handle):
-    from mdtraj.utils import in_units_of
-
-    return in_units_of(values, md.Trajectory._distance_unit, file_handle.distance_unit)
+_units = compat.to_file_units
 
 
 class ChunkWriter:
