@@ -193,6 +193,16 @@ def test_symlink_loop_and_dangling_link_are_named(tmp_path):
         load_topology(DCD, top=loop)
 
 
+def test_truncated_dcd_is_an_error_not_fewer_frames(tmp_path):
+    cut = tmp_path / "cut.dcd"
+    cut.write_bytes(DCD.read_bytes()[:5000])
+    code, stdout, stderr = cli("prep", cut, "--top", PSF, "-o", tmp_path / "o.dcd")
+    line = one_line(stderr)
+    assert code == 2 and "cut.dcd" in line and "truncated" in line and "frame 4" in line
+    assert stdout == ""
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["cut.dcd"]
+
+
 def test_named_pipe_input_is_refused_not_waited_on(tmp_path):
     fifo = tmp_path / "in.pdb"
     os.mkfifo(fifo)

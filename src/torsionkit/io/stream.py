@@ -240,7 +240,14 @@ def _quiet_fd(fd: int):
 
 
 def _header_atoms(path: str, ext: str) -> int | None:
-    """Atoms per frame from an XTC or DCD header (None for other formats or a bad header)."""
+    """Atoms per frame from an XTC or DCD header (None for other formats or a bad header).
+
+    Raises
+    ------
+    ValueError
+        For a DCD file that ends inside a frame (the DCD reader would drop the
+        cut frame and say so only on the C-level stdout).
+    """
     try:
         with open(path, "rb") as handle:
             head = handle.read(512)
@@ -253,14 +260,32 @@ def _header_atoms(path: str, ext: str) -> int | None:
         for order in "<>":
             (first,) = struct.unpack(order + "i", head[:4])
             if first == 84 and head[4:8] == b"CORD":
-                at = 4 + 84 + 4  # end of the first record
-                (size,) = struct.unpack(order + "i", head[at : at + 4])
-                at += 4 + size + 4  # the title record
-                if at + 12 > len(head):
-                    return None
-                marker, n_atoms = struct.unpack(order + "ii", head[at : at + 8])
-                return n_atoms if marker == 4 else None
+                return _dcd_atoms(path, head, order)
     return None
+
+
+def _dcd_atoms(path: str, head: bytes, order: str) -> int | None:
+    control = struct.unpack(order + "20i", head[8:88])
+    at = 4 + 84 + 4  # end of the first record
+    (size,) = struct.unpack(order + "i", head[at : at + 4])
+    at += 4 + size + 4  # the title record
+    if at + 12 > len(head):
+        return None
+    marker, n_atoms = struct.unpack(order + "ii", head[at : at + 8])
+    if marker != 4 or n_atoms <= 0:
+        return None
+    start = at + 12
+    charmm = control[19] != 0
+    frame = 3 * (8 + 4 * n_atoms)
+    frame += (8 + 48) * (charmm and control[10] != 0)  # unit cell record
+    frame += (8 + 4 * n_atoms) * (charmm and control[11] != 0)  # a fourth dimension
+    whole, cut = divmod(os.path.getsize(path) - start, frame)
+    if cut and control[1] == 0:  # fixed atoms change the first frame's size: not checked
+        raise FileFormatError(
+            f"{path}: the DCD file is truncated: it ends {cut} bytes into frame {whole} "
+            f"(after {whole} whole frames of {n_atoms} atoms)"
+        )
+    return n_atoms
 
 
 def _atoms_in_file(path: str) -> int | None:
