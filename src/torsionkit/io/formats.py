@@ -25,6 +25,9 @@ __all__ = [
     "check_output_format",
     "check_readable",
     "check_topology_format",
+    "needs_box_message",
+    "single_frame_message",
+    "writable_extensions",
 ]
 
 PDB_EXTS = (".pdb", ".pdb.gz")
@@ -190,6 +193,7 @@ def check_output_format(
 
 
 def single_frame_message(path, name: str, n_frames) -> str:
+    """Why a restart format cannot take `n_frames` frames (one wording for every writer)."""
     ext = compat.extension(path)
     return (
         f"{name} {os.fspath(path)!r}: {SINGLE_FRAME[ext]}, this run writes {n_frames}; "
@@ -198,6 +202,7 @@ def single_frame_message(path, name: str, n_frames) -> str:
 
 
 def needs_box_message(path, name: str) -> str:
+    """Why a LAMMPS/DESMOND output cannot take frames without a box (one wording)."""
     ext = compat.extension(path)
     return (
         f"{name} {os.fspath(path)!r}: {NEEDS_BOX[ext]} and these frames have none; "

@@ -25,11 +25,11 @@ from torsionkit._validation import describe
 from torsionkit.errors import (
     FileFormatError,
     InputError,
-    InputFileNotFoundError,
     InputTypeError,
     MissingExtraError,
 )
 from torsionkit.io.atomic import atomic_output
+from torsionkit.io.formats import check_readable
 
 __all__ = [
     "ENERGY_PROPERTY",
@@ -97,8 +97,7 @@ def _check_input(path) -> tuple[Path, str]:
             f"{os.fspath(path)!r}: unknown molecule file format {ext or '(no extension)'!r}; "
             f"expected one of {', '.join(MOLECULE_EXTS)}"
         )
-    if not p.is_file():
-        raise InputFileNotFoundError(f"input file {os.fspath(path)!r} does not exist")
+    check_readable(p, "input file")  # missing, a folder, a pipe, a symlink loop: said so
     return p, ext
 
 
