@@ -163,11 +163,12 @@ def prep(
         Their topologies must agree (atom count, atom and residue names).
     output : path
         Any format mdtraj writes, picked by the extension. XTC, TRR, DCD, H5,
-        NetCDF, PDB, GRO, XYZ and LAMMPS are written chunk by chunk; other
+        NetCDF, PDB, GRO, XYZ, LAMMPS and MDCRD are written chunk by chunk; other
         formats are collected and written once at the end.
     top : path, mdtraj.Topology or mdtraj.Trajectory, optional
-        Topology for inputs without one (XTC, DCD, ...); files that carry
-        their own (PDB, H5, GRO, ...) use theirs.
+        Topology for inputs without one (XTC, DCD, NetCDF, ...): any file
+        ``mdtraj.load_topology`` reads (PSF, prmtop/parm7, PDB, GRO, MOL2,
+        mmCIF, ...); files that carry their own (PDB, H5, GRO, ...) use theirs.
     select : str, optional
         mdtraj selection of the atoms to keep (``"protein"``, ``"name CA"``).
     strip_solvent : bool
@@ -203,7 +204,9 @@ def prep(
         For an unknown format, a truncated or malformed PDB line (the message
         names the file and line), atom counts of topology and trajectory that
         differ, inputs whose topologies disagree, a selection that is invalid
-        or empty, `make_whole` without a box, or no frame selected.
+        or empty, `make_whole` without a box, no frame selected, non-finite
+        coordinates, values the output format cannot hold (names frame and
+        atom), or an output that is one of the inputs.
     TypeError
         For arguments of the wrong type.
     """
