@@ -118,9 +118,8 @@ def run(args) -> int:
     from torsionkit import Molecule, conformers, to_rdkit
     from torsionkit.cli import CommandError
     from torsionkit.conformers.result import write_sdf
-    from torsionkit.io.atomic import atomic_output
+    from torsionkit.io import atomic_output, check_output_format, check_outputs, write_trajectory
     from torsionkit.io.molfiles import require_rdkit
-    from torsionkit.io.stream import check_output_format
 
     _check_options(args)
     to_sdf = Path(args.output).suffix.lower() == ".sdf"
@@ -128,6 +127,7 @@ def run(args) -> int:
         check_output_format(args.output, "output")
     else:
         require_rdkit(f"writing {args.output!r}")
+    check_outputs(inputs={"IN": args.input, "--top": args.top}, outputs={"-o": args.output})
     results = []
     for frame, molecule in _molecules(args):
         if molecule is None:
@@ -154,8 +154,8 @@ def run(args) -> int:
     elif len(results) > 1:
         raise CommandError(f"{args.input} holds {len(results)} molecules: write them to an .sdf")
     else:
-        with atomic_output(args.output) as tmp:
-            results[0].trajectory.save(str(tmp))
+        with atomic_output(args.output, "-o") as tmp:
+            write_trajectory(results[0].trajectory, tmp, args.output)
     for n, res in enumerate(results):
         where = f"molecule {n + 1}: " if len(results) > 1 else ""
         spread = res.relative_energies[-1] if len(res) else 0.0

@@ -27,12 +27,16 @@ from torsionkit.io import mdtraj_compat as compat
 from torsionkit.io.formats import (
     PDB_EXTS,
     check_input_format,
+    check_output_format,  # named here too: callers from before the split import it from here
     check_topology_format,
 )
 from torsionkit.io.pdb import iter_pdb, pdb_topology
 
 __all__ = [
     "Resolved",
+    "as_topology",
+    "check_finite",
+    "check_output_format",
     "describe_atom",
     "iter_chunks",
     "iter_frames",
