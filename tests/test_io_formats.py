@@ -209,3 +209,18 @@ def test_sampler_and_prep_write_the_same_bytes_for_the_same_frames(tmp_path):
     reporter.write(frames.xyz, np.arange(3))
     reporter.close()
     assert a.read_bytes() == b.read_bytes()
+
+
+@pytest.mark.parametrize("ext", [".xtc", ".trr"])  # DCD, NetCDF headers carry dates
+def test_bytes_do_not_depend_on_how_frames_are_cut_into_chunks(tmp_path, ext):
+    frames = load(PROTEIN_XTC, top=PROTEIN)[:6]
+    outputs = []
+    for name, cuts in (("one", [6]), ("two", [2, 4]), ("three", [1, 1, 4])):
+        path = tmp_path / f"{name}{ext}"
+        with ChunkWriter(path) as writer:
+            start = 0
+            for n in cuts:
+                writer.write(frames[start : start + n])
+                start += n
+        outputs.append(path.read_bytes())
+    assert outputs[0] == outputs[1] == outputs[2]

@@ -120,8 +120,12 @@ class ChunkWriter:
         self._held: list[md.Trajectory] = []
         self._n_held = 0
 
-    def write(self, traj: md.Trajectory) -> None:
+    def write(self, traj: md.Trajectory, step=None) -> None:
         """Append the frames of `traj` (its topology must be the output's).
+
+        `step` (int, one per frame) is the step number XTC and TRR store; by
+        default the frame's index in the output, so the bytes never depend
+        on how the frames were cut into chunks.
 
         Raises
         ------
@@ -149,15 +153,15 @@ class ChunkWriter:
             if self._n_held > 1:
                 self._flush_held()
         else:
-            self._append(traj)
+            self._append(traj, step=step)
 
-    def write_xyz(self, xyz: np.ndarray, topology: md.Topology, time=None) -> None:
-        """Append frames given as coordinates (F, N, 3) nm, with their times."""
+    def write_xyz(self, xyz: np.ndarray, topology: md.Topology, time=None, step=None) -> None:
+        """Append frames given as coordinates (F, N, 3) nm, with their times and steps."""
         xyz = np.asarray(xyz, dtype=np.float32)
         if xyz.shape[0] == 0:
             return
         time = None if time is None else np.asarray(time, dtype=np.float64)
-        self.write(md.Trajectory(xyz, topology, time=time))
+        self.write(md.Trajectory(xyz, topology, time=time), step=step)
 
     def flush(self) -> None:
         """Push what the open file buffers to disk (a stopped run keeps it)."""
@@ -187,7 +191,7 @@ class ChunkWriter:
             handle.topology = traj.topology
         return handle
 
-    def _append(self, traj: md.Trajectory, multi: bool = True) -> None:
+    def _append(self, traj: md.Trajectory, multi: bool = True, step=None) -> None:
         ext = self.ext
         if self._handle is None:
             self._handle = self._open(traj)
@@ -197,7 +201,14 @@ class ChunkWriter:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
             if ext in (".xtc", ".trr"):
-                f.write(xyz=_units(traj.xyz, f), time=traj.time, box=_units(box, f))
+                if step is None:
+                    step = np.arange(self.n_frames, self.n_frames + traj.n_frames)
+                f.write(
+                    xyz=_units(traj.xyz, f),
+                    time=traj.time,
+                    step=np.asarray(step, dtype=np.int32),
+                    box=_units(box, f),
+                )
             elif ext in (".dcd", ".lammpstrj"):
                 f.write(
                     xyz=_units(traj.xyz, f), cell_lengths=_units(lengths, f), cell_angles=angles

@@ -136,7 +136,7 @@ class TrajectoryWriter(Reporter):
 
     def write(self, xyz: np.ndarray, steps: np.ndarray) -> None:
         """Append frames xyz (F, N, 3) nm, taken at the given step numbers (F,)."""
-        self._writer.write_xyz(xyz, self.topology, time=steps)
+        self._writer.write_xyz(xyz, self.topology, time=steps, step=steps)
         self._writer.flush()
         self.n_frames += int(np.shape(xyz)[0])
 
