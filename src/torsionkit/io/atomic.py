@@ -117,11 +117,16 @@ class Transaction:
         suffix = compat.extension(target) or target.suffix or ".tmp"
         token = secrets.token_hex(4)
         tmp = _folder(target) / f".{target.name}{_TAG}{os.getpid()}-{token}{suffix}"
-        # Probe the folder now, not after the work: a read-only folder fails here.
-        with open(tmp, "x"):
-            pass
-        os.unlink(tmp)  # mdtraj's writers refuse to overwrite an existing file
-        self._temps[target] = tmp
+        self._temps[target] = tmp  # registered first: abort removes it whatever happens next
+        try:
+            # Probe the folder now, not after the work: a read-only folder fails here.
+            with open(tmp, "x"):
+                pass
+        finally:
+            # mdtraj's writers refuse to overwrite an existing file; and an
+            # interrupt landing here must not leave the probe behind.
+            with contextlib.suppress(FileNotFoundError):
+                os.unlink(tmp)
         return tmp
 
     def commit(self) -> None:
