@@ -6,7 +6,8 @@ huge coordinates, zero atoms, duplicate serials, a wrong header atom count, a
 byte-order mark, an empty file, a folder, FIFO or symlink loop in its place)
 or points an output at an input, and runs one command on it. The contract:
 
-- exit 0 (the damage was harmless), or exit 2 with one line on stderr;
+- exit 0 (the damage was harmless), or exit 2 with one error line on stderr
+  (after any one-line warnings);
 - never a traceback or an internal error (exit 3), never a hang;
 - no file left behind on failure, and only the declared outputs on success;
 - no input changed;
@@ -495,7 +496,8 @@ def run_case(case: Case, files: dict[str, bytes], special: str, root: Path) -> O
     if new:
         return Outcome(case, "leftover", code, stderr, ", ".join(new))
     if code == 2:
-        lines = [ln for ln in stderr.splitlines() if ln.strip()]
+        # one error line; warnings that came before it are lines of their own
+        lines = [ln for ln in stderr.splitlines() if ln.strip() and ": warning: " not in ln]
         if len(lines) != 1:
             return Outcome(case, "noisy", code, stderr, f"{len(lines)} lines on stderr")
         return Outcome(case, "clean", code, stderr)

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 __all__ = [
+    "CONFORMER_MAX_ATOMS",
     "MAX_STEPS",
     "MC_CHUNK_BYTES",
     "MC_CHUNK_SECONDS",
@@ -25,3 +26,7 @@ MC_CHUNK_BYTES = 16 * 2**20
 
 #: The largest step count a run accepts (the kernels count steps in int64).
 MAX_STEPS = 2**53
+
+#: The most atoms `torsionkit.conformers` takes: a drug-like molecule or a
+#: peptide, not a solvated system (whose search would run for hours).
+CONFORMER_MAX_ATOMS = 1_000

@@ -33,6 +33,7 @@ import warnings
 import mdtraj as md
 import numpy as np
 
+from torsionkit import config
 from torsionkit._validation import as_finite_scalar, describe, ensure_finite
 from torsionkit.conformers.minimise import minimise_torsions
 from torsionkit.conformers.result import ConformerSet
@@ -144,6 +145,12 @@ def conformers(
     from torsionkit.topology import Molecule
 
     frame = _one_frame(frame)
+    if frame.n_atoms > config.CONFORMER_MAX_ATOMS:
+        raise InputError(
+            f"conformers searches one molecule of at most {config.CONFORMER_MAX_ATOMS} atoms; "
+            f"the frame has {frame.n_atoms} atoms in {frame.topology.n_residues} residues "
+            "(strip solvent and ions first, e.g. torsionkit prep --strip-solvent)"
+        )
     n = _positive_int(n, "n")
     rmsd = as_finite_scalar(rmsd, "rmsd")
     if rmsd < 0:

@@ -19,6 +19,7 @@ import numpy as np
 
 from torsionkit._validation import as_coordinates, as_quartets, describe
 from torsionkit.errors import InputError, InputTypeError
+from torsionkit.io.stream import describe_atom
 from torsionkit.topology import covalent as _covalent
 from torsionkit.topology.graph import BondGraph
 from torsionkit.topology.named import NAMED_TORSIONS, find_named_torsions
@@ -350,8 +351,7 @@ class Molecule:
         TypeError, ValueError
             If `i` is not an atom index in range.
         """
-        atom = self._atoms[self._atom_index(i, "i")]
-        return f"{int(i)} ({atom.name}, {atom.residue})"
+        return describe_atom(self.topology, self._atom_index(i, "i"))
 
     def is_bonded(self, a: int, b: int) -> bool:
         return (min(a, b), max(a, b)) in self._bond_row
