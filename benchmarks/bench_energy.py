@@ -133,8 +133,9 @@ def openmm_table(repeats: int) -> None:
         aids = None
         if cutoff is None:
             matrix, cols = kpaircache.pair_cache(
-                params[0], params[1], params[2], params[7], params[8], params[22], frame
-            )
+                params.half_sigma, params.sqrt_eps, params.charge,
+                params.exc_offsets, params.exc_partner, params.coulomb, frame,
+            )  # fmt: skip
             cache = (matrix, cols, np.empty((np.diff(offsets).max(), cols.shape[1])))
             ts = tk.Molecule.from_trajectory(traj).rotatable_torsions(move="smaller")
             crossing = kcrossing.crossing_terms(params, ts.moving, ts.offsets)

@@ -42,7 +42,7 @@ def _fresh_delta(hs, se, q, offsets, partners, frame, moving, mask, new, work):
 
 @njit
 def _fresh_pairs(params, frame, out):
-    if params[23] > 0.0:
+    if params.cutoff > 0.0:
         kcells.pairs_cells(params, frame, out)
     else:
         knb.pairs_all(params, frame, out)
@@ -87,13 +87,15 @@ def _warm_fresh_callees():
         mask = np.zeros(frame.shape[0], dtype=np.uint8)
         mask[moving] = 1
         new = np.ascontiguousarray(frame[moving] + 0.01)
-        if params[23] > 0.0:
+        if params.cutoff > 0.0:
             _fresh_cutoff_delta(params, frame, moving, mask, new)
         else:
             work = kenergy.delta_workspace(params, frame.shape[0])
             for r in range(moving.shape[0]):
                 work[7, moving[r]] = r
-            _fresh_delta(*params[:3], params[7], params[8], frame, moving, mask, new, work)
+            p = params
+            _fresh_delta(p.half_sigma, p.sqrt_eps, p.charge, p.exc_offsets, p.exc_partner,
+                         frame, moving, mask, new, work)  # fmt: skip
         _fresh_pairs(params, frame, np.zeros(kenergy.N_COMPONENTS))
 
 

@@ -116,8 +116,9 @@ def test_pair_sums_are_left_to_right_sums(peptide, seed, name):
     xyz = frame + rng.normal(0.0, 0.02, frame.shape)
     out = np.zeros(kenergy.N_COMPONENTS)
     knb.pairs_all(params, xyz, out)
-    hs, se, q, offsets, partners = params[0], params[1], params[2], params[7], params[8]
-    want = ordered_pairs(hs, se, q, offsets, partners, xyz, params[22], knb.MIN_VECTOR_ROW)
+    hs, se, q = params.half_sigma, params.sqrt_eps, params.charge
+    offsets, partners = params.exc_offsets, params.exc_partner
+    want = ordered_pairs(hs, se, q, offsets, partners, xyz, params.coulomb, knb.MIN_VECTOR_ROW)
     assert (out[0].hex(), out[1].hex()) == (want[0].hex(), want[1].hex())
 
     ts = mol.rotatable_torsions(move="smaller")

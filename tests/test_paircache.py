@@ -43,8 +43,16 @@ def ordinary(xyz, sigma, epsilon, charge, exceptions):
     return lj + el
 
 
+def rows(params):
+    """The per-atom rows of the exception graph: (offsets, partners)."""
+    return params.exc_offsets, params.exc_partner
+
+
 def cache_of(params, xyz):
-    return kcache.pair_cache(params[0], params[1], params[2], params[7], params[8], params[22], xyz)
+    p = params
+    return kcache.pair_cache(
+        p.half_sigma, p.sqrt_eps, p.charge, p.exc_offsets, p.exc_partner, p.coulomb, xyz
+    )
 
 
 @settings(max_examples=25, deadline=None)
@@ -61,7 +69,7 @@ def test_cached_delta_equals_reference_and_accept_updates_the_cache(seed, n, ang
     matrix, cols = cache_of(params, xyz)
     after = np.empty((moving.size, cols.shape[1]))
     got = kcache.delta_pairs_cached(
-        params[7], params[8], COULOMB, moving, mask, moved[moving], matrix, cols, after
+        *rows(params), COULOMB, moving, mask, moved[moving], matrix, cols, after
     )
     want = ordinary(moved, sigma, epsilon, charge, exceptions) - ordinary(
         xyz, sigma, epsilon, charge, exceptions
@@ -70,9 +78,7 @@ def test_cached_delta_equals_reference_and_accept_updates_the_cache(seed, n, ang
     assert abs(got - want) <= 1e-12 * scale
     np.testing.assert_array_equal(cols[6, :n], 1.0)  # weights restored
     # Accepting brings the cache to what a fresh one of the moved frame holds, bit for bit.
-    kcache.accept_pairs(
-        params[7], params[8], COULOMB, moving, mask, moved[moving], matrix, cols, after
-    )
+    kcache.accept_pairs(*rows(params), COULOMB, moving, mask, moved[moving], matrix, cols, after)
     fresh_matrix, fresh_cols = cache_of(params, moved)
     np.testing.assert_array_equal(matrix, fresh_matrix)
     np.testing.assert_array_equal(cols, fresh_cols)
@@ -89,7 +95,7 @@ def test_a_move_to_the_same_place_gives_exactly_zero(seed):
     matrix, cols = cache_of(params, xyz)
     after = np.empty((moving.size, cols.shape[1]))
     same = kcache.delta_pairs_cached(
-        params[7], params[8], COULOMB, moving, mask, xyz[moving], matrix, cols, after
+        *rows(params), COULOMB, moving, mask, xyz[moving], matrix, cols, after
     )
     assert same == 0.0
 
@@ -104,7 +110,7 @@ def test_refresh_rows_after_any_motion(seed):
     atoms = rng.choice(30, size=7, replace=False).astype(np.int64)
     moved = xyz.copy()
     moved[atoms] += rng.normal(scale=0.1, size=(7, 3))  # not rigid
-    kcache.refresh_rows(params[7], params[8], COULOMB, moved, atoms, matrix, cols)
+    kcache.refresh_rows(*rows(params), COULOMB, moved, atoms, matrix, cols)
     fresh_matrix, fresh_cols = cache_of(params, moved)
     np.testing.assert_array_equal(matrix, fresh_matrix)
     np.testing.assert_array_equal(cols, fresh_cols)
@@ -164,29 +170,30 @@ def test_crossing_terms_give_the_generic_bonded_change(amber_peptide):
     for t in range(len(torsions)):
         moving = torsions.moving_atoms(t)
         # The listed terms are exactly those with atoms on both sides.
-        side = np.isin(params[10], moving).sum(axis=1)
+        side = np.isin(params.tor_atoms, moving).sum(axis=1)
         crossing = np.flatnonzero((side > 0) & (side < 4))
         np.testing.assert_array_equal(tor_ids[tor_off[t] : tor_off[t + 1]], crossing)
-        one_side = np.isin(params[3], moving).sum(axis=1) == 1
-        live = (params[4] != 0.0) | (params[6] != 0.0)
+        one_side = np.isin(params.exc_pairs, moving).sum(axis=1) == 1
+        live = (params.exc_qq != 0.0) | (params.exc_eps != 0.0)
         np.testing.assert_array_equal(
             np.sort(exc_ids[exc_off[t] : exc_off[t + 1]]), np.flatnonzero(one_side & live)
         )
         moving, new = turned(frame, torsions, t, 1.1)
         mask[moving] = 1
         slot[moving] = np.arange(moving.size)
+        p = params
         listed = kcrossing.delta_crossing_torsions(
-            params[10], params[11], params[12], params[13], tor_ids[tor_off[t] : tor_off[t + 1]],
+            p.tor_atoms, p.tor_n, p.tor_phase, p.tor_k, tor_ids[tor_off[t] : tor_off[t + 1]],
             frame, mask, new, slot,
         ) + kcrossing.delta_crossing_exceptions(
-            params[3], params[4], params[5], params[6], exc_ids[exc_off[t] : exc_off[t + 1]],
+            p.exc_pairs, p.exc_qq, p.exc_sigma, p.exc_eps, exc_ids[exc_off[t] : exc_off[t + 1]],
             frame, mask, new, slot,
         )  # fmt: skip
         generic = kbonded.delta_torsions(
-            params[10], params[11], params[12], params[13], params[14], params[15],
+            p.tor_atoms, p.tor_n, p.tor_phase, p.tor_k, p.tor_offsets, p.tor_ids,
             frame, moving, mask, new, slot,
         ) + kbonded.delta_exceptions(
-            params[4], params[5], params[6], params[7], params[8], params[9],
+            p.exc_qq, p.exc_sigma, p.exc_eps, p.exc_offsets, p.exc_partner, p.exc_id,
             frame, moving, mask, new,
         )  # fmt: skip
         mask[moving] = 0

@@ -21,7 +21,7 @@ import numpy as np
 from torsionkit._validation import as_coordinates, describe
 from torsionkit.constants import COULOMB_CONSTANT
 from torsionkit.errors import InputError, InputTypeError
-from torsionkit.forcefield.cmap import cmap_coefficients
+from torsionkit.forcefield.layout import EnergyParams, energy_params
 from torsionkit.forcefield.steric import uff_sigma_epsilon
 from torsionkit.kernels.energy import total as _energy
 
@@ -60,22 +60,6 @@ def _pairs_array(value, name, n_atoms, width):
             f"for {n_atoms} atoms"
         )
     return np.ascontiguousarray(array, dtype=np.int64)
-
-
-def _csr(n_atoms, members):
-    """Rows atom -> term ids for a (K, w) array of atom indices; each atom once per term."""
-    k, width = members.shape
-    atoms = members.reshape(-1)
-    ids = np.repeat(np.arange(k, dtype=np.int64), width)
-    order = np.lexsort((ids, atoms))
-    atoms, ids = atoms[order], ids[order]
-    keep = np.ones(atoms.shape[0], dtype=bool)
-    if atoms.shape[0]:
-        keep[1:] = (atoms[1:] != atoms[:-1]) | (ids[1:] != ids[:-1])
-    atoms, ids = atoms[keep], ids[keep]
-    offsets = np.zeros(n_atoms + 1, dtype=np.int64)
-    np.add.at(offsets, atoms + 1, 1)
-    return np.cumsum(offsets), np.ascontiguousarray(ids)
 
 
 class ForceField:
@@ -333,66 +317,35 @@ class ForceField:
         return from_openmm_xml(cls, topology, *xml_files, cutoff=cutoff, **kwargs)
 
     # ---------------------------------------------------------------- kernels
-    def kernel_params(self) -> tuple:
-        """The tuple of contiguous arrays and floats the energy kernels take.
+    def kernel_params(self) -> EnergyParams:
+        """The force field as the energy kernels take it: an ``EnergyParams`` named tuple.
 
-        Its layout is documented in :mod:`torsionkit.kernels.energy.total`; it is
+        Its members are documented in :mod:`torsionkit.kernels.energy.params`
+        and built by :func:`torsionkit.forcefield.layout.energy_params`; it is
         built once and cached (the force field is not meant to be mutated).
         """
         if self._params is None:
-            self._params = self._build_params()
+            self._params = energy_params(
+                sigma=self.sigma,
+                epsilon=self.epsilon,
+                charge=self.charge,
+                exceptions=self.exceptions,
+                exception_charge_prod=self.exception_charge_prod,
+                exception_sigma=self.exception_sigma,
+                exception_epsilon=self.exception_epsilon,
+                torsions=self.torsions,
+                torsion_periodicity=self.torsion_periodicity,
+                torsion_phase=self.torsion_phase,
+                torsion_k=self.torsion_k,
+                cmap_atoms=self.cmap_atoms,
+                cmap_map=self.cmap_map,
+                cmap_maps=self.cmap_maps,
+                coulomb=self.coulomb,
+                cutoff=self.cutoff,
+                switch_distance=self.switch_distance,
+                reaction_field_dielectric=self.reaction_field_dielectric,
+            )
         return self._params
-
-    def _build_params(self) -> tuple:
-        n = self.n_atoms
-        pairs = self.exceptions
-        both = np.concatenate([pairs, pairs[:, ::-1]])
-        ids = np.concatenate([np.arange(pairs.shape[0])] * 2).astype(np.int64)
-        order = np.lexsort((both[:, 1], both[:, 0]))
-        exc_offsets = np.zeros(n + 1, dtype=np.int64)
-        np.add.at(exc_offsets, both[:, 0] + 1, 1)
-        exc_offsets = np.cumsum(exc_offsets)
-        tor_offsets, tor_ids = _csr(n, self.torsions)
-        cmap_offsets, cmap_ids = _csr(n, self.cmap_atoms)
-        coeff, sizes = cmap_coefficients(self.cmap_maps)
-        if self.cutoff is None:
-            cutoff = switch = krf = crf = 0.0
-        else:
-            cutoff = self.cutoff
-            switch = cutoff if self.switch_distance is None else self.switch_distance
-            eps = self.reaction_field_dielectric
-            krf = (eps - 1.0) / (2.0 * eps + 1.0) / cutoff**3
-            crf = 3.0 * eps / (2.0 * eps + 1.0) / cutoff
-        c = np.ascontiguousarray
-        return (
-            c(self.sigma / 2.0),
-            c(np.sqrt(self.epsilon)),
-            c(self.charge),
-            c(pairs),
-            c(self.coulomb * self.exception_charge_prod),
-            c(self.exception_sigma),
-            c(self.exception_epsilon),
-            exc_offsets,
-            c(both[order, 1]),
-            c(ids[order]),
-            c(self.torsions),
-            c(self.torsion_periodicity),
-            c(np.deg2rad(self.torsion_phase)),
-            c(self.torsion_k),
-            tor_offsets,
-            tor_ids,
-            c(self.cmap_atoms),
-            c(self.cmap_map),
-            coeff,
-            sizes,
-            cmap_offsets,
-            cmap_ids,
-            float(self.coulomb),
-            float(cutoff),
-            float(switch),
-            float(krf),
-            float(crf),
-        )
 
     # ----------------------------------------------------------------- energy
     def _frames(self, traj_or_xyz) -> np.ndarray:

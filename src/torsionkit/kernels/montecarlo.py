@@ -220,13 +220,16 @@ def run_chunk(
     # The members of `params` are taken out once, before the loop: taken out
     # per step, or passed through an inlined wrapper, each costs a reference
     # count, together ~0.5 us of a 38-atom ligand's ~1.4 us step.
-    hs, se, q = params[0], params[1], params[2]
+    p = params
+    hs, se, q = p.half_sigma, p.sqrt_eps, p.charge
     e_pairs, e_qq, e_sig, e_eps, e_off, e_par = (
-        params[3], params[4], params[5], params[6], params[7], params[8])  # fmt: skip
-    t_at, t_n, t_ph, t_k = params[10], params[11], params[12], params[13]
+        p.exc_pairs, p.exc_qq, p.exc_sigma, p.exc_eps, p.exc_offsets, p.exc_partner,
+    )  # fmt: skip
+    t_at, t_n, t_ph, t_k = p.tor_atoms, p.tor_n, p.tor_phase, p.tor_k
     c_at, c_map, c_co, c_sz, c_off, c_id = (
-        params[16], params[17], params[18], params[19], params[20], params[21])  # fmt: skip
-    coulomb, cutoff = params[22], params[23]
+        p.cmap_atoms, p.cmap_map, p.cmap_coeff, p.cmap_size, p.cmap_offsets, p.cmap_ids,
+    )  # fmt: skip
+    coulomb, cutoff = params.coulomb, params.cutoff
     # With no cutoff, the pair energies of the current frame are kept
     # (kernels.paircache): a step then computes only the pairs' new energies.
     cached = not cutoff > 0.0 and MIN_CACHED_ATOMS <= n_atoms <= MAX_CACHED_ATOMS

@@ -195,10 +195,11 @@ def _rigid_grid(params, base, quartets, moving, offsets, signs, values, groups, 
     (group_tors, group_tor_off, reps, unit_group, unit_first, unit_stop, proj,
      full_group, moved) = groups  # fmt: skip
     plain, plain_par, plain_off, cut, cut_off, tors, tor_off, cmaps, cmap_off = terms
-    hs, se, q, coulomb, cutoff = params[0], params[1], params[2], params[22], params[23]
-    switch, krf, crf = params[24], params[25], params[26]
-    tor_atoms, tor_n, tor_phase, tor_k = params[10], params[11], params[12], params[13]
-    cmap_atoms, cmap_map, coeff, cmap_size = params[16], params[17], params[18], params[19]
+    p = params
+    hs, se, q, coulomb, cutoff = p.half_sigma, p.sqrt_eps, p.charge, p.coulomb, p.cutoff
+    switch, krf, crf = p.switch, p.krf, p.crf
+    tor_atoms, tor_n, tor_phase, tor_k = p.tor_atoms, p.tor_n, p.tor_phase, p.tor_k
+    cmap_atoms, cmap_map, coeff, cmap_size = p.cmap_atoms, p.cmap_map, p.cmap_coeff, p.cmap_size
     n_groups = plain_off.shape[0] - 1
     longest = 0
     others = np.zeros(n_groups, dtype=np.bool_)

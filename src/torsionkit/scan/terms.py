@@ -14,6 +14,7 @@ from typing import NamedTuple
 
 import numpy as np
 
+from torsionkit.forcefield.layout import EnergyParams
 from torsionkit.kernels.rigidscan import RUN_LENGTH
 
 __all__ = ["MAX_GROUPED_ATOMS", "RigidTerms", "rigid_terms"]
@@ -59,12 +60,12 @@ def _grouped(keys: np.ndarray, group_keys: np.ndarray, items: np.ndarray):
     return np.ascontiguousarray(items[order], dtype=np.int64), offsets
 
 
-def rigid_terms(params: tuple, quartets, moving, offsets, sizes) -> RigidTerms | None:
+def rigid_terms(params: EnergyParams, quartets, moving, offsets, sizes) -> RigidTerms | None:
     """Group the terms of ``params`` for a rigid scan; None if the molecule is too large.
 
     Parameters
     ----------
-    params : tuple
+    params : EnergyParams
         ``ForceField.kernel_params()``.
     quartets : int64 (T, 4)
         The scanned torsions.
@@ -73,7 +74,7 @@ def rigid_terms(params: tuple, quartets, moving, offsets, sizes) -> RigidTerms |
     sizes : sequence of int
         Grid points on each axis (the grid is their C-order product).
     """
-    hs, se, q = params[0], params[1], params[2]
+    hs, se, q = params.half_sigma, params.sqrt_eps, params.charge
     n = hs.shape[0]
     n_torsions = len(sizes)
     if n > MAX_GROUPED_ATOMS or n_torsions > _MAX_TORSIONS:
@@ -85,18 +86,18 @@ def rigid_terms(params: tuple, quartets, moving, offsets, sizes) -> RigidTerms |
         moved[moving[offsets[t] : offsets[t + 1]]] |= bit
         on_axis[quartets[t, 1:3]] |= bit
 
-    coulomb, cutoff = params[22], params[23]
+    coulomb, cutoff = params.coulomb, params.cutoff
     a, b = np.triu_indices(n, 1)
     excluded = np.zeros((n, n), dtype=bool)
-    exc_pairs = params[3]
+    exc_pairs = params.exc_pairs
     excluded[exc_pairs[:, 0], exc_pairs[:, 1]] = True
     keep = ~excluded[a, b] & (((se[a] * se[b]) != 0.0) | ((q[a] * q[b]) != 0.0))
     ordinary = np.stack([a[keep], b[keep]], axis=1)
-    exc_ids = np.flatnonzero((params[4] != 0.0) | (params[6] != 0.0))
+    exc_ids = np.flatnonzero((params.exc_qq != 0.0) | (params.exc_eps != 0.0))
     # Exceptions, and with no cutoff the ordinary pairs too, share one formula:
     # LJ and plain Coulomb with the constants of each pair (sigma^2, 4 eps, qq).
-    sig = params[5][exc_ids]
-    exc_par = np.stack([sig * sig, 4.0 * params[6][exc_ids], params[4][exc_ids]])
+    sig = params.exc_sigma[exc_ids]
+    exc_par = np.stack([sig * sig, 4.0 * params.exc_eps[exc_ids], params.exc_qq[exc_ids]])
     plain, plain_par = exc_pairs[exc_ids], exc_par
     cut = np.zeros((0, 2), dtype=np.int64)
     if cutoff > 0.0:
@@ -107,9 +108,10 @@ def rigid_terms(params: tuple, quartets, moving, offsets, sizes) -> RigidTerms |
         par = np.stack([sig * sig, 4.0 * (se[oa] * se[ob]), coulomb * (q[oa] * q[ob])])
         plain = np.concatenate([plain, ordinary])
         plain_par = np.concatenate([plain_par, par], axis=1)
-    items = (plain, cut, np.arange(params[10].shape[0]), np.arange(params[16].shape[0]))
+    tor_atoms, cmap_atoms = params.tor_atoms, params.cmap_atoms
+    items = (plain, cut, np.arange(tor_atoms.shape[0]), np.arange(cmap_atoms.shape[0]))
     keys = tuple(
-        _dependence(moved[atoms], on_axis[atoms]) for atoms in (plain, cut, params[10], params[16])
+        _dependence(moved[atoms], on_axis[atoms]) for atoms in (plain, cut, tor_atoms, cmap_atoms)
     )
     # The group of every torsion is always there, even empty: it writes the frames.
     every = (1 << n_torsions) - 1

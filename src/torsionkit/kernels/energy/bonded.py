@@ -135,20 +135,21 @@ def _torsions_all(atoms, per, phase, k, frame):
 @njit(cache=True)
 def bonded_terms(params, frame, out):
     """Add exceptions, torsions and CMAP of one frame to out[2:6]."""
-    lj, el = _exceptions_all(params[3], params[4], params[5], params[6], frame)
+    p = params
+    lj, el = _exceptions_all(p.exc_pairs, p.exc_qq, p.exc_sigma, p.exc_eps, frame)
     out[2] += lj
     out[3] += el
-    out[4] += _torsions_all(params[10], params[11], params[12], params[13], frame)
+    out[4] += _torsions_all(p.tor_atoms, p.tor_n, p.tor_phase, p.tor_k, frame)
     p = np.empty((4, 3), dtype=np.float64)
-    cmap_atoms = params[16]
+    cmap_atoms = params.cmap_atoms
     p2 = np.empty((4, 3), dtype=np.float64)
     for c in range(cmap_atoms.shape[0]):
         for q in range(4):
             for d in range(3):
                 p[q, d] = frame[cmap_atoms[c, q], d]
                 p2[q, d] = frame[cmap_atoms[c, 4 + q], d]
-        m = params[17][c]
-        out[5] += cmap_energy(params[18], m, params[19][m], p, p2)
+        m = params.cmap_map[c]
+        out[5] += cmap_energy(params.cmap_coeff, m, params.cmap_size[m], p, p2)
 
 
 @njit(cache=True, inline="always")

@@ -321,9 +321,10 @@ def pairs_cells(params, frame, out):
     Each atom is paired with the atoms after it in cell order, so each pair
     is counted once.
     """
-    hs, se, q = params[0], params[1], params[2]
-    offsets, partners = params[7], params[8]
-    coulomb, cutoff, switch, krf, crf = params[22], params[23], params[24], params[25], params[26]
+    hs, se, q = params.half_sigma, params.sqrt_eps, params.charge
+    offsets, partners = params.exc_offsets, params.exc_partner
+    coulomb, cutoff, switch = params.coulomb, params.cutoff, params.switch
+    krf, crf = params.krf, params.crf
     n = frame.shape[0]
     glo, side, dims, cell_start, order = _grid(frame, _SIDE_XY * cutoff, _SIDE_Z * cutoff)
     cols = np.empty((6, n), dtype=np.float64)
@@ -356,9 +357,10 @@ def delta_pairs_cutoff(params, frame, moving, moving_mask, new_xyz):
     them. Before and after sums are kept apart per atom, so a move to the same
     place gives exactly 0. Cost: O(N) box tests plus O(M x neighbours).
     """
-    hs, se, q = params[0], params[1], params[2]
-    offsets, partners = params[7], params[8]
-    coulomb, cutoff, switch, krf, crf = params[22], params[23], params[24], params[25], params[26]
+    hs, se, q = params.half_sigma, params.sqrt_eps, params.charge
+    offsets, partners = params.exc_offsets, params.exc_partner
+    coulomb, cutoff, switch = params.coulomb, params.cutoff, params.switch
+    krf, crf = params.krf, params.crf
     m = moving.shape[0]
     pos = np.empty((2 * m, 3), dtype=np.float64)
     atom_of = np.empty(2 * m, dtype=np.int64)

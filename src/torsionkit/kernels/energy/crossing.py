@@ -35,10 +35,11 @@ def crossing_terms(params, moving, offsets):
     (with a nonzero term) ``exc_ids[exc_off[t]:exc_off[t + 1]]``. Torsion t
     moves ``moving[offsets[t]:offsets[t + 1]]``.
     """
-    n = params[0].shape[0]
-    tor_atoms, tor_rows, tor_row_ids = params[10], params[14], params[15]
+    n = params.half_sigma.shape[0]
+    tor_atoms, tor_rows, tor_row_ids = params.tor_atoms, params.tor_offsets, params.tor_ids
     exc_qq, exc_eps, exc_rows, exc_partner, exc_row_ids = (
-        params[4], params[6], params[7], params[8], params[9])  # fmt: skip
+        params.exc_qq, params.exc_eps, params.exc_offsets, params.exc_partner, params.exc_id,
+    )  # fmt: skip
     n_torsions = offsets.shape[0] - 1
     mask = np.zeros(n, dtype=np.uint8)
     seen = np.full(max(tor_atoms.shape[0], 1), -1, dtype=np.int64)

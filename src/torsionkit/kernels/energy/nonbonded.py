@@ -248,9 +248,10 @@ def _row_skipping(x, y, z, h, s, q, offsets, partners, i):
 @njit(cache=True)
 def pairs_all_scalar(params, frame, out):
     """Ordinary pairs by the scalar double loop, exceptions skipped: fastest below ~64 atoms."""
-    hs, se, q = params[0], params[1], params[2]
-    offsets, partners = params[7], params[8]
-    coulomb, cutoff, switch, krf, crf = params[22], params[23], params[24], params[25], params[26]
+    hs, se, q = params.half_sigma, params.sqrt_eps, params.charge
+    offsets, partners = params.exc_offsets, params.exc_partner
+    coulomb, cutoff, switch = params.coulomb, params.cutoff, params.switch
+    krf, crf = params.krf, params.crf
     n = frame.shape[0]
     lj_sum = 0.0
     el_sum = 0.0
@@ -286,8 +287,8 @@ def pairs_all(params, frame, out):
     Columns x, y, z, half sigma, sqrt eps, charge and a weight are gathered
     once; row i runs over j > i with the weight 0 on i's exception partners.
     """
-    hs, se, q = params[0], params[1], params[2]
-    offsets, partners = params[7], params[8]
+    hs, se, q = params.half_sigma, params.sqrt_eps, params.charge
+    offsets, partners = params.exc_offsets, params.exc_partner
     n = frame.shape[0]
     buf = np.empty((7, n), dtype=np.float64)
     x, y, z, h, s, qc, w = buf[0], buf[1], buf[2], buf[3], buf[4], buf[5], buf[6]
@@ -324,7 +325,7 @@ def pairs_all(params, frame, out):
         for p in range(offsets[i], offsets[i + 1]):
             w[partners[p]] = 1.0
     out[0] += 4.0 * lj_sum
-    out[1] += params[22] * el_sum
+    out[1] += params.coulomb * el_sum
 
 
 # Arrays only are passed, so the call costs ~50 ns, not the ~0.1 us of the

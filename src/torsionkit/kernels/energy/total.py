@@ -1,49 +1,13 @@
 """Energy of a conformation, and its change when one side of a torsion turns.
 
-Every kernel takes the force field as one argument, ``params``, the tuple
-built by :meth:`torsionkit.ForceField.kernel_params` (the built-in steric
-model and OpenMM imports give the same layout, so one compiled loop serves
-both). Coordinates are nm, energies kJ/mol, arithmetic float64. Kernels
-validate nothing.
-
-Layout of ``params`` (N atoms, E exceptions, T torsion terms, C CMAP terms)::
-
-     0 half_sigma   (N,)   sigma_i / 2, so sigma_ij = h_i + h_j (Lorentz)
-     1 sqrt_eps     (N,)   sqrt(epsilon_i), so eps_ij = s_i s_j (Berthelot)
-     2 charge       (N,)   e; Coulomb energy is coulomb * q_i q_j / r
-     3 exc_pairs    (E, 2) pairs taken out of the ordinary pair sum (a < b)
-     4 exc_qq       (E,)   coulomb * chargeProd of the exception
-     5 exc_sigma    (E,)
-     6 exc_eps      (E,)   epsilon of the exception (0 for a pure exclusion)
-     7 exc_offsets  (N+1,) per-atom rows of the exception graph, both ways:
-     8 exc_partner         partners of atom a are exc_partner[exc_offsets[a]:
-     9 exc_id              exc_offsets[a+1]] (sorted), exception ids in exc_id
-    10 tor_atoms    (T, 4)
-    11 tor_n        (T,)   periodicity (float)
-    12 tor_phase    (T,)   radians
-    13 tor_k        (T,)   kJ/mol; E = k (1 + cos(n phi - phase))
-    14 tor_offsets  (N+1,) per-atom rows of torsion term ids
-    15 tor_ids
-    16 cmap_atoms   (C, 8) two quartets: phi atoms then psi atoms
-    17 cmap_map     (C,)   which map
-    18 cmap_coeff   (n_maps, G, G, 16) bicubic coefficients per patch, c[4 i + j]
-    19 cmap_size    (n_maps,) grid size of each map (<= G)
-    20 cmap_offsets (N+1,) per-atom rows of CMAP term ids
-    21 cmap_ids
-    22 coulomb      float  kJ nm / (mol e^2), OpenMM's ONE_4PI_EPS0
-    23 cutoff       float  nm; 0 means no cutoff (every pair, plain Coulomb)
-    24 switch       float  nm; LJ switching starts here (== cutoff: no switching)
-    25 krf          float  reaction-field k (nm^-3), used only with a cutoff
-    26 crf          float  reaction-field c (nm^-1), used only with a cutoff
-
-Pair terms are those of OpenMM's ``NonbondedForce``: with no cutoff, every
-pair not in an exception interacts by LJ and plain Coulomb; with a cutoff
-(``CutoffNonPeriodic``), pairs closer than the cutoff interact by LJ
-(optionally switched) and reaction-field Coulomb ``q_i q_j (1/r + krf r^2 -
-crf)``. Exceptions (excluded pairs and scaled 1-4 pairs) are summed apart,
-with their own charge product, sigma and epsilon, plain Coulomb and no cutoff,
-as OpenMM does. Bonds and angles are absent: a rigid turn about a bond does
-not change them.
+Every kernel takes the force field as one argument, ``params``, the
+:class:`~torsionkit.kernels.energy.params.EnergyParams` named tuple built by
+:meth:`torsionkit.ForceField.kernel_params` (the built-in steric model and
+OpenMM imports give the same layout, so one compiled loop serves both; its
+members and the pair terms they define are documented in
+:mod:`torsionkit.kernels.energy.params`). Coordinates are nm, energies
+kJ/mol, arithmetic float64. Kernels validate nothing. Bonds and angles are
+absent: a rigid turn about a bond does not change them.
 
 The terms are computed in :mod:`torsionkit.kernels.energy.nonbonded` (ordinary
 pairs, no cutoff), :mod:`torsionkit.kernels.energy.cells` (ordinary pairs within a
@@ -105,7 +69,7 @@ def energy_components(params, frame):
     cell list finds the pairs in range (O(N)).
     """
     out = np.zeros(N_COMPONENTS, dtype=np.float64)
-    if params[23] > 0.0:
+    if params.cutoff > 0.0:
         pairs_cells(params, frame, out)
     elif frame.shape[0] < 2 * MIN_VECTOR_ROW:
         pairs_all_scalar(params, frame, out)
@@ -137,7 +101,7 @@ def delta_workspace(params, n_atoms):
     Its contents need no initialisation and are garbage between calls; one
     array serves any number of sequential calls (not concurrent ones).
     """
-    rows = 8 if params[23] <= 0.0 else 1
+    rows = 8 if params.cutoff <= 0.0 else 1
     return np.empty((rows, (n_atoms + PAD - 1) // PAD * PAD), dtype=np.float64)
 
 
@@ -184,35 +148,36 @@ def delta_energy_into(params, frame, moving, moving_mask, new_moving_xyz, work):
     m = moving.shape[0]
     if m == 0:
         return 0.0
-    cutoff = params[23]
+    cutoff = params.cutoff
     # With no cutoff, rows 0-6 are the fixed atoms' columns, row 7 `slot`;
     # with a cutoff only `slot`. slot[a] is the row in `moving` of a moving
     # atom a (and, with no cutoff, the column of a fixed one), stored as float.
     slot = work[work.shape[0] - 1]
     for r in range(m):
         slot[moving[r]] = r
+    p = params
     delta = delta_exceptions(
-        params[4], params[5], params[6], params[7], params[8], params[9],
+        p.exc_qq, p.exc_sigma, p.exc_eps, p.exc_offsets, p.exc_partner, p.exc_id,
         frame, moving, moving_mask, new_moving_xyz,
     )  # fmt: skip
-    if params[10].shape[0] > 0:
+    if params.tor_atoms.shape[0] > 0:
         delta += delta_torsions(
-            params[10], params[11], params[12], params[13], params[14], params[15],
+            p.tor_atoms, p.tor_n, p.tor_phase, p.tor_k, p.tor_offsets, p.tor_ids,
             frame, moving, moving_mask, new_moving_xyz, slot,
         )  # fmt: skip
-    if params[16].shape[0] > 0:
+    if params.cmap_atoms.shape[0] > 0:
         delta += delta_cmap(
-            params[16], params[17], params[18], params[19], params[20], params[21],
+            p.cmap_atoms, p.cmap_map, p.cmap_coeff, p.cmap_size, p.cmap_offsets, p.cmap_ids,
             frame, moving, moving_mask, new_moving_xyz, slot,
         )  # fmt: skip
     if cutoff > 0.0:
         delta += delta_pairs_cutoff(params, frame, moving, moving_mask, new_moving_xyz)
     else:
         lj, el = delta_pairs_all(
-            params[0], params[1], params[2], params[7], params[8],
+            p.half_sigma, p.sqrt_eps, p.charge, p.exc_offsets, p.exc_partner,
             frame, moving, moving_mask, new_moving_xyz, work,
         )  # fmt: skip
-        delta += lj + params[22] * el
+        delta += lj + params.coulomb * el
     return delta
 
 
@@ -238,19 +203,21 @@ def delta_energy_cached_into(params, frame, moving, moving_mask, new_moving_xyz,
     slot = work[work.shape[0] - 1]
     for r in range(moving.shape[0]):
         slot[moving[r]] = r
+    p = params
     delta = delta_crossing_exceptions(
-        params[3], params[4], params[5], params[6], exc_ids,
+        params.exc_pairs, params.exc_qq, params.exc_sigma, params.exc_eps, exc_ids,
         frame, moving_mask, new_moving_xyz, slot,
     )  # fmt: skip
     delta += delta_crossing_torsions(
-        params[10], params[11], params[12], params[13], tor_ids,
+        params.tor_atoms, params.tor_n, params.tor_phase, params.tor_k, tor_ids,
         frame, moving_mask, new_moving_xyz, slot,
     )  # fmt: skip
-    if params[16].shape[0] > 0:
+    if params.cmap_atoms.shape[0] > 0:
         delta += delta_cmap(
-            params[16], params[17], params[18], params[19], params[20], params[21],
+            p.cmap_atoms, p.cmap_map, p.cmap_coeff, p.cmap_size, p.cmap_offsets, p.cmap_ids,
             frame, moving, moving_mask, new_moving_xyz, slot,
         )  # fmt: skip
     return delta + delta_pairs_cached(
-        params[7], params[8], params[22], moving, moving_mask, new_moving_xyz, matrix, cols, after
-    )
+        p.exc_offsets, p.exc_partner, p.coulomb, moving, moving_mask, new_moving_xyz, matrix, cols,
+        after,
+    )  # fmt: skip
