@@ -139,10 +139,13 @@ def turned(frame, torsions, t, angle):
     return moving, after[moving]
 
 
-def test_cached_energy_change_on_the_amber_peptide(amber_peptide):
+@pytest.mark.parametrize("cached", [True, False])
+def test_cached_energy_change_on_the_amber_peptide(amber_peptide, cached):
+    # The Monte Carlo loop's one-torsion step (energy.delta_energy_turn), with
+    # the pair cache and, as below 64 atoms, without (a matrix of no rows).
     ff, params, frame, torsions, (tor_ids, tor_off, exc_ids, exc_off) = amber_peptide
     n_atoms = frame.shape[0]
-    matrix, cols = cache_of(params, frame)
+    matrix, cols = cache_of(params, frame) if cached else (np.zeros((0, 1)), np.zeros((7, 1)))
     work = kenergy.delta_workspace(params, n_atoms)
     mask = np.zeros(n_atoms, dtype=np.uint8)
     for t in range(0, len(torsions), 7):

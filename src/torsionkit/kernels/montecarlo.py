@@ -34,22 +34,20 @@ import math
 import numpy as np
 from numba import njit, prange
 
-from torsionkit.kernels.energy.bonded import delta_cmap
-from torsionkit.kernels.energy.crossing import (
-    crossing_terms,
-    delta_crossing_exceptions,
-    delta_crossing_torsions,
-)
-from torsionkit.kernels.energy.nonbonded import delta_pairs_all
+from torsionkit.kernels.energy.crossing import crossing_terms
 from torsionkit.kernels.energy.paircache import (
     MAX_CACHED_ATOMS,
     MIN_CACHED_ATOMS,
     accept_pairs,
-    delta_pairs_cached,
     pair_cache,
     refresh_rows,
 )
-from torsionkit.kernels.energy.total import delta_energy_into, delta_workspace, total_energy
+from torsionkit.kernels.energy.total import (
+    delta_energy_into,
+    delta_energy_turn,
+    delta_workspace,
+    total_energy,
+)
 from torsionkit.kernels.rotation import axis_rt_into, gather_rt
 
 __all__ = [
@@ -236,7 +234,8 @@ def run_chunk(
     if cached:
         matrix, cols = pair_cache(hs, se, q, e_off, e_par, coulomb, frame)
     else:
-        matrix, cols = np.zeros((1, 1)), np.zeros((7, 1))
+        # No rows: energy.delta_energy_turn then sums the pairs without a cache.
+        matrix, cols = np.zeros((0, 1)), np.zeros((7, 1))
     after = np.empty((max_moving, cols.shape[1]), dtype=np.float64)
     x_tor, x_tor_off, x_exc, x_exc_off = crossing_terms(params, moving, offsets)
     n_out = 0
@@ -254,31 +253,13 @@ def run_chunk(
             lo = offsets[t]
             atoms = moving[lo : lo + n]
             new = buffer[:n]
-            # energy.delta_energy_cached_into, term by term; below 64 atoms
-            # the pairs as in energy.delta_energy_into.
-            slot = work[7]
-            for a in range(n):
-                slot[atoms[a]] = a
-            # The bonded terms crossing torsion t, listed once per chunk.
-            delta = delta_crossing_exceptions(
-                e_pairs, e_qq, e_sig, e_eps, x_exc[x_exc_off[t] : x_exc_off[t + 1]],
-                frame, mask, new, slot,
+            # The bonded terms crossing torsion t are listed once per chunk.
+            delta = delta_energy_turn(
+                hs, se, q, e_pairs, e_qq, e_sig, e_eps, e_off, e_par, t_at, t_n, t_ph, t_k,
+                c_at, c_map, c_co, c_sz, c_off, c_id, coulomb, frame, atoms, mask, new, work,
+                matrix, cols, after, x_tor[x_tor_off[t] : x_tor_off[t + 1]],
+                x_exc[x_exc_off[t] : x_exc_off[t + 1]],
             )  # fmt: skip
-            if t_at.shape[0] > 0:
-                delta += delta_crossing_torsions(
-                    t_at, t_n, t_ph, t_k, x_tor[x_tor_off[t] : x_tor_off[t + 1]],
-                    frame, mask, new, slot,
-                )  # fmt: skip
-            if c_at.shape[0] > 0:
-                delta += delta_cmap(c_at, c_map, c_co, c_sz, c_off, c_id,
-                                    frame, atoms, mask, new, slot)  # fmt: skip
-            if cached:
-                delta += delta_pairs_cached(
-                    e_off, e_par, coulomb, atoms, mask, new, matrix, cols, after
-                )
-            else:
-                lj, el = delta_pairs_all(hs, se, q, e_off, e_par, frame, atoms, mask, new, work)
-                delta += lj + coulomb * el
             move_attempts[move] += 1
             if metropolis_accept(delta, beta, randoms[s, 2]):
                 move_accepts[move] += 1

@@ -15,7 +15,7 @@ cutoff) and :mod:`torsionkit.kernels.energy.bonded` (exceptions, torsions, CMAP)
 the entry points here dispatch to them. The Monte Carlo loop's aids, the pair
 energies of the current frame (:mod:`torsionkit.kernels.energy.paircache`) and the
 bonded terms crossing each torsion (:mod:`torsionkit.kernels.energy.crossing`), are
-used by `delta_energy_cached_into`.
+used by `delta_energy_cached_into`, whose body `delta_energy_turn` is the loop's step.
 """
 
 from __future__ import annotations
@@ -47,6 +47,7 @@ __all__ = [
     "delta_energy",
     "delta_energy_cached_into",
     "delta_energy_into",
+    "delta_energy_turn",
     "delta_workspace",
     "energy_components",
     "energy_components_frames",
@@ -192,32 +193,65 @@ def delta_energy_cached_into(params, frame, moving, moving_mask, new_moving_xyz,
     energies, for ``paircache.accept_pairs``), so the pairs' old energies are
     read, not computed; and `crossing`, (tor_ids, exc_ids), this torsion's
     slices of ``kernels.crossing.crossing_terms``, so only the bonded terms
-    that cross its moving side are visited. The result equals
-    `delta_energy_into`'s to rounding (~1e-13 relative); a move to the same
-    place gives exactly 0.
+    that cross its moving side are visited. A matrix of no rows means no
+    cache (the loop keeps none below ``paircache.MIN_CACHED_ATOMS`` atoms):
+    the pairs are then summed as `delta_energy_into` sums them. The result
+    equals `delta_energy_into`'s to rounding (~1e-13 relative); a move to the
+    same place gives exactly 0. The body is `delta_energy_turn`, which the
+    loop calls itself.
     """
     if moving.shape[0] == 0:
         return 0.0
     matrix, cols, after = cache
     tor_ids, exc_ids = crossing
+    p = params
+    return delta_energy_turn(
+        p.half_sigma, p.sqrt_eps, p.charge, p.exc_pairs, p.exc_qq, p.exc_sigma, p.exc_eps,
+        p.exc_offsets, p.exc_partner, p.tor_atoms, p.tor_n, p.tor_phase, p.tor_k,
+        p.cmap_atoms, p.cmap_map, p.cmap_coeff, p.cmap_size, p.cmap_offsets, p.cmap_ids,
+        p.coulomb, frame, moving, moving_mask, new_moving_xyz, work, matrix, cols, after,
+        tor_ids, exc_ids,
+    )  # fmt: skip
+
+
+# The members of ``params`` come one by one: the Monte Carlo loop takes them out
+# once per chunk, since reading them from the tuple per step (directly or in an
+# inlined callee) costs a reference count each, ~0.5 us of a 38-atom step of ~1.4 us.
+@njit(cache=True, inline="always")
+def delta_energy_turn(
+    half_sigma, sqrt_eps, charge, exc_pairs, exc_qq, exc_sigma, exc_eps, exc_offsets,
+    exc_partner, tor_atoms, tor_n, tor_phase, tor_k, cmap_atoms, cmap_map, cmap_coeff,
+    cmap_size, cmap_offsets, cmap_ids, coulomb, frame, moving, moving_mask, new_moving_xyz,
+    work, matrix, cols, after, tor_ids, exc_ids,
+):  # fmt: skip
+    """`delta_energy_cached_into` with the members of ``params`` given one by one (same names).
+
+    The Monte Carlo loop's one-torsion step; nothing is allocated.
+    """
     slot = work[work.shape[0] - 1]
     for r in range(moving.shape[0]):
         slot[moving[r]] = r
-    p = params
     delta = delta_crossing_exceptions(
-        params.exc_pairs, params.exc_qq, params.exc_sigma, params.exc_eps, exc_ids,
-        frame, moving_mask, new_moving_xyz, slot,
-    )  # fmt: skip
-    delta += delta_crossing_torsions(
-        params.tor_atoms, params.tor_n, params.tor_phase, params.tor_k, tor_ids,
-        frame, moving_mask, new_moving_xyz, slot,
-    )  # fmt: skip
-    if params.cmap_atoms.shape[0] > 0:
+        exc_pairs, exc_qq, exc_sigma, exc_eps, exc_ids, frame, moving_mask, new_moving_xyz, slot
+    )
+    if tor_atoms.shape[0] > 0:
+        delta += delta_crossing_torsions(
+            tor_atoms, tor_n, tor_phase, tor_k, tor_ids, frame, moving_mask, new_moving_xyz, slot
+        )
+    if cmap_atoms.shape[0] > 0:
         delta += delta_cmap(
-            p.cmap_atoms, p.cmap_map, p.cmap_coeff, p.cmap_size, p.cmap_offsets, p.cmap_ids,
+            cmap_atoms, cmap_map, cmap_coeff, cmap_size, cmap_offsets, cmap_ids,
             frame, moving, moving_mask, new_moving_xyz, slot,
         )  # fmt: skip
-    return delta + delta_pairs_cached(
-        p.exc_offsets, p.exc_partner, p.coulomb, moving, moving_mask, new_moving_xyz, matrix, cols,
-        after,
-    )  # fmt: skip
+    if matrix.shape[0] > 0:
+        delta += delta_pairs_cached(
+            exc_offsets, exc_partner, coulomb, moving, moving_mask, new_moving_xyz, matrix, cols,
+            after,
+        )  # fmt: skip
+    else:
+        lj, el = delta_pairs_all(
+            half_sigma, sqrt_eps, charge, exc_offsets, exc_partner,
+            frame, moving, moving_mask, new_moving_xyz, work,
+        )  # fmt: skip
+        delta += lj + coulomb * el
+    return delta
