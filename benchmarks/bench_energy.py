@@ -6,13 +6,14 @@ Run by hand, on a quiet machine::
 
 Table 1: on the capped peptide (amber14, no cutoff) and on the AdK protein
 (amber14, CutoffNonPeriodic 1.0 nm, reaction field), the change of energy of
-one torsion move — ``kernels.energy.delta_energy_into``, and with no cutoff
-``delta_energy_cached_into`` against the frame's pair cache, as the Monte
-Carlo loop computes it (the cache, built once per chunk of steps, costs
-~30 us for the peptide and is built outside the timing) — against what an OpenMM
-user does for the same conformer, ``setPositions`` + ``getState(getEnergy=
-True)``, on the Reference and CPU platforms; and the full energy, torsionkit's
-``total_energy`` against the same OpenMM call. Both see the same conformers.
+one torsion move — ``kernels.energy.delta_energy_into`` — and one step of
+``MonteCarlo.run`` (one-torsion moves, 30 degrees, 300 K: the turn, the change
+of energy as the loop computes it, with its pair cache and the bonded terms
+crossing each torsion when there is no cutoff, and the Metropolis test)
+against what an OpenMM user does for the same conformer, ``setPositions`` +
+``getState(getEnergy=True)``, on the Reference and CPU platforms; and the
+full energy, torsionkit's ``total_energy`` against the same OpenMM call. The
+deltas and OpenMM see the same conformers.
 
 Table 2: the AdK protein (or the peptide, for 1e3) replicated on a grid, UFF
 steric model with a 1.0 nm cutoff: full energy with the cell list, and the
@@ -35,22 +36,14 @@ from openmm import app, unit
 
 import torsionkit as tk
 from torsionkit.kernels import dihedral as kdihedral
-from torsionkit.kernels.energy import crossing as kcrossing
-from torsionkit.kernels.energy import paircache as kpaircache
 from torsionkit.kernels.energy import total as kenergy
 
 from _timing import DATA, best_time
 
 
 @njit(cache=True)
-def many_deltas(params, frame, moving, offsets, new_xyz, mask, aids):
-    """Each proposal's change of energy from compiled code, as the Monte Carlo loop does it.
-
-    One work space serves every call, as in the loop. With no cutoff `aids`
-    holds what the loop keeps per chunk: the frame's pair cache
-    (``kernels.paircache``) and the bonded terms crossing each proposal's
-    torsion (``kernels.crossing``); with a cutoff it is None.
-    """
+def many_deltas(params, frame, moving, offsets, new_xyz, mask):
+    """Each proposal's change of energy from compiled code; one work space serves every call."""
     work = kenergy.delta_workspace(params, frame.shape[0])
     total = 0.0
     for p in range(offsets.shape[0] - 1):
@@ -58,15 +51,7 @@ def many_deltas(params, frame, moving, offsets, new_xyz, mask, aids):
         new = new_xyz[offsets[p] : offsets[p + 1]]
         for a in atoms:
             mask[a] = 1
-        if aids is None:
-            total += kenergy.delta_energy_into(params, frame, atoms, mask, new, work)
-        else:
-            cache, (torsion, tor_ids, tor_off, exc_ids, exc_off) = aids
-            t = torsion[p]
-            crossing = (tor_ids[tor_off[t] : tor_off[t + 1]], exc_ids[exc_off[t] : exc_off[t + 1]])
-            total += kenergy.delta_energy_cached_into(
-                params, frame, atoms, mask, new, work, cache, crossing
-            )
+        total += kenergy.delta_energy_into(params, frame, atoms, mask, new, work)
         for a in atoms:
             mask[a] = 0
     return total
@@ -102,8 +87,9 @@ def proposals(traj, n, seed):
 def openmm_table(repeats: int) -> None:
     print("One torsion move's change of energy, and the full energy (ms per conformer)")
     header = (
-        f"{'system':>22} {'atoms':>6} {'moving':>7} {'tk delta':>9} {'tk full':>9} "
-        f"{'OMM Ref':>9} {'OMM CPU':>9} {'Ref/delta':>10} {'CPU/delta':>10} {'CPU/full':>9}"
+        f"{'system':>22} {'atoms':>6} {'moving':>7} {'tk delta':>9} {'MC step':>9} "
+        f"{'tk full':>9} {'OMM Ref':>9} {'OMM CPU':>9} {'Ref/delta':>10} {'CPU/delta':>10} "
+        f"{'CPU/step':>9} {'CPU/full':>9}"
     )
     print(header)
     cases = [
@@ -130,24 +116,21 @@ def openmm_table(repeats: int) -> None:
         new_flat = np.concatenate([p[1] for p in props])
         frames = np.array([p[2] for p in props])
 
-        aids = None
-        if cutoff is None:
-            matrix, cols = kpaircache.pair_cache(
-                params.half_sigma, params.sqrt_eps, params.charge,
-                params.exc_offsets, params.exc_partner, params.coulomb, frame,
-            )  # fmt: skip
-            cache = (matrix, cols, np.empty((np.diff(offsets).max(), cols.shape[1])))
-            ts = tk.Molecule.from_trajectory(traj).rotatable_torsions(move="smaller")
-            crossing = kcrossing.crossing_terms(params, ts.moving, ts.offsets)
-            aids = (cache, (np.array([p[3] for p in props]), *crossing))
-
-        def tk_delta(args=(params, frame, moving_flat, offsets, new_flat, mask, aids)):
+        def tk_delta(args=(params, frame, moving_flat, offsets, new_flat, mask)):
             many_deltas(*args)
+
+        mol = tk.Molecule.from_trajectory(traj)
+        mc = tk.MonteCarlo(mol, ff, temperature=300.0, step=30.0, seed=0)
+        n_steps = 5000 if cutoff is None else 200
+
+        def tk_step(mc=mc, traj=traj, n=n_steps):
+            mc.run(traj, n, stride=n, progress=False)
 
         def tk_full(params=params, frames=frames):
             many_totals(params, frames)
 
         t_delta = best_time(tk_delta, repeats) / len(props)
+        t_step = best_time(tk_step, repeats) / n_steps
         t_full = best_time(tk_full, repeats) / len(props)
         omm = {}
         for platform in ("Reference", "CPU"):
@@ -165,8 +148,9 @@ def openmm_table(repeats: int) -> None:
         moving_mean = np.mean([p[0].size for p in props])
         print(
             f"{label:>22} {traj.n_atoms:>6} {moving_mean:>7.0f} {1e3 * t_delta:>9.4f} "
-            f"{1e3 * t_full:>9.3f} {1e3 * omm['Reference']:>9.3f} {1e3 * omm['CPU']:>9.3f} "
-            f"{omm['Reference'] / t_delta:>9.0f}x {omm['CPU'] / t_delta:>9.0f}x "
+            f"{1e3 * t_step:>9.4f} {1e3 * t_full:>9.3f} {1e3 * omm['Reference']:>9.3f} "
+            f"{1e3 * omm['CPU']:>9.3f} {omm['Reference'] / t_delta:>9.0f}x "
+            f"{omm['CPU'] / t_delta:>9.0f}x {omm['CPU'] / t_step:>8.0f}x "
             f"{omm['CPU'] / t_full:>8.1f}x"
         )
 

@@ -1,4 +1,4 @@
-"""The Monte Carlo loop's aids: the pair cache (kernels.paircache) and the crossing terms."""
+"""The Monte Carlo loop's aids (pair cache, crossing terms) and the step that uses them."""
 
 from __future__ import annotations
 
@@ -10,13 +10,13 @@ from hypothesis import strategies as st
 
 import torsionkit as tk
 from torsionkit.kernels import dihedral as kdihedral
+from torsionkit.kernels import montecarlo as kmc
 from torsionkit.kernels.energy import bonded as kbonded
 from torsionkit.kernels.energy import crossing as kcrossing
 from torsionkit.kernels.energy import paircache as kcache
-from torsionkit.kernels.energy import total as kenergy
 
 from conftest import DATA  # isort: skip
-from reference import nonbonded_energy, rotate
+from reference import nonbonded_energy, rotate, torsion_energy
 
 COULOMB = 138.93545764438198
 
@@ -139,30 +139,75 @@ def turned(frame, torsions, t, angle):
     return moving, after[moving]
 
 
-@pytest.mark.parametrize("cached", [True, False])
-def test_cached_energy_change_on_the_amber_peptide(amber_peptide, cached):
-    # The Monte Carlo loop's one-torsion step (energy.delta_energy_turn), with
-    # the pair cache and, as below 64 atoms, without (a matrix of no rows).
-    ff, params, frame, torsions, (tor_ids, tor_off, exc_ids, exc_off) = amber_peptide
-    n_atoms = frame.shape[0]
-    matrix, cols = cache_of(params, frame) if cached else (np.zeros((0, 1)), np.zeros((7, 1)))
-    work = kenergy.delta_workspace(params, n_atoms)
-    mask = np.zeros(n_atoms, dtype=np.uint8)
-    for t in range(0, len(torsions), 7):
-        moving, new = turned(frame, torsions, t, 0.7)
-        mask[moving] = 1
-        cache = (matrix, cols, np.empty((moving.size, cols.shape[1])))
-        crossing = (tor_ids[tor_off[t] : tor_off[t + 1]], exc_ids[exc_off[t] : exc_off[t + 1]])
-        got = kenergy.delta_energy_cached_into(
-            params, frame, moving, mask, new, work, cache, crossing
+def reference_energy(ff):
+    """The total energy of one frame by the numpy references (no cutoff)."""
+    exc = np.stack([ff.exception_charge_prod, ff.exception_sigma, ff.exception_epsilon], axis=1)
+
+    def energy(xyz):
+        pairs = nonbonded_energy(
+            xyz, ff.sigma, ff.epsilon, ff.charge, ff.exceptions, exc, coulomb=ff.coulomb
         )
-        plain = kenergy.delta_energy_into(params, frame, moving, mask, new, work)
-        mask[moving] = 0
-        moved = frame.copy()
-        moved[moving] = new
-        full = ff.energy(moved)[0] - ff.energy(frame)[0]
-        assert got == pytest.approx(plain, rel=1e-12, abs=1e-9)
-        assert got == pytest.approx(full, rel=1e-6, abs=1e-6)
+        return sum(pairs) + torsion_energy(
+            xyz, ff.torsions, ff.torsion_periodicity, ff.torsion_phase, ff.torsion_k
+        )
+
+    return energy
+
+
+@pytest.mark.parametrize("name", ["dipeptide", "peptide"])
+def test_one_torsion_steps_match_the_reference_energy_changes(name):
+    # The Monte Carlo loop's one-torsion step puts the terms together itself,
+    # with the pair cache (peptide, 140 atoms) or without (dipeptide, 22 atoms,
+    # below MIN_CACHED_ATOMS) and the crossing terms. Each step's Metropolis
+    # uniform is set from the reference change dE of that step, at
+    # exp(-beta (dE + tol)) on even steps (accept iff the kernel's change is
+    # below dE + tol) and exp(-beta (dE - tol)) on odd ones (reject iff above
+    # dE - tol): the chain is the reference chain only if every uphill change
+    # the loop computes is within tol of the numpy reference's.
+    pytest.importorskip("openmm")
+    traj = md.load(DATA / f"{name}.pdb")
+    ff = tk.ForceField.from_openmm_xml(traj.topology, "amber14-all.xml")
+    assert (traj.n_atoms >= kcache.MIN_CACHED_ATOMS) == (name == "peptide")
+    ts = tk.Molecule.from_trajectory(traj).rotatable_torsions(move="smaller")
+    n_t, n_steps, tol = len(ts), 120, 1e-7
+    steps = np.full(n_t, np.radians(30.0))
+    cdf = np.arange(1, n_t + 1) / n_t
+    beta = 1.0 / (0.0083144626 * 600.0)
+    randoms = np.random.default_rng(5).random((n_steps, 3))
+    energy = reference_energy(ff)
+    xyz = traj.xyz[0].astype(np.float64)
+    e_now = energy(xyz)
+    want, want_e, tested = [], [], []
+    for s, (u_move, u_angle, _) in enumerate(randoms):
+        t = min(int(np.searchsorted(cdf, u_move, side="right")), n_t - 1)
+        j, k = ts.quartets[t, 1], ts.quartets[t, 2]
+        atoms = ts.moving_atoms(t)
+        trial = xyz.copy()
+        theta = ts.signs[t] * steps[t] * (2.0 * u_angle - 1.0)
+        trial[atoms] = rotate(trial[atoms], trial[j], trial[k] - trial[j], theta)
+        e_new = energy(trial)
+        bound = e_new - e_now + (tol if s % 2 == 0 else -tol)
+        randoms[s, 2] = np.exp(-beta * bound) if bound > 0 else 0.5
+        if bound > 0 and randoms[s, 2] > 0:
+            tested.append(s % 2 == 0)
+        if e_new - e_now <= 0 or randoms[s, 2] < np.exp(-beta * (e_new - e_now)):
+            xyz, e_now = trial, e_new
+        want.append(xyz)
+        want_e.append(e_now)
+    assert sum(tested) >= 20 and len(tested) - sum(tested) >= 20
+    out = np.empty((n_steps, traj.n_atoms, 3))
+    out_e = np.empty(n_steps)
+    att = np.zeros(n_t, np.int64)
+    acc = np.zeros(n_t, np.int64)
+    state = traj.xyz[0].astype(np.float64)
+    stored = kmc.run_chunk(
+        ff.kernel_params(), state, beta, ts.quartets, ts.moving, ts.offsets, ts.signs,
+        np.arange(n_t, dtype=np.int64), np.ones(n_t), np.arange(n_t + 1, dtype=np.int64),
+        cdf, steps, randoms, 1, 0, out, out_e, att, acc,
+    )  # fmt: skip
+    assert stored == n_steps
+    np.testing.assert_allclose(out, np.array(want), atol=1e-9)
+    np.testing.assert_allclose(out_e, want_e, rtol=1e-9, atol=1e-6)
 
 
 def test_crossing_terms_give_the_generic_bonded_change(amber_peptide):

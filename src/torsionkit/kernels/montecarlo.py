@@ -34,20 +34,22 @@ import math
 import numpy as np
 from numba import njit, prange
 
-from torsionkit.kernels.energy.crossing import crossing_terms
+from torsionkit.kernels.energy.bonded import delta_cmap
+from torsionkit.kernels.energy.crossing import (
+    crossing_terms,
+    delta_crossing_exceptions,
+    delta_crossing_torsions,
+)
+from torsionkit.kernels.energy.nonbonded import delta_pairs_all
 from torsionkit.kernels.energy.paircache import (
     MAX_CACHED_ATOMS,
     MIN_CACHED_ATOMS,
     accept_pairs,
+    delta_pairs_cached,
     pair_cache,
     refresh_rows,
 )
-from torsionkit.kernels.energy.total import (
-    delta_energy_into,
-    delta_energy_turn,
-    delta_workspace,
-    total_energy,
-)
+from torsionkit.kernels.energy.total import delta_energy_into, delta_workspace, total_energy
 from torsionkit.kernels.rotation import axis_rt_into, gather_rt
 
 __all__ = [
@@ -56,7 +58,6 @@ __all__ = [
     "run_chunk",
     "run_replicas",
     "sync",
-    "total_energies",
     "try_move",
 ]
 
@@ -82,6 +83,26 @@ def metropolis_accept(delta, beta, u):
         return True
     # exp underflows to 0 for huge barriers, and u >= 0 then rejects.
     return u < math.exp(-beta * delta)
+
+
+@njit(cache=True, inline="always")
+def _rotate_side(xyz, buffer, mask, rt, quartets, moving, offsets, signs, t, angle):
+    """Moving side of torsion t of `xyz` turned by `angle` into `buffer`, masked; returns M."""
+    j = quartets[t, 1]
+    k = quartets[t, 2]
+    axis_rt_into(
+        xyz[j, 0], xyz[j, 1], xyz[j, 2],
+        xyz[k, 0] - xyz[j, 0], xyz[k, 1] - xyz[j, 1], xyz[k, 2] - xyz[j, 2],
+        signs[t] * angle, rt,
+    )  # fmt: skip
+    lo = offsets[t]
+    n = offsets[t + 1] - lo
+    atoms = moving[lo : lo + n]
+    # Only the moving atoms are rotated, straight into the buffer delta_energy reads.
+    gather_rt(xyz, atoms, rt, buffer)
+    for a in range(n):
+        mask[atoms[a]] = 1
+    return n
 
 
 # Inlined into the loop: each compiled call that passes the force field's
@@ -117,20 +138,9 @@ def try_move(
     delta = 0.0
     for c in range(comp_offsets[move], comp_offsets[move + 1]):
         t = comp_torsion[c]
-        j = quartets[t, 1]
-        k = quartets[t, 2]
-        axis_rt_into(
-            trial[j, 0], trial[j, 1], trial[j, 2],
-            trial[k, 0] - trial[j, 0], trial[k, 1] - trial[j, 1], trial[k, 2] - trial[j, 2],
-            signs[t] * comp_coef[c] * theta, rt,
-        )  # fmt: skip
-        lo = offsets[t]
-        n = offsets[t + 1] - lo
-        atoms = moving[lo : lo + n]
-        # Only the moving atoms are rotated, straight into the buffer delta_energy reads.
-        gather_rt(trial, atoms, rt, buffer)
-        for a in range(n):
-            mask[atoms[a]] = 1
+        n = _rotate_side(trial, buffer, mask, rt, quartets, moving, offsets, signs, t,
+                         comp_coef[c] * theta)  # fmt: skip
+        atoms = moving[offsets[t] : offsets[t] + n]
         delta += delta_energy_into(params, trial, atoms, mask, buffer[:n], work)
         for a in range(n):
             i = atoms[a]
@@ -139,26 +149,6 @@ def try_move(
             trial[i, 1] = buffer[a, 1]
             trial[i, 2] = buffer[a, 2]
     return delta
-
-
-@njit(cache=True, inline="always")
-def _rotate_side(xyz, buffer, mask, rt, quartets, moving, offsets, signs, t, angle):
-    """Moving side of torsion t of `xyz` turned by `angle` into `buffer`, masked; returns M."""
-    j = quartets[t, 1]
-    k = quartets[t, 2]
-    axis_rt_into(
-        xyz[j, 0], xyz[j, 1], xyz[j, 2],
-        xyz[k, 0] - xyz[j, 0], xyz[k, 1] - xyz[j, 1], xyz[k, 2] - xyz[j, 2],
-        signs[t] * angle, rt,
-    )  # fmt: skip
-    lo = offsets[t]
-    n = offsets[t + 1] - lo
-    atoms = moving[lo : lo + n]
-    # Only the moving atoms are rotated, straight into the buffer delta_energy reads.
-    gather_rt(xyz, atoms, rt, buffer)
-    for a in range(n):
-        mask[atoms[a]] = 1
-    return n
 
 
 @njit(cache=True)
@@ -234,8 +224,7 @@ def run_chunk(
     if cached:
         matrix, cols = pair_cache(hs, se, q, e_off, e_par, coulomb, frame)
     else:
-        # No rows: energy.delta_energy_turn then sums the pairs without a cache.
-        matrix, cols = np.zeros((0, 1)), np.zeros((7, 1))
+        matrix, cols = np.zeros((1, 1)), np.zeros((7, 1))
     after = np.empty((max_moving, cols.shape[1]), dtype=np.float64)
     x_tor, x_tor_off, x_exc, x_exc_off = crossing_terms(params, moving, offsets)
     n_out = 0
@@ -253,13 +242,33 @@ def run_chunk(
             lo = offsets[t]
             atoms = moving[lo : lo + n]
             new = buffer[:n]
-            # The bonded terms crossing torsion t are listed once per chunk.
-            delta = delta_energy_turn(
-                hs, se, q, e_pairs, e_qq, e_sig, e_eps, e_off, e_par, t_at, t_n, t_ph, t_k,
-                c_at, c_map, c_co, c_sz, c_off, c_id, coulomb, frame, atoms, mask, new, work,
-                matrix, cols, after, x_tor[x_tor_off[t] : x_tor_off[t + 1]],
-                x_exc[x_exc_off[t] : x_exc_off[t + 1]],
+            # The one place these terms are put together for one torsion's turn
+            # (tested as the chain it gives: tests/test_paircache.py). Not a call
+            # of one routine: an (inlined or not) callee's array arguments cost a
+            # reference count each per step, ~20% of a 38-atom ligand's step.
+            slot = work[7]
+            for a in range(n):
+                slot[atoms[a]] = a
+            # The bonded terms crossing torsion t, listed once per chunk.
+            delta = delta_crossing_exceptions(
+                e_pairs, e_qq, e_sig, e_eps, x_exc[x_exc_off[t] : x_exc_off[t + 1]],
+                frame, mask, new, slot,
             )  # fmt: skip
+            if t_at.shape[0] > 0:
+                delta += delta_crossing_torsions(
+                    t_at, t_n, t_ph, t_k, x_tor[x_tor_off[t] : x_tor_off[t + 1]],
+                    frame, mask, new, slot,
+                )  # fmt: skip
+            if c_at.shape[0] > 0:
+                delta += delta_cmap(c_at, c_map, c_co, c_sz, c_off, c_id,
+                                    frame, atoms, mask, new, slot)  # fmt: skip
+            if cached:
+                delta += delta_pairs_cached(
+                    e_off, e_par, coulomb, atoms, mask, new, matrix, cols, after
+                )
+            else:
+                lj, el = delta_pairs_all(hs, se, q, e_off, e_par, frame, atoms, mask, new, work)
+                delta += lj + coulomb * el
             move_attempts[move] += 1
             if metropolis_accept(delta, beta, randoms[s, 2]):
                 move_accepts[move] += 1
@@ -308,6 +317,8 @@ def run_chunk(
     return n_out
 
 
+# Not a twin of run_chunk but its one body spread over threads; one chain calls
+# run_chunk itself, which saves a parallel launch (up to ms on a busy machine) per chunk.
 @njit(cache=True, parallel=True)
 def run_replicas(
     params,
@@ -364,12 +375,3 @@ def run_replicas(
         )
         energies[r] = total_energy(params, frames[r])
     return counts[0]
-
-
-@njit(cache=True, parallel=True)
-def total_energies(params, xyz):
-    """Total energy of every frame of xyz (F, N, 3) -> (F,) float64."""
-    out = np.empty(xyz.shape[0], dtype=np.float64)
-    for f in prange(xyz.shape[0]):
-        out[f] = total_energy(params, xyz[f])
-    return out

@@ -12,10 +12,10 @@ absent: a rigid turn about a bond does not change them.
 The terms are computed in :mod:`torsionkit.kernels.energy.nonbonded` (ordinary
 pairs, no cutoff), :mod:`torsionkit.kernels.energy.cells` (ordinary pairs within a
 cutoff) and :mod:`torsionkit.kernels.energy.bonded` (exceptions, torsions, CMAP);
-the entry points here dispatch to them. The Monte Carlo loop's aids, the pair
-energies of the current frame (:mod:`torsionkit.kernels.energy.paircache`) and the
-bonded terms crossing each torsion (:mod:`torsionkit.kernels.energy.crossing`), are
-used by `delta_energy_cached_into`, whose body `delta_energy_turn` is the loop's step.
+the entry points here dispatch to them. The Monte Carlo loop's one-torsion step
+(:mod:`torsionkit.kernels.montecarlo`) puts the same terms together with two aids,
+the pair energies of the current frame (:mod:`torsionkit.kernels.energy.paircache`)
+and the bonded terms crossing each torsion (:mod:`torsionkit.kernels.energy.crossing`).
 """
 
 from __future__ import annotations
@@ -30,7 +30,6 @@ from torsionkit.kernels.energy.bonded import (
     delta_torsions,
 )
 from torsionkit.kernels.energy.cells import delta_pairs_cutoff, pairs_cells
-from torsionkit.kernels.energy.crossing import delta_crossing_exceptions, delta_crossing_torsions
 from torsionkit.kernels.energy.nonbonded import (
     MIN_VECTOR_ROW,
     PAD,
@@ -39,15 +38,12 @@ from torsionkit.kernels.energy.nonbonded import (
     pairs_all,
     pairs_all_scalar,
 )
-from torsionkit.kernels.energy.paircache import delta_pairs_cached
 
 __all__ = [
     "N_COMPONENTS",
     "R2_FLOOR",
     "delta_energy",
-    "delta_energy_cached_into",
     "delta_energy_into",
-    "delta_energy_turn",
     "delta_workspace",
     "energy_components",
     "energy_components_frames",
@@ -179,79 +175,4 @@ def delta_energy_into(params, frame, moving, moving_mask, new_moving_xyz, work):
             frame, moving, moving_mask, new_moving_xyz, work,
         )  # fmt: skip
         delta += lj + params.coulomb * el
-    return delta
-
-
-@njit(cache=True, inline="always")
-def delta_energy_cached_into(params, frame, moving, moving_mask, new_moving_xyz, work, cache,
-                             crossing):  # fmt: skip
-    """The change of energy of one torsion's turn with no cutoff, as the Monte Carlo loop has it.
-
-    As `delta_energy_into`, with two aids the loop keeps: `cache`, (matrix,
-    cols, after) with ``kernels.paircache.pair_cache(...)`` of `frame` and an
-    ``after`` (M, cols.shape[1]) float64 array (it receives the new pair
-    energies, for ``paircache.accept_pairs``), so the pairs' old energies are
-    read, not computed; and `crossing`, (tor_ids, exc_ids), this torsion's
-    slices of ``kernels.crossing.crossing_terms``, so only the bonded terms
-    that cross its moving side are visited. A matrix of no rows means no
-    cache (the loop keeps none below ``paircache.MIN_CACHED_ATOMS`` atoms):
-    the pairs are then summed as `delta_energy_into` sums them. The result
-    equals `delta_energy_into`'s to rounding (~1e-13 relative); a move to the
-    same place gives exactly 0. The body is `delta_energy_turn`, which the
-    loop calls itself.
-    """
-    if moving.shape[0] == 0:
-        return 0.0
-    matrix, cols, after = cache
-    tor_ids, exc_ids = crossing
-    p = params
-    return delta_energy_turn(
-        p.half_sigma, p.sqrt_eps, p.charge, p.exc_pairs, p.exc_qq, p.exc_sigma, p.exc_eps,
-        p.exc_offsets, p.exc_partner, p.tor_atoms, p.tor_n, p.tor_phase, p.tor_k,
-        p.cmap_atoms, p.cmap_map, p.cmap_coeff, p.cmap_size, p.cmap_offsets, p.cmap_ids,
-        p.coulomb, frame, moving, moving_mask, new_moving_xyz, work, matrix, cols, after,
-        tor_ids, exc_ids,
-    )  # fmt: skip
-
-
-# The members of ``params`` come one by one: the Monte Carlo loop takes them out
-# once per chunk, since reading them from the tuple per step (directly or in an
-# inlined callee) costs a reference count each, ~0.5 us of a 38-atom step of ~1.4 us.
-@njit(cache=True, inline="always")
-def delta_energy_turn(
-    half_sigma, sqrt_eps, charge, exc_pairs, exc_qq, exc_sigma, exc_eps, exc_offsets,
-    exc_partner, tor_atoms, tor_n, tor_phase, tor_k, cmap_atoms, cmap_map, cmap_coeff,
-    cmap_size, cmap_offsets, cmap_ids, coulomb, frame, moving, moving_mask, new_moving_xyz,
-    work, matrix, cols, after, tor_ids, exc_ids,
-):  # fmt: skip
-    """`delta_energy_cached_into` with the members of ``params`` given one by one (same names).
-
-    The Monte Carlo loop's one-torsion step; nothing is allocated.
-    """
-    slot = work[work.shape[0] - 1]
-    for r in range(moving.shape[0]):
-        slot[moving[r]] = r
-    delta = delta_crossing_exceptions(
-        exc_pairs, exc_qq, exc_sigma, exc_eps, exc_ids, frame, moving_mask, new_moving_xyz, slot
-    )
-    if tor_atoms.shape[0] > 0:
-        delta += delta_crossing_torsions(
-            tor_atoms, tor_n, tor_phase, tor_k, tor_ids, frame, moving_mask, new_moving_xyz, slot
-        )
-    if cmap_atoms.shape[0] > 0:
-        delta += delta_cmap(
-            cmap_atoms, cmap_map, cmap_coeff, cmap_size, cmap_offsets, cmap_ids,
-            frame, moving, moving_mask, new_moving_xyz, slot,
-        )  # fmt: skip
-    if matrix.shape[0] > 0:
-        delta += delta_pairs_cached(
-            exc_offsets, exc_partner, coulomb, moving, moving_mask, new_moving_xyz, matrix, cols,
-            after,
-        )  # fmt: skip
-    else:
-        lj, el = delta_pairs_all(
-            half_sigma, sqrt_eps, charge, exc_offsets, exc_partner,
-            frame, moving, moving_mask, new_moving_xyz, work,
-        )  # fmt: skip
-        delta += lj + coulomb * el
     return delta
