@@ -11,7 +11,6 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 import torsionkit as tk
-from torsionkit.kernels import relax as krelax
 from torsionkit.kernels import rigidscan as krigid
 from torsionkit.scan import terms as _scanterms
 
@@ -154,7 +153,7 @@ def test_serial_and_parallel_grouped_kernels_give_the_same_bits(ibuprofen, seed)
     outs = [np.empty((values.shape[0], traj.n_atoms, 3), dtype=np.float32) for _ in range(3)]
     e_par = krigid.rigid_grid(*args, values, grouped.groups, grouped.terms, outs[0])
     e_ser = krigid.rigid_grid_serial(*args, values, grouped.groups, grouped.terms, outs[1])
-    e_full = krelax.rigid_frames_serial(*args, values, outs[2])
+    e_full = krigid.rigid_frames_serial(*args, values, outs[2])
     np.testing.assert_array_equal(e_par, e_ser)
     np.testing.assert_array_equal(outs[0], outs[1])
     np.testing.assert_array_equal(outs[1], outs[2])

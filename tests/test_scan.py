@@ -15,6 +15,7 @@ from hypothesis import strategies as st
 
 import torsionkit as tk
 from torsionkit.kernels import relax as krelax
+from torsionkit.kernels import rigidscan as krigid
 from torsionkit.scan.grid import grid_axis, grid_neighbors, grid_points, scan_grid
 
 from conftest import DATA  # isort: skip
@@ -201,8 +202,8 @@ def test_serial_and_parallel_rigid_kernels_give_the_same_bits(dipeptide, steric,
     params = steric.kernel_params()
     out_p = np.empty((7, traj.n_atoms, 3), dtype=np.float32)
     out_s = np.empty_like(out_p)
-    e_p = krelax.rigid_frames(params, base, quartets, moving, offsets, signs, values, out_p)
-    e_s = krelax.rigid_frames_serial(params, base, quartets, moving, offsets, signs, values, out_s)
+    e_p = krigid.rigid_frames(params, base, quartets, moving, offsets, signs, values, out_p)
+    e_s = krigid.rigid_frames_serial(params, base, quartets, moving, offsets, signs, values, out_s)
     np.testing.assert_array_equal(out_p, out_s)
     np.testing.assert_array_equal(e_p, e_s)
     exact = reference_conformers(base, [phi, psi], np.rad2deg(values))

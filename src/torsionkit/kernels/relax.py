@@ -21,14 +21,12 @@ import numpy as np
 from numba import njit, prange
 
 from torsionkit.kernels.dihedral import torsion_moves
-from torsionkit.kernels.energy.total import delta_energy, energy_components, total_energy
+from torsionkit.kernels.energy.total import delta_energy, total_energy
 from torsionkit.kernels.rotation import axis_rt
 
 __all__ = [
     "relax_frame",
     "relax_frames",
-    "rigid_frames",
-    "rigid_frames_serial",
     "splitmix64",
     "uniform",
 ]
@@ -218,45 +216,4 @@ def relax_frames(
             frame, held_quartets, held_moving, held_offsets, held_signs, held_values[f], False
         )
         energies[f] = total_energy(params, frame)
-    return energies
-
-
-@njit(cache=True, inline="always")
-def _rigid_point(params, base, quartets, moving, offsets, signs, values, out, f):
-    """Grid point f of a rigid scan: set, store in out[f] (float32), return its energy."""
-    frame = base.copy()
-    torsion_moves(frame, quartets, moving, offsets, signs, values[f], False)
-    for a in range(frame.shape[0]):
-        for d in range(3):
-            out[f, a, d] = np.float32(frame[a, d])
-    return energy_components(params, frame).sum()
-
-
-@njit(cache=True, parallel=True)
-def rigid_frames(params, base, quartets, moving, offsets, signs, values, out):
-    """Rigid grid points in one pass, each scored in full: set the torsions, score, store.
-
-    For each grid point f: copy `base` (N, 3) float64, set the torsions to
-    `values[f]` (radians, (F, T)), store the result in `out[f]` (F, N, 3)
-    float32, and return the energy of the float64 conformation, as
-    ``energy_components`` sums it. Returns (F,) kJ/mol.
-    """
-    n_frames = out.shape[0]
-    energies = np.empty(n_frames, dtype=np.float64)
-    for f in prange(n_frames):
-        energies[f] = _rigid_point(params, base, quartets, moving, offsets, signs, values, out, f)
-    return energies
-
-
-@njit(cache=True)
-def rigid_frames_serial(params, base, quartets, moving, offsets, signs, values, out):
-    """`rigid_frames` on the calling thread: same results, no parallel launch.
-
-    A parallel launch costs tens of microseconds on an idle machine and
-    milliseconds when the other cores are busy, more than a small grid costs.
-    """
-    n_frames = out.shape[0]
-    energies = np.empty(n_frames, dtype=np.float64)
-    for f in range(n_frames):
-        energies[f] = _rigid_point(params, base, quartets, moving, offsets, signs, values, out, f)
     return energies

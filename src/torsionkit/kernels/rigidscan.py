@@ -1,4 +1,4 @@
-"""Rigid scans scored by term groups: each energy term on the sub-grid it depends on.
+"""Rigid scans: scored by term groups (each energy term on the sub-grid it depends on), or in full.
 
 Setting the scanned torsions turns rigid bodies of atoms about the scanned
 bonds. Give atom a the bit mask m(a) of the scanned torsions that move it;
@@ -39,6 +39,8 @@ folded in, torsion terms by the trigonometry-free recurrence of
 :func:`~torsionkit.kernels.energy.bonded.periodic`); only the order of the sums,
 fused multiply-adds and the distances' algebra differ, so the energies agree
 with ``energy_components`` of the float64 conformations to ~1e-13 relative.
+Molecules too large for the list of all pairs are scanned by `rigid_frames`,
+which sets every grid point in full and scores it with ``energy_components``.
 Coordinates nm, angles radians, energies kJ/mol; nothing is validated here.
 """
 
@@ -52,9 +54,10 @@ from numba import njit, prange
 from torsionkit.kernels.dihedral import dihedral_one, torsion_moves
 from torsionkit.kernels.energy.bonded import cmap_energy, cos_sin_dihedral, periodic
 from torsionkit.kernels.energy.nonbonded import R2_FLOOR, lj_coulomb
+from torsionkit.kernels.energy.total import energy_components
 from torsionkit.kernels.rotation import apply_rt_indexed, axis_rt_into
 
-__all__ = ["RUN_LENGTH", "rigid_grid", "rigid_grid_serial"]
+__all__ = ["RUN_LENGTH", "rigid_frames", "rigid_frames_serial", "rigid_grid", "rigid_grid_serial"]
 
 
 # Plain IEEE arithmetic, no fastmath flag: a compiled callee exists in several
@@ -284,3 +287,37 @@ def rigid_grid(params, base, quartets, moving, offsets, signs, values, groups, t
 def rigid_grid_serial(params, base, quartets, moving, offsets, signs, values, groups, terms, out):
     """`rigid_grid` on the calling thread: the same bits, no parallel launch."""
     return _rigid_grid(params, base, quartets, moving, offsets, signs, values, groups, terms, out)
+
+
+# Molecules too large for term groups (``scan.terms.MAX_GROUPED_ATOMS``) are
+# scored in full at every grid point. One body for both kernels, as above.
+@njit(cache=True, inline="always")
+def _rigid_frames(params, base, quartets, moving, offsets, signs, values, out):
+    n_frames = out.shape[0]
+    energies = np.empty(n_frames, dtype=np.float64)
+    for f in prange(n_frames):
+        frame = base.copy()
+        torsion_moves(frame, quartets, moving, offsets, signs, values[f], False)
+        for a in range(frame.shape[0]):
+            for d in range(3):
+                out[f, a, d] = np.float32(frame[a, d])
+        energies[f] = energy_components(params, frame).sum()
+    return energies
+
+
+@njit(cache=True, parallel=True)
+def rigid_frames(params, base, quartets, moving, offsets, signs, values, out):
+    """Rigid grid points in one pass, each scored in full: set the torsions, score, store.
+
+    For each grid point f: copy `base` (N, 3) float64, set the torsions to
+    `values[f]` (radians, (F, T)), store the result in `out[f]` (F, N, 3)
+    float32, and return the energy of the float64 conformation, as
+    ``energy_components`` sums it. Returns (F,) kJ/mol.
+    """
+    return _rigid_frames(params, base, quartets, moving, offsets, signs, values, out)
+
+
+@njit(cache=True)
+def rigid_frames_serial(params, base, quartets, moving, offsets, signs, values, out):
+    """`rigid_frames` on the calling thread: the same bits, no parallel launch."""
+    return _rigid_frames(params, base, quartets, moving, offsets, signs, values, out)

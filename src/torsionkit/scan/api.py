@@ -377,7 +377,7 @@ def _rigid(forcefield, base, scanned, radians, axes, out):
     threads = numba.get_num_threads() > 1
     if grouped is None:
         parallel = threads and radians.shape[0] * base.shape[0] ** 2 >= _PARALLEL_MIN_WORK
-        kernel = _relax.rigid_frames if parallel else _relax.rigid_frames_serial
+        kernel = _rigidscan.rigid_frames if parallel else _rigidscan.rigid_frames_serial
         return kernel(
             params, base, scanned.quartets, scanned.moving, scanned.offsets, scanned.signs,
             radians, out,

@@ -98,6 +98,9 @@ def _row_lj_el(xi, yi, zi, hi, x, y, z, h, s, q, w, lo, hi_j):
     return lj, el
 
 
+# Hand-specialised twins of _row_lj_el, kept (not one body with flags): each does
+# only the divisions and roots it needs, in its own formula, whose last bits the
+# Monte Carlo chains of uncharged or LJ-free atoms and reference.ordered_pairs pin.
 @njit(cache=True, inline="always")
 def _row_lj(xi, yi, zi, hi, x, y, z, h, s, w, lo, hi_j):
     """`_row_lj_el` without Coulomb (uncharged atom i)."""
@@ -164,6 +167,7 @@ def _move_lj_el(ox, oy, oz, nx, ny, nz, hi, x, y, z, h, s, q, w, n):
     return lj0, lj1, el0, el1
 
 
+# Twins of _move_lj_el, kept for the reason of _row_lj's.
 @njit(cache=True, inline="always")
 def _move_lj(ox, oy, oz, nx, ny, nz, hi, x, y, z, h, s, w, n):
     """`_move_lj_el` without Coulomb: (lj_old, lj_new)."""
@@ -245,6 +249,8 @@ def _row_skipping(x, y, z, h, s, q, offsets, partners, i):
     return s_i * lj, q_i * el
 
 
+# A twin of pairs_all, kept: below ~64 atoms gathering columns costs more than
+# it saves, and small molecules' energies keep the bits of this per-pair formula.
 @njit(cache=True)
 def pairs_all_scalar(params, frame, out):
     """Ordinary pairs by the scalar double loop, exceptions skipped: fastest below ~64 atoms."""
