@@ -243,9 +243,9 @@ def run_chunk(
             atoms = moving[lo : lo + n]
             new = buffer[:n]
             # The one place these terms are put together for one torsion's turn
-            # (tested as the chain it gives: tests/test_paircache.py). Not a call
-            # of one routine: an (inlined or not) callee's array arguments cost a
-            # reference count each per step, ~20% of a 38-atom ligand's step.
+            # (tested step by step: tests/test_paircache.py). Not a call of one
+            # routine: passing it the ~30 arrays (inlined or not) made a 38-atom
+            # ligand's step ~20% slower (measured; a reference count per array).
             slot = work[7]
             for a in range(n):
                 slot[atoms[a]] = a
