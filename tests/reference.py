@@ -18,6 +18,7 @@ import numpy as np
 __all__ = [
     "boltzmann_grid",
     "bonded_distances",
+    "buffered_energy",
     "cutoff_pair_matrix",
     "dihedral",
     "metropolis_chain",
@@ -227,6 +228,37 @@ def nonbonded_energy(
         lj14 += 4 * e * ((s / d) ** 12 - (s / d) ** 6)
         el14 += coulomb * qp / d
     return float(lj.sum()), float(el.sum()), float(lj14), float(el14)
+
+
+def buffered_energy(
+    xyz, type_index, rstar, eps, charge, excluded, pairs14, prefactor, buffer, power, scale14=0.75
+) -> tuple[float, float, float, float]:
+    """(vdw, coulomb, vdw14, coulomb14) of one frame with MMFF94's buffered forms.
+
+    Every pair i < j that is not in `excluded` has the buffered 14-7
+    eps (1.07 R*/(R + 0.07 R*))^7 (1.12 R*^7/(R^7 + 0.12 R*^7) - 2) with R*
+    and eps of the two atoms' types, and the buffered Coulomb prefactor q_i q_j
+    / (R + buffer)^power; the 1-4 pairs (counted apart) have the same vdW and
+    `scale14` times the Coulomb term. Units those of the arguments.
+    """
+    x = np.asarray(xyz, dtype=np.float64)
+    n = x.shape[0]
+    r = np.sqrt(((x[:, None, :] - x[None, :, :]) ** 2).sum(-1))
+    kind = np.triu(np.ones((n, n), dtype=np.int64), k=1)  # 1 ordinary, 2 1-4, 0 none
+    for a, b in np.asarray(excluded).reshape(-1, 2):
+        kind[min(a, b), max(a, b)] = 0
+    for a, b in np.asarray(pairs14).reshape(-1, 2):
+        kind[min(a, b), max(a, b)] = 2
+    out = []
+    for k, scale in ((1, 1.0), (2, scale14)):
+        i, j = np.nonzero(kind == k)
+        rr = r[i, j]
+        rs = rstar[type_index[i], type_index[j]]
+        ee = eps[type_index[i], type_index[j]]
+        vdw = ee * (1.07 * rs / (rr + 0.07 * rs)) ** 7 * (1.12 * rs**7 / (rr**7 + 0.12 * rs**7) - 2)
+        el = scale * prefactor * charge[i] * charge[j] / (rr + buffer) ** power
+        out.append((float(vdw.sum()), float(el.sum())))
+    return out[0][0], out[0][1], out[1][0], out[1][1]
 
 
 def torsion_energy(xyz, quartets, periodicity, phase_deg, k) -> float:

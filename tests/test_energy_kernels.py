@@ -15,7 +15,14 @@ from torsionkit.forcefield import exclusion_pairs
 from torsionkit.kernels import dihedral as kdihedral
 from torsionkit.kernels.energy import total as kenergy
 
-from reference import bonded_distances, nonbonded_energy, torsion_energy
+from reference import (
+    bonded_distances,
+    buffered_energy,
+    metropolis_chain,
+    nonbonded_energy,
+    rotate,
+    torsion_energy,
+)
 
 
 def _random_ff(n, rng, *, n_exc=None, n_tors=10, cutoff=None, switch=None):
@@ -350,3 +357,150 @@ def test_cutoff_kernels_match_pair_matrix_reference(seed):
     assert abs(got - want) <= 1e-11 * scale + 1e-12
     # Not moving at all changes nothing, exactly.
     assert kcells.delta_pairs_cutoff(params, xyz, moving, mask, xyz[moving].copy()) == 0.0
+
+
+# ------------------------------------------------------- MMFF94's buffered forms
+
+
+def _buffered_params(rng, n, n_types, power):
+    """Random atoms with buffered 14-7 tables, charges, exclusions and 1-4 pairs."""
+    from torsionkit.forcefield.layout import PAIR_BUFFERED_14_7, energy_params
+
+    types = rng.integers(0, n_types, n)
+    rstar = rng.uniform(0.25, 0.45, (n_types, n_types))
+    eps = rng.uniform(0.05, 0.5, (n_types, n_types))
+    rstar, eps = (rstar + rstar.T) / 2, (eps + eps.T) / 2
+    charge = rng.normal(0.0, 0.4, n)
+    charge[rng.random(n) < 0.2] = 0.0
+    pairs = sorted({tuple(sorted(rng.choice(n, 2, replace=False).tolist())) for _ in range(n)})
+    pairs = np.array(pairs, dtype=np.int64)
+    is14 = rng.random(len(pairs)) < 0.5
+    excluded, pairs14 = pairs[~is14], pairs[is14]
+    a, b = pairs[:, 0], pairs[:, 1]
+    prefactor, buffer = 55.6, 0.005
+    zeros = np.zeros(n)
+    params = energy_params(
+        sigma=zeros, epsilon=zeros, charge=charge, exceptions=pairs,
+        exception_charge_prod=np.where(is14, 0.75 * charge[a] * charge[b], 0.0),
+        exception_sigma=np.where(is14, rstar[types[a], types[b]], 0.0),
+        exception_epsilon=np.where(is14, eps[types[a], types[b]], 0.0),
+        torsions=np.zeros((0, 4), np.int64), torsion_periodicity=np.zeros(0),
+        torsion_phase=np.zeros(0), torsion_k=np.zeros(0), cmap_atoms=np.zeros((0, 8), np.int64),
+        cmap_map=np.zeros(0, np.int64), cmap_maps=[], coulomb=prefactor,
+        pair_form=PAIR_BUFFERED_14_7, vdw_type=types, vdw_rstar=rstar, vdw_eps=eps,
+        elec_buffer=buffer, elec_power=power,
+    )  # fmt: skip
+
+    def reference(xyz):
+        terms = buffered_energy(
+            xyz, types, rstar, eps, charge, excluded, pairs14, prefactor, buffer, power
+        )
+        return np.array(terms)
+
+    return params, reference
+
+
+@settings(max_examples=15, deadline=None)
+@given(seed=st.integers(0, 2**32 - 1), power=st.sampled_from([1, 2]))
+def test_buffered_pairs_and_their_change_match_the_reference(seed, power):
+    rng = np.random.default_rng(seed)
+    n = 30
+    params, reference = _buffered_params(rng, n, 4, power)
+    xyz = _spread_points(n, rng, box=1.6, min_dist=0.15)
+    got = kenergy.energy_components(params, xyz)
+    want = reference(xyz)
+    np.testing.assert_allclose(got[:4], want, rtol=1e-12, atol=1e-10)
+    assert got[4] == got[5] == 0.0
+    moving = np.sort(rng.choice(n, 9, replace=False)).astype(np.int64)
+    mask = np.zeros(n, dtype=np.uint8)
+    mask[moving] = 1
+    moved = xyz.copy()
+    moved[moving] = rotate(xyz[moving], xyz[moving[0]], rng.normal(size=3), rng.uniform(-3, 3))
+    delta = kenergy.delta_energy(params, xyz, moving, mask, np.ascontiguousarray(moved[moving]))
+    assert delta == pytest.approx(reference(moved).sum() - want.sum(), rel=1e-10, abs=1e-9)
+    same = kenergy.delta_energy(params, xyz, moving, mask, np.ascontiguousarray(xyz[moving]))
+    assert same == 0.0
+
+
+def test_buffered_forms_give_mmff94_on_a_ligand():
+    # The layout of MMFF94's parameters (torsionkit.forcefield.mmff, from
+    # RDKit) gives its vdW, electrostatics and torsions (reference_mmff).
+    Chem = pytest.importorskip("rdkit.Chem")
+    from reference_mmff import mmff_terms
+    from torsionkit.forcefield.layout import PAIR_BUFFERED_14_7, energy_params
+    from torsionkit.forcefield.mmff import mmff94_parameters
+
+    mol = Chem.MolFromMolFile(str(DATA / "ligands" / "salbutamol.sdf"), removeHs=False)
+    xyz = mol.GetConformer().GetPositions() / 10.0
+    for dielectric in ("constant", "distance"):
+        p = mmff94_parameters(mol, dielectric=dielectric, dielectric_constant=2.0)
+        n = p.n_atoms
+        pairs = np.concatenate([p.excluded, p.pairs14])
+        is14 = np.arange(len(pairs)) >= len(p.excluded)
+        a, b = pairs[:, 0], pairs[:, 1]
+        rstar, eps = p.vdw_pair(a, b)
+        v = np.asarray(p.torsion_v)
+        # 0.5 (V1 (1 + cos phi) + V2 (1 - cos 2 phi) + V3 (1 + cos 3 phi)) as three
+        # terms k (1 + cos(n phi - phase)).
+        tors = np.repeat(np.asarray(p.torsions, dtype=np.int64).reshape(-1, 4), 3, axis=0)
+        params = energy_params(
+            sigma=np.zeros(n), epsilon=np.zeros(n), charge=p.charges, exceptions=pairs,
+            exception_charge_prod=np.where(
+                is14, p.scale14_electrostatic * p.charges[a] * p.charges[b], 0.0
+            ),
+            exception_sigma=np.where(is14, rstar, 0.0),
+            exception_epsilon=np.where(is14, eps, 0.0),
+            torsions=tors, torsion_periodicity=np.tile([1.0, 2.0, 3.0], len(v)),
+            torsion_phase=np.tile([0.0, 180.0, 0.0], len(v)), torsion_k=0.5 * v.reshape(-1),
+            cmap_atoms=np.zeros((0, 8), np.int64), cmap_map=np.zeros(0, np.int64), cmap_maps=[],
+            coulomb=p.electrostatic_prefactor, pair_form=PAIR_BUFFERED_14_7,
+            vdw_type=p.type_index, vdw_rstar=p.vdw_rstar, vdw_eps=p.vdw_epsilon,
+            elec_buffer=p.electrostatic_buffer, elec_power=p.electrostatic_exponent,
+        )  # fmt: skip
+        got = kenergy.energy_components(params, xyz)
+        want = mmff_terms(p, xyz)
+        assert got[0] + got[2] == pytest.approx(want["vdw"], rel=1e-10, abs=1e-8)
+        assert got[1] + got[3] == pytest.approx(want["electrostatic"], rel=1e-10, abs=1e-8)
+        assert got[4] == pytest.approx(want["torsion"], rel=1e-10, abs=1e-8)
+
+
+def test_buffered_pairs_in_the_monte_carlo_loop():
+    # Other pair forms than LJ 12-6 take the loop's generic step (try_move):
+    # the chain is the plain Metropolis chain of the reference energies.
+    from torsionkit.kernels import montecarlo as kmc
+
+    rng = np.random.default_rng(3)
+    n = 24
+    params, reference = _buffered_params(rng, n, 3, 2)
+    xyz = _spread_points(n, rng, box=1.4, min_dist=0.2)
+    # Two "torsions": rigid turns of atoms 12.. and 18.. about two axes.
+    quartets = np.array([[0, 1, 2, 3], [4, 5, 6, 7]], dtype=np.int64)
+    moving = np.concatenate([np.arange(12, n), np.arange(18, n)]).astype(np.int64)
+    offsets = np.array([0, n - 12, n - 12 + n - 18], dtype=np.int64)
+    signs = np.ones(2)
+    n_steps = 200
+    out, out_e = np.empty((n_steps, n, 3)), np.empty(n_steps)
+    att, acc = np.zeros(2, np.int64), np.zeros(2, np.int64)
+    state = xyz.copy()
+    randoms = rng.random((n_steps, 3))
+    cdf, steps = np.array([0.5, 1.0]), np.full(2, 0.5)
+    kmc.run_chunk(
+        params, state, 0.4, quartets, moving, offsets, signs, np.arange(2, dtype=np.int64),
+        np.ones(2), np.arange(3, dtype=np.int64), cdf, steps, randoms, 1, 0, out, out_e, att,
+        acc,
+    )  # fmt: skip
+    want, accepted = metropolis_chain(
+        xyz, lambda x: reference(x).sum(), quartets.tolist(), [moving[: n - 12],
+        moving[n - 12 :]], signs, [[(0, 1.0)], [(1, 1.0)]], cdf, steps, 0.4, randoms,
+    )  # fmt: skip
+    assert 0.1 < accepted.mean() < 0.9 and acc.sum() == accepted.sum()
+    np.testing.assert_allclose(out, want, atol=1e-9)
+    np.testing.assert_allclose(out_e, [reference(x).sum() for x in out], rtol=1e-10, atol=1e-8)
+    # Rigid scans score them in full (the term groups fold LJ 12-6 constants).
+    from torsionkit.scan import terms as scan_terms
+
+    assert scan_terms.rigid_terms(params, quartets, moving, offsets, [2, 2]) is None
+    # The two bodies that turn (atoms 12-17 and 18-23) stay rigid.
+    for body in (slice(12, 18), slice(18, n)):
+        d = np.linalg.norm(out[:, body, None] - out[:, None, body], axis=-1)
+        np.testing.assert_allclose(d, d[:1].repeat(n_steps, 0), atol=1e-9)

@@ -16,9 +16,15 @@ from __future__ import annotations
 import numpy as np
 
 from torsionkit.forcefield.cmap import cmap_coefficients
-from torsionkit.kernels.energy.params import PAIR_LJ_COULOMB, EnergyParams
+from torsionkit.kernels.energy.params import PAIR_BUFFERED_14_7, PAIR_LJ_COULOMB, EnergyParams
 
-__all__ = ["EnergyParams", "energy_params", "term_rows"]
+__all__ = [
+    "PAIR_BUFFERED_14_7",
+    "PAIR_LJ_COULOMB",
+    "EnergyParams",
+    "energy_params",
+    "term_rows",
+]
 
 
 def term_rows(n_atoms: int, members: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -72,6 +78,12 @@ def energy_params(
     cutoff: float | None = None,
     switch_distance: float | None = None,
     reaction_field_dielectric: float = 78.3,
+    pair_form: int = PAIR_LJ_COULOMB,
+    vdw_type: np.ndarray | None = None,
+    vdw_rstar: np.ndarray | None = None,
+    vdw_eps: np.ndarray | None = None,
+    elec_buffer: float = 0.0,
+    elec_power: int = 1,
 ) -> EnergyParams:
     """The kernels' `EnergyParams` of a force field given by its physical arrays.
 
@@ -104,11 +116,28 @@ def energy_params(
         Start of LJ switching (nm), with a cutoff only.
     reaction_field_dielectric : float
         Dielectric beyond the cutoff.
+    pair_form : int
+        ``PAIR_LJ_COULOMB`` (default), or ``PAIR_BUFFERED_14_7`` for MMFF94's
+        buffered 14-7 vdW and buffered Coulomb. With the latter, `sigma` and
+        `epsilon` are unused (give zeros), `coulomb` is MMFF's electrostatic
+        constant over the dielectric constant in kJ nm^n / (mol e^2), the
+        exceptions are the excluded pairs (all-zero parameters) and the 1-4
+        pairs with charge product 0.75 q_i q_j, sigma R*_ij (nm) and epsilon
+        eps_ij (kJ/mol), and `cutoff` must be None.
+    vdw_type : int64 (N,), optional
+        Buffered 14-7 only: each atom's index into the tables.
+    vdw_rstar, vdw_eps : float64 (K, K), optional
+        Buffered 14-7 only: R* (nm) and epsilon (kJ/mol) of each pair of
+        types, symmetric (MMFF's combination rules, RDKit's scaled values).
+    elec_buffer : float
+        Buffered 14-7 only: delta (nm) of the Coulomb term 1 / (R + delta)^n.
+    elec_power : int
+        Buffered 14-7 only: n, 1 (constant dielectric) or 2 (distance-dependent).
 
     Returns
     -------
     EnergyParams
-        Contiguous arrays, ``pair_form`` ``PAIR_LJ_COULOMB``.
+        Contiguous arrays.
     """
     n = sigma.shape[0]
     pairs = np.ascontiguousarray(exceptions, dtype=np.int64).reshape(-1, 2)
@@ -129,6 +158,16 @@ def energy_params(
 
     def f64(a):
         return np.ascontiguousarray(a, dtype=np.float64)
+
+    if pair_form == PAIR_BUFFERED_14_7:
+        vdw_type = np.ascontiguousarray(vdw_type, dtype=np.int64).reshape(n)
+        vdw_rstar, vdw_eps = f64(vdw_rstar), f64(vdw_eps)
+    elif pair_form == PAIR_LJ_COULOMB:
+        vdw_type = np.zeros(n, dtype=np.int64)
+        vdw_rstar = vdw_eps = np.zeros((1, 1))
+        elec_buffer, elec_power = 0.0, 1
+    else:
+        raise ValueError(f"unknown pair_form {pair_form!r}")
 
     return EnergyParams(
         half_sigma=f64(sigma / 2.0),
@@ -158,5 +197,10 @@ def energy_params(
         switch=float(switch),
         krf=float(krf),
         crf=float(crf),
-        pair_form=PAIR_LJ_COULOMB,
+        pair_form=int(pair_form),
+        vdw_type=vdw_type,
+        vdw_rstar=vdw_rstar,
+        vdw_eps=vdw_eps,
+        elec_buffer=float(elec_buffer),
+        elec_power=int(elec_power),
     )

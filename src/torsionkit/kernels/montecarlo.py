@@ -49,6 +49,7 @@ from torsionkit.kernels.energy.paircache import (
     pair_cache,
     refresh_rows,
 )
+from torsionkit.kernels.energy.params import PAIR_LJ_COULOMB
 from torsionkit.kernels.energy.total import delta_energy_into, delta_workspace, total_energy
 from torsionkit.kernels.rotation import axis_rt_into, gather_rt
 
@@ -220,7 +221,10 @@ def run_chunk(
     coulomb, cutoff = params.coulomb, params.cutoff
     # With no cutoff, the pair energies of the current frame are kept
     # (kernels.paircache): a step then computes only the pairs' new energies.
-    cached = not cutoff > 0.0 and MIN_CACHED_ATOMS <= n_atoms <= MAX_CACHED_ATOMS
+    # The one-torsion fast path knows the LJ 12-6 pair form only; other forms
+    # (MMFF's buffered 14-7) and cutoffs go through try_move.
+    fast = not cutoff > 0.0 and params.pair_form == PAIR_LJ_COULOMB
+    cached = fast and MIN_CACHED_ATOMS <= n_atoms <= MAX_CACHED_ATOMS
     if cached:
         matrix, cols = pair_cache(hs, se, q, e_off, e_par, coulomb, frame)
     else:
@@ -232,7 +236,7 @@ def run_chunk(
         move = choose_move(move_cdf, randoms[s, 0])
         theta = move_steps[move] * (2.0 * randoms[s, 1] - 1.0)
         c = comp_offsets[move]
-        if comp_offsets[move + 1] == c + 1 and not cutoff > 0.0:
+        if comp_offsets[move + 1] == c + 1 and fast:
             # One component (the common case): the energy change is read
             # from the turned side in `buffer`, which is written back only
             # on acceptance, so a rejection copies nothing.

@@ -14,7 +14,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from torsionkit.forcefield.layout import EnergyParams
+from torsionkit.forcefield.layout import PAIR_LJ_COULOMB, EnergyParams
 from torsionkit.kernels.rigidscan import RUN_LENGTH
 
 __all__ = ["MAX_GROUPED_ATOMS", "RigidTerms", "rigid_terms"]
@@ -61,7 +61,7 @@ def _grouped(keys: np.ndarray, group_keys: np.ndarray, items: np.ndarray):
 
 
 def rigid_terms(params: EnergyParams, quartets, moving, offsets, sizes) -> RigidTerms | None:
-    """Group the terms of ``params`` for a rigid scan; None if the molecule is too large.
+    """Group the terms of ``params`` for a rigid scan; None if too large or not LJ 12-6.
 
     Parameters
     ----------
@@ -77,7 +77,8 @@ def rigid_terms(params: EnergyParams, quartets, moving, offsets, sizes) -> Rigid
     hs, se, q = params.half_sigma, params.sqrt_eps, params.charge
     n = hs.shape[0]
     n_torsions = len(sizes)
-    if n > MAX_GROUPED_ATOMS or n_torsions > _MAX_TORSIONS:
+    # The groups fold LJ 12-6 constants; other pair forms are scored in full.
+    if n > MAX_GROUPED_ATOMS or n_torsions > _MAX_TORSIONS or params.pair_form != PAIR_LJ_COULOMB:
         return None
     moved = np.zeros(n, dtype=np.int64)
     on_axis = np.zeros(n, dtype=np.int64)

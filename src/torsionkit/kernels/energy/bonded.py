@@ -16,7 +16,9 @@ import numpy as np
 from numba import njit
 
 from torsionkit.kernels.dihedral import dihedral_yx
+from torsionkit.kernels.energy.buffered import buffered_exceptions
 from torsionkit.kernels.energy.nonbonded import R2_FLOOR
+from torsionkit.kernels.energy.params import PAIR_BUFFERED_14_7
 
 __all__ = [
     "before_after",
@@ -136,9 +138,12 @@ def _torsions_all(atoms, per, phase, k, frame):
 def bonded_terms(params, frame, out):
     """Add exceptions, torsions and CMAP of one frame to out[2:6]."""
     p = params
-    lj, el = _exceptions_all(p.exc_pairs, p.exc_qq, p.exc_sigma, p.exc_eps, frame)
-    out[2] += lj
-    out[3] += el
+    if p.pair_form == PAIR_BUFFERED_14_7:
+        buffered_exceptions(params, frame, out)
+    else:
+        lj, el = _exceptions_all(p.exc_pairs, p.exc_qq, p.exc_sigma, p.exc_eps, frame)
+        out[2] += lj
+        out[3] += el
     out[4] += _torsions_all(p.tor_atoms, p.tor_n, p.tor_phase, p.tor_k, frame)
     p = np.empty((4, 3), dtype=np.float64)
     cmap_atoms = params.cmap_atoms

@@ -34,7 +34,12 @@ E exceptions, T torsion terms, C CMAP terms)::
     switch       float  nm; LJ switching starts here (== cutoff: no switching)
     krf          float  reaction-field k (nm^-3), used only with a cutoff
     crf          float  reaction-field c (nm^-1), used only with a cutoff
-    pair_form    int    the formula of the pair terms: `PAIR_LJ_COULOMB` (the only one so far)
+    pair_form    int    the formula of the pair terms: `PAIR_LJ_COULOMB` or `PAIR_BUFFERED_14_7`
+    vdw_type     (N,)   int64, each atom's row and column in the tables below
+    vdw_rstar    (K, K) nm, R* of each pair of vdW types (buffered 14-7 only)
+    vdw_eps      (K, K) kJ/mol, epsilon of each pair of vdW types (buffered 14-7 only)
+    elec_buffer  float  nm, delta of buffered Coulomb (0.005, MMFF's 0.05 A)
+    elec_power   int    n of buffered Coulomb: 1 (constant dielectric) or 2 (distance)
 
 Pair terms are those of OpenMM's ``NonbondedForce``: with no cutoff, every
 pair not in an exception interacts by LJ and plain Coulomb; with a cutoff
@@ -44,11 +49,16 @@ crf)``. Exceptions (excluded pairs and scaled 1-4 pairs) are summed apart,
 with their own charge product, sigma and epsilon, plain Coulomb and no cutoff,
 as OpenMM does.
 
-Other pair forms (MMFF94's buffered 14-7 vdW with per-type-pair R* and
-epsilon, buffered Coulomb) are additions: a new `pair_form` code and new
-members appended after `pair_form` (e.g. per-atom type indices and per-type
-tables), which the kernels of that form read and the others ignore. No
-member is renumbered: nothing reads a member by position.
+With ``pair_form == PAIR_BUFFERED_14_7`` (MMFF94,
+:mod:`torsionkit.kernels.energy.buffered`) the ordinary pairs are buffered
+14-7 vdW with R* and epsilon of their two atoms' types (`vdw_type`,
+`vdw_rstar`, `vdw_eps`; half_sigma and sqrt_eps unused) and buffered Coulomb
+``coulomb q_i q_j / (r + elec_buffer)^elec_power``; exceptions have the same
+forms, with R* in `exc_sigma` and epsilon in `exc_eps`; there is no cutoff.
+With LJ the tables are (1, 1) zeros. Another pair form would be an addition
+the same way: a new `pair_form` code and members appended at the end, read
+by that form's kernels and ignored by the others (nothing reads a member by
+position).
 """
 
 from __future__ import annotations
@@ -57,10 +67,13 @@ from typing import NamedTuple
 
 import numpy as np
 
-__all__ = ["PAIR_LJ_COULOMB", "EnergyParams"]
+__all__ = ["PAIR_BUFFERED_14_7", "PAIR_LJ_COULOMB", "EnergyParams"]
 
 #: `EnergyParams.pair_form` of Lennard-Jones 12-6 (Lorentz-Berthelot) and Coulomb pairs.
 PAIR_LJ_COULOMB = 0
+
+#: `EnergyParams.pair_form` of MMFF94's buffered 14-7 vdW and buffered Coulomb pairs.
+PAIR_BUFFERED_14_7 = 1
 
 
 class EnergyParams(NamedTuple):
@@ -94,3 +107,8 @@ class EnergyParams(NamedTuple):
     krf: float
     crf: float
     pair_form: int
+    vdw_type: np.ndarray
+    vdw_rstar: np.ndarray
+    vdw_eps: np.ndarray
+    elec_buffer: float
+    elec_power: int

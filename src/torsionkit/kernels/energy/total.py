@@ -29,6 +29,7 @@ from torsionkit.kernels.energy.bonded import (
     delta_exceptions,
     delta_torsions,
 )
+from torsionkit.kernels.energy.buffered import buffered_pairs, delta_buffered_pairs
 from torsionkit.kernels.energy.cells import delta_pairs_cutoff, pairs_cells
 from torsionkit.kernels.energy.nonbonded import (
     MIN_VECTOR_ROW,
@@ -38,6 +39,7 @@ from torsionkit.kernels.energy.nonbonded import (
     pairs_all,
     pairs_all_scalar,
 )
+from torsionkit.kernels.energy.params import PAIR_BUFFERED_14_7
 
 __all__ = [
     "N_COMPONENTS",
@@ -66,7 +68,9 @@ def energy_components(params, frame):
     cell list finds the pairs in range (O(N)).
     """
     out = np.zeros(N_COMPONENTS, dtype=np.float64)
-    if params.cutoff > 0.0:
+    if params.pair_form == PAIR_BUFFERED_14_7:
+        buffered_pairs(params, frame, out)
+    elif params.cutoff > 0.0:
         pairs_cells(params, frame, out)
     elif frame.shape[0] < 2 * MIN_VECTOR_ROW:
         pairs_all_scalar(params, frame, out)
@@ -153,10 +157,14 @@ def delta_energy_into(params, frame, moving, moving_mask, new_moving_xyz, work):
     for r in range(m):
         slot[moving[r]] = r
     p = params
-    delta = delta_exceptions(
-        p.exc_qq, p.exc_sigma, p.exc_eps, p.exc_offsets, p.exc_partner, p.exc_id,
-        frame, moving, moving_mask, new_moving_xyz,
-    )  # fmt: skip
+    buffered = p.pair_form == PAIR_BUFFERED_14_7
+    if buffered:
+        delta = delta_buffered_pairs(params, frame, moving, moving_mask, new_moving_xyz)
+    else:
+        delta = delta_exceptions(
+            p.exc_qq, p.exc_sigma, p.exc_eps, p.exc_offsets, p.exc_partner, p.exc_id,
+            frame, moving, moving_mask, new_moving_xyz,
+        )  # fmt: skip
     if params.tor_atoms.shape[0] > 0:
         delta += delta_torsions(
             p.tor_atoms, p.tor_n, p.tor_phase, p.tor_k, p.tor_offsets, p.tor_ids,
@@ -167,7 +175,9 @@ def delta_energy_into(params, frame, moving, moving_mask, new_moving_xyz, work):
             p.cmap_atoms, p.cmap_map, p.cmap_coeff, p.cmap_size, p.cmap_offsets, p.cmap_ids,
             frame, moving, moving_mask, new_moving_xyz, slot,
         )  # fmt: skip
-    if cutoff > 0.0:
+    if buffered:
+        pass  # every pair term is in delta_buffered_pairs
+    elif cutoff > 0.0:
         delta += delta_pairs_cutoff(params, frame, moving, moving_mask, new_moving_xyz)
     else:
         lj, el = delta_pairs_all(
