@@ -1,6 +1,6 @@
 """Exceptions, periodic torsions and CMAP: their sums in a frame and change in a move.
 
-Kernels of :mod:`torsionkit.kernels.energy.total` (``params`` layout there).
+Kernels of :mod:`torsionkit.kernels.energy.total` (``params``: kernels.energy.params).
 Exceptions (excluded and scaled 1-4 pairs) have their own charge product,
 sigma and epsilon, plain Coulomb and no cutoff, as OpenMM's. A move's change
 counts only the terms that couple a moving atom with a fixed one.

@@ -1,6 +1,6 @@
 """Ordinary pair terms within a cutoff, found with a cell list, and their change in a move.
 
-Kernels of :mod:`torsionkit.kernels.energy.total` (``params`` layout there) for a
+Kernels of :mod:`torsionkit.kernels.energy.total` (``params``: kernels.energy.params) for a
 force field with a cutoff: LJ (optionally switched) and reaction-field
 Coulomb, pairs at or beyond the cutoff skipped, exceptions skipped (they are
 summed by :mod:`torsionkit.kernels.energy.bonded`). Coordinates nm, energies kJ/mol,

@@ -1,6 +1,6 @@
 """Ordinary LJ and Coulomb pair terms with no cutoff, and their change in a move.
 
-Kernels of :mod:`torsionkit.kernels.energy.total` (``params`` layout there): the
+Kernels of :mod:`torsionkit.kernels.energy.total` (``params``: kernels.energy.params): the
 all-pairs sum of one frame, vectorised rows or a scalar double loop for
 small systems, and the moving x fixed pair sum of a rigid move. Also the
 energy of one ordinary pair, shared with the cutoff paths of

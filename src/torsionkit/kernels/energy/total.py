@@ -112,7 +112,7 @@ def delta_energy(params, frame, moving, moving_mask, new_moving_xyz):
 
     Parameters
     ----------
-    params : tuple
+    params : EnergyParams
         From ``ForceField.kernel_params()``.
     frame : float64 (N, 3)
         Current coordinates; not modified.
