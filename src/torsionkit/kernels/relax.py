@@ -7,9 +7,10 @@ energy, halving the step when nothing does). The lowest conformation seen is
 kept, so a frame never comes back higher than it went in.
 
 Energies come from :mod:`torsionkit.kernels.energy.total`; a move is scored by
-``delta_energy``, which only touches the terms that couple the moving side
-with the rest. Randomness is a splitmix64 stream per frame, seeded by the
-caller, so the result does not depend on how prange shares out the frames.
+``delta_energy_into`` (one work space per frame), which only touches the terms
+that couple the moving side with the rest. Randomness is a splitmix64 stream
+per frame, seeded by the caller, so the result does not depend on how prange
+shares out the frames.
 Angles are radians, energies kJ/mol. Nothing is validated here.
 """
 
@@ -21,7 +22,7 @@ import numpy as np
 from numba import njit, prange
 
 from torsionkit.kernels.dihedral import torsion_moves
-from torsionkit.kernels.energy.total import delta_energy, total_energy
+from torsionkit.kernels.energy.total import delta_energy_into, delta_workspace, total_energy
 from torsionkit.kernels.rotation import axis_rt
 
 __all__ = [
@@ -56,7 +57,7 @@ def uniform(state):
 
 
 @njit(cache=True)
-def _trial(params, frame, quartets, moving, offsets, mask, scratch, t, theta):
+def _trial(params, frame, quartets, moving, offsets, mask, scratch, work, t, theta):
     """Energy change if torsion t turns by theta; the moved coordinates go to scratch."""
     j = quartets[t, 1]
     k = quartets[t, 2]
@@ -74,7 +75,7 @@ def _trial(params, frame, quartets, moving, offsets, mask, scratch, t, theta):
         for d in range(3):
             scratch[m, d] = rot[d, 0] * x + rot[d, 1] * y + rot[d, 2] * z + trans[d]
         mask[a] = 1
-    change = delta_energy(params, frame, atoms, mask, scratch[:n])
+    change = delta_energy_into(params, frame, atoms, mask, scratch[:n], work)
     for m in range(n):
         mask[atoms[m]] = 0
     return change
@@ -122,6 +123,7 @@ def relax_frame(
         longest = max(longest, offsets[t + 1] - offsets[t])
     scratch = np.empty((max(longest, 1), 3), dtype=np.float64)
     mask = np.zeros(frame.shape[0], dtype=np.uint8)
+    work = delta_workspace(params, frame.shape[0])
     best = frame.copy()
     best_energy = energy
     for sweep in range(n_sweeps):
@@ -131,7 +133,7 @@ def relax_frame(
         for _ in range(n_torsions):
             t = min(int(uniform(state) * n_torsions), n_torsions - 1)
             theta = (2.0 * uniform(state) - 1.0) * step
-            change = _trial(params, frame, quartets, moving, offsets, mask, scratch, t, theta)
+            change = _trial(params, frame, quartets, moving, offsets, mask, scratch, work, t, theta)
             if change <= 0.0 or uniform(state) < math.exp(-change / kt):
                 _accept(frame, moving, offsets, scratch, t)
                 energy += change
@@ -148,7 +150,7 @@ def relax_frame(
         for t in range(n_torsions):
             for sign in (1.0, -1.0):
                 change = _trial(
-                    params, frame, quartets, moving, offsets, mask, scratch, t, sign * step
+                    params, frame, quartets, moving, offsets, mask, scratch, work, t, sign * step
                 )
                 if change < -_GREEDY_GAIN:
                     _accept(frame, moving, offsets, scratch, t)
