@@ -240,3 +240,114 @@ def test_fragments_all_count():
         mol, props, ignoreInterfragInteractions=False
     )
     assert ours == pytest.approx(ff.CalcEnergy(xyz.ravel().tolist()) * KCAL, rel=1e-6)
+
+
+# ------------------------------------------------- torsionkit's kernels under MMFF94
+
+
+def _kernel_terms(ff, frames_angstrom):
+    """Torsion, vdW and electrostatic energies (kJ/mol) of torsionkit's kernels, per frame."""
+    xyz = np.array(frames_angstrom, dtype=np.float64) * 0.1
+    c = ff.components(xyz)
+    return {
+        "torsion": c["torsion"],
+        "vdw": c["lj"] + c["lj14"],
+        "electrostatic": c["coulomb"] + c["coulomb14"],
+    }
+
+
+@pytest.mark.parametrize(("variant", "dielectric", "constant"), SETTINGS)
+def test_forcefield_mmff94_kernels_match_rdkit_term_by_term(cdk2, variant, dielectric, constant):
+    import torsionkit as tk
+
+    rng = np.random.default_rng(7)
+    n_compared = 0
+    for mol in cdk2:
+        ff = tk.ForceField.mmff94(mol, variant, dielectric, constant)
+        forcefields = {t: _rdkit_term(mol, variant, dielectric, constant, t) for t in TERMS}
+        frames = _conformations(mol, rng, n_moves=6)
+        ours = _kernel_terms(ff, frames)
+        for term in TERMS:
+            theirs = np.array([forcefields[term].CalcEnergy(f.ravel().tolist()) for f in frames])
+            theirs *= KCAL
+            np.testing.assert_allclose(ours[term], theirs, rtol=1e-6, atol=1e-7, err_msg=term)
+            d_ours, d_theirs = ours[term][1:] - ours[term][0], theirs[1:] - theirs[0]
+            scale = np.maximum(np.abs(d_theirs), 1e-3 * max(1.0, abs(theirs[0])))
+            assert np.all(np.abs(d_ours - d_theirs) <= 1e-6 * scale), (term, d_ours, d_theirs)
+        n_compared += len(frames) > 1
+    assert n_compared >= 20
+
+
+def test_forcefield_mmff94_takes_the_molecule_from_rdkit(cdk2):
+    import torsionkit as tk
+
+    traj, molecule = tk.from_rdkit(cdk2[3])
+    a = tk.ForceField.mmff94(cdk2[3]).energy(traj)
+    b = tk.ForceField.mmff94(molecule).energy(traj)
+    np.testing.assert_array_equal(a, b)
+
+
+def test_monte_carlo_move_changes_under_mmff94_equal_energy_differences(cdk2):
+    import torsionkit as tk
+
+    traj, molecule = tk.from_rdkit(cdk2[5])
+    ff = tk.ForceField.mmff94(cdk2[5])
+    run = tk.MonteCarlo(molecule, ff, seed=3).run(traj, 2_000, stride=50, progress=False)
+    # the sampler's running energies (sums of its move changes) are the frames' energies
+    np.testing.assert_allclose(run.energies, ff.energy(run.trajectory), rtol=0, atol=1e-3)
+    assert 0.05 < run.acceptance < 0.95
+
+
+def test_scan_under_mmff94_scores_each_point_as_the_forcefield_does(cdk2):
+    import torsionkit as tk
+
+    traj, molecule = tk.from_rdkit(cdk2[2])
+    ff = tk.ForceField.mmff94(cdk2[2])
+    rot = molecule.rotatable_torsions(exclude_hydrogen_rotors=True)
+    res = tk.scan(traj[0], rot[0], spacing=30, forcefield=ff, molecule=molecule)
+    np.testing.assert_allclose(res.energies, ff.energy(res.trajectory), rtol=2e-4, atol=1e-3)
+
+
+def test_butane_under_mmff94_samples_the_boltzmann_distribution_of_rdkits_energies():
+    """MC of n-butane's C-C-C-C torsion at 300 K against quadrature of RDKit's MMFF energies."""
+    from rdkit.Chem import rdMolTransforms
+
+    import torsionkit as tk
+    from torsionkit.constants import MOLAR_GAS_CONSTANT
+
+    butane = Chem.AddHs(Chem.MolFromSmiles("CCCC"))
+    AllChem.EmbedMolecule(butane, randomSeed=42)
+    traj, molecule = tk.from_rdkit(butane)
+    ff = tk.ForceField.mmff94(butane)
+    quartet = [0, 1, 2, 3]
+    central = molecule.torsions([quartet], move="smaller")
+    mc = tk.MonteCarlo(molecule, ff, temperature=300.0, torsions=central, step=180.0, seed=11)
+    run = mc.run(traj, n_steps=400_000, stride=4, progress=False)
+    phi = tk.compute_dihedrals(run.trajectory, [quartet])[:, 0]
+
+    # RDKit's own (full) MMFF energy on a fine grid of the same rigid turn
+    grid = np.arange(-180.0, 180.0, 0.5) + 0.25
+    props = rdForceFieldHelpers.MMFFGetMoleculeProperties(butane)
+    energies = []
+    for angle in grid:
+        turned = Chem.Mol(butane)
+        conf = turned.GetConformer()
+        rdMolTransforms.SetDihedralDeg(conf, *quartet, float(angle))
+        rd = rdForceFieldHelpers.MMFFGetMoleculeForceField(turned, props)
+        energies.append(rd.CalcEnergy(conf.GetPositions().ravel().tolist()) * KCAL)
+    weights = np.exp(-(np.array(energies) - min(energies)) / (MOLAR_GAS_CONSTANT * 300.0))
+    weights /= weights.sum()
+
+    trans_exact = weights[np.abs(grid) > 120.0].sum()
+    trans_mc = np.mean(np.abs(phi) > 120.0)
+    assert 0.3 < trans_exact < 0.95  # both gauche and trans wells are populated
+    assert abs(trans_mc - trans_exact) < 0.01, (trans_mc, trans_exact)
+    edges = np.linspace(-180.0, 180.0, 37)
+    p = np.histogram(phi, edges)[0] / phi.size
+    q = np.histogram(grid, edges, weights=weights)[0]
+    m = 0.5 * (p + q)
+
+    def kl(a):
+        return np.sum(np.where(a > 0, a * np.log(np.where(a > 0, a, 1.0) / m), 0.0))
+
+    assert 0.5 * (kl(p) + kl(q)) < 2e-3  # Jensen-Shannon divergence, nats

@@ -21,7 +21,7 @@ import numpy as np
 from torsionkit._validation import as_coordinates, describe
 from torsionkit.constants import COULOMB_CONSTANT
 from torsionkit.errors import InputError, InputTypeError
-from torsionkit.forcefield.layout import EnergyParams, energy_params
+from torsionkit.forcefield.layout import PAIR_BUFFERED_14_7, EnergyParams, energy_params
 from torsionkit.forcefield.steric import uff_sigma_epsilon
 from torsionkit.kernels.energy import total as _energy
 
@@ -185,6 +185,8 @@ class ForceField:
         self.reaction_field_dielectric = float(reaction_field_dielectric)
         self.coulomb = float(coulomb)
         self._params = None
+        # the pair form and its tables, for force fields other than LJ 12-6 + Coulomb
+        self._pair_form: dict = {}
 
     def _set_cmap(self, cmap, n):
         if cmap is None:
@@ -208,8 +210,9 @@ class ForceField:
 
     def __repr__(self) -> str:
         cut = "no cutoff" if self.cutoff is None else f"cutoff {self.cutoff} nm"
+        form = "buffered 14-7 + buffered Coulomb" if self._pair_form else "LJ 12-6 + Coulomb"
         return (
-            f"<ForceField: {self.n_atoms} atoms, {self.exceptions.shape[0]} exceptions, "
+            f"<ForceField ({form}): {self.n_atoms} atoms, {self.exceptions.shape[0]} exceptions, "
             f"{self.torsions.shape[0]} torsion terms, {self.cmap_atoms.shape[0]} CMAP terms, "
             f"{cut}>"
         )
@@ -300,6 +303,99 @@ class ForceField:
         )
 
     @classmethod
+    def mmff94(
+        cls,
+        mol,
+        variant: str = "MMFF94",
+        dielectric: str = "constant",
+        dielectric_constant: float = 1.0,
+    ) -> ForceField:
+        """MMFF94 or MMFF94s, typed and parametrised by RDKit, on torsionkit's kernels.
+
+        The terms a torsion move changes, with RDKit's parameters and energies:
+        torsions ``0.5 (V1 (1 + cos phi) + V2 (1 - cos 2 phi) + V3 (1 + cos 3 phi))``,
+        buffered 14-7 van der Waals and buffered Coulomb
+        ``332.0716 qi qj / (D (R + 0.05)^n)`` (Angstrom, kcal/mol; reported in
+        kJ/mol), 1-2 and 1-3 pairs excluded, 1-4 van der Waals in full and
+        1-4 electrostatics times 0.75, every other pair counted (no cutoff).
+        Bond, angle, stretch-bend and out-of-plane terms do not change under a
+        rigid torsion turn and are left out, so energies are those of RDKit's
+        MMFF force field less a constant (see :mod:`torsionkit.forcefield.mmff`).
+
+        Parameters
+        ----------
+        mol : rdkit.Chem.Mol or Molecule
+            An RDKit molecule with explicit hydrogens, or a Molecule made by
+            :func:`torsionkit.from_rdkit` (atoms in the same order).
+        variant : {"MMFF94", "MMFF94s"}
+        dielectric : {"constant", "distance"}
+            Coulomb over R + 0.05 Angstrom (n = 1) or its square (n = 2).
+        dielectric_constant : float, default 1.0
+            D.
+
+        Returns
+        -------
+        ForceField
+
+        Raises
+        ------
+        MissingExtraError
+            If RDKit is not installed (``pip install 'torsionkit[rdkit]'``).
+        InputError
+            If MMFF cannot type some atoms (they are named), or an argument is
+            not one of its choices.
+        InputTypeError
+            If `mol` is neither an RDKit Mol nor a Molecule from RDKit.
+        """
+        from torsionkit.forcefield.mmff import mmff94_parameters
+
+        p = mmff94_parameters(
+            mol, variant=variant, dielectric=dielectric, dielectric_constant=dielectric_constant
+        )
+        charge = p.charges
+        excluded = np.asarray(p.excluded, dtype=np.int64).reshape(-1, 2)
+        pairs14 = np.asarray(p.pairs14, dtype=np.int64).reshape(-1, 2)
+        ti = p.type_index
+        exc_14 = np.column_stack(
+            [
+                p.scale14_electrostatic * charge[pairs14[:, 0]] * charge[pairs14[:, 1]],
+                p.vdw_rstar[ti[pairs14[:, 0]], ti[pairs14[:, 1]]],
+                p.vdw_epsilon[ti[pairs14[:, 0]], ti[pairs14[:, 1]]],
+            ]
+        ).reshape(-1, 3)
+        # periodic terms k (1 + cos(n phi - phase)): V2 (1 - cos 2 phi)/2 is n = 2, phase 180
+        quartets = np.repeat(np.asarray(p.torsions, dtype=np.int64).reshape(-1, 4), 3, axis=0)
+        v = np.asarray(p.torsion_v, dtype=np.float64).reshape(-1, 3)
+        terms = np.column_stack(
+            [
+                np.tile([1.0, 2.0, 3.0], len(v)),
+                np.tile([0.0, 180.0, 0.0], len(v)),
+                0.5 * v.reshape(-1),
+            ]
+        )
+        keep = terms[:, 2] != 0.0
+        zeros = np.zeros(p.n_atoms)
+        ff = cls(
+            zeros,
+            zeros,
+            charge,
+            exceptions=np.concatenate([excluded, pairs14]),
+            exception_params=np.concatenate([np.zeros((len(excluded), 3)), exc_14]),
+            torsions=quartets[keep],
+            torsion_params=terms[keep],
+            coulomb=p.electrostatic_prefactor,
+        )
+        ff._pair_form = dict(
+            pair_form=PAIR_BUFFERED_14_7,
+            vdw_type=ti,
+            vdw_rstar=p.vdw_rstar,
+            vdw_eps=p.vdw_epsilon,
+            elec_buffer=p.electrostatic_buffer,
+            elec_power=p.electrostatic_exponent,
+        )
+        return ff
+
+    @classmethod
     def from_openmm(cls, system) -> ForceField:
         """Import an OpenMM ``System``: see :func:`torsionkit.forcefield.openmm.from_openmm`."""
         from torsionkit.forcefield.openmm import from_openmm
@@ -344,6 +440,7 @@ class ForceField:
                 cutoff=self.cutoff,
                 switch_distance=self.switch_distance,
                 reaction_field_dielectric=self.reaction_field_dielectric,
+                **self._pair_form,
             )
         return self._params
 
