@@ -42,7 +42,6 @@ def full_run(system):
 @pytest.fixture
 def small_chunks(monkeypatch):
     monkeypatch.setattr(config, "MC_MAX_CHUNK_STEPS", 100)
-    monkeypatch.setattr(config, "MC_FIRST_CHUNK_STEPS", 100)
 
 
 def _interrupt_after(seconds: float) -> threading.Timer:

@@ -311,7 +311,6 @@ class _StopAt:
 def test_interrupt_leaves_valid_output_and_restart_is_bit_for_bit(dipeptide, tmp_path, monkeypatch):
     traj, mol, ff, _ = dipeptide
     monkeypatch.setattr(config, "MC_MAX_CHUNK_STEPS", 1_000)
-    monkeypatch.setattr(config, "MC_FIRST_CHUNK_STEPS", 1_000)
     full = MonteCarlo(mol, ff, seed=13).run(traj, 10_000, stride=100, progress=False)
     assert full.trajectory.n_frames == 100
 

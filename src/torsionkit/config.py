@@ -7,16 +7,19 @@ __all__ = [
     "MAX_STEPS",
     "MC_CHUNK_BYTES",
     "MC_CHUNK_SECONDS",
-    "MC_FIRST_CHUNK_STEPS",
     "MC_MAX_CHUNK_STEPS",
+    "MC_SPEED_MODEL",
 ]
 
 #: Wall time a compiled Monte Carlo call aims at, seconds: it bounds how long
 #: Ctrl-C waits and how far the checkpoint lags, while keeping Python's share small.
 MC_CHUNK_SECONDS = 1.0
 
-#: Steps of the first call, which measures the speed the later ones are sized by.
-MC_FIRST_CHUNK_STEPS = 1_000
+#: Monte Carlo steps per second on one core are about this over n_atoms**1.5
+#: (measured: 22 atoms ~1e6/s, 140 atoms ~1.4e5/s, 3341 atoms with a cutoff ~5e2/s).
+#: Calls are sized by this model, not by a clock, so where they end, and so
+#: every output, log and checkpoint, is the same on any machine.
+MC_SPEED_MODEL = 1e8
 
 #: The most steps one compiled call runs (its random numbers take 24 bytes a step).
 MC_MAX_CHUNK_STEPS = 200_000

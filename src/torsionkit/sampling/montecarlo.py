@@ -17,7 +17,6 @@ from __future__ import annotations
 
 import hashlib
 import os
-import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -241,22 +240,20 @@ class MonteCarlo:
         """Number of elementary moves."""
         return self._move_cdf.shape[0]
 
-    def _chunk_steps(self, stride: int, last_steps: int = 0, last_seconds: float = 0.0) -> int:
-        """Steps of the next compiled call: about ``config.MC_CHUNK_SECONDS`` of work.
+    def _chunk_steps(self, stride: int) -> int:
+        """Steps of one compiled call: about ``config.MC_CHUNK_SECONDS`` of work.
 
-        The first call runs ``config.MC_FIRST_CHUNK_STEPS``; later ones are
-        sized by the speed measured on the one before. Every size is a
+        Sized by the speed model ``config.MC_SPEED_MODEL / n_atoms**1.5``, a
         multiple of `stride` (unless `stride` is above the largest call) and
-        within the memory for one call's frames. Results do not depend on it.
+        within the memory for one call's frames. It depends on the system
+        only, never on the clock, so the same run always ends its calls at the
+        same steps (results do not depend on it in any case).
         """
         cap = config.MC_MAX_CHUNK_STEPS
         if stride > cap:
             return cap
         max_frames = max(1, config.MC_CHUNK_BYTES // (24 * self.mol.n_atoms * self.n_replicas))
-        if last_steps <= 0:
-            wanted = config.MC_FIRST_CHUNK_STEPS
-        else:
-            wanted = last_steps * config.MC_CHUNK_SECONDS / max(last_seconds, 1e-6)
+        wanted = config.MC_CHUNK_SECONDS * config.MC_SPEED_MODEL / self.mol.n_atoms**1.5
         frames = min(max_frames, cap // stride, max(1, int(wanted) // stride))
         return stride * max(1, frames)
 
@@ -428,11 +425,9 @@ class MonteCarlo:
             sinks.append(ProgressBar(n_steps, done, disable=not progress))
             while done < n_steps:
                 n = min(chunk, n_steps - done)
-                started = time.perf_counter()
                 frames, energies, final = self._advance(
                     xyz, n, stride, done, scale, attempts, accepts
                 )
-                chunk = self._chunk_steps(stride, n, time.perf_counter() - started)
                 self._exchange(xyz, final, done, swaps)
                 first = (done // stride + 1) * stride
                 frame_steps = np.arange(first, done + n + 1, stride, dtype=np.int64)

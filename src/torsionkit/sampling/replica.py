@@ -77,7 +77,7 @@ class ReplicaExchange(MonteCarlo):
     def n_replicas(self) -> int:
         return self.temperatures.shape[0]
 
-    def _chunk_steps(self, stride: int, last_steps: int = 0, last_seconds: float = 0.0) -> int:
+    def _chunk_steps(self, stride: int) -> int:
         # Replicas are swapped between compiled calls, so a call is one exchange round.
         return self.exchange_every
 
