@@ -15,18 +15,25 @@ __all__ = [
     "add_forcefield_option",
     "add_input_options",
     "add_stream_options",
+    "is_molecule_file",
     "load_frame",
+    "load_structure",
     "load_trajectory",
     "make_forcefield",
     "parse_quartet",
+    "write_structures",
 ]
 
-FORCEFIELDS = ("steric", "amber14")
+FORCEFIELDS = ("steric", "amber14", "mmff94", "mmff94s")
 
 
 def add_input_options(parser: argparse.ArgumentParser, *, infer_bonds: bool = False) -> None:
     """IN and --top (and --infer-bonds, for subcommands that build a Molecule)."""
-    parser.add_argument("input", metavar="IN", help="structure or trajectory (any mdtraj format)")
+    parser.add_argument(
+        "input",
+        metavar="IN",
+        help="structure or trajectory (any mdtraj format), or a molecule (.sdf, .mol, .mol2)",
+    )
     parser.add_argument("--top", metavar="TOP", help="topology for inputs without one (XTC, DCD)")
     if infer_bonds:
         parser.add_argument(
@@ -55,18 +62,80 @@ def add_forcefield_option(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--forcefield",
         choices=FORCEFIELDS,
-        default="steric",
-        help="energy model (default steric; amber14 needs OpenMM and standard residues)",
+        default=None,
+        help="energy model: mmff94 (the default for .sdf/.mol/.mol2 input; RDKit types the "
+        "atoms), mmff94s, steric (the default otherwise), or amber14 (OpenMM, standard residues)",
     )
 
 
-def make_forcefield(name: str, frame, molecule):
-    """The ForceField that ``--forcefield NAME`` asks for, for this structure."""
+def make_forcefield(name: str | None, frame, molecule):
+    """The ForceField that ``--forcefield NAME`` asks for (None: the input's default)."""
     from torsionkit.forcefield import ForceField
 
+    if name is None:
+        name = "mmff94" if getattr(molecule, "chemistry", None) is not None else "steric"
     if name == "amber14":
         return ForceField.from_openmm_xml(frame.topology, "amber14-all.xml")
+    if name in ("mmff94", "mmff94s"):
+        return ForceField.mmff94(molecule, variant="MMFF94" if name == "mmff94" else "MMFF94s")
     return ForceField.steric(molecule)
+
+
+def is_molecule_file(path) -> bool:
+    """Whether `path` is read through RDKit (.sdf, .mol, .mol2)."""
+    from pathlib import Path
+
+    from torsionkit.io.molfiles import MOLECULE_EXTS
+
+    return Path(path).suffix.lower() in MOLECULE_EXTS
+
+
+def load_structure(path: str, top=None, frame: int | None = 0):
+    """(trajectory, molecule or None) of `path`: frame `frame` (None: every frame).
+
+    Molecule files (.sdf, .mol, .mol2) are read through RDKit, with their
+    bond orders and charges, as one molecule whose conformers are the frames;
+    the molecule is then that of :func:`torsionkit.from_rdkit`. Other files
+    go through mdtraj and give no molecule (the caller builds one).
+    """
+    if not is_molecule_file(path):
+        if frame is None:
+            return load_trajectory(path, top), None
+        return load_frame(path, top, frame), None
+    from torsionkit import from_rdkit
+    from torsionkit.io.molfiles import read_molecules
+
+    records = read_molecules(path)
+    first = next(records, None)
+    if first is None:
+        raise InputError(f"{path}: no molecule")
+    if next(records, None) is not None:
+        raise CommandError(
+            f"{path} holds several molecules; this command takes one "
+            "(torsionkit conformers takes many)"
+        )
+    traj, molecule = from_rdkit(first)
+    if frame is None:
+        return traj, molecule
+    if frame < 0 or frame >= traj.n_frames:
+        raise CommandError(f"{path} has {traj.n_frames} conformer(s): there is no frame {frame}")
+    return traj[frame], molecule
+
+
+def write_structures(path: str, traj, molecule, energies=None) -> None:
+    """Write `traj` to `path`: an SD file through RDKit (with energies), else mdtraj's format."""
+    from pathlib import Path
+
+    from torsionkit.io import atomic_output, write_trajectory
+
+    if Path(path).suffix.lower() == ".sdf":
+        from torsionkit import to_rdkit
+        from torsionkit.io.molfiles import write_sdf
+
+        write_sdf(path, to_rdkit(traj, molecule), energies)
+        return
+    with atomic_output(path, "-o") as tmp:
+        write_trajectory(traj, tmp, path)
 
 
 def parse_quartet(text: str, option: str = "--torsion") -> list[int]:

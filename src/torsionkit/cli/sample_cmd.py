@@ -10,8 +10,9 @@ from torsionkit.cli._batch import BatchSpec, add_batch_options, is_batch, run_ba
 from torsionkit.cli._common import (
     add_forcefield_option,
     add_input_options,
-    load_frame,
+    load_structure,
     make_forcefield,
+    write_structures,
 )
 
 __all__ = ["register", "run"]
@@ -89,8 +90,14 @@ def run(args) -> int:
 
     if args.restart is not None and not Path(args.restart).exists():
         raise CommandError(f"restart file {args.restart!r} does not exist")
-    # Sampled frames have no periodic cell: the rules of the one writer, before the work.
-    check_output_format(args.output, "-o", has_box=False)
+    to_sdf = Path(args.output).suffix.lower() == ".sdf"
+    if to_sdf:
+        from torsionkit.io.molfiles import require_rdkit
+
+        require_rdkit(f"writing {args.output!r}")
+    else:
+        # Sampled frames have no periodic cell: the rules of the one writer, before the work.
+        check_output_format(args.output, "-o", has_box=False)
     checkpoint = args.checkpoint
     if checkpoint is not None and not checkpoint.endswith(".npz"):
         checkpoint += ".npz"  # what save_checkpoint writes
@@ -100,8 +107,13 @@ def run(args) -> int:
         # Continuing a run may update its own checkpoint: it is read whole first.
         allow=[("--checkpoint", "--restart")],
     )
-    frame = load_frame(args.input, args.top, args.frame)
-    mol = Molecule.from_trajectory(frame)
+    frame, mol = load_structure(args.input, args.top, args.frame)
+    if mol is None:
+        mol = Molecule.from_trajectory(frame)
+    if to_sdf:  # bond orders for the SDF: fail now, not after the run
+        from torsionkit import to_rdkit
+
+        to_rdkit(frame, mol)
     forcefield = make_forcefield(args.forcefield, frame, mol)
     moves = [SingleTorsion()]
     if args.shear < 0:
@@ -119,13 +131,15 @@ def run(args) -> int:
         frame,
         n_steps=args.steps,
         stride=args.stride,
-        output=args.output,
+        output=None if to_sdf else args.output,
         progress=not args.no_progress,
         checkpoint=args.checkpoint,
         equilibrate=args.equilibrate,
         restart=args.restart,
         log=args.log,
     )
+    if to_sdf:  # an SD file is written whole, each record with its energy
+        write_structures(args.output, result.trajectory, mol, result.energies)
     line = (
         f"wrote {len(result.steps)} frames to {args.output}: {result.n_steps} steps at "
         f"{result.temperature:g} K, acceptance {result.acceptance:.3f}, step {result.step:.3g} deg"

@@ -9,7 +9,7 @@ from torsionkit.cli._batch import BatchSpec, add_batch_options, is_batch, run_ba
 from torsionkit.cli._common import (
     add_forcefield_option,
     add_input_options,
-    load_frame,
+    load_structure,
     make_forcefield,
     parse_quartet,
 )
@@ -163,8 +163,9 @@ def run(args) -> int | None:
     if not args.torsions:
         raise InputError("give the torsions to scan with --torsion or --named")
     _check_outputs(args)
-    frame = load_frame(args.input, args.top, args.frame)
-    molecule = Molecule.from_trajectory(frame)
+    frame, molecule = load_structure(args.input, args.top, args.frame)
+    if molecule is None:
+        molecule = Molecule.from_trajectory(frame)
     torsions = [
         parse_quartet(value) if kind == "quartet" else _named(molecule, value)
         for kind, value in args.torsions

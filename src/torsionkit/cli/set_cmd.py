@@ -5,7 +5,12 @@ from __future__ import annotations
 import argparse
 
 from torsionkit.cli import CommandError
-from torsionkit.cli._common import add_input_options, load_trajectory, parse_quartet
+from torsionkit.cli._common import (
+    add_input_options,
+    load_structure,
+    parse_quartet,
+    write_structures,
+)
 
 __all__ = ["register"]
 
@@ -53,7 +58,7 @@ def run(args) -> int:
     import numpy as np
 
     import torsionkit as tk
-    from torsionkit.io import atomic_output, check_output_format, check_outputs, write_trajectory
+    from torsionkit.io import check_output_format, check_outputs
 
     quartets = [parse_quartet(text) for text in args.torsion]
     if len(args.angle) != len(quartets):
@@ -63,18 +68,21 @@ def run(args) -> int:
         )
     if not all(np.isfinite(args.angle)):
         raise CommandError(f"--angle must be finite, got {args.angle}")
-    check_output_format(args.output, "-o")
+    to_sdf = args.output.lower().endswith(".sdf")
+    if not to_sdf:
+        check_output_format(args.output, "-o")
     check_outputs(inputs={"IN": args.input, "--top": args.top}, outputs={"-o": args.output})
-    traj = load_trajectory(args.input, args.top)
-    check_output_format(
-        args.output, "-o", n_frames=traj.n_frames, has_box=traj.unitcell_vectors is not None
-    )
-    mol = tk.Molecule.from_trajectory(traj, infer_bonds=args.infer_bonds)
+    traj, mol = load_structure(args.input, args.top, frame=None)
+    if not to_sdf:
+        check_output_format(
+            args.output, "-o", n_frames=traj.n_frames, has_box=traj.unitcell_vectors is not None
+        )
+    if mol is None:
+        mol = tk.Molecule.from_trajectory(traj, infer_bonds=args.infer_bonds)
     torsions = mol.torsions(np.array(quartets, dtype=np.int64), move=args.move)
     move = tk.rotate_dihedrals if args.rotate else tk.set_dihedrals
     move(traj, torsions, np.array(args.angle), inplace=True, molecule=mol)
-    with atomic_output(args.output, "-o") as tmp:
-        write_trajectory(traj, tmp, args.output)
+    write_structures(args.output, traj, mol)
     verb = "turned" if args.rotate else "set"
     print(
         f"torsionkit set: {verb} {len(torsions)} torsion(s) in {traj.n_frames} frame(s); "

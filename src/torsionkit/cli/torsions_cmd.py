@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 import sys
 
-from torsionkit.cli._common import add_input_options, load_trajectory
+from torsionkit.cli._common import add_input_options, load_structure
 
 __all__ = ["register"]
 
@@ -47,8 +47,9 @@ def register(subparsers) -> None:
 def run(args) -> int:
     import torsionkit as tk
 
-    traj = load_trajectory(args.input, args.top)
-    mol = tk.Molecule.from_trajectory(traj, infer_bonds=args.infer_bonds)
+    traj, mol = load_structure(args.input, args.top, frame=None)
+    if mol is None:
+        mol = tk.Molecule.from_trajectory(traj, infer_bonds=args.infer_bonds)
     if args.named:
         ts = mol.named_torsions(args.named, move=args.move)
     else:
