@@ -475,6 +475,11 @@ def _check_output(path: Path, case: Case, folder: Path) -> str:
     return ""
 
 
+def _is_note(line: str) -> bool:
+    """A one-line warning or note (compiling kernels) printed before the error."""
+    return ": warning: " in line or ": note: " in line
+
+
 def run_case(case: Case, files: dict[str, bytes], special: str, root: Path) -> Outcome:
     folder = root / f"case{case.name[:4]}"
     folder.mkdir()
@@ -497,7 +502,7 @@ def run_case(case: Case, files: dict[str, bytes], special: str, root: Path) -> O
         return Outcome(case, "leftover", code, stderr, ", ".join(new))
     if code == 2:
         # one error line; warnings that came before it are lines of their own
-        lines = [ln for ln in stderr.splitlines() if ln.strip() and ": warning: " not in ln]
+        lines = [ln for ln in stderr.splitlines() if ln.strip() and not _is_note(ln)]
         if len(lines) != 1:
             return Outcome(case, "noisy", code, stderr, f"{len(lines)} lines on stderr")
         return Outcome(case, "clean", code, stderr)

@@ -84,6 +84,19 @@ def main(argv: list[str] | None = None) -> int:
     if getattr(args, "func", None) is None:
         parser.print_help(sys.stderr)
         return EXIT_USAGE
+    import torsionkit.kernels
+
+    def compiling():
+        from tqdm import tqdm
+
+        # through tqdm, so a progress bar already on the line is redrawn below it
+        tqdm.write(
+            f"torsionkit {args.command}: note: compiling kernels (first run only; they are "
+            "cached for later runs)",
+            file=sys.stderr,
+        )
+
+    torsionkit.kernels.COMPILE_HOOKS.append(compiling)
     try:
         with sigterm_as_interrupt(), warnings.catch_warnings():
             warnings.showwarning = _one_line_warning(args.command)
@@ -107,6 +120,8 @@ def main(argv: list[str] | None = None) -> int:
                 file=sys.stderr,
             )
         return EXIT_INTERNAL
+    finally:
+        torsionkit.kernels.COMPILE_HOOKS.remove(compiling)
     return EXIT_OK if result is None else int(result)
 
 

@@ -340,7 +340,8 @@ class KernelCache(FunctionCache):
             raise
         if data is not None:
             LOCK.release()
-        # Else numba compiles now, holding the lock, and calls save_overload.
+        else:  # numba compiles now, holding the lock, and calls save_overload
+            _announce_compile()
         return data
 
     def save_overload(self, sig, data):
@@ -351,6 +352,21 @@ class KernelCache(FunctionCache):
             pass  # a folder pruned or made read-only meanwhile: compiled again next time
         finally:
             LOCK.release()
+
+
+#: Functions called (without arguments) once per process, when a kernel misses
+#: the cache and is about to compile: the command line prints one line.
+COMPILE_HOOKS: list = []
+_announced = False
+
+
+def _announce_compile() -> None:
+    global _announced
+    if _announced:
+        return
+    _announced = True
+    for hook in COMPILE_HOOKS:
+        hook()
 
 
 class _FailedCompiles(event.Listener):

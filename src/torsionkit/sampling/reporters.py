@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import csv
 import os
+import time
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -230,11 +231,20 @@ class ProgressBar(Reporter):
             total=total, initial=initial, unit="step", unit_scale=True, disable=disable, desc=desc
         )
         self._done = initial
+        self._timed = False
 
     def report(self, chunk: Chunk) -> None:
-        self._bar.update(chunk.step - self._done)
+        bar = self._bar
+        if not self._timed:
+            # The first chunk holds the kernels' compilation (on a first run):
+            # the rate is measured from its end, so it shows the sampling speed.
+            self._timed = True
+            bar.n = bar.initial = bar.last_print_n = chunk.step
+            bar.start_t = bar.last_print_t = time.time()
+        else:
+            bar.update(chunk.step - self._done)
         self._done = chunk.step
-        self._bar.set_postfix(acc=f"{chunk.acceptance:.2f}", refresh=False)
+        bar.set_postfix(acc=f"{chunk.acceptance:.2f}", refresh=True)
 
     def close(self, complete: bool = True) -> None:
         self._bar.close()
