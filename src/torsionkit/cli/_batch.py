@@ -34,7 +34,7 @@ from pathlib import Path
 
 from torsionkit.cli import EXIT_OK, EXIT_SOME_FAILED, CommandError
 
-__all__ = ["BatchSpec", "add_batch_options", "is_batch", "run_batch", "run_cli_task"]
+__all__ = ["BatchSpec", "add_batch_options", "batch_client", "is_batch", "run_batch", "run_cli_task"]
 
 # Arguments that say how to run the batch, not what it computes: they are not
 # part of a task's identity, so a rerun on more workers still resumes.
@@ -322,7 +322,8 @@ class _NothingToWrite(Exception):
 
 
 @contextlib.contextmanager
-def _client(args):
+def batch_client(args):
+    """The Dask client that --workers or --scheduler ask for (closed after), else None."""
     if args.workers is not None:
         from torsionkit.batch import local_cluster
 
@@ -383,7 +384,7 @@ def run_batch(args, *, single) -> int:
         )
 
     seed = getattr(args, spec.seed) if spec.seed else 0
-    with _client(args) as client, WorkDir(work_folder_for(anchor)) as workdir:
+    with batch_client(args) as client, WorkDir(work_folder_for(anchor)) as workdir:
         common = dict(
             seed=seed,
             client=client,

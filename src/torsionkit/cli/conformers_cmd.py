@@ -7,6 +7,7 @@ import math
 import sys
 from pathlib import Path
 
+from torsionkit.cli._batch import BatchSpec, add_batch_options, is_batch
 from torsionkit.cli._common import add_forcefield_option, load_frame, make_forcefield
 
 __all__ = ["register", "run"]
@@ -16,6 +17,7 @@ examples:
   torsionkit conformers data/ligands/imatinib.pdb -o imatinib_confs.sdf -n 30 --seed 1
   torsionkit conformers ligands.sdf -o confs.sdf --rmsd 0.1 --window 20
   torsionkit conformers data/ligands/ibuprofen.pdb -o confs.pdb
+  torsionkit conformers library.sdf more.sdf -o confs.sdf -n 10 --workers 8 --failures bad.sdf
 
 The search turns the rotatable torsions only (a hot Metropolis Monte Carlo
 chain, then a short anneal and a greedy minimisation of each candidate in
@@ -25,6 +27,11 @@ over the molecule's symmetries; --rmsd is in nm like every length in
 torsionkit (0.05 nm = 0.5 Angstrom). Energies in kJ/mol.
 Every record of an SDF input is searched; the output holds their conformers
 in order, lowest energy first within each, with the energy as a property.
+Several records (or several files) are a batch, one task per record, record
+i (counted over all files from 0) searched with child i of SeedSequence(S):
+each conformer also carries source_file, source_record (from 1) and
+source_title. A record that cannot be read or searched is reported on stderr
+and written, as it was, to --failures; the others are written (exit 1).
 An output that does not end in .sdf is written by mdtraj (one molecule only).
 A structure without bond orders (PDB) gets them from RDKit for the SDF
 (neutral molecule); an SDF input keeps its own.
@@ -73,6 +80,10 @@ def register(subparsers) -> None:
     add_forcefield_option(parser)
     parser.add_argument("--seed", type=int, default=0, metavar="S", help="random seed (default 0)")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+    add_batch_options(parser, BatchSpec("conformers", seed="seed"))
+    for action in parser._actions:
+        if action.dest == "failures":
+            action.help = "write the records that failed here, as they were in the input"
     parser.set_defaults(func=run)
 
 
@@ -114,6 +125,21 @@ def _molecules(args):
         yield traj[args.frame], molecule
 
 
+def _several_records(path: str) -> bool:
+    """Whether a molecule file holds more than one record (split only, not parsed)."""
+    from torsionkit.io import molfiles
+
+    ext = Path(path).suffix.lower()
+    if ext not in molfiles.MOLECULE_EXTS or not Path(path).is_file():
+        return False
+    split = molfiles._mol2_blocks if ext == ".mol2" else molfiles._sdf_blocks
+    with open(path, encoding="utf-8", errors="replace", newline="") as handle:
+        for n, _ in enumerate(split(handle), start=1):
+            if n > 1:
+                return True
+    return False
+
+
 def run(args) -> int:
     from torsionkit import Molecule, conformers, to_rdkit
     from torsionkit.cli import CommandError
@@ -121,6 +147,9 @@ def run(args) -> int:
     from torsionkit.io import atomic_output, check_output_format, check_outputs, write_trajectory
     from torsionkit.io.molfiles import require_rdkit
 
+    batch = isinstance(args.input, list) and is_batch(args)  # one plain input: a path again
+    if batch or _several_records(args.input):
+        return run_batch(args, args.input if batch else [args.input])
     _check_options(args)
     to_sdf = Path(args.output).suffix.lower() == ".sdf"
     if not to_sdf:
@@ -167,3 +196,137 @@ def run(args) -> int:
         )
     print(f"wrote {sum(len(r) for r in results)} conformers to {args.output}", file=sys.stdout)
     return 0
+
+
+def _check_batch(args, inputs: list[str]) -> None:
+    from torsionkit.cli import CommandError
+    from torsionkit.io.molfiles import MOLECULE_EXTS, require_rdkit
+
+    if args.n < 1:
+        raise CommandError(f"-n must be at least 1, got {args.n}")
+    if not math.isfinite(args.rmsd) or args.rmsd < 0:
+        raise CommandError(f"--rmsd must be a non-negative length in nm, got {args.rmsd}")
+    if args.window is not None and (not math.isfinite(args.window) or args.window < 0):
+        raise CommandError(f"--window must be a non-negative energy in kJ/mol, got {args.window}")
+    if args.frame < 0:
+        raise CommandError(f"--frame must be >= 0, got {args.frame}")
+    if args.seed < 0:
+        raise CommandError(f"--seed must not be negative, got {args.seed}")
+    if args.top is not None:
+        raise CommandError("--top is for one trajectory input; a batch reads molecule files")
+    for path in inputs:
+        if Path(path).suffix.lower() not in MOLECULE_EXTS:
+            raise CommandError(
+                f"input {path!r}: a batch of conformer searches reads molecule files "
+                f"({', '.join(MOLECULE_EXTS)}), one task per record"
+            )
+        if not Path(path).is_file():
+            raise CommandError(f"input {path!r} does not exist")
+    if Path(args.output).suffix.lower() != ".sdf":
+        raise CommandError(f"-o {args.output!r}: the conformers of many molecules go to one .sdf")
+    if not Path(args.output).resolve().parent.is_dir():
+        raise CommandError(f"output directory of {args.output} does not exist")
+    sources = {Path(p).resolve() for p in inputs}
+    if Path(args.output).resolve() in sources:
+        raise CommandError("output must not be an input file")
+    if args.failures is not None:
+        if Path(args.failures).resolve() in sources | {Path(args.output).resolve()}:
+            raise CommandError("--failures must not be an input or the output")
+        if not Path(args.failures).resolve().parent.is_dir():
+            raise CommandError(f"directory of --failures {args.failures} does not exist")
+    require_rdkit(f"writing {args.output!r}")
+
+
+def _record_sdf(path: Path, result) -> bytes:
+    """The SD records of one molecule's conformers, with energy, rank and source."""
+    from torsionkit.io.molfiles import write_sdf
+
+    n = len(result)
+    info = result.info
+    write_sdf(
+        path,
+        [result.to_rdkit()],
+        result.energies,
+        properties={
+            "rank": range(n),
+            "source_file": [info["source_file"]] * n,
+            "source_record": [info["source_record"]] * n,
+            "source_title": [info["source_title"]] * n,
+        },
+    )
+    return path.read_bytes()
+
+
+def run_batch(args, inputs: list[str]) -> int:
+    """Every record of `inputs` as one task; one SDF of all their conformers, in record order.
+
+    Finished records are kept in ``.OUT.torsionkit-work/`` beside the output,
+    so the same command after an interruption continues; the output appears
+    at the end (atomically). Exit status 0 when every record succeeded, 1
+    when some failed (on stderr, and their records in ``--failures``).
+    """
+    import functools
+
+    from torsionkit.batch import WorkDir, conformers_batch, work_folder_for
+    from torsionkit.cli import EXIT_OK, EXIT_SOME_FAILED, CommandError
+    from torsionkit.cli._batch import batch_client
+    from torsionkit.io.atomic import atomic_output
+
+    inputs = [str(p) for p in inputs]
+    _check_batch(args, inputs)
+    forcefield = (
+        None if args.forcefield == "steric" else functools.partial(make_forcefield, args.forcefield)
+    )
+    failed_blocks: list[str] = []
+    counts = {"conformers": 0}
+
+    def on_failure(task, failure) -> None:
+        print(f"torsionkit conformers: {task.title} failed: {failure.reason}", file=sys.stderr)
+        failed_blocks.append(task.payload.block)
+
+    with batch_client(args) as client, WorkDir(work_folder_for(args.output)) as workdir:
+        scratch = workdir.path / "record.sdf"
+        with atomic_output(args.output) as tmp, open(tmp, "wb") as handle:
+
+            def on_result(task, result) -> None:
+                handle.write(_record_sdf(scratch, result))
+                counts["conformers"] += len(result)
+                spread = result.relative_energies[-1] if len(result) else 0.0
+                print(
+                    f"{task.title}: {len(result)} conformers from "
+                    f"{result.info['n_candidates']} candidates ({result.info['n_torsions']} "
+                    f"torsions), energies {result.energies[0]:.2f} to +{spread:.2f} kJ/mol"
+                )
+
+            summary = conformers_batch(
+                inputs,
+                seed=args.seed,
+                client=client,
+                frame=args.frame,
+                forcefield=forcefield,
+                on_result=on_result,
+                on_failure=on_failure,
+                workdir=workdir,
+                progress=not args.no_progress,
+                n=args.n,
+                rmsd=args.rmsd,
+                energy_window=args.window,
+            )
+            if summary.n_tasks == 0:
+                raise CommandError(f"{', '.join(inputs)}: no molecule records")
+        if args.failures:
+            with atomic_output(args.failures) as tmp, open(tmp, "w", newline="") as handle:
+                handle.writelines(failed_blocks)
+    if summary.ok:
+        workdir.remove()
+    line = (
+        f"torsionkit conformers: {summary}; wrote {counts['conformers']} conformers of "
+        f"{summary.n_done} molecules to {args.output}"
+    )
+    if not summary.ok:
+        line += (
+            f"; the same command again retries the {summary.n_failed} failed record(s) only "
+            f"(finished ones are kept in {workdir.path})"
+        )
+    print(line)
+    return EXIT_OK if summary.ok else EXIT_SOME_FAILED
