@@ -96,8 +96,28 @@ def connect(address: str):
     TLS certificates come from Dask's own configuration
     (``distributed.comm.tls.*``, e.g. ``DASK_DISTRIBUTED__COMM__TLS__CA_FILE``),
     as the cluster's admins set it up.
+
+    Raises
+    ------
+    InputError
+        If the scheduler cannot be reached, or a ``tls://`` address is given
+        and Dask's configuration holds no CA certificate.
+    MissingExtraError
+        If dask.distributed is not installed.
     """
     distributed = require_distributed()
+    if str(address).startswith("tls://"):
+        from distributed.security import Security
+
+        # Without a CA Dask makes no TLS context and fails deep inside the
+        # Client (a TypeError, then a hang closing it): say what is missing.
+        if not Security().tls_ca_file:
+            raise InputError(
+                f"{address} is a TLS scheduler, and Dask's configuration has no certificates: "
+                "set distributed.comm.tls.ca-file, distributed.comm.tls.client.cert and "
+                "distributed.comm.tls.client.key (e.g. DASK_DISTRIBUTED__COMM__TLS__CA_FILE, "
+                "..._TLS__CLIENT__CERT, ..._TLS__CLIENT__KEY)"
+            )
     try:
         return distributed.Client(address, set_as_default=False, timeout="30s")
     except OSError as exc:

@@ -105,7 +105,10 @@ def conformer_tasks(paths, options: dict | None = None) -> Iterator[Task]:
         for record, block in _records(path):
             mol = None
             if record.mol is not None:
-                mol = record.mol.ToBinary(Chem.PropertyPickleOptions.AllProps)
+                # Coordinates as doubles: RDKit's default binary form rounds them
+                # to float32, and the search would start from other coordinates.
+                options_ = Chem.PropertyPickleOptions
+                mol = record.mol.ToBinary(options_.AllProps | options_.CoordsAsDouble)
             job = ConformerJob(path, record.index, record.title, block, mol, dict(options or {}))
             yield Task(index, job.label, job, record.error)
             index += 1

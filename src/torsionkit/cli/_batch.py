@@ -34,7 +34,14 @@ from pathlib import Path
 
 from torsionkit.cli import EXIT_OK, EXIT_SOME_FAILED, CommandError
 
-__all__ = ["BatchSpec", "add_batch_options", "batch_client", "is_batch", "run_batch", "run_cli_task"]
+__all__ = [
+    "BatchSpec",
+    "add_batch_options",
+    "batch_client",
+    "is_batch",
+    "run_batch",
+    "run_cli_task",
+]
 
 # Arguments that say how to run the batch, not what it computes: they are not
 # part of a task's identity, so a rerun on more workers still resumes.
