@@ -293,7 +293,7 @@ def run_batch(args, inputs: list[str]) -> int:
                 counts["conformers"] += len(result)
                 spread = result.relative_energies[-1] if len(result) else 0.0
                 print(
-                    f"{task.title}: {len(result)} conformers from "
+                    f"molecule {task.index + 1}: {task.title}: {len(result)} conformers from "
                     f"{result.info['n_candidates']} candidates ({result.info['n_torsions']} "
                     f"torsions), energies {result.energies[0]:.2f} to +{spread:.2f} kJ/mol"
                 )
