@@ -1,10 +1,17 @@
-"""Batches: 64 short Monte Carlo runs in-process against 2 local Dask workers.
+"""Batches: 64 conformer searches (or short MC runs) in-process against 2 local Dask workers.
 
 Run by hand, on a quiet machine::
 
-    python benchmarks/bench_batch.py [--tasks 64] [--steps 20000] [--workers 2]
+    python benchmarks/bench_batch.py [--job conformers] [--tasks 64] [-n 20] [--workers 2]
+    python benchmarks/bench_batch.py --job mc [--tasks 64] [--steps 20000] [--workers 2]
 
-Each task is one molecule of data/ligands/*.pdb (the seven drug-like
+``--job conformers`` (default): each task is one record of data/cdk2.sdf
+(47 CDK2 ligands, 24-50 atoms, read through RDKit; records repeated to make
+--tasks), searched by :func:`torsionkit.batch.conformers_batch` for at most
+-n conformers (steric model) from the task's own seed, as
+``torsionkit conformers cdk2.sdf -o out.sdf -n 20`` does per record.
+
+``--job mc``: each task is one molecule of data/ligands/*.pdb (the seven drug-like
 ligands in turn; bonds inferred, built-in steric model): build the Molecule
 and ForceField, then ``MonteCarlo.run`` for --steps steps from the task's
 own seed (child i of ``SeedSequence(0)``), which is what one record of a
@@ -32,6 +39,7 @@ import numpy as np
 from _timing import DATA
 
 LIGANDS = sorted((DATA / "ligands").glob("*.pdb"))
+CDK2 = DATA / "cdk2.sdf"
 
 
 def mc_task(payload, context):
@@ -80,14 +88,92 @@ def timed(run) -> tuple[float, object]:
     return time.perf_counter() - start, value
 
 
-def main() -> None:
-    from torsionkit.batch import local_cluster, run_tasks
+def conformer_jobs(n_tasks: int, n: int) -> list:
+    """`n_tasks` Tasks over the records of data/cdk2.sdf, in turn."""
+    from torsionkit.batch import Task, conformer_tasks
 
+    records = list(conformer_tasks(CDK2, {"n": n, "frame": 0, "forcefield": None}))
+    tasks = []
+    for i in range(n_tasks):
+        job = records[i % len(records)].payload
+        tasks.append(Task(i, f"{job.label} #{i}", job))
+    return tasks
+
+
+def bench_conformers(options) -> None:
+    from torsionkit.batch import local_cluster, run_tasks
+    from torsionkit.batch.conformers import search_record
+
+    n = options.tasks
+    tasks = conformer_jobs(n, options.n)
+    warm = tasks[: options.workers]
+    load = os.getloadavg()[0]
+    print(
+        f"{n} tasks: conformer search, -n {options.n}, on the {min(n, 47)} CDK2 ligands of "
+        f"data/cdk2.sdf (in turn); {options.workers} workers; {os.cpu_count()} cores"
+    )
+    run_tasks(search_record, warm, seed=0)
+    cpu0 = cpu_seconds()
+    t_in, ref = timed(lambda: run_tasks(search_record, tasks, seed=0))
+    cpu_in = cpu_seconds() - cpu0
+    t_in_trivial, _ = timed(lambda: run_tasks(trivial, range(n), seed=0))
+    print(
+        f"in-process      {t_in:7.2f} s  {n / t_in:7.2f} molecules/s/core  "
+        f"({n / cpu_in:.2f} molecules per CPU second, {1e3 * t_in / n:.0f} ms per molecule)"
+    )
+    start = time.perf_counter()
+    with local_cluster(options.workers) as client:
+        t_start = time.perf_counter() - start
+        run_tasks(search_record, warm * 2, seed=0, client=client)
+        before = client.run(cpu_seconds)
+        t_dask, dask_res = timed(lambda: run_tasks(search_record, tasks, seed=0, client=client))
+        after = client.run(cpu_seconds)
+        cpu_dask = sum(after[w] - before[w] for w in after)
+        t_dask_trivial, _ = timed(lambda: run_tasks(trivial, range(n), seed=0, client=client))
+        memory = client.run(rss_mb)
+    same = same_bits(dask_res, ref)
+    per_core = n / t_dask / options.workers
+    print(
+        f"dask {options.workers} workers  {t_dask:7.2f} s  {per_core:7.2f} molecules/s/core  "
+        f"speed-up {t_in / t_dask:4.2f}x (goal >= 1.8x)  (same bits: {same})"
+    )
+    print(
+        f"                {n / cpu_dask:7.2f} molecules per worker CPU second; the workers had "
+        f"{cpu_dask / t_dask:.2f} of {options.workers} cores (load average before: {load:.1f})"
+    )
+    projected = options.workers * (n / cpu_dask) / (n / cpu_in)
+    print(f"                speed-up on idle cores, from CPU time: {projected:4.2f}x")
+    print(f"cluster start   {t_start:7.2f} s (scheduler + {options.workers} workers, once)")
+    overhead = (t_dask - t_in / options.workers) / n
+    print(
+        f"overhead/task   dask {1e3 * t_dask_trivial / n:6.3f} ms ({n} trivial tasks), "
+        f"in-process {1e3 * t_in_trivial / n:6.3f} ms; in this batch, wall time beyond "
+        f"in-process / {options.workers}: {1e3 * overhead:.1f} ms per task"
+    )
+    print(
+        "worker memory   "
+        + ", ".join(f"{mb:.0f} MB" for mb in memory.values())
+        + " peak resident (after the batch)"
+    )
+
+
+def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--job", choices=("conformers", "mc"), default="conformers")
     parser.add_argument("--tasks", type=int, default=64)
-    parser.add_argument("--steps", type=int, default=20_000)
+    parser.add_argument("--steps", type=int, default=20_000, help="--job mc: MC steps per task")
+    parser.add_argument("-n", type=int, default=20, help="--job conformers: conformers per task")
     parser.add_argument("--workers", type=int, default=2)
     options = parser.parse_args()
+    if options.job == "conformers":
+        bench_conformers(options)
+    else:
+        bench_mc(options)
+
+
+def bench_mc(options) -> None:
+    from torsionkit.batch import local_cluster, run_tasks
+
     items = [(str(LIGANDS[i % len(LIGANDS)]), options.steps) for i in range(options.tasks)]
     warm = items[: options.workers]
     load = os.getloadavg()[0]
