@@ -75,10 +75,18 @@ def rss_mb() -> float:
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
 
 
+def _parts(result) -> list:
+    """A dataclass (ConformerSet) field by field: a whole pickle also encodes which
+    equal objects are one object (interned strings), which a round trip changes."""
+    fields = getattr(result, "__dataclass_fields__", None)
+    return [getattr(result, f) for f in fields] if fields else [result]
+
+
 def same_bits(a, b) -> bool:
     """Task by task (pickling a whole list also compares which objects are shared)."""
     return len(a.results) == len(b.results) and all(
-        pickle.dumps(x) == pickle.dumps(y) for x, y in zip(a.results, b.results, strict=True)
+        pickle.dumps(_parts(x)) == pickle.dumps(_parts(y))
+        for x, y in zip(a.results, b.results, strict=True)
     )
 
 

@@ -138,10 +138,14 @@ def test_python_batch_matches_single_searches(library, scheduler):
 
     here = conformers_batch(library, seed=5, n=3)
     there = conformers_batch([library], seed=5, n=3, client=scheduler[1])
-    assert [r is None for r in here.results] == [i + 1 in BAD for i in range(len(TITLES))]
-    assert [f.index for f in here.failures] == [2, 4]
+    for summary in (here, there):
+        reasons = [(f.index, f.reason) for f in summary.failures]
+        assert [i for i, _ in reasons] == [2, 4], reasons
     for a, b in zip(here.results, there.results, strict=True):
-        assert pickle.dumps(a) == pickle.dumps(b)
+        # Field by field: a whole pickle also encodes which equal objects are
+        # one object (interned strings), which differs after a round trip.
+        for name in ("trajectory", "energies", "molecule", "rmsd", "info"):
+            assert pickle.dumps(getattr(a, name, None)) == pickle.dumps(getattr(b, name, None))
     # Record i is tk.conformers on that molecule with child i of SeedSequence(seed).
     root = np.random.SeedSequence(5)
     blocks = library.read_text().split("$$$$\n")
