@@ -85,8 +85,9 @@ def _parts(result) -> list:
 def same_bits(a, b) -> bool:
     """Task by task (pickling a whole list also compares which objects are shared)."""
     return len(a.results) == len(b.results) and all(
-        pickle.dumps(_parts(x)) == pickle.dumps(_parts(y))
+        pickle.dumps(p) == pickle.dumps(q)
         for x, y in zip(a.results, b.results, strict=True)
+        for p, q in zip(_parts(x), _parts(y), strict=True)
     )
 
 
