@@ -285,3 +285,19 @@ def test_a_broken_process_pool_fails_its_tasks_not_the_batch(tmp_path):
     # Task 0 ran; task 1 killed the only process; the pool took nothing after.
     assert summary.n_done == 1 and [f.index for f in summary.failures] == [1, 2, 3]
     assert all(f.kind == "BrokenProcessPool" for f in summary.failures)
+
+
+def test_the_local_cluster_leaves_this_process_environment_as_it_was(monkeypatch):
+    # The nanny writes its pre-spawn environment into os.environ; numba in
+    # this process would then refuse to run with a changed NUMBA_NUM_THREADS.
+    from torsionkit.batch import local_cluster
+
+    monkeypatch.delenv("OMP_NUM_THREADS", raising=False)
+    before = os.environ.get("NUMBA_NUM_THREADS")
+    with local_cluster(1) as client:
+        workers = client.run(lambda: os.environ.get("NUMBA_NUM_THREADS"))
+        assert set(workers.values()) == {"1"}  # the workers have it
+        assert os.environ.get("NUMBA_NUM_THREADS") == before
+        assert "OMP_NUM_THREADS" not in os.environ
+    assert os.environ.get("NUMBA_NUM_THREADS") == before
+    assert "OMP_NUM_THREADS" not in os.environ

@@ -66,7 +66,21 @@ def local_cluster(n_workers: int, *, dashboard: str | None = None, retries: int 
             **one_thread,
         },
     }
-    with dask.config.set(settings):
+    # The nanny sets pre-spawn-environ in this process's os.environ before it
+    # spawns a worker, and leaves it there: numba here would then read
+    # NUMBA_NUM_THREADS=1 after launching its threads with another value, and
+    # refuse to run ("Cannot set NUMBA_NUM_THREADS ..."). Put them back.
+    saved = {name: os.environ.get(name) for name in one_thread}
+
+    def restore() -> None:
+        for name, value in saved.items():
+            if value is None:
+                os.environ.pop(name, None)
+            else:
+                os.environ[name] = value
+
+    with contextlib.ExitStack() as stack, dask.config.set(settings):
+        stack.callback(restore)
         cluster = distributed.LocalCluster(
             n_workers=n_workers,
             threads_per_worker=1,
@@ -80,6 +94,7 @@ def local_cluster(n_workers: int, *, dashboard: str | None = None, retries: int 
             else {"dashboard": False, "dashboard_address": "127.0.0.1:0"},
             silence_logs=logging.ERROR,
         )
+        restore()
         try:
             client = distributed.Client(cluster, set_as_default=False)
             try:
