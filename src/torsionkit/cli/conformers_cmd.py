@@ -200,6 +200,7 @@ def run(args) -> int:
 
 def _check_batch(args, inputs: list[str]) -> None:
     from torsionkit.cli import CommandError
+    from torsionkit.io import check_outputs
     from torsionkit.io.molfiles import MOLECULE_EXTS, require_rdkit
 
     if args.n < 1:
@@ -224,16 +225,7 @@ def _check_batch(args, inputs: list[str]) -> None:
             raise CommandError(f"input {path!r} does not exist")
     if Path(args.output).suffix.lower() != ".sdf":
         raise CommandError(f"-o {args.output!r}: the conformers of many molecules go to one .sdf")
-    if not Path(args.output).resolve().parent.is_dir():
-        raise CommandError(f"output directory of {args.output} does not exist")
-    sources = {Path(p).resolve() for p in inputs}
-    if Path(args.output).resolve() in sources:
-        raise CommandError("output must not be an input file")
-    if args.failures is not None:
-        if Path(args.failures).resolve() in sources | {Path(args.output).resolve()}:
-            raise CommandError("--failures must not be an input or the output")
-        if not Path(args.failures).resolve().parent.is_dir():
-            raise CommandError(f"directory of --failures {args.failures} does not exist")
+    check_outputs(inputs={"IN": inputs}, outputs={"-o": args.output, "--failures": args.failures})
     require_rdkit(f"writing {args.output!r}")
 
 
@@ -286,7 +278,7 @@ def run_batch(args, inputs: list[str]) -> int:
 
     with batch_client(args) as client, WorkDir(work_folder_for(args.output)) as workdir:
         scratch = workdir.path / "record.sdf"
-        with atomic_output(args.output) as tmp, open(tmp, "wb") as handle:
+        with atomic_output(args.output, "-o") as tmp, open(tmp, "wb") as handle:
 
             def on_result(task, result) -> None:
                 handle.write(_record_sdf(scratch, result))
@@ -315,8 +307,8 @@ def run_batch(args, inputs: list[str]) -> int:
             if summary.n_tasks == 0:
                 raise CommandError(f"{', '.join(inputs)}: no molecule records")
         if args.failures:
-            with atomic_output(args.failures) as tmp, open(tmp, "w", newline="") as handle:
-                handle.writelines(failed_blocks)
+            with atomic_output(args.failures, "--failures") as tmp, open(tmp, "w", newline="") as h:
+                h.writelines(failed_blocks)
     if summary.ok:
         workdir.remove()
     line = (
