@@ -9,7 +9,8 @@ Run by hand, on a quiet machine::
 (47 CDK2 ligands, 24-50 atoms, read through RDKit; records repeated to make
 --tasks), searched by :func:`torsionkit.batch.conformers_batch` for at most
 -n conformers (steric model) from the task's own seed, as
-``torsionkit conformers cdk2.sdf -o out.sdf -n 20`` does per record.
+``torsionkit conformers cdk2.sdf -o out.sdf -n 20 --forcefield steric`` does
+per record (the command's default for molecule files is MMFF94).
 
 ``--job mc``: each task is one molecule of data/ligands/*.pdb (the seven drug-like
 ligands in turn; bonds inferred, built-in steric model): build the Molecule

@@ -2,8 +2,9 @@
 
 The library is a few CDK2 ligands (data/cdk2.sdf) with three records mixed
 in: a truncated one (RDKit cannot parse it), a boronic acid embedded by
-RDKit (MMFF94 cannot type boron; the steric model searches it) and a 2D
-drawing (no z coordinates: the search refuses it on the worker).
+RDKit (MMFF94, the command's default for molecule files, cannot type boron;
+the steric model, the Python default, searches it) and a 2D drawing (no z
+coordinates: the search refuses it on the worker).
 """
 
 from __future__ import annotations
@@ -25,9 +26,11 @@ distributed = pytest.importorskip("distributed")
 Chem = pytest.importorskip("rdkit.Chem")
 
 OPTIONS = ["-n", "3", "--seed", "5", "--no-progress"]
-# Record numbers (from 1) of the library, and the two that fail.
+# Record numbers (from 1) of the library, and those that fail: on the command
+# line (MMFF94), and in Python (steric model).
 TITLES = ["ZINC03814457", "ZINC03814459", "ZINC03814460", "boronic", "flat", "ZINC00023543"]
-BAD = {3: "RDKit cannot parse it", 5: "2D"}
+BAD = {3: "RDKit cannot parse it", 4: "MMFF", 5: "2D"}
+BAD_STERIC = {3, 5}
 
 
 def _cdk2_blocks(data_dir: Path) -> list[str]:
@@ -96,7 +99,7 @@ def test_failed_records_are_reported_and_the_rest_written(reference, library, ca
     mols = list(supplier)
     assert all(m is not None for m in mols)
     sources = [int(m.GetProp("source_record")) for m in mols]
-    assert sorted(set(sources)) == [1, 2, 4, 6] and sources == sorted(sources)
+    assert sorted(set(sources)) == [1, 2, 6] and sources == sorted(sources)
     for mol in mols:
         record = int(mol.GetProp("source_record"))
         assert mol.GetProp("source_title") == TITLES[record - 1]
@@ -110,8 +113,8 @@ def test_failed_records_are_reported_and_the_rest_written(reference, library, ca
         assert energies == sorted(energies)
     # The failures file holds the failed records exactly as they were in the input.
     blocks = library.read_text().split("$$$$\n")
-    assert failed == blocks[2] + "$$$$\n" + blocks[4] + "$$$$\n"
-    assert list(folder.glob(".out.sdf.torsionkit-work"))  # kept: a rerun retries the two
+    assert failed == "".join(blocks[i - 1] + "$$$$\n" for i in sorted(BAD))
+    assert list(folder.glob(".out.sdf.torsionkit-work"))  # kept: a rerun retries those
 
 
 def test_reports_name_record_title_and_reason(tmp_path, library, capsys):
@@ -119,7 +122,7 @@ def test_reports_name_record_title_and_reason(tmp_path, library, capsys):
     err = capsys.readouterr().err
     assert status == 1
     lines = [line for line in err.splitlines() if "failed:" in line]
-    assert len(lines) == 2
+    assert len(lines) == len(BAD)
     for line, (record, reason) in zip(lines, sorted(BAD.items()), strict=True):
         assert f"record {record} ({TITLES[record - 1]})" in line and reason in line
 
