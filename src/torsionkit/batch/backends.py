@@ -66,7 +66,21 @@ def local_cluster(n_workers: int, *, dashboard: str | None = None, retries: int 
             **one_thread,
         },
     }
-    with dask.config.set(settings):
+    # The nanny sets pre-spawn-environ in this process's os.environ before it
+    # spawns a worker, and leaves it there: numba here would then read
+    # NUMBA_NUM_THREADS=1 after launching its threads with another value, and
+    # refuse to run ("Cannot set NUMBA_NUM_THREADS ..."). Put them back.
+    saved = {name: os.environ.get(name) for name in one_thread}
+
+    def restore() -> None:
+        for name, value in saved.items():
+            if value is None:
+                os.environ.pop(name, None)
+            else:
+                os.environ[name] = value
+
+    with contextlib.ExitStack() as stack, dask.config.set(settings):
+        stack.callback(restore)
         cluster = distributed.LocalCluster(
             n_workers=n_workers,
             threads_per_worker=1,
@@ -80,6 +94,7 @@ def local_cluster(n_workers: int, *, dashboard: str | None = None, retries: int 
             else {"dashboard": False, "dashboard_address": "127.0.0.1:0"},
             silence_logs=logging.ERROR,
         )
+        restore()
         try:
             client = distributed.Client(cluster, set_as_default=False)
             try:
@@ -96,8 +111,28 @@ def connect(address: str):
     TLS certificates come from Dask's own configuration
     (``distributed.comm.tls.*``, e.g. ``DASK_DISTRIBUTED__COMM__TLS__CA_FILE``),
     as the cluster's admins set it up.
+
+    Raises
+    ------
+    InputError
+        If the scheduler cannot be reached, or a ``tls://`` address is given
+        and Dask's configuration holds no CA certificate.
+    MissingExtraError
+        If dask.distributed is not installed.
     """
     distributed = require_distributed()
+    if str(address).startswith("tls://"):
+        from distributed.security import Security
+
+        # Without a CA Dask makes no TLS context and fails deep inside the
+        # Client (a TypeError, then a hang closing it): say what is missing.
+        if not Security().tls_ca_file:
+            raise InputError(
+                f"{address} is a TLS scheduler, and Dask's configuration has no certificates: "
+                "set distributed.comm.tls.ca-file, distributed.comm.tls.client.cert and "
+                "distributed.comm.tls.client.key (e.g. DASK_DISTRIBUTED__COMM__TLS__CA_FILE, "
+                "..._TLS__CLIENT__CERT, ..._TLS__CLIENT__KEY)"
+            )
     try:
         return distributed.Client(address, set_as_default=False, timeout="30s")
     except OSError as exc:
