@@ -143,6 +143,7 @@ def _several_records(path: str) -> bool:
 def run(args) -> int:
     from torsionkit import Molecule, conformers, to_rdkit
     from torsionkit.cli import CommandError
+    from torsionkit.conformers import check_molecule_size
     from torsionkit.conformers.result import write_sdf
     from torsionkit.io import atomic_output, check_output_format, check_outputs, write_trajectory
     from torsionkit.io.molfiles import require_rdkit
@@ -159,6 +160,7 @@ def run(args) -> int:
     check_outputs(inputs={"IN": args.input, "--top": args.top}, outputs={"-o": args.output})
     results = []
     for frame, molecule in _molecules(args):
+        check_molecule_size(frame)  # before the bond graph and bond orders of a whole box
         if molecule is None:
             molecule = Molecule.from_trajectory(frame)
         if to_sdf:  # bond orders for the SDF: fail now, not after the search

@@ -5,6 +5,6 @@ energies kJ/mol.
 """
 
 from torsionkit.conformers.result import ConformerSet
-from torsionkit.conformers.search import conformers
+from torsionkit.conformers.search import check_molecule_size, conformers
 
-__all__ = ["ConformerSet", "conformers"]
+__all__ = ["ConformerSet", "check_molecule_size", "conformers"]

@@ -42,7 +42,7 @@ from torsionkit.conformers.symmetry import MAX_AUTOMORPHISMS, automorphisms
 from torsionkit.errors import InputError, InputTypeError
 from torsionkit.seeding import as_seed_sequence
 
-__all__ = ["DEFAULT_TEMPERATURES", "conformers"]
+__all__ = ["DEFAULT_TEMPERATURES", "check_molecule_size", "conformers"]
 
 #: Temperature of the search chain, kelvin: hot, so that it crosses torsion
 #: barriers and each candidate starts in another basin.
@@ -50,6 +50,22 @@ DEFAULT_TEMPERATURES = (2000.0,)
 
 # Candidates per conformer asked for, by default, and their floor.
 _OVERSAMPLE, _MIN_CANDIDATES = 3, 30
+
+
+def check_molecule_size(frame: md.Trajectory) -> None:
+    """Refuse a system above ``config.CONFORMER_MAX_ATOMS`` (a solvated box, not a molecule).
+
+    Raises
+    ------
+    InputError
+        Naming the atom and residue counts.
+    """
+    if frame.n_atoms > config.CONFORMER_MAX_ATOMS:
+        raise InputError(
+            f"conformers searches one molecule of at most {config.CONFORMER_MAX_ATOMS} atoms; "
+            f"the input has {frame.n_atoms} atoms in {frame.topology.n_residues} residues "
+            "(strip solvent and ions first, e.g. torsionkit prep --strip-solvent)"
+        )
 
 
 def conformers(
@@ -145,12 +161,7 @@ def conformers(
     from torsionkit.topology import Molecule
 
     frame = _one_frame(frame)
-    if frame.n_atoms > config.CONFORMER_MAX_ATOMS:
-        raise InputError(
-            f"conformers searches one molecule of at most {config.CONFORMER_MAX_ATOMS} atoms; "
-            f"the frame has {frame.n_atoms} atoms in {frame.topology.n_residues} residues "
-            "(strip solvent and ions first, e.g. torsionkit prep --strip-solvent)"
-        )
+    check_molecule_size(frame)
     n = _positive_int(n, "n")
     rmsd = as_finite_scalar(rmsd, "rmsd")
     if rmsd < 0:
