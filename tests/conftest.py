@@ -2,8 +2,12 @@
 
 from __future__ import annotations
 
+import subprocess
+import sys
+import warnings
 from pathlib import Path
 
+import mdtraj as md
 import pytest
 from hypothesis import HealthCheck, settings
 
@@ -26,3 +30,30 @@ settings.load_profile("ci")
 @pytest.fixture(scope="session")
 def data_dir() -> Path:
     return DATA
+
+
+def load_quietly(*args, **kwargs) -> md.Trajectory:
+    """``mdtraj.load`` without its warnings (dummy CRYST1 records, missing netCDF4)."""
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        return md.load(*args, **kwargs)
+
+
+def run_cli(*argv, cwd=None):
+    """Run ``torsionkit ARGV`` in a subprocess: (exit status, stdout, stderr)."""
+    done = subprocess.run(
+        [sys.executable, "-m", "torsionkit.cli", *map(str, argv)],
+        capture_output=True,
+        text=True,
+        timeout=600,
+        cwd=cwd,
+    )
+    return done.returncode, done.stdout, done.stderr
+
+
+def one_error_line(stderr: str) -> str:
+    """The one line of a command's error; fails if there are more, or a traceback."""
+    lines = [line for line in stderr.splitlines() if line.strip()]
+    assert len(lines) == 1, stderr
+    assert "Traceback" not in stderr
+    return lines[0]

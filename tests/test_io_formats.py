@@ -3,16 +3,14 @@
 from __future__ import annotations
 
 import shutil
-import subprocess
-import sys
-import warnings
 
 import mdtraj as md
 import numpy as np
 import pytest
 
 import torsionkit as tk
-from conftest import DATA
+
+from conftest import DATA, load_quietly as load, run_cli as cli, one_error_line  # isort: skip
 from torsionkit.io import (
     ChunkWriter,
     check_input_format,
@@ -26,31 +24,6 @@ PRMTOP, NC = DATA / "ddwei.prmtop", DATA / "ddwei.nc"
 PROTEIN, PROTEIN_XTC = DATA / "protein.pdb", DATA / "protein.xtc"
 SOLVATED, SOLVATED_XTC = DATA / "solvated.pdb", DATA / "solvated.xtc"
 DIPEPTIDE = DATA / "dipeptide.pdb"
-
-
-def load(*args, **kwargs) -> md.Trajectory:
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        return md.load(*args, **kwargs)
-
-
-def cli(*argv, cwd=None):
-    """Run the command in a subprocess: (exit status, stdout, stderr)."""
-    done = subprocess.run(
-        [sys.executable, "-m", "torsionkit.cli", *map(str, argv)],
-        capture_output=True,
-        text=True,
-        timeout=600,
-        cwd=cwd,
-    )
-    return done.returncode, done.stdout, done.stderr
-
-
-def one_error_line(stderr: str) -> str:
-    lines = [line for line in stderr.splitlines() if line.strip()]
-    assert len(lines) == 1, stderr
-    assert "Traceback" not in stderr
-    return lines[0]
 
 
 # ------------------------------------------------------------------ checks

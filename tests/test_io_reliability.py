@@ -5,46 +5,19 @@ from __future__ import annotations
 import gzip
 import os
 import shutil
-import subprocess
-import sys
-import warnings
 
-import mdtraj as md
 import numpy as np
 import pytest
 
 import torsionkit as tk
-from conftest import DATA
+
+from conftest import DATA, load_quietly as load, run_cli as cli, one_error_line as one_line  # isort: skip
 from torsionkit.io import ChunkWriter, check_frames, iter_chunks, load_topology
 
 DIPEPTIDE = DATA / "dipeptide.pdb"
 PROTEIN, PROTEIN_XTC = DATA / "protein.pdb", DATA / "protein.xtc"
 PSF, DCD = DATA / "adk4.psf", DATA / "adk4.dcd"
 PRMTOP, NC = DATA / "ddwei.prmtop", DATA / "ddwei.nc"
-
-
-def load(*args, **kwargs) -> md.Trajectory:
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        return md.load(*args, **kwargs)
-
-
-def cli(*argv, cwd=None):
-    done = subprocess.run(
-        [sys.executable, "-m", "torsionkit.cli", *map(str, argv)],
-        capture_output=True,
-        text=True,
-        timeout=600,
-        cwd=cwd,
-    )
-    return done.returncode, done.stdout, done.stderr
-
-
-def one_line(stderr: str) -> str:
-    lines = [line for line in stderr.splitlines() if line.strip()]
-    assert len(lines) == 1, stderr
-    assert "Traceback" not in stderr
-    return lines[0]
 
 
 # ------------------------------------------------------------------ non-finite input

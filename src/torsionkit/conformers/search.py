@@ -156,9 +156,8 @@ def conformers(
     their cis or trans form is that of the starts. Hydrogen rotors
     (methyl, hydroxyl) are turned, but hydrogens do not count in the RMSD.
     """
-    from torsionkit.forcefield import ForceField
+    from torsionkit.forcefield.forcefield import model_of
     from torsionkit.sampling import MonteCarlo, ReplicaExchange
-    from torsionkit.topology import Molecule
 
     frame = _one_frame(frame)
     check_molecule_size(frame)
@@ -171,22 +170,7 @@ def conformers(
         if energy_window < 0:
             raise InputError(f"energy_window must not be negative (kJ/mol), got {energy_window}")
     root = as_seed_sequence(seed)
-    if molecule is None:
-        molecule = Molecule.from_trajectory(frame)
-    elif getattr(molecule, "n_atoms", None) != frame.n_atoms:
-        raise InputError(
-            f"molecule has {getattr(molecule, 'n_atoms', None)} atoms but frame has {frame.n_atoms}"
-        )
-    if forcefield is None:
-        forcefield = ForceField.steric(molecule)
-    elif not isinstance(forcefield, ForceField):
-        raise InputTypeError(
-            f"forcefield must be a torsionkit.ForceField, got {describe(forcefield)}"
-        )
-    if forcefield.n_atoms != frame.n_atoms:
-        raise InputError(
-            f"forcefield is for {forcefield.n_atoms} atoms but frame has {frame.n_atoms}"
-        )
+    molecule, forcefield = model_of(frame, molecule, forcefield)
     start_xyz = _starts(frame, starts)
     max_automorphisms = _positive_int(max_automorphisms, "max_automorphisms")
     n_candidates = (

@@ -25,7 +25,7 @@ from torsionkit.forcefield.layout import PAIR_BUFFERED_14_7, EnergyParams, energ
 from torsionkit.forcefield.steric import uff_sigma_epsilon
 from torsionkit.kernels.energy import total as _energy
 
-__all__ = ["COMPONENTS", "ONE_4PI_EPS0", "ForceField", "exclusion_pairs"]
+__all__ = ["COMPONENTS", "ONE_4PI_EPS0", "ForceField", "exclusion_pairs", "model_of"]
 
 #: Coulomb's constant in kJ nm / (mol e^2), the value OpenMM 8 uses.
 ONE_4PI_EPS0 = COULOMB_CONSTANT  # OpenMM's name for it
@@ -529,3 +529,37 @@ def exclusion_pairs(n_atoms: int, bonds: np.ndarray) -> tuple[np.ndarray, np.nda
 def _sorted_pairs(pairs):
     order = np.lexsort((pairs[:, 1], pairs[:, 0]))
     return np.ascontiguousarray(pairs[order])
+
+
+def model_of(frame, molecule=None, forcefield=None):
+    """The (molecule, forcefield) a job on `frame` uses: given ones checked, else built.
+
+    A missing molecule is ``Molecule.from_trajectory(frame)``; a missing force
+    field the steric model of the molecule.
+
+    Raises
+    ------
+    InputError
+        If the molecule or force field is for another number of atoms.
+    InputTypeError
+        If `forcefield` is not a ForceField.
+    """
+    from torsionkit.topology import Molecule
+
+    if molecule is None:
+        molecule = Molecule.from_trajectory(frame)
+    elif getattr(molecule, "n_atoms", None) != frame.n_atoms:
+        raise InputError(
+            f"molecule has {getattr(molecule, 'n_atoms', None)} atoms but frame has {frame.n_atoms}"
+        )
+    if forcefield is None:
+        forcefield = ForceField.steric(molecule)
+    elif not isinstance(forcefield, ForceField):
+        raise InputTypeError(
+            f"forcefield must be a torsionkit.ForceField, got {describe(forcefield)}"
+        )
+    if forcefield.n_atoms != frame.n_atoms:
+        raise InputError(
+            f"forcefield is for {forcefield.n_atoms} atoms but frame has {frame.n_atoms}"
+        )
+    return molecule, forcefield

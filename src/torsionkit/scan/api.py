@@ -250,24 +250,10 @@ def scan(
         `allow_large_grid`; `energy_upper_limit` is given for a rigid scan;
         or the force field is for a different number of atoms.
     """
-    from torsionkit.forcefield import ForceField
-    from torsionkit.topology import Molecule
+    from torsionkit.forcefield.forcefield import model_of
 
     frame = _one_frame(frame)
-    if molecule is None:
-        molecule = Molecule.from_trajectory(frame)
-    elif molecule.n_atoms != frame.n_atoms:
-        raise InputError(f"molecule has {molecule.n_atoms} atoms but frame has {frame.n_atoms}")
-    if forcefield is None:
-        forcefield = ForceField.steric(molecule)
-    elif not isinstance(forcefield, ForceField):
-        raise InputTypeError(
-            f"forcefield must be a torsionkit.ForceField, got {describe(forcefield)}"
-        )
-    if forcefield.n_atoms != frame.n_atoms:
-        raise InputError(
-            f"forcefield is for {forcefield.n_atoms} atoms but frame has {frame.n_atoms}"
-        )
+    molecule, forcefield = model_of(frame, molecule, forcefield)
     if energy_upper_limit is not None:
         if not relax:
             raise InputError("energy_upper_limit applies to relaxed scans only (relax=True)")
