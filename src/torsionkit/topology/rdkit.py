@@ -221,18 +221,24 @@ def _from_topology(Chem, molecule: Molecule, xyz_angstrom: np.ndarray):
     conf.SetPositions(np.ascontiguousarray(xyz_angstrom, dtype=np.float64))
     conf.Set3D(True)
     mol.AddConformer(conf, assignId=True)
-    if unknown:
-        from rdkit.Chem import rdDetermineBonds
+    from rdkit import rdBase
 
-        try:
-            rdDetermineBonds.DetermineBondOrders(mol, charge=0)
-        except Exception as exc:  # RDKit's own exception types
-            raise InputError(
-                "the molecule has bonds of unknown order and RDKit cannot assign them "
-                f"({exc}); read it from an SDF or MOL2 file (tk.from_rdkit) instead"
-            ) from None
-    else:
-        Chem.SanitizeMol(mol)
+    with rdBase.BlockLogs():  # the error below says what went wrong, once
+        if unknown:
+            from rdkit.Chem import rdDetermineBonds
+
+            try:
+                rdDetermineBonds.DetermineBondOrders(mol, charge=0)
+            except Exception as exc:  # RDKit's own exception types
+                raise InputError(
+                    "the molecule has bonds of unknown order and RDKit cannot assign them "
+                    f"({exc}); read it from an SDF or MOL2 file (tk.from_rdkit) instead"
+                ) from None
+        else:
+            try:
+                Chem.SanitizeMol(mol)
+            except Exception as exc:  # RDKit's own exception types
+                raise InputError(f"RDKit cannot sanitize the molecule: {exc}") from None
     mol.RemoveAllConformers()
     return mol
 
