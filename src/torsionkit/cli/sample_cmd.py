@@ -88,6 +88,11 @@ def run(args) -> int:
     from torsionkit.io import check_output_format, check_outputs
     from torsionkit.sampling import BackboneShear, MonteCarlo, ReplicaExchange, SingleTorsion
 
+    if args.restart is None and args.steps // max(args.stride, 1) == 0:
+        raise CommandError(
+            f"--steps {args.steps} with --stride {args.stride} stores no frame: "
+            "give at least as many steps as the stride"
+        )
     if args.restart is not None and not Path(args.restart).exists():
         raise CommandError(f"restart file {args.restart!r} does not exist")
     to_sdf = Path(args.output).suffix.lower() == ".sdf"
@@ -116,8 +121,8 @@ def run(args) -> int:
         to_rdkit(frame, mol)
     forcefield = make_forcefield(args.forcefield, frame, mol)
     moves = [SingleTorsion()]
-    if args.shear < 0:
-        raise CommandError(f"--shear must not be negative, got {args.shear}")
+    if not args.shear >= 0:  # also NaN
+        raise CommandError(f"--shear must be a weight >= 0, got {args.shear}")
     if args.shear > 0:
         moves.append(BackboneShear(weight=args.shear))
     common = dict(forcefield=forcefield, step=args.step, seed=args.seed, moves=moves)
