@@ -235,3 +235,27 @@ def test_coincident_axis_atoms_are_refused_by_name(system):
     xyz[8] = xyz[6]  # N and CA of the alanine on top of each other
     with pytest.raises(ValueError, match=r"atoms 6 \(N, ALA2\) and 8 \(CA, ALA2\) coincide"):
         MonteCarlo(mol, ff, seed=0).run(xyz, 100, stride=10, progress=False)
+
+
+def test_full_disk_keeps_the_last_checkpoint_and_leaves_no_partial_output(
+    system, small_chunks, tmp_path, monkeypatch
+):
+    from torsionkit.io.writer import ChunkWriter
+
+    traj, mol, ff = system
+    real_write, calls = ChunkWriter.write_xyz, []
+
+    def write_xyz(self, *args, **kwargs):
+        calls.append(1)
+        if len(calls) == 3:
+            raise OSError(28, "No space left on device")
+        return real_write(self, *args, **kwargs)
+
+    monkeypatch.setattr(ChunkWriter, "write_xyz", write_xyz)
+    out, ck = tmp_path / "s.dcd", tmp_path / "ck.npz"
+    with pytest.raises(OSError, match="No space left"):
+        MonteCarlo(mol, ff, seed=5).run(
+            traj, N_STEPS, stride=STRIDE, output=out, checkpoint=ck, progress=False
+        )
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["ck.npz"]
+    assert load_checkpoint(ck)["step"] == 2 * 100  # the two chunks written before the failure
