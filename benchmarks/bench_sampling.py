@@ -2,16 +2,21 @@
 
 Run by hand, on a quiet machine::
 
-    python benchmarks/bench_sampling.py
+    python benchmarks/bench_sampling.py      # [--ligand atorvastatin] [--steps 20000]
 
-1. A drug-like ligand with hydrogens (salbutamol: 38 atoms, 11 rotatable
-   bonds by RDKit's non-strict count), the RDKit loop: pick a rotatable
-   torsion, ``SetDihedralDeg`` to the current value plus a uniform angle,
-   MMFF94 ``CalcEnergy``, Metropolis (undo on rejection). torsionkit: the
-   same moves on the same molecule with its built-in steric model
-   (``ForceField.steric``; torsionkit has no MMFF94, so the energy models
-   differ, while the work per step, every pair across the moving boundary,
-   is of the same order).
+One thread on every side (numba's and RDKit's).
+
+1. The largest bundled ligand (atorvastatin, 76 atoms with hydrogens, read
+   from its SDF with ``removeHs=False``) under MMFF94 on both sides. The RDKit
+   loop: pick one of torsionkit's rotatable torsions, ``SetDihedralDeg`` to
+   the current value plus a uniform angle in [-30, 30] degrees, MMFF94
+   ``CalcEnergy``, Metropolis (undo on rejection). torsionkit:
+   ``tk.MonteCarlo(molecule, tk.ForceField.mmff94(rdmol)).run(...)``, the same
+   moves. Before timing, the two energies are checked to be the same: over
+   random torsion moves, torsionkit's energy differences equal RDKit's
+   ``CalcEnergy`` differences to 1e-6 relative (RDKit's bond, angle,
+   stretch-bend and out-of-plane terms are constant under rigid torsion turns,
+   and torsionkit leaves them out).
 2. The capped peptide (data/peptide.pdb, 140 atoms) under amber14 (no cutoff):
    the OpenMM loop: numpy torsion move, ``context.setPositions`` +
    ``getState(getEnergy=True)``, Metropolis, on the Reference and CPU
@@ -28,9 +33,11 @@ import argparse
 from pathlib import Path
 
 import mdtraj as md
+import numba
 import numpy as np
 
 import torsionkit as tk
+from torsionkit.constants import KCAL_TO_KJ
 
 from _timing import DATA, best_time
 
@@ -43,21 +50,60 @@ def best_rate(fn, n_steps: int, repeats: int = 3) -> float:
     return 1.0 / best_time(lambda: fn(n_steps), repeats, warmup=False) * n_steps
 
 
-def rdkit_loop(path: Path):
+def read_ligand(path: Path):
+    """RDKit Mol (hydrogens kept), torsionkit trajectory and Molecule of one SDF."""
+    from rdkit import Chem
+
+    rdmol = Chem.MolFromMolFile(str(path), removeHs=False)
+    traj, mol = tk.from_rdkit(rdmol)
+    return rdmol, traj, mol
+
+
+def rdkit_field(rdmol):
     from rdkit import Chem
     from rdkit.Chem import rdForceFieldHelpers as ffh
-    from rdkit.Chem import rdMolTransforms
-    from rdkit.Chem.Lipinski import RotatableBondSmarts
 
-    mol = Chem.MolFromMolFile(str(path), removeHs=False)
-    props = ffh.MMFFGetMoleculeProperties(mol)
-    field = ffh.MMFFGetMoleculeForceField(mol, props)
-    conf = mol.GetConformer()
-    quartets = []
-    for j, k in mol.GetSubstructMatches(RotatableBondSmarts):
-        i = next(a.GetIdx() for a in mol.GetAtomWithIdx(j).GetNeighbors() if a.GetIdx() != k)
-        l = next(a.GetIdx() for a in mol.GetAtomWithIdx(k).GetNeighbors() if a.GetIdx() != j)  # noqa: E741
-        quartets.append((i, j, k, l))
+    rdmol = Chem.Mol(rdmol)
+    props = ffh.MMFFGetMoleculeProperties(rdmol)
+    return rdmol, ffh.MMFFGetMoleculeForceField(rdmol, props)
+
+
+def check_same_energy(rdmol, ff, ts, n_moves: int = 200, seed: int = 1) -> float:
+    """Largest relative gap between torsionkit's and RDKit's energy changes over random moves.
+
+    Each move turns one of `ts`'s torsions in RDKit's conformer (``SetDihedralDeg``);
+    the same coordinates go to both energy functions. Raises AssertionError
+    above 1e-6 relative (to the spread of RDKit's energies, at least 1 kcal/mol).
+    """
+    from rdkit.Chem import rdMolTransforms
+
+    rdmol, field = rdkit_field(rdmol)
+    conf = rdmol.GetConformer()
+    rng = np.random.default_rng(seed)
+    frames, rd = [], []
+    for _ in range(n_moves):
+        q = [int(a) for a in ts.quartets[rng.integers(len(ts))]]
+        old = rdMolTransforms.GetDihedralDeg(conf, *q)
+        rdMolTransforms.SetDihedralDeg(conf, *q, old + rng.uniform(-180.0, 180.0))
+        xyz = conf.GetPositions()
+        frames.append(xyz / 10.0)
+        rd.append(field.CalcEnergy(list(xyz.ravel())))
+    rd = np.array(rd)
+    ours = ff.energy(np.array(frames)) / KCAL_TO_KJ
+    d_rd, d_tk = rd - rd[0], ours - ours[0]
+    scale = max(float(np.ptp(rd)), 1.0)
+    gap = float(np.max(np.abs(d_rd - d_tk))) / scale
+    assert gap <= 1e-6, f"torsionkit and RDKit MMFF94 energy changes differ by {gap:.2e} relative"
+    return gap
+
+
+def rdkit_loop(rdmol, ts):
+    """RDKit's MMFF torsion Monte Carlo over the quartets of `ts`, as a user writes it."""
+    from rdkit.Chem import rdMolTransforms
+
+    rdmol, field = rdkit_field(rdmol)
+    conf = rdmol.GetConformer()
+    quartets = [tuple(int(a) for a in q) for q in ts.quartets]
 
     def run(n):
         rng = np.random.default_rng(0)
@@ -67,12 +113,12 @@ def rdkit_loop(path: Path):
             old = rdMolTransforms.GetDihedralDeg(conf, *q)
             rdMolTransforms.SetDihedralDeg(conf, *q, old + rng.uniform(-30.0, 30.0))
             new = field.CalcEnergy(list(conf.GetPositions().ravel()))
-            if new <= energy or rng.random() < np.exp(-(new - energy) / (KT / 4.184)):
+            if new <= energy or rng.random() < np.exp(-(new - energy) / (KT / KCAL_TO_KJ)):
                 energy = new
             else:
                 rdMolTransforms.SetDihedralDeg(conf, *q, old)
 
-    return run, mol.GetNumAtoms(), len(quartets)
+    return run
 
 
 def openmm_loop(platform_name: str, traj, system, mol):
@@ -116,19 +162,23 @@ def torsionkit_run(mol, ff, traj):
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--ligand", default="salbutamol")
+    parser.add_argument("--ligand", default="atorvastatin", help="a data/ligands SDF stem")
     parser.add_argument("--steps", type=int, default=20_000, help="torsionkit steps")
     parser.add_argument("--peer-steps", type=int, default=2_000, help="peer loop steps")
     args = parser.parse_args()
 
+    numba.set_num_threads(1)
     rows = []
-    sdf = DATA / "ligands" / f"{args.ligand}.sdf"
-    rd_run, n_atoms, n_rot = rdkit_loop(sdf)
-    lig = md.load(str(DATA / "ligands" / f"{args.ligand}.pdb"))
-    lig_mol = tk.Molecule.from_trajectory(lig)
-    peer = best_rate(rd_run, args.peer_steps)
-    ours = best_rate(torsionkit_run(lig_mol, tk.ForceField.steric(lig_mol), lig), args.steps)
-    rows.append((f"{args.ligand} ({n_atoms} atoms, {n_rot} rot.)", "RDKit MMFF94 loop", peer, ours))
+    rdmol, lig, lig_mol = read_ligand(DATA / "ligands" / f"{args.ligand}.sdf")
+    ts = lig_mol.rotatable_torsions(exclude_amides=True, move="smaller")
+    ff = tk.ForceField.mmff94(rdmol)
+    gap = check_same_energy(rdmol, ff, ts)
+    print(f"{args.ligand}: MMFF94 energy changes, torsionkit vs RDKit CalcEnergy over 200 random "
+          f"moves: max gap {gap:.1e} relative (asserted <= 1e-6)")  # fmt: skip
+    peer = best_rate(rdkit_loop(rdmol, ts), args.peer_steps)
+    ours = best_rate(torsionkit_run(lig_mol, ff, lig), args.steps)
+    label = f"{args.ligand} ({lig.n_atoms} atoms, {len(ts)} rot.)"
+    rows.append((label, "RDKit MMFF94 loop", peer, ours))
 
     from openmm import app
 
