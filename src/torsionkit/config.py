@@ -9,6 +9,7 @@ __all__ = [
     "MC_CHUNK_SECONDS",
     "MC_MAX_CHUNK_STEPS",
     "MC_SPEED_MODEL",
+    "READ_CHUNK_BYTES",
 ]
 
 #: Wall time a compiled Monte Carlo call aims at, seconds: it bounds how long
@@ -33,3 +34,6 @@ MAX_STEPS = 2**53
 #: The most atoms `torsionkit.conformers` takes: a drug-like molecule or a
 #: peptide, not a solvated system (whose search would run for hours).
 CONFORMER_MAX_ATOMS = 1_000
+
+#: Coordinates read at a time when a command reads a whole trajectory, bytes.
+READ_CHUNK_BYTES = 64 * 2**20

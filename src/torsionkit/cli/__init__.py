@@ -23,6 +23,7 @@ import warnings
 
 from torsionkit.errors import InputError, TorsionkitError
 from torsionkit.interrupts import sigterm_as_interrupt
+from torsionkit.notices import on_compile
 
 __all__ = ["main"]
 
@@ -84,7 +85,6 @@ def main(argv: list[str] | None = None) -> int:
     if getattr(args, "func", None) is None:
         parser.print_help(sys.stderr)
         return EXIT_USAGE
-    import torsionkit.kernels
 
     def compiling():
         from tqdm import tqdm
@@ -96,9 +96,8 @@ def main(argv: list[str] | None = None) -> int:
             file=sys.stderr,
         )
 
-    torsionkit.kernels.COMPILE_HOOKS.append(compiling)
     try:
-        with sigterm_as_interrupt(), warnings.catch_warnings():
+        with sigterm_as_interrupt(), on_compile(compiling), warnings.catch_warnings():
             warnings.showwarning = _one_line_warning(args.command)
             result = args.func(args)
     except KeyboardInterrupt as exc:
@@ -120,8 +119,6 @@ def main(argv: list[str] | None = None) -> int:
                 file=sys.stderr,
             )
         return EXIT_INTERNAL
-    finally:
-        torsionkit.kernels.COMPILE_HOOKS.remove(compiling)
     return EXIT_OK if result is None else int(result)
 
 

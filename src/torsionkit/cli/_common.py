@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import argparse
 
+from torsionkit import config
 from torsionkit.cli import CommandError
 from torsionkit.errors import InputError
 
@@ -161,7 +162,9 @@ def load_trajectory(path: str, top=None):
     from torsionkit.io import iter_chunks, open_input
 
     topology, _ = open_input(path, top)
-    chunks = [c for c in iter_chunks(path, topology, 100_000) if c.n_frames]
+    # chunks sized by memory, not frame count: a 47,000-atom frame is 0.5 MB
+    chunk = max(1, config.READ_CHUNK_BYTES // (12 * max(1, topology.n_atoms)))
+    chunks = [c for c in iter_chunks(path, topology, chunk) if c.n_frames]
     if not chunks:
         raise InputError(f"{path}: no frames")
     return chunks[0] if len(chunks) == 1 else md.join(chunks, check_topology=False)

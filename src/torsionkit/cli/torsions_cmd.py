@@ -47,7 +47,7 @@ def register(subparsers) -> None:
 def run(args) -> int:
     import torsionkit as tk
 
-    traj, mol = load_structure(args.input, args.top, frame=None)
+    traj, mol = load_structure(args.input, args.top, frame=0)  # the table is of frame 0
     if mol is None:
         mol = tk.Molecule.from_trajectory(traj, infer_bonds=args.infer_bonds)
     if args.named:
