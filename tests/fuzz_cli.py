@@ -529,14 +529,45 @@ def campaign(n: int, seed: int = 0, keep: Path | None = None) -> list[Outcome]:
             shutil.rmtree(root, ignore_errors=True)
 
 
+def campaign_in_fresh_process(n: int, seed: int = 0) -> list[dict]:
+    """`campaign` in a new interpreter, as a list of outcome dicts.
+
+    Forking is safe only from a process that has started no threads (numba's
+    OpenMP pool aborts a forked child), so a test process that ran kernels
+    must not fork the cases itself.
+    """
+    import json
+    import subprocess
+
+    with tempfile.TemporaryDirectory() as folder:
+        report = Path(folder) / "outcomes.json"
+        done = subprocess.run(
+            [sys.executable, __file__, "--n", str(n), "--seed", str(seed), "--json", str(report)],
+            capture_output=True, text=True, timeout=CASE_TIMEOUT * n,
+        )  # fmt: skip
+        if not report.exists():
+            raise RuntimeError(f"the fuzz campaign did not finish:\n{done.stderr[-2000:]}")
+        return json.loads(report.read_text())
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--n", type=int, default=200, help="number of cases")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--show", type=int, default=5, help="cases to show of each bad kind")
+    parser.add_argument("--json", metavar="FILE", help="also write every outcome to FILE")
     args = parser.parse_args(argv)
     start = time.monotonic()
     outcomes = campaign(args.n, args.seed)
+    if args.json:
+        import json
+
+        rows = [
+            {"name": o.case.name, "kind": o.kind, "code": o.code, "detail": o.detail,
+             "stderr": o.stderr}
+            for o in outcomes
+        ]  # fmt: skip
+        Path(args.json).write_text(json.dumps(rows))
     counts = collections.Counter(o.kind for o in outcomes)
     print(f"{len(outcomes)} cases in {time.monotonic() - start:.0f} s")
     for kind in ("success", "clean", "traceback", "noisy", "hang", "leftover", "input-changed",

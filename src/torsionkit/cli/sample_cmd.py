@@ -88,11 +88,6 @@ def run(args) -> int:
     from torsionkit.io import check_output_format, check_outputs
     from torsionkit.sampling import BackboneShear, MonteCarlo, ReplicaExchange, SingleTorsion
 
-    if args.restart is None and args.steps // max(args.stride, 1) == 0:
-        raise CommandError(
-            f"--steps {args.steps} with --stride {args.stride} stores no frame: "
-            "give at least as many steps as the stride"
-        )
     if args.restart is not None and not Path(args.restart).exists():
         raise CommandError(f"restart file {args.restart!r} does not exist")
     to_sdf = Path(args.output).suffix.lower() == ".sdf"
@@ -112,6 +107,11 @@ def run(args) -> int:
         # Continuing a run may update its own checkpoint: it is read whole first.
         allow=[("--checkpoint", "--restart")],
     )
+    if args.restart is None and args.steps // max(args.stride, 1) == 0:
+        raise CommandError(
+            f"--steps {args.steps} with --stride {args.stride} stores no frame: "
+            "give at least as many steps as the stride"
+        )
     frame, mol = load_structure(args.input, args.top, args.frame)
     if mol is None:
         mol = Molecule.from_trajectory(frame)

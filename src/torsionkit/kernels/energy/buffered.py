@@ -31,14 +31,18 @@ __all__ = ["buffered_exceptions", "buffered_pair", "buffered_pairs", "delta_buff
 @njit(cache=True, inline="always")
 def buffered_pair(rstar, eps, qq, r2, buffer, power):
     """(vdW, Coulomb) of one pair at squared distance r2: `qq` includes the Coulomb constant."""
-    r = math.sqrt(max(r2, R2_FLOOR))
+    r2 = max(r2, R2_FLOOR)
+    r = math.sqrt(r2)
     vdw = 0.0
     if eps != 0.0:
-        rs7 = rstar**7
+        # seventh powers by multiplication: x**7 is a call to pow, ~4x the cost of the rest
+        rs2 = rstar * rstar
+        rs7 = rs2 * rs2 * rs2 * rstar
+        r7 = r2 * r2 * r2 * r
         a = 1.07 * rstar / (r + 0.07 * rstar)
         a7 = a * a * a
         a7 = a7 * a7 * a
-        vdw = eps * a7 * (1.12 * rs7 / (r**7 + 0.12 * rs7) - 2.0)
+        vdw = eps * a7 * (1.12 * rs7 / (r7 + 0.12 * rs7) - 2.0)
     el = 0.0
     if qq != 0.0:
         d = r + buffer
