@@ -346,12 +346,14 @@ def run_replicas(
     move_accepts,
     energies,
 ):
-    """`run_chunk` for R replicas at once, in parallel threads.
+    """`run_chunk` for R replicas (or independent chains) at once, in parallel threads.
 
-    frames (R, N, 3), betas (R,), randoms (R, n, 3), out_xyz (R, F, N, 3),
-    out_energy (R, F), move_attempts/accepts (R, n_moves). The final total
-    energy of each replica is written to `energies` (R,). Returns the
-    number of frames stored per replica.
+    frames (R, N, 3), betas (R,), move_steps (R, n_moves) (each replica's or
+    chain's step sizes), randoms (R, n, 3), out_xyz (R, F, N, 3), out_energy
+    (R, F), move_attempts/accepts (R, n_moves). The final total energy of
+    each replica is written to `energies` (R,). Returns the number of frames
+    stored per replica. Each replica runs run_chunk's body on its own rows
+    only, so replica r gives the bits of ``run_chunk`` called on its rows alone.
     """
     n_rep = frames.shape[0]
     counts = np.zeros(n_rep, dtype=np.int64)
@@ -368,7 +370,7 @@ def run_replicas(
             comp_coef,
             comp_offsets,
             move_cdf,
-            move_steps,
+            move_steps[r],
             randoms[r],
             stride,
             phase,

@@ -33,7 +33,7 @@ from torsionkit.kernels import montecarlo as _mc
 from torsionkit.sampling.checkpoint import load_checkpoint, restore_generator, save_checkpoint
 from torsionkit.sampling.moves import as_moves
 from torsionkit.sampling.reporters import Chunk, CSVLog, ProgressBar, TrajectoryWriter
-from torsionkit.seeding import as_generator
+from torsionkit.seeding import as_seed_sequence, spawn_seeds
 from torsionkit.topology import TorsionSet
 
 __all__ = ["BOLTZMANN", "MonteCarlo", "SamplingResult"]
@@ -176,7 +176,14 @@ class MonteCarlo:
             raise InputTypeError(f"torsions must be a TorsionSet, got {describe(torsions)}")
         self.moves = as_moves(moves)
         self._build_moves(torsions)
-        self.rng = as_generator(seed)
+        if isinstance(seed, np.random.Generator):
+            self._seed_sequence = None
+            self.rng = seed
+        else:
+            # Kept to spawn independent chains from (run(n_chains=k)); default_rng of
+            # SeedSequence(s) is default_rng(s), bit for bit.
+            self._seed_sequence = as_seed_sequence(seed)
+            self.rng = np.random.default_rng(self._seed_sequence)
 
     # ------------------------------------------------------------------ setup
     def _set_temperatures(self, temperatures) -> None:
@@ -292,43 +299,57 @@ class MonteCarlo:
                 f"axis to turn about ({bad.size} such torsion(s))"
             )
 
-    def _advance(self, xyz, n, stride, phase, scale, attempts, accepts):
-        """Run n steps on every replica: frames (R, F, N, 3), energies (R, F), final E (R,)."""
+    def _advance(self, xyz, n, stride, phase, scale, attempts, accepts, rngs=None):
+        """Run n steps on every replica: frames (R, F, N, 3), energies (R, F), final E (R,).
+
+        With `rngs` (independent chains: one Generator per row of `xyz`), row i
+        draws its random numbers from ``rngs[i]`` alone and `scale` may be (R,).
+        """
         n_frames = (phase + n) // stride - phase // stride
         r, n_atoms = xyz.shape[0], xyz.shape[1]
-        randoms = self.rng.random((r, n, 3))
+        if rngs is None:
+            randoms = self.rng.random((r, n, 3))
+        else:
+            # Row i draws what a run of its own would draw: rng.random((1, n, 3)).
+            randoms = np.stack([g.random((n, 3)) for g in rngs])
         out_xyz = np.empty((r, n_frames, n_atoms, 3), dtype=np.float64)
         out_e = np.empty((r, n_frames), dtype=np.float64)
         final = np.empty(r, dtype=np.float64)
-        steps = np.deg2rad(np.minimum(self._move_steps_deg * scale, 180.0))
+        scales = np.broadcast_to(np.asarray(scale, dtype=np.float64), (r,))
+        steps = np.deg2rad(np.minimum(np.multiply.outer(scales, self._move_steps_deg), 180.0))
         params = self.forcefield.kernel_params()
         args = self._kernel_args()
         if r == 1:
-            _mc.run_chunk(params, xyz[0], self.betas[0], *args, steps, randoms[0], stride,
+            _mc.run_chunk(params, xyz[0], self.betas[0], *args, steps[0], randoms[0], stride,
                           phase, out_xyz[0], out_e[0], attempts[0], accepts[0])  # fmt: skip
             final[0] = np.nan
         else:
-            _mc.run_replicas(params, xyz, self.betas, *args, steps, randoms, stride, phase,
+            betas = np.broadcast_to(self.betas, (r,)).copy()
+            _mc.run_replicas(params, xyz, betas, *args, steps, randoms, stride, phase,
                              out_xyz, out_e, attempts, accepts, final)  # fmt: skip
         return out_xyz, out_e, final
 
     def _exchange(self, xyz, energies, done, counts) -> None:
         """Replica exchange hook; plain Monte Carlo has one replica and nothing to swap."""
 
-    def _equilibrate(self, xyz, n_steps, target) -> float:
-        scale = 1.0
+    def _equilibrate(self, xyz, n_steps, target, rngs=None):
+        """Tune the step scale over `n_steps`: a float, or (R,) per chain with `rngs`."""
+        scale = 1.0 if rngs is None else np.ones(xyz.shape[0])
         done = 0
         while done < n_steps:
             n = min(_TUNE_BLOCK, n_steps - done)
             attempts = np.zeros((xyz.shape[0], self.n_moves), dtype=np.int64)
             accepts = np.zeros_like(attempts)
-            self._advance(xyz, n, n + 1, 0, scale, attempts, accepts)
-            rate = accepts.sum() / max(1, attempts.sum())
+            self._advance(xyz, n, n + 1, 0, scale, attempts, accepts, rngs)
+            if rngs is None:
+                rate = accepts.sum() / max(1, attempts.sum())
+            else:
+                rate = accepts.sum(axis=1) / np.maximum(1, attempts.sum(axis=1))
             # Multiplicative tuning toward the target, bounded so one block cannot overshoot.
-            scale *= float(np.clip((rate + 0.01) / (target + 0.01), 0.5, 2.0))
-            scale = min(scale, 180.0 / float(self._move_steps_deg.min()))
+            scale = scale * np.clip((rate + 0.01) / (target + 0.01), 0.5, 2.0)
+            scale = np.minimum(scale, 180.0 / float(self._move_steps_deg.min()))
             done += n
-        return scale
+        return float(scale) if rngs is None else scale
 
     def run(
         self,
@@ -343,7 +364,8 @@ class MonteCarlo:
         restart: str | os.PathLike | None = None,
         log: str | os.PathLike | None = None,
         reporters=(),
-    ) -> SamplingResult:
+        n_chains: int = 1,
+    ) -> SamplingResult | list[SamplingResult]:
         """Sample `n_steps` production steps from `frame`, storing every `stride`-th.
 
         Parameters
@@ -373,16 +395,31 @@ class MonteCarlo:
             CSV log: step, energy, acceptance, step size per stored frame.
         reporters : sequence, optional
             Further objects with ``report(chunk)`` and ``close(complete)``.
+        n_chains : int, default 1
+            Independent chains run at once, in parallel threads (one compiled
+            loop over the chains). Chain i uses child i of
+            ``spawn_seeds(seed, n_chains)`` (:mod:`torsionkit.seeding`), so it is
+            bit for bit ``MonteCarlo(mol, forcefield, ..., seed=children[i]).run(...)``,
+            equilibration included (each chain tunes its own step). A later call
+            of ``run`` spawns the next children (fresh streams); with a Generator
+            as seed the children are drawn from it. ``n_chains=1`` is the plain
+            run on the sampler's own generator. With ``n_chains > 1``, `output`
+            and `log` must contain ``{chain}`` (replaced by the chain's index,
+            one file per chain); `checkpoint`, `restart` and `reporters` are not
+            supported; the progress bar counts the steps of all chains.
 
         Returns
         -------
-        SamplingResult
+        SamplingResult, or list of SamplingResult
+            One SamplingResult; with ``n_chains > 1`` a list, one per chain, by index.
 
         Raises
         ------
         TypeError, ValueError
             On a frame of the wrong shape, bad counts, an output extension
-            mdtraj cannot write, or a checkpoint of another run.
+            mdtraj cannot write, or a checkpoint of another run; with
+            ``n_chains > 1``, on replica exchange, a checkpoint, restart or
+            reporters, or an output or log path without ``{chain}``.
         FileNotFoundError
             If a directory of an output or the checkpoint is missing.
         KeyboardInterrupt
@@ -395,6 +432,10 @@ class MonteCarlo:
         target = as_finite_scalar(target_acceptance, "target_acceptance")
         if not 0 < target < 1:
             raise InputError(f"target_acceptance must be in (0, 1), got {target}")
+        n_chains = _as_count(n_chains, "n_chains", minimum=1)
+        if n_chains > 1:
+            return self._run_chains(frame, n_steps, stride, output, progress, checkpoint,
+                                    equilibrate, target, restart, log, reporters, n_chains)  # fmt: skip
         r = self.n_replicas
         attempts = np.zeros((r, self.n_moves), dtype=np.int64)
         accepts = np.zeros_like(attempts)
@@ -458,6 +499,96 @@ class MonteCarlo:
         _close(sinks, True)
         return self._result(output, kept_xyz, kept_steps, kept_e, attempts, accepts, swaps,
                             step_deg, done)  # fmt: skip
+
+    def _chain_seeds(self, n_chains: int) -> list:
+        if self._seed_sequence is None:
+            return spawn_seeds(self.rng, n_chains)
+        return self._seed_sequence.spawn(n_chains)
+
+    def _run_chains(self, frame, n_steps, stride, output, progress, checkpoint, equilibrate,
+                    target, restart, log, reporters, k) -> list[SamplingResult]:  # fmt: skip
+        """`run` with ``n_chains=k > 1``: k independent chains in one parallel loop."""
+        if self.n_replicas > 1:
+            raise InputError(
+                f"n_chains must be 1 for {type(self).__name__} (its replicas already run "
+                f"in parallel), got {k}"
+            )
+        for name, value in (("checkpoint", checkpoint), ("restart", restart)):
+            if value is not None:
+                raise InputError(f"{name} is not supported with n_chains > 1 (got {k} chains)")
+        if len(reporters):
+            raise InputError(f"reporters are not supported with n_chains > 1 (got {k} chains)")
+        paths = {}
+        for name, value in (("output", output), ("log", log)):
+            if value is not None:
+                if "{chain}" not in str(value):
+                    raise InputError(
+                        f"{name} must contain '{{chain}}' with n_chains > 1 (one file per "
+                        f"chain), got {str(value)!r}"
+                    )
+                paths[name] = [Path(str(value).replace("{chain}", str(i))) for i in range(k)]
+        start = self._start_xyz(frame)
+        self._check_axes(start)
+        rngs = [np.random.default_rng(s) for s in self._chain_seeds(k)]
+        xyz = np.ascontiguousarray(np.repeat(start[None], k, axis=0))
+        attempts = np.zeros((k, self.n_moves), dtype=np.int64)
+        accepts = np.zeros_like(attempts)
+        swaps = np.zeros((2, 0), dtype=np.int64)
+        scales = self._equilibrate(xyz, equilibrate, target, rngs) if equilibrate else np.ones(k)
+        step_deg = [float(min(self.step * s, 180.0)) for s in scales.tolist()]
+        # Memory for one call's frames is shared by the chains.
+        max_frames = max(1, config.MC_CHUNK_BYTES // (24 * self.mol.n_atoms * k))
+        chunk = min(self._chunk_steps(stride), stride * max_frames)
+        writers, logs = [], []
+        kept_xyz = [[] for _ in range(k)]
+        kept_steps, kept_e = [], [[] for _ in range(k)]
+        done = 0
+        sinks = []
+        try:
+            for path in paths.get("output", ()):
+                writers.append(TrajectoryWriter(path, self.mol.topology))
+                sinks.append(writers[-1])
+            for path in paths.get("log", ()):
+                logs.append(CSVLog(path, {"temperature": self.temperature}))
+                sinks.append(logs[-1])
+            bar = ProgressBar(n_steps * k, 0, disable=not progress, desc=f"sampling {k} chains")
+            sinks.append(bar)
+            while done < n_steps:
+                n = min(chunk, n_steps - done)
+                frames, energies, _ = self._advance(
+                    xyz, n, stride, done, scales, attempts, accepts, rngs
+                )
+                first = (done // stride + 1) * stride
+                frame_steps = np.arange(first, done + n + 1, stride, dtype=np.int64)
+                done += n
+                kept_steps.append(frame_steps)
+                reports = []
+                for i in range(k):
+                    if not writers:
+                        kept_xyz[i].append(frames[i].astype(np.float32))
+                    kept_e[i].append(energies[i : i + 1])
+                    reports.append(Chunk(done, n_steps, frame_steps, frames[i], energies[i],
+                                         accepts[i].sum() / max(1, attempts[i].sum()),
+                                         step_deg[i]))  # fmt: skip
+                with deferred_interrupts():
+                    for i, report in enumerate(reports):
+                        for sink in (writers[i:i + 1] + logs[i:i + 1]):  # fmt: skip
+                            sink.report(report)
+                bar.report(Chunk(done * k, n_steps * k, frame_steps, frames[0], energies[0],
+                                 accepts.sum() / max(1, attempts.sum()), step_deg[0]))  # fmt: skip
+        except KeyboardInterrupt:
+            _close(sinks, True)
+            raise
+        except BaseException:
+            _close(sinks, False)
+            raise
+        _close(sinks, True)
+        outputs = paths.get("output", [None] * k)
+        return [
+            self._result(outputs[i], kept_xyz[i], kept_steps, kept_e[i], attempts[i : i + 1],
+                         accepts[i : i + 1], swaps, step_deg[i], done)  # fmt: skip
+            for i in range(k)
+        ]
 
     # ------------------------------------------------------ results, checkpoints
     def _result(self, output, kept_xyz, kept_steps, kept_e, attempts, accepts, swaps, step, done):
