@@ -23,6 +23,12 @@ One thread on every side (numba's and RDKit's).
    platforms; torsionkit: ``MonteCarlo`` with ``ForceField.from_openmm`` of
    the same System, whose energies match OpenMM's.
 
+3. Independent chains (``MonteCarlo.run(..., n_chains=k)``, one compiled
+   parallel loop over the chains) on the dipeptide and salbutamol, steric
+   model: aggregate steps/s of k chains (k x steps / wall time) against one
+   chain, printed as a ratio (goal >= 1.8x for k = 2 on 2 cores). Only this
+   part: ``python benchmarks/bench_sampling.py --only-chains``.
+
 Compile time is kept out (each sampler runs once first). Rates are best of
 three; ratios have one decimal, so a goal is not met by rounding.
 """
@@ -160,12 +166,41 @@ def torsionkit_run(mol, ff, traj):
     return run
 
 
+def chains_run(mol, ff, traj, k: int):
+    mc = tk.MonteCarlo(mol, ff, temperature=300.0, step=30.0, seed=0)
+
+    def run(n):
+        mc.run(traj, n, stride=max(n, 1), progress=False, n_chains=k)
+
+    return run
+
+
+def chains_rows(n_steps: int, k: int) -> None:
+    """One chain against k chains at once: aggregate steps/s and their ratio."""
+    print(f"{'input':>30} {'1 chain steps/s':>16} {f'{k} chains steps/s':>18} {'ratio':>7}")
+    for name in ("dipeptide.pdb", "ligands/salbutamol.pdb"):
+        traj = md.load(str(DATA / name))
+        mol = tk.Molecule.from_trajectory(traj)
+        ff = tk.ForceField.steric(mol)
+        one = best_rate(torsionkit_run(mol, ff, traj), n_steps)
+        many = k * best_rate(chains_run(mol, ff, traj, k), n_steps)
+        label = f"{Path(name).stem} ({traj.n_atoms} atoms)"
+        print(f"{label:>30} {one:16.0f} {many:18.0f} {many / one:6.2f}x")
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--ligand", default="atorvastatin", help="a data/ligands SDF stem")
     parser.add_argument("--steps", type=int, default=20_000, help="torsionkit steps")
     parser.add_argument("--peer-steps", type=int, default=2_000, help="peer loop steps")
+    parser.add_argument("--chains", type=int, default=2, metavar="K", help="chains (0: skip)")
+    parser.add_argument("--chain-steps", type=int, default=200_000, help="steps per chain")
+    parser.add_argument("--only-chains", action="store_true", help="only the chains part")
     args = parser.parse_args()
+    if args.chains > 1:
+        chains_rows(args.chain_steps, args.chains)
+    if args.only_chains:
+        return
 
     numba.set_num_threads(1)
     rows = []

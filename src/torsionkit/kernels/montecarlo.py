@@ -358,9 +358,14 @@ def run_replicas(
     n_rep = frames.shape[0]
     counts = np.zeros(n_rep, dtype=np.int64)
     for r in prange(n_rep):
+        # The thread's own copies: neighbouring rows of move_attempts (and the
+        # edges of frames) share cache lines, which every step would bounce.
+        frame = frames[r].copy()
+        attempts = np.zeros(move_attempts.shape[1], dtype=np.int64)
+        accepts = np.zeros(move_accepts.shape[1], dtype=np.int64)
         counts[r] = run_chunk(
             params,
-            frames[r],
+            frame,
             betas[r],
             quartets,
             moving,
@@ -376,8 +381,11 @@ def run_replicas(
             phase,
             out_xyz[r],
             out_energy[r],
-            move_attempts[r],
-            move_accepts[r],
+            attempts,
+            accepts,
         )
-        energies[r] = total_energy(params, frames[r])
+        frames[r] = frame
+        move_attempts[r] += attempts
+        move_accepts[r] += accepts
+        energies[r] = total_energy(params, frame)
     return counts[0]
