@@ -8,12 +8,11 @@ import numpy as np
 import pytest
 
 import torsionkit as tk
+from conftest import DATA
 from torsionkit.errors import InputError, InputTypeError
 from torsionkit.sampling import MonteCarlo, ReplicaExchange
 from torsionkit.seeding import spawn_seeds
 from torsionkit.topology import Molecule
-
-from conftest import DATA
 
 
 def _system(name):

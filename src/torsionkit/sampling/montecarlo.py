@@ -434,8 +434,8 @@ class MonteCarlo:
             raise InputError(f"target_acceptance must be in (0, 1), got {target}")
         n_chains = _as_count(n_chains, "n_chains", minimum=1)
         if n_chains > 1:
-            return self._run_chains(frame, n_steps, stride, output, progress, checkpoint,
-                                    equilibrate, target, restart, log, reporters, n_chains)  # fmt: skip
+            options = (output, progress, checkpoint, equilibrate, target, restart, log)
+            return self._run_chains(frame, n_steps, stride, *options, reporters, n_chains)
         r = self.n_replicas
         attempts = np.zeros((r, self.n_moves), dtype=np.int64)
         accepts = np.zeros_like(attempts)
@@ -584,11 +584,12 @@ class MonteCarlo:
             raise
         _close(sinks, True)
         outputs = paths.get("output", [None] * k)
-        return [
-            self._result(outputs[i], kept_xyz[i], kept_steps, kept_e[i], attempts[i : i + 1],
-                         accepts[i : i + 1], swaps, step_deg[i], done)  # fmt: skip
-            for i in range(k)
-        ]
+        results = []
+        for i in range(k):
+            results.append(self._result(outputs[i], kept_xyz[i], kept_steps, kept_e[i],
+                                        attempts[i : i + 1], accepts[i : i + 1], swaps,
+                                        step_deg[i], done))  # fmt: skip
+        return results
 
     # ------------------------------------------------------ results, checkpoints
     def _result(self, output, kept_xyz, kept_steps, kept_e, attempts, accepts, swaps, step, done):
