@@ -11,6 +11,11 @@ Random numbers come from the sampler's own numpy Generator, three doubles per
 step, drawn per chunk. A checkpoint stores the Generator's state with the
 coordinates and counters at a chunk boundary, so a run restarted from it
 continues bit for bit as the uninterrupted run would have.
+
+``run(..., n_chains=k)`` runs k independent chains in one compiled parallel
+loop (``kernels.montecarlo.run_replicas``, whose per-row body is run_chunk's),
+chain i with its own Generator from child i of the sampler's SeedSequence:
+each chain is bit for bit the separate run seeded with that child.
 """
 
 from __future__ import annotations
