@@ -36,6 +36,7 @@ three; ratios have one decimal, so a goal is not met by rounding.
 from __future__ import annotations
 
 import argparse
+import time
 from pathlib import Path
 
 import mdtraj as md
@@ -177,15 +178,21 @@ def chains_run(mol, ff, traj, k: int):
 
 def chains_rows(n_steps: int, k: int) -> None:
     """One chain against k chains at once: aggregate steps/s and their ratio."""
-    print(f"{'input':>30} {'1 chain steps/s':>16} {f'{k} chains steps/s':>18} {'ratio':>7}")
+    # cpu/wall of the k-chain call says how many cores it got: on a shared
+    # machine (another job on a core) it is ~1, and no ratio above 1 is possible.
+    print(f"{'input':>30} {'1 chain steps/s':>16} {f'{k} chains steps/s':>18} {'ratio':>7} "
+          f"{'cpu/wall':>9}")  # fmt: skip
     for name in ("dipeptide.pdb", "ligands/salbutamol.pdb"):
         traj = md.load(str(DATA / name))
         mol = tk.Molecule.from_trajectory(traj)
         ff = tk.ForceField.steric(mol)
         one = best_rate(torsionkit_run(mol, ff, traj), n_steps)
         many = k * best_rate(chains_run(mol, ff, traj, k), n_steps)
+        wall, cpu = time.perf_counter(), time.process_time()
+        chains_run(mol, ff, traj, k)(n_steps)
+        cores = (time.process_time() - cpu) / (time.perf_counter() - wall)
         label = f"{Path(name).stem} ({traj.n_atoms} atoms)"
-        print(f"{label:>30} {one:16.0f} {many:18.0f} {many / one:6.2f}x")
+        print(f"{label:>30} {one:16.0f} {many:18.0f} {many / one:6.2f}x {cores:9.2f}")
 
 
 def main() -> None:
