@@ -87,7 +87,8 @@ def register(subparsers) -> None:
     parser.set_defaults(func=run)
 
 
-def _check_options(args) -> None:
+def _check_search_options(args) -> None:
+    """The search's options, for one molecule and for a batch alike."""
     from torsionkit.cli import CommandError
 
     if args.n < 1:
@@ -100,6 +101,12 @@ def _check_options(args) -> None:
         raise CommandError(f"--frame must be >= 0, got {args.frame}")
     if args.seed < 0:
         raise CommandError(f"--seed must not be negative, got {args.seed}")
+
+
+def _check_options(args) -> None:
+    from torsionkit.cli import CommandError
+
+    _check_search_options(args)
     if not Path(args.input).exists():
         raise CommandError(f"input {args.input!r} does not exist")
     if Path(args.output).resolve() == Path(args.input).resolve():
@@ -205,16 +212,7 @@ def _check_batch(args, inputs: list[str]) -> None:
     from torsionkit.io import check_outputs
     from torsionkit.io.molfiles import MOLECULE_EXTS, require_rdkit
 
-    if args.n < 1:
-        raise CommandError(f"-n must be at least 1, got {args.n}")
-    if not math.isfinite(args.rmsd) or args.rmsd < 0:
-        raise CommandError(f"--rmsd must be a non-negative length in nm, got {args.rmsd}")
-    if args.window is not None and (not math.isfinite(args.window) or args.window < 0):
-        raise CommandError(f"--window must be a non-negative energy in kJ/mol, got {args.window}")
-    if args.frame < 0:
-        raise CommandError(f"--frame must be >= 0, got {args.frame}")
-    if args.seed < 0:
-        raise CommandError(f"--seed must not be negative, got {args.seed}")
+    _check_search_options(args)
     if args.top is not None:
         raise CommandError("--top is for one trajectory input; a batch reads molecule files")
     for path in inputs:
