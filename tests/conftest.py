@@ -57,3 +57,16 @@ def one_error_line(stderr: str) -> str:
     assert len(lines) == 1, stderr
     assert "Traceback" not in stderr
     return lines[0]
+
+
+def loopback_cluster():
+    """A real Dask cluster as a user would start one: 2 single-thread worker processes on
+    127.0.0.1, no dashboard. The caller closes it."""
+    distributed = pytest.importorskip("distributed")
+    return distributed.LocalCluster(
+        n_workers=2,
+        processes=True,
+        threads_per_worker=1,
+        host="127.0.0.1",
+        dashboard_address=None,
+    )

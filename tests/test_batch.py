@@ -16,6 +16,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from conftest import loopback_cluster  # isort: skip
+
 from torsionkit.batch import Task, TaskFailure, WorkDir, run_tasks, task_seed
 from torsionkit.errors import InputError, InputTypeError, MissingExtraError
 
@@ -50,13 +52,7 @@ def die_once(payload, context):
 
 @pytest.fixture(scope="module")
 def client():
-    cluster = distributed.LocalCluster(
-        n_workers=2,
-        processes=True,
-        threads_per_worker=1,
-        host="127.0.0.1",
-        dashboard_address=None,
-    )
+    cluster = loopback_cluster()
     client = distributed.Client(cluster, set_as_default=False)
     yield client
     client.close()

@@ -17,6 +17,8 @@ from pathlib import Path
 
 import pytest
 
+from conftest import loopback_cluster  # isort: skip
+
 from torsionkit.cli import main
 
 distributed = pytest.importorskip("distributed")
@@ -82,13 +84,7 @@ def reference(tmp_path_factory, data_dir):
 
 @pytest.fixture(scope="module")
 def scheduler():
-    cluster = distributed.LocalCluster(
-        n_workers=2,
-        processes=True,
-        threads_per_worker=1,
-        host="127.0.0.1",
-        dashboard_address=None,
-    )
+    cluster = loopback_cluster()
     yield cluster.scheduler_address
     cluster.close()
 

@@ -20,6 +20,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from conftest import loopback_cluster  # isort: skip
+
 from torsionkit.cli import main
 
 distributed = pytest.importorskip("distributed")
@@ -79,13 +81,7 @@ def reference(tmp_path_factory, library):
 
 @pytest.fixture(scope="module")
 def scheduler():
-    cluster = distributed.LocalCluster(
-        n_workers=2,
-        processes=True,
-        threads_per_worker=1,
-        host="127.0.0.1",
-        dashboard_address=None,
-    )
+    cluster = loopback_cluster()
     client = distributed.Client(cluster, set_as_default=False)
     yield cluster.scheduler_address, client
     client.close()
