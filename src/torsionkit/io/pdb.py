@@ -124,38 +124,32 @@ def _conect_lines(path: str, header: list[str]) -> list[str]:
     return [line for number, line in _lines(path) if number > skip and line.startswith("CONECT")]
 
 
-def _load_first_model(header: list[str], path: str) -> md.Trajectory:
-    """mdtraj's reading of the header and first model: topology, box, bonds."""
-    header = header + _conect_lines(path, header)
-    fd, tmp = tempfile.mkstemp(suffix=".pdb", prefix=".torsionkit-model1-")
+def _load_text(lines, path: str, what: str, prefix: str) -> md.Trajectory:
+    """mdtraj's reading of PDB `lines` (decoded text), through a temporary file."""
+    fd, tmp = tempfile.mkstemp(suffix=".pdb", prefix=prefix)
     try:
         with os.fdopen(fd, "w", encoding="utf-8") as handle:
-            handle.writelines(header)
-            handle.write("\nEND\n")
+            handle.writelines(lines)
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
             return md.load_pdb(tmp)
     except ValueError as exc:
-        raise PDBFormatError(f"{path}: mdtraj cannot read the first model: {exc}") from exc
+        raise PDBFormatError(f"{path}: mdtraj cannot read {what}: {exc}") from exc
     finally:
         with contextlib.suppress(FileNotFoundError):
             os.unlink(tmp)
+
+
+def _load_first_model(header: list[str], path: str) -> md.Trajectory:
+    """mdtraj's reading of the header and first model: topology, box, bonds."""
+    lines = [*header, *_conect_lines(path, header), "\nEND\n"]
+    return _load_text(lines, path, "the first model", ".torsionkit-model1-")
 
 
 def _load_whole(path: str) -> md.Trajectory:
     """mdtraj's reading of the whole file, from decoded text (no byte-order mark)."""
-    fd, tmp = tempfile.mkstemp(suffix=".pdb", prefix=".torsionkit-whole-")
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8") as handle:
-            handle.writelines(line for _, line in _lines(path))
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore")
-            return md.load_pdb(tmp)
-    except ValueError as exc:
-        raise PDBFormatError(f"{path}: mdtraj cannot read it: {exc}") from exc
-    finally:
-        with contextlib.suppress(FileNotFoundError):
-            os.unlink(tmp)
+    lines = (line for _, line in _lines(path))
+    return _load_text(lines, path, "it", ".torsionkit-whole-")
 
 
 def pdb_topology(path: str) -> md.Topology:
