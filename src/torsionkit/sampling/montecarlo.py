@@ -20,6 +20,7 @@ each chain is bit for bit the separate run seeded with that child.
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import os
 from dataclasses import dataclass, field
@@ -461,7 +462,7 @@ class MonteCarlo:
         sinks = []
         kept_xyz, kept_steps, kept_e = [], [], []
         writer = None
-        try:
+        with _closed_at_end(sinks):
             if output is not None:
                 writer = TrajectoryWriter(output, self.mol.topology)
                 sinks.append(writer)
@@ -495,13 +496,6 @@ class MonteCarlo:
                 for sink in sinks:
                     if sink is not writer and not isinstance(sink, CSVLog):
                         sink.report(report)
-        except KeyboardInterrupt:
-            _close(sinks, True)
-            raise
-        except BaseException:
-            _close(sinks, False)
-            raise
-        _close(sinks, True)
         return self._result(output, kept_xyz, kept_steps, kept_e, attempts, accepts, swaps,
                             step_deg, done)  # fmt: skip
 
@@ -549,7 +543,7 @@ class MonteCarlo:
         kept_steps, kept_e = [], [[] for _ in range(k)]
         done = 0
         sinks = []
-        try:
+        with _closed_at_end(sinks):
             for path in paths.get("output", ()):
                 writers.append(TrajectoryWriter(path, self.mol.topology))
                 sinks.append(writers[-1])
@@ -581,13 +575,6 @@ class MonteCarlo:
                             sink.report(report)
                 bar.report(Chunk(done * k, n_steps * k, frame_steps, frames[0], energies[0],
                                  accepts.sum() / max(1, attempts.sum()), step_deg[0]))  # fmt: skip
-        except KeyboardInterrupt:
-            _close(sinks, True)
-            raise
-        except BaseException:
-            _close(sinks, False)
-            raise
-        _close(sinks, True)
         outputs = paths.get("output", [None] * k)
         results = []
         for i in range(k):
@@ -714,6 +701,24 @@ class MonteCarlo:
                 raise InputError(f"{where} holds impossible {key} counts")
         restore_generator(self.rng, state["rng_state"])
         return state
+
+
+@contextlib.contextmanager
+def _closed_at_end(sinks: list):
+    """Close every sink in `sinks` (filled in the block) when the block ends.
+
+    Complete on success and on Ctrl-C (the outputs keep every frame written
+    so far); discarded on any other error, so no partial output is left.
+    """
+    try:
+        yield
+    except KeyboardInterrupt:
+        _close(sinks, True)
+        raise
+    except BaseException:
+        _close(sinks, False)
+        raise
+    _close(sinks, True)
 
 
 def _close(sinks, complete: bool) -> None:
