@@ -2,8 +2,10 @@
 
 from __future__ import annotations
 
+import os
 import subprocess
 import sys
+import tempfile
 import warnings
 from pathlib import Path
 
@@ -39,15 +41,30 @@ def load_quietly(*args, **kwargs) -> md.Trajectory:
         return md.load(*args, **kwargs)
 
 
-def run_cli(*argv, cwd=None):
-    """Run ``torsionkit ARGV`` in a subprocess: (exit status, stdout, stderr)."""
-    done = subprocess.run(
-        [sys.executable, "-m", "torsionkit.cli", *map(str, argv)],
-        capture_output=True,
-        text=True,
-        timeout=600,
-        cwd=cwd,
-    )
+def run_cli(*argv, cwd=None, without=()):
+    """Run ``torsionkit ARGV`` in a subprocess: (exit status, stdout, stderr).
+
+    `without` names modules the subprocess cannot import, as if they were not
+    installed, so the messages for a missing optional package are tested
+    whatever this machine has.
+    """
+    env = None
+    with tempfile.TemporaryDirectory() as shim:
+        if without:
+            # A None entry in sys.modules makes `import X` fail and find_spec(X) None.
+            Path(shim, "sitecustomize.py").write_text(
+                f"import sys\nsys.modules.update(dict.fromkeys({list(without)!r}))\n"
+            )
+            env = dict(os.environ)
+            env["PYTHONPATH"] = os.pathsep.join(filter(None, [shim, env.get("PYTHONPATH")]))
+        done = subprocess.run(
+            [sys.executable, "-m", "torsionkit.cli", *map(str, argv)],
+            capture_output=True,
+            text=True,
+            timeout=600,
+            cwd=cwd,
+            env=env,
+        )
     return done.returncode, done.stdout, done.stderr
 
 

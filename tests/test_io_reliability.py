@@ -25,8 +25,6 @@ PRMTOP, NC = DATA / "ddwei.prmtop", DATA / "ddwei.nc"
 
 @pytest.mark.parametrize("ext", [".dcd", ".nc", ".trr", ".h5"])
 def test_non_finite_coordinates_are_refused_for_every_input_format(tmp_path, ext):
-    if ext == ".h5":
-        pytest.importorskip("tables")
     traj = load(DCD, top=PSF)[:4]
     traj.xyz[2, 7, 1] = np.nan
     path = tmp_path / f"nan{ext}"
@@ -98,27 +96,19 @@ def test_netcdf_read_and_write_print_no_warning(tmp_path):
 
 
 def test_missing_pytables_is_one_line(tmp_path):
-    import importlib.util
-
-    if importlib.util.find_spec("tables") is not None:
-        pytest.skip("PyTables is installed")
-    code, _, stderr = cli("prep", NC, "--top", PRMTOP, "-o", tmp_path / "x.h5")
+    code, _, stderr = cli("prep", NC, "--top", PRMTOP, "-o", tmp_path / "x.h5", without=["tables"])
     assert code == 2 and "PyTables" in one_line(stderr)
     fake = tmp_path / "in.h5"
     fake.write_bytes(b"\x89HDF\r\n\x1a\n" + bytes(100))
-    code, _, stderr = cli("prep", fake, "-o", tmp_path / "x.dcd")
+    code, _, stderr = cli("prep", fake, "-o", tmp_path / "x.dcd", without=["tables"])
     assert code == 2 and "tables" in one_line(stderr)
     assert sorted(p.name for p in tmp_path.iterdir()) == ["in.h5"]
 
 
 def test_mol2_topology_without_pandas_is_one_line(tmp_path):
-    import importlib.util
-
-    if importlib.util.find_spec("pandas") is not None:
-        pytest.skip("pandas is installed")
     mol2 = tmp_path / "t.mol2"
     mol2.write_text("@<TRIPOS>MOLECULE\nx\n 1 0 0 0 0\nSMALL\nNO_CHARGES\n\n@<TRIPOS>ATOM\n")
-    code, _, stderr = cli("prep", DCD, "--top", mol2, "-o", tmp_path / "x.dcd")
+    code, _, stderr = cli("prep", DCD, "--top", mol2, "-o", tmp_path / "x.dcd", without=["pandas"])
     assert code == 2 and "pandas" in one_line(stderr)
 
 

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import itertools
 import math
+import sys
 
 import mdtraj as md
 import numpy as np
@@ -424,15 +425,13 @@ def test_outputs_that_cannot_hold_a_run_are_refused_before_it(dipeptide, tmp_pat
     assert list(tmp_path.iterdir()) == []
 
 
-def test_hdf5_output_names_pytables_when_missing(dipeptide, tmp_path):
-    import importlib.util
-
+def test_hdf5_output_names_pytables_when_missing(dipeptide, tmp_path, monkeypatch):
     traj, mol, ff, _ = dipeptide
     mc = MonteCarlo(mol, ff, seed=0)
     path = tmp_path / "s.h5"
-    if importlib.util.find_spec("tables") is None:
-        with pytest.raises(ImportError, match="PyTables"):
-            mc.run(traj, 100, stride=50, output=path, progress=False)
-        assert list(tmp_path.iterdir()) == []
-    else:
-        assert mc.run(traj, 100, stride=50, output=path, progress=False).load().n_frames == 2
+    assert mc.run(traj, 100, stride=50, output=path, progress=False).load().n_frames == 2
+    path.unlink()
+    monkeypatch.setitem(sys.modules, "tables", None)  # as if PyTables were not installed
+    with pytest.raises(ImportError, match="PyTables"):
+        mc.run(traj, 100, stride=50, output=path, progress=False)
+    assert list(tmp_path.iterdir()) == []

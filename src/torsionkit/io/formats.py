@@ -52,9 +52,9 @@ SINGLE_FRAME = {
 
 # Extension -> (module, what to install): writers that need an optional package.
 _OPTIONAL = {
-    ".h5": ("tables", "PyTables (pip install tables)"),
-    ".hdf5": ("tables", "PyTables (pip install tables)"),
-    ".lh5": ("tables", "PyTables (pip install tables)"),
+    ".h5": ("tables", "PyTables (pip install 'torsionkit[hdf5]')"),
+    ".hdf5": ("tables", "PyTables (pip install 'torsionkit[hdf5]')"),
+    ".lh5": ("tables", "PyTables (pip install 'torsionkit[hdf5]')"),
     ".gsd": ("gsd", "gsd (pip install gsd)"),
 }
 

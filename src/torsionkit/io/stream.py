@@ -80,11 +80,12 @@ def _missing_package(path: str, name: str, exc: ImportError):
     # mdtraj's delayed imports raise a banner that ends "# pip install X".
     found = re.search(r"pip install (\w+)", str(exc))
     module = getattr(exc, "name", None) or (found.group(1) if found else "a missing package")
+    install = f"pip install {module}"
     if module == "tables" or "PyTables" in str(exc):
-        module = "tables (PyTables)"
+        module, install = "tables (PyTables)", "pip install 'torsionkit[hdf5]'"
     return MissingExtraError(
         f"{name} {path!r}: mdtraj reads {compat.extension(path)} files with {module}, which "
-        f"is not installed (pip install {module.split()[0]})"
+        f"is not installed ({install})"
     )
 
 
