@@ -184,7 +184,7 @@ def test_sampler_and_prep_write_the_same_bytes_for_the_same_frames(tmp_path):
     assert a.read_bytes() == b.read_bytes()
 
 
-@pytest.mark.parametrize("ext", [".xtc", ".trr"])  # DCD, NetCDF headers carry dates
+@pytest.mark.parametrize("ext", [".xtc", ".trr", ".dcd", ".nc"])
 def test_bytes_do_not_depend_on_how_frames_are_cut_into_chunks(tmp_path, ext):
     frames = load(PROTEIN_XTC, top=PROTEIN)[:6]
     outputs = []
@@ -197,3 +197,24 @@ def test_bytes_do_not_depend_on_how_frames_are_cut_into_chunks(tmp_path, ext):
                 start += n
         outputs.append(path.read_bytes())
     assert outputs[0] == outputs[1] == outputs[2]
+
+
+@pytest.mark.parametrize("ext", [".dcd", ".nc"])
+def test_headers_carry_no_date_host_or_stray_bytes(tmp_path, ext, monkeypatch):
+    # mdtraj writes the date (and for NetCDF the host name) into these headers,
+    # and VMD's DCD writer leaves uninitialised bytes after it.
+    import datetime
+    import socket
+
+    frames = load(PROTEIN_XTC, top=PROTEIN)[:3]
+    outputs = []
+    for i, host in enumerate(("one", "two")):
+        monkeypatch.setattr(socket, "gethostname", lambda host=host: host)
+        path = tmp_path / f"{i}{ext}"
+        with ChunkWriter(path) as writer:
+            writer.write(frames)
+        outputs.append(path.read_bytes())
+    assert outputs[0] == outputs[1]
+    assert str(datetime.date.today().year).encode() not in outputs[0][:2000]
+    back = load(tmp_path / f"0{ext}", top=PROTEIN)
+    np.testing.assert_allclose(back.xyz, frames.xyz, atol=1e-3)

@@ -17,6 +17,7 @@ __all__ = [
     "SOLVENT_TYPES",
     "extension",
     "file_classes",
+    "fix_netcdf_title",
     "loader_extensions",
     "saver_extensions",
     "to_file_units",
@@ -65,6 +66,17 @@ def to_file_units(values, file_handle):
     from mdtraj.utils import in_units_of
 
     return in_units_of(values, md.Trajectory._distance_unit, file_handle.distance_unit)
+
+
+def fix_netcdf_title(file_handle) -> None:
+    """Replace the date and host name mdtraj puts in a NetCDF file's title by a fixed title.
+
+    Call after the first write (which sets the headers): the same frames then
+    give the same bytes on any machine, any day.
+    """
+    dataset = getattr(file_handle, "_handle", None)
+    if dataset is not None and str(getattr(dataset, "title", "")).startswith("CREATED at"):
+        dataset.title = "CREATED by torsionkit"
 
 
 def file_classes() -> dict:

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import contextlib
 import os
+import struct
 import warnings
 from pathlib import Path
 
@@ -222,6 +223,8 @@ class ChunkWriter:
                     cell_lengths=_units(lengths, f),
                     cell_angles=angles,
                 )
+                if ext != ".h5" and self.n_frames == 0:
+                    compat.fix_netcdf_title(f)
             elif ext in PDB_EXTS:
                 for i in range(traj.n_frames):
                     cell = (
@@ -273,6 +276,8 @@ class ChunkWriter:
             if self._handle is not None:
                 self._handle.close()
                 self._handle = None
+        if self.ext == ".dcd" and self.n_frames:
+            _fixed_dcd_title(self.path)
 
     def abort(self) -> None:
         """Close without writing what is held (the run failed)."""
@@ -290,6 +295,25 @@ class ChunkWriter:
             self.close()
         else:
             self.abort()
+
+
+# mdtraj's DCD writer (VMD's plugin) puts the date and minute in the second
+# 80-byte title, followed by uninitialised bytes: the same frames would give
+# different files. The title is replaced by a fixed one so the same run gives
+# the same bytes.
+_DCD_TITLE = b"REMARKS Created by torsionkit".ljust(80, b"\0")
+
+
+def _fixed_dcd_title(path: Path) -> None:
+    with open(path, "r+b") as f:
+        head = f.read(100)
+        if len(head) < 100 or head[4:8] != b"CORD":
+            return
+        order = "<" if struct.unpack("<i", head[:4])[0] == 84 else ">"
+        size, n_titles = struct.unpack(order + "ii", head[92:100])
+        if n_titles == 2 and size == 4 + 80 * n_titles:
+            f.seek(100 + 80)
+            f.write(_DCD_TITLE)
 
 
 def write_trajectory(traj: md.Trajectory, path, label=None) -> int:
