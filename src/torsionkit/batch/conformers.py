@@ -65,12 +65,8 @@ def _records(path) -> Iterator[tuple]:
     """(MolRecord, record text) of each record of one file, in file order."""
     from torsionkit.io import molfiles
 
-    records = molfiles.iter_records(path)
-    split = molfiles._mol2_blocks if str(path).lower().endswith(".mol2") else molfiles._sdf_blocks
-    # iter_records splits with the same function: the two streams pair up.
-    with open(path, encoding="utf-8", errors="replace", newline="") as handle:
-        for record, (_, lines) in zip(records, split(handle), strict=True):
-            yield record, "".join(lines)
+    for record in molfiles.iter_records(path):
+        yield record, record.block
 
 
 def conformer_tasks(paths, options: dict | None = None) -> Iterator[Task]:

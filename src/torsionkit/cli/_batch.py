@@ -2,14 +2,20 @@
 
 A subcommand opts in with :func:`add_batch_options` and starts ``run`` with
 ``if is_batch(args): return run_batch(args, single=run)``. The batch then runs
-``single`` once per input file, on a copy of the arguments in which the input
+``single`` once per input, on a copy of the arguments in which the input
 is that one file, each output is a file in the task's scratch folder, and the
-seed is the task's own (child `i` of ``SeedSequence(--seed)``). Outputs:
+seed is the task's own (child `i` of ``SeedSequence(--seed)``). An input is a
+file, or one record of a molecule file that holds several (an SDF of many
+molecules is many inputs, in file order; ``args.record`` is then that
+:class:`~torsionkit.io.molfiles.MolRecord`, and a record RDKit cannot read
+fails, by its number and title, without stopping the others). Outputs:
 
-- per input (``sample -o``, ``prep -o``, ``scan -o/--csv/--json/--plot``): the
-  option is a pattern, ``-o 'out/{stem}.dcd'`` (fields ``{stem}``, ``{name}``,
-  ``{index}``), needed when there is more than one input;
-- combined (``dihedrals -o``): one table in input order, with a ``file`` column.
+- per input (``sample -o``, ``prep -o``, ``scan -o/--csv/--json/--plot``,
+  ``set -o``): the option is a pattern, ``-o 'out/{stem}.dcd'`` (fields
+  ``{stem}``, ``{name}``, ``{index}``, ``{record}``), needed when there is more
+  than one input;
+- combined (``dihedrals -o``): one table in input order, with a ``file``
+  column; with a pattern, one table per input instead.
 
 Finished tasks are kept in ``.OUT.torsionkit-work/`` next to the output, so
 the same command run again after an interruption continues where it stopped.
@@ -46,7 +52,7 @@ __all__ = [
 # Arguments that say how to run the batch, not what it computes: they are not
 # part of a task's identity, so a rerun on more workers still resumes.
 _CONTROL = ("workers", "scheduler", "failures", "dashboard", "no_progress", "debug", "each")
-_FIELDS = ("stem", "name", "index")
+_FIELDS = ("stem", "name", "index", "record")
 
 
 @dataclass(frozen=True)
@@ -69,6 +75,10 @@ class BatchSpec:
         Options refused in a batch (``--restart``: a batch resumes by itself).
     seed : str, optional
         Dest of the seed option.
+    kept_fields : dict
+        Pattern field the batch leaves for the command -> dest of its count
+        (``{"chain": "chains"}``: ``sample -o 'x{chain}.dcd' --chains K`` writes
+        K files per input, all moved into place).
     """
 
     command: str
@@ -77,15 +87,18 @@ class BatchSpec:
     combined: str | None = None
     not_in_batch: tuple = ()
     seed: str | None = None
+    kept_fields: dict = field(default_factory=dict)
 
 
 def add_batch_options(parser: argparse.ArgumentParser, spec: BatchSpec) -> None:
     """--workers, --scheduler, --dashboard, --failures (and --each); IN takes many files."""
     group = parser.add_argument_group(
         "many inputs (one task per file; see docs/scaling.md)",
-        "Outputs per input are patterns: -o 'out/{stem}.xtc' ({stem}, {name},\n"
-        "{index}). A rerun of an interrupted batch continues it. Exit status 1\n"
-        "when some inputs failed (listed on stderr and in --failures).",
+        "An SDF of several molecules is many inputs, one per record. Outputs per\n"
+        "input are patterns: -o 'out/{stem}.xtc' ({stem}, {name}, {index} from 0\n"
+        "over all inputs, {record} from 1 in its file). A rerun of an interrupted\n"
+        "batch continues it. Exit status 1 when some inputs failed (listed on\n"
+        "stderr and in --failures).",
     )
     if spec.inputs == "input":
         # The single-file positional becomes IN...; is_batch() turns one file
@@ -121,7 +134,7 @@ def add_batch_options(parser: argparse.ArgumentParser, spec: BatchSpec) -> None:
     )
     if not any(a.dest == "no_progress" for a in parser._actions):
         group.add_argument("--no-progress", action="store_true", help="no progress bar")
-    parser.set_defaults(batch_spec=spec)
+    parser.set_defaults(batch_spec=spec, record=None)
 
 
 def is_batch(args) -> bool:
@@ -134,7 +147,7 @@ def is_batch(args) -> bool:
     """
     spec: BatchSpec = args.batch_spec
     inputs = getattr(args, spec.inputs)
-    if isinstance(inputs, (str, os.PathLike)):  # a task's own arguments
+    if isinstance(inputs, (str, os.PathLike)) or args.record is not None:  # a task's own
         return False
     asked = [f"--{d}" for d in ("workers", "scheduler", "failures") if getattr(args, d, None)]
     if args.workers is not None and args.scheduler is not None:
@@ -143,6 +156,10 @@ def is_batch(args) -> bool:
         raise CommandError(f"--workers must be at least 1, got {args.workers}")
     if args.dashboard is not None and args.workers is None:
         raise CommandError("--dashboard is for the local cluster of --workers")
+    from torsionkit.cli._common import several_molecules
+
+    if any(several_molecules(p) for p in inputs):
+        return True  # many molecules: one task per record
     if spec.inputs == "inputs":
         if not args.each and asked:
             raise CommandError(
@@ -163,6 +180,7 @@ class _Payload:
     spec: BatchSpec
     path: str
     names: dict  # dest -> file name inside the task's scratch folder
+    record: object = None  # a MolRecord (text only) of a file of several molecules
 
 
 def run_cli_task(payload: _Payload, context):
@@ -177,6 +195,7 @@ def run_cli_task(payload: _Payload, context):
     args.each = args.debug = False
     args.no_progress = True
     setattr(args, spec.inputs, payload.path if spec.inputs == "input" else [payload.path])
+    args.record = payload.record
     files = {}
     for dest, name in payload.names.items():
         files[dest] = os.path.join(context.scratch, name)
@@ -191,78 +210,145 @@ def run_cli_task(payload: _Payload, context):
     return context.scratch, files, captured.getvalue()
 
 
-def _pattern_names(option: str, pattern: str, inputs: list[str]) -> list[str]:
+def _fields(option: str, pattern: str) -> set:
     try:
-        fields = {f for _, f, _, _ in string.Formatter().parse(pattern) if f is not None}
+        return {f for _, f, _, _ in string.Formatter().parse(pattern) if f is not None}
     except ValueError as exc:
         raise CommandError(f"{option} {pattern!r}: {exc}") from None
-    unknown = sorted(fields - set(_FIELDS))
+
+
+def _pattern_names(option: str, pattern: str, units: list, kept: tuple = ()) -> list[str]:
+    """The output name of each input ``(path, record or None)``; `kept` fields stay as written."""
+    fields = _fields(option, pattern)
+    unknown = sorted(fields - set(_FIELDS) - set(kept))
     if unknown:
         raise CommandError(
-            f"{option} {pattern!r}: unknown field {{{unknown[0]}}}; use {{stem}}, {{name}} "
-            f"or {{index}}"
+            f"{option} {pattern!r}: unknown field {{{unknown[0]}}}; use {{stem}}, {{name}}, "
+            f"{{index}} or {{record}}"
         )
-    if len(inputs) > 1 and not fields:
+    if len(units) > 1 and not fields & set(_FIELDS):
         raise CommandError(
-            f"{option} {pattern!r} would be written by each of the {len(inputs)} inputs: "
-            f"make it a pattern such as 'out_{{stem}}{Path(pattern).suffix}'"
+            f"{option} {pattern!r} would be written by each of the {len(units)} inputs: "
+            f"make it a pattern such as 'out_{{{'index' if units[0][1] else 'stem'}}}"
+            f"{Path(pattern).suffix}'"
         )
     names = [
-        pattern.format(stem=Path(p).stem, name=Path(p).name, index=i) for i, p in enumerate(inputs)
+        pattern.format(
+            stem=Path(p).stem,
+            name=Path(p).name,
+            index=i,
+            record=1 if record is None else record.index,
+            **{k: "{" + k + "}" for k in kept},  # left for the command
+        )
+        for i, (p, record) in enumerate(units)
     ]
+    inputs = {Path(p).resolve() for p, _ in units}
     seen: dict = {}
-    for name, path in zip(names, inputs, strict=True):
+    for name, (path, record) in zip(names, units, strict=True):
+        what = path if record is None else _record_title(path, record)
         if name in seen:
             raise CommandError(
-                f"{option} {pattern!r} names {name} for both {seen[name]} and {path}: "
+                f"{option} {pattern!r} names {name} for both {seen[name]} and {what}: "
                 f"add {{index}} to the pattern"
             )
-        seen[name] = path
-        if Path(name).resolve() in {Path(p).resolve() for p in inputs}:
+        seen[name] = what
+        if Path(name).resolve() in inputs:
             raise CommandError(f"{option} {name} would overwrite an input")
         if not Path(name).parent.is_dir():
             raise CommandError(f"output directory of {name} does not exist")
     return names
 
 
-def _plan(args, spec: BatchSpec, inputs: list[str]):
-    """Final names per input and dest; the one output that names the work folder."""
+def _expand(source: str, final: str, args, spec: BatchSpec) -> list:
+    """(source, final) pairs of one output: one pair, or one per value of a kept field."""
+    pairs = [(source, final)]
+    for name, dest in spec.kept_fields.items():
+        token = "{" + name + "}"
+        pairs = [
+            (s.replace(token, str(i)), f.replace(token, str(i)))
+            for s, f in pairs
+            for i in range(getattr(args, dest) if token in f else 1)
+        ]
+    return pairs
+
+
+def _record_title(path: str, record) -> str:
+    """``path record N (title)``, as a record of a batch is reported."""
+    title = f" ({record.title})" if record.title else ""
+    return f"{path} record {record.index}{title}"
+
+
+def _units(inputs: list[str]) -> list:
+    """``(path, record or None)`` per input: a file, or each record of a file of many."""
+    from torsionkit.cli._common import several_molecules
+    from torsionkit.io.molfiles import MolRecord, iter_records
+
+    units: list = []
+    for path in inputs:
+        if not several_molecules(path):
+            units.append((path, None))
+            continue
+        for rec in iter_records(path):
+            # the text travels to the task, not the Mol; the error stays here
+            text = MolRecord(rec.index, rec.title, None, None, rec.block)
+            units.append((path, (text, rec.error)))
+    return units
+
+
+def _plan(args, spec: BatchSpec, units: list):
+    """Final names per input and dest; the one output that names the work folder.
+
+    A combined output given as a pattern (``dihedrals -o 'out/{stem}.csv'``) is
+    written per input instead; ``combined`` is then None.
+    """
     for dest in spec.not_in_batch:
         if getattr(args, dest, None):
             option = "--" + dest.replace("_", "-")
             raise CommandError(f"{option} is for one input; a batch resumes by itself when rerun")
+    per_input = dict(spec.per_input)
+    combined = spec.combined
+    if combined is not None and _fields("-o", getattr(args, combined)) & set(_FIELDS):
+        per_input[combined], combined = "file", None
     finals: dict = {}
-    for dest, kind in spec.per_input.items():
+    for dest, kind in per_input.items():
         pattern = getattr(args, dest, None)
         if pattern is None:
             continue
         option = "-o" if dest == "output" else "--" + dest.replace("_", "-")
-        finals[dest] = _pattern_names(option, pattern, inputs)
+        finals[dest] = _pattern_names(option, pattern, units, spec.kept_fields)
         if kind == "trajectory":
-            from torsionkit.io.stream import check_output_format
+            if Path(finals[dest][0]).suffix.lower() == ".sdf":
+                from torsionkit.io.molfiles import require_rdkit
 
-            check_output_format(finals[dest][0], option)
+                require_rdkit(f"writing {finals[dest][0]!r}")
+            else:
+                from torsionkit.io.stream import check_output_format
+
+                check_output_format(finals[dest][0], option)
     anchor = None
-    if spec.combined is not None:
-        anchor = getattr(args, spec.combined)
+    if combined is not None:
+        anchor = getattr(args, combined)
         ext = Path(anchor).suffix.lower()
         if ext not in (".csv", ".npz"):
             raise CommandError(f"-o {anchor!r} must end in .csv or .npz")
         if not Path(anchor).resolve().parent.is_dir():
             raise CommandError(f"output directory of {anchor} does not exist")
     else:
-        anchor = next((getattr(args, d) for d in spec.per_input if getattr(args, d, None)), None)
+        anchor = next((getattr(args, d) for d in per_input if getattr(args, d, None)), None)
     if anchor is None:
         raise CommandError("nothing to write: give an output")
-    return finals, anchor
+    return finals, anchor, combined
 
 
 def _identity(payload: _Payload) -> bytes:
-    """The arguments that change results, and the input file as it is now."""
-    stat = os.stat(payload.path)
+    """The arguments that change results, and the input (file as it is now, or record text)."""
     arguments = {k: v for k, v in sorted(payload.arguments.items()) if k not in (*_CONTROL, "func")}
-    record = (os.path.abspath(payload.path), stat.st_size, stat.st_mtime_ns)
-    return pickle.dumps((payload.spec.command, repr(arguments), record), protocol=5)
+    if payload.record is not None:
+        source = (os.path.abspath(payload.path), payload.record.index, payload.record.block)
+    else:
+        stat = os.stat(payload.path)
+        source = (os.path.abspath(payload.path), stat.st_size, stat.st_mtime_ns)
+    return pickle.dumps((payload.spec.command, repr(arguments), source), protocol=5)
 
 
 class _Table:
@@ -296,7 +382,8 @@ class _Table:
         elif labels != self.header:
             raise InputError(
                 f"{task.title}: its columns ({', '.join(labels[:4])} ...) differ from the first "
-                f"file's ({', '.join(self.header[:4])} ...)"
+                f"input's ({', '.join(self.header[:4])} ...); write one table per input with "
+                f"a pattern such as -o 'out_{{index}}{Path(self.path).suffix}'"
             )
         if self.npz:
             self.parts.append((task.title, part))
@@ -358,30 +445,38 @@ def run_batch(args, *, single) -> int:
     for path in inputs:
         if not Path(path).is_file():
             raise CommandError(f"input {path!r} does not exist")
-    finals, anchor = _plan(args, spec, inputs)
+    units = _units(inputs)
+    if not units:
+        raise CommandError(f"{', '.join(inputs)}: no molecule records")
+    plain = [(p, None if r is None else r[0]) for p, r in units]
+    finals, anchor, combined = _plan(args, spec, plain)
     if args.failures and Path(args.failures).resolve() in {Path(p).resolve() for p in inputs}:
         raise CommandError("--failures would overwrite an input")
     arguments = {k: v for k, v in vars(args).items() if k not in _CONTROL}
     names = {dest: Path(paths[0]).name for dest, paths in finals.items()}
-    if spec.combined is not None:
-        names[spec.combined] = "table" + Path(anchor).suffix.lower()
-    tasks = [
-        Task(i, path, _Payload(single, arguments, spec, path, names))
-        for i, path in enumerate(inputs)
-    ]
+    if combined is not None:
+        names[combined] = "table" + Path(anchor).suffix.lower()
+    tasks = []
+    for i, (path, record) in enumerate(units):
+        if record is None:
+            tasks.append(Task(i, path, _Payload(single, arguments, spec, path, names)))
+        else:
+            text, error = record
+            payload = _Payload(single, arguments, spec, path, names, text)
+            tasks.append(Task(i, _record_title(path, text), payload, error))
     for dest, paths in finals.items():  # each task's file keeps its final name's extension
         for task, final in zip(tasks, paths, strict=True):
             task.payload.names = {**task.payload.names, dest: Path(final).name}
 
     moves: list = []
-    table = _Table(anchor) if spec.combined is not None else None
+    table = _Table(anchor) if combined is not None else None
 
     def on_result(task, result) -> None:
         _, files, _ = result
         if table is not None:
             table.add(task, files)
         for dest, paths in finals.items():
-            moves.append((files[dest], paths[task.index]))
+            moves.extend(_expand(files[dest], paths[task.index], args, spec))
 
     def on_failure(task, failure) -> None:
         print(

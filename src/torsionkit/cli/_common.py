@@ -22,6 +22,7 @@ __all__ = [
     "load_trajectory",
     "make_forcefield",
     "parse_quartet",
+    "several_molecules",
     "write_structures",
 ]
 
@@ -91,40 +92,55 @@ def is_molecule_file(path) -> bool:
     return Path(path).suffix.lower() in MOLECULE_EXTS
 
 
-def load_structure(path: str, top=None, frame: int | None = 0):
+def several_molecules(path) -> bool:
+    """Whether `path` is a molecule file with more than one record (many molecules)."""
+    from pathlib import Path
+
+    from torsionkit.io.molfiles import count_records
+
+    return is_molecule_file(path) and Path(path).is_file() and count_records(path, 2) > 1
+
+
+def load_structure(path: str, top=None, frame: int | None = 0, record=None):
     """(trajectory, molecule or None) of `path`: frame `frame` (None: every frame).
 
     Molecule files (.sdf, .mol, .mol2) are read through RDKit, with their
     bond orders and charges, as one molecule whose conformers are the frames;
-    the molecule is then that of :func:`torsionkit.from_rdkit`. Other files
-    go through mdtraj and give no molecule (the caller builds one).
+    the molecule is then that of :func:`torsionkit.from_rdkit`. `record` (a
+    :class:`~torsionkit.io.molfiles.MolRecord` of `path`, as a batch task
+    gets it) picks one record of a file of many. Other files go through
+    mdtraj and give no molecule (the caller builds one).
     """
     if not is_molecule_file(path):
         if frame is None:
             return load_trajectory(path, top), None
         return load_frame(path, top, frame), None
     from torsionkit import from_rdkit
-    from torsionkit.io.molfiles import read_molecules
+    from torsionkit.io.molfiles import read_molecules, read_record
 
-    records = read_molecules(path)
-    first = next(records, None)
-    if first is None:
-        raise InputError(f"{path}: no molecule")
-    if next(records, None) is not None:
-        raise CommandError(
-            f"{path} holds several molecules; this command takes one "
-            "(torsionkit conformers takes many)"
-        )
+    where = path
+    if record is not None:
+        first = read_record(path, record)
+        where = f"{path} record {record.index} ({record.title!r})"
+    else:
+        records = read_molecules(path)
+        first = next(records, None)
+        if first is None:
+            raise InputError(f"{path}: no molecule")
+        if next(records, None) is not None:
+            # the commands run a file of many molecules as a batch before reading it
+            raise CommandError(f"{path} holds several molecules; this command takes one")
     traj, molecule = from_rdkit(first)
     if frame is None:
         return traj, molecule
     if frame < 0 or frame >= traj.n_frames:
-        raise CommandError(f"{path} has {traj.n_frames} conformer(s): there is no frame {frame}")
+        raise CommandError(f"{where} has {traj.n_frames} conformer(s): there is no frame {frame}")
     return traj[frame], molecule
 
 
-def write_structures(path: str, traj, molecule, energies=None) -> None:
-    """Write `traj` to `path`: an SD file through RDKit (with energies), else mdtraj's format."""
+def write_structures(path: str, traj, molecule, energies=None, properties=None) -> None:
+    """Write `traj` to `path`: an SD file through RDKit (with energies and `properties`,
+    one value per frame), else mdtraj's format (`energies` and `properties` unused)."""
     from pathlib import Path
 
     from torsionkit.io import atomic_output, write_trajectory
@@ -133,7 +149,7 @@ def write_structures(path: str, traj, molecule, energies=None) -> None:
         from torsionkit import to_rdkit
         from torsionkit.io.molfiles import write_sdf
 
-        write_sdf(path, to_rdkit(traj, molecule), energies)
+        write_sdf(path, to_rdkit(traj, molecule), energies, properties=properties)
         return
     with atomic_output(path, "-o") as tmp:
         write_trajectory(traj, tmp, path)

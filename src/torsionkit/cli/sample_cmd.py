@@ -24,11 +24,21 @@ examples:
       --forcefield amber14 --log pt.csv
   torsionkit sample data/peptide.pdb -o run.dcd --steps 1000000 --checkpoint run.npz
   torsionkit sample data/peptide.pdb -o rest.dcd --steps 1000000 --restart run.npz
+  torsionkit sample data/dipeptide.pdb -o 'chain{chain}.xtc' --log 'chain{chain}.csv' \\
+      --chains 2 --steps 100000 --seed 1
+  torsionkit sample data/ligands/ibuprofen.sdf -o samples.sdf --steps 20000
+  torsionkit sample data/cdk2.sdf -o 'out/{index}.sdf' --steps 5000 --workers 2
 
 Frames are written every --stride steps in any format mdtraj writes (by the
-extension of -o). After Ctrl-C the output holds the frames written so far and
---checkpoint the matching state; --restart continues that run bit for bit
-(its output holds the frames from the checkpoint on). Energies in kJ/mol.
+extension of -o), or as an SD file (-o ending in .sdf: one record per frame,
+with its energy in kJ/mol as the property torsionkit_energy_kj_mol). After
+Ctrl-C the output holds the frames written so far and --checkpoint the
+matching state; --restart continues that run bit for bit (its output holds
+the frames from the checkpoint on). Energies in kJ/mol.
+--chains K runs K independent chains at once (threads of one compiled loop):
+chain i is bit for bit the run seeded with child i of SeedSequence(--seed),
+and writes its own files: -o and --log must contain {chain} (0 .. K-1).
+An SDF of several molecules is a batch, one task per record (see below).
 """
 
 
@@ -67,6 +77,13 @@ def register(subparsers) -> None:
     parser.add_argument("--checkpoint", metavar="F", help="write a restart file (.npz) per chunk")
     parser.add_argument("--restart", metavar="F", help="continue from this checkpoint")
     parser.add_argument("--log", metavar="CSV", help="CSV log: step, energy, acceptance, step")
+    parser.add_argument(
+        "--chains",
+        type=int,
+        default=1,
+        metavar="K",
+        help="K independent chains in parallel; -o and --log then contain {chain} (default 1)",
+    )
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
     add_batch_options(
         parser,
@@ -75,12 +92,14 @@ def register(subparsers) -> None:
             per_input={"output": "trajectory", "log": "file"},
             not_in_batch=("checkpoint", "restart"),
             seed="seed",
+            kept_fields={"chain": "chains"},
         ),
     )
     parser.set_defaults(func=run)
 
 
 def run(args) -> int:
+    _check_chains(args)  # before a batch splits the work
     if is_batch(args):
         return run_batch(args, single=run)
     from torsionkit import Molecule
@@ -112,7 +131,7 @@ def run(args) -> int:
             f"--steps {args.steps} with --stride {args.stride} stores no frame: "
             "give at least as many steps as the stride"
         )
-    frame, mol = load_structure(args.input, args.top, args.frame)
+    frame, mol = load_structure(args.input, args.top, args.frame, args.record)
     if mol is None:
         mol = Molecule.from_trajectory(frame)
     if to_sdf:  # bond orders for the SDF: fail now, not after the run
@@ -132,7 +151,7 @@ def run(args) -> int:
         )
     else:
         sampler = MonteCarlo(mol, temperature=args.temperature, **common)
-    result = sampler.run(
+    results = sampler.run(
         frame,
         n_steps=args.steps,
         stride=args.stride,
@@ -142,17 +161,56 @@ def run(args) -> int:
         equilibrate=args.equilibrate,
         restart=args.restart,
         log=args.log,
+        n_chains=args.chains,
     )
+    results = results if isinstance(results, list) else [results]
+    outputs = [args.output.replace("{chain}", str(i)) for i in range(len(results))]
     if to_sdf:  # an SD file is written whole, each record with its energy
-        write_structures(args.output, result.trajectory, mol, result.energies)
-    line = (
-        f"wrote {len(result.steps)} frames to {args.output}: {result.n_steps} steps at "
-        f"{result.temperature:g} K, acceptance {result.acceptance:.3f}, step {result.step:.3g} deg"
-    )
-    if result.exchange_acceptance is not None:
-        rates = " ".join(f"{r:.2f}" for r in result.exchange_acceptance)
-        line += f", exchange acceptance {rates}"
-    if len(result.energies):
-        line += f", mean energy {result.energies.mean():.2f} kJ/mol"
-    print(line, file=sys.stdout)
+        from torsionkit.io import Transaction
+
+        with Transaction() as transaction:  # the chains' files all, or none
+            for path, result in zip(outputs, results, strict=True):
+                tmp = transaction.add(path, "-o")
+                write_structures(str(tmp), result.trajectory, mol, result.energies)
+    for path, result in zip(outputs, results, strict=True):
+        line = (
+            f"wrote {len(result.steps)} frames to {path}: {result.n_steps} steps at "
+            f"{result.temperature:g} K, acceptance {result.acceptance:.3f}, "
+            f"step {result.step:.3g} deg"
+        )
+        if result.exchange_acceptance is not None:
+            rates = " ".join(f"{r:.2f}" for r in result.exchange_acceptance)
+            line += f", exchange acceptance {rates}"
+        if len(result.energies):
+            line += f", mean energy {result.energies.mean():.2f} kJ/mol"
+        print(line, file=sys.stdout)
     return 0
+
+
+def _check_chains(args) -> None:
+    """--chains K: a count, one file per chain ({chain} in -o and --log), plain MC only."""
+    from torsionkit.cli import CommandError
+
+    k = args.chains
+    if k < 1:
+        raise CommandError(f"--chains must be at least 1, got {k}")
+    named = [(o, v) for o, v in (("-o", args.output), ("--log", args.log)) if v is not None]
+    if k == 1:
+        for option, value in named:
+            if "{chain}" in value:
+                raise CommandError(f"{option} {value!r} has {{chain}}: it is for --chains K > 1")
+        return
+    if args.temperatures:
+        raise CommandError("--chains is for one temperature: replica exchange runs its replicas")
+    for option in ("checkpoint", "restart"):
+        if getattr(args, option) is not None:
+            raise CommandError(
+                f"--{option} is not supported with --chains (the chains' parallel loop keeps no "
+                f"checkpoint): run the chains as separate runs with --seed, or without --{option}"
+            )
+    for option, value in named:
+        if "{chain}" not in value:
+            raise CommandError(
+                f"{option} {value!r} would be written by each of the {k} chains: make it a "
+                f"pattern such as 'chain{{chain}}{Path(value).suffix}'"
+            )

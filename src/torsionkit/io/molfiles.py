@@ -35,8 +35,10 @@ __all__ = [
     "ENERGY_PROPERTY",
     "MOLECULE_EXTS",
     "MolRecord",
+    "count_records",
     "iter_records",
     "read_molecules",
+    "read_record",
     "require_rdkit",
     "write_sdf",
 ]
@@ -79,12 +81,16 @@ class MolRecord(NamedTuple):
         The molecule, or None if RDKit could not read the record.
     error : FileFormatError or None
         Why the record could not be read (names file, record, line and title).
+    block : str
+        The record's text as it is in the file (a task sends this, not the
+        Mol, and :func:`read_record` reads it again where it runs).
     """
 
     index: int
     title: str
     mol: object
     error: FileFormatError | None
+    block: str = ""
 
 
 def _check_input(path) -> tuple[Path, str]:
@@ -205,13 +211,72 @@ def iter_records(path, sanitize: bool = True) -> Iterator[MolRecord]:
     with open(p, encoding="utf-8", errors="replace", newline="") as handle:
         for index, (line, lines) in enumerate(split(handle), start=1):
             title = _title(lines, mol2)
-            mol, reason = _parse(Chem, "".join(lines), mol2, sanitize)
+            block = "".join(lines)
+            mol, reason = _parse(Chem, block, mol2, sanitize)
             error = None
             if mol is None:
                 error = FileFormatError(
                     f"{os.fspath(path)}: record {index} (line {line}, title {title!r}): {reason}"
                 )
-            yield MolRecord(index, title, mol, error)
+            yield MolRecord(index, title, mol, error, block)
+
+
+def count_records(path, at_most: int | None = None) -> int:
+    """The number of records of a molecule file, split only (RDKit is not called).
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+        ``.sdf``, ``.mol`` or ``.mol2``.
+    at_most : int, optional
+        Stop counting there (``count_records(path, 2) > 1``: several records?).
+
+    Raises
+    ------
+    TypeError, ValueError, FileNotFoundError
+        As :func:`iter_records`.
+    """
+    p, ext = _check_input(path)
+    split = _mol2_blocks if ext == ".mol2" else _sdf_blocks
+    n = 0
+    with open(p, encoding="utf-8", errors="replace", newline="") as handle:
+        for n, _ in enumerate(split(handle), start=1):
+            if at_most is not None and n >= at_most:
+                break
+    return n
+
+
+def read_record(path, record: MolRecord, sanitize: bool = True):
+    """The molecule of `record` (from :func:`iter_records` of `path`), read from its text.
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+        The file the record is from (its format, and the error message).
+    record : MolRecord
+        Its ``block`` is parsed; ``mol`` is not needed (it need not travel).
+    sanitize : bool
+
+    Returns
+    -------
+    rdkit.Chem.Mol
+        As :func:`read_molecules` gives it.
+
+    Raises
+    ------
+    FileFormatError
+        If RDKit cannot read the record (names file, record and title).
+    MissingExtraError
+        If RDKit is not installed.
+    """
+    Chem = require_rdkit("reading molecule files")
+    mol2 = Path(path).suffix.lower() == ".mol2"
+    mol, reason = _parse(Chem, record.block, mol2, sanitize)
+    if mol is None:
+        raise FileFormatError(
+            f"{os.fspath(path)}: record {record.index} (title {record.title!r}): {reason}"
+        )
+    return mol
 
 
 def read_molecules(path, sanitize: bool = True) -> Iterator:
