@@ -16,7 +16,10 @@ def register(subparsers) -> None:
         help="table of dihedral angles per frame (CSV or NPZ), optional plot",
         description="Measure dihedral angles (degrees, -180..180) in every frame, chunk by "
         "chunk, into a table with labelled columns (phi:ALA2). Named torsions use mdtraj's "
-        "atom definitions.",
+        "atom definitions. A molecule file (.sdf, .mol, .mol2) is one molecule whose conformers "
+        "are the frames, with its own bonds; an SDF of several molecules is a batch, one task "
+        "per record, into one table (a 'file' column names each record) or, with a pattern "
+        "-o 'out/{index}.csv', one table each (molecules with different torsions).",
         formatter_class=argparse.ArgumentDefaultsHelpFormatter,
     )
     add_stream_options(parser)
@@ -49,6 +52,7 @@ def run(args) -> int:
     if is_batch(args):
         return run_batch(args, single=run)
     import torsionkit as tk
+    from torsionkit.cli._molecules import molecule_input, molecule_table
     from torsionkit.dihedrals import check_plot_path, check_table_path
     from torsionkit.io import Transaction, check_outputs
 
@@ -59,17 +63,21 @@ def run(args) -> int:
         inputs={"IN": args.inputs, "--top": args.top},
         outputs={"-o": args.output, "--plot": args.plot},
     )
-    table = tk.dihedral_table(
-        args.inputs,
-        None,
-        top=args.top,
-        named=args.named,
-        rotatable=args.rotatable,
-        torsions=args.torsion,
-        stride=args.stride,
-        frames=args.frames,
-        chunk=args.chunk,
-    )
+    molecule = molecule_input(args)
+    if molecule is not None:
+        table = molecule_table(args, molecule)
+    else:
+        table = tk.dihedral_table(
+            args.inputs,
+            None,
+            top=args.top,
+            named=args.named,
+            rotatable=args.rotatable,
+            torsions=args.torsion,
+            stride=args.stride,
+            frames=args.frames,
+            chunk=args.chunk,
+        )
     # Table and plot are renamed into place together, after both are written.
     with Transaction() as transaction:
         tmp = transaction.add(args.output, "-o")

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 
+from torsionkit.cli import CommandError
 from torsionkit.cli._batch import BatchSpec, add_batch_options, is_batch, run_batch
 from torsionkit.cli._common import add_stream_options
 
@@ -17,7 +18,9 @@ def register(subparsers) -> None:
         description="Concatenate trajectories (topologies must agree), keep a frame range and "
         "stride, make molecules whole, superpose, keep an atom selection, and write any format "
         "mdtraj writes. Memory is bounded by --chunk; the output appears only when the run "
-        "succeeds.",
+        "succeeds. A molecule file (.sdf, .mol, .mol2) is one molecule whose conformers are the "
+        "frames; it can also be written as .sdf (bonds between the kept atoms as they were). An "
+        "SDF of several molecules is a batch, one task per record: -o 'out/{index}.sdf'.",
         formatter_class=argparse.ArgumentDefaultsHelpFormatter,
     )
     add_stream_options(parser)
@@ -26,7 +29,7 @@ def register(subparsers) -> None:
         "--output",
         required=True,
         metavar="OUT",
-        help="output trajectory; the format follows the extension",
+        help="output trajectory; the format follows the extension (.sdf for molecule inputs)",
     )
     parser.add_argument(
         "--select",
@@ -62,13 +65,21 @@ def run(args) -> int:
     if is_batch(args):
         return run_batch(args, single=run)
     import torsionkit as tk
+    from torsionkit.cli._molecules import molecule_input, molecule_prep
     from torsionkit.io import check_output_format, check_outputs
 
-    check_output_format(args.output, "-o")
+    molecule = molecule_input(args)
+    if molecule is None or not args.output.lower().endswith(".sdf"):
+        check_output_format(args.output, "-o")
     check_outputs(
         inputs={"IN": args.inputs, "--top": args.top, "--reference": args.reference},
         outputs={"-o": args.output},
     )
+    if molecule is not None:
+        if args.reference is not None and args.superpose is None:
+            raise CommandError("--reference is only used with --superpose: give a selection")
+        print(f"torsionkit prep: {molecule_prep(args, molecule)}")
+        return 0
     summary = tk.prep(
         args.inputs,
         args.output,

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import re
+from pathlib import Path
 
 from torsionkit.cli._batch import BatchSpec, add_batch_options, is_batch, run_batch
 from torsionkit.cli._common import (
@@ -12,6 +13,7 @@ from torsionkit.cli._common import (
     load_structure,
     make_forcefield,
     parse_quartet,
+    write_structures,
 )
 from torsionkit.errors import InputError
 
@@ -23,9 +25,14 @@ examples:
       -o scan.dcd --csv scan.csv --plot scan.png
   torsionkit scan mol.pdb --torsion "4 6 8 14" --range -90 90 --relax --forcefield amber14 \\
       --csv scan.csv
+  torsionkit scan data/ligands/ibuprofen.sdf --torsion "2 4 5 6" --spacing 30 -o scan.sdf
+  torsionkit scan data/cdk2.sdf --torsion "1 2 3 4" --csv 'scans/{index}.csv' --workers 2
 
 Grid angles are -180 + k * spacing (spacing must divide 360), within --range
 LO HI if given (hi above 180 wraps: --range 150 210). Energies in kJ/mol.
+-o ending in .sdf writes one SD record per grid point, with the angles as
+properties "<label> (deg)" and the energy as torsionkit_energy_kj_mol.
+An SDF of several molecules is a batch, one task per record (see below).
 """
 
 
@@ -87,7 +94,7 @@ def register(subparsers) -> None:
     )
     add_forcefield_option(parser)
     parser.add_argument(
-        "-o", "--output", help="conformers, one frame per grid point (any mdtraj format)"
+        "-o", "--output", help="conformers, one frame per grid point (.sdf or any mdtraj format)"
     )
     parser.add_argument("--csv", help="table of angles and energies")
     parser.add_argument("--json", help="angles and energies as JSON")
@@ -157,13 +164,14 @@ def _check_outputs(args) -> None:
 def run(args) -> int | None:
     if is_batch(args):
         return run_batch(args, single=run)
+    from torsionkit.io import Transaction
     from torsionkit.scan import scan
     from torsionkit.topology import Molecule
 
     if not args.torsions:
         raise InputError("give the torsions to scan with --torsion or --named")
     _check_outputs(args)
-    frame, molecule = load_structure(args.input, args.top, args.frame)
+    frame, molecule = load_structure(args.input, args.top, args.frame, args.record)
     if molecule is None:
         molecule = Molecule.from_trajectory(frame)
     torsions = [
@@ -176,7 +184,12 @@ def run(args) -> int | None:
             f"--plot draws a 1-D profile or a 2-D heat map; this scan has {n} torsions "
             f"(write --csv or --json instead)"
         )
-    if args.output:
+    to_sdf = bool(args.output) and Path(args.output).suffix.lower() == ".sdf"
+    if to_sdf:  # bond orders for the SDF: fail now, not after the scan
+        from torsionkit import to_rdkit
+
+        to_rdkit(frame, molecule)
+    elif args.output:
         from torsionkit.scan.result import check_trajectory_path
 
         check_trajectory_path(args.output, frame)
@@ -199,8 +212,20 @@ def run(args) -> int | None:
         molecule=molecule,
         allow_large_grid=args.allow_large_grid,
     )
-    # All outputs or none: renamed into place together once every one is written.
-    result.write(output=args.output, csv=args.csv, json=args.json, plot=args.plot)
+    # All outputs or none: renamed into place together once every one is written
+    # (the SD file last, after the others are in place).
+    with Transaction() as transaction:
+        if to_sdf:
+            tmp = transaction.add(args.output, "-o")
+            properties = {
+                f"{label} (deg)": result.angles[:, t].tolist()
+                for t, label in enumerate(result.labels)
+            }
+            properties["grid_point"] = range(result.n_points)
+            write_structures(str(tmp), result.trajectory, molecule, result.energies, properties)
+        result.write(
+            output=None if to_sdf else args.output, csv=args.csv, json=args.json, plot=args.plot
+        )
     low = result.minimum
     where = ", ".join(
         f"{label}={angle:g}" for label, angle in zip(result.labels, result.angles[low], strict=True)

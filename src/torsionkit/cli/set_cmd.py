@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 
 from torsionkit.cli import CommandError
+from torsionkit.cli._batch import BatchSpec, add_batch_options, is_batch, run_batch
 from torsionkit.cli._common import (
     add_input_options,
     load_structure,
@@ -20,9 +21,11 @@ def register(subparsers) -> None:
         "set",
         help="set torsions to given angles in every frame",
         description="Set each --torsion to its --angle (degrees) in every frame and write all "
-        "frames to OUT (any format mdtraj writes). Only the moving side changes; bond lengths "
+        "frames to OUT (any format mdtraj writes, or .sdf: one record per frame or conformer). "
+        "Only the moving side changes; bond lengths "
         "and angles are kept. Atom indices are zero-based, as `torsionkit torsions` lists them. "
-        "The output appears only if the whole run succeeds.",
+        "The output appears only if the whole run succeeds. An SDF of several molecules is a "
+        "batch, one task per record.",
         formatter_class=argparse.ArgumentDefaultsHelpFormatter,
     )
     add_input_options(parser, infer_bonds=True)
@@ -51,6 +54,7 @@ def register(subparsers) -> None:
         help="which side turns: that of atom l, or the one with fewer atoms",
     )
     parser.add_argument("-o", "--output", required=True, metavar="OUT", help="output file")
+    add_batch_options(parser, BatchSpec("set", per_input={"output": "trajectory"}))
     parser.set_defaults(func=run)
 
 
@@ -68,11 +72,13 @@ def run(args) -> int:
         )
     if not all(np.isfinite(args.angle)):
         raise CommandError(f"--angle must be finite, got {args.angle}")
+    if is_batch(args):
+        return run_batch(args, single=run)
     to_sdf = args.output.lower().endswith(".sdf")
     if not to_sdf:
         check_output_format(args.output, "-o")
     check_outputs(inputs={"IN": args.input, "--top": args.top}, outputs={"-o": args.output})
-    traj, mol = load_structure(args.input, args.top, frame=None)
+    traj, mol = load_structure(args.input, args.top, frame=None, record=args.record)
     if not to_sdf:
         check_output_format(
             args.output, "-o", n_frames=traj.n_frames, has_box=traj.unitcell_vectors is not None

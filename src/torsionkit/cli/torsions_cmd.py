@@ -17,7 +17,9 @@ def register(subparsers) -> None:
         description="List the rotatable torsions of a structure: single, non-ring bonds whose "
         "atoms each have another neighbour and are not linear (RDKit's non-strict "
         "definition), with their atoms and current value in frame 0 (degrees). The index "
-        "quartets are what `torsionkit set --torsion` takes.",
+        "quartets are what `torsionkit set --torsion` takes. An SDF of several molecules gets "
+        "one table per record; a record RDKit cannot read is reported on stderr by its number "
+        "and title, and the others are listed (exit status 1).",
         formatter_class=argparse.ArgumentDefaultsHelpFormatter,
     )
     add_input_options(parser, infer_bonds=True)
@@ -45,9 +47,38 @@ def register(subparsers) -> None:
 
 
 def run(args) -> int:
+    from torsionkit.cli._common import several_molecules
+
+    if not several_molecules(args.input):
+        return _list(args, args.input, None)
+    from torsionkit.errors import TorsionkitError
+    from torsionkit.io.molfiles import iter_records
+
+    failed = 0
+    for n, record in enumerate(iter_records(args.input)):
+        title = f" ({record.title})" if record.title else ""
+        name = f"{args.input} record {record.index}{title}"
+        try:
+            if record.error is not None:
+                raise record.error
+            if n:
+                try:
+                    print(file=sys.stdout)
+                except BrokenPipeError:
+                    return _reader_left()
+            _list(args, name, record)
+        except TorsionkitError as exc:
+            failed += 1
+            print(f"torsionkit torsions: {name} failed: {exc}", file=sys.stderr)
+    return 1 if failed else 0
+
+
+def _list(args, name: str, record) -> int:
+    """The table of one molecule: `args.input`, or `record` of it, titled `name`."""
     import torsionkit as tk
 
-    traj, mol = load_structure(args.input, args.top, frame=0)  # the table is of frame 0
+    # the table is of frame 0
+    traj, mol = load_structure(args.input, args.top, frame=0, record=record)
     if mol is None:
         mol = tk.Molecule.from_trajectory(traj, infer_bonds=args.infer_bonds)
     if args.named:
@@ -60,20 +91,25 @@ def run(args) -> int:
         )
     values = tk.compute_dihedrals(traj[0], ts.quartets)[0] if len(ts) else []
     try:
-        _print_table(args, traj, mol, ts, values, sys.stdout)
+        _print_table(name, traj, mol, ts, values, sys.stdout)
     except BrokenPipeError:
-        # `torsionkit torsions big.pdb | head`: the reader left, which is not
-        # an error; point stdout at devnull so the exit-time flush stays quiet.
-        import os
-
-        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return _reader_left()
     return 0
 
 
-def _print_table(args, traj, mol, ts, values, out) -> None:
+def _reader_left() -> int:
+    """`torsionkit torsions big.pdb | head`: the reader left, which is not an error;
+    point stdout at devnull so the exit-time flush stays quiet."""
+    import os
+
+    os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+    return 0
+
+
+def _print_table(name, traj, mol, ts, values, out) -> None:
     atoms = list(traj.topology.atoms)
     print(
-        f"# {len(ts)} torsions of {args.input}: {mol.n_atoms} atoms, {len(mol.bonds)} bonds "
+        f"# {len(ts)} torsions of {name}: {mol.n_atoms} atoms, {len(mol.bonds)} bonds "
         f"({len(mol.rings)} on rings); value in frame 0, degrees",
         file=out,
     )

@@ -399,7 +399,9 @@ def write_sdf(
                 f"property {name!r} has {len(column)} values for {len(records)} records"
             )
         columns[str(name)] = [str(v) for v in column]
-    with atomic_output(path) as tmp:
+    from rdkit import rdBase
+
+    with atomic_output(path) as tmp, rdBase.BlockLogs():  # our message says it, once
         writer = Chem.SDWriter(str(tmp))
         try:
             copies: dict[int, object] = {}
@@ -412,7 +414,13 @@ def write_sdf(
                     mol = copies[key]
                     for name, column in columns.items():
                         mol.SetProp(name, column[row])
-                writer.write(mol, confId=conf_id)
+                try:
+                    writer.write(mol, confId=conf_id)
+                except Exception as exc:  # RDKit's own types (a ring it cannot kekulize)
+                    raise InputError(
+                        f"{os.fspath(path)}: record {row + 1}: RDKit cannot write it: "
+                        f"{' '.join(str(exc).split())}"
+                    ) from None
         finally:
             writer.close()
     return len(records)
