@@ -486,7 +486,12 @@ def run_batch(args, *, single) -> int:
         )
 
     seed = getattr(args, spec.seed) if spec.seed else 0
-    with batch_client(args) as client, WorkDir(work_folder_for(anchor)) as workdir:
+    # the work folder's name holds no field a task fills in ({chain}: the sampler would)
+    folder = anchor
+    for name in spec.kept_fields:
+        folder = folder.replace("{" + name + "}", name)
+    folder = work_folder_for(folder)
+    with batch_client(args) as client, WorkDir(folder) as workdir:
         common = dict(
             seed=seed,
             client=client,
