@@ -218,6 +218,34 @@ def test_sample_chains_are_the_runs_of_the_spawned_seeds(tmp_path, data_dir, cap
         np.testing.assert_allclose(logged[:, 1], alone.energies, rtol=1e-6)
 
 
+def test_sample_chains_with_checkpoints_run_alone_and_restart(tmp_path, data_dir, capsys):
+    pdb = str(data_dir / "dipeptide.pdb")
+    run = ["sample", pdb, "--chains", "2", "--stride", "100", "--seed", "4", *STERIC]
+
+    def frames(name):
+        return [load_quietly(str(tmp_path / name.format(i)), top=pdb).xyz for i in (0, 1)]
+
+    assert main([*run, "-o", str(tmp_path / "par{chain}.xtc"), "--steps", "1000"]) == 0
+    ckpt = str(tmp_path / "ck{chain}.npz")
+    assert main([*run, "-o", str(tmp_path / "half{chain}.xtc"), "--steps", "500",
+                 "--checkpoint", ckpt]) == 0  # fmt: skip
+    # as if stopped before chain 1 began: it starts from its seed on restart
+    (tmp_path / "ck1.npz").unlink()
+    rest = str(tmp_path / "rest{chain}.xtc")
+    argv = [*run, "-o", rest, "--steps", "1000", "--checkpoint", ckpt, "--restart", ckpt]
+    assert main(argv) == 0
+    whole, half, rest = frames("par{}.xtc"), frames("half{}.xtc"), frames("rest{}.xtc")
+    np.testing.assert_array_equal(half[0], whole[0][:5])  # alone = the parallel chain
+    np.testing.assert_array_equal(rest[0], whole[0][5:])  # continued from its checkpoint
+    np.testing.assert_array_equal(rest[1], whole[1])  # begun on restart
+    capsys.readouterr()
+    # both checkpoints at the end now: nothing left to do is an error, as for one chain
+    argv = [*run, "-o", str(tmp_path / "x{chain}.xtc"), "--steps", "1000", "--restart", ckpt]
+    assert main(argv) == 2
+    assert "nothing is left to do" in capsys.readouterr().err
+    assert not list(tmp_path.glob("x*"))
+
+
 def test_sample_chains_of_each_record_in_a_batch(tmp_path, library, capsys):
     out = tmp_path / "r{record}_c{chain}.sdf"
     argv = ["sample", str(library), "-o", str(out), "--chains", "2", "--steps", "200"]
@@ -233,8 +261,12 @@ def test_sample_chains_of_each_record_in_a_batch(tmp_path, library, capsys):
         (["sample", "DIP", "-o", "c.xtc", "--chains", "2"], "each of the 2 chains"),
         (["sample", "DIP", "-o", "c{chain}.xtc"], "it is for --chains K > 1"),
         (["sample", "DIP", "-o", "c{chain}.xtc", "--chains", "0"], "at least 1"),
-        (["sample", "DIP", "-o", "c{chain}.xtc", "--chains", "2", "--checkpoint", "k.npz"],
-         "--checkpoint is not supported with --chains"),
+        (["sample", "DIP", "-o", "c{chain}.xtc", "--chains", "2", "--checkpoint", "k{chain}.npz"],
+         "needs --seed"),
+        (["sample", "DIP", "-o", "c{chain}.xtc", "--chains", "2", "--checkpoint", "k.npz",
+          "--seed", "1"], "--checkpoint 'k.npz' would be written by each of the 2 chains"),
+        (["sample", "DIP", "-o", "c{chain}.xtc", "--chains", "2", "--restart", "k{chain}.npz",
+          "--seed", "1"], "does not exist"),
         (["sample", "DIP", "-o", "c{chain}.xtc", "--chains", "2", "--temperatures", "300", "400"],
          "replica exchange"),
         (["dihedrals", IBUPROFEN, IBUPROFEN, "--rotatable", "-o", "d.csv"], "not concatenated"),

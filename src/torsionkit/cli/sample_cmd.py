@@ -37,7 +37,11 @@ matching state; --restart continues that run bit for bit (its output holds
 the frames from the checkpoint on). Energies in kJ/mol.
 --chains K runs K independent chains at once (threads of one compiled loop):
 chain i is bit for bit the run seeded with child i of SeedSequence(--seed),
-and writes its own files: -o and --log must contain {chain} (0 .. K-1).
+and writes its own files: -o and --log must contain {chain} (0 .. K-1), and
+so must --checkpoint and --restart. With those, the chains run one after
+another (the parallel loop keeps no checkpoint), each with its own; --seed
+is then needed, and a restart continues every chain from its checkpoint
+(one not yet begun starts from its seed, one already done is left alone).
 An SDF of several molecules is a batch, one task per record (see below).
 """
 
@@ -107,7 +111,8 @@ def run(args) -> int:
     from torsionkit.io import check_output_format, check_outputs
     from torsionkit.sampling import BackboneShear, MonteCarlo, ReplicaExchange, SingleTorsion
 
-    if args.restart is not None and not Path(args.restart).exists():
+    restarts = [_chain_path(args.restart, i) for i in range(args.chains)]
+    if args.restart is not None and not any(Path(r).exists() for r in restarts):
         raise CommandError(f"restart file {args.restart!r} does not exist")
     to_sdf = Path(args.output).suffix.lower() == ".sdf"
     if to_sdf:
@@ -145,34 +150,43 @@ def run(args) -> int:
     if args.shear > 0:
         moves.append(BackboneShear(weight=args.shear))
     common = dict(forcefield=forcefield, step=args.step, seed=args.seed, moves=moves)
-    if args.temperatures:
-        sampler = ReplicaExchange(
-            mol, temperatures=args.temperatures, exchange_every=args.exchange_every, **common
-        )
-    else:
-        sampler = MonteCarlo(mol, temperature=args.temperature, **common)
-    results = sampler.run(
-        frame,
+    options = dict(
         n_steps=args.steps,
         stride=args.stride,
-        output=None if to_sdf else args.output,
         progress=not args.no_progress,
-        checkpoint=args.checkpoint,
         equilibrate=args.equilibrate,
-        restart=args.restart,
-        log=args.log,
-        n_chains=args.chains,
     )
+    if args.chains > 1 and (args.checkpoint or args.restart):
+        results = _chains_one_by_one(args, mol, frame, common, options, to_sdf)
+    else:
+        if args.temperatures:
+            sampler = ReplicaExchange(
+                mol, temperatures=args.temperatures, exchange_every=args.exchange_every, **common
+            )
+        else:
+            sampler = MonteCarlo(mol, temperature=args.temperature, **common)
+        results = sampler.run(
+            frame,
+            output=None if to_sdf else args.output,
+            checkpoint=args.checkpoint,
+            restart=args.restart,
+            log=args.log,
+            n_chains=args.chains,
+            **options,
+        )
     results = results if isinstance(results, list) else [results]
-    outputs = [args.output.replace("{chain}", str(i)) for i in range(len(results))]
+    outputs = [_chain_path(args.output, i) for i in range(len(results))]
     if to_sdf:  # an SD file is written whole, each record with its energy
         from torsionkit.io import Transaction
 
         with Transaction() as transaction:  # the chains' files all, or none
             for path, result in zip(outputs, results, strict=True):
-                tmp = transaction.add(path, "-o")
-                write_structures(str(tmp), result.trajectory, mol, result.energies)
+                if result is not None:
+                    tmp = transaction.add(path, "-o")
+                    write_structures(str(tmp), result.trajectory, mol, result.energies)
     for path, result in zip(outputs, results, strict=True):
+        if result is None:
+            continue
         line = (
             f"wrote {len(result.steps)} frames to {path}: {result.n_steps} steps at "
             f"{result.temperature:g} K, acceptance {result.acceptance:.3f}, "
@@ -202,11 +216,13 @@ def _check_chains(args) -> None:
         return
     if args.temperatures:
         raise CommandError("--chains is for one temperature: replica exchange runs its replicas")
-    for option in ("checkpoint", "restart"):
-        if getattr(args, option) is not None:
+    if args.checkpoint is not None or args.restart is not None:
+        named += [(o, v) for o, v in (("--checkpoint", args.checkpoint),
+                                      ("--restart", args.restart)) if v is not None]  # fmt: skip
+        if args.seed is None:
             raise CommandError(
-                f"--{option} is not supported with --chains (the chains' parallel loop keeps no "
-                f"checkpoint): run the chains as separate runs with --seed, or without --{option}"
+                "--chains with --checkpoint or --restart needs --seed: the chains not yet "
+                "begun when a run stops start from their own seeds on restart"
             )
     for option, value in named:
         if "{chain}" not in value:
@@ -214,3 +230,57 @@ def _check_chains(args) -> None:
                 f"{option} {value!r} would be written by each of the {k} chains: make it a "
                 f"pattern such as 'chain{{chain}}{Path(value).suffix}'"
             )
+
+
+def _chain_path(path, chain: int):
+    """`path` with ``{chain}`` filled in (None stays None)."""
+    return None if path is None else path.replace("{chain}", str(chain))
+
+
+def _chains_one_by_one(args, mol, frame, common: dict, options: dict, to_sdf: bool) -> list:
+    """--chains K with --checkpoint or --restart: the chains one after another.
+
+    The parallel loop keeps no checkpoint, so each chain runs alone with its
+    own checkpoint; chain i is seeded with child i of SeedSequence(--seed),
+    which makes it bit for bit chain i of the parallel run. On --restart a
+    chain continues from its checkpoint, a chain already done is left as it
+    is (None in the list), and one not yet begun starts from its seed.
+    """
+    import numpy as np
+
+    from torsionkit.cli import CommandError
+    from torsionkit.sampling import MonteCarlo, load_checkpoint
+
+    seeds = np.random.SeedSequence(args.seed).spawn(args.chains)
+    restarts, done = [], []
+    for i in range(args.chains):
+        restart = _chain_path(args.restart, i)
+        if restart is not None and not Path(restart).exists():
+            restart = None  # the stopped run never reached this chain
+        restarts.append(restart)
+        # a damaged checkpoint is refused here, with its reason; the sampler checks the rest
+        step = load_checkpoint(restart).get("step") if restart is not None else None
+        done.append(isinstance(step, int) and step >= args.steps)
+    if all(done):
+        raise CommandError(
+            f"every chain's checkpoint ({args.restart}) is at step {args.steps} or beyond: "
+            "nothing is left to do (ask for more steps)"
+        )
+    results = []
+    for i, (child, restart) in enumerate(zip(seeds, restarts, strict=True)):
+        if done[i]:
+            print(f"chain {i}: done already ({restart} is at step {args.steps} or beyond)")
+            results.append(None)
+            continue
+        sampler = MonteCarlo(mol, temperature=args.temperature, **{**common, "seed": child})
+        results.append(
+            sampler.run(
+                frame,
+                output=None if to_sdf else _chain_path(args.output, i),
+                checkpoint=_chain_path(args.checkpoint, i),
+                restart=restart,
+                log=_chain_path(args.log, i),
+                **options,
+            )
+        )
+    return results
