@@ -8,7 +8,12 @@ import sys
 from pathlib import Path
 
 from torsionkit.cli._batch import BatchSpec, add_batch_options, is_batch
-from torsionkit.cli._common import add_forcefield_option, load_frame, make_forcefield
+from torsionkit.cli._common import (
+    add_forcefield_option,
+    load_frame,
+    make_forcefield,
+    several_molecules,
+)
 
 __all__ = ["register", "run"]
 
@@ -132,21 +137,6 @@ def _molecules(args):
         yield traj[args.frame], molecule
 
 
-def _several_records(path: str) -> bool:
-    """Whether a molecule file holds more than one record (split only, not parsed)."""
-    from torsionkit.io import molfiles
-
-    ext = Path(path).suffix.lower()
-    if ext not in molfiles.MOLECULE_EXTS or not Path(path).is_file():
-        return False
-    split = molfiles._mol2_blocks if ext == ".mol2" else molfiles._sdf_blocks
-    with open(path, encoding="utf-8", errors="replace", newline="") as handle:
-        for n, _ in enumerate(split(handle), start=1):
-            if n > 1:
-                return True
-    return False
-
-
 def run(args) -> int:
     from torsionkit import Molecule, conformers, to_rdkit
     from torsionkit.cli import CommandError
@@ -156,7 +146,7 @@ def run(args) -> int:
     from torsionkit.io.molfiles import require_rdkit
 
     batch = isinstance(args.input, list) and is_batch(args)  # one plain input: a path again
-    if batch or _several_records(args.input):
+    if batch or several_molecules(args.input):
         return run_batch(args, args.input if batch else [args.input])
     _check_options(args)
     to_sdf = Path(args.output).suffix.lower() == ".sdf"
