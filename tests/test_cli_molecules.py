@@ -124,6 +124,24 @@ def test_scan_writes_one_sd_record_per_grid_point(tmp_path, capsys):
     assert [int(m.GetProp("grid_point")) for m in records] == list(range(6))
 
 
+def test_scan_of_many_records_writes_their_tables_and_sd_files(tmp_path, capsys):
+    ibuprofen = (DATA / "ligands" / "ibuprofen.sdf").read_text()
+    ibuprofen = ibuprofen if ibuprofen.rstrip().endswith("$$$$") else ibuprofen + "$$$$\n"
+    bad = "ZINC03814459\n  truncated\n\n  5  4  0  0  0  0  0  0  0  0999 V2000\n$$$$\n"
+    library = tmp_path / "library.sdf"
+    library.write_text(ibuprofen + bad + ibuprofen.replace("ibuprofen", "again", 1))
+    argv = ["scan", str(library), "--torsion", "0 1 3 4", "--spacing", "90", *STERIC]
+    sdf, table = str(tmp_path / "s{record}.sdf"), str(tmp_path / "s{record}.csv")
+    assert main([*argv, "-o", sdf, "--csv", table]) == 1
+    _bad_record_line(capsys.readouterr().err)
+    assert sorted(p.name for p in tmp_path.glob("s*.*")) == ["s1.csv", "s1.sdf", "s3.csv", "s3.sdf"]
+    for n in (1, 3):
+        rows = np.loadtxt(tmp_path / f"s{n}.csv", delimiter=",", skiprows=1)
+        records = _records(tmp_path / f"s{n}.sdf")
+        stored = [float(m.GetProp("torsionkit_energy_kj_mol")) for m in records]
+        np.testing.assert_allclose(stored, rows[:, 1], atol=1e-6)
+
+
 def test_dihedrals_of_a_molecule_use_its_own_torsions(tmp_path, capsys):
     out = tmp_path / "d.csv"
     assert main(["dihedrals", IBUPROFEN, "--rotatable", "-o", str(out)]) == 0
