@@ -245,7 +245,7 @@ def _pattern_names(option: str, pattern: str, units: list, kept: tuple = ()) -> 
     inputs = {Path(p).resolve() for p, _ in units}
     seen: dict = {}
     for name, (path, record) in zip(names, units, strict=True):
-        what = path if record is None else _record_title(path, record)
+        what = path if record is None else record.label(path)
         if name in seen:
             raise CommandError(
                 f"{option} {pattern!r} names {name} for both {seen[name]} and {what}: "
@@ -270,12 +270,6 @@ def _expand(source: str, final: str, args, spec: BatchSpec) -> list:
             for i in range(getattr(args, dest) if token in f else 1)
         ]
     return pairs
-
-
-def _record_title(path: str, record) -> str:
-    """``path record N (title)``, as a record of a batch is reported."""
-    title = f" ({record.title})" if record.title else ""
-    return f"{path} record {record.index}{title}"
 
 
 def _units(inputs: list[str]) -> list:
@@ -463,7 +457,7 @@ def run_batch(args, *, single) -> int:
         else:
             text, error = record
             payload = _Payload(single, arguments, spec, path, names, text)
-            tasks.append(Task(i, _record_title(path, text), payload, error))
+            tasks.append(Task(i, text.label(path), payload, error))
     for dest, paths in finals.items():  # each task's file keeps its final name's extension
         for task, final in zip(tasks, paths, strict=True):
             task.payload.names = {**task.payload.names, dest: Path(final).name}

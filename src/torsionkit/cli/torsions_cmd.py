@@ -56,8 +56,7 @@ def run(args) -> int:
 
     failed = 0
     for n, record in enumerate(iter_records(args.input)):
-        title = f" ({record.title})" if record.title else ""
-        name = f"{args.input} record {record.index}{title}"
+        name = record.label(args.input)
         try:
             if record.error is not None:
                 raise record.error

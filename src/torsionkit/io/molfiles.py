@@ -92,6 +92,11 @@ class MolRecord(NamedTuple):
     error: FileFormatError | None
     block: str = ""
 
+    def label(self, path) -> str:
+        """``path record N (title)``: how a record of `path` is named in reports."""
+        title = f" ({self.title})" if self.title else ""
+        return f"{os.fspath(path)} record {self.index}{title}"
+
 
 def _check_input(path) -> tuple[Path, str]:
     if not isinstance(path, (str, os.PathLike)):
