@@ -26,6 +26,21 @@ DIPEPTIDE = DATA / "dipeptide.pdb"
 N_STEPS, STRIDE = 4_000, 20
 
 
+@pytest.fixture(autouse=True)
+def ctrl_c_not_ignored():
+    """Ctrl-C raises here, and in the commands started, even under a shell that ignores it.
+
+    A background job of a shell without job control starts with SIGINT
+    ignored, and torsionkit (like Python) leaves an ignored signal ignored.
+    """
+    if signal.getsignal(signal.SIGINT) == signal.SIG_IGN:
+        signal.signal(signal.SIGINT, signal.default_int_handler)
+        yield
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
+    else:
+        yield
+
+
 @pytest.fixture(scope="module")
 def system():
     traj = md.load(str(DIPEPTIDE))
@@ -259,3 +274,43 @@ def test_full_disk_keeps_the_last_checkpoint_and_leaves_no_partial_output(
         )
     assert sorted(p.name for p in tmp_path.iterdir()) == ["ck.npz"]
     assert load_checkpoint(ck)["step"] == 2 * 100  # the two chunks written before the failure
+
+
+# The console script's own lines (``from torsionkit.cli import main``; ``sys.exit(main())``),
+# after a mark on stdout once the interpreter itself has started: its start-up
+# (site, .pth files) is Python's, before any torsionkit code can run.
+_ENTRY = (
+    "import sys; sys.stdout.write('started\\n'); sys.stdout.flush(); sys.argv[0] = 'torsionkit'\n"
+    "from torsionkit.cli import main\n"
+    "sys.exit(main())\n"
+)
+
+
+def test_ctrl_c_or_sigterm_at_any_moment_of_start_up_is_one_line_and_exit_130(tmp_path):
+    """Signals at random moments while the command imports, parses, compiles and samples."""
+    rng = random.Random(11)
+    outcomes = []
+    for trial in range(20):
+        folder = tmp_path / f"t{trial}"
+        folder.mkdir()
+        sig = signal.SIGTERM if trial % 4 == 3 else signal.SIGINT
+        argv = [sys.executable, "-c", _ENTRY, "sample", str(DIPEPTIDE), "-o", "s.dcd",
+                "--steps", "400", "--stride", "100", "--no-progress"]  # fmt: skip
+        proc = subprocess.Popen(argv, cwd=folder, stdout=subprocess.PIPE,
+                                stderr=subprocess.PIPE, text=True)  # fmt: skip
+        assert proc.stdout.readline() == "started\n"
+        time.sleep(rng.uniform(0.0, 1.5))
+        proc.send_signal(sig)
+        _, err = proc.communicate(timeout=300)
+        outcomes.append(proc.returncode)
+        assert "Traceback" not in err and "internal error" not in err, err
+        assert proc.returncode in (0, 130), (trial, sig, proc.returncode, err)
+        lines = [ln for ln in err.splitlines() if ": note: compiling" not in ln]
+        if proc.returncode == 130:
+            assert len(lines) == 1 and "interrupted" in lines[0], err
+            assert ("by SIGTERM" in lines[0]) == (sig == signal.SIGTERM), err
+        # nothing half-written: the output exists whole (a Ctrl-C after frames) or not at all
+        assert [p.name for p in folder.iterdir()] in ([], ["s.dcd"])
+        if (folder / "s.dcd").exists():
+            assert md.load(str(folder / "s.dcd"), top=str(DIPEPTIDE)).n_frames > 0
+    assert outcomes.count(130) >= 10, outcomes

@@ -1,4 +1,16 @@
-"""Ctrl-C and SIGTERM: one way to stop, and sections they cannot cut in two."""
+"""Ctrl-C and SIGTERM: one way to stop, and sections they cannot cut in two.
+
+The ``torsionkit`` command calls :func:`exit_when_interrupted` before it
+imports anything heavy: a signal then ends the process at once with one line
+and exit status 130, as there is nothing to close yet (and the same holds
+while the interpreter shuts down). Around the work, :func:`sigterm_as_interrupt`
+turns both signals into ``KeyboardInterrupt``, so outputs are closed and
+checkpoints kept; :func:`deferred_interrupts` holds them over a section that
+must not be cut in two.
+
+A signal that was ignored when the process started (``nohup``, a background
+job of a shell without job control) stays ignored.
+"""
 
 from __future__ import annotations
 
@@ -8,18 +20,57 @@ import signal
 import threading
 from collections.abc import Iterator
 
-__all__ = ["deferred_interrupts", "sigterm_as_interrupt"]
+__all__ = [
+    "EXIT_INTERRUPTED",
+    "deferred_interrupts",
+    "exit_when_interrupted",
+    "sigterm_as_interrupt",
+]
+
+#: Exit status of a command stopped by SIGINT or SIGTERM (128 + SIGINT, as a shell reports it).
+EXIT_INTERRUPTED = 130
+
+_SIGNALS = (signal.SIGINT, signal.SIGTERM)
 
 
 def _main_thread() -> bool:
     return threading.current_thread() is threading.main_thread()
 
 
+def _ignored(signum: int) -> bool:
+    return signal.getsignal(signum) == signal.SIG_IGN
+
+
+def exit_when_interrupted(prog: str = "torsionkit") -> None:
+    """From now on, SIGINT and SIGTERM end the process at once: one line on stderr, exit 130.
+
+    For a command while it starts (imports) and shuts down, when it holds no
+    open output: no ``KeyboardInterrupt`` can then surface as a traceback
+    from the middle of an import. :func:`sigterm_as_interrupt` overrides this
+    within its block. Outside the main thread this does nothing.
+    """
+    if not _main_thread():
+        return
+
+    def handler(signum, frame):
+        how = " by SIGTERM" if signum == signal.SIGTERM else ""
+        try:
+            os.write(2, f"{prog}: interrupted{how}\n".encode())
+        finally:
+            os._exit(EXIT_INTERRUPTED)
+
+    for s in _SIGNALS:
+        if not _ignored(s):
+            signal.signal(s, handler)
+
+
 @contextlib.contextmanager
 def sigterm_as_interrupt() -> Iterator[None]:
-    """Within the block, SIGTERM (what ``kill``, ``timeout`` and schedulers send) acts as Ctrl-C.
+    """Within the block, SIGINT and SIGTERM raise ``KeyboardInterrupt``.
 
-    Outputs are then closed and checkpoints kept exactly as after Ctrl-C.
+    SIGTERM is what ``kill``, ``timeout`` and schedulers send; outputs are
+    then closed and checkpoints kept exactly as after Ctrl-C (its message
+    is ``"SIGTERM"``). The handlers in place before are restored at the end.
     Outside the main thread this does nothing (signals go to the main thread).
     """
     if not _main_thread():
@@ -29,11 +80,16 @@ def sigterm_as_interrupt() -> Iterator[None]:
     def handler(signum, frame):
         raise KeyboardInterrupt("SIGTERM")
 
-    previous = signal.signal(signal.SIGTERM, handler)
+    raising = {signal.SIGINT: signal.default_int_handler, signal.SIGTERM: handler}
+    previous = {s: signal.getsignal(s) for s in _SIGNALS}
+    for s, how in raising.items():
+        if previous[s] != signal.SIG_IGN:
+            signal.signal(s, how)
     try:
         yield
     finally:
-        signal.signal(signal.SIGTERM, previous)
+        for s, how in previous.items():
+            signal.signal(s, how)
 
 
 @contextlib.contextmanager
@@ -53,7 +109,7 @@ def deferred_interrupts() -> Iterator[None]:
     def hold(signum, frame):
         caught.append(signum)
 
-    previous = {s: signal.signal(s, hold) for s in (signal.SIGINT, signal.SIGTERM)}
+    previous = {s: signal.signal(s, hold) for s in _SIGNALS if not _ignored(s)}
     try:
         yield
     finally:

@@ -12,18 +12,36 @@ itself with ``--debug``), exit status 3.
 
 from __future__ import annotations
 
-import argparse
-import datetime
-import importlib
 import os
 import sys
-import tempfile
-import traceback
-import warnings
 
-from torsionkit.errors import InputError, TorsionkitError
-from torsionkit.interrupts import sigterm_as_interrupt
-from torsionkit.notices import on_compile
+from torsionkit.interrupts import EXIT_INTERRUPTED, exit_when_interrupted, sigterm_as_interrupt
+
+
+def _started_as_the_command() -> bool:
+    """True in the ``torsionkit`` script or ``python -m torsionkit.cli``; False when imported."""
+    name = os.path.basename(sys.argv[0]) if sys.argv else ""
+    if name.split(".")[0] in ("torsionkit", "torsionkit-script"):
+        return True
+    orig = list(getattr(sys, "orig_argv", ()))
+    return "-m" in orig and orig[orig.index("-m") + 1 :][:1] == ["torsionkit.cli"]
+
+
+# First of all, before the heavy imports (numba, mdtraj, the kernels, done
+# when the subcommands are registered): a Ctrl-C or SIGTERM while the command
+# starts or shuts down is one line and exit 130, never a traceback.
+if _started_as_the_command():
+    exit_when_interrupted()
+
+import argparse  # noqa: E402
+import datetime  # noqa: E402
+import importlib  # noqa: E402
+import tempfile  # noqa: E402
+import traceback  # noqa: E402
+import warnings  # noqa: E402
+
+from torsionkit.errors import InputError, TorsionkitError  # noqa: E402
+from torsionkit.notices import on_compile  # noqa: E402
 
 __all__ = ["main"]
 
@@ -33,7 +51,7 @@ _SUBCOMMANDS = ("torsions", "set", "dihedrals", "scan", "sample", "conformers", 
 
 
 #: Exit statuses of the command.
-EXIT_OK, EXIT_SOME_FAILED, EXIT_USAGE, EXIT_INTERNAL, EXIT_INTERRUPTED = 0, 1, 2, 3, 130
+EXIT_OK, EXIT_SOME_FAILED, EXIT_USAGE, EXIT_INTERNAL = 0, 1, 2, 3
 
 
 class CommandError(InputError):
@@ -78,8 +96,19 @@ def main(argv: list[str] | None = None) -> int:
     """Run the command line; returns the exit status.
 
     0: success; 1: a batch in which some tasks failed; 2: bad input or a bad
-    command line; 3: an internal error (a bug); 130: interrupted.
+    command line; 3: an internal error (a bug); 130: interrupted (Ctrl-C or
+    SIGTERM, at any moment: one line, no traceback).
     """
+    try:
+        with sigterm_as_interrupt():
+            return _main(argv)
+    except KeyboardInterrupt as exc:  # while importing, parsing, or between the steps
+        how = f" by {exc}" if str(exc) else ""
+        print(f"torsionkit: interrupted{how}", file=sys.stderr)
+        return EXIT_INTERRUPTED
+
+
+def _main(argv: list[str] | None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     if getattr(args, "func", None) is None:
@@ -97,7 +126,7 @@ def main(argv: list[str] | None = None) -> int:
         )
 
     try:
-        with sigterm_as_interrupt(), on_compile(compiling), warnings.catch_warnings():
+        with on_compile(compiling), warnings.catch_warnings():
             warnings.showwarning = _one_line_warning(args.command)
             result = args.func(args)
     except KeyboardInterrupt as exc:
