@@ -314,3 +314,70 @@ def test_ctrl_c_or_sigterm_at_any_moment_of_start_up_is_one_line_and_exit_130(tm
         if (folder / "s.dcd").exists():
             assert md.load(str(folder / "s.dcd"), top=str(DIPEPTIDE)).n_frames > 0
     assert outcomes.count(130) >= 10, outcomes
+
+
+# --------------------------------------------- the outputs of a run, one group
+
+
+def _group_run(system, tmp_path, **kwargs):
+    traj, mol, ff = system
+    return MonteCarlo(mol, ff, seed=5).run(
+        traj, 400, stride=STRIDE, output=tmp_path / "s.dcd", log=tmp_path / "s.csv",
+        checkpoint=tmp_path / "ck.npz", progress=False, **kwargs,
+    )  # fmt: skip
+
+
+@pytest.mark.parametrize("existing", [False, True])
+@pytest.mark.parametrize("where", ["first-rename", "second-rename", "log-close"])
+def test_trajectory_and_log_of_a_run_appear_together_or_not_at_all(
+    system, tmp_path, monkeypatch, where, existing
+):
+    import torsionkit.io.atomic as atomic
+    from torsionkit.sampling.reporters import CSVLog
+
+    if existing:
+        (tmp_path / "s.dcd").write_bytes(b"old trajectory")
+        (tmp_path / "s.csv").write_text("old log")
+    real_replace, renames = os.replace, []
+
+    def replace(src, dst):
+        if str(dst).endswith((".dcd", ".csv")) and "-old" not in str(src):
+            renames.append(dst)
+            if len(renames) == {"first-rename": 1, "second-rename": 2}.get(where):
+                raise OSError(28, "No space left on device")
+        return real_replace(src, dst)
+
+    def close(self, complete=True):
+        raise OSError(5, "Input/output error")
+
+    monkeypatch.setattr(atomic.os, "replace", replace)
+    if where == "log-close":
+        monkeypatch.setattr(CSVLog, "close", close)
+    with pytest.raises(OSError):
+        _group_run(system, tmp_path)
+    left = sorted(p.name for p in tmp_path.iterdir())
+    assert left == (["ck.npz", "s.csv", "s.dcd"] if existing else ["ck.npz"])
+    if existing:
+        assert (tmp_path / "s.dcd").read_bytes() == b"old trajectory"
+        assert (tmp_path / "s.csv").read_text() == "old log"
+
+
+def test_trajectory_log_and_checkpoint_agree_after_ctrl_c_in_the_commit(
+    system, tmp_path, monkeypatch
+):
+    import torsionkit.io.atomic as atomic
+
+    real_replace = os.replace
+
+    def replace(src, dst):
+        if str(dst).endswith(".dcd"):  # the final commit, between its two renames
+            os.kill(os.getpid(), signal.SIGINT)
+        return real_replace(src, dst)
+
+    monkeypatch.setattr(atomic.os, "replace", replace)
+    with pytest.raises(KeyboardInterrupt):
+        _group_run(system, tmp_path)
+    frames = md.load(str(tmp_path / "s.dcd"), top=str(DIPEPTIDE)).n_frames
+    rows = (tmp_path / "s.csv").read_text().splitlines()[1:]
+    assert frames == len(rows) == load_checkpoint(tmp_path / "ck.npz")["step"] // STRIDE == 20
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["ck.npz", "s.csv", "s.dcd"]

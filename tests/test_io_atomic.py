@@ -142,3 +142,52 @@ def test_stale_temporaries_of_a_killed_run_are_removed(work, capsys):
     assert not stale.exists() and not extra.exists()
     assert alive.exists() and other.exists()
     assert remove_stale_temporaries(work / "out.dcd") == []
+
+
+def _failing_rename(monkeypatch, at: int):
+    """os.replace in the commit fails at call number `at` (1-based), as on a full disk."""
+    import torsionkit.io.atomic as atomic
+
+    real, calls = os.replace, []
+
+    def replace(src, dst):
+        calls.append(str(dst))
+        if len(calls) == at and ".tktmp-" in str(src) and "-old" not in str(src):
+            raise OSError(28, "No space left on device")
+        return real(src, dst)
+
+    monkeypatch.setattr(atomic.os, "replace", replace)
+    return calls
+
+
+@pytest.mark.parametrize("existing", [False, True])
+def test_a_rename_failing_in_the_commit_undoes_the_ones_before(tmp_path, monkeypatch, existing):
+    a, b, c = tmp_path / "a.csv", tmp_path / "b.dcd", tmp_path / "c.json"
+    if existing:
+        for path in (a, b, c):
+            path.write_text(f"old {path.name}")
+    before = {p.name: p.read_text() for p in tmp_path.iterdir()}
+    _failing_rename(monkeypatch, at=3)  # a and b are renamed, c fails
+    with pytest.raises(OSError, match="No space left"), Transaction() as out:
+        for path in (a, b, c):
+            out.add(path).write_text(f"new {path.name}")
+    # all as before: old contents back, no new file, no temporary or kept link
+    assert {p.name: p.read_text() for p in tmp_path.iterdir()} == before
+
+
+def test_ctrl_c_during_the_commit_waits_until_every_output_is_renamed(tmp_path, monkeypatch):
+    import signal
+
+    import torsionkit.io.atomic as atomic
+
+    real = os.replace
+
+    def replace(src, dst):
+        os.kill(os.getpid(), signal.SIGINT)  # lands between the renames of the group
+        return real(src, dst)
+
+    monkeypatch.setattr(atomic.os, "replace", replace)
+    with pytest.raises(KeyboardInterrupt), Transaction() as out:
+        for name in ("a.csv", "b.dcd"):
+            out.add(tmp_path / name).write_text(name)
+    assert names(tmp_path) == ["a.csv", "b.dcd"]

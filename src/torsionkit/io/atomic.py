@@ -7,6 +7,13 @@ removed, before the work; when the block succeeds every temporary is renamed
 onto its target, and on any failure (or interruption) every temporary is
 removed, so a failed run leaves no output, whole or partial.
 
+The renames of one transaction are one group: Ctrl-C and SIGTERM wait until
+all are done, and if one fails (a full disk, a folder made read-only meanwhile)
+the targets already renamed are put back as they were, so the outputs are all
+new or all as before. The old file of each target is kept as a hard link
+until the group is done (a file system without hard links gets the renames
+without that undo).
+
 Temporaries are named ``.<target name>.tktmp-<pid>-<random><ext>``. A process
 killed outright (SIGKILL) cannot remove its own; the next run writing the
 same target removes those whose process is gone.
@@ -21,6 +28,7 @@ from collections.abc import Iterator
 from pathlib import Path
 
 from torsionkit.errors import InputError, InputFileNotFoundError
+from torsionkit.interrupts import deferred_interrupts
 from torsionkit.io import mdtraj_compat as compat
 
 __all__ = ["Transaction", "atomic_output", "check_output_path", "remove_stale_temporaries"]
@@ -130,11 +138,28 @@ class Transaction:
         return tmp
 
     def commit(self) -> None:
-        """Rename every temporary that was written onto its target."""
+        """Rename every temporary that was written onto its target, all or none.
+
+        Raises
+        ------
+        OSError
+            If a rename fails; the targets renamed before it are then restored
+            (or removed, where there was none), and every temporary is removed.
+        """
         try:
-            for target, tmp in self._temps.items():
-                if tmp.exists():
-                    os.replace(tmp, target)
+            with deferred_interrupts():  # Ctrl-C waits until the group is renamed (or undone)
+                done: list[_Rename] = []
+                try:
+                    for target, tmp in self._temps.items():
+                        if os.path.lexists(tmp):
+                            done.append(_Rename(target, tmp))
+                            done[-1].run()
+                except BaseException:
+                    for rename in reversed(done):
+                        rename.undo()
+                    raise
+                for rename in done:
+                    rename.forget_old()
         finally:
             self.abort()
 
@@ -154,6 +179,40 @@ class Transaction:
             self.commit()
         else:
             self.abort()
+
+
+class _Rename:
+    """One rename of a commit, and its undo: the old file is kept as a hard link meanwhile."""
+
+    def __init__(self, target: Path, tmp: Path):
+        self.target, self.tmp, self.replaced = target, tmp, False
+        self.had_old = os.path.lexists(target)
+        self.old: Path | None = None
+        if self.had_old:
+            old = tmp.parent / f"{tmp.stem}-old{tmp.suffix}"  # a name stale clean-up knows
+            try:
+                os.link(target, old, follow_symlinks=False)
+                self.old = old
+            except OSError:  # no hard links on this file system: no undo for this one
+                pass
+
+    def run(self) -> None:
+        os.replace(self.tmp, self.target)
+        self.replaced = True
+
+    def undo(self) -> None:
+        with contextlib.suppress(OSError):
+            if not self.replaced:  # the target is still the old file
+                self.forget_old()
+            elif self.old is not None:
+                os.replace(self.old, self.target)  # the old file back
+            elif not self.had_old:
+                os.unlink(self.target)
+
+    def forget_old(self) -> None:
+        if self.old is not None:
+            with contextlib.suppress(OSError):
+                os.unlink(self.old)
 
 
 @contextlib.contextmanager

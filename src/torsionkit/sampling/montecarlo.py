@@ -34,6 +34,7 @@ from torsionkit._validation import as_coordinates, as_finite_scalar, describe
 from torsionkit.constants import MOLAR_GAS_CONSTANT
 from torsionkit.errors import InputError, InputTypeError
 from torsionkit.interrupts import deferred_interrupts
+from torsionkit.io.atomic import Transaction
 from torsionkit.io.stream import describe_atom
 from torsionkit.kernels import montecarlo as _mc
 from torsionkit.sampling.checkpoint import load_checkpoint, restore_generator, save_checkpoint
@@ -459,15 +460,15 @@ class MonteCarlo:
         chunk = self._chunk_steps(stride)
         step_deg = float(min(self.step * scale, 180.0))
 
-        sinks = []
+        sinks, files = [], Transaction()
         kept_xyz, kept_steps, kept_e = [], [], []
         writer = None
-        with _closed_at_end(sinks):
+        with _closed_at_end(sinks, files):
             if output is not None:
-                writer = TrajectoryWriter(output, self.mol.topology)
+                writer = TrajectoryWriter(output, self.mol.topology, transaction=files)
                 sinks.append(writer)
             if log is not None:
-                sinks.append(CSVLog(log, {"temperature": self.temperature}))
+                sinks.append(CSVLog(log, {"temperature": self.temperature}, transaction=files))
             sinks.extend(reporters)
             sinks.append(ProgressBar(n_steps, done, disable=not progress))
             while done < n_steps:
@@ -542,13 +543,13 @@ class MonteCarlo:
         kept_xyz = [[] for _ in range(k)]
         kept_steps, kept_e = [], [[] for _ in range(k)]
         done = 0
-        sinks = []
-        with _closed_at_end(sinks):
+        sinks, files = [], Transaction()
+        with _closed_at_end(sinks, files):
             for path in paths.get("output", ()):
-                writers.append(TrajectoryWriter(path, self.mol.topology))
+                writers.append(TrajectoryWriter(path, self.mol.topology, transaction=files))
                 sinks.append(writers[-1])
             for path in paths.get("log", ()):
-                logs.append(CSVLog(path, {"temperature": self.temperature}))
+                logs.append(CSVLog(path, {"temperature": self.temperature}, transaction=files))
                 sinks.append(logs[-1])
             bar = ProgressBar(n_steps * k, 0, disable=not progress, desc=f"sampling {k} chains")
             sinks.append(bar)
@@ -704,30 +705,40 @@ class MonteCarlo:
 
 
 @contextlib.contextmanager
-def _closed_at_end(sinks: list):
-    """Close every sink in `sinks` (filled in the block) when the block ends.
+def _closed_at_end(sinks: list, files: Transaction):
+    """Close every sink in `sinks` (filled in the block) and commit `files` when the block ends.
 
-    Complete on success and on Ctrl-C (the outputs keep every frame written
-    so far); discarded on any other error, so no partial output is left.
+    `files` is the one transaction of the run's outputs (trajectories and
+    logs): they are renamed into place together, all or none. Complete on
+    success and on Ctrl-C (the outputs keep every frame written so far, and
+    the checkpoint, rewritten after every chunk, matches them); discarded on
+    any other error, so no partial output is left (the last checkpoint stays,
+    for a restart).
     """
     try:
         yield
     except KeyboardInterrupt:
-        _close(sinks, True)
+        _close(sinks, files, True)
         raise
     except BaseException:
-        _close(sinks, False)
+        _close(sinks, files, False)
         raise
-    _close(sinks, True)
+    _close(sinks, files, True)
 
 
-def _close(sinks, complete: bool) -> None:
+def _close(sinks, files: Transaction, complete: bool) -> None:
+    """Close the sinks, then rename their files as one group if all closed (else none)."""
     error = None
-    for sink in sinks:
-        try:
-            sink.close(complete)
-        except Exception as exc:  # close the others first, then report
-            error = error or exc
+    with deferred_interrupts():  # a second Ctrl-C must not split the outputs
+        for sink in sinks:
+            try:
+                sink.close(complete and error is None)
+            except Exception as exc:  # close the others first, then report
+                error = error or exc
+        if complete and error is None:
+            files.commit()
+        else:
+            files.abort()
     if error is not None and complete:
         raise error
 

@@ -16,6 +16,12 @@ when the run ends. They are flushed after every chunk, and a run stopped by
 KeyboardInterrupt (Ctrl-C) still closes and renames them, so the output is a
 valid trajectory of the frames written so far. Only a run that fails with an
 error removes its temporary files and leaves the target as it was.
+
+The file sinks of one run share one :class:`torsionkit.io.Transaction`
+(``transaction=``): ``close`` then only finishes the file, and the owner of
+the transaction (:meth:`MonteCarlo.run`) renames them all together once every
+sink closed, so the trajectory and the log are both new or both as before.
+Without one, each sink renames its own file when it closes.
 """
 
 from __future__ import annotations
@@ -103,6 +109,9 @@ class TrajectoryWriter(Reporter):
         writer of torsionkit applies.
     topology : mdtraj.Topology
         Topology of the frames (written into formats that hold one).
+    transaction : torsionkit.io.Transaction, optional
+        Shared with the other outputs of the run, which its owner commits;
+        by default the writer renames its file itself when it closes.
 
     Raises
     ------
@@ -116,7 +125,13 @@ class TrajectoryWriter(Reporter):
         If the directory of `path` does not exist.
     """
 
-    def __init__(self, path: str | os.PathLike, topology: md.Topology):
+    def __init__(
+        self,
+        path: str | os.PathLike,
+        topology: md.Topology,
+        *,
+        transaction: Transaction | None = None,
+    ):
         target = os.fspath(path)
         ext = formats.check_output_format(target, has_box=False)
         if ext in formats.SINGLE_FRAME:
@@ -126,7 +141,8 @@ class TrajectoryWriter(Reporter):
             )
         self.topology = topology
         self._target = Path(target)
-        self._transaction = Transaction()
+        self._own = transaction is None
+        self._transaction = Transaction() if self._own else transaction
         self._writer = ChunkWriter(self._transaction.add(target), target)
         self.n_frames = 0
 
@@ -154,12 +170,9 @@ class TrajectoryWriter(Reporter):
             else:
                 writer.abort()
         except BaseException:
-            self._transaction.abort()
+            _finish(self._transaction, self._own, False)
             raise
-        if complete:
-            self._transaction.commit()
-        else:
-            self._transaction.abort()
+        _finish(self._transaction, self._own, complete)
 
 
 class CSVLog(Reporter):
@@ -171,12 +184,21 @@ class CSVLog(Reporter):
         Output file (written beside, then renamed onto it).
     extra : dict, optional
         Further constant columns, e.g. ``{"temperature": 300.0}``.
+    transaction : torsionkit.io.Transaction, optional
+        As for :class:`TrajectoryWriter`.
     """
 
     columns = ("step", "energy_kj_mol", "acceptance", "step_size_deg")
 
-    def __init__(self, path: str | os.PathLike, extra: dict | None = None):
-        self._transaction = Transaction()
+    def __init__(
+        self,
+        path: str | os.PathLike,
+        extra: dict | None = None,
+        *,
+        transaction: Transaction | None = None,
+    ):
+        self._own = transaction is None
+        self._transaction = Transaction() if self._own else transaction
         tmp = self._transaction.add(path, "log")
         self._extra = dict(extra or {})
         self._handle = open(tmp, "w", newline="")  # noqa: SIM115 - open across chunks
@@ -201,12 +223,22 @@ class CSVLog(Reporter):
             return
         try:
             self._handle.close()
+        except BaseException:
+            _finish(self._transaction, self._own, False)
+            raise
         finally:
             self._handle = None
-            if complete:
-                self._transaction.commit()
-            else:
-                self._transaction.abort()
+        _finish(self._transaction, self._own, complete)
+
+
+def _finish(transaction: Transaction, own: bool, complete: bool) -> None:
+    """End a sink's own transaction (rename or remove its file); a shared one is its owner's."""
+    if not own:
+        return
+    if complete:
+        transaction.commit()
+    else:
+        transaction.abort()
 
 
 class ProgressBar(Reporter):
