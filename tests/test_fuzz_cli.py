@@ -28,3 +28,59 @@ def test_fuzzed_command_lines_meet_the_bad_input_contract():
         for o in bad
     )
     assert not bad, f"{len(bad)} of {len(outcomes)} cases broke the contract:\n{report}"
+
+
+# ------------------------------------------- one test per class the long run found
+
+
+@pytest.fixture
+def work(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    return tmp_path
+
+
+def _clean_error(capsys, argv, needle):
+    from torsionkit.cli import main
+
+    code = main(argv)
+    err = capsys.readouterr().err
+    assert code == 2, err
+    lines = [ln for ln in err.splitlines() if ln.strip() and ": note: " not in ln]
+    assert len(lines) == 1 and needle in lines[0], err
+
+
+@pytest.mark.parametrize("tail", ["CONECT ", "CONECT    "])
+@pytest.mark.parametrize("command", ["torsions", "conformers"])
+def test_a_pdb_cut_inside_a_conect_record_is_one_line_naming_it(work, capsys, tail, command):
+    # --n 2000 --seed 7, case 1023: mdtraj's IndexError on "CONECT" with no atom serial
+    text = (fuzz_cli.DATA / "dipeptide.pdb").read_text()
+    cut = text[: text.index("CONECT")] + tail
+    (work / "in.pdb").write_text(cut)
+    before = sorted(p.name for p in work.iterdir())
+    argv = [command, "in.pdb"] + (["-o", "out.sdf", "-n", "2", "--no-progress"]
+                                  if command == "conformers" else [])  # fmt: skip
+    line = cut.count("\n") + 1
+    _clean_error(capsys, argv, f"in.pdb, line {line}: CONECT record has no atom serial")
+    assert sorted(p.name for p in work.iterdir()) == before
+
+
+def test_a_last_conect_line_without_newline_reads(work, capsys):
+    from torsionkit.cli import main
+
+    text = (fuzz_cli.DATA / "dipeptide.pdb").read_text()
+    (work / "in.pdb").write_text(text[: text.index("CONECT")] + "CONECT    1    2")
+    assert main(["torsions", "in.pdb"]) == 0, capsys.readouterr().err
+
+
+@pytest.mark.parametrize("command", ["dihedrals", "prep"])
+def test_a_huge_chunk_reads_in_chunks_sized_by_memory(work, capsys, command):
+    # cases 1555 and 1634: --chunk 1e12 had mdtraj allocate 62 PiB for one chunk
+    from torsionkit.cli import main
+
+    out = "out.csv" if command == "dihedrals" else "out.xtc"
+    argv = [command, str(fuzz_cli.DATA / "solvated.xtc"), "--top",
+            str(fuzz_cli.DATA / "solvated.pdb"), "-o", out, "--chunk", "1000000000000"]  # fmt: skip
+    if command == "dihedrals":
+        argv.append("--rotatable")
+    assert main(argv) == 0, capsys.readouterr().err
+    assert (work / out).stat().st_size > 0

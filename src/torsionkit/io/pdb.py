@@ -87,6 +87,14 @@ def _check_coordinate_line(line: str, lineno: int, path: str) -> None:
             )
 
 
+def _check_conect_line(line: str, lineno: int, path: str) -> None:
+    """A CONECT record names its atom in columns 7-11 (mdtraj fails on one that does not)."""
+    if not line[6:11].strip():
+        raise PDBFormatError(
+            f"{path}, line {lineno}: CONECT record has no atom serial (columns 7-11)"
+        )
+
+
 class _PDBModels:
     """Iterate over the models of a PDB file: (coordinate lines, their line numbers)."""
 
@@ -104,6 +112,8 @@ class _PDBModels:
             record = line[:6]
             if in_first:
                 self.header.append(line)
+                if record == "CONECT":
+                    _check_conect_line(line, lineno, self.path)
             if record in _COORD_RECORDS:
                 if len(line.rstrip("\r\n")) < 54:
                     _check_coordinate_line(line, lineno, self.path)
@@ -121,7 +131,12 @@ class _PDBModels:
 def _conect_lines(path: str, header: list[str]) -> list[str]:
     """CONECT records after the first model (files put them after the last one)."""
     skip = len(header)
-    return [line for number, line in _lines(path) if number > skip and line.startswith("CONECT")]
+    conect = []
+    for number, line in _lines(path):
+        if number > skip and line.startswith("CONECT"):
+            _check_conect_line(line, number, path)
+            conect.append(line)
+    return conect
 
 
 def _load_text(lines, path: str, what: str, prefix: str) -> md.Trajectory:
@@ -129,7 +144,8 @@ def _load_text(lines, path: str, what: str, prefix: str) -> md.Trajectory:
     fd, tmp = tempfile.mkstemp(suffix=".pdb", prefix=prefix)
     try:
         with os.fdopen(fd, "w", encoding="utf-8") as handle:
-            handle.writelines(lines)
+            # every line ends with a newline: mdtraj cuts the last character of each
+            handle.writelines(ln if ln.endswith("\n") else ln + "\n" for ln in lines)
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
             return md.load_pdb(tmp)
@@ -148,8 +164,14 @@ def _load_first_model(header: list[str], path: str) -> md.Trajectory:
 
 def _load_whole(path: str) -> md.Trajectory:
     """mdtraj's reading of the whole file, from decoded text (no byte-order mark)."""
-    lines = (line for _, line in _lines(path))
-    return _load_text(lines, path, "it", ".torsionkit-whole-")
+
+    def lines():
+        for number, line in _lines(path):
+            if line.startswith("CONECT"):
+                _check_conect_line(line, number, path)
+            yield line
+
+    return _load_text(lines(), path, "it", ".torsionkit-whole-")
 
 
 def pdb_topology(path: str) -> md.Topology:

@@ -21,6 +21,7 @@ from dataclasses import dataclass
 import mdtraj as md
 import numpy as np
 
+from torsionkit import config
 from torsionkit._validation import describe
 from torsionkit.errors import FileFormatError, InputError, InputTypeError, TorsionkitError
 from torsionkit.io import mdtraj_compat as compat
@@ -166,6 +167,9 @@ def iter_chunks(path, topology: md.Topology, chunk: int) -> Iterator[md.Trajecto
             yield traj
         return
     kwargs = {} if ext in compat.topology_extensions() else {"top": topology}
+    # mdtraj's readers allocate `chunk` frames up front: never more than memory for
+    # READ_CHUNK_BYTES (a --chunk of 1e12 frames would ask for petabytes)
+    chunk = min(chunk, max(1, config.READ_CHUNK_BYTES // (12 * max(1, topology.n_atoms))))
     n_file = _header_atoms(path, ext)
     if n_file is not None and n_file != topology.n_atoms:
         raise InputError(
