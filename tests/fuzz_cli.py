@@ -322,7 +322,8 @@ def generate(n: int, seed: int, cache: Path) -> list[tuple[Case, dict[str, bytes
                 "unknown-format": "x.rst7" if old.endswith((".xtc", ".dcd")) else "x.qqq",
             }[special]
             argv = [bad if a == old else a for a in argv]
-            outputs = outputs[1:]
+            # a one-frame input makes a valid restart file: then it is the output
+            outputs = outputs[1:] + ([bad] if bad.endswith(".rst7") else [])
             what = f"output {old} -> {bad}"
         elif kind == "same-file":
             # an output that is an input, spelled differently
@@ -457,6 +458,12 @@ def _check_output(path: Path, case: Case, folder: Path) -> str:
     os.dup2(quiet, 1)  # mdtraj's DCD plugin prints on the C-level stdout
     try:
         top = folder / (case.top or case.inputs[0])
+        if top.suffix == ".sdf":  # mdtraj reads no SDF: the topology torsionkit made of it
+            from torsionkit import from_rdkit
+            from torsionkit.io.molfiles import read_molecules
+
+            top = from_rdkit(next(read_molecules(str(top))))[0].topology
+            return _finite(md.load(str(path), top=top))
         if top.suffix == ".pdb" and top.read_bytes().startswith(b"\xef\xbb\xbf"):
             # mdtraj drops the first atom of a PDB that starts with a UTF-8 BOM;
             # torsionkit keeps it, so read back against the file without the mark.
@@ -470,9 +477,13 @@ def _check_output(path: Path, case: Case, folder: Path) -> str:
         os.dup2(saved, 1)
         os.close(saved)
         os.close(quiet)
-    if not np.isfinite(traj.xyz).all():
-        return "non-finite coordinates"
-    return ""
+    return _finite(traj)
+
+
+def _finite(traj) -> str:
+    import numpy as np
+
+    return "" if np.isfinite(traj.xyz).all() else "non-finite coordinates"
 
 
 def _is_note(line: str) -> bool:
