@@ -191,3 +191,13 @@ def test_ctrl_c_during_the_commit_waits_until_every_output_is_renamed(tmp_path, 
         for name in ("a.csv", "b.dcd"):
             out.add(tmp_path / name).write_text(name)
     assert names(tmp_path) == ["a.csv", "b.dcd"]
+
+
+def test_one_transaction_refuses_two_outputs_to_one_file(tmp_path):
+    # the sampler's trajectory and log share one transaction: one file for both would mix them
+    (tmp_path / "sub").mkdir()
+    same = r"log .* is the same file as output"
+    with pytest.raises(ValueError, match=same), Transaction() as out:
+        out.add(tmp_path / "s.dcd", "output")
+        out.add(tmp_path / "sub" / ".." / "s.dcd", "log")
+    assert names(tmp_path) == ["sub"]

@@ -107,6 +107,7 @@ class Transaction:
 
     def __init__(self):
         self._temps: dict[Path, Path] = {}
+        self._keys: dict[Path, tuple] = {}  # target -> (file identity, name)
 
     def add(self, path: str | os.PathLike, name: str = "output") -> Path:
         """Check `path` and return the temporary path to write instead.
@@ -114,13 +115,22 @@ class Transaction:
         Raises
         ------
         FileNotFoundError, ValueError
-            As :func:`check_output_path`.
+            As :func:`check_output_path`; ValueError also if `path` names the
+            same file as an output added before (by file identity).
         OSError
             If no file can be created in the folder (read-only, full, ...).
         """
+        from torsionkit.io.paths import file_identity  # paths imports this module
+
         target = check_output_path(path, name)
-        if target in self._temps:
-            return self._temps[target]
+        key = file_identity(target)
+        for other, (other_key, other_name) in self._keys.items():
+            if key == other_key:  # two writers on one temporary would mix their bytes
+                raise InputError(
+                    f"{name} {str(target)!r} is the same file as {other_name} {str(other)!r}: "
+                    "write each output to a file of its own"
+                )
+        self._keys[target] = (key, name)
         remove_stale_temporaries(target)
         suffix = compat.extension(target) or target.suffix or ".tmp"
         token = secrets.token_hex(4)
@@ -169,7 +179,7 @@ class Transaction:
             for leftover in [tmp, *tmp.parent.glob(tmp.name + ".*")]:
                 with contextlib.suppress(FileNotFoundError, IsADirectoryError):
                     leftover.unlink()
-        self._temps = {}
+        self._temps, self._keys = {}, {}
 
     def __enter__(self) -> Transaction:
         return self
