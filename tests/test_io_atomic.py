@@ -6,6 +6,7 @@ import os
 import shutil
 import subprocess
 import sys
+from pathlib import Path
 
 import pytest
 
@@ -114,12 +115,18 @@ def test_transaction_renames_all_or_removes_all(tmp_path):
     assert a.read_text() == "a" and names(tmp_path) == ["a.csv", "b.dcd"]
 
 
-def test_unwritable_folder_fails_before_the_work(tmp_path):
-    if os.geteuid() == 0:
-        pytest.skip("root writes into read-only folders")
+def test_unwritable_folder_fails_before_the_work(tmp_path, monkeypatch):
     ro = tmp_path / "ro"
     ro.mkdir()
     ro.chmod(0o500)
+    if os.geteuid() == 0:
+        # Root writes into read-only folders: the folder refuses as a read-only mount would.
+        def refusing_open(path, *args, **kwargs):
+            if Path(path).parent == ro:
+                raise PermissionError(13, "Permission denied", str(path))
+            return open(path, *args, **kwargs)
+
+        monkeypatch.setattr("torsionkit.io.atomic.open", refusing_open, raising=False)
     try:
         with pytest.raises(PermissionError):
             Transaction().add(ro / "s.csv")
