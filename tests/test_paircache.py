@@ -44,15 +44,13 @@ def ordinary(xyz, sigma, epsilon, charge, exceptions):
 
 
 def rows(params):
-    """The per-atom rows of the exception graph: (offsets, partners)."""
-    return params.exc_offsets, params.exc_partner
+    """The cache kernels' leading arguments: exception rows and the pair form's scalars."""
+    p = params
+    return p.exc_offsets, p.exc_partner, p.pair_form, p.coulomb, p.elec_buffer, p.elec_power
 
 
 def cache_of(params, xyz):
-    p = params
-    return kcache.pair_cache(
-        p.half_sigma, p.sqrt_eps, p.charge, p.exc_offsets, p.exc_partner, p.coulomb, xyz
-    )
+    return kcache.pair_cache(params, xyz)
 
 
 @settings(max_examples=25, deadline=None)
@@ -68,9 +66,7 @@ def test_cached_delta_equals_reference_and_accept_updates_the_cache(seed, n, ang
     moved[moving] = rotate(xyz[moving], xyz[0], rng.normal(size=3), angle)
     matrix, cols = cache_of(params, xyz)
     after = np.empty((moving.size, cols.shape[1]))
-    got = kcache.delta_pairs_cached(
-        *rows(params), COULOMB, moving, mask, moved[moving], matrix, cols, after
-    )
+    got = kcache.delta_pairs_cached(*rows(params), moving, mask, moved[moving], matrix, cols, after)
     want = ordinary(moved, sigma, epsilon, charge, exceptions) - ordinary(
         xyz, sigma, epsilon, charge, exceptions
     )
@@ -78,7 +74,7 @@ def test_cached_delta_equals_reference_and_accept_updates_the_cache(seed, n, ang
     assert abs(got - want) <= 1e-12 * scale
     np.testing.assert_array_equal(cols[6, :n], 1.0)  # weights restored
     # Accepting brings the cache to what a fresh one of the moved frame holds, bit for bit.
-    kcache.accept_pairs(*rows(params), COULOMB, moving, mask, moved[moving], matrix, cols, after)
+    kcache.accept_pairs(*rows(params), moving, mask, moved[moving], matrix, cols, after)
     fresh_matrix, fresh_cols = cache_of(params, moved)
     np.testing.assert_array_equal(matrix, fresh_matrix)
     np.testing.assert_array_equal(cols, fresh_cols)
@@ -94,9 +90,7 @@ def test_a_move_to_the_same_place_gives_exactly_zero(seed):
     mask[moving] = 1
     matrix, cols = cache_of(params, xyz)
     after = np.empty((moving.size, cols.shape[1]))
-    same = kcache.delta_pairs_cached(
-        *rows(params), COULOMB, moving, mask, xyz[moving], matrix, cols, after
-    )
+    same = kcache.delta_pairs_cached(*rows(params), moving, mask, xyz[moving], matrix, cols, after)
     assert same == 0.0
 
 
@@ -110,7 +104,7 @@ def test_refresh_rows_after_any_motion(seed):
     atoms = rng.choice(30, size=7, replace=False).astype(np.int64)
     moved = xyz.copy()
     moved[atoms] += rng.normal(scale=0.1, size=(7, 3))  # not rigid
-    kcache.refresh_rows(*rows(params), COULOMB, moved, atoms, matrix, cols)
+    kcache.refresh_rows(*rows(params), moved, atoms, matrix, cols)
     fresh_matrix, fresh_cols = cache_of(params, moved)
     np.testing.assert_array_equal(matrix, fresh_matrix)
     np.testing.assert_array_equal(cols, fresh_cols)
@@ -124,7 +118,9 @@ def amber_peptide():
     ff = tk.ForceField.from_openmm_xml(traj.topology, "amber14-all.xml")
     params = ff.kernel_params()
     torsions = tk.Molecule.from_trajectory(traj).rotatable_torsions(move="smaller")
-    crossing = kcrossing.crossing_terms(params, torsions.moving, torsions.offsets)
+    crossing = kcrossing.crossing_terms(
+        params, torsions.quartets, torsions.moving, torsions.offsets
+    )
     return ff, params, traj.xyz[0].astype(np.float64), torsions, crossing
 
 
@@ -217,11 +213,21 @@ def test_crossing_terms_give_the_generic_bonded_change(amber_peptide):
     mask = np.zeros(n_atoms, dtype=np.uint8)
     for t in range(len(torsions)):
         moving = torsions.moving_atoms(t)
-        # The listed terms are exactly those with atoms on both sides.
-        side = np.isin(params.tor_atoms, moving).sum(axis=1)
-        crossing = np.flatnonzero((side > 0) & (side < 4))
+        # The listed terms are exactly those with a moving atom and a fixed one
+        # off the axis j-k (the others keep their geometry under the turn).
+        axis = torsions.quartets[t, 1:3]
+        on_moving = np.isin(params.tor_atoms, moving)
+        off_axis = ~on_moving & ~np.isin(params.tor_atoms, axis)
+        crossing = np.flatnonzero(on_moving.any(axis=1) & off_axis.any(axis=1))
         np.testing.assert_array_equal(tor_ids[tor_off[t] : tor_off[t + 1]], crossing)
-        one_side = np.isin(params.exc_pairs, moving).sum(axis=1) == 1
+        # ... which, for a rotatable bond, are the quartets about the bond itself.
+        np.testing.assert_array_equal(
+            np.sort(params.tor_atoms[crossing][:, 1:3], axis=1),
+            np.broadcast_to(np.sort(axis), (crossing.size, 2)),
+        )
+        pair_moving = np.isin(params.exc_pairs, moving)
+        pair_off = ~pair_moving & ~np.isin(params.exc_pairs, axis)
+        one_side = pair_moving.any(axis=1) & pair_off.any(axis=1)
         live = (params.exc_qq != 0.0) | (params.exc_eps != 0.0)
         np.testing.assert_array_equal(
             np.sort(exc_ids[exc_off[t] : exc_off[t + 1]]), np.flatnonzero(one_side & live)
@@ -234,8 +240,8 @@ def test_crossing_terms_give_the_generic_bonded_change(amber_peptide):
             p.tor_atoms, p.tor_n, p.tor_phase, p.tor_k, tor_ids[tor_off[t] : tor_off[t + 1]],
             frame, mask, new, slot,
         ) + kcrossing.delta_crossing_exceptions(
-            p.exc_pairs, p.exc_qq, p.exc_sigma, p.exc_eps, exc_ids[exc_off[t] : exc_off[t + 1]],
-            frame, mask, new, slot,
+            p.pair_form, p.elec_buffer, p.elec_power, p.exc_pairs, p.exc_qq, p.exc_sigma,
+            p.exc_eps, exc_ids[exc_off[t] : exc_off[t + 1]], frame, mask, new, slot,
         )  # fmt: skip
         generic = kbonded.delta_torsions(
             p.tor_atoms, p.tor_n, p.tor_phase, p.tor_k, p.tor_offsets, p.tor_ids,

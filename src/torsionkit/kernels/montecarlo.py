@@ -42,9 +42,8 @@ from torsionkit.kernels.energy.crossing import (
 )
 from torsionkit.kernels.energy.nonbonded import delta_pairs_all
 from torsionkit.kernels.energy.paircache import (
-    MAX_CACHED_ATOMS,
-    MIN_CACHED_ATOMS,
     accept_pairs,
+    cache_pays,
     delta_pairs_cached,
     pair_cache,
     refresh_rows,
@@ -219,18 +218,19 @@ def run_chunk(
         p.cmap_atoms, p.cmap_map, p.cmap_coeff, p.cmap_size, p.cmap_offsets, p.cmap_ids,
     )  # fmt: skip
     coulomb, cutoff = params.coulomb, params.cutoff
+    form, e_buf, e_pow = p.pair_form, p.elec_buffer, p.elec_power
     # With no cutoff, the pair energies of the current frame are kept
-    # (kernels.paircache): a step then computes only the pairs' new energies.
-    # The one-torsion fast path knows the LJ 12-6 pair form only; other forms
-    # (MMFF's buffered 14-7) and cutoffs go through try_move.
-    fast = not cutoff > 0.0 and params.pair_form == PAIR_LJ_COULOMB
-    cached = fast and MIN_CACHED_ATOMS <= n_atoms <= MAX_CACHED_ATOMS
+    # (kernels.paircache, either pair form): a step then computes only the
+    # pairs' new energies. Without the cache the one-torsion fast path sums
+    # LJ pairs only; the buffered form uncached, and cutoffs, go through try_move.
+    cached = not cutoff > 0.0 and cache_pays(form, n_atoms)
+    fast = cached or (not cutoff > 0.0 and form == PAIR_LJ_COULOMB)
     if cached:
-        matrix, cols = pair_cache(hs, se, q, e_off, e_par, coulomb, frame)
+        matrix, cols = pair_cache(params, frame)
     else:
         matrix, cols = np.zeros((1, 1)), np.zeros((7, 1))
     after = np.empty((max_moving, cols.shape[1]), dtype=np.float64)
-    x_tor, x_tor_off, x_exc, x_exc_off = crossing_terms(params, moving, offsets)
+    x_tor, x_tor_off, x_exc, x_exc_off = crossing_terms(params, quartets, moving, offsets)
     n_out = 0
     for s in range(randoms.shape[0]):
         move = choose_move(move_cdf, randoms[s, 0])
@@ -255,8 +255,8 @@ def run_chunk(
                 slot[atoms[a]] = a
             # The bonded terms crossing torsion t, listed once per chunk.
             delta = delta_crossing_exceptions(
-                e_pairs, e_qq, e_sig, e_eps, x_exc[x_exc_off[t] : x_exc_off[t + 1]],
-                frame, mask, new, slot,
+                form, e_buf, e_pow, e_pairs, e_qq, e_sig, e_eps,
+                x_exc[x_exc_off[t] : x_exc_off[t + 1]], frame, mask, new, slot,
             )  # fmt: skip
             if t_at.shape[0] > 0:
                 delta += delta_crossing_torsions(
@@ -267,9 +267,8 @@ def run_chunk(
                 delta += delta_cmap(c_at, c_map, c_co, c_sz, c_off, c_id,
                                     frame, atoms, mask, new, slot)  # fmt: skip
             if cached:
-                delta += delta_pairs_cached(
-                    e_off, e_par, coulomb, atoms, mask, new, matrix, cols, after
-                )
+                delta += delta_pairs_cached(e_off, e_par, form, coulomb, e_buf, e_pow,
+                                            atoms, mask, new, matrix, cols, after)  # fmt: skip
             else:
                 lj, el = delta_pairs_all(hs, se, q, e_off, e_par, frame, atoms, mask, new, work)
                 delta += lj + coulomb * el
@@ -277,7 +276,8 @@ def run_chunk(
             if metropolis_accept(delta, beta, randoms[s, 2]):
                 move_accepts[move] += 1
                 if cached:
-                    accept_pairs(e_off, e_par, coulomb, atoms, mask, new, matrix, cols, after)
+                    accept_pairs(e_off, e_par, form, coulomb, e_buf, e_pow,
+                                 atoms, mask, new, matrix, cols, after)  # fmt: skip
                 for a in range(n):
                     i = atoms[a]
                     for d in range(3):
@@ -311,7 +311,8 @@ def run_chunk(
                     for k in range(comp_offsets[move], comp_offsets[move + 1]):
                         t = comp_torsion[k]
                         atoms = moving[offsets[t] : offsets[t + 1]]
-                        refresh_rows(e_off, e_par, coulomb, frame, atoms, matrix, cols)
+                        refresh_rows(e_off, e_par, form, coulomb, e_buf, e_pow,
+                                     frame, atoms, matrix, cols)  # fmt: skip
             else:
                 sync(frame, trial, moving, offsets, comp_torsion, comp_offsets, move)
         if (phase + s + 1) % stride == 0:

@@ -25,29 +25,49 @@ from numba import njit
 
 from torsionkit.kernels.energy.nonbonded import R2_FLOOR
 
-__all__ = ["buffered_exceptions", "buffered_pair", "buffered_pairs", "delta_buffered_pairs"]
+__all__ = [
+    "DIVISOR_FLOOR",
+    "buffered_exceptions",
+    "buffered_pair",
+    "buffered_pairs",
+    "delta_buffered_pairs",
+]
+
+
+#: Floor of the one divisor of `buffered_pair`, never reached (at the floor of r
+#: and R* = 0 the divisor is ~1e-47): it shows LLVM the divisor is not 0, so that
+#: a loop of pairs is vectorised (numba checks every float division by 0 otherwise).
+DIVISOR_FLOOR = 1e-300
 
 
 @njit(cache=True, inline="always")
 def buffered_pair(rstar, eps, qq, r2, buffer, power):
-    """(vdW, Coulomb) of one pair at squared distance r2: `qq` includes the Coulomb constant."""
+    """(vdW, Coulomb) of one pair at squared distance r2: `qq` includes the Coulomb constant.
+
+    With P = R + 0.07 R*, G = R^7 + 0.12 R*^7 and D = (R + buffer)^power,
+    vdW = eps (1.07 R*)^7 (1.12 R*^7 - 2 G) / (P^7 G) and Coulomb = qq / D are
+    scaled from one division, 1 / (P^7 G D): divisions and the square root
+    bound the pair loops. No branch: a zero eps or qq gives an exact 0 term,
+    and the same straight-line code serves the vectorised pair-cache rows.
+    """
     r2 = max(r2, R2_FLOOR)
     r = math.sqrt(r2)
-    vdw = 0.0
-    if eps != 0.0:
-        # seventh powers by multiplication: x**7 is a call to pow, ~4x the cost of the rest
-        rs2 = rstar * rstar
-        rs7 = rs2 * rs2 * rs2 * rstar
-        r7 = r2 * r2 * r2 * r
-        a = 1.07 * rstar / (r + 0.07 * rstar)
-        a7 = a * a * a
-        a7 = a7 * a7 * a
-        vdw = eps * a7 * (1.12 * rs7 / (r7 + 0.12 * rs7) - 2.0)
-    el = 0.0
-    if qq != 0.0:
-        d = r + buffer
-        el = qq / d if power == 1 else qq / (d * d)
-    return vdw, el
+    # seventh powers by multiplication: x**7 is a call to pow, ~4x the cost of the rest
+    rs2 = rstar * rstar
+    rs7 = rs2 * rs2 * rs2 * rstar
+    r7 = r2 * r2 * r2 * r
+    p = r + 0.07 * rstar
+    p7 = p * p * p
+    p7 = p7 * p7 * p
+    k = 1.07 * rstar
+    k7 = k * k * k
+    k7 = k7 * k7 * k
+    g = r7 + 0.12 * rs7
+    d = r + buffer
+    d = d if power == 1 else d * d
+    pg = p7 * g
+    inv = 1.0 / max(pg * d, DIVISOR_FLOOR)
+    return eps * k7 * (1.12 * rs7 - 2.0 * g) * d * inv, qq * pg * inv
 
 
 @njit(cache=True)

@@ -1,14 +1,20 @@
 """The bonded terms a torsion turn can change, listed once per torsion.
 
-A turn of torsion t moves its side M_t rigidly, so of the exceptions and
-torsion terms only those with atoms on both sides change. The generic
-``bonded.delta_exceptions`` and ``bonded.delta_torsions`` find them by
+A turn of torsion t moves its side M_t rigidly about the axis through its
+atoms j and k, so of the exceptions and torsion terms only those with a
+moving atom and a fixed atom off the axis change: a term whose fixed atoms
+are all among j, k keeps its distances and dihedral (a rotation about the
+axis maps the fixed ones to themselves). For a rotatable bond these are the
+quartets and 1-4 pairs x-j-k-y across the bond itself. The generic
+``bonded.delta_exceptions`` and ``bonded.delta_torsions`` find the terms by
 visiting every term of every moving atom (on a 140-atom peptide ~185 visits
 for ~19 crossing terms per move); the Monte Carlo loop, which turns the same
-torsions over and over, lists the crossing terms of each torsion once per
+torsions over and over, lists the changing terms of each torsion once per
 chunk, and a step evaluates only those. Each term is evaluated as in
-:mod:`torsionkit.kernels.energy.bonded`; only the order of the sum differs. Kernels
-validate nothing.
+:mod:`torsionkit.kernels.energy.bonded`, an exception in its pair form (LJ, or
+MMFF's buffered 14-7 with the 1-4 scaled charges: `exception_pair`); only the
+order of the sum differs, and the terms left out, whose change is 0 up to
+rounding. Kernels validate nothing.
 """
 
 from __future__ import annotations
@@ -22,18 +28,27 @@ from torsionkit.kernels.energy.bonded import (
     exception_energy,
     periodic,
 )
+from torsionkit.kernels.energy.buffered import buffered_pair
+from torsionkit.kernels.energy.params import PAIR_BUFFERED_14_7
 
-__all__ = ["crossing_terms", "delta_crossing_exceptions", "delta_crossing_torsions"]
+__all__ = [
+    "crossing_terms",
+    "delta_crossing_exceptions",
+    "delta_crossing_torsions",
+    "exception_pair",
+]
 
 
 @njit(cache=True)
-def crossing_terms(params, moving, offsets):
-    """Terms crossing each torsion's moving side: (tor_ids, tor_off, exc_ids, exc_off), int64.
+def crossing_terms(params, quartets, moving, offsets):
+    """Terms each torsion's turn changes: (tor_ids, tor_off, exc_ids, exc_off), int64.
 
-    The torsion terms of torsion t are ``tor_ids[tor_off[t]:tor_off[t + 1]]``,
-    ascending (so the terms of one quartet stay consecutive); the exceptions
-    (with a nonzero term) ``exc_ids[exc_off[t]:exc_off[t + 1]]``. Torsion t
-    moves ``moving[offsets[t]:offsets[t + 1]]``.
+    Torsion t turns about the axis ``quartets[t, 1]``-``quartets[t, 2]`` and
+    moves ``moving[offsets[t]:offsets[t + 1]]``. Its torsion terms (with a
+    moving atom and a fixed one off the axis) are
+    ``tor_ids[tor_off[t]:tor_off[t + 1]]``, ascending (so the terms of one
+    quartet stay consecutive); its exceptions (with a nonzero term, one atom
+    moving and the other fixed off the axis) ``exc_ids[exc_off[t]:exc_off[t + 1]]``.
     """
     n = params.half_sigma.shape[0]
     tor_atoms, tor_rows, tor_row_ids = params.tor_atoms, params.tor_offsets, params.tor_ids
@@ -48,6 +63,7 @@ def crossing_terms(params, moving, offsets):
     tor_off = np.zeros(n_torsions + 1, dtype=np.int64)
     exc_off = np.zeros(n_torsions + 1, dtype=np.int64)
     for t in range(n_torsions):
+        j, k = quartets[t, 1], quartets[t, 2]
         atoms = moving[offsets[t] : offsets[t + 1]]
         for a in atoms:
             mask[a] = 1
@@ -58,14 +74,16 @@ def crossing_terms(params, moving, offsets):
                 if seen[u] == t:
                     continue
                 seen[u] = t
-                n_moving = 0
+                n_off_axis = 0  # fixed atoms off the axis
                 for c in range(4):
-                    n_moving += mask[tor_atoms[u, c]]
-                if n_moving < 4:
+                    b = tor_atoms[u, c]
+                    n_off_axis += not mask[b] and b != j and b != k
+                if n_off_axis > 0:
                     found.append(u)
             for r in range(exc_rows[a], exc_rows[a + 1]):
-                e = exc_row_ids[r]
-                if not mask[exc_partner[r]] and (exc_qq[e] != 0.0 or exc_eps[e] != 0.0):
+                e, b = exc_row_ids[r], exc_partner[r]
+                off_axis = not mask[b] and b != j and b != k
+                if off_axis and (exc_qq[e] != 0.0 or exc_eps[e] != 0.0):
                     exc_ids.append(e)
         found.sort()
         tor_ids.extend(found)
@@ -110,21 +128,35 @@ def delta_crossing_torsions(tor_atoms, tor_n, tor_phase, tor_k, ids, frame, movi
 
 
 @njit(cache=True, inline="always")
-def delta_crossing_exceptions(exc_pairs, exc_qq, exc_sigma, exc_eps, ids, frame, moving_mask,
-                              new_xyz, slot):  # fmt: skip
-    """Change of the listed exceptions (one atom moving, one fixed) for a rigid move."""
+def exception_pair(form, qq, sig, eps, r2, buffer, power):
+    """(vdW, Coulomb) of one exception in the pair form `form` (params.pair_form).
+
+    LJ: `exception_energy` (sigma `sig`); buffered 14-7: `buffered_pair` (R* `sig`).
+    """
+    if form == PAIR_BUFFERED_14_7:
+        return buffered_pair(sig, eps, qq, r2, buffer, power)
+    return exception_energy(qq, sig, eps, r2)
+
+
+@njit(cache=True, inline="always")
+def delta_crossing_exceptions(form, buffer, power, exc_pairs, exc_qq, exc_sigma, exc_eps, ids,
+                              frame, moving_mask, new_xyz, slot):  # fmt: skip
+    """Change of the listed exceptions (one atom moving, one fixed) for a rigid move.
+
+    `form`, `buffer`, `power`: params.pair_form, elec_buffer and elec_power.
+    """
     delta = 0.0
     for r in range(ids.shape[0]):
         e = ids[r]
         ax, ay, az, ax1, ay1, az1 = before_after(frame, moving_mask, slot, new_xyz, exc_pairs[e, 0])
         bx, by, bz, bx1, by1, bz1 = before_after(frame, moving_mask, slot, new_xyz, exc_pairs[e, 1])
         dx, dy, dz = ax - bx, ay - by, az - bz
-        lj0, el0 = exception_energy(
-            exc_qq[e], exc_sigma[e], exc_eps[e], dx * dx + dy * dy + dz * dz
+        lj0, el0 = exception_pair(
+            form, exc_qq[e], exc_sigma[e], exc_eps[e], dx * dx + dy * dy + dz * dz, buffer, power
         )
         dx, dy, dz = ax1 - bx1, ay1 - by1, az1 - bz1
-        lj1, el1 = exception_energy(
-            exc_qq[e], exc_sigma[e], exc_eps[e], dx * dx + dy * dy + dz * dz
+        lj1, el1 = exception_pair(
+            form, exc_qq[e], exc_sigma[e], exc_eps[e], dx * dx + dy * dy + dz * dz, buffer, power
         )
         delta += (lj1 - lj0) + (el1 - el0)
     return delta

@@ -8,20 +8,31 @@ is accepted. That halves the float64 divisions and square roots, which bound
 the pair loops, of every Monte Carlo step, for N^2 doubles of memory (so the
 cache is used up to `MAX_CACHED_ATOMS` atoms).
 
-The cache of a conformation (N atoms, P = N padded to a multiple of
-``nonbonded.PAD``) is:
+Both pair forms of :mod:`torsionkit.kernels.energy.params` are cached by the
+same kernels: `pair_energy` picks the formula by ``form`` (LJ 12-6 + Coulomb,
+or MMFF's buffered 14-7 + buffered Coulomb of
+:mod:`torsionkit.kernels.energy.buffered`); the test is loop-invariant, so
+LLVM compiles one vectorised loop per form. The cache of a conformation (N
+atoms, P = N padded to a multiple of ``nonbonded.PAD``) is:
 
-- ``matrix`` (N, P): ``matrix[a, b]`` the LJ + Coulomb energy (kJ/mol, no
+- ``matrix`` (N, P): ``matrix[a, b]`` the vdW + Coulomb energy (kJ/mol, no
   cutoff) of the ordinary pair a, b; 0 on the diagonal, on exception pairs
-  (summed apart, by :mod:`torsionkit.kernels.energy.bonded`) and in the padding;
-- ``cols`` (7, P): x, y, z, half sigma, sqrt epsilon, charge and a weight (1
-  on atoms, 0 in the padding) of every atom, as contiguous columns.
+  (summed apart, by :mod:`torsionkit.kernels.energy.crossing` or
+  :mod:`torsionkit.kernels.energy.bonded`) and in the padding;
+- ``cols`` (7 + 2K, P): x, y, z, u, v, charge and a weight (1 on atoms, 0 in
+  the padding) of every atom, as contiguous columns. For LJ (K = 0) u is
+  half sigma and v sqrt epsilon. For the buffered form u is the atom's vdW
+  type t (as a float), v the largest epsilon of its type (0: no vdW with
+  any atom), and rows ``7 + 2 t`` and ``8 + 2 t`` hold R* and epsilon of type
+  t with every atom, so a row of pairs reads contiguous columns (a gather from
+  the (K, K) tables is not vectorised).
 
-`pair_energy` is symmetric bit for bit in its two atoms, so an entry is the
-same whichever atom moved last; the sums before and after add the same
-columns in the same order, so a move to the same place gives exactly 0. No
-fastmath flag is used (see :mod:`torsionkit.kernels.energy.nonbonded`). Kernels
-validate nothing.
+`pair_energy` is symmetric bit for bit in its two atoms (the tables are read
+as ``[min(t, u), max(t, u)]``, the charge product is ``coulomb (q_a q_b)``),
+so an entry is the same whichever atom moved last; the sums before and after
+add the same columns in the same order, so a move to the same place gives
+exactly 0. No fastmath flag is used (see
+:mod:`torsionkit.kernels.energy.nonbonded`). Kernels validate nothing.
 """
 
 from __future__ import annotations
@@ -31,12 +42,15 @@ import math
 import numpy as np
 from numba import njit
 
+from torsionkit.kernels.energy.buffered import buffered_pair
 from torsionkit.kernels.energy.nonbonded import PAD, R2_FLOOR
+from torsionkit.kernels.energy.params import PAIR_BUFFERED_14_7, PAIR_LJ_COULOMB
 
 __all__ = [
     "MAX_CACHED_ATOMS",
     "MIN_CACHED_ATOMS",
     "accept_pairs",
+    "cache_pays",
     "delta_pairs_cached",
     "pair_cache",
     "pair_energy",
@@ -46,32 +60,58 @@ __all__ = [
 #: Systems up to this many atoms keep the pair matrix (32 MiB at the limit).
 MAX_CACHED_ATOMS = 2048
 
-#: ... and from this many: below it the updates on acceptance cost more than
-#: the cache saves (a 38-atom ligand ran 25% slower with it).
+#: ... and, with LJ pairs, from this many: below it the updates on acceptance
+#: cost more than the cache saves (a 38-atom ligand ran 25% slower with it).
+#: A buffered pair costs more than an LJ one, and the cache pays at any size.
 MIN_CACHED_ATOMS = 64
 
 
+@njit(cache=True)
+def cache_pays(form, n_atoms):
+    """Whether the Monte Carlo loop keeps the pair cache of `n_atoms` atoms (no cutoff)."""
+    if form == PAIR_LJ_COULOMB:
+        return MIN_CACHED_ATOMS <= n_atoms <= MAX_CACHED_ATOMS
+    return n_atoms <= MAX_CACHED_ATOMS
+
+
 @njit(cache=True, inline="always")
-def pair_energy(x0, y0, z0, h0, s0, q0, x1, y1, z1, h1, s1, q1, coulomb):
-    """LJ + plain Coulomb energy of one ordinary pair (half sigma h, sqrt eps s, charge q)."""
-    dx = x0 - x1
-    dy = y0 - y1
-    dz = z0 - z1
-    inv_r2 = 1.0 / max(dx * dx + dy * dy + dz * dz, R2_FLOOR)
-    sig = h0 + h1
+def pair_energy(form, ua, va, ub, vb, qq, r2, buffer, power):
+    """vdW + Coulomb energy of one ordinary pair at squared distance r2 (kJ/mol).
+
+    `qq` is ``coulomb (q_a q_b)``. LJ: u half sigma, v sqrt epsilon of each
+    atom. Buffered: ``ub``, ``vb`` the pair's R* and epsilon (``ua``, ``va``
+    unused), `buffer` and `power` those of buffered Coulomb.
+    """
+    if form == PAIR_BUFFERED_14_7:
+        vdw, el = buffered_pair(ub, vb, qq, r2, buffer, power)
+        return vdw + el
+    inv_r2 = 1.0 / max(r2, R2_FLOOR)
+    sig = ua + ub
     s6 = sig * sig * inv_r2
     s6 = s6 * s6 * s6
-    return 4.0 * (s0 * s1) * (s6 * s6 - s6) + coulomb * (q0 * q1) * math.sqrt(inv_r2)
+    return 4.0 * (va * vb) * (s6 * s6 - s6) + qq * math.sqrt(inv_r2)
 
 
 @njit(cache=True, inline="always")
-def _row(matrix, cols, a, coulomb, offsets, partners):
+def _columns(form, cols, a):
+    """(u, v, u_a, v_a): the columns atom a's pairs read, and its own u and v."""
+    if form == PAIR_BUFFERED_14_7:
+        t = int(cols[3, a])
+        return cols[7 + 2 * t], cols[8 + 2 * t], 0.0, 0.0
+    return cols[3], cols[4], cols[3, a], cols[4, a]
+
+
+@njit(cache=True, inline="always")
+def _row(matrix, cols, a, form, coulomb, buffer, power, offsets, partners):
     """Row a of the matrix from the columns, exceptions and the diagonal set to 0."""
-    x, y, z, h, s, q, w = cols[0], cols[1], cols[2], cols[3], cols[4], cols[5], cols[6]
+    x, y, z, q, w = cols[0], cols[1], cols[2], cols[5], cols[6]
+    u, v, ua, va = _columns(form, cols, a)
     row = matrix[a]
-    xa, ya, za, ha, sa, qa = x[a], y[a], z[a], h[a], s[a], q[a]
+    xa, ya, za, qa = x[a], y[a], z[a], q[a]
     for b in range(x.shape[0]):
-        e = pair_energy(xa, ya, za, ha, sa, qa, x[b], y[b], z[b], h[b], s[b], q[b], coulomb)
+        dx, dy, dz = xa - x[b], ya - y[b], za - z[b]
+        e = pair_energy(form, ua, va, u[b], v[b], coulomb * (qa * q[b]),
+                        dx * dx + dy * dy + dz * dz, buffer, power)  # fmt: skip
         row[b] = e if w[b] != 0.0 else 0.0
     row[a] = 0.0
     for p in range(offsets[a], offsets[a + 1]):
@@ -79,49 +119,63 @@ def _row(matrix, cols, a, coulomb, offsets, partners):
 
 
 @njit(cache=True)
-def pair_cache(hs, se, q, offsets, partners, coulomb, frame):
-    """(matrix, cols) of frame (N, 3): the pair cache described in the module notes."""
+def pair_cache(params, frame):
+    """(matrix, cols) of frame (N, 3) under `params`: the pair cache of the module notes."""
+    p = params
+    form, coulomb, buffer, power = p.pair_form, p.coulomb, p.elec_buffer, p.elec_power
     n = frame.shape[0]
     width = (n + PAD - 1) // PAD * PAD
-    cols = np.zeros((7, width), dtype=np.float64)
+    n_types = p.vdw_rstar.shape[0] if form == PAIR_BUFFERED_14_7 else 0
+    cols = np.zeros((7 + 2 * n_types, width), dtype=np.float64)
     for a in range(n):
         for d in range(3):
             cols[d, a] = frame[a, d]
-        cols[3, a] = hs[a]
-        cols[4, a] = se[a]
-        cols[5, a] = q[a]
+        cols[5, a] = p.charge[a]
         cols[6, a] = 1.0
+        if form == PAIR_BUFFERED_14_7:
+            t = p.vdw_type[a]
+            cols[3, a] = t
+            for s in range(n_types):
+                lo, hi = min(s, t), max(s, t)
+                cols[7 + 2 * s, a] = p.vdw_rstar[lo, hi]
+                cols[8 + 2 * s, a] = p.vdw_eps[lo, hi]
+                cols[4, a] = max(cols[4, a], p.vdw_eps[lo, hi])
+        else:
+            cols[3, a] = p.half_sigma[a]
+            cols[4, a] = p.sqrt_eps[a]
     matrix = np.empty((n, width), dtype=np.float64)
     for a in range(n):
-        _row(matrix, cols, a, coulomb, offsets, partners)
+        _row(matrix, cols, a, form, coulomb, buffer, power, p.exc_offsets, p.exc_partner)
     return matrix, cols
 
 
 @njit(cache=True)
-def refresh_rows(offsets, partners, coulomb, frame, atoms, matrix, cols):
+def refresh_rows(offsets, partners, form, coulomb, buffer, power, frame, atoms, matrix, cols):
     """Bring the cache up to date after `atoms` moved to their places in frame (any motion)."""
     for a in atoms:
         for d in range(3):
             cols[d, a] = frame[a, d]
     for a in atoms:
-        _row(matrix, cols, a, coulomb, offsets, partners)
+        _row(matrix, cols, a, form, coulomb, buffer, power, offsets, partners)
         for b in range(frame.shape[0]):
             matrix[b, a] = matrix[a, b]
 
 
 @njit(cache=True, inline="always")
-def _moved_row(nx, ny, nz, ha, sa, qa, coulomb, cols, cached, out):
+def _moved_row(nx, ny, nz, form, ua, va, qa, u, v, coulomb, buffer, power, cols, cached, out):
     """One moved atom against every column: (sum after, sum before).
 
     Columns of weight 0 (moving atoms, exception partners, padding) count 0
     on both sides. The energies after go to `out`; those before are read from
     the atom's cached row; both sums add the same columns in the same order.
     """
-    x, y, z, h, s, q, w = cols[0], cols[1], cols[2], cols[3], cols[4], cols[5], cols[6]
+    x, y, z, q, w = cols[0], cols[1], cols[2], cols[5], cols[6]
     after = 0.0
     before = 0.0
     for b in range(x.shape[0]):
-        e = pair_energy(nx, ny, nz, ha, sa, qa, x[b], y[b], z[b], h[b], s[b], q[b], coulomb)
+        dx, dy, dz = nx - x[b], ny - y[b], nz - z[b]
+        e = pair_energy(form, ua, va, u[b], v[b], coulomb * (qa * q[b]),
+                        dx * dx + dy * dy + dz * dz, buffer, power)  # fmt: skip
         e = e if w[b] != 0.0 else 0.0
         out[b] = e
         after += e
@@ -130,15 +184,17 @@ def _moved_row(nx, ny, nz, ha, sa, qa, coulomb, cols, cached, out):
 
 
 @njit(cache=True)
-def delta_pairs_cached(offsets, partners, coulomb, moving, moving_mask, new_xyz, matrix, cols,
-                       after):  # fmt: skip
+def delta_pairs_cached(offsets, partners, form, coulomb, buffer, power, moving, moving_mask,
+                       new_xyz, matrix, cols, after):  # fmt: skip
     """Change (kJ/mol) of the ordinary pairs moving x fixed, "before" read from the cache.
 
     `moving` (M,), 1 in `moving_mask` (N,), go rigidly to `new_xyz` (M, 3);
-    (matrix, cols) is the cache
-    of the current conformation. ``after[r]`` (M, P) receives the new energies
-    of moving atom r with every atom (0 with moving ones and exception
-    partners), for `accept_pairs`. The weights cols[6] are restored on return.
+    (matrix, cols) is the cache of the current conformation, `form`,
+    `coulomb`, `buffer`, `power` the members ``pair_form``, ``coulomb``,
+    ``elec_buffer``, ``elec_power`` of the params it was built from.
+    ``after[r]`` (M, P) receives the new energies of moving atom r with every
+    atom (0 with moving ones and exception partners), for `accept_pairs`.
+    The weights cols[6] are restored on return.
     """
     w = cols[6]
     for a in moving:
@@ -146,15 +202,15 @@ def delta_pairs_cached(offsets, partners, coulomb, moving, moving_mask, new_xyz,
     total = 0.0
     for r in range(moving.shape[0]):
         a = moving[r]
-        ha, sa, qa = cols[3, a], cols[4, a], cols[5, a]
-        if sa == 0.0 and qa == 0.0:
+        if cols[4, a] == 0.0 and cols[5, a] == 0.0:
             after[r, :] = 0.0
             continue  # its pair energies are all 0, before and after
         for p in range(offsets[a], offsets[a + 1]):
             w[partners[p]] = 0.0
+        u, v, ua, va = _columns(form, cols, a)
         new, old = _moved_row(
             np.float64(new_xyz[r, 0]), np.float64(new_xyz[r, 1]), np.float64(new_xyz[r, 2]),
-            ha, sa, qa, coulomb, cols, matrix[a], after[r],
+            form, ua, va, cols[5, a], u, v, coulomb, buffer, power, cols, matrix[a], after[r],
         )  # fmt: skip
         total += new - old
         for p in range(offsets[a], offsets[a + 1]):
@@ -167,8 +223,9 @@ def delta_pairs_cached(offsets, partners, coulomb, moving, moving_mask, new_xyz,
 
 
 @njit(cache=True)
-def accept_pairs(offsets, partners, coulomb, moving, moving_mask, new_xyz, matrix, cols, after):
-    """Update the cache for an accepted move scored by `delta_pairs_cached`.
+def accept_pairs(offsets, partners, form, coulomb, buffer, power, moving, moving_mask, new_xyz,
+                 matrix, cols, after):  # fmt: skip
+    """Update the cache for an accepted move scored by `delta_pairs_cached` (same arguments).
 
     The pairs with the fixed atoms take their new energies from `after`; those
     within the moving set are computed again from the new positions (a rigid
@@ -186,13 +243,20 @@ def accept_pairs(offsets, partners, coulomb, moving, moving_mask, new_xyz, matri
                 matrix[b, a] = row[b]
         for d in range(3):
             cols[d, a] = new_xyz[r, d]
-    x, y, z, h, s, q = cols[0], cols[1], cols[2], cols[3], cols[4], cols[5]
-    for r in range(moving.shape[0]):
+    # Each pair within the moving set once (the pair energy is symmetric bit for bit).
+    x, y, z, q = cols[0], cols[1], cols[2], cols[5]
+    m = moving.shape[0]
+    for r in range(m):
         a = moving[r]
-        for b in moving:
-            if b != a:
-                matrix[a, b] = pair_energy(
-                    x[a], y[a], z[a], h[a], s[a], q[a], x[b], y[b], z[b], h[b], s[b], q[b], coulomb
-                )
+        u, v, ua, va = _columns(form, cols, a)
+        for r2 in range(r + 1, m):
+            b = moving[r2]
+            dx, dy, dz = x[a] - x[b], y[a] - y[b], z[a] - z[b]
+            e = pair_energy(form, ua, va, u[b], v[b], coulomb * (q[a] * q[b]),
+                            dx * dx + dy * dy + dz * dz, buffer, power)  # fmt: skip
+            matrix[a, b] = e
+            matrix[b, a] = e
+    for a in moving:
         for p in range(offsets[a], offsets[a + 1]):
             matrix[a, partners[p]] = 0.0
+            matrix[partners[p], a] = 0.0
