@@ -351,3 +351,75 @@ def test_butane_under_mmff94_samples_the_boltzmann_distribution_of_rdkits_energi
         return np.sum(np.where(a > 0, a * np.log(np.where(a > 0, a, 1.0) / m), 0.0))
 
     assert 0.5 * (kl(p) + kl(q)) < 2e-3  # Jensen-Shannon divergence, nats
+
+
+# --------------------------------------- the Monte Carlo loop's fast path under MMFF94
+
+
+def _largest(cdk2):
+    return max(cdk2, key=lambda m: m.GetNumAtoms())
+
+
+@pytest.mark.parametrize(("variant", "dielectric", "constant"), SETTINGS)
+def test_one_torsion_steps_under_mmff_match_the_reference_energy_changes(
+    cdk2, variant, dielectric, constant
+):
+    # The loop's one-torsion step (pair cache of buffered 14-7 + buffered
+    # Coulomb, crossing 1-4 exceptions and torsions) against the numpy
+    # reference of tests/reference_mmff.py, step by step (see the helper).
+    import torsionkit as tk
+    from test_paircache import check_steps_against_reference
+
+    mol = _largest(cdk2)
+    traj, molecule = tk.from_rdkit(mol)
+    ff = tk.ForceField.mmff94(mol, variant, dielectric, constant)
+    reference = mmff94_parameters(mol, variant, dielectric, constant)
+
+    def energy(xyz):
+        return sum(mmff_terms(reference, xyz).values())
+
+    ts = molecule.rotatable_torsions(move="smaller")
+    xyz = traj.xyz[0].astype(np.float64)
+    check_steps_against_reference(ff.kernel_params(), energy, xyz, ts, n_steps=160)
+
+
+@pytest.mark.parametrize("dielectric", ["constant", "distance"])
+def test_mmff_chains_do_not_depend_on_the_chunking(cdk2, dielectric):
+    # The pair cache is rebuilt at each chunk from the frame and must hold what
+    # the accepted moves left in it, bit for bit: any split gives the same bits.
+    import torsionkit as tk
+    from torsionkit.kernels import montecarlo as kmc
+
+    mol = _largest(cdk2)
+    traj, molecule = tk.from_rdkit(mol)
+    ff = tk.ForceField.mmff94(mol, dielectric=dielectric)
+    params = ff.kernel_params()
+    ts = molecule.rotatable_torsions(move="smaller")
+    n_t, n_steps, stride = len(ts), 3000, 7
+    comps = (np.arange(n_t, dtype=np.int64), np.ones(n_t), np.arange(n_t + 1, dtype=np.int64))
+    cdf = np.arange(1, n_t + 1) / n_t
+    steps = np.full(n_t, np.radians(40.0))
+    randoms = np.random.default_rng(1).random((n_steps, 3))
+    beta = 1.0 / (0.0083144626 * 300.0)
+
+    def run(cuts):
+        frame = traj.xyz[0].astype(np.float64)
+        xyz = np.empty((n_steps // stride, traj.n_atoms, 3))
+        energies = np.empty(n_steps // stride)
+        att = np.zeros(n_t, np.int64)
+        acc = np.zeros(n_t, np.int64)
+        stored = 0
+        for lo, hi in zip([0, *cuts], [*cuts, n_steps], strict=True):
+            stored += kmc.run_chunk(
+                params, frame, beta, ts.quartets, ts.moving, ts.offsets, ts.signs, *comps,
+                cdf, steps, randoms[lo:hi], stride, lo, xyz[stored:], energies[stored:], att, acc,
+            )  # fmt: skip
+        return frame, xyz[:stored], energies[:stored], acc
+
+    one = run([])
+    assert 0.1 < one[3].sum() / n_steps < 0.9
+    for cuts in ([1], [37, 38, 1000], [1500, 2999]):
+        for a, b in zip(one, run(cuts), strict=True):
+            np.testing.assert_array_equal(a, b)
+    # the stored energies are the frames' total energies
+    np.testing.assert_allclose(one[2], ff.energy(one[1]), rtol=1e-12)

@@ -150,28 +150,21 @@ def reference_energy(ff):
     return energy
 
 
-@pytest.mark.parametrize("name", ["dipeptide", "peptide"])
-def test_one_torsion_steps_match_the_reference_energy_changes(name):
-    # The Monte Carlo loop's one-torsion step puts the terms together itself,
-    # with the pair cache (peptide, 140 atoms) or without (dipeptide, 22 atoms,
-    # below MIN_CACHED_ATOMS) and the crossing terms. Each step's Metropolis
-    # uniform is set from the reference change dE of that step, at
-    # exp(-beta (dE + tol)) on even steps (accept iff the kernel's change is
-    # below dE + tol) and exp(-beta (dE - tol)) on odd ones (reject iff above
-    # dE - tol): the chain is the reference chain only if every uphill change
-    # the loop computes is within tol of the numpy reference's.
-    pytest.importorskip("openmm")
-    traj = md.load(DATA / f"{name}.pdb")
-    ff = tk.ForceField.from_openmm_xml(traj.topology, "amber14-all.xml")
-    assert (traj.n_atoms >= kcache.MIN_CACHED_ATOMS) == (name == "peptide")
-    ts = tk.Molecule.from_trajectory(traj).rotatable_torsions(move="smaller")
-    n_t, n_steps, tol = len(ts), 120, 1e-7
+def check_steps_against_reference(params, energy, xyz, ts, n_steps=120, tol=1e-7, seed=5):
+    """Drive the loop's one-torsion steps against the reference energies `energy(xyz)`.
+
+    Each step's Metropolis uniform is set from the reference change dE of
+    that step, at exp(-beta (dE + tol)) on even steps (accept iff the
+    kernel's change is below dE + tol) and exp(-beta (dE - tol)) on odd ones
+    (reject iff above dE - tol): the chain is the reference chain only if
+    every uphill change the loop computes is within tol of the reference's.
+    The loop's frames and stored energies must then be the reference's too.
+    """
+    n_t, start = len(ts), xyz.copy()
     steps = np.full(n_t, np.radians(30.0))
     cdf = np.arange(1, n_t + 1) / n_t
     beta = 1.0 / (0.0083144626 * 600.0)
-    randoms = np.random.default_rng(5).random((n_steps, 3))
-    energy = reference_energy(ff)
-    xyz = traj.xyz[0].astype(np.float64)
+    randoms = np.random.default_rng(seed).random((n_steps, 3))
     e_now = energy(xyz)
     want, want_e, tested = [], [], []
     for s, (u_move, u_angle, _) in enumerate(randoms):
@@ -191,19 +184,32 @@ def test_one_torsion_steps_match_the_reference_energy_changes(name):
         want.append(xyz)
         want_e.append(e_now)
     assert sum(tested) >= 20 and len(tested) - sum(tested) >= 20
-    out = np.empty((n_steps, traj.n_atoms, 3))
+    out = np.empty((n_steps, start.shape[0], 3))
     out_e = np.empty(n_steps)
     att = np.zeros(n_t, np.int64)
     acc = np.zeros(n_t, np.int64)
-    state = traj.xyz[0].astype(np.float64)
     stored = kmc.run_chunk(
-        ff.kernel_params(), state, beta, ts.quartets, ts.moving, ts.offsets, ts.signs,
+        params, start, beta, ts.quartets, ts.moving, ts.offsets, ts.signs,
         np.arange(n_t, dtype=np.int64), np.ones(n_t), np.arange(n_t + 1, dtype=np.int64),
         cdf, steps, randoms, 1, 0, out, out_e, att, acc,
     )  # fmt: skip
     assert stored == n_steps
     np.testing.assert_allclose(out, np.array(want), atol=1e-9)
     np.testing.assert_allclose(out_e, want_e, rtol=1e-9, atol=1e-6)
+
+
+@pytest.mark.parametrize("name", ["dipeptide", "peptide"])
+def test_one_torsion_steps_match_the_reference_energy_changes(name):
+    # The Monte Carlo loop's one-torsion step puts the terms together itself,
+    # with the pair cache (peptide, 140 atoms) or without (dipeptide, 22 atoms,
+    # below MIN_CACHED_ATOMS) and the crossing terms.
+    pytest.importorskip("openmm")
+    traj = md.load(DATA / f"{name}.pdb")
+    ff = tk.ForceField.from_openmm_xml(traj.topology, "amber14-all.xml")
+    assert (traj.n_atoms >= kcache.MIN_CACHED_ATOMS) == (name == "peptide")
+    ts = tk.Molecule.from_trajectory(traj).rotatable_torsions(move="smaller")
+    xyz = traj.xyz[0].astype(np.float64)
+    check_steps_against_reference(ff.kernel_params(), reference_energy(ff), xyz, ts)
 
 
 def test_crossing_terms_give_the_generic_bonded_change(amber_peptide):
@@ -252,3 +258,69 @@ def test_crossing_terms_give_the_generic_bonded_change(amber_peptide):
         )  # fmt: skip
         mask[moving] = 0
         assert listed == pytest.approx(generic, rel=1e-12, abs=1e-10)
+
+
+@pytest.fixture(scope="module", params=["constant", "distance"])
+def mmff_ligand(request):
+    """Atorvastatin (76 atoms) under MMFF94, both dielectric models, and its torsions."""
+    chem = pytest.importorskip("rdkit.Chem")
+    rdmol = chem.MolFromMolFile(str(DATA / "ligands" / "atorvastatin.sdf"), removeHs=False)
+    traj, molecule = tk.from_rdkit(rdmol)
+    ff = tk.ForceField.mmff94(rdmol, dielectric=request.param)
+    torsions = molecule.rotatable_torsions(move="smaller")
+    return ff.kernel_params(), traj.xyz[0].astype(np.float64), torsions
+
+
+def test_buffered_cache_scores_moves_as_the_total_energy(mmff_ligand):
+    # Under MMFF's buffered 14-7 the cache and the crossing terms together give
+    # the change of the total energy; accepting leaves exactly a fresh cache.
+    from torsionkit.kernels.energy import total as ktotal
+
+    params, frame, torsions = mmff_ligand
+    p = params
+    matrix, cols = cache_of(params, frame)
+    assert cols.shape[0] == 7 + 2 * p.vdw_rstar.shape[0]
+    n = frame.shape[0]
+    np.testing.assert_array_equal(matrix[:, :n], matrix[:, :n].T)  # symmetric, bit for bit
+    tor_ids, tor_off, exc_ids, exc_off = kcrossing.crossing_terms(
+        params, torsions.quartets, torsions.moving, torsions.offsets
+    )
+    rng = np.random.default_rng(3)
+    n_atoms = frame.shape[0]
+    mask = np.zeros(n_atoms, dtype=np.uint8)
+    slot = np.zeros(n_atoms)
+    for _ in range(12):
+        t = int(rng.integers(len(torsions)))
+        moving, new = turned(frame, torsions, t, rng.uniform(-np.pi, np.pi))
+        mask[moving] = 1
+        slot[moving] = np.arange(moving.size)
+        after = np.empty((moving.size, cols.shape[1]))
+        same = kcache.delta_pairs_cached(
+            *rows(params), moving, mask, frame[moving], matrix, cols, after
+        )
+        assert same == 0.0
+        pairs = kcache.delta_pairs_cached(*rows(params), moving, mask, new, matrix, cols, after)
+        listed = kcrossing.delta_crossing_exceptions(
+            p.pair_form, p.elec_buffer, p.elec_power, p.exc_pairs, p.exc_qq, p.exc_sigma,
+            p.exc_eps, exc_ids[exc_off[t] : exc_off[t + 1]], frame, mask, new, slot,
+        ) + kcrossing.delta_crossing_torsions(
+            p.tor_atoms, p.tor_n, p.tor_phase, p.tor_k, tor_ids[tor_off[t] : tor_off[t + 1]],
+            frame, mask, new, slot,
+        )  # fmt: skip
+        moved = frame.copy()
+        moved[moving] = new
+        want = ktotal.total_energy(params, moved) - ktotal.total_energy(params, frame)
+        scale = np.abs(ktotal.energy_components(params, frame)).sum()
+        assert abs(pairs + listed - want) <= 1e-12 * scale
+        kcache.accept_pairs(*rows(params), moving, mask, new, matrix, cols, after)
+        mask[moving] = 0
+        frame = moved
+        fresh_matrix, fresh_cols = cache_of(params, frame)
+        np.testing.assert_array_equal(matrix, fresh_matrix)
+        np.testing.assert_array_equal(cols, fresh_cols)
+    # Any motion: refresh_rows brings the rows to a fresh cache's too.
+    atoms = np.array([0, 5, 40], dtype=np.int64)
+    frame = frame.copy()
+    frame[atoms] += 0.05
+    kcache.refresh_rows(*rows(params), frame, atoms, matrix, cols)
+    np.testing.assert_array_equal(matrix, cache_of(params, frame)[0])
