@@ -66,15 +66,17 @@ def test_cached_delta_equals_reference_and_accept_updates_the_cache(seed, n, ang
     moved[moving] = rotate(xyz[moving], xyz[0], rng.normal(size=3), angle)
     matrix, cols = cache_of(params, xyz)
     after = np.empty((moving.size, cols.shape[1]))
-    got = kcache.delta_pairs_cached(*rows(params), moving, mask, moved[moving], matrix, cols, after)
+    got = kcache.delta_pairs_cached(
+        *rows(params), xyz, moving, mask, moved[moving], matrix, cols, after
+    )
     want = ordinary(moved, sigma, epsilon, charge, exceptions) - ordinary(
         xyz, sigma, epsilon, charge, exceptions
     )
     scale = np.abs(matrix).sum() + np.abs(cache_of(params, moved)[0]).sum() + 1.0
     assert abs(got - want) <= 1e-12 * scale
-    np.testing.assert_array_equal(cols[6, :n], 1.0)  # weights restored
+    np.testing.assert_array_equal(cols, cache_of(params, xyz)[1])  # columns restored
     # Accepting brings the cache to what a fresh one of the moved frame holds, bit for bit.
-    kcache.accept_pairs(*rows(params), moving, mask, moved[moving], matrix, cols, after)
+    kcache.accept_pairs(moving, moved[moving], matrix, cols, after)
     fresh_matrix, fresh_cols = cache_of(params, moved)
     np.testing.assert_array_equal(matrix, fresh_matrix)
     np.testing.assert_array_equal(cols, fresh_cols)
@@ -90,7 +92,9 @@ def test_a_move_to_the_same_place_gives_exactly_zero(seed):
     mask[moving] = 1
     matrix, cols = cache_of(params, xyz)
     after = np.empty((moving.size, cols.shape[1]))
-    same = kcache.delta_pairs_cached(*rows(params), moving, mask, xyz[moving], matrix, cols, after)
+    same = kcache.delta_pairs_cached(
+        *rows(params), xyz, moving, mask, xyz[moving], matrix, cols, after
+    )
     assert same == 0.0
 
 
@@ -296,10 +300,12 @@ def test_buffered_cache_scores_moves_as_the_total_energy(mmff_ligand):
         slot[moving] = np.arange(moving.size)
         after = np.empty((moving.size, cols.shape[1]))
         same = kcache.delta_pairs_cached(
-            *rows(params), moving, mask, frame[moving], matrix, cols, after
+            *rows(params), frame, moving, mask, frame[moving], matrix, cols, after
         )
         assert same == 0.0
-        pairs = kcache.delta_pairs_cached(*rows(params), moving, mask, new, matrix, cols, after)
+        pairs = kcache.delta_pairs_cached(
+            *rows(params), frame, moving, mask, new, matrix, cols, after
+        )
         listed = kcrossing.delta_crossing_exceptions(
             p.pair_form, p.elec_buffer, p.elec_power, p.exc_pairs, p.exc_qq, p.exc_sigma,
             p.exc_eps, exc_ids[exc_off[t] : exc_off[t + 1]], frame, mask, new, slot,
@@ -312,7 +318,7 @@ def test_buffered_cache_scores_moves_as_the_total_energy(mmff_ligand):
         want = ktotal.total_energy(params, moved) - ktotal.total_energy(params, frame)
         scale = np.abs(ktotal.energy_components(params, frame)).sum()
         assert abs(pairs + listed - want) <= 1e-12 * scale
-        kcache.accept_pairs(*rows(params), moving, mask, new, matrix, cols, after)
+        kcache.accept_pairs(moving, new, matrix, cols, after)
         mask[moving] = 0
         frame = moved
         fresh_matrix, fresh_cols = cache_of(params, frame)

@@ -267,7 +267,7 @@ def run_chunk(
                 delta += delta_cmap(c_at, c_map, c_co, c_sz, c_off, c_id,
                                     frame, atoms, mask, new, slot)  # fmt: skip
             if cached:
-                delta += delta_pairs_cached(e_off, e_par, form, coulomb, e_buf, e_pow,
+                delta += delta_pairs_cached(e_off, e_par, form, coulomb, e_buf, e_pow, frame,
                                             atoms, mask, new, matrix, cols, after)  # fmt: skip
             else:
                 lj, el = delta_pairs_all(hs, se, q, e_off, e_par, frame, atoms, mask, new, work)
@@ -276,8 +276,7 @@ def run_chunk(
             if metropolis_accept(delta, beta, randoms[s, 2]):
                 move_accepts[move] += 1
                 if cached:
-                    accept_pairs(e_off, e_par, form, coulomb, e_buf, e_pow,
-                                 atoms, mask, new, matrix, cols, after)  # fmt: skip
+                    accept_pairs(atoms, new, matrix, cols, after)
                 for a in range(n):
                     i = atoms[a]
                     for d in range(3):

@@ -165,9 +165,11 @@ def refresh_rows(offsets, partners, form, coulomb, buffer, power, frame, atoms, 
 def _moved_row(nx, ny, nz, form, ua, va, qa, u, v, coulomb, buffer, power, cols, cached, out):
     """One moved atom against every column: (sum after, sum before).
 
-    Columns of weight 0 (moving atoms, exception partners, padding) count 0
-    on both sides. The energies after go to `out`; those before are read from
-    the atom's cached row; both sums add the same columns in the same order.
+    Weights: 1 a fixed atom, 2 a moving one (its column at its new place), 0
+    an exception partner or padding. Only weight-1 columns enter the sums;
+    the energies after go to `out`, with every moving atom too (0 for weight
+    0); those before are read from the atom's cached row; both sums add the
+    same columns in the same order.
     """
     x, y, z, q, w = cols[0], cols[1], cols[2], cols[5], cols[6]
     after = 0.0
@@ -176,29 +178,32 @@ def _moved_row(nx, ny, nz, form, ua, va, qa, u, v, coulomb, buffer, power, cols,
         dx, dy, dz = nx - x[b], ny - y[b], nz - z[b]
         e = pair_energy(form, ua, va, u[b], v[b], coulomb * (qa * q[b]),
                         dx * dx + dy * dy + dz * dz, buffer, power)  # fmt: skip
-        e = e if w[b] != 0.0 else 0.0
-        out[b] = e
-        after += e
-        before += cached[b] if w[b] != 0.0 else 0.0
+        out[b] = e if w[b] != 0.0 else 0.0
+        after += e if w[b] == 1.0 else 0.0
+        before += cached[b] if w[b] == 1.0 else 0.0
     return after, before
 
 
 @njit(cache=True)
-def delta_pairs_cached(offsets, partners, form, coulomb, buffer, power, moving, moving_mask,
-                       new_xyz, matrix, cols, after):  # fmt: skip
+def delta_pairs_cached(offsets, partners, form, coulomb, buffer, power, frame, moving,
+                       moving_mask, new_xyz, matrix, cols, after):  # fmt: skip
     """Change (kJ/mol) of the ordinary pairs moving x fixed, "before" read from the cache.
 
-    `moving` (M,), 1 in `moving_mask` (N,), go rigidly to `new_xyz` (M, 3);
-    (matrix, cols) is the cache of the current conformation, `form`,
-    `coulomb`, `buffer`, `power` the members ``pair_form``, ``coulomb``,
-    ``elec_buffer``, ``elec_power`` of the params it was built from.
-    ``after[r]`` (M, P) receives the new energies of moving atom r with every
-    atom (0 with moving ones and exception partners), for `accept_pairs`.
-    The weights cols[6] are restored on return.
+    `moving` (M,), 1 in `moving_mask` (N,), go rigidly from their places in
+    `frame` (N, 3), the conformation of the cache (matrix, cols), to
+    `new_xyz` (M, 3); `form`, `coulomb`, `buffer`, `power` are the members
+    ``pair_form``, ``coulomb``, ``elec_buffer``, ``elec_power`` of the params
+    the cache was built from. ``after[r]`` (M, P) receives the new energies
+    of moving atom r with every atom, the moving ones at their new places
+    too (0 with itself and exception partners), for `accept_pairs`. The
+    columns are restored on return.
     """
     w = cols[6]
-    for a in moving:
-        w[a] = 0.0
+    for r in range(moving.shape[0]):
+        a = moving[r]
+        w[a] = 2.0
+        for d in range(3):
+            cols[d, a] = new_xyz[r, d]
     total = 0.0
     for r in range(moving.shape[0]):
         a = moving[r]
@@ -209,54 +214,38 @@ def delta_pairs_cached(offsets, partners, form, coulomb, buffer, power, moving, 
             w[partners[p]] = 0.0
         u, v, ua, va = _columns(form, cols, a)
         new, old = _moved_row(
-            np.float64(new_xyz[r, 0]), np.float64(new_xyz[r, 1]), np.float64(new_xyz[r, 2]),
+            cols[0, a], cols[1, a], cols[2, a],
             form, ua, va, cols[5, a], u, v, coulomb, buffer, power, cols, matrix[a], after[r],
         )  # fmt: skip
+        after[r, a] = 0.0
         total += new - old
         for p in range(offsets[a], offsets[a + 1]):
             b = partners[p]
-            if not moving_mask[b]:
-                w[b] = 1.0
+            w[b] = 2.0 if moving_mask[b] else 1.0
     for a in moving:
         w[a] = 1.0
+        for d in range(3):
+            cols[d, a] = frame[a, d]
     return total
 
 
 @njit(cache=True)
-def accept_pairs(offsets, partners, form, coulomb, buffer, power, moving, moving_mask, new_xyz,
-                 matrix, cols, after):  # fmt: skip
-    """Update the cache for an accepted move scored by `delta_pairs_cached` (same arguments).
+def accept_pairs(moving, new_xyz, matrix, cols, after):
+    """Update the cache (matrix, cols) for an accepted move scored by `delta_pairs_cached`.
 
-    The pairs with the fixed atoms take their new energies from `after`; those
-    within the moving set are computed again from the new positions (a rigid
-    motion keeps them up to rounding, and the cache must hold exactly the
-    energies of the frame, so that a run restarted from it continues bit for
-    bit).
+    `after` holds every new pair energy of the moving atoms, those within the
+    moving set included (computed from the new positions, not kept from
+    before: a rigid motion keeps them only up to rounding, and the cache
+    must hold exactly the energies of the frame, so that a run restarted
+    from it continues bit for bit). Rows and columns are copied (the pair
+    energy is symmetric bit for bit).
     """
     n = matrix.shape[0]
     for r in range(moving.shape[0]):
         a = moving[r]
         row = after[r]
         for b in range(n):
-            if not moving_mask[b]:
-                matrix[a, b] = row[b]
-                matrix[b, a] = row[b]
+            matrix[b, a] = row[b]
+        matrix[a, :] = row
         for d in range(3):
             cols[d, a] = new_xyz[r, d]
-    # Each pair within the moving set once (the pair energy is symmetric bit for bit).
-    x, y, z, q = cols[0], cols[1], cols[2], cols[5]
-    m = moving.shape[0]
-    for r in range(m):
-        a = moving[r]
-        u, v, ua, va = _columns(form, cols, a)
-        for r2 in range(r + 1, m):
-            b = moving[r2]
-            dx, dy, dz = x[a] - x[b], y[a] - y[b], z[a] - z[b]
-            e = pair_energy(form, ua, va, u[b], v[b], coulomb * (q[a] * q[b]),
-                            dx * dx + dy * dy + dz * dz, buffer, power)  # fmt: skip
-            matrix[a, b] = e
-            matrix[b, a] = e
-    for a in moving:
-        for p in range(offsets[a], offsets[a + 1]):
-            matrix[a, partners[p]] = 0.0
-            matrix[partners[p], a] = 0.0
