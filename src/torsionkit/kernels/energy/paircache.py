@@ -102,7 +102,7 @@ def _columns(form, cols, a):
 
 
 @njit(cache=True, inline="always")
-def _row(matrix, cols, a, form, coulomb, buffer, power, offsets, partners):
+def _row_of(matrix, cols, a, form, coulomb, buffer, power, offsets, partners):
     """Row a of the matrix from the columns, exceptions and the diagonal set to 0."""
     x, y, z, q, w = cols[0], cols[1], cols[2], cols[5], cols[6]
     u, v, ua, va = _columns(form, cols, a)
@@ -116,6 +116,18 @@ def _row(matrix, cols, a, form, coulomb, buffer, power, offsets, partners):
     row[a] = 0.0
     for p in range(offsets[a], offsets[a + 1]):
         row[partners[p]] = 0.0
+
+
+# The loops are inlined with `form` a constant: LLVM then compiles each form's
+# loop alone (with `form` a variable it hoisted the buffered form's square root
+# above the test, into the LJ loop too: ~20% slower LJ steps).
+@njit(cache=True, inline="always")
+def _row(matrix, cols, a, form, coulomb, buffer, power, offsets, partners):
+    """`_row_of` with `form` a constant in each inlined copy."""
+    if form == PAIR_BUFFERED_14_7:
+        _row_of(matrix, cols, a, PAIR_BUFFERED_14_7, coulomb, buffer, power, offsets, partners)
+    else:
+        _row_of(matrix, cols, a, PAIR_LJ_COULOMB, coulomb, buffer, power, offsets, partners)
 
 
 @njit(cache=True)
@@ -213,10 +225,16 @@ def delta_pairs_cached(offsets, partners, form, coulomb, buffer, power, frame, m
         for p in range(offsets[a], offsets[a + 1]):
             w[partners[p]] = 0.0
         u, v, ua, va = _columns(form, cols, a)
-        new, old = _moved_row(
-            cols[0, a], cols[1, a], cols[2, a],
-            form, ua, va, cols[5, a], u, v, coulomb, buffer, power, cols, matrix[a], after[r],
-        )  # fmt: skip
+        if form == PAIR_BUFFERED_14_7:  # a constant form in each copy: see _row
+            new, old = _moved_row(
+                cols[0, a], cols[1, a], cols[2, a], PAIR_BUFFERED_14_7, ua, va, cols[5, a],
+                u, v, coulomb, buffer, power, cols, matrix[a], after[r],
+            )  # fmt: skip
+        else:
+            new, old = _moved_row(
+                cols[0, a], cols[1, a], cols[2, a], PAIR_LJ_COULOMB, ua, va, cols[5, a],
+                u, v, coulomb, buffer, power, cols, matrix[a], after[r],
+            )  # fmt: skip
         after[r, a] = 0.0
         total += new - old
         for p in range(offsets[a], offsets[a + 1]):
