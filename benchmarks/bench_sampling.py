@@ -16,7 +16,9 @@ One thread on every side (numba's and RDKit's).
    random torsion moves, torsionkit's energy differences equal RDKit's
    ``CalcEnergy`` differences to 1e-6 relative (RDKit's bond, angle,
    stretch-bend and out-of-plane terms are constant under rigid torsion turns,
-   and torsionkit leaves them out).
+   and torsionkit leaves them out). Besides the wall-clock rates, each loop's
+   CPU time per step (this thread's) and their ratio are printed: on a shared
+   machine they depend much less on the neighbours than the wall clock.
 2. The capped peptide (data/peptide.pdb, 140 atoms) under amber14 (no cutoff):
    the OpenMM loop: numpy torsion move, ``context.setPositions`` +
    ``getState(getEnergy=True)``, Metropolis, on the Reference and CPU
@@ -55,6 +57,20 @@ def best_rate(fn, n_steps: int, repeats: int = 3) -> float:
     """Steps per second of ``fn(n_steps)``, after a short warm-up ``fn(100)``."""
     fn(min(n_steps, 100))
     return 1.0 / best_time(lambda: fn(n_steps), repeats, warmup=False) * n_steps
+
+
+def cpu_per_step(fn, n_steps: int, repeats: int = 3) -> float:
+    """Best CPU time of this thread per step of ``fn(n_steps)``, in microseconds.
+
+    On a shared machine the wall-clock rates of both sides depend on how the
+    scheduler shared the cores during each run; the thread's CPU time much less.
+    """
+    best = float("inf")
+    for _ in range(repeats):
+        start = time.thread_time()
+        fn(n_steps)
+        best = min(best, time.thread_time() - start)
+    return best / n_steps * 1e6
 
 
 def read_ligand(path: Path):
@@ -119,6 +135,8 @@ def rdkit_loop(rdmol, ts):
             q = quartets[rng.integers(len(quartets))]
             old = rdMolTransforms.GetDihedralDeg(conf, *q)
             rdMolTransforms.SetDihedralDeg(conf, *q, old + rng.uniform(-30.0, 30.0))
+            # With no argument, CalcEnergy reads the field's own copy of the
+            # positions, which SetDihedralDeg does not update: pass them.
             new = field.CalcEnergy(list(conf.GetPositions().ravel()))
             if new <= energy or rng.random() < np.exp(-(new - energy) / (KT / KCAL_TO_KJ)):
                 energy = new
@@ -217,10 +235,15 @@ def main() -> None:
     gap = check_same_energy(rdmol, ff, ts)
     print(f"{args.ligand}: MMFF94 energy changes, torsionkit vs RDKit CalcEnergy over 200 random "
           f"moves: max gap {gap:.1e} relative (asserted <= 1e-6)")  # fmt: skip
-    peer = best_rate(rdkit_loop(rdmol, ts), args.peer_steps)
-    ours = best_rate(torsionkit_run(lig_mol, ff, lig), args.steps)
+    peer_loop, our_run = rdkit_loop(rdmol, ts), torsionkit_run(lig_mol, ff, lig)
+    peer = best_rate(peer_loop, args.peer_steps)
+    ours = best_rate(our_run, args.steps)
     label = f"{args.ligand} ({lig.n_atoms} atoms, {len(ts)} rot.)"
     rows.append((label, "RDKit MMFF94 loop", peer, ours))
+    peer_cpu = cpu_per_step(peer_loop, args.peer_steps)
+    our_cpu = cpu_per_step(our_run, args.steps)
+    print(f"{args.ligand}: CPU time per step (one thread), RDKit MMFF94 loop {peer_cpu:.1f} us, "
+          f"torsionkit {our_cpu:.2f} us: {peer_cpu / our_cpu:.1f}x")  # fmt: skip
 
     from openmm import app
 
