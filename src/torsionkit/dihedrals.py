@@ -212,7 +212,13 @@ def dihedral_table(
     stride: int = 1,
     frames=None,
     chunk: int = 1000,
-) -> DihedralTable:
+    *,
+    each: bool = False,
+    client=None,
+    executor=None,
+    tasks_per_call: int = 1,
+    progress: bool = False,
+):
     """Dihedral angles of every frame of one or more trajectories, as a table.
 
     Give exactly one of `named`, `rotatable` or `torsions`.
@@ -236,20 +242,53 @@ def dihedral_table(
         Zero-based quartets.
     stride, frames, chunk
         As :func:`torsionkit.prep`.
+    each : bool
+        One table per input, as a batch of tasks (one per file, in input
+        order) instead of one table of the concatenated inputs; `output`, if
+        given, is then a pattern with ``{stem}``, ``{name}`` or ``{index}``
+        (``"tables/{stem}.csv"``), one file per input, each written
+        atomically by its task. A failed input does not stop the others.
+    client, executor, tasks_per_call, progress
+        With `each`: where the tasks run, as :func:`torsionkit.prep`.
 
     Returns
     -------
-    DihedralTable
+    DihedralTable, or BatchSummary with `each`
         Angles in degrees in (-180, 180], shape (n_frames, T). Not
         minimum-imaged: make molecules whole first (``prep --make-whole``).
+        With `each`, a :class:`torsionkit.batch.BatchSummary` whose
+        ``results`` are each input's DihedralTable in input order (None for
+        a failed one), the same bits whatever ran them.
 
     Raises
     ------
     FileNotFoundError, ValueError, TypeError
         For missing or broken inputs (as :func:`torsionkit.prep`), an output
         that is neither .csv nor .npz, not exactly one torsion source, an
-        unknown name, or a bad quartet.
+        unknown name, or a bad quartet; `client` or `executor` without `each`.
     """
+    if each or client is not None or executor is not None:
+        from torsionkit.batch.jobs import dihedral_tables_each
+
+        options = dict(
+            top=top,
+            named=named,
+            rotatable=rotatable,
+            torsions=torsions,
+            stride=stride,
+            frames=frames,
+            chunk=chunk,
+        )
+        return dihedral_tables_each(
+            inputs,
+            output,
+            options,
+            each=each,
+            client=client,
+            executor=executor,
+            tasks_per_call=tasks_per_call,
+            progress=progress,
+        )
     t0 = time.perf_counter()
     sources = sum([named is not None, bool(rotatable), torsions is not None])
     if sources != 1:

@@ -149,7 +149,13 @@ def prep(
     stride: int = 1,
     frames=None,
     chunk: int = 1000,
-) -> PrepSummary:
+    *,
+    each: bool = False,
+    client=None,
+    executor=None,
+    tasks_per_call: int = 1,
+    progress: bool = False,
+):
     """Clean and reduce trajectories, streaming, and write the result.
 
     Per chunk, in this order: keep the frame range and stride; make molecules
@@ -190,11 +196,32 @@ def prep(
         inputs, before the stride.
     chunk : int
         Frames in memory at a time.
+    each : bool
+        Prepare each input on its own, as a batch of tasks (one per file, in
+        input order) instead of one concatenated trajectory: `output` is then
+        a pattern with ``{stem}``, ``{name}`` or ``{index}`` (of the input),
+        e.g. ``"dry/{stem}.xtc"``, and every other option applies to each
+        input (`frames` and `reference` included). Each file is written
+        atomically by its task; a failed input writes nothing and does not
+        stop the others. The files are the same bytes whatever runs the tasks.
+    client : dask.distributed.Client, optional
+        With `each`: run the tasks on this Dask cluster (inputs and outputs
+        on a file system the workers share).
+    executor : concurrent.futures.Executor, optional
+        With `each`: run the tasks on this executor. Neither: in this process.
+    tasks_per_call : int
+        With `each`: files sent to a worker in one call (see
+        :func:`torsionkit.batch.run_tasks`).
+    progress : bool
+        With `each`: a progress bar over the files.
 
     Returns
     -------
-    PrepSummary
+    PrepSummary, or BatchSummary with `each`
         Frames and atoms in and out; ``str()`` of it is a one-line summary.
+        With `each`, a :class:`torsionkit.batch.BatchSummary`: ``results``
+        holds each input's PrepSummary in input order (None for a failed
+        one), ``failures`` the inputs that failed, with their reasons.
 
     Raises
     ------
@@ -206,10 +233,37 @@ def prep(
         differ, inputs whose topologies disagree, a selection that is invalid
         or empty, `make_whole` without a box, no frame selected, non-finite
         coordinates, values the output format cannot hold (names frame and
-        atom), or an output that is one of the inputs.
+        atom), or an output that is one of the inputs; `client` or `executor`
+        without `each`, or an `output` pattern that is no pattern for
+        several inputs (with `each`, before any task runs).
     TypeError
         For arguments of the wrong type.
     """
+    if each or client is not None or executor is not None:
+        from torsionkit.batch.jobs import prep_each
+
+        options = dict(
+            top=top,
+            select=select,
+            strip_solvent=strip_solvent,
+            strip_hydrogens=strip_hydrogens,
+            make_whole=make_whole,
+            superpose=superpose,
+            reference=reference,
+            stride=stride,
+            frames=frames,
+            chunk=chunk,
+        )
+        return prep_each(
+            inputs,
+            output,
+            options,
+            each=each,
+            client=client,
+            executor=executor,
+            tasks_per_call=tasks_per_call,
+            progress=progress,
+        )
     t0 = time.perf_counter()
     output = os.fspath(output)
     check_output_format(output)

@@ -1,8 +1,11 @@
 """Where tasks run: in this process, on a concurrent.futures executor, or on Dask.
 
-Each backend submits :func:`~torsionkit.batch.tasks.call_task` calls and
-hands back finished ones in whatever order they finish; the engine puts
-them back in input order. Dask (``dask.distributed``) is optional: it is
+Each backend submits :func:`~torsionkit.batch.tasks.call_tasks` calls (one
+or more tasks each) and hands back finished ones in whatever order they
+finish; the engine puts them back in input order. ``share(value)`` sends the
+batch's shared arguments once: as they are in this process, pickled once for
+an executor (unpickled once per worker process), scattered to the workers
+for Dask (held in each worker's memory). Dask (``dask.distributed``) is optional: it is
 imported only here, and only when a client or a local cluster is asked for.
 """
 
@@ -14,7 +17,7 @@ import logging
 import os
 from collections import deque
 
-from torsionkit.batch.tasks import call_task
+from torsionkit.batch.tasks import SharedBlob, call_tasks
 from torsionkit.errors import InputError, MissingExtraError
 
 __all__ = ["connect", "local_cluster", "make_backend", "require_distributed"]
@@ -148,9 +151,12 @@ class InProcess:
     def default_window(self) -> int:
         return 1
 
-    def submit(self, fn, payload, context):
+    def share(self, value):
+        return value
+
+    def submit(self, fn, shared, jobs):
         handle = object()
-        self._done.append((handle, call_task(fn, payload, context)))
+        self._done.append((handle, call_tasks(fn, shared, jobs)))
         return handle
 
     def wait_any(self):
@@ -158,6 +164,9 @@ class InProcess:
 
     def cancel_all(self) -> None:
         self._done.clear()
+
+    def close(self) -> None:
+        pass
 
 
 class ExecutorBackend:
@@ -171,9 +180,12 @@ class ExecutorBackend:
         workers = getattr(self.executor, "_max_workers", None) or os.cpu_count() or 1
         return 2 * int(workers)
 
-    def submit(self, fn, payload, context):
+    def share(self, value):
+        return None if value is None else SharedBlob(value)
+
+    def submit(self, fn, shared, jobs):
         try:
-            future = self.executor.submit(call_task, fn, payload, context)
+            future = self.executor.submit(call_tasks, fn, shared, jobs)
         except cf.BrokenExecutor as exc:
             # A pool whose process died takes no more work: the task fails
             # (a rerun of the batch retries it) instead of the whole batch.
@@ -193,6 +205,9 @@ class ExecutorBackend:
             future.cancel()
         self._pending = set()
 
+    def close(self) -> None:
+        pass
+
 
 class DaskBackend:
     """A dask.distributed Client; futures are released as soon as they are read."""
@@ -207,6 +222,7 @@ class DaskBackend:
             loop=client.loop, with_results=True, raise_errors=False
         )
         self._pending: set = set()
+        self._shared = None
 
     def default_window(self) -> int:
         # Four per worker thread: enough to hide the round trip to the
@@ -214,10 +230,17 @@ class DaskBackend:
         threads = sum(self.client.nthreads().values()) or 1
         return 4 * int(threads)
 
-    def submit(self, fn, payload, context):
-        future = self.client.submit(
-            call_task, fn, payload, context, pure=False, retries=self.retries
-        )
+    def share(self, value):
+        if value is None:
+            return None
+        # Each worker holds one deserialised copy; a task names it by its key
+        # (Dask passes the value in place of the future), a worker that joins
+        # later fetches it from a peer.
+        self._shared = self.client.scatter(value, broadcast=True, hash=False)
+        return self._shared
+
+    def submit(self, fn, shared, jobs):
+        future = self.client.submit(call_tasks, fn, shared, jobs, pure=False, retries=self.retries)
         self._pending.add(future)
         self._completed.add(future)
         return future
@@ -237,6 +260,12 @@ class DaskBackend:
             with contextlib.suppress(Exception):
                 self.client.cancel(list(self._pending))
         self._pending = set()
+
+    def close(self) -> None:
+        if self._shared is not None:
+            with contextlib.suppress(Exception):
+                self._shared.release()
+            self._shared = None
 
 
 def make_backend(client=None, executor=None, retries: int = 2):

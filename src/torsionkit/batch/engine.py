@@ -72,6 +72,8 @@ def run_tasks(
     seed=None,
     client=None,
     executor=None,
+    shared=None,
+    tasks_per_call: int = 1,
     max_in_flight: int | None = None,
     workdir: WorkDir | str | os.PathLike | None = None,
     key: Callable[[Task], bytes] | None = None,
@@ -102,9 +104,20 @@ def run_tasks(
         Run on this Dask cluster.
     executor : concurrent.futures.Executor, optional
         Run on this executor. Neither: in this process.
+    shared : object, optional
+        Arguments every task needs (a molecule, a force field, options):
+        sent once (pickled once for an executor, scattered once to each Dask
+        worker), not with each task; a task reads it as ``context.shared``.
+        Must pickle; tasks must not modify it.
+    tasks_per_call : int
+        Tasks sent to a worker in one call (consecutive ones), so the
+        scheduler's round trip (a few ms on Dask) is paid once per call, not
+        per task. Each task keeps its own seed, result, failure and work-folder
+        entry: the results do not depend on it.
     max_in_flight : int, optional
-        Tasks submitted and not yet finished (default two per worker); with
-        the results waiting for their turn, this bounds memory.
+        Calls submitted and not yet finished (default: two per executor
+        worker, four per Dask worker thread); with the results waiting for
+        their turn, this bounds memory.
     workdir : WorkDir or path, optional
         Keep each finished result there, and take results already there
         instead of rerunning their tasks (resume). The caller removes it.
@@ -130,14 +143,16 @@ def run_tasks(
     Raises
     ------
     InputError, InputTypeError
-        For both `client` and `executor`, a bad seed or a bad `max_in_flight`.
+        For both `client` and `executor`, a bad seed, a bad `max_in_flight`
+        or `tasks_per_call`.
     """
     t0 = time.perf_counter()
     backend = make_backend(client, executor, retries)
     if max_in_flight is None:
         max_in_flight = backend.default_window()
-    if isinstance(max_in_flight, bool) or not isinstance(max_in_flight, int) or max_in_flight < 1:
-        raise InputError(f"max_in_flight must be a positive int, got {max_in_flight!r}")
+    for name, value in (("max_in_flight", max_in_flight), ("tasks_per_call", tasks_per_call)):
+        if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+            raise InputError(f"{name} must be a positive int, got {value!r}")
     owned = workdir is not None and not isinstance(workdir, WorkDir)
     store = WorkDir(workdir).__enter__() if owned else workdir
     try:
@@ -156,9 +171,12 @@ def run_tasks(
                 on_failure,
                 summary,
                 bar,
+                backend.share(shared),
+                tasks_per_call,
             ).run(as_tasks(items))
         finally:
             bar.close()
+            backend.close()
     finally:
         if owned:
             store.__exit__()
@@ -177,17 +195,31 @@ class _Loop:
     """Submit lazily within the window; emit in input order as the head arrives."""
 
     def __init__(
-        self, fn, root, backend, window, store, identity, on_result, on_failure, summary, bar
+        self,
+        fn,
+        root,
+        backend,
+        window,
+        store,
+        identity,
+        on_result,
+        on_failure,
+        summary,
+        bar,
+        shared,
+        per_call,
     ):
         self.fn, self.root, self.backend, self.window = fn, root, backend, window
         self.store, self.identity = store, identity
         self.on_result, self.on_failure = on_result, on_failure
         self.summary, self.bar = summary, bar
-        self.running: dict = {}  # backend handle -> (position, task, key)
+        self.shared, self.per_call = shared, per_call
+        self.group: list = []  # (position, task, key, context) not yet submitted
+        self.running: dict = {}  # backend handle -> [(position, task, key), ...]
         self.ready: dict = {}  # position -> (task, kind, value)
         self.next_position = 0
         # Without a work folder, results waiting for a slow head sit in memory.
-        self.reorder_limit = 4 * window
+        self.reorder_limit = 4 * window * per_call
 
     def run(self, tasks) -> None:
         try:
@@ -199,6 +231,7 @@ class _Loop:
                     or (self.store is None and len(self.ready) >= self.reorder_limit)
                 ):
                     self._collect()
+            self._submit()
             while self.running:
                 self._collect()
         except BaseException:
@@ -224,24 +257,39 @@ class _Loop:
             task_seed(self.root, task.index),
             None if key is None else self.store.scratch(key),
         )
-        handle = self.backend.submit(self.fn, task.payload, context)
-        self.running[handle] = (position, task, key)
+        self.group.append((position, task, key, context))
         self.bar.started()
+        if len(self.group) >= self.per_call:
+            self._submit()
+
+    def _submit(self) -> None:
+        if not self.group:
+            return
+        jobs = [(task.payload, context) for _, task, _, context in self.group]
+        handle = self.backend.submit(self.fn, self.shared, jobs)
+        self.running[handle] = [(position, task, key) for position, task, key, _ in self.group]
+        self.group = []
 
     def _collect(self) -> None:
-        for handle, outcome in self.backend.wait_any():
-            position, task, key = self.running.pop(handle)
-            if isinstance(outcome, TaskFailure):
-                self._ready(position, task, "failure", outcome)
-            elif isinstance(outcome, BaseException):
-                # Lost outside fn: a worker that died more often than allowed,
-                # a broken process pool, a result that would not pickle.
-                self._ready(position, task, "failure", TaskFailure.from_exception(task, outcome))
-            elif self.store is not None:
-                self.store.save(key, outcome)
-                self._ready(position, task, "stored", key)
-            else:
-                self._ready(position, task, "value", outcome)
+        for handle, outcomes in self.backend.wait_any():
+            members = self.running.pop(handle)
+            if isinstance(outcomes, BaseException):
+                outcomes = [outcomes] * len(members)  # the whole call was lost
+            for (position, task, key), outcome in zip(members, outcomes, strict=True):
+                self._outcome(position, task, key, outcome)
+
+    def _outcome(self, position, task, key, outcome) -> None:
+        if isinstance(outcome, TaskFailure):
+            self._ready(position, task, "failure", outcome)
+        elif isinstance(outcome, BaseException):
+            # Lost outside fn: a worker that died more often than allowed,
+            # a broken process pool, a result that would not pickle.
+            self._ready(position, task, "failure", TaskFailure.from_exception(task, outcome))
+        elif self.store is not None:
+            self.store.save(key, outcome)
+            self._ready(position, task, "stored", key)
+        else:
+            self._ready(position, task, "value", outcome)
 
     def _ready(self, position, task, kind, value, *, running: bool = True) -> None:
         self.bar.finished(kind != "failure", was_running=running)

@@ -10,18 +10,23 @@ task sees the same context, so it gives the same result.
 
 from __future__ import annotations
 
+import pickle
 import traceback
-from dataclasses import dataclass
+import uuid
+from collections import OrderedDict
+from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
 
 __all__ = [
+    "SharedBlob",
     "Task",
     "TaskContext",
     "TaskFailure",
     "as_tasks",
     "call_task",
+    "call_tasks",
     "seed_sequence",
     "task_seed",
 ]
@@ -54,12 +59,17 @@ class Task:
 
 @dataclass
 class TaskContext:
-    """What a task function is told about itself (picklable)."""
+    """What a task function is told about itself (picklable).
+
+    ``shared`` is the batch's `shared` argument (:func:`~torsionkit.batch.run_tasks`),
+    set where the task runs: it travels to each worker once, not with every task.
+    """
 
     index: int
     title: str
     seed: np.random.SeedSequence
     scratch: str | None = None
+    shared: Any = field(default=None, repr=False, compare=False)
 
     def rng(self) -> np.random.Generator:
         """A numpy Generator on this task's own stream."""
@@ -134,6 +144,51 @@ def as_tasks(items):
                 yield Task(int(index), str(title or ""), value)
         else:
             yield Task(position, f"task {position}", item)
+
+
+class SharedBlob:
+    """The `shared` object of a batch pickled once, for executors that pickle every call.
+
+    A worker process unpickles it on its first task and keeps it (by `token`)
+    for the batch's other tasks, so a large molecule or force field is neither
+    pickled per task on the client nor rebuilt per task on the worker.
+    """
+
+    def __init__(self, value):
+        self.token = uuid.uuid4().hex
+        self.data = pickle.dumps(value, protocol=5)
+
+
+# Per worker process: the few most recent batches' shared objects.
+_SHARED: OrderedDict = OrderedDict()
+_SHARED_KEPT = 2
+
+
+def _shared_value(shared):
+    if not isinstance(shared, SharedBlob):
+        return shared
+    value = _SHARED.get(shared.token, _SHARED)
+    if value is _SHARED:
+        value = pickle.loads(shared.data)
+        _SHARED[shared.token] = value
+        while len(_SHARED) > _SHARED_KEPT:
+            _SHARED.popitem(last=False)
+    return value
+
+
+def call_tasks(fn, shared, jobs) -> list:
+    """Run several tasks in one call (one round trip to a worker): an outcome per task.
+
+    `jobs` is a list of ``(payload, context)``; each outcome is the task's
+    result or its :class:`TaskFailure`, in the same order, so a failed task
+    in a group does not fail the others.
+    """
+    value = _shared_value(shared)
+    outcomes = []
+    for payload, context in jobs:
+        context.shared = value
+        outcomes.append(call_task(fn, payload, context))
+    return outcomes
 
 
 def call_task(fn, payload, context: TaskContext):

@@ -371,6 +371,9 @@ class MonteCarlo:
         log: str | os.PathLike | None = None,
         reporters=(),
         n_chains: int = 1,
+        *,
+        client=None,
+        executor=None,
     ) -> SamplingResult | list[SamplingResult]:
         """Sample `n_steps` production steps from `frame`, storing every `stride`-th.
 
@@ -413,6 +416,21 @@ class MonteCarlo:
             and `log` must contain ``{chain}`` (replaced by the chain's index,
             one file per chain); `checkpoint`, `restart` and `reporters` are not
             supported; the progress bar counts the steps of all chains.
+        client : dask.distributed.Client, optional
+            Run each chain as a task on this Dask cluster (the ``distributed``
+            extra), through :func:`torsionkit.batch.run_tasks`: chain i still
+            uses child i of the seed, so the results are bit for bit the
+            in-process ones, in chain order. The sampler and the start are sent
+            to each worker once; each worker writes its chain's `output`,
+            `log` (and, with one chain, `checkpoint`) itself, so paths must be
+            on a file system the workers share. With ``n_chains=1`` the one run
+            is a task and the sampler's generator advances as in-process.
+            `reporters` are refused (they would run on the workers); `progress`
+            counts finished chains.
+        executor : concurrent.futures.Executor, optional
+            The same on any executor (a ProcessPoolExecutor: one chain per
+            process, each on its own core, where in-process chains share the
+            threads of one compiled loop).
 
         Returns
         -------
@@ -425,7 +443,11 @@ class MonteCarlo:
             On a frame of the wrong shape, bad counts, an output extension
             mdtraj cannot write, or a checkpoint of another run; with
             ``n_chains > 1``, on replica exchange, a checkpoint, restart or
-            reporters, or an output or log path without ``{chain}``.
+            reporters, or an output or log path without ``{chain}``; on both
+            `client` and `executor`, or reporters with either.
+        torsionkit.batch.TasksFailed
+            With `client` or `executor`, when a chain failed on its worker (the
+            reason, and the finished chains in ``.summary``).
         FileNotFoundError
             If a directory of an output or the checkpoint is missing.
         KeyboardInterrupt
@@ -439,6 +461,29 @@ class MonteCarlo:
         if not 0 < target < 1:
             raise InputError(f"target_acceptance must be in (0, 1), got {target}")
         n_chains = _as_count(n_chains, "n_chains", minimum=1)
+        if client is not None or executor is not None:
+            from torsionkit.batch.jobs import run_chains
+
+            options = dict(
+                n_steps=n_steps,
+                stride=stride,
+                checkpoint=checkpoint,
+                equilibrate=equilibrate,
+                target_acceptance=target,
+                restart=restart,
+            )
+            return run_chains(
+                self,
+                frame,
+                n_chains,
+                options,
+                output=output,
+                log=log,
+                reporters=reporters,
+                progress=progress,
+                client=client,
+                executor=executor,
+            )
         if n_chains > 1:
             options = (output, progress, checkpoint, equilibrate, target, restart, log)
             return self._run_chains(frame, n_steps, stride, *options, reporters, n_chains)
@@ -517,15 +562,7 @@ class MonteCarlo:
                 raise InputError(f"{name} is not supported with n_chains > 1 (got {k} chains)")
         if len(reporters):
             raise InputError(f"reporters are not supported with n_chains > 1 (got {k} chains)")
-        paths = {}
-        for name, value in (("output", output), ("log", log)):
-            if value is not None:
-                if "{chain}" not in str(value):
-                    raise InputError(
-                        f"{name} must contain '{{chain}}' with n_chains > 1 (one file per "
-                        f"chain), got {str(value)!r}"
-                    )
-                paths[name] = [Path(str(value).replace("{chain}", str(i))) for i in range(k)]
+        paths = _chain_paths(k, output, log)
         start = self._start_xyz(frame)
         self._check_axes(start)
         rngs = [np.random.default_rng(s) for s in self._chain_seeds(k)]
@@ -701,6 +738,20 @@ class MonteCarlo:
                 raise InputError(f"{where} holds impossible {key} counts")
         restore_generator(self.rng, state["rng_state"])
         return state
+
+
+def _chain_paths(k: int, output, log) -> dict:
+    """``{"output": [...], "log": [...]}``: each given pattern with ``{chain}`` per chain."""
+    paths = {}
+    for name, value in (("output", output), ("log", log)):
+        if value is not None:
+            if "{chain}" not in str(value):
+                raise InputError(
+                    f"{name} must contain '{{chain}}' with n_chains > 1 (one file per "
+                    f"chain), got {str(value)!r}"
+                )
+            paths[name] = [Path(str(value).replace("{chain}", str(i))) for i in range(k)]
+    return paths
 
 
 @contextlib.contextmanager

@@ -172,7 +172,12 @@ def scan(
     molecule=None,
     max_grid_points: int = MAX_GRID_POINTS,
     allow_large_grid: bool = False,
-) -> ScanResult:
+    each: bool = False,
+    client=None,
+    executor=None,
+    tasks_per_call: int = 1,
+    progress: bool = False,
+):
     """Scan torsions over a grid of angles, rigidly or with the rest relaxed.
 
     Parameters
@@ -217,10 +222,30 @@ def scan(
         :data:`MAX_GRID_POINTS` = 10 000).
     allow_large_grid : bool
         Run a grid larger than `max_grid_points`.
+    each : bool
+        Scan every frame of `frame` (a Trajectory of one or more frames:
+        conformers of one molecule), each as a task of a batch, with the same
+        torsions and options; frame `i` relaxes with child `i` of
+        ``numpy.random.SeedSequence(seed)``, so its result is bit for bit
+        ``scan(frame[i], ..., seed=SeedSequence(seed).spawn(n)[i])`` whatever
+        runs it. Without `molecule` and `forcefield`, each frame gets its
+        own, as a single scan of it would. The topology, torsions and options
+        are sent to each worker once.
+    client : dask.distributed.Client, optional
+        With `each`: run the scans on this Dask cluster.
+    executor : concurrent.futures.Executor, optional
+        With `each`: run the scans on this executor. Neither: in this process.
+    tasks_per_call : int
+        With `each`: frames sent to a worker in one call.
+    progress : bool
+        With `each`: a progress bar over the frames.
 
     Returns
     -------
-    ScanResult
+    ScanResult, or BatchSummary with `each`
+        With `each`, a :class:`torsionkit.batch.BatchSummary` whose
+        ``results`` are each frame's ScanResult in frame order (None for a
+        frame whose scan failed; ``failures`` say why). Otherwise a ScanResult:
         ``trajectory`` (one frame per grid point, C order over the axes),
         ``angles`` (G, T) degrees, ``energies`` (G,) kJ/mol. The energies are
         those of the conformations as computed, in float64;
@@ -248,9 +273,39 @@ def scan(
         `spacing` does not divide 360; a range is reversed or holds no grid
         point; the grid is larger than `max_grid_points` without
         `allow_large_grid`; `energy_upper_limit` is given for a rigid scan;
-        or the force field is for a different number of atoms.
+        or the force field is for a different number of atoms; `client` or
+        `executor` without `each`.
     """
     from torsionkit.forcefield.forcefield import model_of
+
+    if each or client is not None or executor is not None:
+        from torsionkit.batch.jobs import scan_each
+
+        options = dict(
+            grids=grids,
+            ranges=ranges,
+            forcefield=forcefield,
+            relax=relax,
+            relax_torsions=relax_torsions,
+            energy_upper_limit=energy_upper_limit,
+            n_sweeps=n_sweeps,
+            max_iterations=max_iterations,
+            molecule=molecule,
+            max_grid_points=max_grid_points,
+            allow_large_grid=allow_large_grid,
+        )
+        return scan_each(
+            frame,
+            torsions,
+            spacing,
+            options,
+            each=each,
+            seed=seed,
+            client=client,
+            executor=executor,
+            tasks_per_call=tasks_per_call,
+            progress=progress,
+        )
 
     frame = _one_frame(frame)
     molecule, forcefield = model_of(frame, molecule, forcefield)
