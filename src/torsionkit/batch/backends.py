@@ -236,7 +236,8 @@ class DaskBackend:
         # Each worker holds one deserialised copy; a task names it by its key
         # (Dask passes the value in place of the future), a worker that joins
         # later fetches it from a peer.
-        self._shared = self.client.scatter(value, broadcast=True, hash=False)
+        # In a list: scatter would spread a dict or list item by item.
+        (self._shared,) = self.client.scatter([value], broadcast=True, hash=False)
         return self._shared
 
     def submit(self, fn, shared, jobs):
