@@ -1,35 +1,41 @@
-"""Batches: 64 conformer searches (or short MC runs) in-process against 2 local Dask workers.
+"""Batches: 64 short MC runs and 64 conformer searches, in-process against 2 local workers.
 
-Run by hand, on a quiet machine::
+Run by hand, on a quiet machine (it prints the load average)::
 
-    python benchmarks/bench_batch.py [--job conformers] [--tasks 64] [-n 20] [--workers 2]
-    python benchmarks/bench_batch.py --job mc [--tasks 64] [--steps 20000] [--workers 2]
+    python benchmarks/bench_batch.py [--job mc|conformers|both] [--tasks 64] [--workers 2]
+        [--steps 20000] [-n 20] [--per-call 1 4 8]
 
-``--job conformers`` (default): each task is one record of data/cdk2.sdf
-(47 CDK2 ligands, 24-50 atoms, read through RDKit; records repeated to make
---tasks), searched by :func:`torsionkit.batch.conformers_batch` for at most
--n conformers (steric model) from the task's own seed, as
-``torsionkit conformers cdk2.sdf -o out.sdf -n 20 --forcefield steric`` does
-per record (the command's default for molecule files is MMFF94).
+``--job mc``: each task is one molecule of data/ligands/*.pdb (the seven
+drug-like ligands in turn, 21-76 atoms; bonds inferred, built-in steric
+model): build the Molecule and ForceField, then ``MonteCarlo.run`` for
+--steps steps from the task's own seed, which is what one record of a
+screening library costs. A single chain runs on one thread (no parallel
+kernel), so the in-process baseline is a one-core run: the fair case for
+process parallelism.
 
-``--job mc``: each task is one molecule of data/ligands/*.pdb (the seven drug-like
-ligands in turn; bonds inferred, built-in steric model): build the Molecule
-and ForceField, then ``MonteCarlo.run`` for --steps steps from the task's
-own seed (child i of ``SeedSequence(0)``), which is what one record of a
-screening library costs. The same 64 tasks run through
-:func:`torsionkit.batch.run_tasks` in this process, on a
-``ProcessPoolExecutor`` and on a local Dask cluster; the results must be the
-same bits everywhere (checked). Kernel loading is kept out: every backend
-first runs one warm-up task per worker.
+``--job conformers``: each task is one record of data/cdk2.sdf (47 CDK2
+ligands, 24-50 atoms, repeated to --tasks) searched by
+:func:`torsionkit.batch.conformers_batch`'s task for at most -n conformers
+(steric model). The search's replica exchange runs its replicas in numba
+threads (prange), so in-process it already uses about 1.6 of the 2 cores;
+it is timed both with numba's threads and with ``numba.set_num_threads(1)``,
+the baseline one worker is (local workers run with NUMBA_NUM_THREADS=1).
 
-Printed: seconds, molecules per second per core, the speed-up of the
-workers over in-process (goal >= 1.8x on 2 cores), the scheduler's overhead
-per task (64 trivial tasks, ms) and the resident memory of a worker.
+Both run through :func:`torsionkit.batch.run_tasks` in this process, on a
+ProcessPoolExecutor and on a local Dask cluster, with `--per-call` tasks
+per call (one scheduler round trip for several records, each keeping its
+seed, result and failure); the results must be the same bits everywhere
+(checked). Kernel loading is kept out: every backend first runs warm-up
+tasks. Printed: seconds, speed-ups over in-process (goal >= 1.8x on 2
+cores), the cores each run used (CPU time / wall time), the speed-up from
+CPU time, the scheduler's overhead per task (trivial tasks, ms) and the
+memory of a worker.
 """
 
 from __future__ import annotations
 
 import argparse
+import multiprocessing
 import os
 import pickle
 import time
@@ -63,7 +69,7 @@ def trivial(payload, context):
 
 
 def cpu_seconds() -> float:
-    """User + system CPU time of this process so far."""
+    """User + system CPU time of this process so far (all its threads)."""
     import resource
 
     usage = resource.getrusage(resource.RUSAGE_SELF)
@@ -92,9 +98,9 @@ def same_bits(a, b) -> bool:
     )
 
 
-def timed(run) -> tuple[float, object]:
+def timed(run, *args, **kwargs) -> tuple[float, object]:
     start = time.perf_counter()
-    value = run()
+    value = run(*args, **kwargs)
     return time.perf_counter() - start, value
 
 
@@ -110,145 +116,116 @@ def conformer_jobs(n_tasks: int, n: int) -> list:
     return tasks
 
 
-def bench_conformers(options) -> None:
-    from torsionkit.batch import local_cluster, run_tasks
-    from torsionkit.batch.conformers import search_record
+def compare(fn, items, options, *, one_thread_baseline: bool) -> None:
+    """Time `fn` over `items` in-process, on a pool and on Dask; print the ratios."""
+    import numba
 
-    n = options.tasks
-    tasks = conformer_jobs(n, options.n)
-    warm = tasks[: options.workers]
-    load = os.getloadavg()[0]
-    print(
-        f"{n} tasks: conformer search, -n {options.n}, on the {min(n, 47)} CDK2 ligands of "
-        f"data/cdk2.sdf (in turn); {options.workers} workers; {os.cpu_count()} cores"
-    )
-    run_tasks(search_record, warm, seed=0)
-    cpu0 = cpu_seconds()
-    t_in, ref = timed(lambda: run_tasks(search_record, tasks, seed=0))
-    cpu_in = cpu_seconds() - cpu0
-    t_in_trivial, _ = timed(lambda: run_tasks(trivial, range(n), seed=0))
-    print(
-        f"in-process      {t_in:7.2f} s  {n / t_in:7.2f} molecules/s/core  "
-        f"({n / cpu_in:.2f} molecules per CPU second, {1e3 * t_in / n:.0f} ms per molecule)"
-    )
+    from torsionkit.batch import local_cluster, run_tasks
+
+    n, workers = len(items), options.workers
+    warm = items[: 2 * workers]
+    load = os.getloadavg()
+    print(f"load average before: {load[0]:.2f} {load[1]:.2f} {load[2]:.2f}; {os.cpu_count()} cores")
+
+    def in_process(label):
+        run_tasks(fn, warm, seed=0)
+        cpu0 = cpu_seconds()
+        seconds, result = timed(run_tasks, fn, items, seed=0)
+        cpu = cpu_seconds() - cpu0
+        print(
+            f"  in-process{label:18s} {seconds:6.2f} s  {1e3 * seconds / n:5.1f} ms/task  "
+            f"{cpu / seconds:.2f} cores used, {1e3 * cpu / n:.1f} ms CPU/task"
+        )
+        return seconds, cpu, result
+
+    threads = numba.get_num_threads()
+    label = f" ({threads} threads)" if one_thread_baseline else ""
+    t_in, cpu_in, ref = in_process(label)
+    baselines = [("in-process", t_in)]
+    if one_thread_baseline:
+        numba.set_num_threads(1)
+        try:
+            t_one, cpu_in, one = in_process(" (1 thread)")
+        finally:
+            numba.set_num_threads(threads)
+        assert same_bits(one, ref), "one thread gave other bits"
+        baselines.append(("1 thread", t_one))
+    t_trivial_in, _ = timed(run_tasks, trivial, range(n), seed=0)
+
+    def ratios(seconds) -> str:
+        return ", ".join(f"{t / seconds:4.2f}x vs {name}" for name, t in baselines)
+
+    overheads = {"in-process": 1e3 * t_trivial_in / n}
+    spawn = multiprocessing.get_context("spawn")
+    with ProcessPoolExecutor(workers, mp_context=spawn) as pool:
+        run_tasks(fn, warm * 2, seed=0, executor=pool)
+        for per_call in options.per_call:
+            batch = dict(seed=0, executor=pool, tasks_per_call=per_call)
+            seconds, got = timed(run_tasks, fn, items, **batch)
+            print(
+                f"  process pool, {per_call} per call {seconds:6.2f} s  {ratios(seconds)}  "
+                f"(same bits: {same_bits(got, ref)})"
+            )
+            trivial_s, _ = timed(run_tasks, trivial, range(n), **batch)
+            overheads[f"pool/{per_call}"] = 1e3 * trivial_s / n
     start = time.perf_counter()
-    with local_cluster(options.workers) as client:
+    with local_cluster(workers) as client:
         t_start = time.perf_counter() - start
-        run_tasks(search_record, warm * 2, seed=0, client=client)
-        before = client.run(cpu_seconds)
-        t_dask, dask_res = timed(lambda: run_tasks(search_record, tasks, seed=0, client=client))
-        after = client.run(cpu_seconds)
-        cpu_dask = sum(after[w] - before[w] for w in after)
-        t_dask_trivial, _ = timed(lambda: run_tasks(trivial, range(n), seed=0, client=client))
+        run_tasks(fn, warm * 2, seed=0, client=client)
+        for per_call in options.per_call:
+            before = client.run(cpu_seconds)
+            batch = dict(seed=0, client=client, tasks_per_call=per_call)
+            seconds, got = timed(run_tasks, fn, items, **batch)
+            after = client.run(cpu_seconds)
+            cpu = sum(after[w] - before[w] for w in after)
+            # On idle cores each worker keeps its rate, and so does the one-thread
+            # in-process run: the speed-up is workers x (its CPU / the workers' CPU).
+            from_cpu = workers * cpu_in / cpu
+            print(
+                f"  dask {workers} workers, {per_call} per call {seconds:6.2f} s  "
+                f"{ratios(seconds)}  (same bits: {same_bits(got, ref)})\n"
+                f"      workers used {cpu / seconds:.2f} cores, {1e3 * cpu / n:.1f} ms CPU/task; "
+                f"from CPU time {from_cpu:4.2f}x (vs one thread in-process, on idle cores)"
+            )
+            trivial_s, _ = timed(run_tasks, trivial, range(n), **batch)
+            overheads[f"dask/{per_call}"] = 1e3 * trivial_s / n
         memory = client.run(rss_mb)
-    same = same_bits(dask_res, ref)
-    per_core = n / t_dask / options.workers
     print(
-        f"dask {options.workers} workers  {t_dask:7.2f} s  {per_core:7.2f} molecules/s/core  "
-        f"speed-up {t_in / t_dask:4.2f}x (goal >= 1.8x)  (same bits: {same})"
+        "  overhead/task (trivial tasks, ms, per call): "
+        + ", ".join(f"{k} {v:.3f}" for k, v in overheads.items())
     )
     print(
-        f"                {n / cpu_dask:7.2f} molecules per worker CPU second; the workers had "
-        f"{cpu_dask / t_dask:.2f} of {options.workers} cores (load average before: {load:.1f})"
-    )
-    projected = options.workers * (n / cpu_dask) / (n / cpu_in)
-    print(f"                speed-up on idle cores, from CPU time: {projected:4.2f}x")
-    print(f"cluster start   {t_start:7.2f} s (scheduler + {options.workers} workers, once)")
-    overhead = (t_dask - t_in / options.workers) / n
-    print(
-        f"overhead/task   dask {1e3 * t_dask_trivial / n:6.3f} ms ({n} trivial tasks), "
-        f"in-process {1e3 * t_in_trivial / n:6.3f} ms; in this batch, wall time beyond "
-        f"in-process / {options.workers}: {1e3 * overhead:.1f} ms per task"
-    )
-    print(
-        "worker memory   "
+        f"  cluster start {t_start:.2f} s; worker memory "
         + ", ".join(f"{mb:.0f} MB" for mb in memory.values())
-        + " peak resident (after the batch)"
+        + " peak resident"
     )
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--job", choices=("conformers", "mc"), default="conformers")
+    parser.add_argument("--job", choices=("mc", "conformers", "both"), default="both")
     parser.add_argument("--tasks", type=int, default=64)
     parser.add_argument("--steps", type=int, default=20_000, help="--job mc: MC steps per task")
     parser.add_argument("-n", type=int, default=20, help="--job conformers: conformers per task")
     parser.add_argument("--workers", type=int, default=2)
+    parser.add_argument("--per-call", type=int, nargs="+", default=[1, 4])
     options = parser.parse_args()
-    if options.job == "conformers":
-        bench_conformers(options)
-    else:
-        bench_mc(options)
+    if options.job in ("mc", "both"):
+        items = [(str(LIGANDS[i % len(LIGANDS)]), options.steps) for i in range(options.tasks)]
+        print(
+            f"{options.tasks} short MC runs ({options.steps} steps, one chain: one thread) on "
+            f"{len(LIGANDS)} ligands of 21-76 atoms; {options.workers} workers"
+        )
+        compare(mc_task, items, options, one_thread_baseline=False)
+    if options.job in ("conformers", "both"):
+        from torsionkit.batch.conformers import search_record
 
-
-def bench_mc(options) -> None:
-    from torsionkit.batch import local_cluster, run_tasks
-
-    items = [(str(LIGANDS[i % len(LIGANDS)]), options.steps) for i in range(options.tasks)]
-    warm = items[: options.workers]
-    load = os.getloadavg()[0]
-    n = options.tasks
-    print(
-        f"{n} tasks: MonteCarlo, {options.steps} steps each, on {len(LIGANDS)} ligands "
-        f"(21-76 atoms); {options.workers} workers; {os.cpu_count()} cores"
-    )
-
-    run_tasks(mc_task, warm, seed=0)
-    cpu0 = cpu_seconds()
-    t_in, ref = timed(lambda: run_tasks(mc_task, items, seed=0))
-    cpu_in = cpu_seconds() - cpu0
-    t_in_trivial, _ = timed(lambda: run_tasks(trivial, range(n), seed=0))
-    print(
-        f"in-process      {t_in:7.2f} s  {n / t_in:7.1f} molecules/s/core  "
-        f"({n / cpu_in:.1f} molecules per CPU second)"
-    )
-
-    with ProcessPoolExecutor(options.workers) as pool:
-        run_tasks(mc_task, warm * 2, seed=0, executor=pool)
-        t_pool, pool_res = timed(lambda: run_tasks(mc_task, items, seed=0, executor=pool))
-        t_pool_trivial, _ = timed(lambda: run_tasks(trivial, range(n), seed=0, executor=pool))
-    same_pool = same_bits(pool_res, ref)
-    print(
-        f"process pool    {t_pool:7.2f} s  speed-up {t_in / t_pool:4.2f}x  (same bits: {same_pool})"
-    )
-
-    start = time.perf_counter()
-    with local_cluster(options.workers) as client:
-        t_start = time.perf_counter() - start
-        run_tasks(mc_task, warm * 2, seed=0, client=client)
-        before = client.run(cpu_seconds)
-        t_dask, dask_res = timed(lambda: run_tasks(mc_task, items, seed=0, client=client))
-        after = client.run(cpu_seconds)
-        cpu_dask = sum(after[w] - before[w] for w in after)
-        t_dask_trivial, _ = timed(lambda: run_tasks(trivial, range(n), seed=0, client=client))
-        memory = client.run(rss_mb)
-    same_dask = same_bits(dask_res, ref)
-    per_core = n / t_dask / options.workers
-    print(
-        f"dask {options.workers} workers  {t_dask:7.2f} s  {per_core:7.1f} molecules/s/core  "
-        f"speed-up {t_in / t_dask:4.2f}x (goal >= 1.8x)  (same bits: {same_dask})"
-    )
-    print(
-        f"                {n / cpu_dask:7.1f} molecules per worker CPU second; the workers had "
-        f"{cpu_dask / t_dask:.2f} of {options.workers} cores (load average before: "
-        f"{load:.1f})"
-    )
-    # On a busy machine the wall-clock ratio measures the share of the CPUs the
-    # workers got; the CPU rates give what the same workers do on idle cores.
-    projected = options.workers * (n / cpu_dask) / (n / cpu_in)
-    print(f"                speed-up on idle cores, from CPU time: {projected:4.2f}x")
-    print(f"cluster start   {t_start:7.2f} s (scheduler + {options.workers} workers, once)")
-    print(
-        "overhead/task   "
-        f"in-process {1e3 * t_in_trivial / n:6.3f} ms, "
-        f"process pool {1e3 * t_pool_trivial / n:6.3f} ms, "
-        f"dask {1e3 * t_dask_trivial / n:6.3f} ms (64 trivial tasks)"
-    )
-    print(
-        "worker memory   "
-        + ", ".join(f"{mb:.0f} MB" for mb in memory.values())
-        + " peak resident (after the batch)"
-    )
+        print(
+            f"{options.tasks} conformer searches (-n {options.n}, steric) of the CDK2 ligands of "
+            f"data/cdk2.sdf; {options.workers} workers"
+        )
+        tasks = conformer_jobs(options.tasks, options.n)
+        compare(search_record, tasks, options, one_thread_baseline=True)
 
 
 if __name__ == "__main__":

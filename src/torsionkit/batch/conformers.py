@@ -169,6 +169,7 @@ def conformers_batch(
     on_failure: Callable | None = None,
     workdir=None,
     max_in_flight: int | None = None,
+    tasks_per_call: int = 1,
     progress: bool = False,
     **conformer_kwargs,
 ) -> BatchSummary:
@@ -203,7 +204,11 @@ def conformers_batch(
     workdir : WorkDir or path, optional
         Keep finished results there and reuse them on a rerun (resume).
     max_in_flight : int, optional
-        Records submitted and not yet finished (default: a few per worker).
+        Calls submitted and not yet finished (default: a few per worker).
+    tasks_per_call : int
+        Records sent to a worker in one call (consecutive ones; each keeps
+        its own seed, result and failure), so that short searches do not pay
+        the scheduler's round trip each.
     progress : bool
         A tqdm bar over the records.
     **conformer_kwargs
@@ -264,6 +269,7 @@ def conformers_batch(
         client=client,
         executor=executor,
         max_in_flight=max_in_flight,
+        tasks_per_call=tasks_per_call,
         workdir=workdir,
         key=_identity,
         on_result=on_result,
