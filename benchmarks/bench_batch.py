@@ -2,7 +2,7 @@
 
 Run by hand, on a quiet machine (it prints the load average)::
 
-    python benchmarks/bench_batch.py [--job mc|conformers|both] [--tasks 64] [--workers 2]
+    python benchmarks/bench_batch.py [--job mc|conformers|chains|both] [--tasks 64] [--workers 2]
         [--steps 20000] [-n 20] [--per-call 1 4 8]
 
 ``--job mc``: each task is one molecule of data/ligands/*.pdb (the seven
@@ -21,7 +21,11 @@ threads (prange), so in-process it already uses about 1.6 of the 2 cores;
 it is timed both with numba's threads and with ``numba.set_num_threads(1)``,
 the baseline one worker is (local workers run with NUMBA_NUM_THREADS=1).
 
-Both run through :func:`torsionkit.batch.run_tasks` in this process, on a
+``--job chains``: ``MonteCarlo.run(n_chains=--tasks)`` of one ligand in-process
+(one compiled loop, numba threads over the chains) against the same call
+with ``executor=`` and ``client=`` (a chain per task, the sampler sent once).
+
+The first two run through :func:`torsionkit.batch.run_tasks` in this process, on a
 ProcessPoolExecutor and on a local Dask cluster, with `--per-call` tasks
 per call (one scheduler round trip for several records, each keeping its
 seed, result and failure); the results must be the same bits everywhere
@@ -201,9 +205,58 @@ def compare(fn, items, options, *, one_thread_baseline: bool) -> None:
     )
 
 
+def bench_chains(options) -> None:
+    """``MonteCarlo.run(n_chains=k)`` in-process (one compiled loop, numba threads over the
+    chains) against the same call with ``executor=`` / ``client=`` (a chain per task)."""
+    import mdtraj as md
+
+    import torsionkit as tk
+    from torsionkit.batch import local_cluster
+
+    frame = md.load(str(DATA / "ligands" / "diazepam.pdb"))
+    mol = tk.Molecule.from_trajectory(frame)
+    k, steps = options.tasks, options.steps
+    run = dict(n_steps=steps, stride=max(1, steps // 10), n_chains=k, progress=False)
+    print(
+        f"MonteCarlo.run(n_chains={k}, n_steps={steps}) of diazepam ({mol.n_atoms} atoms); "
+        f"load average before: {os.getloadavg()[0]:.2f}"
+    )
+
+    def chains(**backend):
+        return tk.MonteCarlo(mol, seed=0).run(frame, **run, **backend)
+
+    def same(a, b) -> bool:
+        return all(
+            x.energies.tobytes() == y.energies.tobytes()
+            and x.trajectory.xyz.tobytes() == y.trajectory.xyz.tobytes()
+            for x, y in zip(a, b, strict=True)
+        )
+
+    chains()
+    cpu0 = cpu_seconds()
+    t_in, ref = timed(chains)
+    cores = (cpu_seconds() - cpu0) / t_in
+    print(f"  in-process, one loop over the chains {t_in:6.2f} s  {cores:.2f} cores used")
+    spawn = multiprocessing.get_context("spawn")
+    with ProcessPoolExecutor(options.workers, mp_context=spawn) as pool:
+        chains(executor=pool)
+        seconds, got = timed(chains, executor=pool)
+        print(
+            f"  process pool, a chain per task     {seconds:6.2f} s  {t_in / seconds:4.2f}x  "
+            f"(same bits: {same(got, ref)})"
+        )
+    with local_cluster(options.workers) as client:
+        chains(client=client)
+        seconds, got = timed(chains, client=client)
+        print(
+            f"  dask {options.workers} workers, a chain per task   {seconds:6.2f} s  "
+            f"{t_in / seconds:4.2f}x  (same bits: {same(got, ref)})"
+        )
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--job", choices=("mc", "conformers", "both"), default="both")
+    parser.add_argument("--job", choices=("mc", "conformers", "chains", "both"), default="both")
     parser.add_argument("--tasks", type=int, default=64)
     parser.add_argument("--steps", type=int, default=20_000, help="--job mc: MC steps per task")
     parser.add_argument("-n", type=int, default=20, help="--job conformers: conformers per task")
@@ -226,6 +279,8 @@ def main() -> None:
         )
         tasks = conformer_jobs(options.tasks, options.n)
         compare(search_record, tasks, options, one_thread_baseline=True)
+    if options.job == "chains":
+        bench_chains(options)
 
 
 if __name__ == "__main__":
