@@ -64,6 +64,9 @@ def local_cluster(n_workers: int, *, dashboard: str | None = None, retries: int 
     one_thread = {"NUMBA_NUM_THREADS": "1", "OMP_NUM_THREADS": "1"}
     settings = {
         "distributed.scheduler.allowed-failures": int(retries),
+        # The workers' stack sampler (every 10 ms) feeds only the dashboard's
+        # profile page, and costs the tasks CPU: off when there is no dashboard.
+        "distributed.worker.profile.enabled": bool(dashboard),
         "distributed.nanny.pre-spawn-environ": {
             **dask.config.get("distributed.nanny.pre-spawn-environ", {}),
             **one_thread,
