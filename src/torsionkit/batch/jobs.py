@@ -270,24 +270,15 @@ def run_chains(
     run on the sampler's own generator, whose state is then advanced here as
     an in-process run advances it.
     """
-    from torsionkit.sampling.montecarlo import _chain_paths
-
     if len(reporters):
         raise InputError(
             "reporters are not supported with client= or executor= (they would run on the workers)"
         )
+    paths = {}
     if n_chains > 1:
-        for name in ("checkpoint", "restart"):
-            if options[name] is not None:
-                raise InputError(
-                    f"{name} is not supported with n_chains > 1 (got {n_chains} chains)"
-                )
-        if sampler.n_replicas > 1:
-            raise InputError(
-                f"n_chains must be 1 for {type(sampler).__name__} (its replicas already run "
-                f"in parallel), got {n_chains}"
-            )
-    paths = _chain_paths(n_chains, output, log) if n_chains > 1 else {}
+        paths = sampler._chain_files(
+            n_chains, output, log, options["checkpoint"], options["restart"], ()
+        )
     outputs = paths.get("output", [output] * n_chains)
     logs = paths.get("log", [log] * n_chains)
     start = None

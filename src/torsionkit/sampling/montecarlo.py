@@ -552,17 +552,7 @@ class MonteCarlo:
     def _run_chains(self, frame, n_steps, stride, output, progress, checkpoint, equilibrate,
                     target, restart, log, reporters, k) -> list[SamplingResult]:  # fmt: skip
         """`run` with ``n_chains=k > 1``: k independent chains in one parallel loop."""
-        if self.n_replicas > 1:
-            raise InputError(
-                f"n_chains must be 1 for {type(self).__name__} (its replicas already run "
-                f"in parallel), got {k}"
-            )
-        for name, value in (("checkpoint", checkpoint), ("restart", restart)):
-            if value is not None:
-                raise InputError(f"{name} is not supported with n_chains > 1 (got {k} chains)")
-        if len(reporters):
-            raise InputError(f"reporters are not supported with n_chains > 1 (got {k} chains)")
-        paths = _chain_paths(k, output, log)
+        paths = self._chain_files(k, output, log, checkpoint, restart, reporters)
         start = self._start_xyz(frame)
         self._check_axes(start)
         rngs = [np.random.default_rng(s) for s in self._chain_seeds(k)]
@@ -619,6 +609,20 @@ class MonteCarlo:
                                         attempts[i : i + 1], accepts[i : i + 1], swaps,
                                         step_deg[i], done))  # fmt: skip
         return results
+
+    def _chain_files(self, k, output, log, checkpoint, restart, reporters) -> dict:
+        """Refuse what k > 1 chains cannot do; each chain's output and log paths."""
+        if self.n_replicas > 1:
+            raise InputError(
+                f"n_chains must be 1 for {type(self).__name__} (its replicas already run "
+                f"in parallel), got {k}"
+            )
+        for name, value in (("checkpoint", checkpoint), ("restart", restart)):
+            if value is not None:
+                raise InputError(f"{name} is not supported with n_chains > 1 (got {k} chains)")
+        if len(reporters):
+            raise InputError(f"reporters are not supported with n_chains > 1 (got {k} chains)")
+        return _chain_paths(k, output, log)
 
     # ------------------------------------------------------ results, checkpoints
     def _result(self, output, kept_xyz, kept_steps, kept_e, attempts, accepts, swaps, step, done):
