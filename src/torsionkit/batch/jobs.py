@@ -20,25 +20,21 @@ from __future__ import annotations
 
 import copy
 import os
-import string
-from pathlib import Path
 
 import numpy as np
 
 from torsionkit.batch.engine import BatchSummary, run_tasks
+from torsionkit.batch.patterns import output_names
 from torsionkit.batch.tasks import Task
 from torsionkit.errors import InputError
 
 __all__ = [
     "TasksFailed",
     "dihedral_tables_each",
-    "output_names",
     "prep_each",
     "run_chains",
     "scan_each",
 ]
-
-_FIELDS = ("stem", "name", "index")
 
 
 class TasksFailed(RuntimeError):
@@ -57,35 +53,6 @@ def _paths(inputs) -> list[str]:
     if isinstance(inputs, (str, os.PathLike)):
         return [os.fspath(inputs)]
     return [os.fspath(p) for p in inputs]
-
-
-def output_names(pattern, inputs: list[str], name: str = "output") -> list[str]:
-    """The output of each input: `pattern` with ``{stem}``, ``{name}`` and ``{index}`` filled.
-
-    Raises
-    ------
-    InputError
-        For an unknown field, or a pattern without a field for several inputs.
-    """
-    pattern = os.fspath(pattern)
-    try:
-        fields = {f for _, f, _, _ in string.Formatter().parse(pattern) if f is not None}
-    except ValueError as exc:
-        raise InputError(f"{name} {pattern!r}: {exc}") from None
-    unknown = sorted(fields - set(_FIELDS))
-    if unknown:
-        raise InputError(
-            f"{name} {pattern!r}: unknown field {{{unknown[0]}}}; use {{stem}}, {{name}} or "
-            f"{{index}}"
-        )
-    if len(inputs) > 1 and not fields:
-        raise InputError(
-            f"{name} {pattern!r} would be written by each of the {len(inputs)} inputs: make it "
-            f"a pattern such as 'out_{{stem}}{Path(pattern).suffix}'"
-        )
-    return [
-        pattern.format(stem=Path(p).stem, name=Path(p).name, index=i) for i, p in enumerate(inputs)
-    ]
 
 
 def _backend_needs_each(function: str, each: bool, client, executor, unit: str) -> None:

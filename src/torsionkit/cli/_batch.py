@@ -33,11 +33,11 @@ import io
 import os
 import pickle
 import shutil
-import string
 import sys
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from torsionkit.batch.patterns import PATTERN_FIELDS, output_names, pattern_fields
 from torsionkit.cli import EXIT_OK, EXIT_SOME_FAILED, CommandError
 
 __all__ = [
@@ -52,7 +52,6 @@ __all__ = [
 # Arguments that say how to run the batch, not what it computes: they are not
 # part of a task's identity, so a rerun on more workers still resumes.
 _CONTROL = ("workers", "scheduler", "failures", "dashboard", "no_progress", "debug", "each")
-_FIELDS = ("stem", "name", "index", "record")
 
 
 @dataclass(frozen=True)
@@ -210,48 +209,18 @@ def run_cli_task(payload: _Payload, context):
     return context.scratch, files, captured.getvalue()
 
 
-def _fields(option: str, pattern: str) -> set:
-    try:
-        return {f for _, f, _, _ in string.Formatter().parse(pattern) if f is not None}
-    except ValueError as exc:
-        raise CommandError(f"{option} {pattern!r}: {exc}") from None
-
-
 def _pattern_names(option: str, pattern: str, units: list, kept: tuple = ()) -> list[str]:
     """The output name of each input ``(path, record or None)``; `kept` fields stay as written."""
-    fields = _fields(option, pattern)
-    unknown = sorted(fields - set(_FIELDS) - set(kept))
-    if unknown:
-        raise CommandError(
-            f"{option} {pattern!r}: unknown field {{{unknown[0]}}}; use {{stem}}, {{name}}, "
-            f"{{index}} or {{record}}"
-        )
-    if len(units) > 1 and not fields & set(_FIELDS):
-        raise CommandError(
-            f"{option} {pattern!r} would be written by each of the {len(units)} inputs: "
-            f"make it a pattern such as 'out_{{{'index' if units[0][1] else 'stem'}}}"
-            f"{Path(pattern).suffix}'"
-        )
-    names = [
-        pattern.format(
-            stem=Path(p).stem,
-            name=Path(p).name,
-            index=i,
-            record=1 if record is None else record.index,
-            **{k: "{" + k + "}" for k in kept},  # left for the command
-        )
-        for i, (p, record) in enumerate(units)
-    ]
+    names = output_names(
+        pattern,
+        [p for p, _ in units],
+        option,
+        records=[None if r is None else r.index for _, r in units],
+        labels=[p if r is None else r.label(p) for p, r in units],
+        kept=tuple(kept),
+    )
     inputs = {Path(p).resolve() for p, _ in units}
-    seen: dict = {}
-    for name, (path, record) in zip(names, units, strict=True):
-        what = path if record is None else record.label(path)
-        if name in seen:
-            raise CommandError(
-                f"{option} {pattern!r} names {name} for both {seen[name]} and {what}: "
-                f"add {{index}} to the pattern"
-            )
-        seen[name] = what
+    for name in names:
         if Path(name).resolve() in inputs:
             raise CommandError(f"{option} {name} would overwrite an input")
         if not Path(name).parent.is_dir():
@@ -301,7 +270,7 @@ def _plan(args, spec: BatchSpec, units: list):
             raise CommandError(f"{option} is for one input; a batch resumes by itself when rerun")
     per_input = dict(spec.per_input)
     combined = spec.combined
-    if combined is not None and _fields("-o", getattr(args, combined)) & set(_FIELDS):
+    if combined is not None and pattern_fields(getattr(args, combined), "-o") & set(PATTERN_FIELDS):
         per_input[combined], combined = "file", None
     finals: dict = {}
     for dest, kind in per_input.items():

@@ -1,0 +1,103 @@
+"""Output patterns of a batch: one output name per input, from ``{stem}``, ``{name}``, ...
+
+One spelling of the rules for the Python functions (``each=True``) and the
+command line: the fields, the pattern a batch of several inputs needs, and
+no two inputs written to one name.
+"""
+
+from __future__ import annotations
+
+import os
+import string
+from pathlib import Path
+
+from torsionkit.errors import InputError
+
+__all__ = ["PATTERN_FIELDS", "output_names", "pattern_fields"]
+
+#: Fields of an output pattern: the input's stem and name, its index in the
+#: batch (from 0), and the record's number in its file (from 1; 1 for a
+#: file that is not a molecule file).
+PATTERN_FIELDS = ("stem", "name", "index", "record")
+
+
+def pattern_fields(pattern, name: str = "output") -> set[str]:
+    """The ``{field}`` names in `pattern`.
+
+    Raises
+    ------
+    InputError
+        If `pattern` is not a valid format string (an unmatched brace).
+    """
+    pattern = os.fspath(pattern)
+    try:
+        return {f for _, f, _, _ in string.Formatter().parse(pattern) if f is not None}
+    except ValueError as exc:
+        raise InputError(f"{name} {pattern!r}: {exc}") from None
+
+
+def output_names(
+    pattern,
+    inputs: list,
+    name: str = "output",
+    *,
+    records: list | None = None,
+    labels: list | None = None,
+    kept: tuple = (),
+) -> list[str]:
+    """The output of each input: `pattern` with its fields filled.
+
+    Parameters
+    ----------
+    pattern : str or path-like
+        E.g. ``"out/{stem}.dcd"``; a plain name only for one input.
+    inputs : list of path-like
+        The batch's inputs, in order.
+    name : str
+        The option or argument named in messages.
+    records : list of (int or None), optional
+        Each input's record number in its file (``{record}``); None is 1.
+    labels : list of str, optional
+        How messages name each input (default its path).
+    kept : tuple of str
+        Further fields left as written, for the caller to fill (``{chain}``).
+
+    Raises
+    ------
+    InputError
+        For an unknown field, a pattern without a field for several inputs,
+        or two inputs that would be written to one name.
+    """
+    pattern = os.fspath(pattern)
+    fields = pattern_fields(pattern, name)
+    unknown = sorted(fields - set(PATTERN_FIELDS) - set(kept))
+    if unknown:
+        raise InputError(
+            f"{name} {pattern!r}: unknown field {{{unknown[0]}}}; use {{stem}}, {{name}}, "
+            "{index} or {record}"
+        )
+    records = [None] * len(inputs) if records is None else records
+    if len(inputs) > 1 and not fields & set(PATTERN_FIELDS):
+        field = "index" if records[0] is not None else "stem"
+        raise InputError(
+            f"{name} {pattern!r} would be written by each of the {len(inputs)} inputs: make it "
+            f"a pattern such as 'out_{{{field}}}{Path(pattern).suffix}'"
+        )
+    labels = [os.fspath(p) for p in inputs] if labels is None else labels
+    names, seen = [], {}
+    for i, (path, record, label) in enumerate(zip(inputs, records, labels, strict=True)):
+        out = pattern.format(
+            stem=Path(path).stem,
+            name=Path(path).name,
+            index=i,
+            record=1 if record is None else record,
+            **{k: "{" + k + "}" for k in kept},
+        )
+        if out in seen:
+            raise InputError(
+                f"{name} {pattern!r} names {out} for both {seen[out]} and {label}: "
+                "add {index} to the pattern"
+            )
+        seen[out] = label
+        names.append(out)
+    return names
