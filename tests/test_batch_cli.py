@@ -55,21 +55,8 @@ def _sample(folder: Path, inputs, *extra, steps=None) -> list[str]:
 
 
 def _outputs(folder: Path) -> dict:
-    """Output bytes by name; logs without their acceptance column.
-
-    The log's acceptance is the running rate at the end of the compiled chunk
-    a frame falls in, and MonteCarlo sizes chunks by wall time: that column
-    depends on the machine's speed, in or out of a batch.
-    """
-    files = {}
-    for path in sorted(folder.glob("*_*")):
-        if path.is_file():
-            data = path.read_bytes()
-            if path.name.startswith("log_"):
-                rows = [line.split(b",") for line in data.splitlines()]
-                data = b"\n".join(b",".join(r[:2] + r[3:]) for r in rows)
-            files[path.name] = data
-    return files
+    """Output bytes by name (trajectories and logs)."""
+    return {p.name: p.read_bytes() for p in sorted(folder.glob("*_*")) if p.is_file()}
 
 
 @pytest.fixture(scope="module")
