@@ -19,7 +19,7 @@ from torsionkit.kernels import rigidscan as krigid
 from torsionkit.scan.grid import grid_axis, grid_neighbors, grid_points, scan_grid
 
 from conftest import DATA  # isort: skip
-from reference import dihedral, scan_axis, set_torsion, splitmix64
+from reference import dihedral, rotate, scan_axis, set_torsion, splitmix64
 
 DIVISORS = [d for d in range(1, 361) if 360 % d == 0] + [7.5, 2.5, 22.5]
 
@@ -527,3 +527,166 @@ def test_bad_scan_arguments_are_named(dipeptide, steric):
     assert big.n_points == 16
     with pytest.raises(TypeError, match="seed"):
         tk.scan(traj, phi, spacing=90, forcefield=steric, relax=True, seed="x")
+
+
+# ------------------------------------------------------------------ torsion-space descent
+
+
+def _relaxed_set(mol, held):
+    others = mol.rotatable_torsions(exclude_amides=True, move="smaller")
+    keep = [t for t, q in enumerate(others.quartets) if {int(q[1]), int(q[2])} not in held]
+    return others[keep]
+
+
+def _finite_difference_gradient(ff, frame, delta=1e-6):
+    """dE/dr (N, 3) by central differences of ForceField.energy, kJ/mol/nm."""
+    grad = np.empty_like(frame)
+    for a in range(frame.shape[0]):
+        for d in range(3):
+            up, down = frame.copy(), frame.copy()
+            up[a, d] += delta
+            down[a, d] -= delta
+            grad[a, d] = (ff.energy(up)[0] - ff.energy(down)[0]) / (2 * delta)
+    return grad
+
+
+@pytest.mark.parametrize("which", ["steric", "amber"])
+def test_cartesian_gradient_is_the_derivative_of_the_energy(dipeptide, steric, amber, which):
+    traj = dipeptide[0]
+    ff = steric if which == "steric" else amber
+    params = ff.kernel_params()
+    assert krelax.analytic_gradient_supported(params)
+    frame = traj.xyz[0].astype(np.float64)
+    grad = np.empty_like(frame)
+    krelax.cartesian_gradient(params, frame, grad)
+    expected = _finite_difference_gradient(ff, frame)
+    np.testing.assert_allclose(grad, expected, rtol=1e-5, atol=1e-3 * np.abs(expected).max())
+    assert np.abs(grad).max() > 1.0  # not trivially zero
+
+
+def test_torsion_gradient_matches_one_torsion_energy_changes(dipeptide, amber):
+    traj, mol, _, _ = dipeptide
+    others = mol.rotatable_torsions(exclude_amides=True, move="smaller")
+    params = amber.kernel_params()
+    frame = traj.xyz[0].astype(np.float64)
+    cartesian = np.empty_like(frame)
+    krelax.cartesian_gradient(params, frame, cartesian)
+    got = np.empty(len(others))
+    krelax.torsion_gradient(frame, others.quartets, others.moving, others.offsets, cartesian, got)
+    h = 1e-5
+    for t in range(len(others)):
+        j, k = others.quartets[t, 1], others.quartets[t, 2]
+        side = others.moving_atoms(t)
+        energies = []
+        for theta in (h, -h):
+            moved = frame.copy()
+            moved[side] = rotate(frame[side], frame[j], frame[k] - frame[j], theta)
+            energies.append(amber.energy(moved)[0])
+        expected = (energies[0] - energies[1]) / (2 * h)
+        np.testing.assert_allclose(got[t], expected, rtol=1e-4, atol=1e-4)
+
+
+@pytest.mark.parametrize("which", ["steric", "amber"])
+def test_descent_ends_at_a_stationary_point_no_higher(dipeptide, steric, amber, which):
+    traj, mol, _, _ = dipeptide
+    ff = steric if which == "steric" else amber
+    others = _relaxed_set(mol, held=())
+    frame = traj.xyz[0].astype(np.float64)
+    start = ff.energy(frame)[0]
+    params = ff.kernel_params()
+    energy = krelax.descend(params, frame, others.quartets, others.moving, others.offsets, 500)
+    assert energy < start
+    np.testing.assert_allclose(energy, ff.energy(frame)[0], rtol=1e-12, atol=1e-9)
+    cartesian = np.empty_like(frame)
+    grad = np.empty(len(others))
+    krelax.cartesian_gradient(params, frame, cartesian)
+    krelax.torsion_gradient(frame, others.quartets, others.moving, others.offsets, cartesian, grad)
+    assert np.abs(grad).max() < 0.05
+    # Bonds and angles are untouched: every interatomic distance inside a moving side is kept.
+    before = traj.xyz[0].astype(np.float64)
+    for a, b in mol.bonds:
+        np.testing.assert_allclose(
+            np.linalg.norm(frame[a] - frame[b]), np.linalg.norm(before[a] - before[b]), atol=1e-9
+        )
+
+
+def _reference_minimum(ff, frame, torsions):
+    """Local minimum over the torsions from `frame`, by scipy (reference set_torsion + energy)."""
+    from scipy.optimize import minimize
+
+    quartets = torsions.quartets
+    start = np.array([dihedral(*frame[q]) for q in quartets])
+
+    def build(values):
+        out = frame
+        for t, value in enumerate(values):
+            last = torsions.signs[t] > 0
+            out = set_torsion(out, quartets[t], torsions.moving_atoms(t), value, last)
+        return out
+
+    res = minimize(
+        lambda v: ff.energy(build(v))[0], start, method="L-BFGS-B",
+        options={"ftol": 1e-13, "gtol": 1e-8, "maxiter": 2000},
+    )  # fmt: skip
+    return res.fun
+
+
+@pytest.mark.parametrize("which", ["steric", "amber"])
+def test_relaxed_points_are_no_higher_than_rigid_or_a_reference_minimisation(
+    dipeptide, steric, amber, which
+):
+    traj, mol, phi, _ = dipeptide
+    ff = steric if which == "steric" else amber
+    rigid = tk.scan(traj, phi, spacing=60, forcefield=ff, molecule=mol)
+    relaxed = tk.scan(traj, phi, spacing=60, forcefield=ff, molecule=mol, relax=True)
+    assert np.all(relaxed.energies <= rigid.energies)
+    others = _relaxed_set(mol, held=({6, 8},))
+    assert sorted(relaxed.info["relaxed_torsions"]) == sorted(others.labels)
+    for g in range(rigid.energies.size):
+        frame = rigid.trajectory.xyz[g].astype(np.float64)
+        reference = _reference_minimum(ff, frame, others)
+        # A global search from every point and its neighbours: at or below the
+        # local minimum of the point's own rigid start.
+        assert relaxed.energies[g] <= reference + 1e-3, (g, relaxed.energies[g], reference)
+
+
+@pytest.fixture(scope="module")
+def mmff_ligand():
+    rdkit_chem = pytest.importorskip("rdkit.Chem")
+    rdmol = rdkit_chem.MolFromMolFile(str(DATA / "ligands" / "ibuprofen.sdf"), removeHs=False)
+    traj, mol = tk.from_rdkit(rdmol)
+    return rdmol, traj, mol, tk.ForceField.mmff94(rdmol)
+
+
+@pytest.mark.parametrize("relax", [False, True])
+def test_mmff94_scans_report_the_energies_of_their_frames(mmff_ligand, relax):
+    from rdkit.Chem import rdForceFieldHelpers
+
+    rdmol, traj, mol, ff = mmff_ligand
+    rotors = mol.rotatable_torsions(exclude_hydrogen_rotors=True)
+    res = tk.scan(traj, rotors[0], spacing=30, forcefield=ff, molecule=mol, relax=relax)
+    assert res.relaxed == relax
+    assert_energies_of_stored_frames(res.energies, ff, res.trajectory)
+    measured = tk.compute_dihedrals(res.trajectory, res.quartets)
+    assert np.abs(wrapped_difference(measured, res.angles)).max() < 1e-3
+    if relax:
+        rigid = tk.scan(traj, rotors[0], spacing=30, forcefield=ff, molecule=mol)
+        assert np.all(res.energies <= rigid.energies)
+        assert np.any(res.energies < rigid.energies - 1.0)
+        return
+    # Rigid turns change only torsions, vdW and electrostatics: RDKit's total MMFF energy
+    # of the stored frames differs from point to point as torsionkit's does.
+    props = rdForceFieldHelpers.MMFFGetMoleculeProperties(rdmol)
+    field = rdForceFieldHelpers.MMFFGetMoleculeForceField(rdmol, props)
+    rd = (
+        np.array(
+            [
+                field.CalcEnergy((xyz.astype(np.float64) * 10.0).ravel().tolist())
+                for xyz in res.trajectory.xyz
+            ]
+        )
+        * 4.184
+    )
+    np.testing.assert_allclose(
+        ff.energy(res.trajectory) - ff.energy(res.trajectory)[0], rd - rd[0], atol=2e-3
+    )

@@ -3,8 +3,20 @@
 Each frame is relaxed on its own: simulated annealing (Metropolis moves of one
 torsion at a time, temperature and step size shrinking geometrically), then a
 greedy pattern search (turn each torsion by +-step while that lowers the
-energy, halving the step when nothing does). The lowest conformation seen is
-kept, so a frame never comes back higher than it went in.
+energy, halving the step when nothing does), then a quasi-Newton descent
+(:func:`descend`: BFGS in torsion space, gradients by central differences of
+one-torsion energy changes, backtracking line search) to the bottom of the
+basin the search ended in. The lowest conformation seen is kept, so a frame
+never comes back higher than it went in.
+
+Where the time goes (140-atom peptide, 42 relaxed torsions, steric model):
+one one-torsion trial costs ~5-10 us (its moving side against the rest), one
+total energy about as much as 8 trials. A pattern search crawls along the
+coupled valleys of torsion space: its last halvings (1 to 0.1 degree) took
+~85% of a relaxation, thousands of trials for a few tenths of a kJ/mol. A BFGS
+step costs one gradient (2 trials per torsion) and a line search of one or
+two total energies, and reaches the bottom in tens of steps; so the pattern
+search stops at a coarse step and the descent finishes.
 
 Energies come from :mod:`torsionkit.kernels.energy.total`; a move is scored by
 ``delta_energy_into`` (one work space per frame), which only touches the terms
@@ -21,14 +33,20 @@ import math
 import numpy as np
 from numba import njit, prange
 
-from torsionkit.kernels.dihedral import torsion_moves
+from torsionkit.kernels.dihedral import dihedral_yx, torsion_moves
+from torsionkit.kernels.energy.nonbonded import R2_FLOOR
+from torsionkit.kernels.energy.params import PAIR_LJ_COULOMB
 from torsionkit.kernels.energy.total import delta_energy_into, delta_workspace, total_energy
-from torsionkit.kernels.rotation import axis_rt
+from torsionkit.kernels.rotation import axis_rt, axis_rt_into
 
 __all__ = [
+    "analytic_gradient_supported",
+    "cartesian_gradient",
+    "descend",
     "relax_frame",
     "relax_frames",
     "splitmix64",
+    "torsion_gradient",
     "uniform",
 ]
 
@@ -38,6 +56,22 @@ _MIX2 = np.uint64(0x94D049BB133111EB)
 
 #: A greedy step is taken only if it lowers the energy by more than this (kJ/mol).
 _GREEDY_GAIN = 1e-9
+
+#: Central-difference step of the torsion gradient (radians): its truncation
+#: (~h^2 |E'''| / 6) and rounding (~1e-16 |E| / h) errors are far below the tolerance.
+_FD_STEP = 1e-4
+
+#: The descent stops when no torsion's gradient exceeds this (kJ/mol/rad), ...
+_GRADIENT_TOLERANCE = 1e-2
+
+#: ... when a step lowers the energy by less than this (kJ/mol), ...
+_DESCENT_GAIN = 1e-10
+
+#: ... or when the line search has halved the step this many times.
+_MAX_HALVINGS = 30
+
+#: The largest turn of one torsion in one descent step (radians, ~17 degrees).
+_MAX_TURN = 0.3
 
 
 @njit(cache=True)
@@ -89,6 +123,341 @@ def _accept(frame, moving, offsets, scratch, t):
             frame[atoms[m], d] = scratch[m, d]
 
 
+# Analytic gradients. Each BFGS step needs dE/dtheta of every relaxed torsion:
+# by central differences that is 2 one-torsion trials per torsion, ~20 total
+# energies on the peptide; from the Cartesian gradient it is one pass over the
+# pairs (~1.5 total energies) and a torque sum over each moving side. They are
+# written for the forms of LJ + plain Coulomb over all pairs with exceptions and
+# periodic torsions (the steric model, OpenMM imports without a cutoff or CMAP);
+# other force fields take the differences.
+
+
+@njit(cache=True)
+def analytic_gradient_supported(params):
+    """True if `cartesian_gradient` covers every term of this force field."""
+    return (
+        params.pair_form == PAIR_LJ_COULOMB
+        and params.cutoff <= 0.0
+        and params.cmap_atoms.shape[0] == 0
+    )
+
+
+@njit(cache=True, inline="always")
+def _lj_coulomb_de_dr2(sig, eps, qq, r2):
+    """dE/d(r^2) of 4 eps ((sig^2/r2)^6 - (sig^2/r2)^3) + qq / r; 0 below the r2 floor."""
+    if r2 < R2_FLOOR:
+        return 0.0
+    inv_r2 = 1.0 / r2
+    de = 0.0
+    if eps != 0.0:
+        s6 = sig * sig * inv_r2
+        s6 = s6 * s6 * s6
+        de += 4.0 * eps * (3.0 * s6 - 6.0 * s6 * s6) * inv_r2
+    if qq != 0.0:
+        de -= 0.5 * qq * math.sqrt(inv_r2) * inv_r2
+    return de
+
+
+@njit(cache=True, inline="always")
+def _add_pair(grad, frame, a, b, de):
+    for d in range(3):
+        f = 2.0 * de * (frame[a, d] - frame[b, d])
+        grad[a, d] += f
+        grad[b, d] -= f
+
+
+@njit(cache=True)
+def cartesian_gradient(params, frame, grad):
+    """dE/dr (N, 3) kJ/mol/nm of one frame into grad, for `analytic_gradient_supported` fields.
+
+    Ordinary pairs (every pair not an exception), exceptions and periodic
+    torsions, the terms of :func:`torsionkit.kernels.energy.total.total_energy`
+    for those force fields.
+    """
+    p = params
+    hs, se, q = p.half_sigma, p.sqrt_eps, p.charge
+    offsets, partners = p.exc_offsets, p.exc_partner
+    n = frame.shape[0]
+    # Columns and a weight per atom (0 on row i's exception partners and on i
+    # itself): each row is one branch-free loop over all j, which vectorises;
+    # twice the pairs of a j > i loop, but no scatter into grad[j].
+    x = np.ascontiguousarray(frame[:, 0])
+    y = np.ascontiguousarray(frame[:, 1])
+    z = np.ascontiguousarray(frame[:, 2])
+    cq = p.coulomb * q
+    w = np.ones(n, dtype=np.float64)
+    for i in range(n):
+        w[i] = 0.0
+        for ptr in range(offsets[i], offsets[i + 1]):
+            w[partners[ptr]] = 0.0
+        xi, yi, zi, hi, si, qi = x[i], y[i], z[i], hs[i], se[i], cq[i]
+        gx = 0.0
+        gy = 0.0
+        gz = 0.0
+        for j in range(n):
+            dx = xi - x[j]
+            dy = yi - y[j]
+            dz = zi - z[j]
+            r2 = max(dx * dx + dy * dy + dz * dz, R2_FLOOR)
+            inv_r2 = 1.0 / r2
+            sig = hi + hs[j]
+            s6 = sig * sig * inv_r2
+            s6 = s6 * s6 * s6
+            de = (
+                w[j]
+                * (
+                    4.0 * si * se[j] * (3.0 * s6 - 6.0 * s6 * s6)
+                    - 0.5 * qi * q[j] * math.sqrt(inv_r2)
+                )
+                * inv_r2
+            )
+            gx += de * dx
+            gy += de * dy
+            gz += de * dz
+        grad[i, 0] = 2.0 * gx
+        grad[i, 1] = 2.0 * gy
+        grad[i, 2] = 2.0 * gz
+        w[i] = 1.0
+        for ptr in range(offsets[i], offsets[i + 1]):
+            w[partners[ptr]] = 1.0
+    pairs = p.exc_pairs
+    for e in range(pairs.shape[0]):
+        if p.exc_qq[e] == 0.0 and p.exc_eps[e] == 0.0:
+            continue
+        a = pairs[e, 0]
+        b = pairs[e, 1]
+        dx = frame[a, 0] - frame[b, 0]
+        dy = frame[a, 1] - frame[b, 1]
+        dz = frame[a, 2] - frame[b, 2]
+        de = _lj_coulomb_de_dr2(
+            p.exc_sigma[e], p.exc_eps[e], p.exc_qq[e], dx * dx + dy * dy + dz * dz
+        )
+        _add_pair(grad, frame, a, b, de)
+    atoms = p.tor_atoms
+    for t in range(atoms.shape[0]):
+        i, j, k, l = atoms[t, 0], atoms[t, 1], atoms[t, 2], atoms[t, 3]  # noqa: E741
+        # Blondel & Karplus (1996): F = r_i - r_j, G = r_j - r_k, H = r_l - r_k.
+        fx, fy, fz = frame[i, 0] - frame[j, 0], frame[i, 1] - frame[j, 1], frame[i, 2] - frame[j, 2]
+        gx, gy, gz = frame[j, 0] - frame[k, 0], frame[j, 1] - frame[k, 1], frame[j, 2] - frame[k, 2]
+        hx, hy, hz = frame[l, 0] - frame[k, 0], frame[l, 1] - frame[k, 1], frame[l, 2] - frame[k, 2]
+        ax, ay, az = fy * gz - fz * gy, fz * gx - fx * gz, fx * gy - fy * gx
+        bx, by, bz = hy * gz - hz * gy, hz * gx - hx * gz, hx * gy - hy * gx
+        a2 = ax * ax + ay * ay + az * az
+        b2 = bx * bx + by * by + bz * bz
+        g = math.sqrt(gx * gx + gy * gy + gz * gz)
+        if a2 < 1e-24 or b2 < 1e-24 or g < 1e-12:
+            continue
+        # phi with the energy kernels' formula (IUPAC sign), then dE/dphi.
+        y, x, _, _ = dihedral_yx(-fx, -fy, -fz, -gx, -gy, -gz, hx, hy, hz)
+        phi = math.atan2(y, x)
+        de = -p.tor_k[t] * p.tor_n[t] * math.sin(p.tor_n[t] * phi - p.tor_phase[t])
+        fg = (fx * gx + fy * gy + fz * gz) / (a2 * g)
+        hg = (hx * gx + hy * gy + hz * gz) / (b2 * g)
+        ca = g / a2
+        cb = g / b2
+        for d, ad, bd in ((0, ax, bx), (1, ay, by), (2, az, bz)):
+            di = -ca * ad
+            dl = cb * bd
+            dj = ca * ad + fg * ad - hg * bd
+            dk = -cb * bd - fg * ad + hg * bd
+            grad[i, d] += de * di
+            grad[j, d] += de * dj
+            grad[k, d] += de * dk
+            grad[l, d] += de * dl
+
+
+@njit(cache=True)
+def torsion_gradient(frame, quartets, moving, offsets, cartesian, out):
+    """dE/dtheta (T,) of each torsion's turn from the Cartesian gradient (N, 3).
+
+    Turning torsion t by theta moves each atom a of its side at
+    u x (r_a - r_j) (u the unit axis j -> k), so dE/dtheta = u . sum_a
+    (r_a - r_j) x dE/dr_a: the torque of the gradient about the bond.
+    """
+    for t in range(quartets.shape[0]):
+        j = quartets[t, 1]
+        k = quartets[t, 2]
+        ux, uy, uz = frame[k, 0] - frame[j, 0], frame[k, 1] - frame[j, 1], frame[k, 2] - frame[j, 2]
+        norm = math.sqrt(ux * ux + uy * uy + uz * uz)
+        tx = 0.0
+        ty = 0.0
+        tz = 0.0
+        for m in range(offsets[t], offsets[t + 1]):
+            a = moving[m]
+            rx, ry, rz = (
+                frame[a, 0] - frame[j, 0],
+                frame[a, 1] - frame[j, 1],
+                frame[a, 2] - frame[j, 2],
+            )
+            gx, gy, gz = cartesian[a, 0], cartesian[a, 1], cartesian[a, 2]
+            tx += ry * gz - rz * gy
+            ty += rz * gx - rx * gz
+            tz += rx * gy - ry * gx
+        out[t] = (ux * tx + uy * ty + uz * tz) / norm
+
+
+@njit(cache=True)
+def _gradient(
+    params, frame, quartets, moving, offsets, mask, scratch, work, analytic, cartesian, grad
+):
+    """dE/dtheta of every torsion (kJ/mol/rad) into grad: analytic, or by central differences."""
+    if analytic:
+        cartesian_gradient(params, frame, cartesian)
+        torsion_gradient(frame, quartets, moving, offsets, cartesian, grad)
+        return
+    for t in range(quartets.shape[0]):
+        up = _trial(params, frame, quartets, moving, offsets, mask, scratch, work, t, _FD_STEP)
+        down = _trial(params, frame, quartets, moving, offsets, mask, scratch, work, t, -_FD_STEP)
+        grad[t] = (up - down) / (2.0 * _FD_STEP)
+
+
+@njit(cache=True)
+def _turn_all(frame, quartets, moving, offsets, turns, out):
+    """out = frame with torsion t turned by turns[t] (radians), one torsion after another."""
+    out[:] = frame
+    rt = np.empty(12, dtype=np.float64)
+    for t in range(quartets.shape[0]):
+        if turns[t] == 0.0:
+            continue
+        j = quartets[t, 1]
+        k = quartets[t, 2]
+        axis_rt_into(
+            out[j, 0], out[j, 1], out[j, 2],
+            out[k, 0] - out[j, 0], out[k, 1] - out[j, 1], out[k, 2] - out[j, 2],
+            turns[t], rt,
+        )  # fmt: skip
+        for m in range(offsets[t], offsets[t + 1]):
+            a = moving[m]
+            x, y, z = out[a, 0], out[a, 1], out[a, 2]
+            for d in range(3):
+                out[a, d] = rt[3 * d] * x + rt[3 * d + 1] * y + rt[3 * d + 2] * z + rt[9 + d]
+
+
+@njit(cache=True)
+def _reset(hess, scale):
+    """hess = scale * identity."""
+    hess[:] = 0.0
+    for t in range(hess.shape[0]):
+        hess[t, t] = scale
+
+
+@njit(cache=True)
+def descend(params, frame, quartets, moving, offsets, max_steps):
+    """Quasi-Newton descent of one frame (N, 3) float64 in place; returns its energy.
+
+    BFGS on the turns of the torsions (the dihedral angles up to sign: turning
+    one torsion changes no other, for torsions on distinct bonds of a tree),
+    the inverse Hessian kept dense (T, T). Gradients are central differences
+    of one-torsion energy changes (2 T trials); the line search backtracks
+    (Armijo, halving) along the quasi-Newton direction, capped so that no
+    torsion turns more than ~17 degrees per step, and scores each trial point
+    by its total energy. A step that does not curve upwards (s.y <= 0) skips
+    the update; a direction that is not downhill, or a line search that
+    fails, restarts from steepest descent once. At most `max_steps` steps; the
+    energy never rises.
+    """
+    n_torsions = quartets.shape[0]
+    energy = total_energy(params, frame)
+    if n_torsions == 0 or max_steps <= 0:
+        return energy
+    longest = 0
+    for t in range(n_torsions):
+        longest = max(longest, offsets[t + 1] - offsets[t])
+    scratch = np.empty((max(longest, 1), 3), dtype=np.float64)
+    mask = np.zeros(frame.shape[0], dtype=np.uint8)
+    work = delta_workspace(params, frame.shape[0])
+    trial = np.empty_like(frame)
+    grad = np.empty(n_torsions, dtype=np.float64)
+    new_grad = np.empty(n_torsions, dtype=np.float64)
+    direction = np.empty(n_torsions, dtype=np.float64)
+    step = np.empty(n_torsions, dtype=np.float64)
+    change = np.empty(n_torsions, dtype=np.float64)
+    hv = np.empty(n_torsions, dtype=np.float64)
+    hess = np.empty((n_torsions, n_torsions), dtype=np.float64)
+    analytic = analytic_gradient_supported(params)
+    cartesian = np.empty_like(frame)
+    _gradient(
+        params, frame, quartets, moving, offsets, mask, scratch, work, analytic, cartesian, grad
+    )
+    fresh = True  # hess is a scaled identity
+    _reset(hess, 1.0)
+    for _ in range(max_steps):
+        largest = 0.0
+        for t in range(n_torsions):
+            largest = max(largest, abs(grad[t]))
+        if largest < _GRADIENT_TOLERANCE:
+            break
+        slope = 0.0
+        for t in range(n_torsions):
+            v = 0.0
+            for u in range(n_torsions):
+                v += hess[t, u] * grad[u]
+            direction[t] = -v
+            slope -= v * grad[t]
+        if not slope < 0.0 and not fresh:
+            _reset(hess, 1.0)
+            fresh = True
+            for t in range(n_torsions):
+                direction[t] = -grad[t]
+            slope = -np.dot(grad, grad)
+        turn = 0.0
+        for t in range(n_torsions):
+            turn = max(turn, abs(direction[t]))
+        alpha = min(1.0, _MAX_TURN / turn) if turn > 0.0 else 1.0
+        found = False
+        for _h in range(_MAX_HALVINGS):
+            for t in range(n_torsions):
+                step[t] = alpha * direction[t]
+            _turn_all(frame, quartets, moving, offsets, step, trial)
+            trial_energy = total_energy(params, trial)
+            if trial_energy <= energy + 1e-4 * alpha * slope:
+                found = True
+                break
+            alpha *= 0.5
+        if not found or not trial_energy < energy:
+            if fresh:
+                break
+            _reset(hess, 1.0)
+            fresh = True
+            continue
+        gain = energy - trial_energy
+        frame[:] = trial
+        energy = trial_energy
+        _gradient(
+            params, frame, quartets, moving, offsets, mask, scratch, work, analytic, cartesian,
+            new_grad,
+        )  # fmt: skip
+        sy = 0.0
+        yy = 0.0
+        for t in range(n_torsions):
+            change[t] = new_grad[t] - grad[t]
+            sy += step[t] * change[t]
+            yy += change[t] * change[t]
+            grad[t] = new_grad[t]
+        if gain < _DESCENT_GAIN:
+            break
+        if sy > 1e-12 * math.sqrt(yy * np.dot(step, step)):
+            if fresh:
+                # Nocedal & Wright's first scaling: the identity sized to the curvature met.
+                _reset(hess, sy / yy)
+                fresh = False
+            # H <- (I - rho s y^T) H (I - rho y s^T) + rho s s^T
+            rho = 1.0 / sy
+            for t in range(n_torsions):
+                v = 0.0
+                for u in range(n_torsions):
+                    v += hess[t, u] * change[u]
+                hv[t] = v
+            yhy = np.dot(change, hv)
+            for t in range(n_torsions):
+                for u in range(n_torsions):
+                    hess[t, u] += (
+                        -rho * (step[t] * hv[u] + hv[t] * step[u])
+                        + (rho * rho * yhy + rho) * step[t] * step[u]
+                    )
+    return energy
+
+
 @njit(cache=True)
 def relax_frame(
     params,
@@ -103,6 +472,7 @@ def relax_frame(
     step_cold,
     greedy_step,
     greedy_min_step,
+    descent_steps,
     state,
 ):
     """Anneal then descend one frame (N, 3) float64 in place; returns its energy.
@@ -111,7 +481,8 @@ def relax_frame(
     :mod:`torsionkit.kernels.dihedral`). `n_sweeps` sweeps of T random single
     torsion moves each, uniform in [-step, step], at kT (kJ/mol) from `kt_hot`
     down to `kt_cold` and step (radians) from `step_hot` down to `step_cold`;
-    then the greedy search from `greedy_step` down to `greedy_min_step`.
+    then the greedy search from `greedy_step` down to `greedy_min_step`;
+    then at most `descent_steps` quasi-Newton steps (:func:`descend`; 0: none).
     The frame ends as the lowest conformation met (the input if none is lower).
     """
     n_torsions = quartets.shape[0]
@@ -159,6 +530,8 @@ def relax_frame(
                     break
         if not moved:
             step *= 0.5
+    if descent_steps > 0:
+        energy = descend(params, frame, quartets, moving, offsets, descent_steps)
     return energy
 
 
@@ -181,6 +554,7 @@ def relax_frames(
     step_cold,
     greedy_step,
     greedy_min_step,
+    descent_steps,
     seeds,
 ):
     """Relax every frame of xyz (F, N, 3) float64 in place with the held torsions set.
@@ -212,6 +586,7 @@ def relax_frames(
             step_cold,
             greedy_step,
             greedy_min_step,
+            descent_steps,
             state,
         )
         torsion_moves(

@@ -41,6 +41,10 @@ __all__ = ["MAX_GRID_POINTS", "MAX_GROUPED_ATOMS", "WAVEFRONT_TOLERANCE", "ScanR
 #: A wavefront relaxation replaces a grid point only if it is lower by more than this (kJ/mol).
 WAVEFRONT_TOLERANCE = 1e-3
 
+# The cap on quasi-Newton steps per relaxation: the 140-atom peptide's 42
+# torsions converge in ~150-300 steps from an annealed start.
+RELAX_DESCENT_STEPS = 500
+
 
 # A rigid scan runs on threads only above this much work (grid points x atoms^2,
 # a few ns each, so ~10 ms on one thread): below it a parallel launch saves at
@@ -444,13 +448,17 @@ def _wavefront(
     kt_hot = MOLAR_GAS_CONSTANT * 600.0
     kt_cold = MOLAR_GAS_CONSTANT * 10.0
     step_hot, step_cold = np.deg2rad(60.0), np.deg2rad(5.0)
-    greedy_step, greedy_min = np.deg2rad(10.0), np.deg2rad(0.1)
+    # No pattern search: from the annealed best the quasi-Newton descent reaches
+    # the same basin bottoms as a pattern search to 1 degree followed by it, in
+    # ~40% less time (and the old search to 0.1 degree stopped ~2 kJ/mol above).
+    greedy_step, greedy_min = 0.0, 1.0
 
-    def run(xyz, values):
+    def run(xyz, values, sweeps=n_sweeps):
         return _relax.relax_frames(
             params, xyz, relaxed.quartets, relaxed.moving, relaxed.offsets,
             scanned.quartets, scanned.moving, scanned.offsets, scanned.signs, values,
-            n_sweeps, kt_hot, kt_cold, step_hot, step_cold, greedy_step, greedy_min,
+            sweeps, kt_hot, kt_cold, step_hot, step_cold, greedy_step, greedy_min,
+            RELAX_DESCENT_STEPS,
             _seeds(rng, xyz.shape[0]),
         )  # fmt: skip
 
@@ -459,6 +467,15 @@ def _wavefront(
     info["n_relaxations"] = xyz.shape[0]
     if len(relaxed) == 0:
         return xyz
+    # The annealing may leave the basin of the rigid start for a higher one: each
+    # point also gets the bottom of its own basin (one descent, no annealing), so
+    # it ends no higher than a local minimisation from its rigid conformation.
+    local = rigid.copy()
+    local_energies = run(local, radians, 0)
+    info["n_relaxations"] += local.shape[0]
+    lower = local_energies < energies
+    xyz[lower] = local[lower]
+    energies[lower] = local_energies[lower]
     active = np.arange(xyz.shape[0])
     info["converged"] = False
     for iteration in range(max_iterations):
