@@ -274,7 +274,7 @@ def test_relax_kernel_never_raises_the_energy(dipeptide, steric, seed):
     state = np.array([seed], dtype=np.uint64)
     energy = krelax.relax_frame(
         params, frame, others.quartets, others.moving, others.offsets, 5, 5.0, 0.1, 1.0, 0.1,
-        0.2, 0.01, state,
+        0.2, 0.01, 50, state,
     )  # fmt: skip
     assert energy <= start + 1e-9
     np.testing.assert_allclose(energy, steric.energy(frame)[0], rtol=1e-9, atol=1e-9)

@@ -4,8 +4,9 @@ A rigid scan sets the scanned torsions of the input conformation to each grid
 point, all at once in one compiled call, and scores each energy term on the
 sub-grid of the torsions it depends on. A relaxed scan then holds
 the scanned torsions at the grid values and optimises every other rotatable
-torsion in torsion space (simulated annealing followed by a greedy descent,
-:mod:`torsionkit.kernels.relax`), and improves the grid by wavefront
+torsion in torsion space (simulated annealing followed by a quasi-Newton
+descent, :mod:`torsionkit.kernels.relax`; each point also descends from its
+rigid conformation and keeps the lower), and improves the grid by wavefront
 propagation as TorsionDrive does: each point is re-relaxed from the relaxed
 conformations of its neighbours, and that repeats from the points that got
 lower until none does.
@@ -215,7 +216,7 @@ def scan(
         Randomness of the relaxation; the same seed gives the same result.
     n_sweeps : int
         Annealing sweeps per relaxation (each tries every relaxed torsion once
-        on average) before the greedy descent.
+        on average) before the quasi-Newton descent.
     max_iterations : int
         Cap on wavefront iterations; ``result.info["converged"]`` says whether
         propagation stopped on its own.
@@ -448,17 +449,22 @@ def _wavefront(
     kt_hot = MOLAR_GAS_CONSTANT * 600.0
     kt_cold = MOLAR_GAS_CONSTANT * 10.0
     step_hot, step_cold = np.deg2rad(60.0), np.deg2rad(5.0)
-    # No pattern search: from the annealed best the quasi-Newton descent reaches
-    # the same basin bottoms as a pattern search to 1 degree followed by it, in
-    # ~40% less time (and the old search to 0.1 degree stopped ~2 kJ/mol above).
-    greedy_step, greedy_min = 0.0, 1.0
+    if _relax.analytic_gradient_supported(params):
+        # No pattern search: from the annealed best the quasi-Newton descent
+        # reaches the same basin bottoms as a pattern search to 1 degree followed
+        # by it, in ~40% less time; a search to 0.1 degree stops ~2 kJ/mol above.
+        greedy_step, greedy_min, descent = 0.0, 1.0, RELAX_DESCENT_STEPS
+    else:
+        # Gradients by differences (MMFF94, cutoffs, CMAP) cost 2 trials per
+        # torsion and step: there the pattern search to 0.1 degree is cheaper
+        # (atorvastatin under MMFF94: 0.56 s against 0.75 s, energies within 1e-3).
+        greedy_step, greedy_min, descent = np.deg2rad(10.0), np.deg2rad(0.1), 0
 
     def run(xyz, values, sweeps=n_sweeps):
         return _relax.relax_frames(
             params, xyz, relaxed.quartets, relaxed.moving, relaxed.offsets,
             scanned.quartets, scanned.moving, scanned.offsets, scanned.signs, values,
-            sweeps, kt_hot, kt_cold, step_hot, step_cold, greedy_step, greedy_min,
-            RELAX_DESCENT_STEPS,
+            sweeps, kt_hot, kt_cold, step_hot, step_cold, greedy_step, greedy_min, descent,
             _seeds(rng, xyz.shape[0]),
         )  # fmt: skip
 
