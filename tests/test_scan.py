@@ -550,10 +550,16 @@ def _finite_difference_gradient(ff, frame, delta=1e-6):
     return grad
 
 
-@pytest.mark.parametrize("which", ["steric", "amber"])
-def test_cartesian_gradient_is_the_derivative_of_the_energy(dipeptide, steric, amber, which):
+@pytest.mark.parametrize("which", ["steric", "amber", "mmff94", "mmff94s-distance"])
+def test_cartesian_gradient_is_the_derivative_of_the_energy(
+    dipeptide, steric, amber, mmff_ligand, which
+):
     traj = dipeptide[0]
-    ff = steric if which == "steric" else amber
+    ff = {"steric": steric, "amber": amber}.get(which)
+    if ff is None:
+        rdmol, traj, _, ff = mmff_ligand
+        if which == "mmff94s-distance":
+            ff = tk.ForceField.mmff94(rdmol, variant="MMFF94s", dielectric="distance")
     params = ff.kernel_params()
     assert krelax.analytic_gradient_supported(params)
     frame = traj.xyz[0].astype(np.float64)

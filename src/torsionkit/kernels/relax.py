@@ -35,7 +35,7 @@ from numba import njit, prange
 
 from torsionkit.kernels.dihedral import dihedral_yx, torsion_moves
 from torsionkit.kernels.energy.nonbonded import R2_FLOOR
-from torsionkit.kernels.energy.params import PAIR_LJ_COULOMB
+from torsionkit.kernels.energy.params import PAIR_BUFFERED_14_7, PAIR_LJ_COULOMB
 from torsionkit.kernels.energy.total import delta_energy_into, delta_workspace, total_energy
 from torsionkit.kernels.rotation import axis_rt, axis_rt_into
 
@@ -136,10 +136,34 @@ def _accept(frame, moving, offsets, scratch, t):
 def analytic_gradient_supported(params):
     """True if `cartesian_gradient` covers every term of this force field."""
     return (
-        params.pair_form == PAIR_LJ_COULOMB
+        (params.pair_form == PAIR_LJ_COULOMB or params.pair_form == PAIR_BUFFERED_14_7)
         and params.cutoff <= 0.0
         and params.cmap_atoms.shape[0] == 0
     )
+
+
+@njit(cache=True, inline="always")
+def _buffered_de_dr2(rstar, eps, qq, r2, buffer, power):
+    """dE/d(r^2) of MMFF's buffered 14-7 vdW and buffered Coulomb (`buffered_pair`)."""
+    if r2 < R2_FLOOR:
+        return 0.0
+    r = math.sqrt(r2)
+    de_dr = 0.0
+    if eps != 0.0:
+        rs2 = rstar * rstar
+        rs7 = rs2 * rs2 * rs2 * rstar
+        r7 = r2 * r2 * r2 * r
+        shifted = r + 0.07 * rstar
+        a = 1.07 * rstar / shifted
+        a7 = a * a * a
+        a7 = a7 * a7 * a
+        inner = r7 + 0.12 * rs7
+        b = 1.12 * rs7 / inner
+        de_dr += eps * a7 * (-7.0 * (b - 2.0) / shifted - 7.0 * (r7 / r) * b / inner)
+    if qq != 0.0:
+        d = r + buffer
+        de_dr -= qq / (d * d) if power == 1 else 2.0 * qq / (d * d * d)
+    return de_dr / (2.0 * r)
 
 
 @njit(cache=True, inline="always")
@@ -175,6 +199,68 @@ def cartesian_gradient(params, frame, grad):
     for those force fields.
     """
     p = params
+    if p.pair_form == PAIR_BUFFERED_14_7:
+        _buffered_gradient(p, frame, grad)
+    else:
+        _lj_coulomb_gradient(p, frame, grad)
+    _bonded_gradient(p, frame, grad)
+
+
+@njit(cache=True)
+def _buffered_gradient(p, frame, grad):
+    """Ordinary pairs and exceptions of MMFF94's forms: grad = their dE/dr."""
+    vt, rstar, eps, q = p.vdw_type, p.vdw_rstar, p.vdw_eps, p.charge
+    offsets, partners = p.exc_offsets, p.exc_partner
+    buffer, power = p.elec_buffer, p.elec_power
+    n = frame.shape[0]
+    grad[:] = 0.0
+    w = np.ones(n, dtype=np.float64)
+    for i in range(n):
+        w[i] = 0.0
+        for ptr in range(offsets[i], offsets[i + 1]):
+            w[partners[ptr]] = 0.0
+        ti = vt[i]
+        cq = p.coulomb * q[i]
+        gx = 0.0
+        gy = 0.0
+        gz = 0.0
+        for j in range(n):
+            if w[j] == 0.0:
+                continue
+            dx = frame[i, 0] - frame[j, 0]
+            dy = frame[i, 1] - frame[j, 1]
+            dz = frame[i, 2] - frame[j, 2]
+            de = _buffered_de_dr2(
+                rstar[ti, vt[j]], eps[ti, vt[j]], cq * q[j], dx * dx + dy * dy + dz * dz,
+                buffer, power,
+            )  # fmt: skip
+            gx += de * dx
+            gy += de * dy
+            gz += de * dz
+        grad[i, 0] = 2.0 * gx
+        grad[i, 1] = 2.0 * gy
+        grad[i, 2] = 2.0 * gz
+        w[i] = 1.0
+        for ptr in range(offsets[i], offsets[i + 1]):
+            w[partners[ptr]] = 1.0
+    pairs = p.exc_pairs
+    for e in range(pairs.shape[0]):
+        if p.exc_qq[e] == 0.0 and p.exc_eps[e] == 0.0:
+            continue
+        a = pairs[e, 0]
+        b = pairs[e, 1]
+        dx = frame[a, 0] - frame[b, 0]
+        dy = frame[a, 1] - frame[b, 1]
+        dz = frame[a, 2] - frame[b, 2]
+        de = _buffered_de_dr2(
+            p.exc_sigma[e], p.exc_eps[e], p.exc_qq[e], dx * dx + dy * dy + dz * dz, buffer, power
+        )
+        _add_pair(grad, frame, a, b, de)
+
+
+@njit(cache=True)
+def _lj_coulomb_gradient(p, frame, grad):
+    """Ordinary pairs and exceptions of LJ + plain Coulomb: grad = their dE/dr."""
     hs, se, q = p.half_sigma, p.sqrt_eps, p.charge
     offsets, partners = p.exc_offsets, p.exc_partner
     n = frame.shape[0]
@@ -233,6 +319,11 @@ def cartesian_gradient(params, frame, grad):
             p.exc_sigma[e], p.exc_eps[e], p.exc_qq[e], dx * dx + dy * dy + dz * dz
         )
         _add_pair(grad, frame, a, b, de)
+
+
+@njit(cache=True)
+def _bonded_gradient(p, frame, grad):
+    """Add the periodic torsions' dE/dr to grad."""
     atoms = p.tor_atoms
     for t in range(atoms.shape[0]):
         i, j, k, l = atoms[t, 0], atoms[t, 1], atoms[t, 2], atoms[t, 3]  # noqa: E741

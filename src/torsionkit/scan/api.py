@@ -455,9 +455,9 @@ def _wavefront(
         # by it, in ~40% less time; a search to 0.1 degree stops ~2 kJ/mol above.
         greedy_step, greedy_min, descent = 0.0, 1.0, RELAX_DESCENT_STEPS
     else:
-        # Gradients by differences (MMFF94, cutoffs, CMAP) cost 2 trials per
-        # torsion and step: there the pattern search to 0.1 degree is cheaper
-        # (atorvastatin under MMFF94: 0.56 s against 0.75 s, energies within 1e-3).
+        # Gradients by differences (cutoffs, CMAP) cost 2 trials per torsion and
+        # step: there the pattern search to 0.1 degree is cheaper (measured on
+        # MMFF94 before its analytic gradient: 0.56 s against 0.75 s CPU).
         greedy_step, greedy_min, descent = np.deg2rad(10.0), np.deg2rad(0.1), 0
 
     def run(xyz, values, sweeps=n_sweeps):
