@@ -1,22 +1,27 @@
 """Relaxation in torsion space with some torsions held: the inner loop of relaxed scans.
 
 Each frame is relaxed on its own: simulated annealing (Metropolis moves of one
-torsion at a time, temperature and step size shrinking geometrically), then a
-greedy pattern search (turn each torsion by +-step while that lowers the
-energy, halving the step when nothing does), then a quasi-Newton descent
-(:func:`descend`: BFGS in torsion space, gradients by central differences of
-one-torsion energy changes, backtracking line search) to the bottom of the
-basin the search ended in. The lowest conformation seen is kept, so a frame
-never comes back higher than it went in.
+torsion at a time, temperature and step size shrinking geometrically), then
+optionally a greedy pattern search (turn each torsion by +-step while that
+lowers the energy, halving the step when nothing does), then optionally a
+quasi-Newton descent (:func:`descend`: BFGS in torsion space, backtracking
+line search) to the bottom of the basin the search ended in. The lowest
+conformation seen is kept, so a frame never comes back higher than it went in.
+
+The descent's torsion gradients come from the analytic Cartesian gradient
+(:func:`cartesian_gradient`, for LJ + Coulomb and MMFF94's buffered forms with
+no cutoff or CMAP; :func:`analytic_gradient_supported` says which) projected
+on each bond (:func:`torsion_gradient`), otherwise from central differences
+of one-torsion energy changes (2 trials per torsion).
 
 Where the time goes (140-atom peptide, 42 relaxed torsions, steric model):
 one one-torsion trial costs ~5-10 us (its moving side against the rest), one
-total energy about as much as 8 trials. A pattern search crawls along the
-coupled valleys of torsion space: its last halvings (1 to 0.1 degree) took
-~85% of a relaxation, thousands of trials for a few tenths of a kJ/mol. A BFGS
-step costs one gradient (2 trials per torsion) and a line search of one or
-two total energies, and reaches the bottom in tens of steps; so the pattern
-search stops at a coarse step and the descent finishes.
+total energy about as much as 3-8 trials, one analytic gradient 2-5 total
+energies. A pattern search crawls along the coupled valleys of torsion space:
+its last halvings (1 to 0.1 degree) took ~85% of a relaxation, thousands of
+trials, and still stopped ~2 kJ/mol above the bottom. The descent gets there
+in ~150-300 steps of one gradient and one or two total energies, about a fifth
+of the time.
 
 Energies come from :mod:`torsionkit.kernels.energy.total`; a move is scored by
 ``delta_energy_into`` (one work space per frame), which only touches the terms
@@ -572,7 +577,8 @@ def relax_frame(
     :mod:`torsionkit.kernels.dihedral`). `n_sweeps` sweeps of T random single
     torsion moves each, uniform in [-step, step], at kT (kJ/mol) from `kt_hot`
     down to `kt_cold` and step (radians) from `step_hot` down to `step_cold`;
-    then the greedy search from `greedy_step` down to `greedy_min_step`;
+    then the greedy search from `greedy_step` down to `greedy_min_step` (none if
+    `greedy_step` < `greedy_min_step`);
     then at most `descent_steps` quasi-Newton steps (:func:`descend`; 0: none).
     The frame ends as the lowest conformation met (the input if none is lower).
     """
