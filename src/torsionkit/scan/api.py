@@ -4,8 +4,9 @@ A rigid scan sets the scanned torsions of the input conformation to each grid
 point, all at once in one compiled call, and scores each energy term on the
 sub-grid of the torsions it depends on. A relaxed scan then holds
 the scanned torsions at the grid values and optimises every other rotatable
-torsion in torsion space (simulated annealing followed by a greedy descent,
-:mod:`torsionkit.kernels.relax`), and improves the grid by wavefront
+torsion in torsion space (simulated annealing followed by a quasi-Newton
+descent, :mod:`torsionkit.kernels.relax`; each point also descends from its
+rigid conformation and keeps the lower), and improves the grid by wavefront
 propagation as TorsionDrive does: each point is re-relaxed from the relaxed
 conformations of its neighbours, and that repeats from the points that got
 lower until none does.
@@ -40,6 +41,10 @@ __all__ = ["MAX_GRID_POINTS", "MAX_GROUPED_ATOMS", "WAVEFRONT_TOLERANCE", "ScanR
 
 #: A wavefront relaxation replaces a grid point only if it is lower by more than this (kJ/mol).
 WAVEFRONT_TOLERANCE = 1e-3
+
+# The cap on quasi-Newton steps per relaxation: the 140-atom peptide's 42
+# torsions converge in ~150-300 steps from an annealed start.
+RELAX_DESCENT_STEPS = 500
 
 
 # A rigid scan runs on threads only above this much work (grid points x atoms^2,
@@ -211,7 +216,7 @@ def scan(
         Randomness of the relaxation; the same seed gives the same result.
     n_sweeps : int
         Annealing sweeps per relaxation (each tries every relaxed torsion once
-        on average) before the greedy descent.
+        on average) before the quasi-Newton descent.
     max_iterations : int
         Cap on wavefront iterations; ``result.info["converged"]`` says whether
         propagation stopped on its own.
@@ -444,13 +449,22 @@ def _wavefront(
     kt_hot = MOLAR_GAS_CONSTANT * 600.0
     kt_cold = MOLAR_GAS_CONSTANT * 10.0
     step_hot, step_cold = np.deg2rad(60.0), np.deg2rad(5.0)
-    greedy_step, greedy_min = np.deg2rad(10.0), np.deg2rad(0.1)
+    if _relax.analytic_gradient_supported(params):
+        # No pattern search: from the annealed best the quasi-Newton descent
+        # reaches the same basin bottoms as a pattern search to 1 degree followed
+        # by it, in ~40% less time; a search to 0.1 degree stops ~2 kJ/mol above.
+        greedy_step, greedy_min, descent = 0.0, 1.0, RELAX_DESCENT_STEPS
+    else:
+        # Gradients by differences (cutoffs, CMAP) cost 2 trials per torsion and
+        # step: there the pattern search to 0.1 degree is cheaper (measured on
+        # MMFF94 before its analytic gradient: 0.56 s against 0.75 s CPU).
+        greedy_step, greedy_min, descent = np.deg2rad(10.0), np.deg2rad(0.1), 0
 
-    def run(xyz, values):
+    def run(xyz, values, sweeps=n_sweeps):
         return _relax.relax_frames(
             params, xyz, relaxed.quartets, relaxed.moving, relaxed.offsets,
             scanned.quartets, scanned.moving, scanned.offsets, scanned.signs, values,
-            n_sweeps, kt_hot, kt_cold, step_hot, step_cold, greedy_step, greedy_min,
+            sweeps, kt_hot, kt_cold, step_hot, step_cold, greedy_step, greedy_min, descent,
             _seeds(rng, xyz.shape[0]),
         )  # fmt: skip
 
@@ -459,6 +473,15 @@ def _wavefront(
     info["n_relaxations"] = xyz.shape[0]
     if len(relaxed) == 0:
         return xyz
+    # The annealing may leave the basin of the rigid start for a higher one: each
+    # point also gets the bottom of its own basin (one descent, no annealing), so
+    # it ends no higher than a local minimisation from its rigid conformation.
+    local = rigid.copy()
+    local_energies = run(local, radians, 0)
+    info["n_relaxations"] += local.shape[0]
+    lower = local_energies < energies
+    xyz[lower] = local[lower]
+    energies[lower] = local_energies[lower]
     active = np.arange(xyz.shape[0])
     info["converged"] = False
     for iteration in range(max_iterations):
