@@ -84,3 +84,19 @@ def test_a_huge_chunk_reads_in_chunks_sized_by_memory(work, capsys, command):
         argv.append("--rotatable")
     assert main(argv) == 0, capsys.readouterr().err
     assert (work / out).stat().st_size > 0
+
+
+@pytest.mark.parametrize("count", [8409065, 100_000])  # past the file's end, and not
+def test_an_xtc_frame_header_that_would_abort_the_reader_is_refused(work, capsys, count):
+    # case 1339: a flipped bit in frame 2's byte count made xdrfile abort the process
+    data = bytearray((fuzz_cli.DATA / "solvated.xtc").read_bytes())
+    offset = 0
+    for _ in range(2):  # to frame 2: 92 header bytes, then the padded coordinates
+        offset += 92 + 4 * ((int.from_bytes(data[offset + 88 : offset + 92], "big") + 3) // 4)
+    data[offset + 88 : offset + 92] = count.to_bytes(4, "big")
+    (work / "in.xtc").write_bytes(bytes(data))
+    top = str(fuzz_cli.DATA / "solvated.pdb")
+    needle = f"XTC frame 2 (at byte {offset}) is corrupt: it says its coordinates take {count}"
+    _clean_error(capsys, ["torsions", "in.xtc", "--top", top], needle)
+    _clean_error(capsys, ["prep", "in.xtc", "--top", top, "-o", "out.dcd"], needle)
+    assert sorted(p.name for p in work.iterdir()) == ["in.xtc"]

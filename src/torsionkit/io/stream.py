@@ -264,13 +264,55 @@ def _header_atoms(path: str, ext: str) -> int | None:
         return None
     if ext == ".xtc" and len(head) >= 8:
         magic, n_atoms = struct.unpack(">ii", head[:8])
-        return n_atoms if magic == 1995 else None
+        if magic != _XTC_MAGIC:
+            return None
+        _check_xtc_frames(path, n_atoms)
+        return n_atoms
     if ext == ".dcd" and len(head) >= 100:
         for order in "<>":
             (first,) = struct.unpack(order + "i", head[:4])
             if first == 84 and head[4:8] == b"CORD":
                 return _dcd_atoms(path, head, order)
     return None
+
+
+_XTC_MAGIC = 1995
+
+
+def _check_xtc_frames(path: str, n_atoms: int) -> None:
+    """Walk the XTC frame headers; refuse a frame whose sizes would overrun the C reader.
+
+    xdrfile reads a frame's compressed coordinates into a buffer sized by the
+    atom count, trusting the byte count the frame states: a damaged count
+    corrupts the heap and the process aborts (SIGABRT), which no exception
+    can catch. Other damage (a cut last frame, a bad magic number or
+    precision index) is left to mdtraj's reader, which reports it.
+
+    Raises
+    ------
+    FileFormatError
+        Naming the frame and what it states.
+    """
+    if n_atoms <= 9:  # stored uncompressed, fixed size
+        return
+    capacity = 4 * (int(3 * n_atoms * 1.2) - 3)  # xdrfile's buffer, bytes
+    size = os.path.getsize(path)
+    with open(path, "rb") as handle:
+        offset, frame = 0, 0
+        while offset + 92 <= size:
+            handle.seek(offset)
+            head = handle.read(92)
+            magic, atoms = struct.unpack(">ii", head[:8])
+            if magic != _XTC_MAGIC or atoms != n_atoms:
+                return
+            (count,) = struct.unpack(">i", head[88:92])
+            if not 0 <= count <= capacity:  # a count past the file's end reads short: reported
+                raise FileFormatError(
+                    f"{path}: XTC frame {frame} (at byte {offset}) is corrupt: it says its "
+                    f"coordinates take {count} bytes, more than {n_atoms} atoms can"
+                )
+            offset += 92 + 4 * ((count + 3) // 4)
+            frame += 1
 
 
 def _dcd_atoms(path: str, head: bytes, order: str) -> int | None:
