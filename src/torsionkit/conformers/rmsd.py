@@ -18,7 +18,14 @@ import numpy as np
 from torsionkit._validation import as_coordinates
 from torsionkit.errors import InputError
 
-__all__ = ["atom_classes", "class_radii", "kabsch_rmsd", "rmsd_lower_bound", "symmetric_rmsd"]
+__all__ = [
+    "atom_classes",
+    "class_radii",
+    "kabsch_rmsd",
+    "pair_rmsd",
+    "rmsd_lower_bound",
+    "symmetric_rmsd",
+]
 
 # Permuted copies scored per numpy call: bounds memory to ~ this x n_atoms x 24 bytes.
 _BLOCK = 4096
@@ -176,6 +183,53 @@ def rmsd_lower_bound(reference, others, classes) -> np.ndarray:
     return np.sqrt(np.mean((b - a) ** 2, axis=1))
 
 
+def pair_rmsd(xyz: np.ndarray, first, second, perms: np.ndarray) -> np.ndarray:
+    """Least Kabsch RMSD over perms of each pair ``(xyz[first[k]], xyz[second[k]])``, nm.
+
+    All pairs and permutations are scored in a few vectorised calls (one
+    batched SVD per block), instead of one call per structure.
+
+    Parameters
+    ----------
+    xyz : ndarray of float64, shape (K, n, 3)
+        Structures, each centred on its centroid.
+    first, second : array_like of int, shape (M,)
+        The pairs, as indices into `xyz`; atom ``i`` of ``xyz[first[k]]`` is
+        compared with atom ``perms[p, i]`` of ``xyz[second[k]]``.
+    perms : ndarray of int64, shape (P, n)
+
+    Returns
+    -------
+    ndarray of float64, shape (M,)
+    """
+    first = np.asarray(first, dtype=np.int64)
+    second = np.asarray(second, dtype=np.int64)
+    n = xyz.shape[1]
+    if n == 0 or first.size == 0:
+        return np.zeros(first.size)
+    norms = np.einsum("kij,kij->k", xyz, xyz)
+    squares = norms[first] + norms[second]
+    n_perms = perms.shape[0]
+    best = np.full(first.size, np.inf)
+    per_block = max(1, _BLOCK // n_perms)
+    for start in range(0, first.size, per_block):
+        rows = slice(start, start + per_block)
+        for p0 in range(0, n_perms, _BLOCK):
+            block = perms[p0 : p0 + _BLOCK]
+            # h[m, p] = B_m[perm_p]^T A_m
+            h = np.einsum("mpni,mnj->mpij", xyz[second[rows]][:, block], xyz[first[rows]])
+            best[rows] = np.minimum(best[rows], np.min(squares[rows, None] - 2.0 * _trace(h), 1))
+    return np.sqrt(np.maximum(best, 0.0) / n)
+
+
+def _trace(h: np.ndarray) -> np.ndarray:
+    """s1 + s2 + sign(det h) s3 of each 3 x 3 matrix of h (..., 3, 3): Kabsch's proper trace."""
+    s = np.linalg.svd(h, compute_uv=False)
+    d = np.sign(np.linalg.det(h))
+    d[d == 0] = 1.0
+    return s[..., 0] + s[..., 1] + d * s[..., 2]
+
+
 def _least_rmsd(a: np.ndarray, b: np.ndarray, perms: np.ndarray) -> np.ndarray:
     """Least Kabsch RMSD over perms; a (n, 3) and b (K, n, 3) centred, float64."""
     k, n = b.shape[0], a.shape[0]
@@ -188,9 +242,5 @@ def _least_rmsd(a: np.ndarray, b: np.ndarray, perms: np.ndarray) -> np.ndarray:
         block = perms[start : start + per_block]
         # h[k, p] = B_k[perm_p]^T A
         h = np.einsum("kpni,nj->kpij", b[:, block], a)
-        s = np.linalg.svd(h, compute_uv=False)
-        d = np.sign(np.linalg.det(h))
-        d[d == 0] = 1.0
-        trace = s[..., 0] + s[..., 1] + d * s[..., 2]
-        best = np.minimum(best, np.min(squares[:, None] - 2.0 * trace, axis=1))
+        best = np.minimum(best, np.min(squares[:, None] - 2.0 * _trace(h), axis=1))
     return np.sqrt(np.maximum(best, 0.0) / n)

@@ -37,7 +37,9 @@ from torsionkit import config
 from torsionkit._validation import as_finite_scalar, describe, ensure_finite
 from torsionkit.conformers.minimise import minimise_torsions
 from torsionkit.conformers.result import ConformerSet
-from torsionkit.conformers.rmsd import _least_rmsd, atom_classes, class_radii
+from torsionkit.conformers.rings import AUTO_RING_STARTS
+from torsionkit.conformers.rings import ring_starts as ring_starts_of
+from torsionkit.conformers.rmsd import atom_classes, class_radii, pair_rmsd
 from torsionkit.conformers.symmetry import MAX_AUTOMORPHISMS, automorphisms
 from torsionkit.errors import InputError, InputTypeError
 from torsionkit.seeding import as_seed_sequence
@@ -49,7 +51,23 @@ __all__ = ["DEFAULT_TEMPERATURES", "check_molecule_size", "conformers"]
 DEFAULT_TEMPERATURES = (2000.0,)
 
 # Candidates per conformer asked for, by default, and their floor.
-_OVERSAMPLE, _MIN_CANDIDATES = 3, 30
+_OVERSAMPLE, _MIN_CANDIDATES = 1.5, 30
+
+#: Last greedy step (degrees) of the minimisation every candidate gets, and
+#: of the refinement that only candidates distinct at that stage get.
+COARSE_STEP, FINE_STEP = 10.0, 1.0
+
+# Refined at least (when there are): the lowest after refinement need not be
+# the lowest before it, so a small n still refines a few.
+_MIN_REFINED = 10
+
+# Coarse near duplicates are within this fraction of rmsd: coarse minima are
+# a few degrees off, so two a little more than rmsd apart after refinement may
+# be within rmsd before it.
+_COARSE_RMSD = 0.5
+
+# Candidates pruned per vectorised round (pairs within a chunk cost chunk**2).
+_CHUNK = 64
 
 
 def check_molecule_size(frame: md.Trajectory) -> None:
@@ -78,10 +96,11 @@ def conformers(
     seed=0,
     *,
     starts=None,
+    ring_starts="auto",
     n_candidates=None,
     stride=None,
     temperatures=DEFAULT_TEMPERATURES,
-    step: float = 45.0,
+    step: float = 180.0,
     max_automorphisms: int = MAX_AUTOMORPHISMS,
     progress: bool = False,
 ) -> ConformerSet:
@@ -172,9 +191,12 @@ def conformers(
     root = as_seed_sequence(seed)
     molecule, forcefield = model_of(frame, molecule, forcefield)
     start_xyz = _starts(frame, starts)
+    n_ring = _ring_count(ring_starts)
+    etkdg = ring_starts_of(frame, molecule, n_ring, root.spawn(1)[0], auto=ring_starts == "auto")
+    start_xyz = np.ascontiguousarray(np.concatenate([start_xyz, etkdg]))
     max_automorphisms = _positive_int(max_automorphisms, "max_automorphisms")
     n_candidates = (
-        max(_OVERSAMPLE * n, _MIN_CANDIDATES)
+        max(math.ceil(_OVERSAMPLE * n), _MIN_CANDIDATES)
         if n_candidates is None
         else _positive_int(n_candidates, "n_candidates")
     )
@@ -202,15 +224,6 @@ def conformers(
             run = sampler.run(start, n_steps=per_start * stride, stride=stride, progress=progress)
             candidates.append(run.trajectory.xyz.astype(np.float64))
     xyz = np.ascontiguousarray(np.concatenate(candidates), dtype=np.float64)
-    if n_torsions:
-        seeds = np.random.default_rng(children[-1]).integers(
-            0, np.iinfo(np.int64).max, size=xyz.shape[0], dtype=np.int64
-        )
-        minimise_torsions(forcefield, xyz, torsions, seeds.astype(np.uint64))
-    xyz32 = xyz.astype(np.float32)
-    # The energies of the coordinates returned, as forcefield.energy gives them.
-    energies = forcefield.energy(xyz32)
-
     symmetry = automorphisms(molecule, max_automorphisms)
     if symmetry.capped:
         warnings.warn(
@@ -219,11 +232,24 @@ def conformers(
             "symmetry-equivalent conformers may be kept (raise max_automorphisms)",
             stacklevel=2,
         )
+    n_candidates = xyz.shape[0]
+    if n_torsions:
+        seeds = np.random.default_rng(children[-1]).integers(
+            0, np.iinfo(np.int64).max, size=xyz.shape[0], dtype=np.int64
+        )
+        refined = _minimise(forcefield, xyz, torsions, seeds.astype(np.uint64), symmetry, rmsd, n)
+        xyz = xyz[refined]
+    n_refined = xyz.shape[0]
+    xyz32 = xyz.astype(np.float32)
+    # The energies of the coordinates returned, as forcefield.energy gives them.
+    energies = forcefield.energy(xyz32)
     keep = _prune(xyz32, energies, symmetry, rmsd, energy_window, n)
     traj = md.Trajectory(xyz32[keep], frame.topology, time=np.arange(len(keep), dtype=np.float64))
     info = {
-        "n_candidates": int(xyz.shape[0]),
+        "n_candidates": int(n_candidates),
+        "n_refined": int(n_refined),
         "n_starts": len(start_xyz),
+        "n_ring_starts": len(etkdg),
         "n_torsions": n_torsions,
         "n_automorphisms": len(symmetry),
         "automorphisms_capped": symmetry.capped,
@@ -232,28 +258,82 @@ def conformers(
     return ConformerSet(traj, energies[keep].copy(), molecule, rmsd, info)
 
 
+def _minimise(forcefield, xyz, torsions, seeds, symmetry, rmsd, n) -> np.ndarray:
+    """Minimise candidates (in place) coarsely, then finely only those pruning may keep.
+
+    Every candidate is annealed and descended down to a coarse step
+    (:data:`COARSE_STEP`); in ascending coarse energy, those more than half
+    `rmsd` from each other are refined down to :data:`FINE_STEP`, in batches, until
+    `n` of the refined ones are distinct (at least :data:`_MIN_REFINED` are
+    refined) or none is left. A near duplicate
+    at the coarse stage is not refined: refining it would cost most of a
+    minimisation and end in a minimum already found. Returns the indices of
+    the refined candidates, ascending.
+    """
+    minimise_torsions(forcefield, xyz, torsions, seeds, min_step=COARSE_STEP)
+    coarse = _prune(
+        xyz.astype(np.float32), forcefield.energy(xyz), symmetry, _COARSE_RMSD * rmsd, None, len(xyz)
+    )
+    pending = coarse.tolist()
+    refined: list[int] = []
+    distinct = 0
+    while pending and distinct < n:
+        size = max(n - distinct, _MIN_REFINED - len(refined))
+        batch, pending = pending[:size], pending[size:]
+        part = np.ascontiguousarray(xyz[batch])
+        minimise_torsions(
+            forcefield, part, torsions, seeds[batch], n_sweeps=0,
+            greedy_step=COARSE_STEP / 2.0, min_step=FINE_STEP,
+        )  # fmt: skip
+        xyz[batch] = part
+        refined = sorted(refined + batch)
+        sub = xyz[refined].astype(np.float32)
+        distinct = len(_prune(sub, forcefield.energy(sub), symmetry, rmsd, None, n))
+    return np.asarray(refined, dtype=np.int64)
+
+
 def _prune(xyz32, energies, symmetry, rmsd, energy_window, n) -> np.ndarray:
-    """Indices kept: ascending energy, within the window, > rmsd from each other, at most n."""
+    """Indices kept: ascending energy, within the window, > rmsd from each other, at most n.
+
+    Greedy: a candidate is kept unless it is within `rmsd` of one kept before
+    it. Candidates go in chunks of :data:`_CHUNK`: first against those kept
+    in earlier chunks, then against each other, each time in one vectorised
+    call for all the pairs a cheap lower bound of the symmetric RMSD
+    (distances to the centroid, sorted within symmetry classes) does not
+    rule out.
+    """
     order = np.lexsort((np.arange(energies.size), energies))
     limit = np.inf if energy_window is None else energies[order[0]] + energy_window
+    order = order[energies[order] <= limit]
     heavy = xyz32[:, symmetry.atoms].astype(np.float64)
     heavy -= heavy.mean(axis=1, keepdims=True)
     perms = symmetry.permutations
-    # A cheap lower bound of the symmetric RMSD rules out most kept conformers
-    # before any superposition (which costs an SVD per kept one and symmetry).
     radii = class_radii(heavy, atom_classes(perms))
     n_atoms = max(heavy.shape[1], 1)
+    cut = rmsd * rmsd * (1.0 + 1e-9) + 1e-18  # rounding must not rule out a near one
     kept: list[int] = []
-    for index in order.tolist():
-        if len(kept) >= n or energies[index] > limit:
+    for start in range(0, order.size, _CHUNK):
+        if len(kept) >= n:
             break
+        chunk = order[start : start + _CHUNK]
         if kept:
-            bound = np.sum((radii[kept] - radii[index]) ** 2, axis=1) / n_atoms
-            cut = rmsd * rmsd * (1.0 + 1e-9) + 1e-18  # rounding must not rule out a near one
-            near = [k for k, b in zip(kept, bound.tolist(), strict=True) if b <= cut]
-            if near and _least_rmsd(heavy[index], heavy[near], perms).min() <= rmsd:
-                continue
-        kept.append(index)
+            old = np.asarray(kept)
+            bound = np.sum((radii[chunk][:, None] - radii[old][None]) ** 2, axis=2) / n_atoms
+            c, k = np.nonzero(bound <= cut)
+            near = pair_rmsd(heavy, chunk[c], old[k], perms) <= rmsd
+            chunk = chunk[~np.isin(np.arange(chunk.size), c[near])]
+        bound = np.sum((radii[chunk][:, None] - radii[chunk][None]) ** 2, axis=2) / n_atoms
+        a, b = np.nonzero(np.triu(bound <= cut, k=1))
+        near = pair_rmsd(heavy, chunk[b], chunk[a], perms) <= rmsd
+        duplicate = np.zeros((chunk.size, chunk.size), dtype=bool)
+        duplicate[a[near], b[near]] = True
+        taken: list[int] = []
+        for j in range(chunk.size):
+            if len(kept) >= n:
+                break
+            if not duplicate[taken, j].any():
+                taken.append(j)
+                kept.append(int(chunk[j]))
     return np.asarray(kept, dtype=np.int64)
 
 
@@ -282,6 +362,18 @@ def _starts(frame, starts) -> np.ndarray:
         ensure_finite(starts.xyz, "starts.xyz")
         xyz.append(starts.xyz.astype(np.float64))
     return np.ascontiguousarray(np.concatenate(xyz))
+
+
+def _ring_count(ring_starts) -> int:
+    if isinstance(ring_starts, str) and ring_starts == "auto":
+        return AUTO_RING_STARTS
+    if isinstance(ring_starts, bool) or not isinstance(ring_starts, numbers.Integral):
+        raise InputTypeError(
+            f"ring_starts must be 'auto' or a non-negative integer, got {describe(ring_starts)}"
+        )
+    if ring_starts < 0:
+        raise InputError(f"ring_starts must be 'auto' or a non-negative integer, got {ring_starts}")
+    return int(ring_starts)
 
 
 def _positive_int(value, name: str) -> int:
