@@ -17,10 +17,16 @@ on both sides:
 
 Quality, side by side: how many of RDKit's conformers have a torsionkit
 conformer within 1.0 Angstrom (heavy atoms, after superposition, least over
-the molecule's symmetries), and the lowest MMFF94 energy each set reaches
+the molecule's symmetries; "cover"), the same the other way round ("back":
+how many of torsionkit's have an RDKit one within 1.0 Angstrom, RDKit's
+coverage of torsionkit's set), and the lowest MMFF94 energy each set reaches
 after an RDKit MMFF minimisation of its conformers (so both are minimised by
-the same code). Times are best of ``--repeats`` (torsionkit's first call,
-which compiles, is not timed). The time ratio is RDKit's over torsionkit's.
+the same code). torsionkit's time includes its ETKDG ring starts ("rs": how
+many; ``ring_starts="auto"`` embeds them for molecules with a flexible
+ring). Times are best of ``--repeats`` (torsionkit's first call, which
+compiles or loads the kernels, is timed apart and printed). The time ratio
+is RDKit's over torsionkit's, wall clock; the CPU-time ratio is printed too
+(steadier on a loaded machine).
 """
 
 from __future__ import annotations
@@ -147,10 +153,10 @@ def main() -> None:
     print(f"{N_CONFORMERS} conformers pruned at {PRUNE_NM} nm; coverage at {COVER_ANGSTROM} A")
     header = (
         f"{'molecule':<16} {'rot':>3} {'atoms':>5} {'RDKit s':>8} {'tk s':>7} {'ratio':>6} "
-        f"{'nRD':>4} {'ntk':>4} {'cover':>6} {'Emin RD':>9} {'Emin tk':>9}"
+        f"{'nRD':>4} {'ntk':>4} {'rs':>2} {'cover':>6} {'back':>6} {'Emin RD':>9} {'Emin tk':>9}"
     )
     print(header)
-    totals = [0.0, 0.0]
+    totals, cpus, first = [0.0, 0.0], [0.0, 0.0], None
     ratios, label = [], ""
     for rdmol in mols:
         name = rdmol.GetProp("_Name")[:16]
@@ -162,15 +168,23 @@ def main() -> None:
                 rmsd=PRUNE_NM, seed=0,
             )  # fmt: skip
 
-        t_tk = best_time(ours, args.repeats)
+        if first is None:
+            start = time.perf_counter()
+            ours()
+            first = time.perf_counter() - start
+        t_tk = best_time(ours, args.repeats, warmup=False)
+        cpu = time.process_time()
         res = ours()
+        cpus[1] += time.process_time() - cpu
         best_rd = math.inf
         for _ in range(args.repeats):
-            start = time.perf_counter()
+            start, cpu = time.perf_counter(), time.process_time()
             rd_mol, _ = rdkit_run(rdmol)
             best_rd = min(best_rd, time.perf_counter() - start)
+        cpus[0] += time.process_time() - cpu
         rd_xyz = np.array([c.GetPositions() for c in rd_mol.GetConformers()]) / 10.0
         covered = coverage(molecule, rd_xyz, res.trajectory.xyz.astype(np.float64))
+        back = coverage(molecule, res.trajectory.xyz.astype(np.float64), rd_xyz)
         e_rd = mmff_minimum(rdmol, rd_xyz)
         e_tk = mmff_minimum(rdmol, res.trajectory.xyz)
         totals[0] += best_rd
@@ -179,7 +193,8 @@ def main() -> None:
         print(
             f"{name:<16} {rdMolDescriptors.CalcNumRotatableBonds(rdmol):>3} "
             f"{rdmol.GetNumAtoms():>5} {best_rd:>8.3f} {t_tk:>7.3f} {best_rd / t_tk:>6.1f} "
-            f"{len(rd_xyz):>4} {len(res):>4} {covered:>3}/{len(rd_xyz):<2} "
+            f"{len(rd_xyz):>4} {len(res):>4} {res.info.get('n_ring_starts', 0):>2} "
+            f"{covered:>3}/{len(rd_xyz):<2} {back:>3}/{len(res):<2} "
             f"{e_rd:>9.1f} {e_tk:>9.1f}",
             flush=True,
         )
@@ -189,6 +204,10 @@ def main() -> None:
     print(
         f"total RDKit {totals[0]:.2f} s, torsionkit {totals[1]:.2f} s: "
         f"{totals[0] / totals[1]:.1f}x less time (geometric mean of ratios {geo:.1f}x; goal 10x)"
+    )
+    print(
+        f"CPU time: RDKit {cpus[0]:.2f} s, torsionkit {cpus[1]:.2f} s: {cpus[0] / cpus[1]:.1f}x; "
+        f"torsionkit's first call (kernels compiled or loaded, not in the totals) {first:.2f} s"
     )
 
 

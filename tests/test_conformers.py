@@ -20,6 +20,7 @@ from torsionkit.cli import main
 from torsionkit.conformers.rmsd import (
     atom_classes,
     kabsch_rmsd,
+    pair_rmsd,
     rmsd_lower_bound,
     symmetric_rmsd,
 )
@@ -226,6 +227,53 @@ def test_centroid_distance_bound_is_below_the_symmetric_rmsd(case):
     assert np.all(bound <= symmetric_rmsd(a, others, perms) + 1e-7)
 
 
+@settings(max_examples=50)
+@given(clouds_and_permutations())
+def test_pair_rmsd_equals_brute_force_reference(case):
+    a, b, perms, rng = case
+    xyz = np.stack([a, b, b @ random_rotation(rng).T, a[rng.permutation(len(a))]])
+    xyz -= xyz.mean(axis=1, keepdims=True)
+    first, second = np.array([0, 1, 3, 2, 0]), np.array([1, 0, 2, 3, 0])
+    got = pair_rmsd(xyz, first, second, perms)
+    want = [reference_rmsd(xyz[i], xyz[j], perms) for i, j in zip(first, second, strict=True)]
+    np.testing.assert_allclose(got, want, rtol=1e-7, atol=1e-7)
+    assert pair_rmsd(xyz, [], [], perms).shape == (0,)
+
+
+def reference_prune(heavy, energies, perms, rmsd, window, n):
+    """The greedy pruning, one structure at a time against every kept one."""
+    order = np.lexsort((np.arange(energies.size), energies))
+    kept = []
+    for i in order:
+        if len(kept) >= n or energies[i] > energies[order[0]] + window:
+            break
+        if all(reference_rmsd(heavy[k], heavy[i], perms) > rmsd for k in kept):
+            kept.append(int(i))
+    return kept
+
+
+@pytest.mark.parametrize("chunk", [1, 3, 64])
+def test_chunked_pruning_equals_one_by_one_greedy(monkeypatch, chunk):
+    from torsionkit.conformers import search
+    from torsionkit.conformers.symmetry import Automorphisms
+
+    monkeypatch.setattr(search, "_CHUNK", chunk)
+    rng = np.random.default_rng(5)
+    base = rng.normal(scale=0.3, size=(7, 3))
+    # Clusters of near copies (some relabelled by the symmetry) and far ones.
+    xyz = np.concatenate([base + rng.normal(scale=s, size=(12, 7, 3)) for s in (0.01, 0.05, 0.3)])
+    swap = np.array([1, 0, 2, 3, 4, 5, 6])
+    xyz[::4] = xyz[::4][:, swap]
+    perms = np.stack([np.arange(7), swap])
+    energies = rng.normal(size=len(xyz))
+    energies[5] = energies[9]  # a tie: the lower index goes first
+    sym = Automorphisms(np.arange(7), perms, False)
+    for rmsd, window, n in [(0.05, np.inf, 100), (0.1, 1.0, 100), (0.08, np.inf, 5), (0.0, 2.0, 9)]:
+        got = search._prune(xyz.astype(np.float32), energies, sym, rmsd, window, n)
+        centred = xyz.astype(np.float32).astype(np.float64)
+        assert got.tolist() == reference_prune(centred, energies, perms, rmsd, window, n)
+
+
 def test_atom_classes_of_symmetric_groups():
     assert np.unique(atom_classes(automorphisms(build_molecule(*BENZENE)).permutations)).size == 1
     tbu = atom_classes(automorphisms(build_molecule(*TERT_BUTANOL)).permutations)
@@ -338,6 +386,30 @@ def test_starts_add_start_structures(ibuprofen):
     assert more.info["n_candidates"] >= 20
 
 
+def test_conformers_are_refined_to_the_fine_step(ibuprofen, ibuprofen_set):
+    from torsionkit.conformers.minimise import minimise_torsions
+    from torsionkit.conformers.search import FINE_STEP
+
+    res = ibuprofen_set
+    torsions = res.molecule.rotatable_torsions(exclude_amides=True, move="smaller")
+    ff = tk.ForceField.steric(res.molecule)
+    xyz = res.trajectory.xyz.astype(np.float64)
+    before = ff.energy(xyz)
+    seeds = np.zeros(len(xyz), dtype=np.uint64)
+    # Greedy steps of FINE_STEP find (almost) nothing lower: each is a minimum at that step.
+    after = minimise_torsions(ff, xyz, torsions, seeds, n_sweeps=0, greedy_step=FINE_STEP * 1.25,
+                              min_step=FINE_STEP)  # fmt: skip
+    assert np.all(after <= before + 1e-9)
+    assert np.max(before - after) < 0.05
+    # Coarse minima are not: one step of 10 degrees leaves energy to gain.
+    coarse = ibuprofen.xyz.astype(np.float64).repeat(4, axis=0)
+    minimise_torsions(ff, coarse, torsions, np.arange(4, dtype=np.uint64), greedy_step=40.0,
+                      min_step=40.0)  # fmt: skip
+    fine = coarse.copy()
+    minimise_torsions(ff, fine, torsions, np.arange(4, dtype=np.uint64), n_sweeps=0)
+    assert np.max(ff.energy(coarse) - ff.energy(fine)) > 0.05
+
+
 def test_rigid_molecule_gives_its_start():
     elements, bonds, _ = BENZENE
     mol = build_molecule(elements, bonds)
@@ -365,6 +437,10 @@ def test_bad_arguments_raise(ibuprofen):
         tk.conformers(ibuprofen, seed=1.5)
     with pytest.raises(TypeError, match="forcefield"):
         tk.conformers(ibuprofen, forcefield="mmff94")
+    with pytest.raises(ValueError, match="ring_starts must be 'auto' or a non-negative"):
+        tk.conformers(ibuprofen, ring_starts=-1)
+    with pytest.raises(TypeError, match="ring_starts must be 'auto'"):
+        tk.conformers(ibuprofen, ring_starts="yes")
     with pytest.raises(ValueError, match="starts has"):
         tk.conformers(ibuprofen, starts=md.load(str(LIGANDS / "aspirin.pdb")))
 

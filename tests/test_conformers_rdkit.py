@@ -112,3 +112,57 @@ def test_cli_bad_sdf_record_exit_2_with_one_line(tmp_path, capsys):
     err = capsys.readouterr().err
     assert "record 1" in err and len(err.strip().splitlines()) == 1
     assert not out.exists()
+
+
+def _isomeric(rdmol, conf_id):
+    mol = Chem.Mol(rdmol, confId=conf_id)
+    Chem.AssignStereochemistryFrom3D(mol)
+    return Chem.MolToSmiles(Chem.RemoveHs(mol))
+
+
+def test_ring_starts_embed_etkdg_conformers_with_the_input_stereo():
+    # trans-1,4-disubstituted cyclohexane: ETKDG must keep trans.
+    rdmol = _embedded("N[C@H]1CC[C@H](OCc2ccccc2)CC1")
+    traj, mol = tk.from_rdkit(rdmol)
+    source = _isomeric(rdmol, -1)
+    res = tk.conformers(traj[0], n=10, molecule=mol, seed=2)
+    assert res.info["n_ring_starts"] == 2 and res.info["n_starts"] == 3
+    assert (
+        tk.conformers(traj[0], n=10, molecule=mol, seed=2, ring_starts=0).info["n_ring_starts"] == 0
+    )
+    three = tk.conformers(traj[0], n=10, molecule=mol, seed=2, ring_starts=3)
+    assert three.info["n_ring_starts"] == 3
+    back = three.to_rdkit()
+    assert {_isomeric(back, c.GetId()) for c in back.GetConformers()} == {source}
+    # Bond lengths: each conformer has those of one of the starts (ETKDG's differ).
+    again = tk.conformers(traj[0], n=10, molecule=mol, seed=2)
+    assert again.trajectory.xyz.tobytes() == res.trajectory.xyz.tobytes()
+
+
+def test_ring_starts_auto_skips_molecules_without_flexible_rings():
+    traj, mol = tk.from_rdkit(_read("ibuprofen"))  # a benzene ring only
+    assert tk.conformers(traj[0], n=4, molecule=mol, seed=0).info["n_ring_starts"] == 0
+    cyclopropane = tk.from_rdkit(_embedded("CC1CC1c1ccccc1"))
+    res = tk.conformers(cyclopropane[0][0], n=4, molecule=cyclopropane[1], seed=0)
+    assert res.info["n_ring_starts"] == 0
+    # A molecule without RDKit chemistry (read from PDB): auto embeds nothing.
+    frame = tk.from_rdkit(_embedded("NC1CCC(O)CC1"))[0][0]
+    assert tk.conformers(frame, n=4, seed=0).info["n_ring_starts"] == 0
+
+
+def test_ring_starts_find_the_ring_conformations_torsions_cannot():
+    # CDK2 ligand ZINC03591113: a trans-4-aminocyclohexyl and a cyclopentyl ring. From the
+    # SDF's ring conformations alone the lowest MMFF energy stays far above ETKDG's.
+    supplier = Chem.SDMolSupplier(str(DATA / "cdk2.sdf"), removeHs=False)
+    rdmol = next(m for m in supplier if m.GetProp("_Name") == "ZINC03591113")
+    traj, mol = tk.from_rdkit(rdmol)
+    ff = tk.ForceField.mmff94(rdmol)
+
+    def lowest(res):
+        mol3d = res.to_rdkit()
+        return min(e for _, e in AllChem.MMFFOptimizeMoleculeConfs(mol3d, maxIters=2000))
+
+    rings = tk.conformers(traj[0], n=10, molecule=mol, forcefield=ff, seed=0)
+    fixed = tk.conformers(traj[0], n=10, molecule=mol, forcefield=ff, seed=0, ring_starts=0)
+    assert rings.info["n_ring_starts"] == 2
+    assert lowest(rings) < lowest(fixed) - 5.0  # kcal/mol

@@ -217,7 +217,7 @@ def pair_rmsd(xyz: np.ndarray, first, second, perms: np.ndarray) -> np.ndarray:
         for p0 in range(0, n_perms, _BLOCK):
             block = perms[p0 : p0 + _BLOCK]
             # h[m, p] = B_m[perm_p]^T A_m
-            h = np.einsum("mpni,mnj->mpij", xyz[second[rows]][:, block], xyz[first[rows]])
+            h = np.matmul(xyz[second[rows]][:, block].transpose(0, 1, 3, 2), xyz[first[rows], None])
             best[rows] = np.minimum(best[rows], np.min(squares[rows, None] - 2.0 * _trace(h), 1))
     return np.sqrt(np.maximum(best, 0.0) / n)
 
@@ -241,6 +241,6 @@ def _least_rmsd(a: np.ndarray, b: np.ndarray, perms: np.ndarray) -> np.ndarray:
     for start in range(0, perms.shape[0], per_block):
         block = perms[start : start + per_block]
         # h[k, p] = B_k[perm_p]^T A
-        h = np.einsum("kpni,nj->kpij", b[:, block], a)
+        h = np.matmul(b[:, block].transpose(0, 1, 3, 2), a)
         best = np.minimum(best, np.min(squares[:, None] - 2.0 * _trace(h), axis=1))
     return np.sqrt(np.maximum(best, 0.0) / n)

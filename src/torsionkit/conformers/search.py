@@ -271,8 +271,9 @@ def _minimise(forcefield, xyz, torsions, seeds, symmetry, rmsd, n) -> np.ndarray
     the refined candidates, ascending.
     """
     minimise_torsions(forcefield, xyz, torsions, seeds, min_step=COARSE_STEP)
+    threshold = _COARSE_RMSD * rmsd
     coarse = _prune(
-        xyz.astype(np.float32), forcefield.energy(xyz), symmetry, _COARSE_RMSD * rmsd, None, len(xyz)
+        xyz.astype(np.float32), forcefield.energy(xyz), symmetry, threshold, None, len(xyz)
     )
     pending = coarse.tolist()
     refined: list[int] = []
