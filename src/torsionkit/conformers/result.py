@@ -29,7 +29,9 @@ class ConformerSet:
         The pruning threshold, nm: no two conformers are within this
         heavy-atom RMSD of each other (after superposition, symmetry-aware).
     info : dict
-        ``n_candidates`` (minimised candidates), ``n_starts``,
+        ``n_candidates`` (minimised candidates), ``n_refined`` (those
+        refined after the coarse minimisation), ``n_starts`` (all start
+        structures), ``n_ring_starts`` (of which ETKDG ring starts),
         ``n_torsions``, ``n_automorphisms``, ``automorphisms_capped`` (the
         symmetric RMSD then used a subset), ``seed``.
     """

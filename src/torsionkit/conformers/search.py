@@ -2,26 +2,40 @@
 
 :func:`conformers` finds distinct low-energy conformers of one molecule:
 
-1. **search**: a Metropolis Monte Carlo chain (:class:`torsionkit.MonteCarlo`)
+1. **starts**: the input frame, any `starts` given, and, for a molecule
+   with a flexible ring when RDKit is there (``ring_starts="auto"``), two
+   ETKDGv3 conformers with the input's stereo, briefly MMFF-relaxed
+   (:mod:`torsionkit.conformers.rings`), so that other ring conformations
+   (chair or boat, axial or equatorial substituents) are searched too;
+2. **search**: a Metropolis Monte Carlo chain (:class:`torsionkit.MonteCarlo`)
    over the rotatable torsions from each start structure, at a high
-   temperature (2000 K by default) so that it crosses torsion barriers; a
+   temperature (2000 K by default) with moves uniform over the whole circle
+   (`step` 180 degrees) so that consecutive candidates lie in other basins; a
    frame every `stride` steps is a candidate, and so is each start itself.
    With several `temperatures` the chain is replica exchange
    (:class:`torsionkit.ReplicaExchange`) and candidates come from the lowest;
-2. **minimise**: each candidate is annealed briefly (300 K down to 10 K) and
-   minimised by a greedy descent in torsion space
+3. **minimise, coarse**: each candidate is annealed briefly (300 K down to
+   10 K) and minimised by a greedy descent in torsion space
    (:func:`torsionkit.conformers.minimise.minimise_torsions`, the relaxed
-   scan's compiled loop);
-3. **prune**: candidates in order of energy are kept unless their heavy-atom
-   RMSD after optimal superposition, least over the automorphisms of the
-   heavy-atom bond graph (:mod:`torsionkit.conformers.symmetry`), to one
-   already kept is at most `rmsd` (nm); those more than `energy_window`
-   above the lowest are dropped, and at most `n` are kept.
+   scan's compiled loop) down to steps of :data:`COARSE_STEP` degrees;
+4. **minimise, fine**: in ascending energy, candidates more than half `rmsd`
+   from each other are refined down to :data:`FINE_STEP`, in batches, until
+   `n` refined ones are distinct; near duplicates are not refined (most of a
+   minimisation's time goes into its fine steps, and they would end in a
+   minimum already found);
+5. **prune**: refined candidates in order of energy are kept unless their
+   heavy-atom RMSD after optimal superposition, least over the automorphisms
+   of the heavy-atom bond graph (:mod:`torsionkit.conformers.symmetry`), to
+   one already kept is at most `rmsd` (nm); those more than `energy_window`
+   above the lowest are dropped, and at most `n` are kept. A cheap lower
+   bound (distances to the centroid) rules out most pairs; the rest are
+   scored in a few vectorised calls per chunk of candidates.
 
 Only torsions turn: bond lengths, bond angles and ring conformations
-(puckers, chair or boat) are those of the start structures. To sample rings
-too, pass several starts with different ring conformations (e.g. RDKit ETKDG
-conformers) as `starts`.
+(puckers, chair or boat) are those of the start structures. Other ring
+conformations come from the ETKDG ring starts (above) or from `starts`.
+Conformers from different starts keep their start's bond lengths and angles,
+which the energies (torsion and non-bonded terms only) leave out.
 """
 
 from __future__ import annotations
@@ -132,8 +146,18 @@ def conformers(
         Further start structures of the same atoms, e.g. ETKDG conformers with
         other ring conformations; the search runs from `frame` and from each
         of these, sharing the candidates.
+    ring_starts : "auto" or int
+        ETKDGv3 start structures added for other ring conformations
+        (:func:`torsionkit.conformers.rings.ring_starts`). "auto" (default):
+        2 when RDKit is installed, `molecule` came from RDKit
+        (:func:`torsionkit.from_rdkit`, an SDF) and it has a flexible ring
+        (non-aromatic, 4 or more atoms, a single bond between two sp3 ring
+        atoms), else none. An int: that many, for any molecule (RDKit needed;
+        bond orders as :func:`torsionkit.to_rdkit` assigns them). 0: none.
     n_candidates : int, optional
-        Candidates minimised in all, starts included (default ``max(3 n, 30)``).
+        Candidates minimised in all, starts included (default
+        ``max(ceil(1.5 n), 30)``); only those distinct after a coarse
+        minimisation are refined (``info["n_refined"]``).
     stride : int, optional
         Monte Carlo steps (per replica) between candidates (default 2 per
         torsion).
@@ -142,7 +166,8 @@ def conformers(
         a Metropolis chain; several: replica exchange, candidates from the
         lowest.
     step : float
-        Half-width of a Monte Carlo torsion move, degrees.
+        Half-width of a Monte Carlo torsion move, degrees (default 180: a
+        uniform new angle, so that candidates decorrelate within `stride`).
     max_automorphisms : int
         Cap on the symmetries enumerated (default 1000). If a molecule has
         more, a warning says so and the RMSD is least over the first ones
@@ -160,12 +185,15 @@ def conformers(
     ------
     TypeError
         If `frame` is not a Trajectory, `starts` not a Trajectory, `seed`
-        not a seed (see :mod:`torsionkit.seeding`), or `forcefield` not a
-        ForceField.
+        not a seed (see :mod:`torsionkit.seeding`), `forcefield` not a
+        ForceField, or `ring_starts` neither "auto" nor an int.
+    MissingExtraError
+        If `ring_starts` is a positive int and RDKit is not installed.
     ValueError
         If `frame` holds more than one frame or non-finite coordinates; `seed`
         is a negative int; `n`, `n_candidates`, `stride` or
-        `max_automorphisms` is not a positive integer; `rmsd` or
+        `max_automorphisms` is not a positive integer; `ring_starts` is
+        negative; `rmsd` or
         `energy_window` is negative; the molecule, force field or `starts`
         are for another number of atoms.
 
