@@ -162,7 +162,7 @@ def test_ring_starts_find_the_ring_conformations_torsions_cannot():
         mol3d = res.to_rdkit()
         return min(e for _, e in AllChem.MMFFOptimizeMoleculeConfs(mol3d, maxIters=2000))
 
-    rings = tk.conformers(traj[0], n=10, molecule=mol, forcefield=ff, seed=0)
-    fixed = tk.conformers(traj[0], n=10, molecule=mol, forcefield=ff, seed=0, ring_starts=0)
+    rings = tk.conformers(traj[0], n=30, molecule=mol, forcefield=ff, seed=0)
+    fixed = tk.conformers(traj[0], n=30, molecule=mol, forcefield=ff, seed=0, ring_starts=0)
     assert rings.info["n_ring_starts"] == 2
     assert lowest(rings) < lowest(fixed) - 5.0  # kcal/mol

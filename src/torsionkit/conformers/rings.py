@@ -6,9 +6,13 @@ molecule with a flexible ring, :func:`ring_starts` embeds a few conformers
 with RDKit's ETKDGv3 (S. Wang, J. Witek, G. Landrum and S. Riniker, J. Chem.
 Inf. Model. 60, 2044, 2020), same atoms and same stereo as the input, and
 :func:`torsionkit.conformers` searches torsion space from each of them too.
-Their bond lengths and angles are ETKDG's after a brief RDKit MMFF94
-minimisation (:data:`RELAX_ITERATIONS`; UFF for molecules MMFF cannot type),
-as the input's are the input's.
+Their bond lengths and angles are ETKDG's, as the input's are the input's.
+They are not minimised: on the CDK2 benchmark ETKDG starts relaxed by RDKit's
+MMFF94 (50 or 200 iterations) gained non-bonded energy from their relaxed
+bonds and angles (which the energies leave out), crowded the input's
+conformers out of the set and covered RDKit's conformers less. As
+unrelaxed, their conformers rank by the same terms as the input's and enter
+a set of 30 but seldom one of 10.
 
 A ring is flexible when it is not aromatic, has at least 4 atoms, and has a
 single bond between two sp3 ring atoms (so cyclohexane, piperidine,
@@ -22,10 +26,7 @@ import numpy as np
 
 from torsionkit.errors import InputError
 
-__all__ = ["AUTO_RING_STARTS", "RELAX_ITERATIONS", "flexible_rings", "ring_starts"]
-
-#: Iterations of RDKit's MMFF94 (or UFF) minimisation of each ETKDG start.
-RELAX_ITERATIONS = 50
+__all__ = ["AUTO_RING_STARTS", "flexible_rings", "ring_starts"]
 
 #: ETKDG starts embedded by ``ring_starts="auto"`` for a molecule with a flexible ring.
 AUTO_RING_STARTS = 2
@@ -130,12 +131,5 @@ def ring_starts(frame, molecule, count, seed, *, auto: bool = False) -> np.ndarr
     ids = list(AllChem.EmbedMultipleConfs(mol, int(count), params))
     if not ids:
         return empty
-    # ETKDG's bond lengths and angles are only roughly right, and the torsion
-    # search keeps them: relax them with RDKit's MMFF94 (UFF if MMFF has no
-    # parameters), briefly, or its conformers rank above the input's.
-    if AllChem.MMFFHasAllMoleculeParams(mol):
-        AllChem.MMFFOptimizeMoleculeConfs(mol, numThreads=1, maxIters=RELAX_ITERATIONS)
-    elif AllChem.UFFHasAllMoleculeParams(mol):
-        AllChem.UFFOptimizeMoleculeConfs(mol, numThreads=1, maxIters=RELAX_ITERATIONS)
     xyz = np.array([mol.GetConformer(i).GetPositions() for i in ids], dtype=np.float64)
     return np.ascontiguousarray(xyz / _ANGSTROM_PER_NM)

@@ -4,7 +4,7 @@
 
 1. **starts**: the input frame, any `starts` given, and, for a molecule
    with a flexible ring when RDKit is there (``ring_starts="auto"``), two
-   ETKDGv3 conformers with the input's stereo, briefly MMFF-relaxed
+   ETKDGv3 conformers with the input's stereo
    (:mod:`torsionkit.conformers.rings`), so that other ring conformations
    (chair or boat, axial or equatorial substituents) are searched too;
 2. **search**: a Metropolis Monte Carlo chain (:class:`torsionkit.MonteCarlo`)
@@ -69,7 +69,10 @@ _OVERSAMPLE, _MIN_CANDIDATES = 1.5, 30
 
 #: Last greedy step (degrees) of the minimisation every candidate gets, and
 #: of the refinement that only candidates distinct at that stage get.
-COARSE_STEP, FINE_STEP = 10.0, 1.0
+COARSE_STEP, FINE_STEP = 10.0, 2.0
+
+# Annealing sweeps before the coarse descent.
+_ANNEAL_SWEEPS = 2
 
 # Refined at least (when there are): the lowest after refinement need not be
 # the lowest before it, so a small n still refines a few.
@@ -298,7 +301,9 @@ def _minimise(forcefield, xyz, torsions, seeds, symmetry, rmsd, n) -> np.ndarray
     minimisation and end in a minimum already found. Returns the indices of
     the refined candidates, ascending.
     """
-    minimise_torsions(forcefield, xyz, torsions, seeds, min_step=COARSE_STEP)
+    minimise_torsions(
+        forcefield, xyz, torsions, seeds, n_sweeps=_ANNEAL_SWEEPS, min_step=COARSE_STEP
+    )
     threshold = _COARSE_RMSD * rmsd
     coarse = _prune(
         xyz.astype(np.float32), forcefield.energy(xyz), symmetry, threshold, None, len(xyz)
