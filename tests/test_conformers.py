@@ -356,9 +356,9 @@ def test_energy_window_keeps_a_prefix(ibuprofen, ibuprofen_set):
 
 def test_n_caps_the_set_and_keeps_the_lowest(ibuprofen, ibuprofen_set):
     # The same candidates as ibuprofen_set (n=20 asks for the floor of 30):
-    # a smaller n refines fewer of them, yet keeps the same lowest.
+    # a smaller n refines no more of them, yet keeps the same lowest.
     res = tk.conformers(ibuprofen, n=3, rmsd=0.03, seed=3, n_candidates=30)
-    assert len(res) == 3 and res.info["n_refined"] < ibuprofen_set.info["n_refined"]
+    assert len(res) == 3 and res.info["n_refined"] <= ibuprofen_set.info["n_refined"]
     assert res.energies[0] == ibuprofen_set.energies[0]
 
 

@@ -18,7 +18,7 @@
    10 K) and minimised by a greedy descent in torsion space
    (:func:`torsionkit.conformers.minimise.minimise_torsions`, the relaxed
    scan's compiled loop) down to steps of :data:`COARSE_STEP` degrees;
-4. **minimise, fine**: in ascending energy, candidates more than half `rmsd`
+4. **minimise, fine**: in ascending energy, candidates more than 0.75 `rmsd`
    from each other are refined down to :data:`FINE_STEP`, in batches, until
    `n` refined ones are distinct; near duplicates are not refined (most of a
    minimisation's time goes into its fine steps, and they would end in a
@@ -71,6 +71,9 @@ _OVERSAMPLE, _MIN_CANDIDATES = 1.5, 30
 #: of the refinement that only candidates distinct at that stage get.
 COARSE_STEP, FINE_STEP = 10.0, 2.0
 
+# Monte Carlo steps between candidates, per torsion.
+_STRIDE = 2
+
 # Annealing sweeps before the coarse descent.
 _ANNEAL_SWEEPS = 2
 
@@ -81,7 +84,7 @@ _MIN_REFINED = 10
 # Coarse near duplicates are within this fraction of rmsd: coarse minima are
 # a few degrees off, so two a little more than rmsd apart after refinement may
 # be within rmsd before it.
-_COARSE_RMSD = 0.5
+_COARSE_RMSD = 0.75
 
 # Candidates pruned per vectorised round (pairs within a chunk cost chunk**2).
 _CHUNK = 64
@@ -233,7 +236,7 @@ def conformers(
     )
     torsions = molecule.rotatable_torsions(exclude_amides=True, move="smaller")
     n_torsions = len(torsions)
-    stride = max(1, 2 * n_torsions) if stride is None else _positive_int(stride, "stride")
+    stride = max(1, _STRIDE * n_torsions) if stride is None else _positive_int(stride, "stride")
     temps = [as_finite_scalar(t, "temperatures") for t in np.atleast_1d(temperatures)]
 
     # One child sequence per start's sampler, one for the minimisation.
@@ -293,7 +296,7 @@ def _minimise(forcefield, xyz, torsions, seeds, symmetry, rmsd, n) -> np.ndarray
     """Minimise candidates (in place) coarsely, then finely only those pruning may keep.
 
     Every candidate is annealed and descended down to a coarse step
-    (:data:`COARSE_STEP`); in ascending coarse energy, those more than half
+    (:data:`COARSE_STEP`); in ascending coarse energy, those more than 0.75
     `rmsd` from each other are refined down to :data:`FINE_STEP`, in batches, until
     `n` of the refined ones are distinct (at least :data:`_MIN_REFINED` are
     refined) or none is left. A near duplicate
