@@ -271,13 +271,17 @@ def conformers(
         seeds = np.random.default_rng(children[-1]).integers(
             0, np.iinfo(np.int64).max, size=xyz.shape[0], dtype=np.int64
         )
-        refined = _minimise(forcefield, xyz, torsions, seeds.astype(np.uint64), symmetry, rmsd, n)
+        refined, energies, keep = _minimise(
+            forcefield, xyz, torsions, seeds.astype(np.uint64), symmetry, rmsd, n
+        )
         xyz = xyz[refined]
     n_refined = xyz.shape[0]
     xyz32 = xyz.astype(np.float32)
-    # The energies of the coordinates returned, as forcefield.energy gives them.
-    energies = forcefield.energy(xyz32)
-    keep = _prune(xyz32, energies, symmetry, rmsd, energy_window, n)
+    if not n_torsions:
+        # The energies of the coordinates returned, as forcefield.energy gives them.
+        energies = forcefield.energy(xyz32)
+    if energy_window is not None or not n_torsions:
+        keep = _prune(xyz32, energies, symmetry, rmsd, energy_window, n)
     traj = md.Trajectory(xyz32[keep], frame.topology, time=np.arange(len(keep), dtype=np.float64))
     info = {
         "n_candidates": int(n_candidates),
@@ -302,7 +306,9 @@ def _minimise(forcefield, xyz, torsions, seeds, symmetry, rmsd, n) -> np.ndarray
     refined) or none is left. A near duplicate
     at the coarse stage is not refined: refining it would cost most of a
     minimisation and end in a minimum already found. Returns the indices of
-    the refined candidates, ascending.
+    the refined candidates (ascending), the energies of their float32
+    coordinates (as ``forcefield.energy`` gives them) and the indices into
+    those that pruning with no energy window keeps.
     """
     minimise_torsions(
         forcefield, xyz, torsions, seeds, n_sweeps=_ANNEAL_SWEEPS, min_step=COARSE_STEP
@@ -325,8 +331,10 @@ def _minimise(forcefield, xyz, torsions, seeds, symmetry, rmsd, n) -> np.ndarray
         xyz[batch] = part
         refined = sorted(refined + batch)
         sub = xyz[refined].astype(np.float32)
-        distinct = len(_prune(sub, forcefield.energy(sub), symmetry, rmsd, None, n))
-    return np.asarray(refined, dtype=np.int64)
+        energies = forcefield.energy(sub)
+        keep = _prune(sub, energies, symmetry, rmsd, None, n)
+        distinct = len(keep)
+    return np.asarray(refined, dtype=np.int64), energies, keep
 
 
 def _prune(xyz32, energies, symmetry, rmsd, energy_window, n) -> np.ndarray:
