@@ -501,3 +501,18 @@ def test_cli_missing_file_exit_2(tmp_path, capsys):
     code = main(["conformers", str(tmp_path / "nope.pdb"), "-o", str(tmp_path / "c.sdf")])
     err = capsys.readouterr().err
     assert code == 2 and "does not exist" in err and len(err.strip().splitlines()) == 1
+
+
+def test_ring_starts_without_rdkit(monkeypatch, ibuprofen):
+    # Blocking rdkit: "auto" quietly embeds nothing, an explicit count names the extra.
+    for name in [m for m in sys.modules if m == "rdkit" or m.startswith("rdkit.")]:
+        monkeypatch.delitem(sys.modules, name)
+    monkeypatch.setitem(sys.modules, "rdkit", None)
+    from torsionkit.conformers.rings import ring_starts
+
+    mol = tk.Molecule.from_trajectory(ibuprofen)
+    mol.chemistry = object()  # as if from RDKit, so that auto gets as far as the import
+    seed = np.random.SeedSequence(0)
+    assert ring_starts(ibuprofen, mol, 2, seed, auto=True).shape == (0, ibuprofen.n_atoms, 3)
+    with pytest.raises(ImportError, match=r"torsionkit\[rdkit\]"):
+        ring_starts(ibuprofen, tk.Molecule.from_trajectory(ibuprofen), 2, seed)

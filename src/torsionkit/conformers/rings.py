@@ -109,17 +109,17 @@ def ring_starts(frame, molecule, count, seed, *, auto: bool = False) -> np.ndarr
             import rdkit  # noqa: F401
         except ImportError:
             return empty
-    from rdkit import Chem
-    from rdkit.Chem import AllChem
-
     from torsionkit.topology.rdkit import to_rdkit
 
     try:
-        mol = to_rdkit(frame, molecule)
+        mol = to_rdkit(frame, molecule)  # MissingExtraError without RDKit
     except InputError:
         if auto:
             return empty
         raise
+    from rdkit import Chem
+    from rdkit.Chem import AllChem
+
     if auto and not flexible_rings(mol):
         return empty
     Chem.AssignStereochemistryFrom3D(mol)
