@@ -134,7 +134,16 @@ def test_ring_starts_embed_etkdg_conformers_with_the_input_stereo():
     assert three.info["n_ring_starts"] == 3
     back = three.to_rdkit()
     assert {_isomeric(back, c.GetId()) for c in back.GetConformers()} == {source}
-    # Bond lengths: each conformer has those of one of the starts (ETKDG's differ).
+    # The starts are the same molecule atom for atom: every bond within 0.015 nm of
+    # the input's length (ETKDG's own lengths).
+    from torsionkit.conformers.rings import ring_starts
+
+    starts = ring_starts(traj[0], mol, 3, np.random.SeedSequence(1))
+    assert starts.shape == (3, traj.n_atoms, 3)
+    i, j = mol.bonds.T
+    lengths = np.linalg.norm(starts[:, i] - starts[:, j], axis=2)
+    reference = np.linalg.norm(traj.xyz[0, i] - traj.xyz[0, j], axis=1)
+    assert np.max(np.abs(lengths - reference)) < 0.015
     again = tk.conformers(traj[0], n=10, molecule=mol, seed=2)
     assert again.trajectory.xyz.tobytes() == res.trajectory.xyz.tobytes()
 
