@@ -275,6 +275,39 @@ def _deltas_reusing_work(params, frame, movings, offsets, new_xyz, mask, work):
     return out
 
 
+@njit
+def _delta_for(form, params, frame, atoms, mask, new, work):
+    return kenergy.delta_energy_for(form, params, frame, atoms, mask, new, work)
+
+
+@pytest.mark.parametrize(
+    ("n", "cutoff", "n_tors"), [(20, None, 0), (20, None, 10), (80, None, 10), (80, 0.9, 10)]
+)
+def test_form_specialised_kernels_give_the_bits_of_the_run_time_ones(n, cutoff, n_tors):
+    # The Monte Carlo loop is compiled for form_of's marker: its energies and
+    # changes are those of the kernels that pick the form at run time, bit for bit.
+    rng = np.random.default_rng(n + n_tors)
+    ff = _random_ff(n, rng, n_tors=n_tors, cutoff=cutoff)
+    xyz = _spread_points(n, rng, box=2.0)
+    params = ff.kernel_params()
+    form = kenergy.form_of(params, n)
+    want_class = kenergy.LJCutoff if cutoff else kenergy.LJScalar if n < 64 else kenergy.LJVector
+    assert type(form) is want_class
+    assert (form.torsions is None) == (n_tors == 0) and form.cmap is None
+    got = kenergy.energy_components_for(form, params, xyz)
+    np.testing.assert_array_equal(got, kenergy.energy_components(params, xyz))
+    assert kenergy.total_energy_for(form, params, xyz) == kenergy.total_energy(params, xyz)
+    work = kenergy.delta_workspace(params, n)
+    mask = np.zeros(n, dtype=np.uint8)
+    for size in (1, n // 3, n - 1):
+        atoms = np.sort(rng.choice(n, size, replace=False)).astype(np.int64)
+        mask[atoms] = 1
+        new = xyz[atoms] + rng.normal(0, 0.05, (size, 3))
+        want = kenergy.delta_energy(params, xyz, atoms, mask, new)
+        assert _delta_for(form, params, xyz, atoms, mask, new, work) == want
+        mask[atoms] = 0
+
+
 @pytest.mark.parametrize("cutoff", [None, 0.9])
 def test_delta_into_reused_work_space_equals_delta_energy(cutoff):
     # One work space, dirtied by every call (and filled with nan first), must

@@ -48,13 +48,21 @@ from torsionkit.kernels.energy.paircache import (
     pair_cache,
     refresh_rows,
 )
-from torsionkit.kernels.energy.params import PAIR_LJ_COULOMB
-from torsionkit.kernels.energy.total import delta_energy_into, delta_workspace, total_energy
+from torsionkit.kernels.energy.total import (
+    LJCutoff,
+    LJScalar,
+    LJVector,
+    delta_energy_for,
+    delta_workspace,
+    form_of,
+    total_energy_for,
+)
 from torsionkit.kernels.rotation import axis_rt_into, gather_rt
 
 __all__ = [
     "choose_move",
     "metropolis_accept",
+    "plan",
     "run_chunk",
     "run_replicas",
     "sync",
@@ -62,7 +70,7 @@ __all__ = [
 ]
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def choose_move(move_cdf, u):
     """Index of the move picked by the uniform `u` in [0, 1): binary search of the CDF."""
     lo = 0
@@ -76,7 +84,7 @@ def choose_move(move_cdf, u):
     return lo
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def metropolis_accept(delta, beta, u):
     """Metropolis test: accept with probability min(1, exp(-beta delta))."""
     if delta <= 0.0:
@@ -109,6 +117,7 @@ def _rotate_side(xyz, buffer, mask, rt, quartets, moving, offsets, signs, t, ang
 # `params` tuple on costs about 0.1 us, a few per cent of a small molecule's step.
 @njit(cache=True, inline="always")
 def try_move(
+    form,
     params,
     trial,
     buffer,
@@ -127,7 +136,8 @@ def try_move(
 ):
     """Apply move `move` by angle `theta` to `trial` (N, 3) in place; return E(after) - E(before).
 
-    `buffer` (>= M, 3) float64, `rt` (12,) float64 and `work`
+    `form` is the pair form's marker (``energy.total.form_of``). `buffer`
+    (>= M, 3) float64, `rt` (12,) float64 and `work`
     (``energy.delta_workspace(params, N)``) are work space, `mask` (N,) uint8
     must be all zero on entry and is all zero on return. Nothing is allocated
     (with no cutoff): the loop calls this once per step.
@@ -141,7 +151,7 @@ def try_move(
         n = _rotate_side(trial, buffer, mask, rt, quartets, moving, offsets, signs, t,
                          comp_coef[c] * theta)  # fmt: skip
         atoms = moving[offsets[t] : offsets[t] + n]
-        delta += delta_energy_into(params, trial, atoms, mask, buffer[:n], work)
+        delta += delta_energy_for(form, params, trial, atoms, mask, buffer[:n], work)
         for a in range(n):
             i = atoms[a]
             mask[i] = 0
@@ -149,6 +159,14 @@ def try_move(
             trial[i, 1] = buffer[a, 1]
             trial[i, 2] = buffer[a, 2]
     return delta
+
+
+@njit(cache=True, inline="always")
+def _copy_frame(source, target):
+    """target[:] = source for (N, 3) arrays."""
+    for i in range(source.shape[0]):
+        for d in range(3):
+            target[i, d] = source[i, d]
 
 
 @njit(cache=True)
@@ -163,7 +181,40 @@ def sync(source, target, moving, offsets, comp_torsion, comp_offsets, move):
             target[i, 2] = source[i, 2]
 
 
-@njit(cache=True)
+def plan(params, n_atoms, comp_offsets):
+    """The paths of the loop a run takes: the last arguments of `_run_chunk`, `_run_replicas`.
+
+    ``(form, fast, cached, uncached, general, torsions, cmap)``, in plain
+    Python from the force field and the moves only. `form` is the pair form's
+    marker (``energy.total.form_of``); each other member is True if the path
+    is taken, else None. Numba prunes the branches under ``if x is not None``
+    when x is None (None is a type of its own) before typing them, so a job
+    compiles only the paths it can take, one specialisation per plan (a True
+    flag is an ordinary bool: its branches stay, so every path is guarded by
+    its own flag):
+
+    - `fast`: the one-torsion step that reads the energy change from the
+      turned side (no cutoff), with the pair energies of the current frame
+      kept (`cached`: ``paircache.cache_pays``, either pair form) or summed
+      afresh (`uncached`, LJ 12-6 only);
+    - `general`: the generic step (`try_move`), for moves of several
+      torsions or pair forms without the fast step;
+    - `torsions`, `cmap`: the force field has periodic torsions, CMAP terms
+      (``form.torsions``, ``form.cmap``, repeated for the fast step's pruning).
+
+    A pair form with a fast step of its own adds its marker to `fast` and its
+    pair change under a flag of its own beside `cached`/`uncached`.
+    """
+    form = form_of(params, n_atoms)
+    # Either pair form with no cutoff keeps the pair cache where it pays; uncached,
+    # the fast step sums LJ pairs only.
+    cached = not isinstance(form, LJCutoff) and bool(cache_pays(params.pair_form, n_atoms))
+    fast = cached or isinstance(form, (LJScalar, LJVector))
+    multi = comp_offsets.shape[0] > 1 and int(np.max(np.diff(comp_offsets))) > 1
+    flags = (fast, cached, fast and not cached, not fast or multi, form.torsions, form.cmap)
+    return (form, *(True if flag else None for flag in flags))
+
+
 def run_chunk(
     params,
     frame,
@@ -194,6 +245,50 @@ def run_chunk(
     chunking. Counts of attempts and acceptances per move are added to
     `move_attempts` and `move_accepts` (n_moves,) int64. Returns the number
     of frames stored.
+
+    Plain Python: picks the loop's specialisation (`plan`) and calls the
+    compiled `_run_chunk`.
+    """
+    return _run_chunk(
+        params, frame, beta, quartets, moving, offsets, signs, comp_torsion, comp_coef,
+        comp_offsets, move_cdf, move_steps, randoms, stride, phase, out_xyz, out_energy,
+        move_attempts, move_accepts, *plan(params, frame.shape[0], comp_offsets),
+    )  # fmt: skip
+
+
+@njit(cache=True)
+def _run_chunk(
+    params,
+    frame,
+    beta,
+    quartets,
+    moving,
+    offsets,
+    signs,
+    comp_torsion,
+    comp_coef,
+    comp_offsets,
+    move_cdf,
+    move_steps,
+    randoms,
+    stride,
+    phase,
+    out_xyz,
+    out_energy,
+    move_attempts,
+    move_accepts,
+    form,
+    fast,
+    cached,
+    uncached,
+    general,
+    torsions,
+    cmap,
+):
+    """`run_chunk` compiled for one `plan`.
+
+    Numba prunes the branches of a None flag before typing: keep each path
+    under a plain ``flag is not None`` test of its own argument.
     """
     n_atoms = frame.shape[0]
     # Work space for the whole chunk: the steps allocate nothing.
@@ -217,26 +312,23 @@ def run_chunk(
     c_at, c_map, c_co, c_sz, c_off, c_id = (
         p.cmap_atoms, p.cmap_map, p.cmap_coeff, p.cmap_size, p.cmap_offsets, p.cmap_ids,
     )  # fmt: skip
-    coulomb, cutoff = params.coulomb, params.cutoff
-    form, e_buf, e_pow = p.pair_form, p.elec_buffer, p.elec_power
+    coulomb = params.coulomb
+    p_form, e_buf, e_pow = p.pair_form, p.elec_buffer, p.elec_power
     # With no cutoff, the pair energies of the current frame are kept
     # (kernels.paircache, either pair form): a step then computes only the
     # pairs' new energies. Without the cache the one-torsion fast path sums
     # LJ pairs only; the buffered form uncached, and cutoffs, go through try_move.
-    cached = not cutoff > 0.0 and cache_pays(form, n_atoms)
-    fast = cached or (not cutoff > 0.0 and form == PAIR_LJ_COULOMB)
-    if cached:
+    if cached is not None:
         matrix, cols = pair_cache(params, frame)
-    else:
-        matrix, cols = np.zeros((1, 1)), np.zeros((7, 1))
-    after = np.empty((max_moving, cols.shape[1]), dtype=np.float64)
-    x_tor, x_tor_off, x_exc, x_exc_off = crossing_terms(params, quartets, moving, offsets)
+        after = np.empty((max_moving, cols.shape[1]), dtype=np.float64)
+    if fast is not None:
+        x_tor, x_tor_off, x_exc, x_exc_off = crossing_terms(params, quartets, moving, offsets)
     n_out = 0
     for s in range(randoms.shape[0]):
         move = choose_move(move_cdf, randoms[s, 0])
         theta = move_steps[move] * (2.0 * randoms[s, 1] - 1.0)
         c = comp_offsets[move]
-        if comp_offsets[move + 1] == c + 1 and fast:
+        if fast is not None and (general is None or comp_offsets[move + 1] == c + 1):
             # One component (the common case): the energy change is read
             # from the turned side in `buffer`, which is written back only
             # on acceptance, so a rejection copies nothing.
@@ -255,27 +347,27 @@ def run_chunk(
                 slot[atoms[a]] = a
             # The bonded terms crossing torsion t, listed once per chunk.
             delta = delta_crossing_exceptions(
-                form, e_buf, e_pow, e_pairs, e_qq, e_sig, e_eps,
+                p_form, e_buf, e_pow, e_pairs, e_qq, e_sig, e_eps,
                 x_exc[x_exc_off[t] : x_exc_off[t + 1]], frame, mask, new, slot,
             )  # fmt: skip
-            if t_at.shape[0] > 0:
+            if torsions is not None and t_at.shape[0] > 0:
                 delta += delta_crossing_torsions(
                     t_at, t_n, t_ph, t_k, x_tor[x_tor_off[t] : x_tor_off[t + 1]],
                     frame, mask, new, slot,
                 )  # fmt: skip
-            if c_at.shape[0] > 0:
+            if cmap is not None and c_at.shape[0] > 0:
                 delta += delta_cmap(c_at, c_map, c_co, c_sz, c_off, c_id,
                                     frame, atoms, mask, new, slot)  # fmt: skip
-            if cached:
-                delta += delta_pairs_cached(e_off, e_par, form, coulomb, e_buf, e_pow, frame,
+            if cached is not None:
+                delta += delta_pairs_cached(e_off, e_par, p_form, coulomb, e_buf, e_pow, frame,
                                             atoms, mask, new, matrix, cols, after)  # fmt: skip
-            else:
+            elif uncached is not None:
                 lj, el = delta_pairs_all(hs, se, q, e_off, e_par, frame, atoms, mask, new, work)
                 delta += lj + coulomb * el
             move_attempts[move] += 1
             if metropolis_accept(delta, beta, randoms[s, 2]):
                 move_accepts[move] += 1
-                if cached:
+                if cached is not None:
                     accept_pairs(atoms, new, matrix, cols, after)
                 for a in range(n):
                     i = atoms[a]
@@ -284,8 +376,9 @@ def run_chunk(
                         trial[i, d] = buffer[a, d]
             for a in range(n):
                 mask[atoms[a]] = 0
-        else:
+        elif general is not None:
             delta = try_move(
+                form,
                 params,
                 trial,
                 buffer,
@@ -306,24 +399,23 @@ def run_chunk(
             if metropolis_accept(delta, beta, randoms[s, 2]):
                 move_accepts[move] += 1
                 sync(trial, frame, moving, offsets, comp_torsion, comp_offsets, move)
-                if cached:
+                if cached is not None:
                     for k in range(comp_offsets[move], comp_offsets[move + 1]):
                         t = comp_torsion[k]
                         atoms = moving[offsets[t] : offsets[t + 1]]
-                        refresh_rows(e_off, e_par, form, coulomb, e_buf, e_pow,
+                        refresh_rows(e_off, e_par, p_form, coulomb, e_buf, e_pow,
                                      frame, atoms, matrix, cols)  # fmt: skip
             else:
                 sync(frame, trial, moving, offsets, comp_torsion, comp_offsets, move)
         if (phase + s + 1) % stride == 0:
-            out_xyz[n_out] = frame
-            out_energy[n_out] = total_energy(params, frame)
+            # Element by element: a slice assignment would compile numba's
+            # shape-mismatch message (string formatting), seconds on a first run.
+            _copy_frame(frame, out_xyz[n_out])
+            out_energy[n_out] = total_energy_for(form, params, frame)
             n_out += 1
     return n_out
 
 
-# Not a twin of run_chunk but its one body spread over threads; one chain calls
-# run_chunk itself, which saves a parallel launch (up to ms on a busy machine) per chunk.
-@njit(cache=True, parallel=True)
 def run_replicas(
     params,
     frames,
@@ -354,7 +446,48 @@ def run_replicas(
     each replica is written to `energies` (R,). Returns the number of frames
     stored per replica. Each replica runs run_chunk's body on its own rows
     only, so replica r gives the bits of ``run_chunk`` called on its rows alone.
+    Plain Python: picks the `plan` and calls the compiled `_run_replicas`.
     """
+    return _run_replicas(
+        params, frames, betas, quartets, moving, offsets, signs, comp_torsion, comp_coef,
+        comp_offsets, move_cdf, move_steps, randoms, stride, phase, out_xyz, out_energy,
+        move_attempts, move_accepts, energies, *plan(params, frames.shape[1], comp_offsets),
+    )  # fmt: skip
+
+
+# Not a twin of run_chunk but its one body spread over threads; one chain calls
+# run_chunk itself, which saves a parallel launch (up to ms on a busy machine) per chunk.
+@njit(cache=True, parallel=True)
+def _run_replicas(
+    params,
+    frames,
+    betas,
+    quartets,
+    moving,
+    offsets,
+    signs,
+    comp_torsion,
+    comp_coef,
+    comp_offsets,
+    move_cdf,
+    move_steps,
+    randoms,
+    stride,
+    phase,
+    out_xyz,
+    out_energy,
+    move_attempts,
+    move_accepts,
+    energies,
+    form,
+    fast,
+    cached,
+    uncached,
+    general,
+    torsions,
+    cmap,
+):
+    """`run_replicas` compiled for one `plan` (see `_run_chunk`)."""
     n_rep = frames.shape[0]
     counts = np.zeros(n_rep, dtype=np.int64)
     for r in prange(n_rep):
@@ -363,7 +496,7 @@ def run_replicas(
         frame = frames[r].copy()
         attempts = np.zeros(move_attempts.shape[1], dtype=np.int64)
         accepts = np.zeros(move_accepts.shape[1], dtype=np.int64)
-        counts[r] = run_chunk(
+        counts[r] = _run_chunk(
             params,
             frame,
             betas[r],
@@ -383,9 +516,17 @@ def run_replicas(
             out_energy[r],
             attempts,
             accepts,
+            form,
+            fast,
+            cached,
+            uncached,
+            general,
+            torsions,
+            cmap,
         )
-        frames[r] = frame
-        move_attempts[r] += attempts
-        move_accepts[r] += accepts
-        energies[r] = total_energy(params, frame)
+        _copy_frame(frame, frames[r])
+        for m in range(attempts.shape[0]):
+            move_attempts[r, m] += attempts[m]
+            move_accepts[r, m] += accepts[m]
+        energies[r] = total_energy_for(form, params, frame)
     return counts[0]

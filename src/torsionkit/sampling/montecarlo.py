@@ -317,8 +317,11 @@ class MonteCarlo:
         if rngs is None:
             randoms = self.rng.random((r, n, 3))
         else:
-            # Row i draws what a run of its own would draw: rng.random((1, n, 3)).
-            randoms = np.stack([g.random((n, 3)) for g in rngs])
+            # Row i draws what a run of its own would draw: rng.random((1, n, 3)),
+            # straight into its row (no stacked copy).
+            randoms = np.empty((r, n, 3), dtype=np.float64)
+            for g, row in zip(rngs, randoms, strict=True):
+                g.random(out=row)
         out_xyz = np.empty((r, n_frames, n_atoms, 3), dtype=np.float64)
         out_e = np.empty((r, n_frames), dtype=np.float64)
         final = np.empty(r, dtype=np.float64)

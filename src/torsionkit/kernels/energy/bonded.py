@@ -24,6 +24,7 @@ __all__ = [
     "before_after",
     "bonded_terms",
     "cmap_energy",
+    "cmap_terms",
     "cos_sin_before_after",
     "cos_sin_dihedral",
     "delta_cmap",
@@ -31,7 +32,9 @@ __all__ = [
     "delta_torsions",
     "dihedral_angle",
     "exception_energy",
+    "exception_terms",
     "periodic",
+    "torsion_terms",
 ]
 
 
@@ -91,7 +94,7 @@ def cmap_energy(coeff, m, size, p_phi, p_psi):
     return e
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _exceptions_all(pairs, qq, sig, eps, frame):
     """LJ and Coulomb sums of every exception; pure exclusions are skipped first."""
     lj = 0.0
@@ -112,7 +115,7 @@ def _exceptions_all(pairs, qq, sig, eps, frame):
     return 4.0 * lj, el
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _torsions_all(atoms, per, phase, k, frame):
     """Sum of k (1 + cos(n phi - phase)); one dihedral per run of terms on one quartet."""
     p = np.empty((4, 3), dtype=np.float64)
@@ -134,17 +137,25 @@ def _torsions_all(atoms, per, phase, k, frame):
     return total
 
 
-@njit(cache=True)
-def bonded_terms(params, frame, out):
-    """Add exceptions, torsions and CMAP of one frame to out[2:6]."""
+@njit(cache=True, inline="always")
+def exception_terms(params, frame, out):
+    """Add the LJ and Coulomb sums of the exceptions (LJ 12-6 pair form) to out[2:4]."""
     p = params
-    if p.pair_form == PAIR_BUFFERED_14_7:
-        buffered_exceptions(params, frame, out)
-    else:
-        lj, el = _exceptions_all(p.exc_pairs, p.exc_qq, p.exc_sigma, p.exc_eps, frame)
-        out[2] += lj
-        out[3] += el
+    lj, el = _exceptions_all(p.exc_pairs, p.exc_qq, p.exc_sigma, p.exc_eps, frame)
+    out[2] += lj
+    out[3] += el
+
+
+@njit(cache=True, inline="always")
+def torsion_terms(params, frame, out):
+    """Add the periodic torsions of one frame to out[4]."""
+    p = params
     out[4] += _torsions_all(p.tor_atoms, p.tor_n, p.tor_phase, p.tor_k, frame)
+
+
+@njit(cache=True, inline="always")
+def cmap_terms(params, frame, out):
+    """Add the CMAP terms of one frame to out[5]."""
     p = np.empty((4, 3), dtype=np.float64)
     cmap_atoms = params.cmap_atoms
     p2 = np.empty((4, 3), dtype=np.float64)
@@ -155,6 +166,17 @@ def bonded_terms(params, frame, out):
                 p2[q, d] = frame[cmap_atoms[c, 4 + q], d]
         m = params.cmap_map[c]
         out[5] += cmap_energy(params.cmap_coeff, m, params.cmap_size[m], p, p2)
+
+
+@njit(cache=True)
+def bonded_terms(params, frame, out):
+    """Add exceptions, torsions and CMAP of one frame to out[2:6] (any pair form)."""
+    if params.pair_form == PAIR_BUFFERED_14_7:
+        buffered_exceptions(params, frame, out)
+    else:
+        exception_terms(params, frame, out)
+    torsion_terms(params, frame, out)
+    cmap_terms(params, frame, out)
 
 
 @njit(cache=True, inline="always")

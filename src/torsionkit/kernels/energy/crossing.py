@@ -57,9 +57,12 @@ def crossing_terms(params, quartets, moving, offsets):
     )  # fmt: skip
     n_torsions = offsets.shape[0] - 1
     mask = np.zeros(n, dtype=np.uint8)
-    seen = np.full(max(tor_atoms.shape[0], 1), -1, dtype=np.int64)
-    tor_ids = []
-    exc_ids = []
+    seen = np.empty(max(tor_atoms.shape[0], 1), dtype=np.int64)
+    seen[:] = -1
+    # Growing arrays, not lists: numba's list code takes seconds to compile.
+    tor_ids = np.empty(16, dtype=np.int64)
+    exc_ids = np.empty(16, dtype=np.int64)
+    n_tor = n_exc = 0
     tor_off = np.zeros(n_torsions + 1, dtype=np.int64)
     exc_off = np.zeros(n_torsions + 1, dtype=np.int64)
     for t in range(n_torsions):
@@ -67,36 +70,49 @@ def crossing_terms(params, quartets, moving, offsets):
         atoms = moving[offsets[t] : offsets[t + 1]]
         for a in atoms:
             mask[a] = 1
-        found = []
+        # seen[u] is 2 t + 1 for a term crossing torsion t, 2 t for one visited
+        # that does not; the crossing ones are listed in ascending order by a
+        # scan of the visited span: no sort (its compilation costs seconds).
+        lo, hi = seen.shape[0], -1
         for a in atoms:
             for r in range(tor_rows[a], tor_rows[a + 1]):
                 u = tor_row_ids[r]
-                if seen[u] == t:
+                if seen[u] >= 2 * t:
                     continue
-                seen[u] = t
                 n_off_axis = 0  # fixed atoms off the axis
                 for c in range(4):
                     b = tor_atoms[u, c]
                     n_off_axis += not mask[b] and b != j and b != k
-                if n_off_axis > 0:
-                    found.append(u)
+                seen[u] = 2 * t + (n_off_axis > 0)
+                lo, hi = min(lo, u), max(hi, u)
             for r in range(exc_rows[a], exc_rows[a + 1]):
                 e, b = exc_row_ids[r], exc_partner[r]
                 off_axis = not mask[b] and b != j and b != k
                 if off_axis and (exc_qq[e] != 0.0 or exc_eps[e] != 0.0):
-                    exc_ids.append(e)
-        found.sort()
-        tor_ids.extend(found)
-        tor_off[t + 1] = len(tor_ids)
-        exc_off[t + 1] = len(exc_ids)
+                    exc_ids = _room(exc_ids, n_exc)
+                    exc_ids[n_exc] = e
+                    n_exc += 1
+        for u in range(lo, hi + 1):
+            if seen[u] == 2 * t + 1:
+                tor_ids = _room(tor_ids, n_tor)
+                tor_ids[n_tor] = u
+                n_tor += 1
+        tor_off[t + 1] = n_tor
+        exc_off[t + 1] = n_exc
         for a in atoms:
             mask[a] = 0
-    return (
-        np.array(tor_ids, dtype=np.int64),
-        tor_off,
-        np.array(exc_ids, dtype=np.int64),
-        exc_off,
-    )
+    return tor_ids[:n_tor].copy(), tor_off, exc_ids[:n_exc].copy(), exc_off
+
+
+@njit(cache=True, inline="always")
+def _room(ids, n):
+    """`ids` (int64) if it has room for element n, else a copy twice as long."""
+    if n < ids.shape[0]:
+        return ids
+    grown = np.empty(2 * ids.shape[0], dtype=np.int64)
+    for i in range(n):
+        grown[i] = ids[i]
+    return grown
 
 
 @njit(cache=True, inline="always")

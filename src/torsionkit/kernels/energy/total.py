@@ -16,20 +16,40 @@ the entry points here dispatch to them. The Monte Carlo loop's one-torsion step
 (:mod:`torsionkit.kernels.montecarlo`) puts the same terms together with two aids,
 the pair energies of the current frame (:mod:`torsionkit.kernels.energy.paircache`)
 and the bonded terms crossing each torsion (:mod:`torsionkit.kernels.energy.crossing`).
+
+Compiled code that knows its pair form ahead (the Monte Carlo loop) passes a
+*form*, an instance of one of the empty marker classes `LJScalar`,
+`LJVector`, `LJCutoff`, `Buffered` (picked in Python by `form_of`), to
+`energy_components_for`, `total_energy_for` and `delta_energy_for`: numba
+compiles a marker's own kernels only (its type picks them), so a job never
+compiles the pair forms it does not use. The plain entry points
+(`energy_components`, `delta_energy_into`) pick the form at run time and
+compile them all. A new pair form is one more marker, a case in `form_of`
+and in the two ``_for_form`` tables below.
 """
 
 from __future__ import annotations
 
+from typing import NamedTuple
+
 import numpy as np
-from numba import njit, prange
+from numba import njit, prange, types
+from numba.extending import overload
 
 from torsionkit.kernels.energy.bonded import (
     bonded_terms,
+    cmap_terms,
     delta_cmap,
     delta_exceptions,
     delta_torsions,
+    exception_terms,
+    torsion_terms,
 )
-from torsionkit.kernels.energy.buffered import buffered_pairs, delta_buffered_pairs
+from torsionkit.kernels.energy.buffered import (
+    buffered_exceptions,
+    buffered_pairs,
+    delta_buffered_pairs,
+)
 from torsionkit.kernels.energy.cells import delta_pairs_cutoff, pairs_cells
 from torsionkit.kernels.energy.nonbonded import (
     MIN_VECTOR_ROW,
@@ -44,12 +64,20 @@ from torsionkit.kernels.energy.params import PAIR_BUFFERED_14_7
 __all__ = [
     "N_COMPONENTS",
     "R2_FLOOR",
+    "Buffered",
+    "LJCutoff",
+    "LJScalar",
+    "LJVector",
     "delta_energy",
+    "delta_energy_for",
     "delta_energy_into",
     "delta_workspace",
     "energy_components",
+    "energy_components_for",
     "energy_components_frames",
+    "form_of",
     "total_energy",
+    "total_energy_for",
 ]
 
 # R2_FLOOR, the floor of squared pair distances, is defined with the pair
@@ -60,12 +88,69 @@ __all__ = [
 N_COMPONENTS = 6
 
 
+# ------------------------------------------------------------ pair forms
+# A marker's members `torsions` and `cmap` are None if the force field has
+# no periodic torsions or no CMAP terms (their code is then not compiled),
+# else True.
+class LJScalar(NamedTuple):
+    """Form marker: LJ 12-6 and Coulomb, every pair, the scalar double loop (small molecules)."""
+
+    torsions: object = True
+    cmap: object = True
+
+
+class LJVector(NamedTuple):
+    """Form marker: LJ 12-6 and Coulomb, every pair, vectorised rows."""
+
+    torsions: object = True
+    cmap: object = True
+
+
+class LJCutoff(NamedTuple):
+    """Form marker: LJ 12-6 and reaction-field Coulomb within a cutoff (cell list)."""
+
+    torsions: object = True
+    cmap: object = True
+
+
+class Buffered(NamedTuple):
+    """Form marker: MMFF94's buffered 14-7 vdW and buffered Coulomb, every pair."""
+
+    torsions: object = True
+    cmap: object = True
+
+
+def form_of(params, n_atoms: int):
+    """The form marker of `params` on `n_atoms` atoms: the branch `energy_components` takes.
+
+    Plain Python (called before a compiled call, never inside one).
+    """
+    bonded = (
+        True if params.tor_atoms.shape[0] > 0 else None,
+        True if params.cmap_atoms.shape[0] > 0 else None,
+    )
+    if params.pair_form == PAIR_BUFFERED_14_7:
+        return Buffered(*bonded)
+    if params.cutoff > 0.0:
+        return LJCutoff(*bonded)
+    if n_atoms < 2 * MIN_VECTOR_ROW:
+        return LJScalar(*bonded)
+    return LJVector(*bonded)
+
+
+def _marker(form):
+    """(marker class, whether torsion code is compiled, ... CMAP code) of a marker's numba type."""
+    torsions, cmap = (not isinstance(t, types.NoneType) for t in form.types)
+    return form.instance_class, torsions, cmap
+
+
 @njit(cache=True)
 def energy_components(params, frame):
     """Energy terms of one frame (N, 3): float64 (6,) lj, coulomb, lj14, coulomb14, torsion, cmap.
 
     With no cutoff every pair is summed exactly (O(N^2)); with a cutoff, a
-    cell list finds the pairs in range (O(N)).
+    cell list finds the pairs in range (O(N)). The pair form is picked at
+    run time, as by `form_of` (`energy_components_for` of its marker gives the same bits).
     """
     out = np.zeros(N_COMPONENTS, dtype=np.float64)
     if params.pair_form == PAIR_BUFFERED_14_7:
@@ -80,10 +165,54 @@ def energy_components(params, frame):
     return out
 
 
+def _form_terms(form, params, frame, out):
+    """Add the terms of pair form `form` to out (as `energy_components`); compiled code only."""
+    raise NotImplementedError("compiled code only")
+
+
+_PAIR_TERMS = {
+    LJScalar: (pairs_all_scalar, exception_terms),
+    LJVector: (pairs_all, exception_terms),
+    LJCutoff: (pairs_cells, exception_terms),
+    Buffered: (buffered_pairs, buffered_exceptions),
+}
+
+
+# Not inline="always": numba would compile the body twice (to type it, then inlined).
+@overload(_form_terms)
+def _form_terms_for_form(form, params, frame, out):
+    marker, torsions, cmap = _marker(form)
+    pairs, exceptions = _PAIR_TERMS[marker]
+
+    def impl(form, params, frame, out):
+        pairs(params, frame, out)
+        exceptions(params, frame, out)
+        if torsions:  # constants: their branches are pruned before typing
+            torsion_terms(params, frame, out)
+        if cmap:
+            cmap_terms(params, frame, out)
+
+    return impl
+
+
+@njit(cache=True, inline="always")
+def energy_components_for(form, params, frame):
+    """`energy_components` of the pair form `form` (a marker instance, e.g. ``form_of(...)``)."""
+    out = np.zeros(N_COMPONENTS, dtype=np.float64)
+    _form_terms(form, params, frame, out)
+    return out
+
+
 @njit(cache=True)
 def total_energy(params, frame):
     """Total energy of one frame (N, 3) float64, kJ/mol."""
     return energy_components(params, frame).sum()
+
+
+@njit(cache=True)
+def total_energy_for(form, params, frame):
+    """`total_energy` of the pair form `form` (a marker instance)."""
+    return energy_components_for(form, params, frame).sum()
 
 
 @njit(cache=True, parallel=True)
@@ -95,7 +224,7 @@ def energy_components_frames(params, xyz):
     return out
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def delta_workspace(params, n_atoms):
     """Work space for `delta_energy_into` on `n_atoms` atoms: a float64 (rows, cols) array.
 
@@ -144,45 +273,148 @@ def delta_energy_into(params, frame, moving, moving_mask, new_moving_xyz, work):
     `work` is ``delta_workspace(params, N)`` (any contents; overwritten).
     Inlined into its caller, which saves passing `params` through one more
     compiled call. With a cutoff, the cell search still allocates its own
-    (O(M + neighbours)) arrays.
+    (O(M + neighbours)) arrays. The pair form is picked at run time (as by
+    `form_of`; ``delta_energy_for`` of its marker sums the same terms in the same order).
     """
     m = moving.shape[0]
     if m == 0:
         return 0.0
     cutoff = params.cutoff
-    # With no cutoff, rows 0-6 are the fixed atoms' columns, row 7 `slot`;
-    # with a cutoff only `slot`. slot[a] is the row in `moving` of a moving
-    # atom a (and, with no cutoff, the column of a fixed one), stored as float.
-    slot = work[work.shape[0] - 1]
-    for r in range(m):
-        slot[moving[r]] = r
+    slot = _slot(moving, work)
     p = params
     buffered = p.pair_form == PAIR_BUFFERED_14_7
     if buffered:
         delta = delta_buffered_pairs(params, frame, moving, moving_mask, new_moving_xyz)
     else:
-        delta = delta_exceptions(
-            p.exc_qq, p.exc_sigma, p.exc_eps, p.exc_offsets, p.exc_partner, p.exc_id,
-            frame, moving, moving_mask, new_moving_xyz,
-        )  # fmt: skip
+        delta = _delta_exceptions(params, frame, moving, moving_mask, new_moving_xyz, work)
     if params.tor_atoms.shape[0] > 0:
-        delta += delta_torsions(
-            p.tor_atoms, p.tor_n, p.tor_phase, p.tor_k, p.tor_offsets, p.tor_ids,
-            frame, moving, moving_mask, new_moving_xyz, slot,
-        )  # fmt: skip
+        delta += _delta_torsions(params, frame, moving, moving_mask, new_moving_xyz, slot)
     if params.cmap_atoms.shape[0] > 0:
-        delta += delta_cmap(
-            p.cmap_atoms, p.cmap_map, p.cmap_coeff, p.cmap_size, p.cmap_offsets, p.cmap_ids,
-            frame, moving, moving_mask, new_moving_xyz, slot,
-        )  # fmt: skip
+        delta += _delta_cmap(params, frame, moving, moving_mask, new_moving_xyz, slot)
     if buffered:
         pass  # every pair term is in delta_buffered_pairs
     elif cutoff > 0.0:
         delta += delta_pairs_cutoff(params, frame, moving, moving_mask, new_moving_xyz)
     else:
-        lj, el = delta_pairs_all(
-            p.half_sigma, p.sqrt_eps, p.charge, p.exc_offsets, p.exc_partner,
-            frame, moving, moving_mask, new_moving_xyz, work,
-        )  # fmt: skip
-        delta += lj + params.coulomb * el
+        delta += _delta_all(params, frame, moving, moving_mask, new_moving_xyz, work)
     return delta
+
+
+def delta_energy_for(form, params, frame, moving, moving_mask, new_moving_xyz, work):
+    """`delta_energy_into` of the pair form `form` (a marker instance); compiled code only.
+
+    Inlined, and typed for that form alone.
+    """
+    raise NotImplementedError("compiled code only")
+
+
+@njit(cache=True, inline="always")
+def _slot(moving, work):
+    """Row `slot` of `work`: slot[a] is the row in `moving` of a moving atom a, as float.
+
+    With no cutoff, rows 0-6 of `work` are the fixed atoms' columns and row 7
+    `slot` (slot[a] is also the column of a fixed atom a); with a cutoff only `slot`.
+    """
+    slot = work[work.shape[0] - 1]
+    for r in range(moving.shape[0]):
+        slot[moving[r]] = r
+    return slot
+
+
+@njit(cache=True, inline="always")
+def _delta_exceptions(params, frame, moving, moving_mask, new_moving_xyz, work):
+    p = params
+    return delta_exceptions(
+        p.exc_qq, p.exc_sigma, p.exc_eps, p.exc_offsets, p.exc_partner, p.exc_id,
+        frame, moving, moving_mask, new_moving_xyz,
+    )  # fmt: skip
+
+
+@njit(cache=True, inline="always")
+def _delta_buffered(params, frame, moving, moving_mask, new_moving_xyz, work):
+    return delta_buffered_pairs(params, frame, moving, moving_mask, new_moving_xyz)
+
+
+@njit(cache=True, inline="always")
+def _delta_torsions(params, frame, moving, moving_mask, new_moving_xyz, slot):
+    p = params
+    return delta_torsions(
+        p.tor_atoms, p.tor_n, p.tor_phase, p.tor_k, p.tor_offsets, p.tor_ids,
+        frame, moving, moving_mask, new_moving_xyz, slot,
+    )  # fmt: skip
+
+
+@njit(cache=True, inline="always")
+def _delta_cmap(params, frame, moving, moving_mask, new_moving_xyz, slot):
+    p = params
+    return delta_cmap(
+        p.cmap_atoms, p.cmap_map, p.cmap_coeff, p.cmap_size, p.cmap_offsets, p.cmap_ids,
+        frame, moving, moving_mask, new_moving_xyz, slot,
+    )  # fmt: skip
+
+
+@njit(cache=True, inline="always")
+def _delta_all(params, frame, moving, moving_mask, new_moving_xyz, work):
+    p = params
+    lj, el = delta_pairs_all(
+        p.half_sigma, p.sqrt_eps, p.charge, p.exc_offsets, p.exc_partner,
+        frame, moving, moving_mask, new_moving_xyz, work,
+    )  # fmt: skip
+    return lj + params.coulomb * el
+
+
+@njit(cache=True, inline="always")
+def _delta_cutoff(params, frame, moving, moving_mask, new_moving_xyz, work):
+    return delta_pairs_cutoff(params, frame, moving, moving_mask, new_moving_xyz)
+
+
+# Per form: the first term (exceptions, or MMFF's every pair) and the
+# ordinary pairs added last (None: none apart).
+_DELTA = {
+    LJScalar: (_delta_exceptions, _delta_all),
+    LJVector: (_delta_exceptions, _delta_all),
+    LJCutoff: (_delta_exceptions, _delta_cutoff),
+    Buffered: (_delta_buffered, None),
+}
+
+
+def _delta_body(marker, torsions, cmap):
+    """The inlined `delta_energy_into` of one pair form, with or without torsion and CMAP code.
+
+    One order for every form: the first term, torsions, CMAP, the ordinary
+    pairs. `torsions`, `cmap` and `apart` are constants of the closure: numba
+    prunes their branches before typing.
+    """
+    first, pairs = _DELTA[marker]
+    apart = pairs is not None
+    if not apart:
+        pairs = first  # never called
+
+    # Not cached: only ever inlined into (cached) callers.
+    @njit(inline="always")
+    def body(params, frame, moving, moving_mask, new_moving_xyz, work):
+        if moving.shape[0] == 0:
+            return 0.0
+        slot = _slot(moving, work)
+        delta = first(params, frame, moving, moving_mask, new_moving_xyz, work)
+        if torsions and params.tor_atoms.shape[0] > 0:
+            delta += _delta_torsions(params, frame, moving, moving_mask, new_moving_xyz, slot)
+        if cmap and params.cmap_atoms.shape[0] > 0:
+            delta += _delta_cmap(params, frame, moving, moving_mask, new_moving_xyz, slot)
+        if apart:
+            delta += pairs(params, frame, moving, moving_mask, new_moving_xyz, work)
+        return delta
+
+    return body
+
+
+# inline="always": the loop's generic step calls it per component. (Numba
+# compiles an inlined overload once more to type it: one form per job here.)
+@overload(delta_energy_for, inline="always")
+def _delta_energy_for_form(form, params, frame, moving, moving_mask, new_moving_xyz, work):
+    body = _delta_body(*_marker(form))
+
+    def impl(form, params, frame, moving, moving_mask, new_moving_xyz, work):
+        return body(params, frame, moving, moving_mask, new_moving_xyz, work)
+
+    return impl
