@@ -215,6 +215,27 @@ def plan(params, n_atoms, comp_offsets):
     return (form, *(True if flag else None for flag in flags))
 
 
+_NO_CROSSING = (np.zeros(0, np.int64),) * 4
+# The crossing terms of the last call and what they were listed for: a run
+# calls the loop chunk after chunk with the same arrays. One tuple, replaced
+# whole, so threads running other samplers never see a key with another's terms.
+_last_crossing: tuple = ((), _NO_CROSSING)
+
+
+def _crossing(params, quartets, moving, offsets, fast):
+    """`crossing_terms` for the fast step (empty arrays without it), listed once per run."""
+    global _last_crossing
+    if fast is None:
+        return _NO_CROSSING
+    key = (params, quartets, moving, offsets)
+    last_key, terms = _last_crossing
+    if len(last_key) == len(key) and all(a is b for a, b in zip(last_key, key, strict=True)):
+        return terms
+    terms = crossing_terms(params, quartets, moving, offsets)
+    _last_crossing = (key, terms)
+    return terms
+
+
 def run_chunk(
     params,
     frame,
@@ -249,10 +270,12 @@ def run_chunk(
     Plain Python: picks the loop's specialisation (`plan`) and calls the
     compiled `_run_chunk`.
     """
+    paths = plan(params, frame.shape[0], comp_offsets)
     return _run_chunk(
         params, frame, beta, quartets, moving, offsets, signs, comp_torsion, comp_coef,
         comp_offsets, move_cdf, move_steps, randoms, stride, phase, out_xyz, out_energy,
-        move_attempts, move_accepts, *plan(params, frame.shape[0], comp_offsets),
+        move_attempts, move_accepts, _crossing(params, quartets, moving, offsets, paths[1]),
+        *paths,
     )  # fmt: skip
 
 
@@ -277,6 +300,7 @@ def _run_chunk(
     out_energy,
     move_attempts,
     move_accepts,
+    crossing,
     form,
     fast,
     cached,
@@ -285,7 +309,7 @@ def _run_chunk(
     torsions,
     cmap,
 ):
-    """`run_chunk` compiled for one `plan`.
+    """`run_chunk` compiled for one `plan`; `crossing` is ``crossing_terms``' four arrays.
 
     Numba prunes the branches of a None flag before typing: keep each path
     under a plain ``flag is not None`` test of its own argument.
@@ -322,7 +346,7 @@ def _run_chunk(
         matrix, cols = pair_cache(params, frame)
         after = np.empty((max_moving, cols.shape[1]), dtype=np.float64)
     if fast is not None:
-        x_tor, x_tor_off, x_exc, x_exc_off = crossing_terms(params, quartets, moving, offsets)
+        x_tor, x_tor_off, x_exc, x_exc_off = crossing
     n_out = 0
     for s in range(randoms.shape[0]):
         move = choose_move(move_cdf, randoms[s, 0])
@@ -448,10 +472,12 @@ def run_replicas(
     only, so replica r gives the bits of ``run_chunk`` called on its rows alone.
     Plain Python: picks the `plan` and calls the compiled `_run_replicas`.
     """
+    paths = plan(params, frames.shape[1], comp_offsets)
     return _run_replicas(
         params, frames, betas, quartets, moving, offsets, signs, comp_torsion, comp_coef,
         comp_offsets, move_cdf, move_steps, randoms, stride, phase, out_xyz, out_energy,
-        move_attempts, move_accepts, energies, *plan(params, frames.shape[1], comp_offsets),
+        move_attempts, move_accepts, energies,
+        _crossing(params, quartets, moving, offsets, paths[1]), *paths,
     )  # fmt: skip
 
 
@@ -479,6 +505,7 @@ def _run_replicas(
     move_attempts,
     move_accepts,
     energies,
+    crossing,
     form,
     fast,
     cached,
@@ -516,6 +543,7 @@ def _run_replicas(
             out_energy[r],
             attempts,
             accepts,
+            crossing,
             form,
             fast,
             cached,

@@ -39,7 +39,6 @@ __all__ = [
 ]
 
 
-@njit(cache=True)
 def crossing_terms(params, quartets, moving, offsets):
     """Terms each torsion's turn changes: (tor_ids, tor_off, exc_ids, exc_off), int64.
 
@@ -48,71 +47,45 @@ def crossing_terms(params, quartets, moving, offsets):
     moving atom and a fixed one off the axis) are
     ``tor_ids[tor_off[t]:tor_off[t + 1]]``, ascending (so the terms of one
     quartet stay consecutive); its exceptions (with a nonzero term, one atom
-    moving and the other fixed off the axis) ``exc_ids[exc_off[t]:exc_off[t + 1]]``.
+    moving and the other fixed off the axis) ``exc_ids[exc_off[t]:exc_off[t + 1]]``,
+    in the order of the moving atoms' rows.
+
+    Plain numpy, run once per compiled call: compiled, it cost more than a
+    second of every job's first run.
     """
     n = params.half_sigma.shape[0]
-    tor_atoms, tor_rows, tor_row_ids = params.tor_atoms, params.tor_offsets, params.tor_ids
-    exc_qq, exc_eps, exc_rows, exc_partner, exc_row_ids = (
-        params.exc_qq, params.exc_eps, params.exc_offsets, params.exc_partner, params.exc_id,
-    )  # fmt: skip
     n_torsions = offsets.shape[0] - 1
-    mask = np.zeros(n, dtype=np.uint8)
-    seen = np.empty(max(tor_atoms.shape[0], 1), dtype=np.int64)
-    seen[:] = -1
-    # Growing arrays, not lists: numba's list code takes seconds to compile.
-    tor_ids = np.empty(16, dtype=np.int64)
-    exc_ids = np.empty(16, dtype=np.int64)
-    n_tor = n_exc = 0
+    nonzero = (params.exc_qq != 0.0) | (params.exc_eps != 0.0)
+    tor_parts, exc_parts = [], []
     tor_off = np.zeros(n_torsions + 1, dtype=np.int64)
     exc_off = np.zeros(n_torsions + 1, dtype=np.int64)
+    moving_mask = np.zeros(n, dtype=bool)
     for t in range(n_torsions):
-        j, k = quartets[t, 1], quartets[t, 2]
         atoms = moving[offsets[t] : offsets[t + 1]]
-        for a in atoms:
-            mask[a] = 1
-        # seen[u] is 2 t + 1 for a term crossing torsion t, 2 t for one visited
-        # that does not; the crossing ones are listed in ascending order by a
-        # scan of the visited span: no sort (its compilation costs seconds).
-        lo, hi = seen.shape[0], -1
-        for a in atoms:
-            for r in range(tor_rows[a], tor_rows[a + 1]):
-                u = tor_row_ids[r]
-                if seen[u] >= 2 * t:
-                    continue
-                n_off_axis = 0  # fixed atoms off the axis
-                for c in range(4):
-                    b = tor_atoms[u, c]
-                    n_off_axis += not mask[b] and b != j and b != k
-                seen[u] = 2 * t + (n_off_axis > 0)
-                lo, hi = min(lo, u), max(hi, u)
-            for r in range(exc_rows[a], exc_rows[a + 1]):
-                e, b = exc_row_ids[r], exc_partner[r]
-                off_axis = not mask[b] and b != j and b != k
-                if off_axis and (exc_qq[e] != 0.0 or exc_eps[e] != 0.0):
-                    exc_ids = _room(exc_ids, n_exc)
-                    exc_ids[n_exc] = e
-                    n_exc += 1
-        for u in range(lo, hi + 1):
-            if seen[u] == 2 * t + 1:
-                tor_ids = _room(tor_ids, n_tor)
-                tor_ids[n_tor] = u
-                n_tor += 1
-        tor_off[t + 1] = n_tor
-        exc_off[t + 1] = n_exc
-        for a in atoms:
-            mask[a] = 0
-    return tor_ids[:n_tor].copy(), tor_off, exc_ids[:n_exc].copy(), exc_off
+        moving_mask[atoms] = True
+        fixed_off_axis = ~moving_mask
+        fixed_off_axis[quartets[t, 1]] = fixed_off_axis[quartets[t, 2]] = False
+        terms = np.unique(params.tor_ids[_rows_of(params.tor_offsets, atoms)])
+        crossing = fixed_off_axis[params.tor_atoms[terms]].any(axis=1)
+        tor_parts.append(terms[crossing])
+        rows = _rows_of(params.exc_offsets, atoms)
+        ids = params.exc_id[rows]
+        exc_parts.append(ids[fixed_off_axis[params.exc_partner[rows]] & nonzero[ids]])
+        tor_off[t + 1] = tor_off[t] + tor_parts[-1].shape[0]
+        exc_off[t + 1] = exc_off[t] + exc_parts[-1].shape[0]
+        moving_mask[atoms] = False
+    empty = np.zeros(0, dtype=np.int64)
+    tor_ids = np.concatenate(tor_parts).astype(np.int64) if tor_parts else empty
+    exc_ids = np.concatenate(exc_parts).astype(np.int64) if exc_parts else empty
+    return tor_ids, tor_off, exc_ids, exc_off
 
 
-@njit(cache=True, inline="always")
-def _room(ids, n):
-    """`ids` (int64) if it has room for element n, else a copy twice as long."""
-    if n < ids.shape[0]:
-        return ids
-    grown = np.empty(2 * ids.shape[0], dtype=np.int64)
-    for i in range(n):
-        grown[i] = ids[i]
-    return grown
+def _rows_of(row_offsets, atoms):
+    """The rows ``row_offsets[a]:row_offsets[a + 1]`` of each atom in `atoms`, in order."""
+    starts = row_offsets[atoms]
+    lengths = row_offsets[atoms + 1] - starts
+    firsts = np.cumsum(lengths) - lengths
+    return np.arange(int(lengths.sum())) + np.repeat(starts - firsts, lengths)
 
 
 @njit(cache=True, inline="always")
