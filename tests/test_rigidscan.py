@@ -158,3 +158,87 @@ def test_serial_and_parallel_grouped_kernels_give_the_same_bits(ibuprofen, seed)
     np.testing.assert_array_equal(outs[0], outs[1])
     np.testing.assert_array_equal(outs[1], outs[2])
     np.testing.assert_allclose(e_ser, e_full, rtol=1e-10, atol=1e-10)
+
+
+# MMFF94: buffered 14-7 + buffered Coulomb pairs, 1-4 pairs as exceptions (vdW in
+# full, electrostatics x 0.75), grouped like LJ with their own folded constants.
+MMFF_SETTINGS = [
+    ("MMFF94", "constant", 1.0),
+    ("MMFF94", "distance", 1.0),
+    ("MMFF94s", "constant", 1.0),
+    ("MMFF94s", "distance", 4.0),
+]
+
+
+def _rdkit_ligand(name):
+    chem = pytest.importorskip("rdkit.Chem")
+    if name.startswith("cdk2"):
+        records = chem.SDMolSupplier(str(DATA / "cdk2.sdf"), removeHs=False)
+        rdmol = chem.AddHs(records[int(name[4:])], addCoords=True)
+    else:
+        rdmol = chem.MolFromMolFile(str(DATA / "ligands" / f"{name}.sdf"), removeHs=False)
+    traj, mol = tk.from_rdkit(rdmol)
+    return rdmol, traj, mol
+
+
+def _rdkit_energies(rdmol, frames_nm, variant, dielectric, constant):
+    """RDKit's total MMFF energy (kJ/mol) of frames (F, N, 3) nm."""
+    from rdkit.Chem import rdForceFieldHelpers
+
+    props = rdForceFieldHelpers.MMFFGetMoleculeProperties(rdmol, mmffVariant=variant)
+    props.SetMMFFDielectricModel(1 if dielectric == "constant" else 2)
+    props.SetMMFFDielectricConstant(constant)
+    field = rdForceFieldHelpers.MMFFGetMoleculeForceField(rdmol, props)
+    kcal = [field.CalcEnergy((frame * 10.0).ravel().tolist()) for frame in frames_nm]
+    return np.array(kcal) * 4.184
+
+
+@pytest.mark.parametrize(("variant", "dielectric", "constant"), MMFF_SETTINGS)
+@pytest.mark.parametrize("name", ["cdk2_0", "cdk2_7", "imatinib", "atorvastatin"])
+def test_grouped_mmff_energies_equal_full_energies_and_rdkit(name, variant, dielectric, constant):
+    rdmol, traj, mol = _rdkit_ligand(name.replace("_", ""))
+    ff = tk.ForceField.mmff94(
+        rdmol, variant=variant, dielectric=dielectric, dielectric_constant=constant
+    )
+    rotors = mol.rotatable_torsions(move="smaller")
+    torsions = rotors[[0, len(rotors) - 1]]  # both ends of the molecule, 2-D
+    assert _scanterms.rigid_terms(
+        ff.kernel_params(), torsions.quartets, torsions.moving, torsions.offsets, [7, 5]
+    ) is not None  # fmt: skip
+    grids = [np.arange(-180.0, 180.0, 360.0 / 7), np.arange(-150.0, 180.0, 72.0)]
+    res = tk.scan(traj, torsions, grids=grids, forcefield=ff, molecule=mol)
+    exact = reference_grid(traj.xyz[0], torsions, res.angles)
+    np.testing.assert_allclose(res.trajectory.xyz, exact, atol=2e-6)
+    np.testing.assert_allclose(res.energies, ff.energy(exact), rtol=1e-9, atol=1e-9)
+    # The stored float32 frames score the same up to their rounding.
+    np.testing.assert_allclose(res.energies, ff.energy(res.trajectory), rtol=1e-5, atol=1e-3)
+    # Bonds, angles, stretch-bend and out-of-plane do not change under rigid turns:
+    # RDKit's total energies differ from point to point as the scan's do.
+    rd = _rdkit_energies(rdmol, exact, variant, dielectric, constant)
+    scale = max(1.0, np.abs(rd - rd[0]).max())
+    np.testing.assert_allclose(res.energies - res.energies[0], rd - rd[0], atol=1e-6 * scale)
+    assert np.ptp(res.energies) > 1.0  # the grid really moves the pairs
+
+
+def test_grouped_mmff_kernels_equal_point_by_point_scoring():
+    rdmol, traj, mol = _rdkit_ligand("cdk23")
+    ff = tk.ForceField.mmff94(rdmol, dielectric="distance")
+    params = ff.kernel_params()
+    torsions = mol.rotatable_torsions(move="smaller")[:3]
+    sizes = [3, 2, 4]
+    grouped = _scanterms.rigid_terms(
+        params, torsions.quartets, torsions.moving, torsions.offsets, sizes
+    )
+    axes = [np.linspace(-np.pi, np.pi, n, endpoint=False) + 0.1 * t for t, n in enumerate(sizes)]
+    values = np.ascontiguousarray(
+        np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, len(sizes))
+    )
+    base = traj.xyz[0].astype(np.float64)
+    args = (params, base, torsions.quartets, torsions.moving, torsions.offsets, torsions.signs)
+    outs = [np.empty((values.shape[0], traj.n_atoms, 3), dtype=np.float32) for _ in range(3)]
+    e_par = krigid.rigid_grid(*args, values, grouped.groups, grouped.terms, outs[0])
+    e_ser = krigid.rigid_grid_serial(*args, values, grouped.groups, grouped.terms, outs[1])
+    e_full = krigid.rigid_frames_serial(*args, values, outs[2])
+    np.testing.assert_array_equal(e_par, e_ser)
+    np.testing.assert_array_equal(outs[1], outs[2])
+    np.testing.assert_allclose(e_ser, e_full, rtol=1e-10, atol=1e-10)

@@ -53,26 +53,53 @@ from numba import njit, prange
 
 from torsionkit.kernels.dihedral import dihedral_one, torsion_moves
 from torsionkit.kernels.energy.bonded import cmap_energy, cos_sin_dihedral, periodic
+from torsionkit.kernels.energy.buffered import buffered_pair
 from torsionkit.kernels.energy.nonbonded import R2_FLOOR, lj_coulomb
+from torsionkit.kernels.energy.params import PAIR_BUFFERED_14_7, PAIR_LJ_COULOMB
 from torsionkit.kernels.energy.total import energy_components
 from torsionkit.kernels.rotation import apply_rt_indexed, axis_rt_into
 
 __all__ = ["RUN_LENGTH", "rigid_frames", "rigid_frames_serial", "rigid_grid", "rigid_grid_serial"]
 
 
+@njit(cache=True, inline="always")
+def _folded_pair(form, c0, c1, c2, r2, buffer, power):
+    """Pair energy at squared distance r2 from the pair's folded constants (kJ/mol).
+
+    LJ 12-6 + plain Coulomb: c0 sigma^2, c1 4 eps, c2 coulomb qq. Buffered 14-7
+    + buffered Coulomb (``buffered.buffered_pair``): c0 R*, c1 eps, c2 coulomb qq.
+    """
+    if form == PAIR_BUFFERED_14_7:
+        vdw, el = buffered_pair(c0, c1, c2, r2, buffer, power)
+        return vdw + el
+    inv_r2 = 1.0 / max(r2, R2_FLOOR)
+    s6 = c0 * inv_r2
+    s6 = s6 * s6 * s6
+    return c1 * (s6 * s6 - s6) + c2 * math.sqrt(inv_r2)
+
+
+@njit(cache=True, inline="always")
+def _pair_loop(r2, par, lo, form, buffer, power):
+    for p in range(r2.shape[0]):
+        r2[p] = _folded_pair(
+            form, par[0, lo + p], par[1, lo + p], par[2, lo + p], r2[p], buffer, power
+        )
+
+
 # Plain IEEE arithmetic, no fastmath flag: a compiled callee exists in several
 # copies (its own, and one linked into each kernel and cached with it), and a
 # flag such as reassoc or contract may let LLVM round the copies differently
-# (see kernels.nonbonded). This loop is element-wise, so it vectorises anyway,
-# and the sum is taken apart, in a fixed order.
+# (see kernels.nonbonded). The loop is element-wise, so it vectorises anyway,
+# and the sum is taken apart, in a fixed order. It is inlined with `form` a
+# constant, one loop per form (as paircache._row: with `form` a variable LLVM
+# may hoist one form's work into the other's loop).
 @njit(cache=True)
-def _pair_energies(r2, par, lo):
-    """r2 (P,) squared distances -> LJ + plain Coulomb of each, constants par[:, lo:lo + P]."""
-    for p in range(r2.shape[0]):
-        inv_r2 = 1.0 / max(r2[p], R2_FLOOR)
-        s6 = par[0, lo + p] * inv_r2
-        s6 = s6 * s6 * s6
-        r2[p] = par[1, lo + p] * (s6 * s6 - s6) + par[2, lo + p] * math.sqrt(inv_r2)
+def _pair_energies(r2, par, lo, form, buffer, power):
+    """r2 (P,) squared distances -> pair energies, folded constants par[:, lo:lo + P]."""
+    if form == PAIR_BUFFERED_14_7:
+        _pair_loop(r2, par, lo, PAIR_BUFFERED_14_7, buffer, power)
+    else:
+        _pair_loop(r2, par, lo, PAIR_LJ_COULOMB, buffer, power)
 
 
 @njit(cache=True, inline="always")
@@ -201,6 +228,7 @@ def _rigid_grid(params, base, quartets, moving, offsets, signs, values, groups, 
     p = params
     hs, se, q, coulomb, cutoff = p.half_sigma, p.sqrt_eps, p.charge, p.coulomb, p.cutoff
     switch, krf, crf = p.switch, p.krf, p.crf
+    form, buffer, power = p.pair_form, p.elec_buffer, p.elec_power
     tor_atoms, tor_n, tor_phase, tor_k = p.tor_atoms, p.tor_n, p.tor_phase, p.tor_k
     cmap_atoms, cmap_map, coeff, cmap_size = p.cmap_atoms, p.cmap_map, p.cmap_coeff, p.cmap_size
     n_groups = plain_off.shape[0] - 1
@@ -253,7 +281,7 @@ def _rigid_grid(params, base, quartets, moving, offsets, signs, values, groups, 
             sin_a = math.sin(angle)
             for p in range(hi - lo):
                 scratch[p] = coef[0, p] + coef[1, p] * cos_a + coef[2, p] * sin_a
-            _pair_energies(scratch, plain_par, lo)
+            _pair_energies(scratch, plain_par, lo, form, buffer, power)
             energy = _sum(scratch, hi - lo)
             if others[g]:
                 energy += _other_terms(

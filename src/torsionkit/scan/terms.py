@@ -14,7 +14,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from torsionkit.forcefield.layout import PAIR_LJ_COULOMB, EnergyParams
+from torsionkit.forcefield.layout import PAIR_BUFFERED_14_7, PAIR_LJ_COULOMB, EnergyParams
 from torsionkit.kernels.rigidscan import RUN_LENGTH
 
 __all__ = ["MAX_GROUPED_ATOMS", "RigidTerms", "rigid_terms"]
@@ -61,7 +61,10 @@ def _grouped(keys: np.ndarray, group_keys: np.ndarray, items: np.ndarray):
 
 
 def rigid_terms(params: EnergyParams, quartets, moving, offsets, sizes) -> RigidTerms | None:
-    """Group the terms of ``params`` for a rigid scan; None if too large or not LJ 12-6.
+    """Group the terms of ``params`` for a rigid scan; None if too large.
+
+    Both pair forms (LJ 12-6 + Coulomb, MMFF's buffered 14-7 + buffered
+    Coulomb) are grouped, with the constants of each pair folded in.
 
     Parameters
     ----------
@@ -75,10 +78,14 @@ def rigid_terms(params: EnergyParams, quartets, moving, offsets, sizes) -> Rigid
         Grid points on each axis (the grid is their C-order product).
     """
     hs, se, q = params.half_sigma, params.sqrt_eps, params.charge
-    n = hs.shape[0]
+    n = q.shape[0]
     n_torsions = len(sizes)
-    # The groups fold LJ 12-6 constants; other pair forms are scored in full.
-    if n > MAX_GROUPED_ATOMS or n_torsions > _MAX_TORSIONS or params.pair_form != PAIR_LJ_COULOMB:
+    form = params.pair_form
+    if (
+        n > MAX_GROUPED_ATOMS
+        or n_torsions > _MAX_TORSIONS
+        or form not in (PAIR_LJ_COULOMB, PAIR_BUFFERED_14_7)
+    ):
         return None
     moved = np.zeros(n, dtype=np.int64)
     on_axis = np.zeros(n, dtype=np.int64)
@@ -87,26 +94,44 @@ def rigid_terms(params: EnergyParams, quartets, moving, offsets, sizes) -> Rigid
         moved[moving[offsets[t] : offsets[t + 1]]] |= bit
         on_axis[quartets[t, 1:3]] |= bit
 
-    coulomb, cutoff = params.coulomb, params.cutoff
+    coulomb = params.coulomb
+    # The buffered forms have no cutoff (kernels.energy.total ignores it for them).
+    cutoff = params.cutoff if form == PAIR_LJ_COULOMB else 0.0
     a, b = np.triu_indices(n, 1)
     excluded = np.zeros((n, n), dtype=bool)
     exc_pairs = params.exc_pairs
     excluded[exc_pairs[:, 0], exc_pairs[:, 1]] = True
-    keep = ~excluded[a, b] & (((se[a] * se[b]) != 0.0) | ((q[a] * q[b]) != 0.0))
+    if form == PAIR_BUFFERED_14_7:
+        vt = params.vdw_type
+        pair_eps = params.vdw_eps[vt[a], vt[b]]
+    else:
+        pair_eps = se[a] * se[b]
+    keep = ~excluded[a, b] & ((pair_eps != 0.0) | ((q[a] * q[b]) != 0.0))
     ordinary = np.stack([a[keep], b[keep]], axis=1)
     exc_ids = np.flatnonzero((params.exc_qq != 0.0) | (params.exc_eps != 0.0))
-    # Exceptions, and with no cutoff the ordinary pairs too, share one formula:
-    # LJ and plain Coulomb with the constants of each pair (sigma^2, 4 eps, qq).
+    # Exceptions, and with no cutoff the ordinary pairs too, share one formula
+    # with the constants of each pair folded in (kernels.rigidscan._folded_pair):
+    # LJ and plain Coulomb (sigma^2, 4 eps, qq), or buffered 14-7 and buffered
+    # Coulomb (R*, eps, qq; MMFF's 1-4 pairs carry their own, the 0.75 in qq).
     sig = params.exc_sigma[exc_ids]
-    exc_par = np.stack([sig * sig, 4.0 * params.exc_eps[exc_ids], params.exc_qq[exc_ids]])
+    if form == PAIR_BUFFERED_14_7:
+        exc_par = np.stack([sig, params.exc_eps[exc_ids], params.exc_qq[exc_ids]])
+    else:
+        exc_par = np.stack([sig * sig, 4.0 * params.exc_eps[exc_ids], params.exc_qq[exc_ids]])
     plain, plain_par = exc_pairs[exc_ids], exc_par
     cut = np.zeros((0, 2), dtype=np.int64)
     if cutoff > 0.0:
         cut = ordinary
     else:
         oa, ob = ordinary[:, 0], ordinary[:, 1]
-        sig = hs[oa] + hs[ob]
-        par = np.stack([sig * sig, 4.0 * (se[oa] * se[ob]), coulomb * (q[oa] * q[ob])])
+        if form == PAIR_BUFFERED_14_7:
+            ta, tb = vt[oa], vt[ob]
+            # (coulomb q_a) q_b, as kernels.energy.buffered sums them
+            qq = coulomb * q[oa] * q[ob]
+            par = np.stack([params.vdw_rstar[ta, tb], params.vdw_eps[ta, tb], qq])
+        else:
+            sig = hs[oa] + hs[ob]
+            par = np.stack([sig * sig, 4.0 * (se[oa] * se[ob]), coulomb * (q[oa] * q[ob])])
         plain = np.concatenate([plain, ordinary])
         plain_par = np.concatenate([plain_par, par], axis=1)
     tor_atoms, cmap_atoms = params.tor_atoms, params.cmap_atoms
