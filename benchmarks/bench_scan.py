@@ -2,7 +2,7 @@
 
 Run by hand, on a quiet machine::
 
-    python benchmarks/bench_scan.py                 # [--repeats 5] [--only-peptide]
+    python benchmarks/bench_scan.py                 # [--repeats 5] [--only-rigid|--only-peptide]
 
 1. A rigid 24 x 24 phi/psi scan (15 degrees, 576 grid points) with
    :func:`torsionkit.scan`, the whole public call (grid, torsion moves,
@@ -73,6 +73,7 @@ def main() -> None:
     parser.add_argument(
         "--only-peptide", action="store_true", help="run only the peptide's relaxed scan (3.)"
     )
+    parser.add_argument("--only-rigid", action="store_true", help="run only the rigid scans (1.)")
     args = parser.parse_args()
     if args.only_peptide:
         peptide_relaxed(min(args.repeats, 2))
@@ -118,6 +119,8 @@ def main() -> None:
     print(f"{'method':<44} {'total (ms)':>11} {'per point (us)':>15} {'vs RDKit':>9}")
     for name, t in rows:
         print(f"{name:<44} {t * 1e3:>11.2f} {t / 576 * 1e6:>15.1f} {t_rd / t:>8.1f}x")
+    if args.only_rigid:
+        return
 
     print()
     print("Relaxed 24 x 24 phi/psi scan (methyl rotors optimised, wavefront), best of 3")

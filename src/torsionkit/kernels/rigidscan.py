@@ -34,8 +34,10 @@ The caller sorts the terms into groups (``torsionkit.scan.terms``); in the
   lists in the ``terms`` tuple (see `_other_terms`).
 
 The terms and their formulas are those of :mod:`torsionkit.kernels.energy.total`
-(exceptions by ``exception_energy``'s formula with the per-pair constants
-folded in, torsion terms by the trigonometry-free recurrence of
+(the pairs of both pair forms, LJ 12-6 + Coulomb and MMFF's buffered 14-7 +
+buffered Coulomb, by `_folded_pair` with each pair's constants folded in:
+``params.pair_form`` picks the formula, one loop per form; torsion terms by
+the trigonometry-free recurrence of
 :func:`~torsionkit.kernels.energy.bonded.periodic`); only the order of the sums,
 fused multiply-adds and the distances' algebra differ, so the energies agree
 with ``energy_components`` of the float64 conformations to ~1e-13 relative.
