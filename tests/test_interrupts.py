@@ -304,7 +304,12 @@ def test_ctrl_c_or_sigterm_at_any_moment_of_start_up_is_one_line_and_exit_130(tm
         _, err = proc.communicate(timeout=300)
         outcomes.append(proc.returncode)
         assert "Traceback" not in err and "internal error" not in err, err
-        assert proc.returncode in (0, 130), (trial, sig, proc.returncode, err)
+        if proc.returncode == -sig:
+            # Python's finalisation restores the default handlers: a signal in its
+            # last moments, after the command returned, ends the process silently.
+            assert err == "" and md.load(str(folder / "s.dcd"), top=str(DIPEPTIDE)).n_frames == 4
+        else:
+            assert proc.returncode in (0, 130), (trial, sig, proc.returncode, err)
         lines = [ln for ln in err.splitlines() if ": note: compiling" not in ln]
         if proc.returncode == 130:
             assert len(lines) == 1 and "interrupted" in lines[0], err
@@ -381,3 +386,37 @@ def test_trajectory_log_and_checkpoint_agree_after_ctrl_c_in_the_commit(
     rows = (tmp_path / "s.csv").read_text().splitlines()[1:]
     assert frames == len(rows) == load_checkpoint(tmp_path / "ck.npz")["step"] // STRIDE == 20
     assert sorted(p.name for p in tmp_path.iterdir()) == ["ck.npz", "s.csv", "s.dcd"]
+
+
+def test_ctrl_c_while_numba_compiles_is_held_until_the_compile_ends(tmp_path):
+    """A KeyboardInterrupt raised inside LLVM's callbacks would be printed and lost."""
+    code = (
+        "import os, signal, threading, sys\n"
+        "from numba import njit\n"
+        "from torsionkit.interrupts import held_while_compiling\n"
+        "def f(x):\n"
+        "    s = 0.0\n"
+        "    for i in range(x.shape[0]):\n"
+        "        s += x[i] ** 1.5 + (x[i] * 2.0) ** 0.5\n"
+        "    return s\n"
+        "import numpy as np\n"
+        "from numba.core import event\n"
+        "class L(event.Listener):  # Ctrl-C as the compile starts\n"
+        "    def on_start(self, ev):\n"
+        "        os.kill(os.getpid(), signal.SIGINT)\n"
+        "        print('still compiling', flush=True)  # not interrupted here\n"
+        "    def on_end(self, ev): pass\n"
+        "with held_while_compiling():\n"
+        "    event.register('numba:compile', L())\n"
+        "    try:\n"
+        "        njit(f)(np.ones(3))\n"
+        "    except KeyboardInterrupt:\n"
+        "        print('interrupted after the compile', flush=True)\n"
+    )
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                          timeout=300, cwd=tmp_path)  # fmt: skip
+    assert done.returncode == 0, done.stderr
+    assert done.stdout.splitlines() == ["still compiling", "interrupted after the compile"], (
+        done.stdout
+    )
+    assert "Traceback" not in done.stderr and "Exception ignored" not in done.stderr

@@ -24,6 +24,7 @@ __all__ = [
     "EXIT_INTERRUPTED",
     "deferred_interrupts",
     "exit_when_interrupted",
+    "held_while_compiling",
     "sigterm_as_interrupt",
 ]
 
@@ -119,3 +120,56 @@ def deferred_interrupts() -> Iterator[None]:
         os.kill(os.getpid(), signal.SIGTERM)
     if signal.SIGINT in caught:
         raise KeyboardInterrupt
+
+
+@contextlib.contextmanager
+def held_while_compiling(prog: str = "torsionkit") -> Iterator[None]:
+    """Within the block, SIGINT and SIGTERM that arrive while numba compiles wait for it to end.
+
+    LLVM calls back into Python while it compiles (llvmlite's object cache):
+    a ``KeyboardInterrupt`` raised in such a callback is printed as
+    "Exception ignored ... Traceback" and lost, and the command runs on. So a
+    signal is held until the outermost compilation ends, then delivered to
+    the handler in place. A second signal while one is held ends the process
+    at once (one line, exit 130), for a user who will not wait.
+    """
+    if not _main_thread():
+        yield
+        return
+    from numba.core import event
+
+    held: list[int] = []
+    previous: dict = {}
+    depth = 0
+
+    def hold(signum, frame):
+        if held:
+            os.write(2, f"{prog}: interrupted\n".encode())
+            os._exit(EXIT_INTERRUPTED)
+        held.append(signum)
+
+    class _Hold(event.Listener):
+        def on_start(self, ev):
+            nonlocal depth
+            depth += 1
+            if depth == 1 and _main_thread():
+                previous.update({s: signal.signal(s, hold) for s in _SIGNALS if not _ignored(s)})
+
+        def on_end(self, ev):
+            nonlocal depth
+            depth -= 1
+            if depth == 0 and previous:
+                for s, handler in previous.items():
+                    signal.signal(s, handler)
+                previous.clear()
+                if held:
+                    signal.raise_signal(held.pop())
+
+    listener = _Hold()
+    event.register("numba:compile", listener)
+    try:
+        yield
+    finally:
+        event.unregister("numba:compile", listener)
+        for s, handler in previous.items():
+            signal.signal(s, handler)

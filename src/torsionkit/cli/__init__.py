@@ -15,7 +15,12 @@ from __future__ import annotations
 import os
 import sys
 
-from torsionkit.interrupts import EXIT_INTERRUPTED, exit_when_interrupted, sigterm_as_interrupt
+from torsionkit.interrupts import (
+    EXIT_INTERRUPTED,
+    exit_when_interrupted,
+    held_while_compiling,
+    sigterm_as_interrupt,
+)
 
 
 def _started_as_the_command() -> bool:
@@ -100,7 +105,7 @@ def main(argv: list[str] | None = None) -> int:
     SIGTERM, at any moment: one line, no traceback).
     """
     try:
-        with sigterm_as_interrupt():
+        with sigterm_as_interrupt(), held_while_compiling():
             return _main(argv)
     except KeyboardInterrupt as exc:  # while importing, parsing, or between the steps
         how = f" by {exc}" if str(exc) else ""
