@@ -648,12 +648,53 @@ def test_relaxed_points_are_no_higher_than_rigid_or_a_reference_minimisation(
     assert np.all(relaxed.energies <= rigid.energies)
     others = _relaxed_set(mol, held=({6, 8},))
     assert sorted(relaxed.info["relaxed_torsions"]) == sorted(others.labels)
-    for g in range(rigid.energies.size):
-        frame = rigid.trajectory.xyz[g].astype(np.float64)
-        reference = _reference_minimum(ff, frame, others)
-        # A global search from every point and its neighbours: at or below the
-        # local minimum of the point's own rigid start.
-        assert relaxed.energies[g] <= reference + 1e-3, (g, relaxed.energies[g], reference)
+    n = rigid.energies.size
+    quartet, side, last = phi.quartets[0], phi.moving_atoms(0), phi.signs[0] > 0
+    for g in range(n):
+        # Starts: the point's rigid conformation and both neighbours' relaxed
+        # ones with phi set to this point's angle.
+        starts = [rigid.trajectory.xyz[g].astype(np.float64)]
+        for nb in ((g - 1) % n, (g + 1) % n):
+            frame = relaxed.trajectory.xyz[nb].astype(np.float64)
+            target = np.deg2rad(relaxed.angles[g, 0])
+            starts.append(set_torsion(frame, quartet, side, target, last))
+        references = [_reference_minimum(ff, frame, others) for frame in starts]
+        # A global search from every point and its neighbours, with warm starts
+        # from the neighbours: at or below the local minimum from each start.
+        assert relaxed.energies[g] <= min(references) + 1e-3, (g, relaxed.energies[g], references)
+
+
+@pytest.fixture(scope="module")
+def atorvastatin():
+    traj = md.load(DATA / "ligands" / "atorvastatin.pdb")
+    mol = tk.Molecule.from_trajectory(traj)
+    return traj, mol, mol.rotatable_torsions(exclude_hydrogen_rotors=True)
+
+
+def test_warm_starts_only_lower_relaxed_points(atorvastatin, monkeypatch):
+    """Each point is at or below the scan without the descent-only wavefront, same seed."""
+    from torsionkit.scan import api
+
+    traj, mol, rotors = atorvastatin
+    ff = tk.ForceField.steric(mol)
+    propagate = api._propagate
+
+    def annealed_only(run, radians, xyz, energies, active, neighbors, sweeps, *rest):
+        if sweeps == 0:
+            return True
+        return propagate(run, radians, xyz, energies, active, neighbors, sweeps, *rest)
+
+    lowered = 0
+    for seed in (0, 1):
+        kwargs = dict(spacing=30, forcefield=ff, molecule=mol, relax=True, seed=seed)
+        warm = tk.scan(traj, rotors[0], **kwargs)
+        with monkeypatch.context() as patch:
+            patch.setattr(api, "_propagate", annealed_only)
+            annealed = tk.scan(traj, rotors[0], **kwargs)
+        assert np.all(warm.energies <= annealed.energies), (seed, warm.energies - annealed.energies)
+        assert warm.info["n_relaxations"] > annealed.info["n_relaxations"]
+        lowered += int(np.sum(warm.energies < annealed.energies - 1e-3))
+    assert lowered >= 2  # the neighbours' basins are found where annealing missed them
 
 
 @pytest.fixture(scope="module")
