@@ -186,13 +186,7 @@ def run(args) -> int:
             write_trajectory(results[0].trajectory, tmp, args.output)
     for n, res in enumerate(results):
         where = f"molecule {n + 1}: " if len(results) > 1 else ""
-        spread = res.relative_energies[-1] if len(res) else 0.0
-        print(
-            f"{where}{len(res)} conformers from {res.info['n_candidates']} candidates "
-            f"({res.info['n_torsions']} torsions), energies {res.energies[0]:.2f} to "
-            f"+{spread:.2f} kJ/mol",
-            file=sys.stdout,
-        )
+        print(f"{where}{_summary(res)}", file=sys.stdout)
     print(f"wrote {sum(len(r) for r in results)} conformers to {args.output}", file=sys.stdout)
     return 0
 
@@ -273,12 +267,7 @@ def run_batch(args, inputs: list[str]) -> int:
             def on_result(task, result) -> None:
                 handle.write(_record_sdf(scratch, result))
                 counts["conformers"] += len(result)
-                spread = result.relative_energies[-1] if len(result) else 0.0
-                print(
-                    f"molecule {task.index + 1}: {task.title}: {len(result)} conformers from "
-                    f"{result.info['n_candidates']} candidates ({result.info['n_torsions']} "
-                    f"torsions), energies {result.energies[0]:.2f} to +{spread:.2f} kJ/mol"
-                )
+                print(f"molecule {task.index + 1}: {task.title}: {_summary(result)}")
 
             summary = conformers_batch(
                 inputs,
@@ -312,3 +301,17 @@ def run_batch(args, inputs: list[str]) -> int:
         )
     print(line)
     return EXIT_OK if summary.ok else EXIT_SOME_FAILED
+
+
+def _summary(result) -> str:
+    """One line on a molecule's conformers: how many, of how many candidates, their energies."""
+    head = (
+        f"{len(result)} conformers from {result.info['n_candidates']} candidates "
+        f"({result.info['n_torsions']} torsions)"
+    )
+    if not len(result):
+        return head
+    return (
+        f"{head}, lowest energy {result.energies[0]:.2f} kJ/mol, the others up to "
+        f"{result.relative_energies[-1]:.2f} kJ/mol above it"
+    )
