@@ -529,10 +529,10 @@ def test_buffered_pairs_in_the_monte_carlo_loop():
     assert 0.1 < accepted.mean() < 0.9 and acc.sum() == accepted.sum()
     np.testing.assert_allclose(out, want, atol=1e-9)
     np.testing.assert_allclose(out_e, [reference(x).sum() for x in out], rtol=1e-10, atol=1e-8)
-    # Rigid scans score them in full (the term groups fold LJ 12-6 constants).
+    # Rigid scans group their terms too (tested against full energies in test_rigidscan.py).
     from torsionkit.scan import terms as scan_terms
 
-    assert scan_terms.rigid_terms(params, quartets, moving, offsets, [2, 2]) is None
+    assert scan_terms.rigid_terms(params, quartets, moving, offsets, [2, 2]) is not None
     # The two bodies that turn (atoms 12-17 and 18-23) stay rigid.
     for body in (slice(12, 18), slice(18, n)):
         d = np.linalg.norm(out[:, body, None] - out[:, None, body], axis=-1)
