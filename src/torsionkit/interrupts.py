@@ -126,6 +126,8 @@ def deferred_interrupts() -> Iterator[None]:
 def held_while_compiling(prog: str = "torsionkit") -> Iterator[None]:
     """Within the block, SIGINT and SIGTERM that arrive while numba compiles wait for it to end.
 
+    (Compiles or loads a kernel from its cache: while it holds its compiler lock.)
+
     LLVM calls back into Python while it compiles (llvmlite's object cache):
     a ``KeyboardInterrupt`` raised in such a callback is printed as
     "Exception ignored ... Traceback" and lost, and the command runs on. So a
@@ -165,11 +167,13 @@ def held_while_compiling(prog: str = "torsionkit") -> Iterator[None]:
                 if held:
                     signal.raise_signal(held.pop())
 
+    # The compiler lock is held for every compilation and every load from the
+    # cache, both of which run LLVM (and its callbacks).
     listener = _Hold()
-    event.register("numba:compile", listener)
+    event.register("numba:compiler_lock", listener)
     try:
         yield
     finally:
-        event.unregister("numba:compile", listener)
+        event.unregister("numba:compiler_lock", listener)
         for s, handler in previous.items():
             signal.signal(s, handler)
