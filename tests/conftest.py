@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+import signal
 import subprocess
 import sys
 import tempfile
@@ -87,3 +88,18 @@ def loopback_cluster():
         host="127.0.0.1",
         dashboard_address=None,
     )
+
+
+@pytest.fixture(autouse=True)
+def ctrl_c_not_ignored():
+    """Ctrl-C raises in every test, and in the commands started, even under a shell that ignores it.
+
+    A background job of a shell without job control starts with SIGINT
+    ignored, and torsionkit (like Python) leaves an ignored signal ignored.
+    """
+    if signal.getsignal(signal.SIGINT) == signal.SIG_IGN:
+        signal.signal(signal.SIGINT, signal.default_int_handler)
+        yield
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
+    else:
+        yield

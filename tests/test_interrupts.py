@@ -26,21 +26,6 @@ DIPEPTIDE = DATA / "dipeptide.pdb"
 N_STEPS, STRIDE = 4_000, 20
 
 
-@pytest.fixture(autouse=True)
-def ctrl_c_not_ignored():
-    """Ctrl-C raises here, and in the commands started, even under a shell that ignores it.
-
-    A background job of a shell without job control starts with SIGINT
-    ignored, and torsionkit (like Python) leaves an ignored signal ignored.
-    """
-    if signal.getsignal(signal.SIGINT) == signal.SIG_IGN:
-        signal.signal(signal.SIGINT, signal.default_int_handler)
-        yield
-        signal.signal(signal.SIGINT, signal.SIG_IGN)
-    else:
-        yield
-
-
 @pytest.fixture(scope="module")
 def system():
     traj = md.load(str(DIPEPTIDE))
