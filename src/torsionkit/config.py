@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 __all__ = [
+    "BATCH_CALLS_PER_WORKER",
+    "BATCH_MAX_TASKS_PER_CALL",
     "CONFORMER_MAX_ATOMS",
     "MAX_STEPS",
     "MC_CHUNK_BYTES",
@@ -11,6 +13,12 @@ __all__ = [
     "MC_SPEED_MODEL",
     "READ_CHUNK_BYTES",
 ]
+
+#: Tasks a command-line batch on Dask sends in one call, at most: the scheduler's
+#: round trip (~6 ms a call) is paid once for them. Fewer when the batch is small,
+#: so that each worker still gets about BATCH_CALLS_PER_WORKER calls to balance.
+BATCH_MAX_TASKS_PER_CALL = 4
+BATCH_CALLS_PER_WORKER = 8
 
 #: Wall time a compiled Monte Carlo call aims at, seconds: it bounds how long
 #: Ctrl-C waits and how far the checkpoint lags, while keeping Python's share small.

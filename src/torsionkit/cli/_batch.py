@@ -37,6 +37,7 @@ import sys
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from torsionkit import config
 from torsionkit.batch.patterns import PATTERN_FIELDS, output_names, pattern_fields
 from torsionkit.cli import EXIT_OK, EXIT_SOME_FAILED, CommandError
 
@@ -226,6 +227,15 @@ def _pattern_names(option: str, pattern: str, units: list, kept: tuple = ()) -> 
         if not Path(name).parent.is_dir():
             raise CommandError(f"output directory of {name} does not exist")
     return names
+
+
+def _tasks_per_call(client, n_tasks: int) -> int:
+    """Tasks per Dask call: up to the configured number, each worker still getting several calls."""
+    if client is None:
+        return 1
+    workers = max(1, sum(client.nthreads().values()))
+    per_worker = n_tasks // (workers * config.BATCH_CALLS_PER_WORKER)
+    return max(1, min(config.BATCH_MAX_TASKS_PER_CALL, per_worker))
 
 
 def _expand(source: str, final: str, args, spec: BatchSpec) -> list:
@@ -463,6 +473,7 @@ def run_batch(args, *, single) -> int:
             on_result=on_result,
             on_failure=on_failure,
             progress=not args.no_progress,
+            tasks_per_call=_tasks_per_call(client, len(tasks)),
         )
         if table is None:
             summary = run_tasks(run_cli_task, tasks, **common)
