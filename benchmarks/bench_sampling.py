@@ -194,23 +194,39 @@ def chains_run(mol, ff, traj, k: int):
     return run
 
 
-def chains_rows(n_steps: int, k: int) -> None:
-    """One chain against k chains at once: aggregate steps/s and their ratio."""
+def chains_rows(n_steps: int, k: int, repeats: int) -> None:
+    """One chain against k chains at once: aggregate steps/s and their ratio.
+
+    The two are timed in turn, `repeats` times: on this machine the same run's
+    rate wanders by up to +-25% from one second to the next (the same seed,
+    nothing else running), so runs timed far apart compare the noise, not the
+    code. The ratio of the best rates is the headline; the median of the
+    paired ratios (each k-chain run against the one-chain run just before it)
+    is printed beside it.
+    """
     # cpu/wall of the k-chain call says how many cores it got: on a shared
     # machine (another job on a core) it is ~1, and no ratio above 1 is possible.
     print(f"{'input':>30} {'1 chain steps/s':>16} {f'{k} chains steps/s':>18} {'ratio':>7} "
-          f"{'cpu/wall':>9}")  # fmt: skip
+          f"{'median':>7} {'cpu/wall':>9}")  # fmt: skip
     for name in ("dipeptide.pdb", "ligands/salbutamol.pdb"):
         traj = md.load(str(DATA / name))
         mol = tk.Molecule.from_trajectory(traj)
         ff = tk.ForceField.steric(mol)
-        one = best_rate(torsionkit_run(mol, ff, traj), n_steps)
-        many = k * best_rate(chains_run(mol, ff, traj, k), n_steps)
-        wall, cpu = time.perf_counter(), time.process_time()
-        chains_run(mol, ff, traj, k)(n_steps)
-        cores = (time.process_time() - cpu) / (time.perf_counter() - wall)
+        one_run, many_run = torsionkit_run(mol, ff, traj), chains_run(mol, ff, traj, k)
+        one_run(100), many_run(100)
+        ones, manys, cores = [], [], []
+        for _ in range(repeats):
+            ones.append(n_steps / best_time(lambda: one_run(n_steps), 1, warmup=False))
+            wall, cpu = time.perf_counter(), time.process_time()
+            many_run(n_steps)
+            wall = time.perf_counter() - wall
+            manys.append(k * n_steps / wall)
+            cores.append((time.process_time() - cpu) / wall)
+        one, many = max(ones), max(manys)
+        median = float(np.median(np.array(manys) / np.array(ones)))
         label = f"{Path(name).stem} ({traj.n_atoms} atoms)"
-        print(f"{label:>30} {one:16.0f} {many:18.0f} {many / one:6.2f}x {cores:9.2f}")
+        print(f"{label:>30} {one:16.0f} {many:18.0f} {many / one:6.2f}x {median:6.2f}x "
+              f"{max(cores):9.2f}")
 
 
 def main() -> None:
@@ -220,10 +236,13 @@ def main() -> None:
     parser.add_argument("--peer-steps", type=int, default=2_000, help="peer loop steps")
     parser.add_argument("--chains", type=int, default=2, metavar="K", help="chains (0: skip)")
     parser.add_argument("--chain-steps", type=int, default=200_000, help="steps per chain")
+    parser.add_argument(
+        "--chain-repeats", type=int, default=7, help="timings of each side, in turn"
+    )
     parser.add_argument("--only-chains", action="store_true", help="only the chains part")
     args = parser.parse_args()
     if args.chains > 1:
-        chains_rows(args.chain_steps, args.chains)
+        chains_rows(args.chain_steps, args.chains, args.chain_repeats)
     if args.only_chains:
         return
 
