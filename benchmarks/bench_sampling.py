@@ -225,8 +225,10 @@ def chains_rows(n_steps: int, k: int, repeats: int) -> None:
         one, many = max(ones), max(manys)
         median = float(np.median(np.array(manys) / np.array(ones)))
         label = f"{Path(name).stem} ({traj.n_atoms} atoms)"
-        print(f"{label:>30} {one:16.0f} {many:18.0f} {many / one:6.2f}x {median:6.2f}x "
-              f"{max(cores):9.2f}")
+        print(
+            f"{label:>30} {one:16.0f} {many:18.0f} {many / one:6.2f}x {median:6.2f}x "
+            f"{max(cores):9.2f}"
+        )
 
 
 def main() -> None:

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import importlib.util
+
 import mdtraj as md
 import numpy as np
 import pytest
@@ -262,6 +264,59 @@ def test_crossing_terms_give_the_generic_bonded_change(amber_peptide):
         )  # fmt: skip
         mask[moving] = 0
         assert listed == pytest.approx(generic, rel=1e-12, abs=1e-10)
+
+
+def axis_turn_cases():
+    """(params, frame, torsions) of the amber14 peptide and of MMFF94 atorvastatin."""
+    cases = []
+    if importlib.util.find_spec("openmm") is not None:
+        traj = md.load(DATA / "peptide.pdb")
+        ff = tk.ForceField.from_openmm_xml(traj.topology, "amber14-all.xml")
+        mol = tk.Molecule.from_trajectory(traj)
+        cases.append((ff.kernel_params(), traj.xyz[0].astype(np.float64), mol))
+    if importlib.util.find_spec("rdkit") is not None:
+        from rdkit import Chem
+
+        rdmol = Chem.MolFromMolFile(str(DATA / "ligands" / "atorvastatin.sdf"), removeHs=False)
+        traj, mol = tk.from_rdkit(rdmol)
+        ff = tk.ForceField.mmff94(rdmol, variant="MMFF94s")
+        cases.append((ff.kernel_params(), traj.xyz[0].astype(np.float64), mol))
+    return cases
+
+
+@pytest.mark.parametrize("case", range(2))
+def test_axis_quartets_change_as_the_reference_torsion_energy(case):
+    # The quartets on a turned bond change their dihedral by exactly the turn:
+    # their Fourier series, turned by angle addition, give the reference's change.
+    cases = axis_turn_cases()
+    assert len(cases) == 2, "openmm and rdkit are in the test extra"
+    params, frame, mol = cases[case]
+    p = params
+    torsions = mol.rotatable_torsions(move="smaller")
+    tor_ids, tor_off, _, _ = kcrossing.crossing_terms(
+        params, torsions.quartets, torsions.moving, torsions.offsets
+    )
+    atoms, sign, coef, off, rest_ids, _ = kcrossing.axis_quartets(
+        params, torsions.quartets, torsions.moving, torsions.offsets, tor_ids, tor_off
+    )
+    assert rest_ids.size == 0  # every crossing term of a rotatable bond is on the bond
+    assert off[-1] > len(torsions)
+    rng = np.random.default_rng(case)
+    for t in range(len(torsions)):
+        angle = rng.uniform(-np.pi, np.pi)
+        turn = torsions.signs[t] * angle
+        got = kcrossing.delta_axis_torsions(
+            atoms, sign, coef, off[t], off[t + 1], frame, np.cos(turn), np.sin(turn)
+        )
+        same = kcrossing.delta_axis_torsions(atoms, sign, coef, off[t], off[t + 1], frame, 1.0, 0.0)
+        assert same == 0.0
+        terms = tor_ids[tor_off[t] : tor_off[t + 1]]
+        moving, new = turned(frame, torsions, t, angle)
+        moved = frame.copy()
+        moved[moving] = new
+        args = (p.tor_atoms[terms], p.tor_n[terms], np.rad2deg(p.tor_phase[terms]), p.tor_k[terms])
+        want = torsion_energy(moved, *args) - torsion_energy(frame, *args)
+        assert got == pytest.approx(want, rel=1e-9, abs=1e-9)
 
 
 @pytest.fixture(scope="module", params=["constant", "distance"])

@@ -36,7 +36,9 @@ from numba import njit, prange
 
 from torsionkit.kernels.energy.bonded import delta_cmap
 from torsionkit.kernels.energy.crossing import (
+    axis_quartets,
     crossing_terms,
+    delta_axis_torsions,
     delta_crossing_exceptions,
     delta_crossing_torsions,
 )
@@ -95,10 +97,14 @@ def metropolis_accept(delta, beta, u):
 
 @njit(cache=True, inline="always")
 def _rotate_side(xyz, buffer, mask, rt, quartets, moving, offsets, signs, t, angle):
-    """Moving side of torsion t of `xyz` turned by `angle` into `buffer`, masked; returns M."""
+    """Moving side of torsion t of `xyz` turned by `angle` into `buffer`, masked.
+
+    Returns (M, cos, sin): the number of moving atoms and the cosine and sine
+    of the turn about ``quartets[t, 1] -> quartets[t, 2]`` (``signs[t] angle``).
+    """
     j = quartets[t, 1]
     k = quartets[t, 2]
-    axis_rt_into(
+    cos_turn, sin_turn = axis_rt_into(
         xyz[j, 0], xyz[j, 1], xyz[j, 2],
         xyz[k, 0] - xyz[j, 0], xyz[k, 1] - xyz[j, 1], xyz[k, 2] - xyz[j, 2],
         signs[t] * angle, rt,
@@ -110,7 +116,7 @@ def _rotate_side(xyz, buffer, mask, rt, quartets, moving, offsets, signs, t, ang
     gather_rt(xyz, atoms, rt, buffer)
     for a in range(n):
         mask[atoms[a]] = 1
-    return n
+    return n, cos_turn, sin_turn
 
 
 # Inlined into the loop: each compiled call that passes the force field's
@@ -148,8 +154,8 @@ def try_move(
     delta = 0.0
     for c in range(comp_offsets[move], comp_offsets[move + 1]):
         t = comp_torsion[c]
-        n = _rotate_side(trial, buffer, mask, rt, quartets, moving, offsets, signs, t,
-                         comp_coef[c] * theta)  # fmt: skip
+        n, _, _ = _rotate_side(trial, buffer, mask, rt, quartets, moving, offsets, signs, t,
+                               comp_coef[c] * theta)  # fmt: skip
         atoms = moving[offsets[t] : offsets[t] + n]
         delta += delta_energy_for(form, params, trial, atoms, mask, buffer[:n], work)
         for a in range(n):
@@ -215,7 +221,10 @@ def plan(params, n_atoms, comp_offsets):
     return (form, *(True if flag else None for flag in flags))
 
 
-_NO_CROSSING = (np.zeros(0, np.int64),) * 4
+_NO_CROSSING = (
+    *(np.zeros(0, np.int64),) * 4,
+    np.zeros((0, 4), np.int64), np.zeros(0), np.zeros((0, 2, 1)), np.zeros(1, np.int64),
+)  # fmt: skip
 # The crossing terms of the last call and what they were listed for: a run
 # calls the loop chunk after chunk with the same arrays. One tuple, replaced
 # whole, so threads running other samplers never see a key with another's terms.
@@ -223,7 +232,12 @@ _last_crossing: tuple = ((), _NO_CROSSING)
 
 
 def _crossing(params, quartets, moving, offsets, fast):
-    """`crossing_terms` for the fast step (empty arrays without it), listed once per run."""
+    """The fast step's crossing terms (empty arrays without it), listed once per run.
+
+    ``(rest_ids, rest_off, exc_ids, exc_off, axis_atoms, axis_sign, axis_coef,
+    axis_off)``: `crossing_terms`' exceptions, its torsion terms split by
+    `axis_quartets` into the quartets on each torsion's own bond and the rest.
+    """
     global _last_crossing
     if fast is None:
         return _NO_CROSSING
@@ -231,7 +245,11 @@ def _crossing(params, quartets, moving, offsets, fast):
     last_key, terms = _last_crossing
     if len(last_key) == len(key) and all(a is b for a, b in zip(last_key, key, strict=True)):
         return terms
-    terms = crossing_terms(params, quartets, moving, offsets)
+    tor_ids, tor_off, exc_ids, exc_off = crossing_terms(params, quartets, moving, offsets)
+    atoms, sign, coef, axis_off, rest_ids, rest_off = axis_quartets(
+        params, quartets, moving, offsets, tor_ids, tor_off
+    )
+    terms = (rest_ids, rest_off, exc_ids, exc_off, atoms, sign, coef, axis_off)
     _last_crossing = (key, terms)
     return terms
 
@@ -309,7 +327,7 @@ def _run_chunk(
     torsions,
     cmap,
 ):
-    """`run_chunk` compiled for one `plan`; `crossing` is ``crossing_terms``' four arrays.
+    """`run_chunk` compiled for one `plan`; `crossing` is `_crossing`'s eight arrays.
 
     Numba prunes the branches of a None flag before typing: keep each path
     under a plain ``flag is not None`` test of its own argument.
@@ -346,7 +364,7 @@ def _run_chunk(
         matrix, cols = pair_cache(params, frame)
         after = np.empty((max_moving, cols.shape[1]), dtype=np.float64)
     if fast is not None:
-        x_tor, x_tor_off, x_exc, x_exc_off = crossing
+        x_tor, x_tor_off, x_exc, x_exc_off, ax_atoms, ax_sign, ax_coef, ax_off = crossing
     n_out = 0
     for s in range(randoms.shape[0]):
         move = choose_move(move_cdf, randoms[s, 0])
@@ -357,8 +375,9 @@ def _run_chunk(
             # from the turned side in `buffer`, which is written back only
             # on acceptance, so a rejection copies nothing.
             t = comp_torsion[c]
-            n = _rotate_side(frame, buffer, mask, rt, quartets, moving, offsets, signs, t,
-                             comp_coef[c] * theta)  # fmt: skip
+            n, cos_turn, sin_turn = _rotate_side(
+                frame, buffer, mask, rt, quartets, moving, offsets, signs, t, comp_coef[c] * theta
+            )
             lo = offsets[t]
             atoms = moving[lo : lo + n]
             new = buffer[:n]
@@ -375,6 +394,8 @@ def _run_chunk(
                 x_exc[x_exc_off[t] : x_exc_off[t + 1]], frame, mask, new, slot,
             )  # fmt: skip
             if torsions is not None and t_at.shape[0] > 0:
+                delta += delta_axis_torsions(ax_atoms, ax_sign, ax_coef, ax_off[t], ax_off[t + 1],
+                                             frame, cos_turn, sin_turn)  # fmt: skip
                 delta += delta_crossing_torsions(
                     t_at, t_n, t_ph, t_k, x_tor[x_tor_off[t] : x_tor_off[t + 1]],
                     frame, mask, new, slot,

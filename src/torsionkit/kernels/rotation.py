@@ -54,7 +54,7 @@ def axis_rt_into(a, b, c, d0, d1, d2, theta, rt):
     are Murray's closed form: R = cos θ I + sin θ [u]x + (1 - cos θ) u uᵀ and
     t = p - R p, with no special case for any orientation of the axis. Writing
     into a caller's buffer lets compiled loops turn many torsions without
-    allocating.
+    allocating. Returns (cos θ, sin θ), which callers may reuse.
     """
     norm = math.sqrt(d0 * d0 + d1 * d1 + d2 * d2)
     u, v, w = d0 / norm, d1 / norm, d2 / norm
@@ -74,6 +74,7 @@ def axis_rt_into(a, b, c, d0, d1, d2, theta, rt):
     rt[9] = (a * (v * v + w * w) - u * (b * v + c * w)) * one_c + (b * w - c * v) * sin_t
     rt[10] = (b * (u * u + w * w) - v * (a * u + c * w)) * one_c + (c * u - a * w) * sin_t
     rt[11] = (c * (u * u + v * v) - w * (a * u + b * v)) * one_c + (a * v - b * u) * sin_t
+    return cos_t, sin_t
 
 
 @njit(cache=True)

@@ -14,14 +14,26 @@ chunk, and a step evaluates only those. Each term is evaluated as in
 :mod:`torsionkit.kernels.energy.bonded`, an exception in its pair form (LJ, or
 MMFF's buffered 14-7 with the 1-4 scaled charges: `exception_pair`); only the
 order of the sum differs, and the terms left out, whose change is 0 up to
-rounding. Kernels validate nothing.
+rounding.
+
+The torsion terms on the turned bond itself (every crossing term of a
+rotatable bond: a quartet x-j-k-y) need no geometry after the turn: a turn
+by alpha about j -> k changes the dihedral of x-j-k-y by exactly +alpha if y
+moves and -alpha if x moves, and every other dihedral not at all. They are
+listed per quartet as a Fourier series (`axis_quartets`), and a step takes
+the dihedral before from the frame and the one after by the angle-addition
+formulas (`delta_axis_torsions`): one dihedral per quartet instead of two,
+and no term-by-term recurrences. Kernels validate nothing.
 """
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 from numba import njit
 
+from torsionkit.kernels.dihedral import dihedral_yx
 from torsionkit.kernels.energy.bonded import (
     before_after,
     cos_sin_before_after,
@@ -32,7 +44,10 @@ from torsionkit.kernels.energy.buffered import buffered_pair
 from torsionkit.kernels.energy.params import PAIR_BUFFERED_14_7
 
 __all__ = [
+    "AXIS_MAX_PERIODICITY",
+    "axis_quartets",
     "crossing_terms",
+    "delta_axis_torsions",
     "delta_crossing_exceptions",
     "delta_crossing_torsions",
     "exception_pair",
@@ -78,6 +93,103 @@ def crossing_terms(params, quartets, moving, offsets):
     tor_ids = np.concatenate(tor_parts).astype(np.int64) if tor_parts else empty
     exc_ids = np.concatenate(exc_parts).astype(np.int64) if exc_parts else empty
     return tor_ids, tor_off, exc_ids, exc_off
+
+
+#: Integer periodicities up to this go into the quartets' Fourier series (`axis_quartets`).
+AXIS_MAX_PERIODICITY = 6
+
+
+def axis_quartets(params, quartets, moving, offsets, tor_ids, tor_off):
+    """The crossing torsion terms on each torsion's own bond, as one Fourier series per quartet.
+
+    `tor_ids`, `tor_off` are `crossing_terms`' lists. For torsion t (axis
+    j = ``quartets[t, 1]`` -> k = ``quartets[t, 2]``) its terms on a quartet
+    with middle atoms j, k and an integer periodicity 1 to
+    `AXIS_MAX_PERIODICITY` are gathered per quartet x-j-k-y (so oriented)
+    into ``E(phi) = sum_n A_n cos(n phi) + B_n sin(n phi)`` (+ a constant):
+    ``k (1 + cos(n phi - phase))`` adds k cos(phase) to A_n and k sin(phase)
+    to B_n (phases 0 and pi exactly). Returns ``(atoms, sign, coef, off,
+    rest_ids, rest_off)``: ``atoms`` (Q, 4) int64 the quartets x, j, k, y;
+    ``sign`` (Q,) float64, +1 if y moves and -1 if x moves (the change of
+    the dihedral per radian of turn); ``coef`` (Q, 2, n_max) float64, A_n
+    and B_n for n = 1..n_max; torsion t's quartets are ``off[t]:off[t + 1]``;
+    the other terms (none for rotatable bonds) stay in ``rest_ids``,
+    ``rest_off``, in `tor_ids`' form, for `delta_crossing_torsions`.
+    """
+    n_torsions = offsets.shape[0] - 1
+    n_atoms = params.half_sigma.shape[0]
+    is_moving = np.zeros(n_atoms, dtype=bool)
+    rest, groups = [], []
+    off = np.zeros(n_torsions + 1, dtype=np.int64)
+    rest_off = np.zeros(n_torsions + 1, dtype=np.int64)
+    for t in range(n_torsions):
+        j, k = int(quartets[t, 1]), int(quartets[t, 2])
+        is_moving[moving[offsets[t] : offsets[t + 1]]] = True
+        mine: dict[tuple[int, int], list[int]] = {}
+        for term in tor_ids[tor_off[t] : tor_off[t + 1]]:
+            a, b, c, d = (int(v) for v in params.tor_atoms[term])
+            n = float(params.tor_n[term])
+            x, y = (a, d) if (b, c) == (j, k) else (d, a) if (b, c) == (k, j) else (-1, -1)
+            if x < 0 or n != int(n) or not 1 <= n <= AXIS_MAX_PERIODICITY:
+                rest.append(term)
+                continue
+            mine.setdefault((x, y), []).append(int(term))
+        for (x, y), terms in mine.items():
+            groups.append(((x, j, k, y), 1.0 if is_moving[y] else -1.0, terms))
+        off[t + 1] = len(groups)
+        rest_off[t + 1] = len(rest)
+        is_moving[moving[offsets[t] : offsets[t + 1]]] = False
+    n_max = 1
+    for _, _, terms in groups:
+        n_max = max(n_max, *(int(params.tor_n[term]) for term in terms))
+    atoms = np.zeros((len(groups), 4), dtype=np.int64)
+    sign = np.zeros(len(groups))
+    coef = np.zeros((len(groups), 2, n_max))
+    for g, (quartet, moves, terms) in enumerate(groups):
+        atoms[g] = quartet
+        sign[g] = moves
+        for term in terms:
+            n, k, phase = int(params.tor_n[term]), params.tor_k[term], params.tor_phase[term]
+            if phase == 0.0:
+                coef[g, 0, n - 1] += k
+            elif phase == math.pi:
+                coef[g, 0, n - 1] -= k
+            else:
+                coef[g, 0, n - 1] += k * math.cos(phase)
+                coef[g, 1, n - 1] += k * math.sin(phase)
+    return atoms, sign, coef, off, np.array(rest, dtype=np.int64), rest_off
+
+
+@njit(cache=True, inline="always")
+def delta_axis_torsions(atoms, sign, coef, lo, hi, frame, cos_turn, sin_turn):
+    """Change of `axis_quartets`' quartets lo:hi for a turn (cos, sin given) of their bond.
+
+    The dihedral before is that of `frame` (N, 3); after, it is turned by
+    ``sign * turn`` (angle addition, no geometry). A quartet whose dihedral
+    is undefined (collinear atoms) stays so, and changes nothing.
+    """
+    n_max = coef.shape[2]
+    delta = 0.0
+    for q in range(lo, hi):
+        i, j, k, l = atoms[q, 0], atoms[q, 1], atoms[q, 2], atoms[q, 3]  # noqa: E741
+        y, x, _, _ = dihedral_yx(
+            frame[j, 0] - frame[i, 0], frame[j, 1] - frame[i, 1], frame[j, 2] - frame[i, 2],
+            frame[k, 0] - frame[j, 0], frame[k, 1] - frame[j, 1], frame[k, 2] - frame[j, 2],
+            frame[l, 0] - frame[k, 0], frame[l, 1] - frame[k, 1], frame[l, 2] - frame[k, 2],
+        )  # fmt: skip
+        rho = math.sqrt(x * x + y * y)
+        if rho == 0.0:
+            continue
+        inv = 1.0 / rho
+        c0, s0 = x * inv, y * inv
+        s_turn = sign[q] * sin_turn
+        c1, s1 = c0 * cos_turn - s0 * s_turn, s0 * cos_turn + c0 * s_turn
+        cn0, sn0, cn1, sn1 = c0, s0, c1, s1
+        for n in range(n_max):
+            delta += coef[q, 0, n] * (cn1 - cn0) + coef[q, 1, n] * (sn1 - sn0)
+            cn0, sn0 = cn0 * c0 - sn0 * s0, sn0 * c0 + cn0 * s0
+            cn1, sn1 = cn1 * c1 - sn1 * s1, sn1 * c1 + cn1 * s1
+    return delta
 
 
 def _rows_of(row_offsets, atoms):
