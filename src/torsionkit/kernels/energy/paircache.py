@@ -175,25 +175,24 @@ def refresh_rows(offsets, partners, form, coulomb, buffer, power, frame, atoms, 
 
 @njit(cache=True, inline="always")
 def _moved_row(nx, ny, nz, form, ua, va, qa, u, v, coulomb, buffer, power, cols, cached, out):
-    """One moved atom against every column: (sum after, sum before).
+    """One moved atom against every column: the sum of after - before over the fixed ones.
 
     Weights: 1 a fixed atom, 2 a moving one (its column at its new place), 0
-    an exception partner or padding. Only weight-1 columns enter the sums;
-    the energies after go to `out`, with every moving atom too (0 for weight
-    0); those before are read from the atom's cached row; both sums add the
-    same columns in the same order.
+    an exception partner or padding. The energies after go to `out`, with
+    every moving atom too (0 for weight 0); those before are read from the
+    atom's cached row. One running sum of the differences (not two sums,
+    after and before: each is an add per column in order), so a move to the
+    same place gives exactly 0.
     """
     x, y, z, q, w = cols[0], cols[1], cols[2], cols[5], cols[6]
-    after = 0.0
-    before = 0.0
+    change = 0.0
     for b in range(x.shape[0]):
         dx, dy, dz = nx - x[b], ny - y[b], nz - z[b]
         e = pair_energy(form, ua, va, u[b], v[b], coulomb * (qa * q[b]),
                         dx * dx + dy * dy + dz * dz, buffer, power)  # fmt: skip
         out[b] = e if w[b] != 0.0 else 0.0
-        after += e if w[b] == 1.0 else 0.0
-        before += cached[b] if w[b] == 1.0 else 0.0
-    return after, before
+        change += e - cached[b] if w[b] == 1.0 else 0.0
+    return change
 
 
 @njit(cache=True)
@@ -226,17 +225,17 @@ def delta_pairs_cached(offsets, partners, form, coulomb, buffer, power, frame, m
             w[partners[p]] = 0.0
         u, v, ua, va = _columns(form, cols, a)
         if form == PAIR_BUFFERED_14_7:  # a constant form in each copy: see _row
-            new, old = _moved_row(
+            change = _moved_row(
                 cols[0, a], cols[1, a], cols[2, a], PAIR_BUFFERED_14_7, ua, va, cols[5, a],
                 u, v, coulomb, buffer, power, cols, matrix[a], after[r],
             )  # fmt: skip
         else:
-            new, old = _moved_row(
+            change = _moved_row(
                 cols[0, a], cols[1, a], cols[2, a], PAIR_LJ_COULOMB, ua, va, cols[5, a],
                 u, v, coulomb, buffer, power, cols, matrix[a], after[r],
             )  # fmt: skip
         after[r, a] = 0.0
-        total += new - old
+        total += change
         for p in range(offsets[a], offsets[a + 1]):
             b = partners[p]
             w[b] = 2.0 if moving_mask[b] else 1.0
