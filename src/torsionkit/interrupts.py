@@ -93,33 +93,56 @@ def sigterm_as_interrupt() -> Iterator[None]:
             signal.signal(s, how)
 
 
+def _hold(caught: list[int], on_repeat=None) -> dict:
+    """Hold SIGINT and SIGTERM: a signal is appended to `caught` (a second one calls `on_repeat`).
+
+    Returns the handlers replaced, for `_release`. Ignored signals stay ignored.
+    """
+
+    def hold(signum, frame):
+        if caught and on_repeat is not None:
+            on_repeat()
+        caught.append(signum)
+
+    return {s: signal.signal(s, hold) for s in _SIGNALS if not _ignored(s)}
+
+
+def _release(previous: dict, caught: list[int], deliver: bool = True) -> None:
+    """Put back the `previous` handlers, then send each caught signal to its handler, SIGTERM first.
+
+    A handler that raises (SIGINT's default raises ``KeyboardInterrupt``)
+    stops the rest, as a signal would.
+    """
+    for s, handler in previous.items():
+        signal.signal(s, handler)
+    previous.clear()
+    pending = sorted(set(caught), key=lambda s: s != signal.SIGTERM) if deliver else []
+    caught.clear()
+    for s in pending:
+        signal.raise_signal(s)
+
+
 @contextlib.contextmanager
 def deferred_interrupts() -> Iterator[None]:
     """Hold SIGINT and SIGTERM until the block ends, then deliver them.
 
     For a section that must not be cut in two, such as writing a chunk of
-    frames and the checkpoint that matches them. A SIGINT that arrived raises
-    ``KeyboardInterrupt`` at the end of the block; a SIGTERM goes to the
-    handler that was in place (by default, ending the process).
+    frames and the checkpoint that matches them. At the end of the block
+    each signal that arrived goes to the handler in place (SIGINT's default
+    raises ``KeyboardInterrupt``; SIGTERM's ends the process). If the block
+    raises, that exception goes on and the held signals are dropped.
     """
     if not _main_thread():
         yield
         return
     caught: list[int] = []
-
-    def hold(signum, frame):
-        caught.append(signum)
-
-    previous = {s: signal.signal(s, hold) for s in _SIGNALS if not _ignored(s)}
+    previous = _hold(caught)
     try:
         yield
-    finally:
-        for s, handler in previous.items():
-            signal.signal(s, handler)
-    if signal.SIGTERM in caught:
-        os.kill(os.getpid(), signal.SIGTERM)
-    if signal.SIGINT in caught:
-        raise KeyboardInterrupt
+    except BaseException:
+        _release(previous, caught, deliver=False)
+        raise
+    _release(previous, caught)
 
 
 @contextlib.contextmanager
@@ -144,28 +167,22 @@ def held_while_compiling(prog: str = "torsionkit") -> Iterator[None]:
     previous: dict = {}
     depth = 0
 
-    def hold(signum, frame):
-        if held:
-            os.write(2, f"{prog}: interrupted\n".encode())
-            os._exit(EXIT_INTERRUPTED)
-        held.append(signum)
+    def give_up():
+        os.write(2, f"{prog}: interrupted\n".encode())
+        os._exit(EXIT_INTERRUPTED)
 
     class _Hold(event.Listener):
         def on_start(self, ev):
             nonlocal depth
             depth += 1
             if depth == 1 and _main_thread():
-                previous.update({s: signal.signal(s, hold) for s in _SIGNALS if not _ignored(s)})
+                previous.update(_hold(held, give_up))
 
         def on_end(self, ev):
             nonlocal depth
             depth -= 1
             if depth == 0 and previous:
-                for s, handler in previous.items():
-                    signal.signal(s, handler)
-                previous.clear()
-                if held:
-                    signal.raise_signal(held.pop())
+                _release(previous, held)
 
     # The compiler lock is held for every compilation and every load from the
     # cache, both of which run LLVM (and its callbacks).
@@ -175,5 +192,4 @@ def held_while_compiling(prog: str = "torsionkit") -> Iterator[None]:
         yield
     finally:
         event.unregister("numba:compiler_lock", listener)
-        for s, handler in previous.items():
-            signal.signal(s, handler)
+        _release(previous, held, deliver=False)
