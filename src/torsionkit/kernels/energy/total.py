@@ -215,12 +215,22 @@ def total_energy_for(form, params, frame):
     return energy_components_for(form, params, frame).sum()
 
 
-@njit(cache=True, parallel=True)
 def energy_components_frames(params, xyz):
-    """`energy_components` of every frame of xyz (F, N, 3): float64 (F, 6)."""
+    """`energy_components` of every frame of xyz (F, N, 3): float64 (F, 6).
+
+    Plain Python: the compiled loop is that of the pair form of `params`
+    only (`form_of`), so a job compiles no other form's kernels (a cell
+    list's for a force field without a cutoff, say). The same bits.
+    """
+    return _energy_components_frames(form_of(params, xyz.shape[1]), params, xyz)
+
+
+@njit(cache=True, parallel=True)
+def _energy_components_frames(form, params, xyz):
+    """`energy_components_frames` compiled for the pair form `form` (a marker instance)."""
     out = np.empty((xyz.shape[0], N_COMPONENTS), dtype=np.float64)
     for f in prange(xyz.shape[0]):
-        out[f] = energy_components(params, xyz[f])
+        out[f] = energy_components_for(form, params, xyz[f])
     return out
 
 
