@@ -216,7 +216,9 @@ def chains_rows(n_steps: int, k: int, repeats: int) -> None:
         one_run(100), many_run(100)
         ones, manys, cores = [], [], []
         for _ in range(repeats):
-            ones.append(n_steps / best_time(lambda: one_run(n_steps), 1, warmup=False))
+            start = time.perf_counter()
+            one_run(n_steps)
+            ones.append(n_steps / (time.perf_counter() - start))
             wall, cpu = time.perf_counter(), time.process_time()
             many_run(n_steps)
             wall = time.perf_counter() - wall
