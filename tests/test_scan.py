@@ -14,6 +14,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 import torsionkit as tk
+from torsionkit.kernels import gradient as kgrad
 from torsionkit.kernels import relax as krelax
 from torsionkit.kernels import rigidscan as krigid
 from torsionkit.scan.grid import grid_axis, grid_neighbors, grid_points, scan_grid
@@ -561,10 +562,12 @@ def test_cartesian_gradient_is_the_derivative_of_the_energy(
         if which == "mmff94s-distance":
             ff = tk.ForceField.mmff94(rdmol, variant="MMFF94s", dielectric="distance")
     params = ff.kernel_params()
-    assert krelax.analytic_gradient_supported(params)
+    assert kgrad.analytic_gradient_supported(params)
     frame = traj.xyz[0].astype(np.float64)
     grad = np.empty_like(frame)
-    krelax.cartesian_gradient(params, frame, grad)
+    energy = kgrad.cartesian_gradient(params, frame, grad)
+    # The energy summed in the gradient's pass is the total energy, to rounding.
+    np.testing.assert_allclose(energy, ff.energy(frame)[0], rtol=1e-12, atol=1e-9)
     expected = _finite_difference_gradient(ff, frame)
     np.testing.assert_allclose(grad, expected, rtol=1e-5, atol=1e-3 * np.abs(expected).max())
     assert np.abs(grad).max() > 1.0  # not trivially zero
@@ -576,9 +579,9 @@ def test_torsion_gradient_matches_one_torsion_energy_changes(dipeptide, amber):
     params = amber.kernel_params()
     frame = traj.xyz[0].astype(np.float64)
     cartesian = np.empty_like(frame)
-    krelax.cartesian_gradient(params, frame, cartesian)
+    kgrad.cartesian_gradient(params, frame, cartesian)
     got = np.empty(len(others))
-    krelax.torsion_gradient(frame, others.quartets, others.moving, others.offsets, cartesian, got)
+    kgrad.torsion_gradient(frame, others.quartets, others.moving, others.offsets, cartesian, got)
     h = 1e-5
     for t in range(len(others)):
         j, k = others.quartets[t, 1], others.quartets[t, 2]
@@ -605,8 +608,8 @@ def test_descent_ends_at_a_stationary_point_no_higher(dipeptide, steric, amber, 
     np.testing.assert_allclose(energy, ff.energy(frame)[0], rtol=1e-12, atol=1e-9)
     cartesian = np.empty_like(frame)
     grad = np.empty(len(others))
-    krelax.cartesian_gradient(params, frame, cartesian)
-    krelax.torsion_gradient(frame, others.quartets, others.moving, others.offsets, cartesian, grad)
+    kgrad.cartesian_gradient(params, frame, cartesian)
+    kgrad.torsion_gradient(frame, others.quartets, others.moving, others.offsets, cartesian, grad)
     assert np.abs(grad).max() < 0.05
     # Bonds and angles are untouched: every interatomic distance inside a moving side is kept.
     before = traj.xyz[0].astype(np.float64)

@@ -38,20 +38,20 @@ import math
 import numpy as np
 from numba import njit, prange
 
-from torsionkit.kernels.dihedral import dihedral_yx, torsion_moves
-from torsionkit.kernels.energy.nonbonded import R2_FLOOR
-from torsionkit.kernels.energy.params import PAIR_BUFFERED_14_7, PAIR_LJ_COULOMB
+from torsionkit.kernels.dihedral import torsion_moves
 from torsionkit.kernels.energy.total import delta_energy_into, delta_workspace, total_energy
+from torsionkit.kernels.gradient import (
+    analytic_gradient_supported,
+    cartesian_gradient,
+    torsion_gradient,
+)
 from torsionkit.kernels.rotation import axis_rt, axis_rt_into
 
 __all__ = [
-    "analytic_gradient_supported",
-    "cartesian_gradient",
     "descend",
     "relax_frame",
     "relax_frames",
     "splitmix64",
-    "torsion_gradient",
     "uniform",
 ]
 
@@ -128,279 +128,9 @@ def _accept(frame, moving, offsets, scratch, t):
             frame[atoms[m], d] = scratch[m, d]
 
 
-# Analytic gradients. Each BFGS step needs dE/dtheta of every relaxed torsion:
-# by central differences that is 2 one-torsion trials per torsion, ~20 total
-# energies on the peptide; from the Cartesian gradient it is one pass over the
-# pairs (~1.5 total energies) and a torque sum over each moving side. They are
-# written for the forms of LJ + plain Coulomb over all pairs with exceptions and
-# periodic torsions (the steric model, OpenMM imports without a cutoff or CMAP);
-# other force fields take the differences.
-
-
 @njit(cache=True)
-def analytic_gradient_supported(params):
-    """True if `cartesian_gradient` covers every term of this force field."""
-    return (
-        (params.pair_form == PAIR_LJ_COULOMB or params.pair_form == PAIR_BUFFERED_14_7)
-        and params.cutoff <= 0.0
-        and params.cmap_atoms.shape[0] == 0
-    )
-
-
-@njit(cache=True, inline="always")
-def _buffered_de_dr2(rstar, eps, qq, r2, buffer, power):
-    """dE/d(r^2) of MMFF's buffered 14-7 vdW and buffered Coulomb (`buffered_pair`)."""
-    if r2 < R2_FLOOR:
-        return 0.0
-    r = math.sqrt(r2)
-    de_dr = 0.0
-    if eps != 0.0:
-        rs2 = rstar * rstar
-        rs7 = rs2 * rs2 * rs2 * rstar
-        r7 = r2 * r2 * r2 * r
-        shifted = r + 0.07 * rstar
-        a = 1.07 * rstar / shifted
-        a7 = a * a * a
-        a7 = a7 * a7 * a
-        inner = r7 + 0.12 * rs7
-        b = 1.12 * rs7 / inner
-        de_dr += eps * a7 * (-7.0 * (b - 2.0) / shifted - 7.0 * (r7 / r) * b / inner)
-    if qq != 0.0:
-        d = r + buffer
-        de_dr -= qq / (d * d) if power == 1 else 2.0 * qq / (d * d * d)
-    return de_dr / (2.0 * r)
-
-
-@njit(cache=True, inline="always")
-def _lj_coulomb_de_dr2(sig, eps, qq, r2):
-    """dE/d(r^2) of 4 eps ((sig^2/r2)^6 - (sig^2/r2)^3) + qq / r; 0 below the r2 floor."""
-    if r2 < R2_FLOOR:
-        return 0.0
-    inv_r2 = 1.0 / r2
-    de = 0.0
-    if eps != 0.0:
-        s6 = sig * sig * inv_r2
-        s6 = s6 * s6 * s6
-        de += 4.0 * eps * (3.0 * s6 - 6.0 * s6 * s6) * inv_r2
-    if qq != 0.0:
-        de -= 0.5 * qq * math.sqrt(inv_r2) * inv_r2
-    return de
-
-
-@njit(cache=True, inline="always")
-def _add_pair(grad, frame, a, b, de):
-    for d in range(3):
-        f = 2.0 * de * (frame[a, d] - frame[b, d])
-        grad[a, d] += f
-        grad[b, d] -= f
-
-
-@njit(cache=True)
-def cartesian_gradient(params, frame, grad):
-    """dE/dr (N, 3) kJ/mol/nm of one frame into grad, for `analytic_gradient_supported` fields.
-
-    Ordinary pairs (every pair not an exception), exceptions and periodic
-    torsions, the terms of :func:`torsionkit.kernels.energy.total.total_energy`
-    for those force fields.
-    """
-    p = params
-    if p.pair_form == PAIR_BUFFERED_14_7:
-        _buffered_gradient(p, frame, grad)
-    else:
-        _lj_coulomb_gradient(p, frame, grad)
-    _bonded_gradient(p, frame, grad)
-
-
-@njit(cache=True)
-def _buffered_gradient(p, frame, grad):
-    """Ordinary pairs and exceptions of MMFF94's forms: grad = their dE/dr."""
-    vt, rstar, eps, q = p.vdw_type, p.vdw_rstar, p.vdw_eps, p.charge
-    offsets, partners = p.exc_offsets, p.exc_partner
-    buffer, power = p.elec_buffer, p.elec_power
-    n = frame.shape[0]
-    grad[:] = 0.0
-    w = np.ones(n, dtype=np.float64)
-    for i in range(n):
-        w[i] = 0.0
-        for ptr in range(offsets[i], offsets[i + 1]):
-            w[partners[ptr]] = 0.0
-        ti = vt[i]
-        cq = p.coulomb * q[i]
-        gx = 0.0
-        gy = 0.0
-        gz = 0.0
-        for j in range(n):
-            if w[j] == 0.0:
-                continue
-            dx = frame[i, 0] - frame[j, 0]
-            dy = frame[i, 1] - frame[j, 1]
-            dz = frame[i, 2] - frame[j, 2]
-            de = _buffered_de_dr2(
-                rstar[ti, vt[j]], eps[ti, vt[j]], cq * q[j], dx * dx + dy * dy + dz * dz,
-                buffer, power,
-            )  # fmt: skip
-            gx += de * dx
-            gy += de * dy
-            gz += de * dz
-        grad[i, 0] = 2.0 * gx
-        grad[i, 1] = 2.0 * gy
-        grad[i, 2] = 2.0 * gz
-        w[i] = 1.0
-        for ptr in range(offsets[i], offsets[i + 1]):
-            w[partners[ptr]] = 1.0
-    pairs = p.exc_pairs
-    for e in range(pairs.shape[0]):
-        if p.exc_qq[e] == 0.0 and p.exc_eps[e] == 0.0:
-            continue
-        a = pairs[e, 0]
-        b = pairs[e, 1]
-        dx = frame[a, 0] - frame[b, 0]
-        dy = frame[a, 1] - frame[b, 1]
-        dz = frame[a, 2] - frame[b, 2]
-        de = _buffered_de_dr2(
-            p.exc_sigma[e], p.exc_eps[e], p.exc_qq[e], dx * dx + dy * dy + dz * dz, buffer, power
-        )
-        _add_pair(grad, frame, a, b, de)
-
-
-@njit(cache=True)
-def _lj_coulomb_gradient(p, frame, grad):
-    """Ordinary pairs and exceptions of LJ + plain Coulomb: grad = their dE/dr."""
-    hs, se, q = p.half_sigma, p.sqrt_eps, p.charge
-    offsets, partners = p.exc_offsets, p.exc_partner
-    n = frame.shape[0]
-    # Columns and a weight per atom (0 on row i's exception partners and on i
-    # itself): each row is one branch-free loop over all j, which vectorises;
-    # twice the pairs of a j > i loop, but no scatter into grad[j].
-    x = np.ascontiguousarray(frame[:, 0])
-    y = np.ascontiguousarray(frame[:, 1])
-    z = np.ascontiguousarray(frame[:, 2])
-    cq = p.coulomb * q
-    w = np.ones(n, dtype=np.float64)
-    for i in range(n):
-        w[i] = 0.0
-        for ptr in range(offsets[i], offsets[i + 1]):
-            w[partners[ptr]] = 0.0
-        xi, yi, zi, hi, si, qi = x[i], y[i], z[i], hs[i], se[i], cq[i]
-        gx = 0.0
-        gy = 0.0
-        gz = 0.0
-        for j in range(n):
-            dx = xi - x[j]
-            dy = yi - y[j]
-            dz = zi - z[j]
-            r2 = max(dx * dx + dy * dy + dz * dz, R2_FLOOR)
-            inv_r2 = 1.0 / r2
-            sig = hi + hs[j]
-            s6 = sig * sig * inv_r2
-            s6 = s6 * s6 * s6
-            de = (
-                w[j]
-                * (
-                    4.0 * si * se[j] * (3.0 * s6 - 6.0 * s6 * s6)
-                    - 0.5 * qi * q[j] * math.sqrt(inv_r2)
-                )
-                * inv_r2
-            )
-            gx += de * dx
-            gy += de * dy
-            gz += de * dz
-        grad[i, 0] = 2.0 * gx
-        grad[i, 1] = 2.0 * gy
-        grad[i, 2] = 2.0 * gz
-        w[i] = 1.0
-        for ptr in range(offsets[i], offsets[i + 1]):
-            w[partners[ptr]] = 1.0
-    pairs = p.exc_pairs
-    for e in range(pairs.shape[0]):
-        if p.exc_qq[e] == 0.0 and p.exc_eps[e] == 0.0:
-            continue
-        a = pairs[e, 0]
-        b = pairs[e, 1]
-        dx = frame[a, 0] - frame[b, 0]
-        dy = frame[a, 1] - frame[b, 1]
-        dz = frame[a, 2] - frame[b, 2]
-        de = _lj_coulomb_de_dr2(
-            p.exc_sigma[e], p.exc_eps[e], p.exc_qq[e], dx * dx + dy * dy + dz * dz
-        )
-        _add_pair(grad, frame, a, b, de)
-
-
-@njit(cache=True)
-def _bonded_gradient(p, frame, grad):
-    """Add the periodic torsions' dE/dr to grad."""
-    atoms = p.tor_atoms
-    for t in range(atoms.shape[0]):
-        i, j, k, l = atoms[t, 0], atoms[t, 1], atoms[t, 2], atoms[t, 3]  # noqa: E741
-        # Blondel & Karplus (1996): F = r_i - r_j, G = r_j - r_k, H = r_l - r_k.
-        fx, fy, fz = frame[i, 0] - frame[j, 0], frame[i, 1] - frame[j, 1], frame[i, 2] - frame[j, 2]
-        gx, gy, gz = frame[j, 0] - frame[k, 0], frame[j, 1] - frame[k, 1], frame[j, 2] - frame[k, 2]
-        hx, hy, hz = frame[l, 0] - frame[k, 0], frame[l, 1] - frame[k, 1], frame[l, 2] - frame[k, 2]
-        ax, ay, az = fy * gz - fz * gy, fz * gx - fx * gz, fx * gy - fy * gx
-        bx, by, bz = hy * gz - hz * gy, hz * gx - hx * gz, hx * gy - hy * gx
-        a2 = ax * ax + ay * ay + az * az
-        b2 = bx * bx + by * by + bz * bz
-        g = math.sqrt(gx * gx + gy * gy + gz * gz)
-        if a2 < 1e-24 or b2 < 1e-24 or g < 1e-12:
-            continue
-        # phi with the energy kernels' formula (IUPAC sign), then dE/dphi.
-        y, x, _, _ = dihedral_yx(-fx, -fy, -fz, -gx, -gy, -gz, hx, hy, hz)
-        phi = math.atan2(y, x)
-        de = -p.tor_k[t] * p.tor_n[t] * math.sin(p.tor_n[t] * phi - p.tor_phase[t])
-        fg = (fx * gx + fy * gy + fz * gz) / (a2 * g)
-        hg = (hx * gx + hy * gy + hz * gz) / (b2 * g)
-        ca = g / a2
-        cb = g / b2
-        for d, ad, bd in ((0, ax, bx), (1, ay, by), (2, az, bz)):
-            di = -ca * ad
-            dl = cb * bd
-            dj = ca * ad + fg * ad - hg * bd
-            dk = -cb * bd - fg * ad + hg * bd
-            grad[i, d] += de * di
-            grad[j, d] += de * dj
-            grad[k, d] += de * dk
-            grad[l, d] += de * dl
-
-
-@njit(cache=True)
-def torsion_gradient(frame, quartets, moving, offsets, cartesian, out):
-    """dE/dtheta (T,) of each torsion's turn from the Cartesian gradient (N, 3).
-
-    Turning torsion t by theta moves each atom a of its side at
-    u x (r_a - r_j) (u the unit axis j -> k), so dE/dtheta = u . sum_a
-    (r_a - r_j) x dE/dr_a: the torque of the gradient about the bond.
-    """
-    for t in range(quartets.shape[0]):
-        j = quartets[t, 1]
-        k = quartets[t, 2]
-        ux, uy, uz = frame[k, 0] - frame[j, 0], frame[k, 1] - frame[j, 1], frame[k, 2] - frame[j, 2]
-        norm = math.sqrt(ux * ux + uy * uy + uz * uz)
-        tx = 0.0
-        ty = 0.0
-        tz = 0.0
-        for m in range(offsets[t], offsets[t + 1]):
-            a = moving[m]
-            rx, ry, rz = (
-                frame[a, 0] - frame[j, 0],
-                frame[a, 1] - frame[j, 1],
-                frame[a, 2] - frame[j, 2],
-            )
-            gx, gy, gz = cartesian[a, 0], cartesian[a, 1], cartesian[a, 2]
-            tx += ry * gz - rz * gy
-            ty += rz * gx - rx * gz
-            tz += rx * gy - ry * gx
-        out[t] = (ux * tx + uy * ty + uz * tz) / norm
-
-
-@njit(cache=True)
-def _gradient(
-    params, frame, quartets, moving, offsets, mask, scratch, work, analytic, cartesian, grad
-):
-    """dE/dtheta of every torsion (kJ/mol/rad) into grad: analytic, or by central differences."""
-    if analytic:
-        cartesian_gradient(params, frame, cartesian)
-        torsion_gradient(frame, quartets, moving, offsets, cartesian, grad)
-        return
+def _fd_gradient(params, frame, quartets, moving, offsets, mask, scratch, work, grad):
+    """dE/dtheta of every torsion (kJ/mol/rad) into grad by central differences."""
     for t in range(quartets.shape[0]):
         up = _trial(params, frame, quartets, moving, offsets, mask, scratch, work, t, _FD_STEP)
         down = _trial(params, frame, quartets, moving, offsets, mask, scratch, work, t, -_FD_STEP)
@@ -443,19 +173,20 @@ def descend(params, frame, quartets, moving, offsets, max_steps):
 
     BFGS on the turns of the torsions (the dihedral angles up to sign: turning
     one torsion changes no other, for torsions on distinct bonds of a tree),
-    the inverse Hessian kept dense (T, T). Gradients are central differences
-    of one-torsion energy changes (2 T trials); the line search backtracks
-    (Armijo, halving) along the quasi-Newton direction, capped so that no
-    torsion turns more than ~17 degrees per step, and scores each trial point
-    by its total energy. A step that does not curve upwards (s.y <= 0) skips
+    the inverse Hessian kept dense (T, T). Gradients are analytic
+    (:mod:`torsionkit.kernels.gradient`: a trial point's energy and gradient
+    from one pass over the pairs) where `analytic_gradient_supported`, else
+    central differences of one-torsion energy changes (2 T trials); the line
+    search backtracks (Armijo, halving) along the quasi-Newton direction,
+    capped so that no torsion turns more than ~17 degrees per step, and scores
+    each trial point by its total energy. A step that does not curve upwards (s.y <= 0) skips
     the update; a direction that is not downhill, or a line search that
     fails, restarts from steepest descent once. At most `max_steps` steps; the
     energy never rises.
     """
     n_torsions = quartets.shape[0]
-    energy = total_energy(params, frame)
     if n_torsions == 0 or max_steps <= 0:
-        return energy
+        return total_energy(params, frame)
     longest = 0
     for t in range(n_torsions):
         longest = max(longest, offsets[t + 1] - offsets[t])
@@ -471,10 +202,16 @@ def descend(params, frame, quartets, moving, offsets, max_steps):
     hv = np.empty(n_torsions, dtype=np.float64)
     hess = np.empty((n_torsions, n_torsions), dtype=np.float64)
     analytic = analytic_gradient_supported(params)
+    # With the analytic gradient a trial point's energy and Cartesian gradient
+    # come from one pass (`trial_cartesian`); an accepted point keeps both.
     cartesian = np.empty_like(frame)
-    _gradient(
-        params, frame, quartets, moving, offsets, mask, scratch, work, analytic, cartesian, grad
-    )
+    trial_cartesian = np.empty_like(frame)
+    if analytic:
+        energy = cartesian_gradient(params, frame, cartesian)
+        torsion_gradient(frame, quartets, moving, offsets, cartesian, grad)
+    else:
+        energy = total_energy(params, frame)
+        _fd_gradient(params, frame, quartets, moving, offsets, mask, scratch, work, grad)
     fresh = True  # hess is a scaled identity
     _reset(hess, 1.0)
     for _ in range(max_steps):
@@ -505,7 +242,10 @@ def descend(params, frame, quartets, moving, offsets, max_steps):
             for t in range(n_torsions):
                 step[t] = alpha * direction[t]
             _turn_all(frame, quartets, moving, offsets, step, trial)
-            trial_energy = total_energy(params, trial)
+            if analytic:
+                trial_energy = cartesian_gradient(params, trial, trial_cartesian)
+            else:
+                trial_energy = total_energy(params, trial)
             if trial_energy <= energy + 1e-4 * alpha * slope:
                 found = True
                 break
@@ -519,10 +259,11 @@ def descend(params, frame, quartets, moving, offsets, max_steps):
         gain = energy - trial_energy
         frame[:] = trial
         energy = trial_energy
-        _gradient(
-            params, frame, quartets, moving, offsets, mask, scratch, work, analytic, cartesian,
-            new_grad,
-        )  # fmt: skip
+        if analytic:
+            cartesian, trial_cartesian = trial_cartesian, cartesian
+            torsion_gradient(frame, quartets, moving, offsets, cartesian, new_grad)
+        else:
+            _fd_gradient(params, frame, quartets, moving, offsets, mask, scratch, work, new_grad)
         sy = 0.0
         yy = 0.0
         for t in range(n_torsions):

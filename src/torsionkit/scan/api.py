@@ -30,6 +30,7 @@ from torsionkit._validation import as_finite_scalar, as_quartets, describe, ensu
 from torsionkit.constants import MOLAR_GAS_CONSTANT
 from torsionkit.errors import InputError, InputTypeError
 from torsionkit.kernels import dihedral as _dihedral
+from torsionkit.kernels import gradient as _gradient
 from torsionkit.kernels import relax as _relax
 from torsionkit.kernels import rigidscan as _rigidscan
 from torsionkit.scan.grid import MAX_GRID_POINTS, grid_neighbors, grid_points, scan_grid
@@ -488,7 +489,7 @@ def _wavefront(
     kt_hot = MOLAR_GAS_CONSTANT * 600.0
     kt_cold = MOLAR_GAS_CONSTANT * 10.0
     step_hot, step_cold = np.deg2rad(60.0), np.deg2rad(5.0)
-    if _relax.analytic_gradient_supported(params):
+    if _gradient.analytic_gradient_supported(params):
         # No pattern search: from the annealed best the quasi-Newton descent
         # reaches the same basin bottoms as a pattern search to 1 degree followed
         # by it, in ~40% less time; a search to 0.1 degree stops ~2 kJ/mol above.

@@ -1,0 +1,384 @@
+"""Analytic gradients in torsion space: the descent of :mod:`torsionkit.kernels.relax`.
+
+Each BFGS step of a relaxation needs dE/dtheta of every relaxed torsion: by
+central differences that is 2 one-torsion trials per torsion, ~20 total
+energies on the 140-atom peptide; from the Cartesian gradient
+(:func:`cartesian_gradient`) it is one pass over the pairs and a torque sum
+over each moving side (:func:`torsion_gradient`). The gradient is written for
+LJ + plain Coulomb and MMFF94's buffered forms over all pairs with exceptions
+and periodic torsions (the steric model, MMFF94, OpenMM imports without a
+cutoff or CMAP: :func:`analytic_gradient_supported`); other force fields take
+the differences.
+
+The LJ pair loop visits each pair once (j > i) and adds its force to both
+atoms, and sums the pairs' energy on the way: a descent's trial point then
+costs one pass over the pairs (~1.1 total energies of work on the peptide)
+instead of a total energy followed by a gradient (~2.6). Coordinates nm,
+energies kJ/mol, float64; kernels validate nothing.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+from torsionkit.kernels.dihedral import dihedral_yx
+from torsionkit.kernels.energy.bonded import bonded_terms
+from torsionkit.kernels.energy.buffered import buffered_pairs
+from torsionkit.kernels.energy.nonbonded import R2_FLOOR
+from torsionkit.kernels.energy.params import PAIR_BUFFERED_14_7, PAIR_LJ_COULOMB
+from torsionkit.kernels.energy.total import N_COMPONENTS
+
+__all__ = ["analytic_gradient_supported", "cartesian_gradient", "torsion_gradient"]
+
+
+@njit(cache=True)
+def analytic_gradient_supported(params):
+    """True if `cartesian_gradient` covers every term of this force field."""
+    return (
+        (params.pair_form == PAIR_LJ_COULOMB or params.pair_form == PAIR_BUFFERED_14_7)
+        and params.cutoff <= 0.0
+        and params.cmap_atoms.shape[0] == 0
+    )
+
+
+@njit(cache=True, inline="always")
+def _buffered_de_dr2(rstar, eps, qq, r2, buffer, power):
+    """dE/d(r^2) of MMFF's buffered 14-7 vdW and buffered Coulomb (`buffered_pair`)."""
+    if r2 < R2_FLOOR:
+        return 0.0
+    r = math.sqrt(r2)
+    de_dr = 0.0
+    if eps != 0.0:
+        rs2 = rstar * rstar
+        rs7 = rs2 * rs2 * rs2 * rstar
+        r7 = r2 * r2 * r2 * r
+        shifted = r + 0.07 * rstar
+        a = 1.07 * rstar / shifted
+        a7 = a * a * a
+        a7 = a7 * a7 * a
+        inner = r7 + 0.12 * rs7
+        b = 1.12 * rs7 / inner
+        de_dr += eps * a7 * (-7.0 * (b - 2.0) / shifted - 7.0 * (r7 / r) * b / inner)
+    if qq != 0.0:
+        d = r + buffer
+        de_dr -= qq / (d * d) if power == 1 else 2.0 * qq / (d * d * d)
+    return de_dr / (2.0 * r)
+
+
+@njit(cache=True, inline="always")
+def _lj_coulomb_de_dr2(sig, eps, qq, r2):
+    """dE/d(r^2) of 4 eps ((sig^2/r2)^6 - (sig^2/r2)^3) + qq / r; 0 below the r2 floor."""
+    if r2 < R2_FLOOR:
+        return 0.0
+    inv_r2 = 1.0 / r2
+    de = 0.0
+    if eps != 0.0:
+        s6 = sig * sig * inv_r2
+        s6 = s6 * s6 * s6
+        de += 4.0 * eps * (3.0 * s6 - 6.0 * s6 * s6) * inv_r2
+    if qq != 0.0:
+        de -= 0.5 * qq * math.sqrt(inv_r2) * inv_r2
+    return de
+
+
+@njit(cache=True, inline="always")
+def _add_pair(grad, frame, a, b, de):
+    for d in range(3):
+        f = 2.0 * de * (frame[a, d] - frame[b, d])
+        grad[a, d] += f
+        grad[b, d] -= f
+
+
+@njit(cache=True)
+def cartesian_gradient(params, frame, grad):
+    """dE/dr (N, 3) kJ/mol/nm of one frame into grad; returns its total energy (kJ/mol).
+
+    For `analytic_gradient_supported` fields: ordinary pairs (every pair not
+    an exception), exceptions and periodic torsions, the terms of
+    :func:`torsionkit.kernels.energy.total.total_energy` for those force
+    fields. The energy equals ``total_energy`` up to rounding (the LJ pairs
+    are summed in the gradient's pass, in another order).
+    """
+    p = params
+    out = np.zeros(N_COMPONENTS, dtype=np.float64)
+    if p.pair_form == PAIR_BUFFERED_14_7:
+        _buffered_gradient(p, frame, grad)
+        buffered_pairs(p, frame, out)
+    else:
+        out[0] = _lj_coulomb_gradient(p, frame, grad)
+    bonded_terms(p, frame, out)
+    _bonded_gradient(p, frame, grad)
+    return out.sum()
+
+
+@njit(cache=True)
+def _buffered_gradient(p, frame, grad):
+    """Ordinary pairs and exceptions of MMFF94's forms: grad = their dE/dr."""
+    vt, rstar, eps, q = p.vdw_type, p.vdw_rstar, p.vdw_eps, p.charge
+    offsets, partners = p.exc_offsets, p.exc_partner
+    buffer, power = p.elec_buffer, p.elec_power
+    n = frame.shape[0]
+    grad[:] = 0.0
+    w = np.ones(n, dtype=np.float64)
+    for i in range(n):
+        w[i] = 0.0
+        for ptr in range(offsets[i], offsets[i + 1]):
+            w[partners[ptr]] = 0.0
+        ti = vt[i]
+        cq = p.coulomb * q[i]
+        gx = 0.0
+        gy = 0.0
+        gz = 0.0
+        for j in range(n):
+            if w[j] == 0.0:
+                continue
+            dx = frame[i, 0] - frame[j, 0]
+            dy = frame[i, 1] - frame[j, 1]
+            dz = frame[i, 2] - frame[j, 2]
+            de = _buffered_de_dr2(
+                rstar[ti, vt[j]], eps[ti, vt[j]], cq * q[j], dx * dx + dy * dy + dz * dz,
+                buffer, power,
+            )  # fmt: skip
+            gx += de * dx
+            gy += de * dy
+            gz += de * dz
+        grad[i, 0] = 2.0 * gx
+        grad[i, 1] = 2.0 * gy
+        grad[i, 2] = 2.0 * gz
+        w[i] = 1.0
+        for ptr in range(offsets[i], offsets[i + 1]):
+            w[partners[ptr]] = 1.0
+    pairs = p.exc_pairs
+    for e in range(pairs.shape[0]):
+        if p.exc_qq[e] == 0.0 and p.exc_eps[e] == 0.0:
+            continue
+        a = pairs[e, 0]
+        b = pairs[e, 1]
+        dx = frame[a, 0] - frame[b, 0]
+        dy = frame[a, 1] - frame[b, 1]
+        dz = frame[a, 2] - frame[b, 2]
+        de = _buffered_de_dr2(
+            p.exc_sigma[e], p.exc_eps[e], p.exc_qq[e], dx * dx + dy * dy + dz * dz, buffer, power
+        )
+        _add_pair(grad, frame, a, b, de)
+
+
+@njit(cache=True, inline="always")
+def _scatter(i, xi, yi, zi, x, y, z, d, gx, gy, gz):
+    """Subtract d_j (r_i - r_j) from atom j's sums, j > i: one loop per array written.
+
+    One store per loop keeps LLVM's run-time overlap checks few; the index is
+    unsigned, so numba does not wrap negative indices (with a signed start
+    of unknown sign, no loop of this module that stores was vectorised).
+    """
+    lo, n = np.uint64(i + 1), np.uint64(x.shape[0])
+    for j in range(lo, n):
+        gx[j] -= d[j] * (xi - x[j])
+    for j in range(lo, n):
+        gy[j] -= d[j] * (yi - y[j])
+    for j in range(lo, n):
+        gz[j] -= d[j] * (zi - z[j])
+
+
+@njit(cache=True, inline="always")
+def _row_lj_coulomb(i, x, y, z, h, s, q, w, d, gx, gy, gz, a4, c2):
+    """Row i (j > i) of the fused pair loop: (sum of s_j (s6^2 - s6), sum of q_j / r).
+
+    Each pair's dE/d(r^2) times (r_i - r_j) is added to atom i's sums and
+    subtracted from atom j's in gx, gy, gz (the half gradient, without its
+    factor 2); `a4` is 4 sqrt(eps_i), `c2` half coulomb q_i; `d` takes the
+    row's dE/d(r^2). Weights w: 0 on i's exception partners. Branch-free, and
+    unsigned indices (see `_scatter`), so LLVM vectorises it.
+    """
+    xi, yi, zi, hi = x[i], y[i], z[i], h[i]
+    lj = 0.0
+    el = 0.0
+    fx = 0.0
+    fy = 0.0
+    fz = 0.0
+    for j in range(np.uint64(i + 1), np.uint64(x.shape[0])):
+        dx = xi - x[j]
+        dy = yi - y[j]
+        dz = zi - z[j]
+        r2 = max(dx * dx + dy * dy + dz * dz, R2_FLOOR)
+        inv_r2 = 1.0 / r2
+        inv_r = math.sqrt(inv_r2)
+        sig = hi + h[j]
+        s6 = sig * sig * inv_r2
+        s6 = s6 * s6 * s6
+        wj = w[j]
+        lj += wj * s[j] * (s6 * s6 - s6)
+        el += wj * q[j] * inv_r
+        de = wj * (a4 * s[j] * (3.0 * s6 - 6.0 * s6 * s6) - c2 * q[j] * inv_r) * inv_r2
+        fx += de * dx
+        fy += de * dy
+        fz += de * dz
+        d[j] = de
+    gx[i] += fx
+    gy[i] += fy
+    gz[i] += fz
+    _scatter(i, xi, yi, zi, x, y, z, d, gx, gy, gz)
+    return lj, el
+
+
+@njit(cache=True, inline="always")
+def _row_lj(i, x, y, z, h, s, w, d, gx, gy, gz, a4):
+    """`_row_lj_coulomb` of an uncharged atom i: no square root."""
+    xi, yi, zi, hi = x[i], y[i], z[i], h[i]
+    lj = 0.0
+    fx = 0.0
+    fy = 0.0
+    fz = 0.0
+    for j in range(np.uint64(i + 1), np.uint64(x.shape[0])):
+        dx = xi - x[j]
+        dy = yi - y[j]
+        dz = zi - z[j]
+        r2 = max(dx * dx + dy * dy + dz * dz, R2_FLOOR)
+        inv_r2 = 1.0 / r2
+        sig = hi + h[j]
+        s6 = sig * sig * inv_r2
+        s6 = s6 * s6 * s6
+        wj = w[j]
+        lj += wj * s[j] * (s6 * s6 - s6)
+        de = wj * a4 * s[j] * (3.0 * s6 - 6.0 * s6 * s6) * inv_r2
+        fx += de * dx
+        fy += de * dy
+        fz += de * dz
+        d[j] = de
+    gx[i] += fx
+    gy[i] += fy
+    gz[i] += fz
+    _scatter(i, xi, yi, zi, x, y, z, d, gx, gy, gz)
+    return lj
+
+
+@njit(cache=True)
+def _lj_coulomb_gradient(p, frame, grad):
+    """Ordinary pairs and exceptions of LJ + plain Coulomb: grad = their dE/dr.
+
+    Returns the ordinary pairs' energy (kJ/mol): the pair loop computes it on
+    the way, so a descent's trial point costs one pass over the pairs, not a
+    total energy and then a gradient.
+    """
+    hs, se, q = p.half_sigma, p.sqrt_eps, p.charge
+    offsets, partners = p.exc_offsets, p.exc_partner
+    n = frame.shape[0]
+    # Contiguous columns; each pair once (j > i), its force added to both atoms.
+    buf = np.zeros((11, n), dtype=np.float64)
+    x, y, z, h, s, qc, w, d, gx, gy, gz = (
+        buf[0], buf[1], buf[2], buf[3], buf[4], buf[5], buf[6], buf[7], buf[8], buf[9], buf[10],
+    )  # fmt: skip
+    for a in range(n):
+        x[a] = frame[a, 0]
+        y[a] = frame[a, 1]
+        z[a] = frame[a, 2]
+        h[a] = hs[a]
+        s[a] = se[a]
+        qc[a] = q[a]
+        w[a] = 1.0
+    lj_sum = 0.0
+    el_sum = 0.0
+    for i in range(n - 1):
+        s_i = s[i]
+        q_i = qc[i]
+        if s_i == 0.0 and q_i == 0.0:
+            continue  # every pair of atom i is 0
+        for ptr in range(offsets[i], offsets[i + 1]):
+            w[partners[ptr]] = 0.0
+        if q_i == 0.0:
+            lj_sum += s_i * _row_lj(i, x, y, z, h, s, w, d, gx, gy, gz, 4.0 * s_i)
+        else:
+            lj, el = _row_lj_coulomb(
+                i, x, y, z, h, s, qc, w, d, gx, gy, gz, 4.0 * s_i, 0.5 * p.coulomb * q_i
+            )
+            lj_sum += s_i * lj
+            el_sum += q_i * el
+        for ptr in range(offsets[i], offsets[i + 1]):
+            w[partners[ptr]] = 1.0
+    for a in range(n):
+        grad[a, 0] = 2.0 * gx[a]
+        grad[a, 1] = 2.0 * gy[a]
+        grad[a, 2] = 2.0 * gz[a]
+    pairs = p.exc_pairs
+    for e in range(pairs.shape[0]):
+        if p.exc_qq[e] == 0.0 and p.exc_eps[e] == 0.0:
+            continue
+        a = pairs[e, 0]
+        b = pairs[e, 1]
+        dx = frame[a, 0] - frame[b, 0]
+        dy = frame[a, 1] - frame[b, 1]
+        dz = frame[a, 2] - frame[b, 2]
+        de = _lj_coulomb_de_dr2(
+            p.exc_sigma[e], p.exc_eps[e], p.exc_qq[e], dx * dx + dy * dy + dz * dz
+        )
+        _add_pair(grad, frame, a, b, de)
+    return 4.0 * lj_sum + p.coulomb * el_sum
+
+
+@njit(cache=True)
+def _bonded_gradient(p, frame, grad):
+    """Add the periodic torsions' dE/dr to grad."""
+    atoms = p.tor_atoms
+    for t in range(atoms.shape[0]):
+        i, j, k, l = atoms[t, 0], atoms[t, 1], atoms[t, 2], atoms[t, 3]  # noqa: E741
+        # Blondel & Karplus (1996): F = r_i - r_j, G = r_j - r_k, H = r_l - r_k.
+        fx, fy, fz = frame[i, 0] - frame[j, 0], frame[i, 1] - frame[j, 1], frame[i, 2] - frame[j, 2]
+        gx, gy, gz = frame[j, 0] - frame[k, 0], frame[j, 1] - frame[k, 1], frame[j, 2] - frame[k, 2]
+        hx, hy, hz = frame[l, 0] - frame[k, 0], frame[l, 1] - frame[k, 1], frame[l, 2] - frame[k, 2]
+        ax, ay, az = fy * gz - fz * gy, fz * gx - fx * gz, fx * gy - fy * gx
+        bx, by, bz = hy * gz - hz * gy, hz * gx - hx * gz, hx * gy - hy * gx
+        a2 = ax * ax + ay * ay + az * az
+        b2 = bx * bx + by * by + bz * bz
+        g = math.sqrt(gx * gx + gy * gy + gz * gz)
+        if a2 < 1e-24 or b2 < 1e-24 or g < 1e-12:
+            continue
+        # phi with the energy kernels' formula (IUPAC sign), then dE/dphi.
+        y, x, _, _ = dihedral_yx(-fx, -fy, -fz, -gx, -gy, -gz, hx, hy, hz)
+        phi = math.atan2(y, x)
+        de = -p.tor_k[t] * p.tor_n[t] * math.sin(p.tor_n[t] * phi - p.tor_phase[t])
+        fg = (fx * gx + fy * gy + fz * gz) / (a2 * g)
+        hg = (hx * gx + hy * gy + hz * gz) / (b2 * g)
+        ca = g / a2
+        cb = g / b2
+        for d, ad, bd in ((0, ax, bx), (1, ay, by), (2, az, bz)):
+            di = -ca * ad
+            dl = cb * bd
+            dj = ca * ad + fg * ad - hg * bd
+            dk = -cb * bd - fg * ad + hg * bd
+            grad[i, d] += de * di
+            grad[j, d] += de * dj
+            grad[k, d] += de * dk
+            grad[l, d] += de * dl
+
+
+@njit(cache=True)
+def torsion_gradient(frame, quartets, moving, offsets, cartesian, out):
+    """dE/dtheta (T,) of each torsion's turn from the Cartesian gradient (N, 3).
+
+    Turning torsion t by theta moves each atom a of its side at
+    u x (r_a - r_j) (u the unit axis j -> k), so dE/dtheta = u . sum_a
+    (r_a - r_j) x dE/dr_a: the torque of the gradient about the bond.
+    """
+    for t in range(quartets.shape[0]):
+        j = quartets[t, 1]
+        k = quartets[t, 2]
+        ux, uy, uz = frame[k, 0] - frame[j, 0], frame[k, 1] - frame[j, 1], frame[k, 2] - frame[j, 2]
+        norm = math.sqrt(ux * ux + uy * uy + uz * uz)
+        tx = 0.0
+        ty = 0.0
+        tz = 0.0
+        for m in range(offsets[t], offsets[t + 1]):
+            a = moving[m]
+            rx, ry, rz = (
+                frame[a, 0] - frame[j, 0],
+                frame[a, 1] - frame[j, 1],
+                frame[a, 2] - frame[j, 2],
+            )
+            gx, gy, gz = cartesian[a, 0], cartesian[a, 1], cartesian[a, 2]
+            tx += ry * gz - rz * gy
+            ty += rz * gx - rx * gz
+            tz += rx * gy - ry * gx
+        out[t] = (ux * tx + uy * ty + uz * tz) / norm
