@@ -274,8 +274,8 @@ def test_relax_kernel_never_raises_the_energy(dipeptide, steric, seed):
     start = steric.energy(frame)[0]
     state = np.array([seed], dtype=np.uint64)
     energy = krelax.relax_frame(
-        params, frame, others.quartets, others.moving, others.offsets, 5, 5.0, 0.1, 1.0, 0.1,
-        0.2, 0.01, 50, state,
+        params, frame, others.quartets, others.moving, others.offsets, krelax.NO_TRIAL_TERMS,
+        5, 5.0, 0.1, 1.0, 0.1, 0.2, 0.01, 50, state,
     )  # fmt: skip
     assert energy <= start + 1e-9
     np.testing.assert_allclose(energy, steric.energy(frame)[0], rtol=1e-9, atol=1e-9)
@@ -284,6 +284,33 @@ def test_relax_kernel_never_raises_the_energy(dipeptide, steric, seed):
     np.testing.assert_allclose(
         tk.compute_dihedrals(frame, held), tk.compute_dihedrals(traj, held), atol=1e-6
     )
+
+
+def test_cached_trials_give_the_uncached_relaxation():
+    """The pair-cache trials (charged LJ, >= 64 atoms) follow delta_energy_into's, step by step."""
+    pytest.importorskip("openmm")
+    traj = md.load(DATA / "peptide.pdb")
+    mol = tk.Molecule.from_trajectory(traj)
+    ff = tk.ForceField.from_openmm_xml(traj.topology, "amber14-all.xml")
+    params = ff.kernel_params()
+    others = mol.rotatable_torsions(exclude_amides=True, move="smaller")
+    q, m, o = others.quartets, others.moving, others.offsets
+    terms = krelax.trial_terms(params, q, m, o, traj.n_atoms)
+    assert terms[1].shape[0] == len(others) + 1  # the cached path is taken
+    assert krelax.trial_terms(ff.kernel_params(), q, m, o, 63) is krelax.NO_TRIAL_TERMS
+    results = []
+    for which in (terms, krelax.NO_TRIAL_TERMS):
+        frame = traj.xyz[0].astype(np.float64)
+        state = np.array([7], dtype=np.uint64)
+        energy = krelax.relax_frame(
+            params, frame, q, m, o, which, 10, 5.0, 0.1, 1.0, 0.1, 0.2, 0.01, 0, state
+        )
+        results.append((energy, frame))
+    (cached, frame), (plain, reference) = results
+    assert cached < ff.energy(traj)[0] - 10.0
+    np.testing.assert_allclose(cached, plain, rtol=0, atol=1e-7)
+    np.testing.assert_allclose(frame, reference, rtol=0, atol=1e-9)
+    np.testing.assert_allclose(cached, ff.energy(frame)[0], rtol=0, atol=1e-6)
 
 
 def test_relaxed_phi_psi_minimum_is_c7eq(dipeptide, amber):

@@ -39,6 +39,19 @@ import numpy as np
 from numba import njit, prange
 
 from torsionkit.kernels.dihedral import torsion_moves
+from torsionkit.kernels.energy.bonded import delta_cmap
+from torsionkit.kernels.energy.crossing import (
+    crossing_terms,
+    delta_crossing_exceptions,
+    delta_crossing_torsions,
+)
+from torsionkit.kernels.energy.paircache import (
+    accept_pairs,
+    cache_pays,
+    delta_pairs_cached,
+    pair_cache,
+)
+from torsionkit.kernels.energy.params import PAIR_BUFFERED_14_7
 from torsionkit.kernels.energy.total import delta_energy_into, delta_workspace, total_energy
 from torsionkit.kernels.gradient import (
     analytic_gradient_supported,
@@ -48,10 +61,12 @@ from torsionkit.kernels.gradient import (
 from torsionkit.kernels.rotation import axis_rt, axis_rt_into
 
 __all__ = [
+    "NO_TRIAL_TERMS",
     "descend",
     "relax_frame",
     "relax_frames",
     "splitmix64",
+    "trial_terms",
     "uniform",
 ]
 
@@ -126,6 +141,102 @@ def _accept(frame, moving, offsets, scratch, t):
     for m in range(atoms.shape[0]):
         for d in range(3):
             frame[atoms[m], d] = scratch[m, d]
+
+
+#: `trial_terms` of a force field whose trials go through `delta_energy_into`.
+NO_TRIAL_TERMS = (np.zeros(0, np.int64),) * 4
+
+
+def trial_terms(params, quartets, moving, offsets, n_atoms):
+    """The bonded terms each torsion's turn changes, for the cached one-torsion trial.
+
+    ``crossing_terms`` (four int64 arrays) where the Monte Carlo loop keeps
+    the pair cache (no cutoff, ``paircache.cache_pays``) and some pair needs
+    a square root (a charge, or the buffered form); else `NO_TRIAL_TERMS`,
+    and the trials go through ``delta_energy_into``. Measured on the
+    140-atom peptide's 42 torsions (1680 annealing trials): amber14 17 ms
+    cached against 25 ms; the steric model (no charges, so no square roots)
+    13 ms against 10 ms, the cached row (every column, one pair each) doing
+    more per pair than the uncached one (before and after together, fixed
+    atoms only). Plain numpy, once per compiled call.
+    """
+    charged = params.pair_form == PAIR_BUFFERED_14_7 or bool(np.any(params.charge != 0.0))
+    if params.cutoff > 0.0 or not charged or not cache_pays(params.pair_form, n_atoms):
+        return NO_TRIAL_TERMS
+    return crossing_terms(params, quartets, moving, offsets)
+
+
+@njit(cache=True)
+def _cached_trial(params, frame, quartets, moving, offsets, mask, scratch, work, t, theta,
+                  terms, matrix, cols, after):  # fmt: skip
+    """`_trial` from the pair cache of frame (matrix, cols) and the crossing `terms`.
+
+    The terms the Monte Carlo loop's one-torsion step sums (the crossing
+    exceptions and torsions, CMAP, the ordinary pairs' new energies against
+    the cached old ones): about half the work of `delta_energy_into`. The
+    new pair energies go to `after`, for `_cached_accept`.
+    """
+    p = params
+    j = quartets[t, 1]
+    k = quartets[t, 2]
+    point = np.empty(3, dtype=np.float64)
+    axis = np.empty(3, dtype=np.float64)
+    for d in range(3):
+        point[d] = frame[j, d]
+        axis[d] = frame[k, d] - frame[j, d]
+    rot, trans = axis_rt(point, axis, theta)
+    atoms = moving[offsets[t] : offsets[t + 1]]
+    n = atoms.shape[0]
+    slot = work[work.shape[0] - 1]
+    for m in range(n):
+        a = atoms[m]
+        x, y, z = frame[a, 0], frame[a, 1], frame[a, 2]
+        for d in range(3):
+            scratch[m, d] = rot[d, 0] * x + rot[d, 1] * y + rot[d, 2] * z + trans[d]
+        mask[a] = 1
+        slot[a] = m
+    new = scratch[:n]
+    tor_ids, tor_off, exc_ids, exc_off = terms
+    change = delta_crossing_exceptions(
+        p.pair_form, p.elec_buffer, p.elec_power, p.exc_pairs, p.exc_qq, p.exc_sigma, p.exc_eps,
+        exc_ids[exc_off[t] : exc_off[t + 1]], frame, mask, new, slot,
+    )  # fmt: skip
+    if p.tor_atoms.shape[0] > 0:
+        change += delta_crossing_torsions(
+            p.tor_atoms, p.tor_n, p.tor_phase, p.tor_k, tor_ids[tor_off[t] : tor_off[t + 1]],
+            frame, mask, new, slot,
+        )  # fmt: skip
+    if p.cmap_atoms.shape[0] > 0:
+        change += delta_cmap(
+            p.cmap_atoms, p.cmap_map, p.cmap_coeff, p.cmap_size, p.cmap_offsets, p.cmap_ids,
+            frame, atoms, mask, new, slot,
+        )  # fmt: skip
+    change += delta_pairs_cached(
+        p.exc_offsets, p.exc_partner, p.pair_form, p.coulomb, p.elec_buffer, p.elec_power,
+        frame, atoms, mask, new, matrix, cols, after,
+    )  # fmt: skip
+    for m in range(n):
+        mask[atoms[m]] = 0
+    return change
+
+
+@njit(cache=True, inline="always")
+def _one_trial(params, frame, quartets, moving, offsets, mask, scratch, work, t, theta,
+               cached, terms, matrix, cols, after):  # fmt: skip
+    """The energy change of turning torsion t by theta: cached or through `_trial`."""
+    if cached:
+        return _cached_trial(params, frame, quartets, moving, offsets, mask, scratch, work, t,
+                             theta, terms, matrix, cols, after)  # fmt: skip
+    return _trial(params, frame, quartets, moving, offsets, mask, scratch, work, t, theta)
+
+
+@njit(cache=True, inline="always")
+def _one_accept(frame, moving, offsets, scratch, t, cached, matrix, cols, after):
+    """Apply the last trial of torsion t (and bring the pair cache up to date)."""
+    if cached:
+        atoms = moving[offsets[t] : offsets[t + 1]]
+        accept_pairs(atoms, scratch[: atoms.shape[0]], matrix, cols, after)
+    _accept(frame, moving, offsets, scratch, t)
 
 
 @njit(cache=True)
@@ -302,6 +413,7 @@ def relax_frame(
     quartets,
     moving,
     offsets,
+    terms,
     n_sweeps,
     kt_hot,
     kt_cold,
@@ -315,7 +427,9 @@ def relax_frame(
     """Anneal then descend one frame (N, 3) float64 in place; returns its energy.
 
     `quartets`, `moving`, `offsets` describe the torsions that may turn (see
-    :mod:`torsionkit.kernels.dihedral`). `n_sweeps` sweeps of T random single
+    :mod:`torsionkit.kernels.dihedral`); `terms` is their `trial_terms`
+    (`NO_TRIAL_TERMS`: every trial through ``delta_energy_into``).
+    `n_sweeps` sweeps of T random single
     torsion moves each, uniform in [-step, step], at kT (kJ/mol) from `kt_hot`
     down to `kt_cold` and step (radians) from `step_hot` down to `step_cold`;
     then the greedy search from `greedy_step` down to `greedy_min_step` (none if
@@ -333,6 +447,16 @@ def relax_frame(
     scratch = np.empty((max(longest, 1), 3), dtype=np.float64)
     mask = np.zeros(frame.shape[0], dtype=np.uint8)
     work = delta_workspace(params, frame.shape[0])
+    # The one-torsion trials read the old pair energies from the cache of the
+    # current frame (built once, ~N^2 pairs, as ~10 trials cost).
+    cached = terms[1].shape[0] == n_torsions + 1
+    greedy = greedy_step >= greedy_min_step
+    if cached and (n_sweeps > 0 or greedy):
+        matrix, cols = pair_cache(params, frame)
+    else:
+        matrix = np.zeros((0, 0), dtype=np.float64)
+        cols = np.zeros((7, 0), dtype=np.float64)
+    after = np.empty((max(longest, 1), cols.shape[1]), dtype=np.float64)
     best = frame.copy()
     best_energy = energy
     for sweep in range(n_sweeps):
@@ -342,13 +466,16 @@ def relax_frame(
         for _ in range(n_torsions):
             t = min(int(uniform(state) * n_torsions), n_torsions - 1)
             theta = (2.0 * uniform(state) - 1.0) * step
-            change = _trial(params, frame, quartets, moving, offsets, mask, scratch, work, t, theta)
+            change = _one_trial(params, frame, quartets, moving, offsets, mask, scratch, work, t,
+                                theta, cached, terms, matrix, cols, after)  # fmt: skip
             if change <= 0.0 or uniform(state) < math.exp(-change / kt):
-                _accept(frame, moving, offsets, scratch, t)
+                _one_accept(frame, moving, offsets, scratch, t, cached, matrix, cols, after)
                 energy += change
                 if energy < best_energy:
                     best_energy = energy
                     best[:] = frame
+    if n_sweeps > 0 and greedy and cached:
+        matrix, cols = pair_cache(params, best)
     frame[:] = best
     energy = best_energy
     step = greedy_step
@@ -358,11 +485,10 @@ def relax_frame(
         moved = False
         for t in range(n_torsions):
             for sign in (1.0, -1.0):
-                change = _trial(
-                    params, frame, quartets, moving, offsets, mask, scratch, work, t, sign * step
-                )
+                change = _one_trial(params, frame, quartets, moving, offsets, mask, scratch, work,
+                                    t, sign * step, cached, terms, matrix, cols, after)  # fmt: skip
                 if change < -_GREEDY_GAIN:
-                    _accept(frame, moving, offsets, scratch, t)
+                    _one_accept(frame, moving, offsets, scratch, t, cached, matrix, cols, after)
                     energy += change
                     moved = True
                     break
@@ -373,7 +499,6 @@ def relax_frame(
     return energy
 
 
-@njit(cache=True, parallel=True)
 def relax_frames(
     params,
     xyz,
@@ -401,7 +526,42 @@ def relax_frames(
     (F, H)); it is then relaxed by :func:`relax_frame` with the generator seeded
     by `seeds[f]` (uint64), and its held torsions set again (removing rounding
     drift). Returns the energies (F,) kJ/mol of the frames as they end.
+
+    Plain Python: lists the `trial_terms` and calls the compiled loop over
+    the frames (in parallel).
     """
+    terms = trial_terms(params, quartets, moving, offsets, xyz.shape[1])
+    return _relax_frames(
+        params, xyz, quartets, moving, offsets, terms, held_quartets, held_moving, held_offsets,
+        held_signs, held_values, n_sweeps, kt_hot, kt_cold, step_hot, step_cold, greedy_step,
+        greedy_min_step, descent_steps, seeds,
+    )  # fmt: skip
+
+
+@njit(cache=True, parallel=True)
+def _relax_frames(
+    params,
+    xyz,
+    quartets,
+    moving,
+    offsets,
+    terms,
+    held_quartets,
+    held_moving,
+    held_offsets,
+    held_signs,
+    held_values,
+    n_sweeps,
+    kt_hot,
+    kt_cold,
+    step_hot,
+    step_cold,
+    greedy_step,
+    greedy_min_step,
+    descent_steps,
+    seeds,
+):
+    """`relax_frames` compiled, with the `trial_terms` given."""
     n_frames = xyz.shape[0]
     energies = np.empty(n_frames, dtype=np.float64)
     for f in prange(n_frames):
@@ -417,6 +577,7 @@ def relax_frames(
             quartets,
             moving,
             offsets,
+            terms,
             n_sweeps,
             kt_hot,
             kt_cold,
