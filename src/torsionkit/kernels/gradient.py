@@ -25,8 +25,8 @@ import numpy as np
 from numba import njit
 
 from torsionkit.kernels.dihedral import dihedral_yx
-from torsionkit.kernels.energy.bonded import bonded_terms
-from torsionkit.kernels.energy.buffered import buffered_pairs
+from torsionkit.kernels.energy.bonded import _MAX_RECURRENCE, exception_energy
+from torsionkit.kernels.energy.buffered import buffered_exceptions, buffered_pairs
 from torsionkit.kernels.energy.nonbonded import R2_FLOOR
 from torsionkit.kernels.energy.params import PAIR_BUFFERED_14_7, PAIR_LJ_COULOMB
 from torsionkit.kernels.energy.total import N_COMPONENTS
@@ -99,19 +99,20 @@ def cartesian_gradient(params, frame, grad):
     For `analytic_gradient_supported` fields: ordinary pairs (every pair not
     an exception), exceptions and periodic torsions, the terms of
     :func:`torsionkit.kernels.energy.total.total_energy` for those force
-    fields. The energy equals ``total_energy`` up to rounding (the LJ pairs
-    are summed in the gradient's pass, in another order).
+    fields. The energy equals ``total_energy`` up to rounding: the LJ form's
+    pairs and exceptions, and the torsions, are summed in the gradient's
+    passes, in other orders.
     """
     p = params
-    out = np.zeros(N_COMPONENTS, dtype=np.float64)
     if p.pair_form == PAIR_BUFFERED_14_7:
         _buffered_gradient(p, frame, grad)
+        out = np.zeros(N_COMPONENTS, dtype=np.float64)
         buffered_pairs(p, frame, out)
+        buffered_exceptions(p, frame, out)
+        energy = out.sum()
     else:
-        out[0] = _lj_coulomb_gradient(p, frame, grad)
-    bonded_terms(p, frame, out)
-    _bonded_gradient(p, frame, grad)
-    return out.sum()
+        energy = _lj_coulomb_gradient(p, frame, grad)
+    return energy + _torsions_gradient(p, frame, grad)
 
 
 @njit(cache=True)
@@ -259,8 +260,8 @@ def _row_lj(i, x, y, z, h, s, w, d, gx, gy, gz, a4):
 def _lj_coulomb_gradient(p, frame, grad):
     """Ordinary pairs and exceptions of LJ + plain Coulomb: grad = their dE/dr.
 
-    Returns the ordinary pairs' energy (kJ/mol): the pair loop computes it on
-    the way, so a descent's trial point costs one pass over the pairs, not a
+    Returns the energy of both (kJ/mol): the pair loop computes it on the
+    way, so a descent's trial point costs one pass over the pairs, not a
     total energy and then a gradient.
     """
     hs, se, q = p.half_sigma, p.sqrt_eps, p.charge
@@ -303,6 +304,7 @@ def _lj_coulomb_gradient(p, frame, grad):
         grad[a, 1] = 2.0 * gy[a]
         grad[a, 2] = 2.0 * gz[a]
     pairs = p.exc_pairs
+    exceptions = 0.0
     for e in range(pairs.shape[0]):
         if p.exc_qq[e] == 0.0 and p.exc_eps[e] == 0.0:
             continue
@@ -311,23 +313,74 @@ def _lj_coulomb_gradient(p, frame, grad):
         dx = frame[a, 0] - frame[b, 0]
         dy = frame[a, 1] - frame[b, 1]
         dz = frame[a, 2] - frame[b, 2]
-        de = _lj_coulomb_de_dr2(
-            p.exc_sigma[e], p.exc_eps[e], p.exc_qq[e], dx * dx + dy * dy + dz * dz
+        r2 = dx * dx + dy * dy + dz * dz
+        lj, el = exception_energy(p.exc_qq[e], p.exc_sigma[e], p.exc_eps[e], r2)
+        exceptions += lj + el
+        _add_pair(
+            grad, frame, a, b, _lj_coulomb_de_dr2(p.exc_sigma[e], p.exc_eps[e], p.exc_qq[e], r2)
         )
-        _add_pair(grad, frame, a, b, de)
-    return 4.0 * lj_sum + p.coulomb * el_sum
+    return 4.0 * lj_sum + p.coulomb * el_sum + exceptions
+
+
+@njit(cache=True, inline="always")
+def _cos_sin_term(c, s, n, phase):
+    """(cos, sin) of n phi - phase from c = cos phi, s = sin phi, as ``bonded.periodic``.
+
+    Integer n by de Moivre's recurrence (no trigonometry for the phases 0 and
+    pi, all of amber's); others by atan2, cos and sin.
+    """
+    ni = int(n)
+    if ni != n or ni < 0 or ni > _MAX_RECURRENCE:
+        angle = n * math.atan2(s, c) - phase
+        return math.cos(angle), math.sin(angle)
+    cn = 1.0
+    sn = 0.0
+    for _ in range(ni):
+        cn, sn = cn * c - sn * s, sn * c + cn * s
+    if phase == 0.0:
+        return cn, sn
+    if phase == math.pi:
+        return -cn, -sn
+    cp, sp = math.cos(phase), math.sin(phase)
+    return cn * cp + sn * sp, sn * cp - cn * sp
 
 
 @njit(cache=True)
-def _bonded_gradient(p, frame, grad):
-    """Add the periodic torsions' dE/dr to grad."""
+def _torsions_gradient(p, frame, grad):
+    """Add the periodic torsions' dE/dr to grad; returns their energy (kJ/mol).
+
+    Terms on one quartet are consecutive (as the energy kernels read them):
+    each run shares one dihedral and one set of its derivatives.
+    """
     atoms = p.tor_atoms
-    for t in range(atoms.shape[0]):
+    n_terms = atoms.shape[0]
+    energy = 0.0
+    t = 0
+    while t < n_terms:
         i, j, k, l = atoms[t, 0], atoms[t, 1], atoms[t, 2], atoms[t, 3]  # noqa: E741
+        end = t + 1
+        while (
+            end < n_terms
+            and atoms[end, 0] == i
+            and atoms[end, 1] == j
+            and atoms[end, 2] == k
+            and atoms[end, 3] == l
+        ):
+            end += 1
         # Blondel & Karplus (1996): F = r_i - r_j, G = r_j - r_k, H = r_l - r_k.
         fx, fy, fz = frame[i, 0] - frame[j, 0], frame[i, 1] - frame[j, 1], frame[i, 2] - frame[j, 2]
         gx, gy, gz = frame[j, 0] - frame[k, 0], frame[j, 1] - frame[k, 1], frame[j, 2] - frame[k, 2]
         hx, hy, hz = frame[l, 0] - frame[k, 0], frame[l, 1] - frame[k, 1], frame[l, 2] - frame[k, 2]
+        # phi with the energy kernels' formula (IUPAC sign; (1, 0) where undefined), then dE/dphi.
+        y, x, _, _ = dihedral_yx(-fx, -fy, -fz, -gx, -gy, -gz, hx, hy, hz)
+        rho = math.sqrt(x * x + y * y)
+        c, sn1 = (x / rho, y / rho) if rho > 0.0 else (1.0, 0.0)
+        de = 0.0
+        for u in range(t, end):
+            cos_term, sin_term = _cos_sin_term(c, sn1, p.tor_n[u], p.tor_phase[u])
+            energy += p.tor_k[u] * (1.0 + cos_term)
+            de -= p.tor_k[u] * p.tor_n[u] * sin_term
+        t = end
         ax, ay, az = fy * gz - fz * gy, fz * gx - fx * gz, fx * gy - fy * gx
         bx, by, bz = hy * gz - hz * gy, hz * gx - hx * gz, hx * gy - hy * gx
         a2 = ax * ax + ay * ay + az * az
@@ -335,10 +388,6 @@ def _bonded_gradient(p, frame, grad):
         g = math.sqrt(gx * gx + gy * gy + gz * gz)
         if a2 < 1e-24 or b2 < 1e-24 or g < 1e-12:
             continue
-        # phi with the energy kernels' formula (IUPAC sign), then dE/dphi.
-        y, x, _, _ = dihedral_yx(-fx, -fy, -fz, -gx, -gy, -gz, hx, hy, hz)
-        phi = math.atan2(y, x)
-        de = -p.tor_k[t] * p.tor_n[t] * math.sin(p.tor_n[t] * phi - p.tor_phase[t])
         fg = (fx * gx + fy * gy + fz * gz) / (a2 * g)
         hg = (hx * gx + hy * gy + hz * gz) / (b2 * g)
         ca = g / a2
@@ -352,6 +401,7 @@ def _bonded_gradient(p, frame, grad):
             grad[j, d] += de * dj
             grad[k, d] += de * dk
             grad[l, d] += de * dl
+    return energy
 
 
 @njit(cache=True)
