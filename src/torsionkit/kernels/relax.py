@@ -35,6 +35,7 @@ from __future__ import annotations
 
 import math
 
+import numba
 import numpy as np
 from numba import njit, prange
 
@@ -528,14 +529,18 @@ def relax_frames(
     drift). Returns the energies (F,) kJ/mol of the frames as they end.
 
     Plain Python: lists the `trial_terms` and calls the compiled loop over
-    the frames (in parallel).
+    the frames (in parallel). The threads take one frame at a time: the
+    frames' costs differ (a descent takes 70 to 200 steps), and equal blocks
+    of frames per thread left one thread idle while the other finished.
+    Each frame's result depends only on its own seed, so not on the threads.
     """
     terms = trial_terms(params, quartets, moving, offsets, xyz.shape[1])
-    return _relax_frames(
-        params, xyz, quartets, moving, offsets, terms, held_quartets, held_moving, held_offsets,
-        held_signs, held_values, n_sweeps, kt_hot, kt_cold, step_hot, step_cold, greedy_step,
-        greedy_min_step, descent_steps, seeds,
-    )  # fmt: skip
+    with numba.parallel_chunksize(1):
+        return _relax_frames(
+            params, xyz, quartets, moving, offsets, terms, held_quartets, held_moving,
+            held_offsets, held_signs, held_values, n_sweeps, kt_hot, kt_cold, step_hot,
+            step_cold, greedy_step, greedy_min_step, descent_steps, seeds,
+        )  # fmt: skip
 
 
 @njit(cache=True, parallel=True)
