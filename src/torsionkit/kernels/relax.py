@@ -9,25 +9,31 @@ line search) to the bottom of the basin the search ended in. The lowest
 conformation seen is kept, so a frame never comes back higher than it went in.
 
 The descent's torsion gradients come from the analytic Cartesian gradient
-(:func:`cartesian_gradient`, for LJ + Coulomb and MMFF94's buffered forms with
-no cutoff or CMAP; :func:`analytic_gradient_supported` says which) projected
-on each bond (:func:`torsion_gradient`), otherwise from central differences
-of one-torsion energy changes (2 trials per torsion).
+(:mod:`torsionkit.kernels.gradient`, for LJ + Coulomb and MMFF94's buffered
+forms with no cutoff or CMAP) projected on each bond, otherwise from central
+differences of one-torsion energy changes (2 trials per torsion). With the
+analytic gradient a trial point of the line search costs one pass over the
+pairs, which gives its energy and its gradient together.
 
-Where the time goes (140-atom peptide, 42 relaxed torsions, steric model):
-one one-torsion trial costs ~5-10 us (its moving side against the rest), one
-total energy about as much as 3-8 trials, one analytic gradient 2-5 total
-energies. A pattern search crawls along the coupled valleys of torsion space:
-its last halvings (1 to 0.1 degree) took ~85% of a relaxation, thousands of
-trials, and still stopped ~2 kJ/mol above the bottom. The descent gets there
-in ~150-300 steps of one gradient and one or two total energies, about a fifth
-of the time.
+A one-torsion trial (annealing, pattern search) is scored by
+``delta_energy_into`` (the terms coupling the moving side with the rest), or,
+for charged force fields without a cutoff (`trial_terms`), as the Monte Carlo
+loop scores a step: the old pair energies read from the pair cache of the
+current frame (:mod:`torsionkit.kernels.energy.paircache`) and only the
+bonded terms crossing the torsion (:mod:`torsionkit.kernels.energy.crossing`).
 
-Energies come from :mod:`torsionkit.kernels.energy.total`; a move is scored by
-``delta_energy_into`` (one work space per frame), which only touches the terms
-that couple the moving side with the rest. Randomness is a splitmix64 stream
-per frame, seeded by the caller, so the result does not depend on how prange
-shares out the frames.
+Where the time goes (140-atom peptide, 42 relaxed torsions, one core): a
+relaxation of a relaxed scan is 40 annealing sweeps (1680 trials: steric
+~9 ms, ~5 us a trial; amber14 ~13 ms cached, 25 ms through
+``delta_energy_into``) and a descent of ~100-200 BFGS steps (~10-17 ms; a
+step is one energy-and-gradient pass, ~40 us steric, ~60 us amber14, and
+~10 us of turning and torque sums). A pattern search crawls along the
+coupled valleys of torsion space: its last halvings (1 to 0.1 degree) took
+~85% of a relaxation, thousands of trials, and still stopped ~2 kJ/mol above
+the bottom the descent reaches.
+
+Randomness is a splitmix64 stream per frame, seeded by the caller, so the
+result does not depend on how prange shares out the frames.
 Angles are radians, energies kJ/mol. Nothing is validated here.
 """
 
