@@ -20,7 +20,8 @@ A one-torsion trial (annealing, pattern search) is scored by
 for charged force fields without a cutoff (`trial_terms`), as the Monte Carlo
 loop scores a step: the old pair energies read from the pair cache of the
 current frame (:mod:`torsionkit.kernels.energy.paircache`) and only the
-bonded terms crossing the torsion (:mod:`torsionkit.kernels.energy.crossing`).
+bonded terms crossing the torsion (:mod:`torsionkit.kernels.energy.crossing`;
+those on the turned bond itself by angle addition).
 
 Where the time goes (140-atom peptide, 42 relaxed torsions, one core): a
 relaxation of a relaxed scan is 40 annealing sweeps (1680 trials: steric
@@ -48,7 +49,9 @@ from numba import njit, prange
 from torsionkit.kernels.dihedral import torsion_moves
 from torsionkit.kernels.energy.bonded import delta_cmap
 from torsionkit.kernels.energy.crossing import (
+    axis_quartets,
     crossing_terms,
+    delta_axis_torsions,
     delta_crossing_exceptions,
     delta_crossing_torsions,
 )
@@ -151,16 +154,22 @@ def _accept(frame, moving, offsets, scratch, t):
 
 
 #: `trial_terms` of a force field whose trials go through `delta_energy_into`.
-NO_TRIAL_TERMS = (np.zeros(0, np.int64),) * 4
+NO_TRIAL_TERMS = (
+    *(np.zeros(0, np.int64),) * 4,
+    np.zeros((0, 4), np.int64), np.zeros(0), np.zeros((0, 2, 1)), np.zeros(1, np.int64),
+)  # fmt: skip
 
 
 def trial_terms(params, quartets, moving, offsets, n_atoms):
     """The bonded terms each torsion's turn changes, for the cached one-torsion trial.
 
-    ``crossing_terms`` (four int64 arrays) where the Monte Carlo loop keeps
-    the pair cache (no cutoff, ``paircache.cache_pays``) and some pair needs
-    a square root (a charge, or the buffered form); else `NO_TRIAL_TERMS`,
-    and the trials go through ``delta_energy_into``. Measured on the
+    The Monte Carlo loop's crossing terms, ``(rest_ids, rest_off, exc_ids,
+    exc_off, axis_atoms, axis_sign, axis_coef, axis_off)`` (``crossing_terms``,
+    its torsion terms split by ``axis_quartets`` into the quartets on each
+    torsion's own bond, scored by angle addition, and the rest), where that
+    loop keeps the pair cache (no cutoff, ``paircache.cache_pays``) and some
+    pair needs a square root (a charge, or the buffered form); else
+    `NO_TRIAL_TERMS`, and the trials go through ``delta_energy_into``. Measured on the
     140-atom peptide's 42 torsions (1680 annealing trials): amber14 17 ms
     cached against 25 ms; the steric model (no charges, so no square roots)
     13 ms against 10 ms, the cached row (every column, one pair each) doing
@@ -170,7 +179,11 @@ def trial_terms(params, quartets, moving, offsets, n_atoms):
     charged = params.pair_form == PAIR_BUFFERED_14_7 or bool(np.any(params.charge != 0.0))
     if params.cutoff > 0.0 or not charged or not cache_pays(params.pair_form, n_atoms):
         return NO_TRIAL_TERMS
-    return crossing_terms(params, quartets, moving, offsets)
+    tor_ids, tor_off, exc_ids, exc_off = crossing_terms(params, quartets, moving, offsets)
+    atoms, sign, coef, axis_off, rest_ids, rest_off = axis_quartets(
+        params, quartets, moving, offsets, tor_ids, tor_off
+    )
+    return rest_ids, rest_off, exc_ids, exc_off, atoms, sign, coef, axis_off
 
 
 @njit(cache=True)
@@ -186,12 +199,12 @@ def _cached_trial(params, frame, quartets, moving, offsets, mask, scratch, work,
     p = params
     j = quartets[t, 1]
     k = quartets[t, 2]
-    point = np.empty(3, dtype=np.float64)
-    axis = np.empty(3, dtype=np.float64)
-    for d in range(3):
-        point[d] = frame[j, d]
-        axis[d] = frame[k, d] - frame[j, d]
-    rot, trans = axis_rt(point, axis, theta)
+    rt = np.empty(12, dtype=np.float64)
+    cos_turn, sin_turn = axis_rt_into(
+        frame[j, 0], frame[j, 1], frame[j, 2],
+        frame[k, 0] - frame[j, 0], frame[k, 1] - frame[j, 1], frame[k, 2] - frame[j, 2],
+        theta, rt,
+    )  # fmt: skip
     atoms = moving[offsets[t] : offsets[t + 1]]
     n = atoms.shape[0]
     slot = work[work.shape[0] - 1]
@@ -199,18 +212,21 @@ def _cached_trial(params, frame, quartets, moving, offsets, mask, scratch, work,
         a = atoms[m]
         x, y, z = frame[a, 0], frame[a, 1], frame[a, 2]
         for d in range(3):
-            scratch[m, d] = rot[d, 0] * x + rot[d, 1] * y + rot[d, 2] * z + trans[d]
+            scratch[m, d] = rt[3 * d] * x + rt[3 * d + 1] * y + rt[3 * d + 2] * z + rt[9 + d]
         mask[a] = 1
         slot[a] = m
     new = scratch[:n]
-    tor_ids, tor_off, exc_ids, exc_off = terms
+    rest_ids, rest_off, exc_ids, exc_off, ax_atoms, ax_sign, ax_coef, ax_off = terms
     change = delta_crossing_exceptions(
         p.pair_form, p.elec_buffer, p.elec_power, p.exc_pairs, p.exc_qq, p.exc_sigma, p.exc_eps,
         exc_ids[exc_off[t] : exc_off[t + 1]], frame, mask, new, slot,
     )  # fmt: skip
     if p.tor_atoms.shape[0] > 0:
+        change += delta_axis_torsions(
+            ax_atoms, ax_sign, ax_coef, ax_off[t], ax_off[t + 1], frame, cos_turn, sin_turn
+        )
         change += delta_crossing_torsions(
-            p.tor_atoms, p.tor_n, p.tor_phase, p.tor_k, tor_ids[tor_off[t] : tor_off[t + 1]],
+            p.tor_atoms, p.tor_n, p.tor_phase, p.tor_k, rest_ids[rest_off[t] : rest_off[t + 1]],
             frame, mask, new, slot,
         )  # fmt: skip
     if p.cmap_atoms.shape[0] > 0:
