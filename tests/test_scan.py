@@ -14,6 +14,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 import torsionkit as tk
+from torsionkit.kernels import gradient as kgrad
 from torsionkit.kernels import relax as krelax
 from torsionkit.kernels import rigidscan as krigid
 from torsionkit.scan.grid import grid_axis, grid_neighbors, grid_points, scan_grid
@@ -273,8 +274,8 @@ def test_relax_kernel_never_raises_the_energy(dipeptide, steric, seed):
     start = steric.energy(frame)[0]
     state = np.array([seed], dtype=np.uint64)
     energy = krelax.relax_frame(
-        params, frame, others.quartets, others.moving, others.offsets, 5, 5.0, 0.1, 1.0, 0.1,
-        0.2, 0.01, 50, state,
+        params, frame, others.quartets, others.moving, others.offsets, krelax.NO_TRIAL_TERMS,
+        5, 5.0, 0.1, 1.0, 0.1, 0.2, 0.01, 50, state,
     )  # fmt: skip
     assert energy <= start + 1e-9
     np.testing.assert_allclose(energy, steric.energy(frame)[0], rtol=1e-9, atol=1e-9)
@@ -283,6 +284,33 @@ def test_relax_kernel_never_raises_the_energy(dipeptide, steric, seed):
     np.testing.assert_allclose(
         tk.compute_dihedrals(frame, held), tk.compute_dihedrals(traj, held), atol=1e-6
     )
+
+
+def test_cached_trials_give_the_uncached_relaxation():
+    """The pair-cache trials (charged LJ, >= 64 atoms) follow delta_energy_into's, step by step."""
+    pytest.importorskip("openmm")
+    traj = md.load(DATA / "peptide.pdb")
+    mol = tk.Molecule.from_trajectory(traj)
+    ff = tk.ForceField.from_openmm_xml(traj.topology, "amber14-all.xml")
+    params = ff.kernel_params()
+    others = mol.rotatable_torsions(exclude_amides=True, move="smaller")
+    q, m, o = others.quartets, others.moving, others.offsets
+    terms = krelax.trial_terms(params, q, m, o, traj.n_atoms)
+    assert terms[1].shape[0] == len(others) + 1  # the cached path is taken
+    assert krelax.trial_terms(ff.kernel_params(), q, m, o, 63) is krelax.NO_TRIAL_TERMS
+    results = []
+    for which in (terms, krelax.NO_TRIAL_TERMS):
+        frame = traj.xyz[0].astype(np.float64)
+        state = np.array([7], dtype=np.uint64)
+        energy = krelax.relax_frame(
+            params, frame, q, m, o, which, 10, 5.0, 0.1, 1.0, 0.1, 0.2, 0.01, 0, state
+        )
+        results.append((energy, frame))
+    (cached, frame), (plain, reference) = results
+    assert cached < ff.energy(traj)[0] - 10.0
+    np.testing.assert_allclose(cached, plain, rtol=0, atol=1e-7)
+    np.testing.assert_allclose(frame, reference, rtol=0, atol=1e-9)
+    np.testing.assert_allclose(cached, ff.energy(frame)[0], rtol=0, atol=1e-6)
 
 
 def test_relaxed_phi_psi_minimum_is_c7eq(dipeptide, amber):
@@ -561,10 +589,12 @@ def test_cartesian_gradient_is_the_derivative_of_the_energy(
         if which == "mmff94s-distance":
             ff = tk.ForceField.mmff94(rdmol, variant="MMFF94s", dielectric="distance")
     params = ff.kernel_params()
-    assert krelax.analytic_gradient_supported(params)
+    assert kgrad.analytic_gradient_supported(params)
     frame = traj.xyz[0].astype(np.float64)
     grad = np.empty_like(frame)
-    krelax.cartesian_gradient(params, frame, grad)
+    energy = kgrad.cartesian_gradient(params, frame, grad)
+    # The energy summed in the gradient's pass is the total energy, to rounding.
+    np.testing.assert_allclose(energy, ff.energy(frame)[0], rtol=1e-12, atol=1e-9)
     expected = _finite_difference_gradient(ff, frame)
     np.testing.assert_allclose(grad, expected, rtol=1e-5, atol=1e-3 * np.abs(expected).max())
     assert np.abs(grad).max() > 1.0  # not trivially zero
@@ -576,9 +606,9 @@ def test_torsion_gradient_matches_one_torsion_energy_changes(dipeptide, amber):
     params = amber.kernel_params()
     frame = traj.xyz[0].astype(np.float64)
     cartesian = np.empty_like(frame)
-    krelax.cartesian_gradient(params, frame, cartesian)
+    kgrad.cartesian_gradient(params, frame, cartesian)
     got = np.empty(len(others))
-    krelax.torsion_gradient(frame, others.quartets, others.moving, others.offsets, cartesian, got)
+    kgrad.torsion_gradient(frame, others.quartets, others.moving, others.offsets, cartesian, got)
     h = 1e-5
     for t in range(len(others)):
         j, k = others.quartets[t, 1], others.quartets[t, 2]
@@ -605,8 +635,8 @@ def test_descent_ends_at_a_stationary_point_no_higher(dipeptide, steric, amber, 
     np.testing.assert_allclose(energy, ff.energy(frame)[0], rtol=1e-12, atol=1e-9)
     cartesian = np.empty_like(frame)
     grad = np.empty(len(others))
-    krelax.cartesian_gradient(params, frame, cartesian)
-    krelax.torsion_gradient(frame, others.quartets, others.moving, others.offsets, cartesian, grad)
+    kgrad.cartesian_gradient(params, frame, cartesian)
+    kgrad.torsion_gradient(frame, others.quartets, others.moving, others.offsets, cartesian, grad)
     assert np.abs(grad).max() < 0.05
     # Bonds and angles are untouched: every interatomic distance inside a moving side is kept.
     before = traj.xyz[0].astype(np.float64)

@@ -9,25 +9,32 @@ line search) to the bottom of the basin the search ended in. The lowest
 conformation seen is kept, so a frame never comes back higher than it went in.
 
 The descent's torsion gradients come from the analytic Cartesian gradient
-(:func:`cartesian_gradient`, for LJ + Coulomb and MMFF94's buffered forms with
-no cutoff or CMAP; :func:`analytic_gradient_supported` says which) projected
-on each bond (:func:`torsion_gradient`), otherwise from central differences
-of one-torsion energy changes (2 trials per torsion).
+(:mod:`torsionkit.kernels.gradient`, for LJ + Coulomb and MMFF94's buffered
+forms with no cutoff or CMAP) projected on each bond, otherwise from central
+differences of one-torsion energy changes (2 trials per torsion). With the
+analytic gradient a trial point of the line search costs one pass over the
+pairs, which gives its energy and its gradient together.
 
-Where the time goes (140-atom peptide, 42 relaxed torsions, steric model):
-one one-torsion trial costs ~5-10 us (its moving side against the rest), one
-total energy about as much as 3-8 trials, one analytic gradient 2-5 total
-energies. A pattern search crawls along the coupled valleys of torsion space:
-its last halvings (1 to 0.1 degree) took ~85% of a relaxation, thousands of
-trials, and still stopped ~2 kJ/mol above the bottom. The descent gets there
-in ~150-300 steps of one gradient and one or two total energies, about a fifth
-of the time.
+A one-torsion trial (annealing, pattern search) is scored by
+``delta_energy_into`` (the terms coupling the moving side with the rest), or,
+for charged force fields without a cutoff (`trial_terms`), as the Monte Carlo
+loop scores a step: the old pair energies read from the pair cache of the
+current frame (:mod:`torsionkit.kernels.energy.paircache`) and only the
+bonded terms crossing the torsion (:mod:`torsionkit.kernels.energy.crossing`;
+those on the turned bond itself by angle addition).
 
-Energies come from :mod:`torsionkit.kernels.energy.total`; a move is scored by
-``delta_energy_into`` (one work space per frame), which only touches the terms
-that couple the moving side with the rest. Randomness is a splitmix64 stream
-per frame, seeded by the caller, so the result does not depend on how prange
-shares out the frames.
+Where the time goes (140-atom peptide, 42 relaxed torsions, one core): a
+relaxation of a relaxed scan is 40 annealing sweeps (1680 trials: steric
+~9 ms, ~5 us a trial; amber14 ~13 ms cached, 25 ms through
+``delta_energy_into``) and a descent of ~100-200 BFGS steps (~10-17 ms; a
+step is one energy-and-gradient pass, ~40 us steric, ~60 us amber14, and
+~10 us of turning and torque sums). A pattern search crawls along the
+coupled valleys of torsion space: its last halvings (1 to 0.1 degree) took
+~85% of a relaxation, thousands of trials, and still stopped ~2 kJ/mol above
+the bottom the descent reaches.
+
+Randomness is a splitmix64 stream per frame, seeded by the caller, so the
+result does not depend on how prange shares out the frames.
 Angles are radians, energies kJ/mol. Nothing is validated here.
 """
 
@@ -35,23 +42,41 @@ from __future__ import annotations
 
 import math
 
+import numba
 import numpy as np
 from numba import njit, prange
 
-from torsionkit.kernels.dihedral import dihedral_yx, torsion_moves
-from torsionkit.kernels.energy.nonbonded import R2_FLOOR
-from torsionkit.kernels.energy.params import PAIR_BUFFERED_14_7, PAIR_LJ_COULOMB
+from torsionkit.kernels.dihedral import torsion_moves
+from torsionkit.kernels.energy.bonded import delta_cmap
+from torsionkit.kernels.energy.crossing import (
+    axis_quartets,
+    crossing_terms,
+    delta_axis_torsions,
+    delta_crossing_exceptions,
+    delta_crossing_torsions,
+)
+from torsionkit.kernels.energy.paircache import (
+    accept_pairs,
+    cache_pays,
+    delta_pairs_cached,
+    pair_cache,
+)
+from torsionkit.kernels.energy.params import PAIR_BUFFERED_14_7
 from torsionkit.kernels.energy.total import delta_energy_into, delta_workspace, total_energy
+from torsionkit.kernels.gradient import (
+    analytic_gradient_supported,
+    cartesian_gradient,
+    torsion_gradient,
+)
 from torsionkit.kernels.rotation import axis_rt, axis_rt_into
 
 __all__ = [
-    "analytic_gradient_supported",
-    "cartesian_gradient",
+    "NO_TRIAL_TERMS",
     "descend",
     "relax_frame",
     "relax_frames",
     "splitmix64",
-    "torsion_gradient",
+    "trial_terms",
     "uniform",
 ]
 
@@ -128,279 +153,118 @@ def _accept(frame, moving, offsets, scratch, t):
             frame[atoms[m], d] = scratch[m, d]
 
 
-# Analytic gradients. Each BFGS step needs dE/dtheta of every relaxed torsion:
-# by central differences that is 2 one-torsion trials per torsion, ~20 total
-# energies on the peptide; from the Cartesian gradient it is one pass over the
-# pairs (~1.5 total energies) and a torque sum over each moving side. They are
-# written for the forms of LJ + plain Coulomb over all pairs with exceptions and
-# periodic torsions (the steric model, OpenMM imports without a cutoff or CMAP);
-# other force fields take the differences.
+#: `trial_terms` of a force field whose trials go through `delta_energy_into`.
+NO_TRIAL_TERMS = (
+    *(np.zeros(0, np.int64),) * 4,
+    np.zeros((0, 4), np.int64), np.zeros(0), np.zeros((0, 2, 1)), np.zeros(1, np.int64),
+)  # fmt: skip
 
 
-@njit(cache=True)
-def analytic_gradient_supported(params):
-    """True if `cartesian_gradient` covers every term of this force field."""
-    return (
-        (params.pair_form == PAIR_LJ_COULOMB or params.pair_form == PAIR_BUFFERED_14_7)
-        and params.cutoff <= 0.0
-        and params.cmap_atoms.shape[0] == 0
+def trial_terms(params, quartets, moving, offsets, n_atoms):
+    """The bonded terms each torsion's turn changes, for the cached one-torsion trial.
+
+    The Monte Carlo loop's crossing terms, ``(rest_ids, rest_off, exc_ids,
+    exc_off, axis_atoms, axis_sign, axis_coef, axis_off)`` (``crossing_terms``,
+    its torsion terms split by ``axis_quartets`` into the quartets on each
+    torsion's own bond, scored by angle addition, and the rest), where that
+    loop keeps the pair cache (no cutoff, ``paircache.cache_pays``) and some
+    pair needs a square root (a charge, or the buffered form); else
+    `NO_TRIAL_TERMS`, and the trials go through ``delta_energy_into``. Measured on the
+    140-atom peptide's 42 torsions (1680 annealing trials): amber14 17 ms
+    cached against 25 ms; the steric model (no charges, so no square roots)
+    13 ms against 10 ms, the cached row (every column, one pair each) doing
+    more per pair than the uncached one (before and after together, fixed
+    atoms only). Plain numpy, once per compiled call.
+    """
+    charged = params.pair_form == PAIR_BUFFERED_14_7 or bool(np.any(params.charge != 0.0))
+    if params.cutoff > 0.0 or not charged or not cache_pays(params.pair_form, n_atoms):
+        return NO_TRIAL_TERMS
+    tor_ids, tor_off, exc_ids, exc_off = crossing_terms(params, quartets, moving, offsets)
+    atoms, sign, coef, axis_off, rest_ids, rest_off = axis_quartets(
+        params, quartets, moving, offsets, tor_ids, tor_off
     )
-
-
-@njit(cache=True, inline="always")
-def _buffered_de_dr2(rstar, eps, qq, r2, buffer, power):
-    """dE/d(r^2) of MMFF's buffered 14-7 vdW and buffered Coulomb (`buffered_pair`)."""
-    if r2 < R2_FLOOR:
-        return 0.0
-    r = math.sqrt(r2)
-    de_dr = 0.0
-    if eps != 0.0:
-        rs2 = rstar * rstar
-        rs7 = rs2 * rs2 * rs2 * rstar
-        r7 = r2 * r2 * r2 * r
-        shifted = r + 0.07 * rstar
-        a = 1.07 * rstar / shifted
-        a7 = a * a * a
-        a7 = a7 * a7 * a
-        inner = r7 + 0.12 * rs7
-        b = 1.12 * rs7 / inner
-        de_dr += eps * a7 * (-7.0 * (b - 2.0) / shifted - 7.0 * (r7 / r) * b / inner)
-    if qq != 0.0:
-        d = r + buffer
-        de_dr -= qq / (d * d) if power == 1 else 2.0 * qq / (d * d * d)
-    return de_dr / (2.0 * r)
-
-
-@njit(cache=True, inline="always")
-def _lj_coulomb_de_dr2(sig, eps, qq, r2):
-    """dE/d(r^2) of 4 eps ((sig^2/r2)^6 - (sig^2/r2)^3) + qq / r; 0 below the r2 floor."""
-    if r2 < R2_FLOOR:
-        return 0.0
-    inv_r2 = 1.0 / r2
-    de = 0.0
-    if eps != 0.0:
-        s6 = sig * sig * inv_r2
-        s6 = s6 * s6 * s6
-        de += 4.0 * eps * (3.0 * s6 - 6.0 * s6 * s6) * inv_r2
-    if qq != 0.0:
-        de -= 0.5 * qq * math.sqrt(inv_r2) * inv_r2
-    return de
-
-
-@njit(cache=True, inline="always")
-def _add_pair(grad, frame, a, b, de):
-    for d in range(3):
-        f = 2.0 * de * (frame[a, d] - frame[b, d])
-        grad[a, d] += f
-        grad[b, d] -= f
+    return rest_ids, rest_off, exc_ids, exc_off, atoms, sign, coef, axis_off
 
 
 @njit(cache=True)
-def cartesian_gradient(params, frame, grad):
-    """dE/dr (N, 3) kJ/mol/nm of one frame into grad, for `analytic_gradient_supported` fields.
+def _cached_trial(params, frame, quartets, moving, offsets, mask, scratch, work, t, theta,
+                  terms, matrix, cols, after):  # fmt: skip
+    """`_trial` from the pair cache of frame (matrix, cols) and the crossing `terms`.
 
-    Ordinary pairs (every pair not an exception), exceptions and periodic
-    torsions, the terms of :func:`torsionkit.kernels.energy.total.total_energy`
-    for those force fields.
+    The terms the Monte Carlo loop's one-torsion step sums (the crossing
+    exceptions and torsions, CMAP, the ordinary pairs' new energies against
+    the cached old ones): about half the work of `delta_energy_into`. The
+    new pair energies go to `after`, for `_cached_accept`.
     """
     p = params
-    if p.pair_form == PAIR_BUFFERED_14_7:
-        _buffered_gradient(p, frame, grad)
-    else:
-        _lj_coulomb_gradient(p, frame, grad)
-    _bonded_gradient(p, frame, grad)
-
-
-@njit(cache=True)
-def _buffered_gradient(p, frame, grad):
-    """Ordinary pairs and exceptions of MMFF94's forms: grad = their dE/dr."""
-    vt, rstar, eps, q = p.vdw_type, p.vdw_rstar, p.vdw_eps, p.charge
-    offsets, partners = p.exc_offsets, p.exc_partner
-    buffer, power = p.elec_buffer, p.elec_power
-    n = frame.shape[0]
-    grad[:] = 0.0
-    w = np.ones(n, dtype=np.float64)
-    for i in range(n):
-        w[i] = 0.0
-        for ptr in range(offsets[i], offsets[i + 1]):
-            w[partners[ptr]] = 0.0
-        ti = vt[i]
-        cq = p.coulomb * q[i]
-        gx = 0.0
-        gy = 0.0
-        gz = 0.0
-        for j in range(n):
-            if w[j] == 0.0:
-                continue
-            dx = frame[i, 0] - frame[j, 0]
-            dy = frame[i, 1] - frame[j, 1]
-            dz = frame[i, 2] - frame[j, 2]
-            de = _buffered_de_dr2(
-                rstar[ti, vt[j]], eps[ti, vt[j]], cq * q[j], dx * dx + dy * dy + dz * dz,
-                buffer, power,
-            )  # fmt: skip
-            gx += de * dx
-            gy += de * dy
-            gz += de * dz
-        grad[i, 0] = 2.0 * gx
-        grad[i, 1] = 2.0 * gy
-        grad[i, 2] = 2.0 * gz
-        w[i] = 1.0
-        for ptr in range(offsets[i], offsets[i + 1]):
-            w[partners[ptr]] = 1.0
-    pairs = p.exc_pairs
-    for e in range(pairs.shape[0]):
-        if p.exc_qq[e] == 0.0 and p.exc_eps[e] == 0.0:
-            continue
-        a = pairs[e, 0]
-        b = pairs[e, 1]
-        dx = frame[a, 0] - frame[b, 0]
-        dy = frame[a, 1] - frame[b, 1]
-        dz = frame[a, 2] - frame[b, 2]
-        de = _buffered_de_dr2(
-            p.exc_sigma[e], p.exc_eps[e], p.exc_qq[e], dx * dx + dy * dy + dz * dz, buffer, power
+    j = quartets[t, 1]
+    k = quartets[t, 2]
+    rt = np.empty(12, dtype=np.float64)
+    cos_turn, sin_turn = axis_rt_into(
+        frame[j, 0], frame[j, 1], frame[j, 2],
+        frame[k, 0] - frame[j, 0], frame[k, 1] - frame[j, 1], frame[k, 2] - frame[j, 2],
+        theta, rt,
+    )  # fmt: skip
+    atoms = moving[offsets[t] : offsets[t + 1]]
+    n = atoms.shape[0]
+    slot = work[work.shape[0] - 1]
+    for m in range(n):
+        a = atoms[m]
+        x, y, z = frame[a, 0], frame[a, 1], frame[a, 2]
+        for d in range(3):
+            scratch[m, d] = rt[3 * d] * x + rt[3 * d + 1] * y + rt[3 * d + 2] * z + rt[9 + d]
+        mask[a] = 1
+        slot[a] = m
+    new = scratch[:n]
+    rest_ids, rest_off, exc_ids, exc_off, ax_atoms, ax_sign, ax_coef, ax_off = terms
+    change = delta_crossing_exceptions(
+        p.pair_form, p.elec_buffer, p.elec_power, p.exc_pairs, p.exc_qq, p.exc_sigma, p.exc_eps,
+        exc_ids[exc_off[t] : exc_off[t + 1]], frame, mask, new, slot,
+    )  # fmt: skip
+    if p.tor_atoms.shape[0] > 0:
+        change += delta_axis_torsions(
+            ax_atoms, ax_sign, ax_coef, ax_off[t], ax_off[t + 1], frame, cos_turn, sin_turn
         )
-        _add_pair(grad, frame, a, b, de)
+        change += delta_crossing_torsions(
+            p.tor_atoms, p.tor_n, p.tor_phase, p.tor_k, rest_ids[rest_off[t] : rest_off[t + 1]],
+            frame, mask, new, slot,
+        )  # fmt: skip
+    if p.cmap_atoms.shape[0] > 0:
+        change += delta_cmap(
+            p.cmap_atoms, p.cmap_map, p.cmap_coeff, p.cmap_size, p.cmap_offsets, p.cmap_ids,
+            frame, atoms, mask, new, slot,
+        )  # fmt: skip
+    change += delta_pairs_cached(
+        p.exc_offsets, p.exc_partner, p.pair_form, p.coulomb, p.elec_buffer, p.elec_power,
+        frame, atoms, mask, new, matrix, cols, after,
+    )  # fmt: skip
+    for m in range(n):
+        mask[atoms[m]] = 0
+    return change
+
+
+@njit(cache=True, inline="always")
+def _one_trial(params, frame, quartets, moving, offsets, mask, scratch, work, t, theta,
+               cached, terms, matrix, cols, after):  # fmt: skip
+    """The energy change of turning torsion t by theta: cached or through `_trial`."""
+    if cached:
+        return _cached_trial(params, frame, quartets, moving, offsets, mask, scratch, work, t,
+                             theta, terms, matrix, cols, after)  # fmt: skip
+    return _trial(params, frame, quartets, moving, offsets, mask, scratch, work, t, theta)
+
+
+@njit(cache=True, inline="always")
+def _one_accept(frame, moving, offsets, scratch, t, cached, matrix, cols, after):
+    """Apply the last trial of torsion t (and bring the pair cache up to date)."""
+    if cached:
+        atoms = moving[offsets[t] : offsets[t + 1]]
+        accept_pairs(atoms, scratch[: atoms.shape[0]], matrix, cols, after)
+    _accept(frame, moving, offsets, scratch, t)
 
 
 @njit(cache=True)
-def _lj_coulomb_gradient(p, frame, grad):
-    """Ordinary pairs and exceptions of LJ + plain Coulomb: grad = their dE/dr."""
-    hs, se, q = p.half_sigma, p.sqrt_eps, p.charge
-    offsets, partners = p.exc_offsets, p.exc_partner
-    n = frame.shape[0]
-    # Columns and a weight per atom (0 on row i's exception partners and on i
-    # itself): each row is one branch-free loop over all j, which vectorises;
-    # twice the pairs of a j > i loop, but no scatter into grad[j].
-    x = np.ascontiguousarray(frame[:, 0])
-    y = np.ascontiguousarray(frame[:, 1])
-    z = np.ascontiguousarray(frame[:, 2])
-    cq = p.coulomb * q
-    w = np.ones(n, dtype=np.float64)
-    for i in range(n):
-        w[i] = 0.0
-        for ptr in range(offsets[i], offsets[i + 1]):
-            w[partners[ptr]] = 0.0
-        xi, yi, zi, hi, si, qi = x[i], y[i], z[i], hs[i], se[i], cq[i]
-        gx = 0.0
-        gy = 0.0
-        gz = 0.0
-        for j in range(n):
-            dx = xi - x[j]
-            dy = yi - y[j]
-            dz = zi - z[j]
-            r2 = max(dx * dx + dy * dy + dz * dz, R2_FLOOR)
-            inv_r2 = 1.0 / r2
-            sig = hi + hs[j]
-            s6 = sig * sig * inv_r2
-            s6 = s6 * s6 * s6
-            de = (
-                w[j]
-                * (
-                    4.0 * si * se[j] * (3.0 * s6 - 6.0 * s6 * s6)
-                    - 0.5 * qi * q[j] * math.sqrt(inv_r2)
-                )
-                * inv_r2
-            )
-            gx += de * dx
-            gy += de * dy
-            gz += de * dz
-        grad[i, 0] = 2.0 * gx
-        grad[i, 1] = 2.0 * gy
-        grad[i, 2] = 2.0 * gz
-        w[i] = 1.0
-        for ptr in range(offsets[i], offsets[i + 1]):
-            w[partners[ptr]] = 1.0
-    pairs = p.exc_pairs
-    for e in range(pairs.shape[0]):
-        if p.exc_qq[e] == 0.0 and p.exc_eps[e] == 0.0:
-            continue
-        a = pairs[e, 0]
-        b = pairs[e, 1]
-        dx = frame[a, 0] - frame[b, 0]
-        dy = frame[a, 1] - frame[b, 1]
-        dz = frame[a, 2] - frame[b, 2]
-        de = _lj_coulomb_de_dr2(
-            p.exc_sigma[e], p.exc_eps[e], p.exc_qq[e], dx * dx + dy * dy + dz * dz
-        )
-        _add_pair(grad, frame, a, b, de)
-
-
-@njit(cache=True)
-def _bonded_gradient(p, frame, grad):
-    """Add the periodic torsions' dE/dr to grad."""
-    atoms = p.tor_atoms
-    for t in range(atoms.shape[0]):
-        i, j, k, l = atoms[t, 0], atoms[t, 1], atoms[t, 2], atoms[t, 3]  # noqa: E741
-        # Blondel & Karplus (1996): F = r_i - r_j, G = r_j - r_k, H = r_l - r_k.
-        fx, fy, fz = frame[i, 0] - frame[j, 0], frame[i, 1] - frame[j, 1], frame[i, 2] - frame[j, 2]
-        gx, gy, gz = frame[j, 0] - frame[k, 0], frame[j, 1] - frame[k, 1], frame[j, 2] - frame[k, 2]
-        hx, hy, hz = frame[l, 0] - frame[k, 0], frame[l, 1] - frame[k, 1], frame[l, 2] - frame[k, 2]
-        ax, ay, az = fy * gz - fz * gy, fz * gx - fx * gz, fx * gy - fy * gx
-        bx, by, bz = hy * gz - hz * gy, hz * gx - hx * gz, hx * gy - hy * gx
-        a2 = ax * ax + ay * ay + az * az
-        b2 = bx * bx + by * by + bz * bz
-        g = math.sqrt(gx * gx + gy * gy + gz * gz)
-        if a2 < 1e-24 or b2 < 1e-24 or g < 1e-12:
-            continue
-        # phi with the energy kernels' formula (IUPAC sign), then dE/dphi.
-        y, x, _, _ = dihedral_yx(-fx, -fy, -fz, -gx, -gy, -gz, hx, hy, hz)
-        phi = math.atan2(y, x)
-        de = -p.tor_k[t] * p.tor_n[t] * math.sin(p.tor_n[t] * phi - p.tor_phase[t])
-        fg = (fx * gx + fy * gy + fz * gz) / (a2 * g)
-        hg = (hx * gx + hy * gy + hz * gz) / (b2 * g)
-        ca = g / a2
-        cb = g / b2
-        for d, ad, bd in ((0, ax, bx), (1, ay, by), (2, az, bz)):
-            di = -ca * ad
-            dl = cb * bd
-            dj = ca * ad + fg * ad - hg * bd
-            dk = -cb * bd - fg * ad + hg * bd
-            grad[i, d] += de * di
-            grad[j, d] += de * dj
-            grad[k, d] += de * dk
-            grad[l, d] += de * dl
-
-
-@njit(cache=True)
-def torsion_gradient(frame, quartets, moving, offsets, cartesian, out):
-    """dE/dtheta (T,) of each torsion's turn from the Cartesian gradient (N, 3).
-
-    Turning torsion t by theta moves each atom a of its side at
-    u x (r_a - r_j) (u the unit axis j -> k), so dE/dtheta = u . sum_a
-    (r_a - r_j) x dE/dr_a: the torque of the gradient about the bond.
-    """
-    for t in range(quartets.shape[0]):
-        j = quartets[t, 1]
-        k = quartets[t, 2]
-        ux, uy, uz = frame[k, 0] - frame[j, 0], frame[k, 1] - frame[j, 1], frame[k, 2] - frame[j, 2]
-        norm = math.sqrt(ux * ux + uy * uy + uz * uz)
-        tx = 0.0
-        ty = 0.0
-        tz = 0.0
-        for m in range(offsets[t], offsets[t + 1]):
-            a = moving[m]
-            rx, ry, rz = (
-                frame[a, 0] - frame[j, 0],
-                frame[a, 1] - frame[j, 1],
-                frame[a, 2] - frame[j, 2],
-            )
-            gx, gy, gz = cartesian[a, 0], cartesian[a, 1], cartesian[a, 2]
-            tx += ry * gz - rz * gy
-            ty += rz * gx - rx * gz
-            tz += rx * gy - ry * gx
-        out[t] = (ux * tx + uy * ty + uz * tz) / norm
-
-
-@njit(cache=True)
-def _gradient(
-    params, frame, quartets, moving, offsets, mask, scratch, work, analytic, cartesian, grad
-):
-    """dE/dtheta of every torsion (kJ/mol/rad) into grad: analytic, or by central differences."""
-    if analytic:
-        cartesian_gradient(params, frame, cartesian)
-        torsion_gradient(frame, quartets, moving, offsets, cartesian, grad)
-        return
+def _fd_gradient(params, frame, quartets, moving, offsets, mask, scratch, work, grad):
+    """dE/dtheta of every torsion (kJ/mol/rad) into grad by central differences."""
     for t in range(quartets.shape[0]):
         up = _trial(params, frame, quartets, moving, offsets, mask, scratch, work, t, _FD_STEP)
         down = _trial(params, frame, quartets, moving, offsets, mask, scratch, work, t, -_FD_STEP)
@@ -443,19 +307,20 @@ def descend(params, frame, quartets, moving, offsets, max_steps):
 
     BFGS on the turns of the torsions (the dihedral angles up to sign: turning
     one torsion changes no other, for torsions on distinct bonds of a tree),
-    the inverse Hessian kept dense (T, T). Gradients are central differences
-    of one-torsion energy changes (2 T trials); the line search backtracks
-    (Armijo, halving) along the quasi-Newton direction, capped so that no
-    torsion turns more than ~17 degrees per step, and scores each trial point
-    by its total energy. A step that does not curve upwards (s.y <= 0) skips
+    the inverse Hessian kept dense (T, T). Gradients are analytic
+    (:mod:`torsionkit.kernels.gradient`: a trial point's energy and gradient
+    from one pass over the pairs) where `analytic_gradient_supported`, else
+    central differences of one-torsion energy changes (2 T trials); the line
+    search backtracks (Armijo, halving) along the quasi-Newton direction,
+    capped so that no torsion turns more than ~17 degrees per step, and scores
+    each trial point by its total energy. A step that does not curve upwards (s.y <= 0) skips
     the update; a direction that is not downhill, or a line search that
     fails, restarts from steepest descent once. At most `max_steps` steps; the
     energy never rises.
     """
     n_torsions = quartets.shape[0]
-    energy = total_energy(params, frame)
     if n_torsions == 0 or max_steps <= 0:
-        return energy
+        return total_energy(params, frame)
     longest = 0
     for t in range(n_torsions):
         longest = max(longest, offsets[t + 1] - offsets[t])
@@ -471,10 +336,16 @@ def descend(params, frame, quartets, moving, offsets, max_steps):
     hv = np.empty(n_torsions, dtype=np.float64)
     hess = np.empty((n_torsions, n_torsions), dtype=np.float64)
     analytic = analytic_gradient_supported(params)
+    # With the analytic gradient a trial point's energy and Cartesian gradient
+    # come from one pass (`trial_cartesian`); an accepted point keeps both.
     cartesian = np.empty_like(frame)
-    _gradient(
-        params, frame, quartets, moving, offsets, mask, scratch, work, analytic, cartesian, grad
-    )
+    trial_cartesian = np.empty_like(frame)
+    if analytic:
+        energy = cartesian_gradient(params, frame, cartesian)
+        torsion_gradient(frame, quartets, moving, offsets, cartesian, grad)
+    else:
+        energy = total_energy(params, frame)
+        _fd_gradient(params, frame, quartets, moving, offsets, mask, scratch, work, grad)
     fresh = True  # hess is a scaled identity
     _reset(hess, 1.0)
     for _ in range(max_steps):
@@ -505,7 +376,10 @@ def descend(params, frame, quartets, moving, offsets, max_steps):
             for t in range(n_torsions):
                 step[t] = alpha * direction[t]
             _turn_all(frame, quartets, moving, offsets, step, trial)
-            trial_energy = total_energy(params, trial)
+            if analytic:
+                trial_energy = cartesian_gradient(params, trial, trial_cartesian)
+            else:
+                trial_energy = total_energy(params, trial)
             if trial_energy <= energy + 1e-4 * alpha * slope:
                 found = True
                 break
@@ -519,10 +393,11 @@ def descend(params, frame, quartets, moving, offsets, max_steps):
         gain = energy - trial_energy
         frame[:] = trial
         energy = trial_energy
-        _gradient(
-            params, frame, quartets, moving, offsets, mask, scratch, work, analytic, cartesian,
-            new_grad,
-        )  # fmt: skip
+        if analytic:
+            cartesian, trial_cartesian = trial_cartesian, cartesian
+            torsion_gradient(frame, quartets, moving, offsets, cartesian, new_grad)
+        else:
+            _fd_gradient(params, frame, quartets, moving, offsets, mask, scratch, work, new_grad)
         sy = 0.0
         yy = 0.0
         for t in range(n_torsions):
@@ -561,6 +436,7 @@ def relax_frame(
     quartets,
     moving,
     offsets,
+    terms,
     n_sweeps,
     kt_hot,
     kt_cold,
@@ -574,7 +450,9 @@ def relax_frame(
     """Anneal then descend one frame (N, 3) float64 in place; returns its energy.
 
     `quartets`, `moving`, `offsets` describe the torsions that may turn (see
-    :mod:`torsionkit.kernels.dihedral`). `n_sweeps` sweeps of T random single
+    :mod:`torsionkit.kernels.dihedral`); `terms` is their `trial_terms`
+    (`NO_TRIAL_TERMS`: every trial through ``delta_energy_into``).
+    `n_sweeps` sweeps of T random single
     torsion moves each, uniform in [-step, step], at kT (kJ/mol) from `kt_hot`
     down to `kt_cold` and step (radians) from `step_hot` down to `step_cold`;
     then the greedy search from `greedy_step` down to `greedy_min_step` (none if
@@ -592,6 +470,16 @@ def relax_frame(
     scratch = np.empty((max(longest, 1), 3), dtype=np.float64)
     mask = np.zeros(frame.shape[0], dtype=np.uint8)
     work = delta_workspace(params, frame.shape[0])
+    # The one-torsion trials read the old pair energies from the cache of the
+    # current frame (built once, ~N^2 pairs, as ~10 trials cost).
+    cached = terms[1].shape[0] == n_torsions + 1
+    greedy = greedy_step >= greedy_min_step
+    if cached and (n_sweeps > 0 or greedy):
+        matrix, cols = pair_cache(params, frame)
+    else:
+        matrix = np.zeros((0, 0), dtype=np.float64)
+        cols = np.zeros((7, 0), dtype=np.float64)
+    after = np.empty((max(longest, 1), cols.shape[1]), dtype=np.float64)
     best = frame.copy()
     best_energy = energy
     for sweep in range(n_sweeps):
@@ -601,13 +489,16 @@ def relax_frame(
         for _ in range(n_torsions):
             t = min(int(uniform(state) * n_torsions), n_torsions - 1)
             theta = (2.0 * uniform(state) - 1.0) * step
-            change = _trial(params, frame, quartets, moving, offsets, mask, scratch, work, t, theta)
+            change = _one_trial(params, frame, quartets, moving, offsets, mask, scratch, work, t,
+                                theta, cached, terms, matrix, cols, after)  # fmt: skip
             if change <= 0.0 or uniform(state) < math.exp(-change / kt):
-                _accept(frame, moving, offsets, scratch, t)
+                _one_accept(frame, moving, offsets, scratch, t, cached, matrix, cols, after)
                 energy += change
                 if energy < best_energy:
                     best_energy = energy
                     best[:] = frame
+    if n_sweeps > 0 and greedy and cached:
+        matrix, cols = pair_cache(params, best)
     frame[:] = best
     energy = best_energy
     step = greedy_step
@@ -617,11 +508,10 @@ def relax_frame(
         moved = False
         for t in range(n_torsions):
             for sign in (1.0, -1.0):
-                change = _trial(
-                    params, frame, quartets, moving, offsets, mask, scratch, work, t, sign * step
-                )
+                change = _one_trial(params, frame, quartets, moving, offsets, mask, scratch, work,
+                                    t, sign * step, cached, terms, matrix, cols, after)  # fmt: skip
                 if change < -_GREEDY_GAIN:
-                    _accept(frame, moving, offsets, scratch, t)
+                    _one_accept(frame, moving, offsets, scratch, t, cached, matrix, cols, after)
                     energy += change
                     moved = True
                     break
@@ -632,7 +522,6 @@ def relax_frame(
     return energy
 
 
-@njit(cache=True, parallel=True)
 def relax_frames(
     params,
     xyz,
@@ -660,7 +549,46 @@ def relax_frames(
     (F, H)); it is then relaxed by :func:`relax_frame` with the generator seeded
     by `seeds[f]` (uint64), and its held torsions set again (removing rounding
     drift). Returns the energies (F,) kJ/mol of the frames as they end.
+
+    Plain Python: lists the `trial_terms` and calls the compiled loop over
+    the frames (in parallel). The threads take one frame at a time: the
+    frames' costs differ (a descent takes 70 to 200 steps), and equal blocks
+    of frames per thread left one thread idle while the other finished.
+    Each frame's result depends only on its own seed, so not on the threads.
     """
+    terms = trial_terms(params, quartets, moving, offsets, xyz.shape[1])
+    with numba.parallel_chunksize(1):
+        return _relax_frames(
+            params, xyz, quartets, moving, offsets, terms, held_quartets, held_moving,
+            held_offsets, held_signs, held_values, n_sweeps, kt_hot, kt_cold, step_hot,
+            step_cold, greedy_step, greedy_min_step, descent_steps, seeds,
+        )  # fmt: skip
+
+
+@njit(cache=True, parallel=True)
+def _relax_frames(
+    params,
+    xyz,
+    quartets,
+    moving,
+    offsets,
+    terms,
+    held_quartets,
+    held_moving,
+    held_offsets,
+    held_signs,
+    held_values,
+    n_sweeps,
+    kt_hot,
+    kt_cold,
+    step_hot,
+    step_cold,
+    greedy_step,
+    greedy_min_step,
+    descent_steps,
+    seeds,
+):
+    """`relax_frames` compiled, with the `trial_terms` given."""
     n_frames = xyz.shape[0]
     energies = np.empty(n_frames, dtype=np.float64)
     for f in prange(n_frames):
@@ -676,6 +604,7 @@ def relax_frames(
             quartets,
             moving,
             offsets,
+            terms,
             n_sweeps,
             kt_hot,
             kt_cold,
