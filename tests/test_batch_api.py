@@ -126,6 +126,24 @@ def test_scan_each_frame_is_the_single_scan_with_its_child_seed(data_dir, backen
         tk.scan(frames[0], psi, **backend)
 
 
+def test_scan_each_checks_its_arguments_once_before_any_task(data_dir):
+    # A bad argument is one error for the call, not one failed task per frame;
+    # a frame's own coordinates still fail its task only.
+    frames, mol = _frames(data_dir)
+    psi = mol.rotatable_torsions().quartets[1]
+    with pytest.raises(InputError, match="divide 360"):
+        tk.scan(frames, psi, spacing=7, each=True)
+    with pytest.raises(InputError, match="n_sweeps"):
+        tk.scan(frames, psi, spacing=90, relax=True, n_sweeps=-1, each=True)
+    with pytest.raises(InputError, match="relaxed scans only"):
+        tk.scan(frames, psi, spacing=90, energy_upper_limit=10.0, each=True)
+    bad = frames[:]
+    bad.xyz[1, 0] = np.nan
+    summary = tk.scan(bad, psi, spacing=90, each=True)
+    assert [f.index for f in summary.failures] == [1]
+    assert summary.results[0] is not None and summary.results[2] is not None
+
+
 def _sampler(data_dir, seed=3):
     frame = load_quietly(str(data_dir / "ligands" / "aspirin.pdb"))
     return tk.MonteCarlo(tk.Molecule.from_trajectory(frame), seed=seed), frame

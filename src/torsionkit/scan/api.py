@@ -237,7 +237,9 @@ def scan(
         ``scan(frame[i], ..., seed=SeedSequence(seed).spawn(n)[i])`` whatever
         runs it. Without `molecule` and `forcefield`, each frame gets its
         own, as a single scan of it would. The topology, torsions and options
-        are sent to each worker once.
+        are sent to each worker once. The arguments are checked once, before
+        any task (a bad one raises as for a single scan); a frame's own
+        coordinates (not finite, a torsion undefined) fail its task only.
     client : dask.distributed.Client, optional
         With `each`: run the scans on this Dask cluster.
     executor : concurrent.futures.Executor, optional
@@ -283,11 +285,17 @@ def scan(
         or the force field is for a different number of atoms; `client` or
         `executor` without `each`.
     """
-    from torsionkit.forcefield.forcefield import model_of
-
     if each or client is not None or executor is not None:
         from torsionkit.batch.jobs import scan_each
 
+        if isinstance(frame, md.Trajectory) and frame.n_frames > 0:
+            # What does not depend on a frame's coordinates is checked once, here:
+            # bad arguments are one error, not one failure per frame.
+            _checked_arguments(
+                frame[0], torsions, spacing, grids, ranges, molecule, forcefield, relax,
+                relax_torsions, energy_upper_limit, n_sweeps, max_iterations, max_grid_points,
+                allow_large_grid,
+            )  # fmt: skip
         options = dict(
             grids=grids,
             ranges=ranges,
@@ -315,19 +323,11 @@ def scan(
         )
 
     frame = _one_frame(frame)
-    molecule, forcefield = model_of(frame, molecule, forcefield)
-    if energy_upper_limit is not None:
-        if not relax:
-            raise InputError("energy_upper_limit applies to relaxed scans only (relax=True)")
-        energy_upper_limit = as_finite_scalar(energy_upper_limit, "energy_upper_limit")
-        if energy_upper_limit <= 0.0:
-            raise InputError(f"energy_upper_limit must be positive, got {energy_upper_limit}")
+    molecule, forcefield, scanned, axes, relaxed, energy_upper_limit = _checked_arguments(
+        frame, torsions, spacing, grids, ranges, molecule, forcefield, relax, relax_torsions,
+        energy_upper_limit, n_sweeps, max_iterations, max_grid_points, allow_large_grid,
+    )  # fmt: skip
     rng = as_generator(seed)
-    for name, value in (("n_sweeps", n_sweeps), ("max_iterations", max_iterations)):
-        if isinstance(value, bool) or not isinstance(value, numbers.Integral) or value < 0:
-            raise InputError(f"{name} must be a non-negative integer, got {describe(value)}")
-
-    scanned = _resolve_torsions(torsions, molecule, frame.n_atoms)
     ensure_finite(frame.xyz[0], "frame.xyz[0]")
     # On this thread: a parallel launch for a handful of angles can wait
     # milliseconds for a core when the machine is busy.
@@ -340,13 +340,7 @@ def scan(
             f"torsion {t} ({scanned.labels[t]}) is undefined in frame: three of its atoms "
             f"({atoms}) are collinear"
         )
-    axes = scan_grid(len(scanned), spacing, ranges, grids)
     n_points = math.prod(len(a) for a in axes)
-    if n_points > max_grid_points and not allow_large_grid:
-        raise InputError(
-            f"the grid has {n_points} points, more than max_grid_points={max_grid_points}; "
-            f"pass allow_large_grid=True to run it anyway, or use a coarser spacing or ranges"
-        )
     angles = grid_points(axes)
     radians = np.ascontiguousarray(np.deg2rad(angles))
 
@@ -360,7 +354,6 @@ def scan(
             traj, angles, rigid_energies, axes, scanned.quartets, scanned.labels, False, info
         )
 
-    relaxed = _relaxed_torsions(relax_torsions, molecule, scanned, frame.n_atoms)
     info["relaxed_torsions"] = relaxed.labels
     rigid = np.repeat(base[None], n_points, axis=0)
     _dihedral.torsion_moves_frames(
@@ -387,6 +380,40 @@ def scan(
     energies[worse] = rigid_energies[worse]
     traj = _trajectory(frame, xyz)
     return ScanResult(traj, angles, energies, axes, scanned.quartets, scanned.labels, True, info)
+
+
+def _checked_arguments(frame, torsions, spacing, grids, ranges, molecule, forcefield, relax,
+                       relax_torsions, energy_upper_limit, n_sweeps, max_iterations,
+                       max_grid_points, allow_large_grid):  # fmt: skip
+    """`scan`'s arguments checked and resolved, all but the frame's coordinates.
+
+    Returns ``(molecule, forcefield, scanned, axes, relaxed, energy_upper_limit)``
+    (`relaxed` None for a rigid scan). Raises as `scan` does.
+    """
+    from torsionkit.forcefield.forcefield import model_of
+
+    molecule, forcefield = model_of(frame, molecule, forcefield)
+    if energy_upper_limit is not None:
+        if not relax:
+            raise InputError("energy_upper_limit applies to relaxed scans only (relax=True)")
+        energy_upper_limit = as_finite_scalar(energy_upper_limit, "energy_upper_limit")
+        if energy_upper_limit <= 0.0:
+            raise InputError(f"energy_upper_limit must be positive, got {energy_upper_limit}")
+    for name, value in (("n_sweeps", n_sweeps), ("max_iterations", max_iterations)):
+        if isinstance(value, bool) or not isinstance(value, numbers.Integral) or value < 0:
+            raise InputError(f"{name} must be a non-negative integer, got {describe(value)}")
+    scanned = _resolve_torsions(torsions, molecule, frame.n_atoms)
+    axes = scan_grid(len(scanned), spacing, ranges, grids)
+    n_points = math.prod(len(a) for a in axes)
+    if n_points > max_grid_points and not allow_large_grid:
+        raise InputError(
+            f"the grid has {n_points} points, more than max_grid_points={max_grid_points}; "
+            f"pass allow_large_grid=True to run it anyway, or use a coarser spacing or ranges"
+        )
+    relaxed = None
+    if relax:
+        relaxed = _relaxed_torsions(relax_torsions, molecule, scanned, frame.n_atoms)
+    return molecule, forcefield, scanned, axes, relaxed, energy_upper_limit
 
 
 # The term groups of recent rigid scans, per force field. Building them costs
