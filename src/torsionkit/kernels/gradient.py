@@ -27,7 +27,7 @@ from numba import njit
 from torsionkit.kernels.dihedral import dihedral_yx
 from torsionkit.kernels.energy.bonded import _MAX_RECURRENCE, exception_energy
 from torsionkit.kernels.energy.buffered import buffered_exceptions, buffered_pairs
-from torsionkit.kernels.energy.nonbonded import R2_FLOOR
+from torsionkit.kernels.energy.nonbonded import R2_FLOOR, lj_columns
 from torsionkit.kernels.energy.params import PAIR_BUFFERED_14_7, PAIR_LJ_COULOMB
 from torsionkit.kernels.energy.total import N_COMPONENTS
 
@@ -264,22 +264,12 @@ def _lj_coulomb_gradient(p, frame, grad):
     way, so a descent's trial point costs one pass over the pairs, not a
     total energy and then a gradient.
     """
-    hs, se, q = p.half_sigma, p.sqrt_eps, p.charge
     offsets, partners = p.exc_offsets, p.exc_partner
     n = frame.shape[0]
     # Contiguous columns; each pair once (j > i), its force added to both atoms.
     buf = np.zeros((11, n), dtype=np.float64)
-    x, y, z, h, s, qc, w, d, gx, gy, gz = (
-        buf[0], buf[1], buf[2], buf[3], buf[4], buf[5], buf[6], buf[7], buf[8], buf[9], buf[10],
-    )  # fmt: skip
-    for a in range(n):
-        x[a] = frame[a, 0]
-        y[a] = frame[a, 1]
-        z[a] = frame[a, 2]
-        h[a] = hs[a]
-        s[a] = se[a]
-        qc[a] = q[a]
-        w[a] = 1.0
+    x, y, z, h, s, qc, w = lj_columns(p, frame, buf)
+    d, gx, gy, gz = buf[7], buf[8], buf[9], buf[10]
     lj_sum = 0.0
     el_sum = 0.0
     for i in range(n - 1):

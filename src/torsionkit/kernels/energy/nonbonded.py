@@ -20,6 +20,7 @@ __all__ = [
     "PAD",
     "R2_FLOOR",
     "delta_pairs_all",
+    "lj_columns",
     "lj_coulomb",
     "pairs_all",
     "pairs_all_scalar",
@@ -286,19 +287,16 @@ def pairs_all_scalar(params, frame, out):
     out[1] += el_sum
 
 
-@njit(cache=True)
-def pairs_all(params, frame, out):
-    """Ordinary pairs by the exact double loop (no cutoff): O(N^2), vectorised rows.
+@njit(cache=True, inline="always")
+def lj_columns(params, frame, buf):
+    """Rows 0-6 of buf (>= 7, N), filled: x, y, z, half sigma, sqrt eps, charge, weight.
 
-    Columns x, y, z, half sigma, sqrt eps, charge and a weight are gathered
-    once; row i runs over j > i with the weight 0 on i's exception partners.
+    Every atom's, as contiguous columns for the vectorised LJ rows; the weight
+    is 1 (a row sets its atom's exception partners to 0 while it runs).
     """
     hs, se, q = params.half_sigma, params.sqrt_eps, params.charge
-    offsets, partners = params.exc_offsets, params.exc_partner
-    n = frame.shape[0]
-    buf = np.empty((7, n), dtype=np.float64)
     x, y, z, h, s, qc, w = buf[0], buf[1], buf[2], buf[3], buf[4], buf[5], buf[6]
-    for a in range(n):
+    for a in range(frame.shape[0]):
         x[a] = frame[a, 0]
         y[a] = frame[a, 1]
         z[a] = frame[a, 2]
@@ -306,6 +304,20 @@ def pairs_all(params, frame, out):
         s[a] = se[a]
         qc[a] = q[a]
         w[a] = 1.0
+    return x, y, z, h, s, qc, w
+
+
+@njit(cache=True)
+def pairs_all(params, frame, out):
+    """Ordinary pairs by the exact double loop (no cutoff): O(N^2), vectorised rows.
+
+    Columns x, y, z, half sigma, sqrt eps, charge and a weight are gathered
+    once; row i runs over j > i with the weight 0 on i's exception partners.
+    """
+    offsets, partners = params.exc_offsets, params.exc_partner
+    n = frame.shape[0]
+    buf = np.empty((7, n), dtype=np.float64)
+    x, y, z, h, s, qc, w = lj_columns(params, frame, buf)
     lj_sum = 0.0
     el_sum = 0.0
     for i in range(n - 1):
