@@ -36,11 +36,11 @@ from numba import njit, prange
 
 from torsionkit.kernels.energy.bonded import delta_cmap
 from torsionkit.kernels.energy.crossing import (
-    axis_quartets,
-    crossing_terms,
+    NO_STEP_TERMS,
     delta_axis_torsions,
     delta_crossing_exceptions,
     delta_crossing_torsions,
+    step_terms,
 )
 from torsionkit.kernels.energy.nonbonded import delta_pairs_all
 from torsionkit.kernels.energy.paircache import (
@@ -221,35 +221,22 @@ def plan(params, n_atoms, comp_offsets):
     return (form, *(True if flag else None for flag in flags))
 
 
-_NO_CROSSING = (
-    *(np.zeros(0, np.int64),) * 4,
-    np.zeros((0, 4), np.int64), np.zeros(0), np.zeros((0, 2, 1)), np.zeros(1, np.int64),
-)  # fmt: skip
 # The crossing terms of the last call and what they were listed for: a run
 # calls the loop chunk after chunk with the same arrays. One tuple, replaced
 # whole, so threads running other samplers never see a key with another's terms.
-_last_crossing: tuple = ((), _NO_CROSSING)
+_last_crossing: tuple = ((), NO_STEP_TERMS)
 
 
 def _crossing(params, quartets, moving, offsets, fast):
-    """The fast step's crossing terms (empty arrays without it), listed once per run.
-
-    ``(rest_ids, rest_off, exc_ids, exc_off, axis_atoms, axis_sign, axis_coef,
-    axis_off)``: `crossing_terms`' exceptions, its torsion terms split by
-    `axis_quartets` into the quartets on each torsion's own bond and the rest.
-    """
+    """`step_terms` for the fast step (`NO_STEP_TERMS` without it), listed once per run."""
     global _last_crossing
     if fast is None:
-        return _NO_CROSSING
+        return NO_STEP_TERMS
     key = (params, quartets, moving, offsets)
     last_key, terms = _last_crossing
     if len(last_key) == len(key) and all(a is b for a, b in zip(last_key, key, strict=True)):
         return terms
-    tor_ids, tor_off, exc_ids, exc_off = crossing_terms(params, quartets, moving, offsets)
-    atoms, sign, coef, axis_off, rest_ids, rest_off = axis_quartets(
-        params, quartets, moving, offsets, tor_ids, tor_off
-    )
-    terms = (rest_ids, rest_off, exc_ids, exc_off, atoms, sign, coef, axis_off)
+    terms = step_terms(params, quartets, moving, offsets)
     _last_crossing = (key, terms)
     return terms
 

@@ -49,11 +49,11 @@ from numba import njit, prange
 from torsionkit.kernels.dihedral import torsion_moves
 from torsionkit.kernels.energy.bonded import delta_cmap
 from torsionkit.kernels.energy.crossing import (
-    axis_quartets,
-    crossing_terms,
+    NO_STEP_TERMS,
     delta_axis_torsions,
     delta_crossing_exceptions,
     delta_crossing_torsions,
+    step_terms,
 )
 from torsionkit.kernels.energy.paircache import (
     accept_pairs,
@@ -154,20 +154,14 @@ def _accept(frame, moving, offsets, scratch, t):
 
 
 #: `trial_terms` of a force field whose trials go through `delta_energy_into`.
-NO_TRIAL_TERMS = (
-    *(np.zeros(0, np.int64),) * 4,
-    np.zeros((0, 4), np.int64), np.zeros(0), np.zeros((0, 2, 1)), np.zeros(1, np.int64),
-)  # fmt: skip
+NO_TRIAL_TERMS = NO_STEP_TERMS
 
 
 def trial_terms(params, quartets, moving, offsets, n_atoms):
     """The bonded terms each torsion's turn changes, for the cached one-torsion trial.
 
-    The Monte Carlo loop's crossing terms, ``(rest_ids, rest_off, exc_ids,
-    exc_off, axis_atoms, axis_sign, axis_coef, axis_off)`` (``crossing_terms``,
-    its torsion terms split by ``axis_quartets`` into the quartets on each
-    torsion's own bond, scored by angle addition, and the rest), where that
-    loop keeps the pair cache (no cutoff, ``paircache.cache_pays``) and some
+    The Monte Carlo loop's ``crossing.step_terms``, where that loop keeps
+    the pair cache (no cutoff, ``paircache.cache_pays``) and some
     pair needs a square root (a charge, or the buffered form); else
     `NO_TRIAL_TERMS`, and the trials go through ``delta_energy_into``. Measured on the
     140-atom peptide's 42 torsions (1680 annealing trials): amber14 17 ms
@@ -179,11 +173,7 @@ def trial_terms(params, quartets, moving, offsets, n_atoms):
     charged = params.pair_form == PAIR_BUFFERED_14_7 or bool(np.any(params.charge != 0.0))
     if params.cutoff > 0.0 or not charged or not cache_pays(params.pair_form, n_atoms):
         return NO_TRIAL_TERMS
-    tor_ids, tor_off, exc_ids, exc_off = crossing_terms(params, quartets, moving, offsets)
-    atoms, sign, coef, axis_off, rest_ids, rest_off = axis_quartets(
-        params, quartets, moving, offsets, tor_ids, tor_off
-    )
-    return rest_ids, rest_off, exc_ids, exc_off, atoms, sign, coef, axis_off
+    return step_terms(params, quartets, moving, offsets)
 
 
 @njit(cache=True)

@@ -45,12 +45,14 @@ from torsionkit.kernels.energy.params import PAIR_BUFFERED_14_7
 
 __all__ = [
     "AXIS_MAX_PERIODICITY",
+    "NO_STEP_TERMS",
     "axis_quartets",
     "crossing_terms",
     "delta_axis_torsions",
     "delta_crossing_exceptions",
     "delta_crossing_torsions",
     "exception_pair",
+    "step_terms",
 ]
 
 
@@ -190,6 +192,29 @@ def delta_axis_torsions(atoms, sign, coef, lo, hi, frame, cos_turn, sin_turn):
             cn0, sn0 = cn0 * c0 - sn0 * s0, sn0 * c0 + cn0 * s0
             cn1, sn1 = cn1 * c1 - sn1 * s1, sn1 * c1 + cn1 * s1
     return delta
+
+
+#: `step_terms` where there are none: empty arrays of the same types.
+NO_STEP_TERMS = (
+    *(np.zeros(0, np.int64),) * 4,
+    np.zeros((0, 4), np.int64), np.zeros(0), np.zeros((0, 2, 1)), np.zeros(1, np.int64),
+)  # fmt: skip
+
+
+def step_terms(params, quartets, moving, offsets):
+    """The bonded terms a one-torsion step sums, for each torsion: eight arrays.
+
+    ``(rest_ids, rest_off, exc_ids, exc_off, axis_atoms, axis_sign, axis_coef,
+    axis_off)``: `crossing_terms`' exceptions, and its torsion terms split by
+    `axis_quartets` into the quartets on each torsion's own bond (scored by
+    angle addition, `delta_axis_torsions`) and the rest
+    (`delta_crossing_torsions`). Plain numpy.
+    """
+    tor_ids, tor_off, exc_ids, exc_off = crossing_terms(params, quartets, moving, offsets)
+    atoms, sign, coef, axis_off, rest_ids, rest_off = axis_quartets(
+        params, quartets, moving, offsets, tor_ids, tor_off
+    )
+    return rest_ids, rest_off, exc_ids, exc_off, atoms, sign, coef, axis_off
 
 
 def _rows_of(row_offsets, atoms):
