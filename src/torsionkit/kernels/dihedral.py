@@ -29,6 +29,7 @@ from torsionkit.kernels.rotation import apply_rt_indexed, axis_rt_into, rotate_r
 
 __all__ = [
     "COLLINEAR_SIN",
+    "copy_frame",
     "dihedral_one",
     "dihedral_yx",
     "dihedrals",
@@ -42,6 +43,18 @@ __all__ = [
 
 #: Below this sine of the i-j-k or j-k-l bond angle the dihedral is undefined (nan).
 COLLINEAR_SIN = 1e-6
+
+
+@njit(cache=True, inline="always")
+def copy_frame(source, target):
+    """target[:] = source for (N, 3) arrays, as a loop.
+
+    A slice assignment compiles numba's shape check and its error message
+    with it (~2 s of a first run per kind of array, for nothing a loop needs).
+    """
+    for i in range(source.shape[0]):
+        for d in range(3):
+            target[i, d] = source[i, d]
 
 
 @njit(cache=True, inline="always")

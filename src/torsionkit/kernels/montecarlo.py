@@ -34,6 +34,7 @@ import math
 import numpy as np
 from numba import njit, prange
 
+from torsionkit.kernels.dihedral import copy_frame
 from torsionkit.kernels.energy.bonded import delta_cmap
 from torsionkit.kernels.energy.crossing import (
     NO_STEP_TERMS,
@@ -165,14 +166,6 @@ def try_move(
             trial[i, 1] = buffer[a, 1]
             trial[i, 2] = buffer[a, 2]
     return delta
-
-
-@njit(cache=True, inline="always")
-def _copy_frame(source, target):
-    """target[:] = source for (N, 3) arrays."""
-    for i in range(source.shape[0]):
-        for d in range(3):
-            target[i, d] = source[i, d]
 
 
 @njit(cache=True)
@@ -442,7 +435,7 @@ def _run_chunk(
         if (phase + s + 1) % stride == 0:
             # Element by element: a slice assignment would compile numba's
             # shape-mismatch message (string formatting), seconds on a first run.
-            _copy_frame(frame, out_xyz[n_out])
+            copy_frame(frame, out_xyz[n_out])
             out_energy[n_out] = total_energy_for(form, params, frame)
             n_out += 1
     return n_out
@@ -560,7 +553,7 @@ def _run_replicas(
             torsions,
             cmap,
         )
-        _copy_frame(frame, frames[r])
+        copy_frame(frame, frames[r])
         for m in range(attempts.shape[0]):
             move_attempts[r, m] += attempts[m]
             move_accepts[r, m] += accepts[m]

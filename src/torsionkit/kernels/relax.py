@@ -34,19 +34,20 @@ coupled valleys of torsion space: its last halvings (1 to 0.1 degree) took
 the bottom the descent reaches.
 
 Randomness is a splitmix64 stream per frame, seeded by the caller, so the
-result does not depend on how prange shares out the frames.
+result does not depend on how the threads share out the frames.
 Angles are radians, energies kJ/mol. Nothing is validated here.
 """
 
 from __future__ import annotations
 
 import math
+from concurrent.futures import ThreadPoolExecutor
 
 import numba
 import numpy as np
-from numba import njit, prange
+from numba import njit
 
-from torsionkit.kernels.dihedral import torsion_moves
+from torsionkit.kernels.dihedral import copy_frame, torsion_moves
 from torsionkit.kernels.energy.bonded import delta_cmap
 from torsionkit.kernels.energy.crossing import (
     NO_STEP_TERMS,
@@ -264,7 +265,7 @@ def _fd_gradient(params, frame, quartets, moving, offsets, mask, scratch, work, 
 @njit(cache=True)
 def _turn_all(frame, quartets, moving, offsets, turns, out):
     """out = frame with torsion t turned by turns[t] (radians), one torsion after another."""
-    out[:] = frame
+    copy_frame(frame, out)
     rt = np.empty(12, dtype=np.float64)
     for t in range(quartets.shape[0]):
         if turns[t] == 0.0:
@@ -381,7 +382,7 @@ def descend(params, frame, quartets, moving, offsets, max_steps):
             fresh = True
             continue
         gain = energy - trial_energy
-        frame[:] = trial
+        copy_frame(trial, frame)
         energy = trial_energy
         if analytic:
             cartesian, trial_cartesian = trial_cartesian, cartesian
@@ -419,7 +420,7 @@ def descend(params, frame, quartets, moving, offsets, max_steps):
     return energy
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def relax_frame(
     params,
     frame,
@@ -486,10 +487,10 @@ def relax_frame(
                 energy += change
                 if energy < best_energy:
                     best_energy = energy
-                    best[:] = frame
+                    copy_frame(frame, best)
     if n_sweeps > 0 and greedy and cached:
         matrix, cols = pair_cache(params, best)
-    frame[:] = best
+    copy_frame(best, frame)
     energy = best_energy
     step = greedy_step
     rounds = 0
@@ -540,73 +541,46 @@ def relax_frames(
     by `seeds[f]` (uint64), and its held torsions set again (removing rounding
     drift). Returns the energies (F,) kJ/mol of the frames as they end.
 
-    Plain Python: lists the `trial_terms` and calls the compiled loop over
-    the frames (in parallel). The threads take one frame at a time: the
-    frames' costs differ (a descent takes 70 to 200 steps), and equal blocks
-    of frames per thread left one thread idle while the other finished.
-    Each frame's result depends only on its own seed, so not on the threads.
+    Plain Python: lists the `trial_terms` once, then `numba.get_num_threads()`
+    threads take one frame at a time (the frames' costs differ: a descent
+    takes 70 to 200 steps) and run the compiled `relax_frame`, which releases
+    the GIL. Python threads rather than a ``prange`` loop: the loop would
+    compile the whole relaxation a second time inside numba's parallel
+    region (~20 s of a first run). Each frame's result depends only on its
+    own seed, so not on the threads.
     """
     terms = trial_terms(params, quartets, moving, offsets, xyz.shape[1])
-    with numba.parallel_chunksize(1):
-        return _relax_frames(
-            params, xyz, quartets, moving, offsets, terms, held_quartets, held_moving,
-            held_offsets, held_signs, held_values, n_sweeps, kt_hot, kt_cold, step_hot,
-            step_cold, greedy_step, greedy_min_step, descent_steps, seeds,
-        )  # fmt: skip
+    energies = np.empty(xyz.shape[0], dtype=np.float64)
 
-
-@njit(cache=True, parallel=True)
-def _relax_frames(
-    params,
-    xyz,
-    quartets,
-    moving,
-    offsets,
-    terms,
-    held_quartets,
-    held_moving,
-    held_offsets,
-    held_signs,
-    held_values,
-    n_sweeps,
-    kt_hot,
-    kt_cold,
-    step_hot,
-    step_cold,
-    greedy_step,
-    greedy_min_step,
-    descent_steps,
-    seeds,
-):
-    """`relax_frames` compiled, with the `trial_terms` given."""
-    n_frames = xyz.shape[0]
-    energies = np.empty(n_frames, dtype=np.float64)
-    for f in prange(n_frames):
+    def relax(f):
         frame = xyz[f]
         torsion_moves(
             frame, held_quartets, held_moving, held_offsets, held_signs, held_values[f], False
         )
-        state = np.empty(1, dtype=np.uint64)
-        state[0] = seeds[f]
+        state = np.array([seeds[f]], dtype=np.uint64)
         relax_frame(
-            params,
-            frame,
-            quartets,
-            moving,
-            offsets,
-            terms,
-            n_sweeps,
-            kt_hot,
-            kt_cold,
-            step_hot,
-            step_cold,
-            greedy_step,
-            greedy_min_step,
-            descent_steps,
-            state,
-        )
+            params, frame, quartets, moving, offsets, terms, n_sweeps, kt_hot, kt_cold,
+            step_hot, step_cold, greedy_step, greedy_min_step, descent_steps, state,
+        )  # fmt: skip
         torsion_moves(
             frame, held_quartets, held_moving, held_offsets, held_signs, held_values[f], False
         )
         energies[f] = total_energy(params, frame)
+
+    n_threads = min(numba.get_num_threads(), xyz.shape[0])
+    if n_threads <= 1:
+        for f in range(xyz.shape[0]):
+            relax(f)
+        return energies
+    with ThreadPoolExecutor(n_threads) as pool:
+        futures = [pool.submit(relax, f) for f in range(xyz.shape[0])]
+        try:
+            for future in futures:
+                future.result()
+        except BaseException:
+            # An error or Ctrl-C: the frames not started are dropped, the
+            # running ones (milliseconds each) end before the pool closes.
+            for future in futures:
+                future.cancel()
+            raise
     return energies

@@ -263,6 +263,7 @@ def accept_pairs(moving, new_xyz, matrix, cols, after):
         row = after[r]
         for b in range(n):
             matrix[b, a] = row[b]
-        matrix[a, :] = row
+        for b in range(row.shape[0]):  # a loop, not a slice: see dihedral.copy_frame
+            matrix[a, b] = row[b]
         for d in range(3):
             cols[d, a] = new_xyz[r, d]
