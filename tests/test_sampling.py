@@ -164,8 +164,12 @@ def _phi_psi_hist(traj, ts):
 
 def _jsd(p, q):
     m = 0.5 * (p + q)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        kl = lambda a: np.where(a > 0, a * np.log(a / m), 0.0).sum()  # noqa: E731
+
+    def kl(a):
+        # np.where evaluates both branches: the empty bins' log(0) is discarded.
+        with np.errstate(divide="ignore", invalid="ignore"):
+            return np.where(a > 0, a * np.log(a / m), 0.0).sum()
+
     return 0.5 * kl(p) + 0.5 * kl(q)
 
 
