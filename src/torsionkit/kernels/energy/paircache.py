@@ -13,7 +13,7 @@ same kernels: `pair_energy` picks the formula by ``form`` (LJ 12-6 + Coulomb,
 or MMFF's buffered 14-7 + buffered Coulomb of
 :mod:`torsionkit.kernels.energy.buffered`); the test is loop-invariant, so
 LLVM compiles one vectorised loop per form. The cache of a conformation (N
-atoms, P = N padded to a multiple of ``nonbonded.PAD``) is:
+atoms, P = N padded to a multiple of `ROW_PAD`) is:
 
 - ``matrix`` (N, P): ``matrix[a, b]`` the vdW + Coulomb energy (kJ/mol, no
   cutoff) of the ordinary pair a, b; 0 on the diagonal, on exception pairs
@@ -43,12 +43,13 @@ import numpy as np
 from numba import njit
 
 from torsionkit.kernels.energy.buffered import buffered_pair
-from torsionkit.kernels.energy.nonbonded import PAD, R2_FLOOR
+from torsionkit.kernels.energy.nonbonded import R2_FLOOR
 from torsionkit.kernels.energy.params import PAIR_BUFFERED_14_7, PAIR_LJ_COULOMB
 
 __all__ = [
     "MAX_CACHED_ATOMS",
     "MIN_CACHED_ATOMS",
+    "ROW_PAD",
     "accept_pairs",
     "cache_pays",
     "delta_pairs_cached",
@@ -56,6 +57,11 @@ __all__ = [
     "pair_energy",
     "refresh_rows",
 ]
+
+#: The rows are padded to a multiple of this, the vector width of their loops
+#: (4 doubles): any more padding is columns computed for nothing (to 16, as the
+#: uncached pair loops pad, salbutamol's 38 atoms took 48 columns, 7% slower steps).
+ROW_PAD = 4
 
 #: Systems up to this many atoms keep the pair matrix (32 MiB at the limit).
 MAX_CACHED_ATOMS = 2048
@@ -136,7 +142,7 @@ def pair_cache(params, frame):
     p = params
     form, coulomb, buffer, power = p.pair_form, p.coulomb, p.elec_buffer, p.elec_power
     n = frame.shape[0]
-    width = (n + PAD - 1) // PAD * PAD
+    width = (n + ROW_PAD - 1) // ROW_PAD * ROW_PAD
     n_types = p.vdw_rstar.shape[0] if form == PAIR_BUFFERED_14_7 else 0
     cols = np.zeros((7 + 2 * n_types, width), dtype=np.float64)
     for a in range(n):
