@@ -201,7 +201,11 @@ def _moved_row(nx, ny, nz, form, ua, va, qa, u, v, coulomb, buffer, power, cols,
     return change
 
 
-@njit(cache=True)
+# The two kernels a Monte Carlo step calls allocate nothing, and are compiled
+# without numba's reference counting (_nrt=False): each row view (x = cols[0])
+# and array argument otherwise costs an atomic incref and decref, not inlined,
+# which took ~20% of an MMFF94 step (perf, atorvastatin).
+@njit(cache=True, _nrt=False)
 def delta_pairs_cached(offsets, partners, form, coulomb, buffer, power, frame, moving,
                        moving_mask, new_xyz, matrix, cols, after):  # fmt: skip
     """Change (kJ/mol) of the ordinary pairs moving x fixed, "before" read from the cache.
@@ -252,7 +256,7 @@ def delta_pairs_cached(offsets, partners, form, coulomb, buffer, power, frame, m
     return total
 
 
-@njit(cache=True)
+@njit(cache=True, _nrt=False)
 def accept_pairs(moving, new_xyz, matrix, cols, after):
     """Update the cache (matrix, cols) for an accepted move scored by `delta_pairs_cached`.
 
