@@ -279,8 +279,10 @@ def test_ctrl_c_or_sigterm_at_any_moment_of_start_up_is_one_line_and_exit_130(tm
         folder = tmp_path / f"t{trial}"
         folder.mkdir()
         sig = signal.SIGTERM if trial % 4 == 3 else signal.SIGINT
+        # ~2 s of sampling after the start-up: most signals land before the end
+        # even when the kernels load from the cache in a fraction of a second.
         argv = [sys.executable, "-c", _ENTRY, "sample", str(DIPEPTIDE), "-o", "s.dcd",
-                "--steps", "400", "--stride", "100", "--no-progress"]  # fmt: skip
+                "--steps", "2000000", "--stride", "500000", "--no-progress"]  # fmt: skip
         proc = subprocess.Popen(argv, cwd=folder, stdout=subprocess.PIPE,
                                 stderr=subprocess.PIPE, text=True)  # fmt: skip
         assert proc.stdout.readline() == "started\n"

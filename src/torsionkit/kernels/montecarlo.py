@@ -35,7 +35,7 @@ import numpy as np
 from numba import njit, prange
 
 from torsionkit.kernels.dihedral import copy_frame
-from torsionkit.kernels.energy.bonded import delta_cmap
+from torsionkit.kernels.energy.bonded import delta_cmap_into
 from torsionkit.kernels.energy.crossing import (
     NO_STEP_TERMS,
     delta_axis_torsions,
@@ -277,6 +277,84 @@ def run_chunk(
     )  # fmt: skip
 
 
+# The one-torsion steps run in a kernel of their own, compiled without numba's
+# reference counting (_nrt=False: it allocates nothing). Each array view a step
+# takes (the moving atoms, the listed terms) otherwise costs an atomic incref and
+# decref; with the pair cache's two kernels they took ~20% of an MMFF94 step.
+@njit(cache=True, _nrt=False)
+def _fast_steps(
+    s, n_steps, stride, phase, beta, frame, trial, buffer, mask, rt, work, cmap_scratch,
+    quartets, moving, offsets, signs, comp_torsion, comp_coef, comp_offsets, move_cdf,
+    move_steps, randoms, move_attempts, move_accepts, hs, se, q, e_pairs, e_qq, e_sig, e_eps,
+    e_off, e_par, t_at, t_n, t_ph, t_k, c_at, c_map, c_co, c_sz, c_off, c_id, coulomb, p_form,
+    e_buf, e_pow, crossing, matrix, cols, after, cached, uncached, general, torsions, cmap,
+):  # fmt: skip
+    """Run steps s, s + 1, ... while each turns one torsion; return the first step not run.
+
+    It stops before a step of several torsions (left to `_run_chunk`'s general
+    path), after a step that ends a stride (a frame to store), or at `n_steps`.
+    """
+    x_tor, x_tor_off, x_exc, x_exc_off, ax_atoms, ax_sign, ax_coef, ax_off = crossing
+    while s < n_steps:
+        move = choose_move(move_cdf, randoms[s, 0])
+        theta = move_steps[move] * (2.0 * randoms[s, 1] - 1.0)
+        c = comp_offsets[move]
+        if general is not None and comp_offsets[move + 1] != c + 1:
+            return s
+        # One component (the common case): the energy change is read from
+        # the turned side in `buffer`, which is written back only on
+        # acceptance, so a rejection copies nothing.
+        t = comp_torsion[c]
+        n, cos_turn, sin_turn = _rotate_side(
+            frame, buffer, mask, rt, quartets, moving, offsets, signs, t, comp_coef[c] * theta
+        )
+        lo = offsets[t]
+        atoms = moving[lo : lo + n]
+        new = buffer[:n]
+        # The one place these terms are put together for one torsion's turn
+        # (tested step by step: tests/test_paircache.py).
+        slot = work[7]
+        for a in range(n):
+            slot[atoms[a]] = a
+        # The bonded terms crossing torsion t, listed once per chunk.
+        delta = delta_crossing_exceptions(
+            p_form, e_buf, e_pow, e_pairs, e_qq, e_sig, e_eps,
+            x_exc[x_exc_off[t] : x_exc_off[t + 1]], frame, mask, new, slot,
+        )  # fmt: skip
+        if torsions is not None and t_at.shape[0] > 0:
+            delta += delta_axis_torsions(ax_atoms, ax_sign, ax_coef, ax_off[t], ax_off[t + 1],
+                                         frame, cos_turn, sin_turn)  # fmt: skip
+            delta += delta_crossing_torsions(
+                t_at, t_n, t_ph, t_k, x_tor[x_tor_off[t] : x_tor_off[t + 1]],
+                frame, mask, new, slot,
+            )  # fmt: skip
+        if cmap is not None and c_at.shape[0] > 0:
+            delta += delta_cmap_into(c_at, c_map, c_co, c_sz, c_off, c_id,
+                                     frame, atoms, mask, new, slot, cmap_scratch)  # fmt: skip
+        if cached is not None:
+            delta += delta_pairs_cached(e_off, e_par, p_form, coulomb, e_buf, e_pow, frame,
+                                        atoms, mask, new, matrix, cols, after)  # fmt: skip
+        elif uncached is not None:
+            lj, el = delta_pairs_all(hs, se, q, e_off, e_par, frame, atoms, mask, new, work)
+            delta += lj + coulomb * el
+        move_attempts[move] += 1
+        if metropolis_accept(delta, beta, randoms[s, 2]):
+            move_accepts[move] += 1
+            if cached is not None:
+                accept_pairs(atoms, new, matrix, cols, after)
+            for a in range(n):
+                i = atoms[a]
+                for d in range(3):
+                    frame[i, d] = buffer[a, d]
+                    trial[i, d] = buffer[a, d]
+        for a in range(n):
+            mask[atoms[a]] = 0
+        s += 1
+        if (phase + s) % stride == 0:
+            return s
+    return s
+
+
 @njit(cache=True)
 def _run_chunk(
     params,
@@ -343,96 +421,47 @@ def _run_chunk(
     if cached is not None:
         matrix, cols = pair_cache(params, frame)
         after = np.empty((max_moving, cols.shape[1]), dtype=np.float64)
-    if fast is not None:
-        x_tor, x_tor_off, x_exc, x_exc_off, ax_atoms, ax_sign, ax_coef, ax_off = crossing
+    else:
+        matrix = cols = after = np.zeros((0, 0), dtype=np.float64)
+    cmap_scratch = np.empty((4, 4, 3), dtype=np.float64)
     n_out = 0
-    for s in range(randoms.shape[0]):
-        move = choose_move(move_cdf, randoms[s, 0])
-        theta = move_steps[move] * (2.0 * randoms[s, 1] - 1.0)
-        c = comp_offsets[move]
-        if fast is not None and (general is None or comp_offsets[move + 1] == c + 1):
-            # One component (the common case): the energy change is read
-            # from the turned side in `buffer`, which is written back only
-            # on acceptance, so a rejection copies nothing.
-            t = comp_torsion[c]
-            n, cos_turn, sin_turn = _rotate_side(
-                frame, buffer, mask, rt, quartets, moving, offsets, signs, t, comp_coef[c] * theta
-            )
-            lo = offsets[t]
-            atoms = moving[lo : lo + n]
-            new = buffer[:n]
-            # The one place these terms are put together for one torsion's turn
-            # (tested step by step: tests/test_paircache.py). Not a call of one
-            # routine: passing it the ~30 arrays (inlined or not) made a 38-atom
-            # ligand's step ~20% slower (measured; a reference count per array).
-            slot = work[7]
-            for a in range(n):
-                slot[atoms[a]] = a
-            # The bonded terms crossing torsion t, listed once per chunk.
-            delta = delta_crossing_exceptions(
-                p_form, e_buf, e_pow, e_pairs, e_qq, e_sig, e_eps,
-                x_exc[x_exc_off[t] : x_exc_off[t + 1]], frame, mask, new, slot,
+    s = 0
+    n_steps = randoms.shape[0]
+    while s < n_steps:
+        if fast is not None:
+            end = _fast_steps(
+                s, n_steps, stride, phase, beta, frame, trial, buffer, mask, rt, work,
+                cmap_scratch, quartets, moving, offsets, signs, comp_torsion, comp_coef,
+                comp_offsets, move_cdf, move_steps, randoms, move_attempts, move_accepts,
+                hs, se, q, e_pairs, e_qq, e_sig, e_eps, e_off, e_par, t_at, t_n, t_ph, t_k,
+                c_at, c_map, c_co, c_sz, c_off, c_id, coulomb, p_form, e_buf, e_pow, crossing,
+                matrix, cols, after, cached, uncached, general, torsions, cmap,
             )  # fmt: skip
-            if torsions is not None and t_at.shape[0] > 0:
-                delta += delta_axis_torsions(ax_atoms, ax_sign, ax_coef, ax_off[t], ax_off[t + 1],
-                                             frame, cos_turn, sin_turn)  # fmt: skip
-                delta += delta_crossing_torsions(
-                    t_at, t_n, t_ph, t_k, x_tor[x_tor_off[t] : x_tor_off[t + 1]],
-                    frame, mask, new, slot,
-                )  # fmt: skip
-            if cmap is not None and c_at.shape[0] > 0:
-                delta += delta_cmap(c_at, c_map, c_co, c_sz, c_off, c_id,
-                                    frame, atoms, mask, new, slot)  # fmt: skip
-            if cached is not None:
-                delta += delta_pairs_cached(e_off, e_par, p_form, coulomb, e_buf, e_pow, frame,
-                                            atoms, mask, new, matrix, cols, after)  # fmt: skip
-            elif uncached is not None:
-                lj, el = delta_pairs_all(hs, se, q, e_off, e_par, frame, atoms, mask, new, work)
-                delta += lj + coulomb * el
-            move_attempts[move] += 1
-            if metropolis_accept(delta, beta, randoms[s, 2]):
-                move_accepts[move] += 1
-                if cached is not None:
-                    accept_pairs(atoms, new, matrix, cols, after)
-                for a in range(n):
-                    i = atoms[a]
-                    for d in range(3):
-                        frame[i, d] = buffer[a, d]
-                        trial[i, d] = buffer[a, d]
-            for a in range(n):
-                mask[atoms[a]] = 0
-        elif general is not None:
-            delta = try_move(
-                form,
-                params,
-                trial,
-                buffer,
-                mask,
-                rt,
-                quartets,
-                moving,
-                offsets,
-                signs,
-                comp_torsion,
-                comp_coef,
-                comp_offsets,
-                move,
-                theta,
-                work,
-            )
-            move_attempts[move] += 1
-            if metropolis_accept(delta, beta, randoms[s, 2]):
-                move_accepts[move] += 1
-                sync(trial, frame, moving, offsets, comp_torsion, comp_offsets, move)
-                if cached is not None:
-                    for k in range(comp_offsets[move], comp_offsets[move + 1]):
-                        t = comp_torsion[k]
-                        atoms = moving[offsets[t] : offsets[t + 1]]
-                        refresh_rows(e_off, e_par, p_form, coulomb, e_buf, e_pow,
-                                     frame, atoms, matrix, cols)  # fmt: skip
-            else:
-                sync(frame, trial, moving, offsets, comp_torsion, comp_offsets, move)
-        if (phase + s + 1) % stride == 0:
+        else:
+            end = s
+        if end == s:
+            # Step s moves several torsions at once (or there is no fast path).
+            end = s + 1
+            if general is not None:
+                move = choose_move(move_cdf, randoms[s, 0])
+                theta = move_steps[move] * (2.0 * randoms[s, 1] - 1.0)
+                delta = try_move(form, params, trial, buffer, mask, rt, quartets, moving,
+                                 offsets, signs, comp_torsion, comp_coef, comp_offsets, move,
+                                 theta, work)  # fmt: skip
+                move_attempts[move] += 1
+                if metropolis_accept(delta, beta, randoms[s, 2]):
+                    move_accepts[move] += 1
+                    sync(trial, frame, moving, offsets, comp_torsion, comp_offsets, move)
+                    if cached is not None:
+                        for k in range(comp_offsets[move], comp_offsets[move + 1]):
+                            t = comp_torsion[k]
+                            atoms = moving[offsets[t] : offsets[t + 1]]
+                            refresh_rows(e_off, e_par, p_form, coulomb, e_buf, e_pow,
+                                         frame, atoms, matrix, cols)  # fmt: skip
+                else:
+                    sync(frame, trial, moving, offsets, comp_torsion, comp_offsets, move)
+        s = end
+        if (phase + s) % stride == 0:
             # Element by element: a slice assignment would compile numba's
             # shape-mismatch message (string formatting), seconds on a first run.
             copy_frame(frame, out_xyz[n_out])

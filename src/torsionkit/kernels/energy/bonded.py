@@ -28,6 +28,7 @@ __all__ = [
     "cos_sin_before_after",
     "cos_sin_dihedral",
     "delta_cmap",
+    "delta_cmap_into",
     "delta_exceptions",
     "delta_torsions",
     "dihedral_angle",
@@ -342,11 +343,17 @@ def _quartet(frame, moving_mask, slot, new_xyz, atoms, t, col, p0, p1):
 def delta_cmap(cmap_atoms, cmap_map, coeff, cmap_size, cmap_offsets, cmap_ids,
                 frame, moving, moving_mask, new_xyz, slot):  # fmt: skip
     """Change of the CMAP terms that straddle the moving set."""
+    scratch = np.empty((4, 4, 3), dtype=np.float64)
+    return delta_cmap_into(cmap_atoms, cmap_map, coeff, cmap_size, cmap_offsets, cmap_ids,
+                           frame, moving, moving_mask, new_xyz, slot, scratch)  # fmt: skip
+
+
+@njit(cache=True)
+def delta_cmap_into(cmap_atoms, cmap_map, coeff, cmap_size, cmap_offsets, cmap_ids,
+                    frame, moving, moving_mask, new_xyz, slot, scratch):  # fmt: skip
+    """`delta_cmap` with the caller's scratch (4, 4, 3) float64: it allocates nothing."""
     delta = 0.0
-    p0 = np.empty((4, 3), dtype=np.float64)
-    p1 = np.empty((4, 3), dtype=np.float64)
-    q0 = np.empty((4, 3), dtype=np.float64)
-    q1 = np.empty((4, 3), dtype=np.float64)
+    p0, p1, q0, q1 = scratch[0], scratch[1], scratch[2], scratch[3]
     for m in range(moving.shape[0]):
         a = moving[m]
         for r in range(cmap_offsets[a], cmap_offsets[a + 1]):
