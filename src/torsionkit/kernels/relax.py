@@ -74,10 +74,13 @@ from torsionkit.kernels.rotation import axis_rt, axis_rt_into
 __all__ = [
     "NO_TRIAL_TERMS",
     "descend",
+    "descend_frames",
+    "descend_from",
     "relax_frame",
     "relax_frames",
     "splitmix64",
     "trial_terms",
+    "turn_torsions",
     "uniform",
 ]
 
@@ -263,7 +266,7 @@ def _fd_gradient(params, frame, quartets, moving, offsets, mask, scratch, work, 
 
 
 @njit(cache=True)
-def _turn_all(frame, quartets, moving, offsets, turns, out):
+def turn_torsions(frame, quartets, moving, offsets, turns, out):
     """out = frame with torsion t turned by turns[t] (radians), one torsion after another."""
     copy_frame(frame, out)
     rt = np.empty(12, dtype=np.float64)
@@ -294,6 +297,16 @@ def _reset(hess, scale):
 
 @njit(cache=True)
 def descend(params, frame, quartets, moving, offsets, max_steps):
+    """Quasi-Newton descent of one frame from a scaled identity: see `descend_from`."""
+    n_torsions = quartets.shape[0]
+    hess = np.empty((n_torsions, n_torsions), dtype=np.float64)
+    return descend_from(
+        params, frame, quartets, moving, offsets, max_steps, hess, False, _GRADIENT_TOLERANCE
+    )
+
+
+@njit(cache=True)
+def descend_from(params, frame, quartets, moving, offsets, max_steps, hess, warm, tolerance):
     """Quasi-Newton descent of one frame (N, 3) float64 in place; returns its energy.
 
     BFGS on the turns of the torsions (the dihedral angles up to sign: turning
@@ -325,7 +338,6 @@ def descend(params, frame, quartets, moving, offsets, max_steps):
     step = np.empty(n_torsions, dtype=np.float64)
     change = np.empty(n_torsions, dtype=np.float64)
     hv = np.empty(n_torsions, dtype=np.float64)
-    hess = np.empty((n_torsions, n_torsions), dtype=np.float64)
     analytic = analytic_gradient_supported(params)
     # With the analytic gradient a trial point's energy and Cartesian gradient
     # come from one pass (`trial_cartesian`); an accepted point keeps both.
@@ -337,13 +349,14 @@ def descend(params, frame, quartets, moving, offsets, max_steps):
     else:
         energy = total_energy(params, frame)
         _fd_gradient(params, frame, quartets, moving, offsets, mask, scratch, work, grad)
-    fresh = True  # hess is a scaled identity
-    _reset(hess, 1.0)
+    fresh = not warm  # hess is a scaled identity
+    if fresh:
+        _reset(hess, 1.0)
     for _ in range(max_steps):
         largest = 0.0
         for t in range(n_torsions):
             largest = max(largest, abs(grad[t]))
-        if largest < _GRADIENT_TOLERANCE:
+        if largest < tolerance:
             break
         slope = 0.0
         for t in range(n_torsions):
@@ -366,7 +379,7 @@ def descend(params, frame, quartets, moving, offsets, max_steps):
         for _h in range(_MAX_HALVINGS):
             for t in range(n_torsions):
                 step[t] = alpha * direction[t]
-            _turn_all(frame, quartets, moving, offsets, step, trial)
+            turn_torsions(frame, quartets, moving, offsets, step, trial)
             if analytic:
                 trial_energy = cartesian_gradient(params, trial, trial_cartesian)
             else:
@@ -583,4 +596,43 @@ def relax_frames(
             for future in futures:
                 future.cancel()
             raise
+    return energies
+
+
+def descend_frames(params, xyz, quartets, moving, offsets, held_quartets, held_moving,
+                   held_offsets, held_signs, held_values, max_steps, hess, warm,
+                   tolerance=_GRADIENT_TOLERANCE):  # fmt: skip
+    """Descend every frame of xyz (F, N, 3) float64 in place with the held torsions set.
+
+    As :func:`relax_frames` with no annealing, each frame's descent
+    (:func:`descend_from`) starting from its inverse Hessian `hess[f]` (F, T, T)
+    where `warm[f]` (else a scaled identity); `hess` ends as the descents' last
+    inverse Hessians. Returns the energies (F,) kJ/mol.
+    """
+    with numba.parallel_chunksize(1):
+        return _descend_frames(
+            params, xyz, quartets, moving, offsets, held_quartets, held_moving, held_offsets,
+            held_signs, held_values, max_steps, hess, warm, tolerance,
+        )  # fmt: skip
+
+
+@njit(cache=True, parallel=True)
+def _descend_frames(params, xyz, quartets, moving, offsets, held_quartets, held_moving,
+                    held_offsets, held_signs, held_values, max_steps, hess, warm,
+                    tolerance):  # fmt: skip
+    """`descend_frames` compiled."""
+    n_frames = xyz.shape[0]
+    energies = np.empty(n_frames, dtype=np.float64)
+    for f in prange(n_frames):
+        frame = xyz[f]
+        torsion_moves(
+            frame, held_quartets, held_moving, held_offsets, held_signs, held_values[f], False
+        )
+        descend_from(
+            params, frame, quartets, moving, offsets, max_steps, hess[f], warm[f], tolerance
+        )
+        torsion_moves(
+            frame, held_quartets, held_moving, held_offsets, held_signs, held_values[f], False
+        )
+        energies[f] = total_energy(params, frame)
     return energies

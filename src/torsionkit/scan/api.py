@@ -27,27 +27,17 @@ import numba
 import numpy as np
 
 from torsionkit._validation import as_finite_scalar, as_quartets, describe, ensure_finite
-from torsionkit.constants import MOLAR_GAS_CONSTANT
 from torsionkit.errors import InputError, InputTypeError
 from torsionkit.kernels import dihedral as _dihedral
-from torsionkit.kernels import gradient as _gradient
-from torsionkit.kernels import relax as _relax
 from torsionkit.kernels import rigidscan as _rigidscan
 from torsionkit.scan.grid import MAX_GRID_POINTS, grid_neighbors, grid_points, scan_grid
+from torsionkit.scan.relaxed import WAVEFRONT_TOLERANCE, wavefront
 from torsionkit.scan.result import ScanResult
 from torsionkit.scan.terms import MAX_GROUPED_ATOMS, rigid_terms
 from torsionkit.seeding import as_generator
 from torsionkit.topology import TorsionSet
 
 __all__ = ["MAX_GRID_POINTS", "MAX_GROUPED_ATOMS", "WAVEFRONT_TOLERANCE", "ScanResult", "scan"]
-
-#: A wavefront relaxation replaces a grid point only if it is lower by more than this (kJ/mol).
-WAVEFRONT_TOLERANCE = 1e-3
-
-# The cap on quasi-Newton steps per relaxation: the 140-atom peptide's 42
-# torsions converge in ~150-300 steps from an annealed start.
-RELAX_DESCENT_STEPS = 500
-
 
 # A rigid scan runs on threads only above this much work (grid points x atoms^2,
 # a few ns each, so ~10 ms on one thread): below it a parallel launch saves at
@@ -142,10 +132,6 @@ def _one_frame(frame) -> md.Trajectory:
             f"frame must hold exactly one frame, got {frame.n_frames}; pass traj[i] to pick one"
         )
     return frame
-
-
-def _seeds(rng: np.random.Generator, n: int) -> np.ndarray:
-    return rng.integers(0, np.iinfo(np.int64).max, size=n, dtype=np.int64).astype(np.uint64)
 
 
 def _trajectory(template: md.Trajectory, xyz: np.ndarray) -> md.Trajectory:
@@ -359,7 +345,7 @@ def scan(
     _dihedral.torsion_moves_frames(
         rigid, scanned.quartets, scanned.moving, scanned.offsets, scanned.signs, radians, False
     )
-    xyz = _wavefront(
+    xyz = wavefront(
         forcefield.kernel_params(),
         rigid,
         radians,
@@ -466,98 +452,3 @@ def _rigid(forcefield, base, scanned, radians, axes, out):
         params, base, scanned.quartets, scanned.moving, scanned.offsets, scanned.signs, radians,
         grouped.groups, grouped.terms, out,
     )  # fmt: skip
-
-
-def _propagate(run, radians, xyz, energies, active, neighbors, sweeps, limit, max_iterations, info):
-    """Re-relax the neighbours of the `active` points from their conformations.
-
-    A point takes a neighbour's relaxation (``run`` with `sweeps` annealing
-    sweeps) if it is lower by WAVEFRONT_TOLERANCE; the points that improved are
-    the next round's sources. `xyz` and `energies` are updated in place.
-    Returns whether it converged within `max_iterations`.
-    """
-    for _ in range(max_iterations):
-        if limit is not None:
-            active = active[energies[active] - energies.min() <= limit]
-        sources, targets = [], []
-        for q in active:
-            for p in neighbors[q]:
-                if p >= 0:
-                    sources.append(q)
-                    targets.append(p)
-        if not targets:
-            return True
-        sources = np.asarray(sources)
-        targets = np.asarray(targets)
-        trial = xyz[sources].copy()
-        trial_energies = run(trial, np.ascontiguousarray(radians[targets]), sweeps)
-        info["n_relaxations"] += len(targets)
-        info["n_iterations"] += 1
-        improved = set()
-        for n in np.argsort(trial_energies, kind="stable"):
-            p = targets[n]
-            if trial_energies[n] < energies[p] - WAVEFRONT_TOLERANCE:
-                energies[p] = trial_energies[n]
-                xyz[p] = trial[n]
-                improved.add(int(p))
-        active = np.asarray(sorted(improved), dtype=np.int64)
-        if active.size == 0:
-            return True
-    return False
-
-
-def _wavefront(
-    params, rigid, radians, scanned, relaxed, neighbors, rng, n_sweeps, max_iterations, limit, info
-):
-    """Relax every grid point, then propagate better conformations to neighbours.
-
-    Returns the relaxed coordinates (G, N, 3) float64; fills ``info``.
-    """
-    kt_hot = MOLAR_GAS_CONSTANT * 600.0
-    kt_cold = MOLAR_GAS_CONSTANT * 10.0
-    step_hot, step_cold = np.deg2rad(60.0), np.deg2rad(5.0)
-    if _gradient.analytic_gradient_supported(params):
-        # No pattern search: from the annealed best the quasi-Newton descent
-        # reaches the same basin bottoms as a pattern search to 1 degree followed
-        # by it, in ~40% less time; a search to 0.1 degree stops ~2 kJ/mol above.
-        greedy_step, greedy_min, descent = 0.0, 1.0, RELAX_DESCENT_STEPS
-    else:
-        # Gradients by differences (cutoffs, CMAP) cost 2 trials per torsion and
-        # step: there the pattern search to 0.1 degree is cheaper (measured on
-        # MMFF94 before its analytic gradient: 0.56 s against 0.75 s CPU).
-        greedy_step, greedy_min, descent = np.deg2rad(10.0), np.deg2rad(0.1), 0
-
-    def run(xyz, values, sweeps=n_sweeps):
-        return _relax.relax_frames(
-            params, xyz, relaxed.quartets, relaxed.moving, relaxed.offsets,
-            scanned.quartets, scanned.moving, scanned.offsets, scanned.signs, values,
-            sweeps, kt_hot, kt_cold, step_hot, step_cold, greedy_step, greedy_min, descent,
-            _seeds(rng, xyz.shape[0]),
-        )  # fmt: skip
-
-    xyz = rigid.copy()
-    energies = run(xyz, radians)
-    info["n_relaxations"] = xyz.shape[0]
-    if len(relaxed) == 0:
-        return xyz
-    # The annealing may leave the basin of the rigid start for a higher one: each
-    # point also gets the bottom of its own basin (one descent, no annealing), so
-    # it ends no higher than a local minimisation from its rigid conformation.
-    local = rigid.copy()
-    local_energies = run(local, radians, 0)
-    info["n_relaxations"] += local.shape[0]
-    lower = local_energies < energies
-    xyz[lower] = local[lower]
-    energies[lower] = local_energies[lower]
-    everything = np.arange(xyz.shape[0])
-    annealed = _propagate(
-        run, radians, xyz, energies, everything, neighbors, n_sweeps, limit, max_iterations, info
-    )
-    # Warm starts: each point also descends (no annealing) from its neighbours'
-    # relaxed conformations, until nothing improves. The annealed candidates
-    # stay in the set, so this only lowers points (measured: by up to 7 kJ/mol).
-    warm = _propagate(
-        run, radians, xyz, energies, everything, neighbors, 0, limit, max_iterations, info
-    )
-    info["converged"] = annealed and warm
-    return xyz

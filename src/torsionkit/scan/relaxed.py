@@ -1,0 +1,269 @@
+"""The search of a relaxed scan: relaxations of every grid point and wavefront propagation.
+
+Every grid point holds its scanned torsions at the grid values; the other
+torsions are optimised (:mod:`torsionkit.kernels.relax`). Two searches, by
+the force field:
+
+- With analytic gradients (LJ + Coulomb or MMFF94's forms, no cutoff, no
+  CMAP: the descent is cheap), a **basin-hopping wavefront**
+  (:func:`hopping_wavefront`): each point is annealed from its rigid
+  conformation and descended (quasi-Newton), and descended once from the
+  rigid conformation itself, keeping the lower; the wavefront then
+  propagates by descents only (each point descends from its neighbours'
+  minima with its own scanned angles, until no point gets lower); then
+  `HOP_ROUNDS` rounds of basin hopping: every point turns `HOP_TORSIONS`
+  random relaxed torsions of its own minimum by a uniform angle in
+  (-180, 180) degrees and descends; a lower minimum replaces the point's
+  and is propagated to its neighbours as above. Each descent starts from the
+  inverse Hessian of the minimum it starts from (its own, or the
+  neighbour's), which takes 2.5-3x fewer steps than the scaled identity
+  when one or two torsions moved.
+- Otherwise (gradients by differences: cutoffs, CMAP), the annealed
+  wavefront of TorsionDrive (:func:`annealed_wavefront`): each point is
+  annealed and searched (pattern search), neighbours' relaxed conformations
+  seed it again (annealed) until none gets lower, then once more without
+  annealing.
+
+Either way a point only ever takes a lower conformation (by more than
+WAVEFRONT_TOLERANCE), so it ends at or below its rigid start and at or below
+the local minimum from each neighbour's final conformation. The randomness
+(annealing streams, hop turns) comes from the caller's Generator in a fixed
+order, so the result does not depend on the threads. Angles in radians,
+energies kJ/mol; nothing is validated here.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from torsionkit.constants import MOLAR_GAS_CONSTANT
+from torsionkit.kernels import gradient as _gradient
+from torsionkit.kernels import relax as _relax
+
+__all__ = [
+    "HOP_ROUNDS",
+    "HOP_TORSIONS",
+    "RELAX_DESCENT_STEPS",
+    "WAVEFRONT_TOLERANCE",
+    "annealed_wavefront",
+    "hopping_wavefront",
+    "wavefront",
+]
+
+#: A wavefront relaxation replaces a grid point only if it is lower by more than this (kJ/mol).
+WAVEFRONT_TOLERANCE = 1e-3
+
+# The cap on quasi-Newton steps per descent: the 140-atom peptide's 42
+# torsions converge in ~150-300 steps from a rigid or annealed start.
+RELAX_DESCENT_STEPS = 500
+
+#: Rounds of basin hopping (one hop per grid point each, then propagation).
+HOP_ROUNDS = 8
+
+#: Torsions a hop turns (at most all the relaxed ones).
+HOP_TORSIONS = 2
+
+_KT_HOT = MOLAR_GAS_CONSTANT * 600.0
+_KT_COLD = MOLAR_GAS_CONSTANT * 10.0
+_STEP_HOT, _STEP_COLD = np.deg2rad(60.0), np.deg2rad(5.0)
+
+
+def _seeds(rng: np.random.Generator, n: int) -> np.ndarray:
+    return rng.integers(0, np.iinfo(np.int64).max, size=n, dtype=np.int64).astype(np.uint64)
+
+
+def wavefront(
+    params, rigid, radians, scanned, relaxed, neighbors, rng, n_sweeps, max_iterations, limit, info
+):
+    """Relax every grid point of `rigid` (G, N, 3) float64; returns the relaxed copy.
+
+    `radians` (G, H) the scanned angles, `scanned`/`relaxed` TorsionSets,
+    `neighbors` (G, K) grid neighbours (-1: none), `limit` the energy upper
+    limit or None. Fills ``info`` (n_relaxations, n_iterations, converged).
+    """
+    search = (
+        hopping_wavefront if _gradient.analytic_gradient_supported(params) else annealed_wavefront
+    )
+    return search(
+        params, rigid, radians, scanned, relaxed, neighbors, rng, n_sweeps, max_iterations,
+        limit, info,
+    )  # fmt: skip
+
+
+def _sources(active, neighbors, energies, limit):
+    """(sources, targets) of one wavefront round from the `active` points."""
+    if limit is not None:
+        active = active[energies[active] - energies.min() <= limit]
+    sources, targets = [], []
+    for q in active:
+        for p in neighbors[q]:
+            if p >= 0:
+                sources.append(q)
+                targets.append(p)
+    return np.asarray(sources, dtype=np.int64), np.asarray(targets, dtype=np.int64)
+
+
+def _take_lower(xyz, energies, trial, trial_energies, targets, hess=None, trial_hess=None):
+    """Points of `targets` whose trial is lower by WAVEFRONT_TOLERANCE take it (lowest first).
+
+    Returns the improved points, sorted (int64).
+    """
+    improved = set()
+    for n in np.argsort(trial_energies, kind="stable"):
+        p = targets[n]
+        if trial_energies[n] < energies[p] - WAVEFRONT_TOLERANCE:
+            energies[p] = trial_energies[n]
+            xyz[p] = trial[n]
+            if hess is not None:
+                hess[p] = trial_hess[n]
+            improved.add(int(p))
+    return np.asarray(sorted(improved), dtype=np.int64)
+
+
+def hopping_wavefront(
+    params, rigid, radians, scanned, relaxed, neighbors, rng, n_sweeps, max_iterations, limit, info
+):
+    """The basin-hopping wavefront (module notes); same arguments as :func:`wavefront`."""
+    n_points = rigid.shape[0]
+    n_torsions = len(relaxed)
+    held = (scanned.quartets, scanned.moving, scanned.offsets, scanned.signs)
+    xyz = rigid.copy()
+    if n_torsions == 0:
+        info["n_relaxations"] = n_points
+        return xyz
+    torsions = (relaxed.quartets, relaxed.moving, relaxed.offsets)
+
+    def descend(frames, values, hess, warm):
+        info["n_relaxations"] += frames.shape[0]
+        return _relax.descend_frames(
+            params, frames, *torsions, *held, np.ascontiguousarray(values),
+            RELAX_DESCENT_STEPS, hess, warm,
+        )  # fmt: skip
+
+    hess = np.zeros((n_points, n_torsions, n_torsions))
+    cold = np.zeros(n_points, dtype=np.bool_)
+    # Each point: annealed from its rigid conformation, then descended; and
+    # descended from the rigid conformation itself (so it ends no higher than
+    # a local minimisation from there). The lower of the two is kept.
+    if n_sweeps > 0:
+        _relax.relax_frames(
+            params, xyz, *torsions, *held, radians, n_sweeps, _KT_HOT, _KT_COLD, _STEP_HOT,
+            _STEP_COLD, 0.0, 1.0, 0, _seeds(rng, n_points),
+        )  # fmt: skip
+        info["n_relaxations"] += n_points
+    energies = descend(xyz, radians, hess, cold)
+    if n_sweeps > 0:
+        local = rigid.copy()
+        local_hess = np.zeros_like(hess)
+        local_energies = descend(local, radians, local_hess, cold)
+        lower = local_energies < energies
+        xyz[lower] = local[lower]
+        hess[lower] = local_hess[lower]
+        energies[lower] = local_energies[lower]
+
+    def propagate(active):
+        """Descents from the active points' minima into their neighbours, until none improves.
+
+        Returns False if `max_iterations` rounds did not settle it.
+        """
+        for _ in range(max_iterations):
+            sources, targets = _sources(active, neighbors, energies, limit)
+            if targets.size == 0:
+                return True
+            info["n_iterations"] += 1
+            trial = xyz[sources].copy()
+            trial_hess = hess[sources].copy()
+            trial_energies = descend(
+                trial, radians[targets], trial_hess, np.ones(targets.size, dtype=np.bool_)
+            )
+            active = _take_lower(xyz, energies, trial, trial_energies, targets, hess, trial_hess)
+        return active.size == 0
+
+    converged = propagate(np.arange(n_points))
+    n_turned = min(HOP_TORSIONS, n_torsions)
+    turns = np.zeros(n_torsions)
+    for _ in range(HOP_ROUNDS):
+        # Every point (within the energy limit) hops from its own minimum:
+        # n_turned distinct torsions, each by a uniform turn in (-pi, pi).
+        hoppers = np.arange(n_points)
+        if limit is not None:
+            hoppers = hoppers[energies - energies.min() <= limit]
+        trial = np.empty((hoppers.size, *xyz.shape[1:]))
+        for n, g in enumerate(hoppers):
+            picked = rng.choice(n_torsions, n_turned, replace=False)
+            turns[:] = 0.0
+            turns[picked] = rng.uniform(-np.pi, np.pi, n_turned)
+            _relax.turn_torsions(xyz[g], *torsions, turns, trial[n])
+        trial_hess = hess[hoppers]
+        trial_energies = descend(
+            trial, radians[hoppers], trial_hess, np.ones(hoppers.size, dtype=np.bool_)
+        )
+        improved = _take_lower(xyz, energies, trial, trial_energies, hoppers, hess, trial_hess)
+        converged = propagate(improved) and converged
+    info["converged"] = converged
+    return xyz
+
+
+def _propagate(run, radians, xyz, energies, active, neighbors, sweeps, limit, max_iterations, info):
+    """Re-relax the neighbours of the `active` points from their conformations.
+
+    A point takes a neighbour's relaxation (``run`` with `sweeps` annealing
+    sweeps) if it is lower by WAVEFRONT_TOLERANCE; the points that improved are
+    the next round's sources. `xyz` and `energies` are updated in place.
+    Returns whether it converged within `max_iterations`.
+    """
+    for _ in range(max_iterations):
+        sources, targets = _sources(active, neighbors, energies, limit)
+        if targets.size == 0:
+            return True
+        trial = xyz[sources].copy()
+        trial_energies = run(trial, np.ascontiguousarray(radians[targets]), sweeps)
+        info["n_relaxations"] += len(targets)
+        info["n_iterations"] += 1
+        active = _take_lower(xyz, energies, trial, trial_energies, targets)
+        if active.size == 0:
+            return True
+    return False
+
+
+def annealed_wavefront(
+    params, rigid, radians, scanned, relaxed, neighbors, rng, n_sweeps, max_iterations, limit, info
+):
+    """TorsionDrive's annealed wavefront (module notes); same arguments as :func:`wavefront`."""
+    # Gradients by differences (cutoffs, CMAP) cost 2 trials per torsion and
+    # step: there the pattern search to 0.1 degree is cheaper than the descent
+    # (measured on MMFF94 before its analytic gradient: 0.56 s against 0.75 s CPU).
+    greedy_step, greedy_min, descent = np.deg2rad(10.0), np.deg2rad(0.1), 0
+
+    def run(xyz, values, sweeps=n_sweeps):
+        return _relax.relax_frames(
+            params, xyz, relaxed.quartets, relaxed.moving, relaxed.offsets,
+            scanned.quartets, scanned.moving, scanned.offsets, scanned.signs, values,
+            sweeps, _KT_HOT, _KT_COLD, _STEP_HOT, _STEP_COLD, greedy_step, greedy_min, descent,
+            _seeds(rng, xyz.shape[0]),
+        )  # fmt: skip
+
+    xyz = rigid.copy()
+    energies = run(xyz, radians)
+    info["n_relaxations"] = xyz.shape[0]
+    if len(relaxed) == 0:
+        return xyz
+    # The annealing may leave the basin of the rigid start for a higher one: each
+    # point also gets the bottom of its own basin (no annealing).
+    local = rigid.copy()
+    local_energies = run(local, radians, 0)
+    info["n_relaxations"] += local.shape[0]
+    lower = local_energies < energies
+    xyz[lower] = local[lower]
+    energies[lower] = local_energies[lower]
+    everything = np.arange(xyz.shape[0])
+    annealed = _propagate(
+        run, radians, xyz, energies, everything, neighbors, n_sweeps, limit, max_iterations, info
+    )
+    # Warm starts: each point also searches (no annealing) from its neighbours'
+    # relaxed conformations, until nothing improves.
+    warm = _propagate(
+        run, radians, xyz, energies, everything, neighbors, 0, limit, max_iterations, info
+    )
+    info["converged"] = annealed and warm
+    return xyz
