@@ -701,30 +701,61 @@ def atorvastatin():
     return traj, mol, mol.rotatable_torsions(exclude_hydrogen_rotors=True)
 
 
-def test_warm_starts_only_lower_relaxed_points(atorvastatin, monkeypatch):
-    """Each point is at or below the scan without the descent-only wavefront, same seed."""
-    from torsionkit.scan import api
+def test_basin_hops_only_lower_relaxed_points(atorvastatin, monkeypatch):
+    """Each point is at or below the scan without basin hopping, same seed."""
+    from torsionkit.scan import relaxed
 
     traj, mol, rotors = atorvastatin
     ff = tk.ForceField.steric(mol)
-    propagate = api._propagate
-
-    def annealed_only(run, radians, xyz, energies, active, neighbors, sweeps, *rest):
-        if sweeps == 0:
-            return True
-        return propagate(run, radians, xyz, energies, active, neighbors, sweeps, *rest)
-
     lowered = 0
     for seed in (0, 1):
         kwargs = dict(spacing=30, forcefield=ff, molecule=mol, relax=True, seed=seed)
-        warm = tk.scan(traj, rotors[0], **kwargs)
+        hopped = tk.scan(traj, rotors[0], **kwargs)
         with monkeypatch.context() as patch:
-            patch.setattr(api, "_propagate", annealed_only)
-            annealed = tk.scan(traj, rotors[0], **kwargs)
-        assert np.all(warm.energies <= annealed.energies), (seed, warm.energies - annealed.energies)
-        assert warm.info["n_relaxations"] > annealed.info["n_relaxations"]
-        lowered += int(np.sum(warm.energies < annealed.energies - 1e-3))
-    assert lowered >= 2  # the neighbours' basins are found where annealing missed them
+            patch.setattr(relaxed, "HOP_ROUNDS", 0)
+            plain = tk.scan(traj, rotors[0], **kwargs)
+        assert np.all(hopped.energies <= plain.energies), (seed, hopped.energies - plain.energies)
+        assert hopped.info["n_relaxations"] > plain.info["n_relaxations"]
+        assert hopped.info["converged"] and plain.info["converged"]
+        lowered += int(np.sum(hopped.energies < plain.energies - 1e-3))
+    assert lowered >= 2  # the hops find basins the first relaxations and the wavefront missed
+
+
+def test_descent_from_its_own_minimum_hessian_stays_there(dipeptide, amber):
+    """A warm descent (the inverse Hessian of the minimum) from that minimum does not move."""
+    traj, mol, _, _ = dipeptide
+    others = _relaxed_set(mol, held=())
+    params = amber.kernel_params()
+    frame = traj.xyz[0].astype(np.float64)
+    n = len(others)
+    hess = np.empty((n, n))
+    q, m, o = others.quartets, others.moving, others.offsets
+    energy = krelax.descend_from(params, frame, q, m, o, 500, hess, False, 1e-2, 0, np.inf)
+    assert np.all(np.isfinite(hess)) and np.allclose(hess, hess.T, atol=1e-9)
+    again = frame.copy()
+    assert (
+        krelax.descend_from(params, again, q, m, o, 500, hess.copy(), True, 1e-2, 0, np.inf)
+        <= energy
+    )
+    np.testing.assert_allclose(again, frame, atol=1e-6)
+    # Turned away from it, the warm descent comes back no higher than the cold one.
+    turns = np.zeros(n)
+    turns[0] = 2.0
+    start = np.empty_like(frame)
+    krelax.turn_torsions(frame, q, m, o, turns, start)
+    warm, cold = start.copy(), start.copy()
+    e_warm = krelax.descend_from(params, warm, q, m, o, 500, hess.copy(), True, 1e-2, 0, np.inf)
+    e_cold = krelax.descend(params, cold, q, m, o, 500)
+    assert e_warm <= amber.energy(start)[0] and e_cold <= amber.energy(start)[0]
+    np.testing.assert_allclose(e_warm, amber.energy(warm)[0], rtol=1e-12, atol=1e-9)
+    # Abandoned at step 2 (ceiling below any energy): the descent capped at 2 steps.
+    capped, abandoned = start.copy(), start.copy()
+    e_capped = krelax.descend_from(params, capped, q, m, o, 2, hess.copy(), True, 1e-2, 0, np.inf)
+    e_abandoned = krelax.descend_from(
+        params, abandoned, q, m, o, 500, hess.copy(), True, 1e-2, 2, -np.inf
+    )
+    assert e_abandoned == e_capped
+    np.testing.assert_array_equal(abandoned, capped)
 
 
 @pytest.fixture(scope="module")

@@ -297,16 +297,23 @@ def _reset(hess, scale):
 
 @njit(cache=True)
 def descend(params, frame, quartets, moving, offsets, max_steps):
-    """Quasi-Newton descent of one frame from a scaled identity: see `descend_from`."""
+    """Quasi-Newton descent of one frame (N, 3) float64 in place; returns its energy.
+
+    :func:`descend_from` from a scaled identity, to the gradient tolerance
+    (0.01 kJ/mol/rad), never abandoned.
+    """
     n_torsions = quartets.shape[0]
     hess = np.empty((n_torsions, n_torsions), dtype=np.float64)
     return descend_from(
-        params, frame, quartets, moving, offsets, max_steps, hess, False, _GRADIENT_TOLERANCE
-    )
+        params, frame, quartets, moving, offsets, max_steps, hess, False, _GRADIENT_TOLERANCE,
+        0, np.inf,
+    )  # fmt: skip
 
 
 @njit(cache=True)
-def descend_from(params, frame, quartets, moving, offsets, max_steps, hess, warm, tolerance):
+def descend_from(
+    params, frame, quartets, moving, offsets, max_steps, hess, warm, tolerance, check, ceiling
+):
     """Quasi-Newton descent of one frame (N, 3) float64 in place; returns its energy.
 
     BFGS on the turns of the torsions (the dihedral angles up to sign: turning
@@ -321,6 +328,12 @@ def descend_from(params, frame, quartets, moving, offsets, max_steps, hess, warm
     the update; a direction that is not downhill, or a line search that
     fails, restarts from steepest descent once. At most `max_steps` steps; the
     energy never rises.
+
+    `hess` (T, T) is the inverse Hessian: the start if `warm` (e.g. that of the
+    minimum the frame was turned away from), else reset to a scaled identity;
+    it ends as the last one. The descent stops when no torsion's gradient
+    exceeds `tolerance` (kJ/mol/rad), and is abandoned at step `check` if the
+    energy is still above `ceiling` (kJ/mol; `np.inf`: never).
     """
     n_torsions = quartets.shape[0]
     if n_torsions == 0 or max_steps <= 0:
@@ -352,7 +365,9 @@ def descend_from(params, frame, quartets, moving, offsets, max_steps, hess, warm
     fresh = not warm  # hess is a scaled identity
     if fresh:
         _reset(hess, 1.0)
-    for _ in range(max_steps):
+    for n_steps in range(max_steps):
+        if n_steps == check and energy > ceiling:
+            break
         largest = 0.0
         for t in range(n_torsions):
             largest = max(largest, abs(grad[t]))
@@ -601,25 +616,31 @@ def relax_frames(
 
 def descend_frames(params, xyz, quartets, moving, offsets, held_quartets, held_moving,
                    held_offsets, held_signs, held_values, max_steps, hess, warm,
-                   tolerance=_GRADIENT_TOLERANCE):  # fmt: skip
+                   ceilings=None, check=0, tolerance=_GRADIENT_TOLERANCE):  # fmt: skip
     """Descend every frame of xyz (F, N, 3) float64 in place with the held torsions set.
 
     As :func:`relax_frames` with no annealing, each frame's descent
-    (:func:`descend_from`) starting from its inverse Hessian `hess[f]` (F, T, T)
-    where `warm[f]` (else a scaled identity); `hess` ends as the descents' last
-    inverse Hessians. Returns the energies (F,) kJ/mol.
+    (:func:`descend_from`, at most `max_steps` steps) starting from its inverse
+    Hessian `hess[f]` (F, T, T) where `warm[f]` (bool (F,); else a scaled
+    identity); `hess` ends as the descents' last inverse Hessians. A frame whose
+    energy is still above `ceilings[f]` (kJ/mol, (F,); None: never) at step
+    `check` is abandoned there. Returns the energies (F,) kJ/mol of the frames
+    as they end, held torsions set again. Each frame's result depends on its
+    inputs only, not on the threads.
     """
+    if ceilings is None:
+        ceilings = np.full(xyz.shape[0], np.inf)
     with numba.parallel_chunksize(1):
         return _descend_frames(
             params, xyz, quartets, moving, offsets, held_quartets, held_moving, held_offsets,
-            held_signs, held_values, max_steps, hess, warm, tolerance,
+            held_signs, held_values, max_steps, hess, warm, tolerance, check, ceilings,
         )  # fmt: skip
 
 
 @njit(cache=True, parallel=True)
 def _descend_frames(params, xyz, quartets, moving, offsets, held_quartets, held_moving,
                     held_offsets, held_signs, held_values, max_steps, hess, warm,
-                    tolerance):  # fmt: skip
+                    tolerance, check, ceilings):  # fmt: skip
     """`descend_frames` compiled."""
     n_frames = xyz.shape[0]
     energies = np.empty(n_frames, dtype=np.float64)
@@ -629,8 +650,9 @@ def _descend_frames(params, xyz, quartets, moving, offsets, held_quartets, held_
             frame, held_quartets, held_moving, held_offsets, held_signs, held_values[f], False
         )
         descend_from(
-            params, frame, quartets, moving, offsets, max_steps, hess[f], warm[f], tolerance
-        )
+            params, frame, quartets, moving, offsets, max_steps, hess[f], warm[f], tolerance,
+            check, ceilings[f],
+        )  # fmt: skip
         torsion_moves(
             frame, held_quartets, held_moving, held_offsets, held_signs, held_values[f], False
         )

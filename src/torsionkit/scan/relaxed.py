@@ -6,18 +6,24 @@ the force field:
 
 - With analytic gradients (LJ + Coulomb or MMFF94's forms, no cutoff, no
   CMAP: the descent is cheap), a **basin-hopping wavefront**
-  (:func:`hopping_wavefront`): each point is annealed from its rigid
-  conformation and descended (quasi-Newton), and descended once from the
-  rigid conformation itself, keeping the lower; the wavefront then
-  propagates by descents only (each point descends from its neighbours'
-  minima with its own scanned angles, until no point gets lower); then
+  (:func:`hopping_wavefront`). Each point is annealed from its rigid
+  conformation (`n_sweeps`) and descended (quasi-Newton), and descended once
+  from the rigid conformation itself, keeping the lower. The wavefront then
+  propagates by descents only: each point descends from its neighbours'
+  minima with its own scanned angles, until no point gets lower. Then
   `HOP_ROUNDS` rounds of basin hopping: every point turns `HOP_TORSIONS`
-  random relaxed torsions of its own minimum by a uniform angle in
-  (-180, 180) degrees and descends; a lower minimum replaces the point's
-  and is propagated to its neighbours as above. Each descent starts from the
-  inverse Hessian of the minimum it starts from (its own, or the
-  neighbour's), which takes 2.5-3x fewer steps than the scaled identity
-  when one or two torsions moved.
+  random relaxed torsions of its own minimum, each by a uniform angle in
+  (-180, 180) degrees, and descends; a lower minimum replaces the point's
+  and is propagated to its neighbours as above. A hop's descent still
+  `ABANDON_MARGIN` above its point after `ABANDON_STEP` steps is abandoned
+  (it would rarely end lower; that halves the hops' cost on the peptide).
+  Each descent starts from the inverse Hessian of the minimum it leaves (its
+  own for a hop, the neighbour's in the wavefront): from one or two turned
+  torsions that took 2.5-3x fewer steps than the scaled identity (peptide,
+  steric 3-5 against 10-11 ms, amber14 7-8 against 22-37 ms a descent).
+  The annealed wavefront below restarts the search from hot at every
+  neighbour; hopping keeps what a minimum got right and changes a few
+  torsions, which found lower minima per CPU second on the peptide.
 - Otherwise (gradients by differences: cutoffs, CMAP), the annealed
   wavefront of TorsionDrive (:func:`annealed_wavefront`): each point is
   annealed and searched (pattern search), neighbours' relaxed conformations
@@ -58,10 +64,15 @@ WAVEFRONT_TOLERANCE = 1e-3
 RELAX_DESCENT_STEPS = 500
 
 #: Rounds of basin hopping (one hop per grid point each, then propagation).
-HOP_ROUNDS = 8
+HOP_ROUNDS = 24
 
 #: Torsions a hop turns (at most all the relaxed ones).
-HOP_TORSIONS = 2
+HOP_TORSIONS = 3
+
+#: A hop's descent still more than ABANDON_MARGIN (kJ/mol) above its point's
+#: minimum after ABANDON_STEP steps is abandoned (the wavefront's descents are not).
+ABANDON_STEP = 50
+ABANDON_MARGIN = 20.0
 
 _KT_HOT = MOLAR_GAS_CONSTANT * 600.0
 _KT_COLD = MOLAR_GAS_CONSTANT * 10.0
@@ -133,11 +144,15 @@ def hopping_wavefront(
         return xyz
     torsions = (relaxed.quartets, relaxed.moving, relaxed.offsets)
 
-    def descend(frames, values, hess, warm):
+    def descend(frames, values, hess, warm, targets=None):
+        """Descents of frames; with `targets`, each abandoned if still far above its point."""
         info["n_relaxations"] += frames.shape[0]
+        ceilings = None
+        if targets is not None and ABANDON_STEP > 0:
+            ceilings = energies[targets] + ABANDON_MARGIN
         return _relax.descend_frames(
             params, frames, *torsions, *held, np.ascontiguousarray(values),
-            RELAX_DESCENT_STEPS, hess, warm,
+            RELAX_DESCENT_STEPS, hess, warm, ceilings, ABANDON_STEP,
         )  # fmt: skip
 
     hess = np.zeros((n_points, n_torsions, n_torsions))
@@ -196,7 +211,7 @@ def hopping_wavefront(
             _relax.turn_torsions(xyz[g], *torsions, turns, trial[n])
         trial_hess = hess[hoppers]
         trial_energies = descend(
-            trial, radians[hoppers], trial_hess, np.ones(hoppers.size, dtype=np.bool_)
+            trial, radians[hoppers], trial_hess, np.ones(hoppers.size, dtype=np.bool_), hoppers
         )
         improved = _take_lower(xyz, energies, trial, trial_energies, hoppers, hess, trial_hess)
         converged = propagate(improved) and converged
