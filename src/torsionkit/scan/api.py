@@ -4,13 +4,12 @@ A rigid scan sets the scanned torsions of the input conformation to each grid
 point, all at once in one compiled call, and scores each energy term on the
 sub-grid of the torsions it depends on. A relaxed scan then holds
 the scanned torsions at the grid values and optimises every other rotatable
-torsion in torsion space (simulated annealing followed by a quasi-Newton
-descent, :mod:`torsionkit.kernels.relax`; each point also descends from its
-rigid conformation and keeps the lower), and improves the grid by wavefront
-propagation as TorsionDrive does: each point is re-relaxed from the relaxed
-conformations of its neighbours, and that repeats from the points that got
-lower until none does; then the same propagation with descents only (warm
-starts from the neighbours' relaxed conformations), which can only lower a point.
+torsion in torsion space, point by point, and improves the grid by wavefront
+propagation as TorsionDrive does (each point is relaxed again from its
+neighbours' relaxed conformations, until none gets lower): with analytic
+gradients, an annealing and quasi-Newton descents, then basin hopping from
+each point's minimum; otherwise annealing and pattern searches
+(:mod:`torsionkit.scan.relaxed`, :mod:`torsionkit.kernels.relax`).
 
 Grids follow TorsionDrive (see :mod:`torsionkit.scan.grid`). Angles are degrees,
 energies kJ/mol.
@@ -203,11 +202,14 @@ def scan(
     seed : int or numpy.random.Generator
         Randomness of the relaxation; the same seed gives the same result.
     n_sweeps : int
-        Annealing sweeps per relaxation (each tries every relaxed torsion once
-        on average) before the quasi-Newton descent.
+        Annealing sweeps (each tries every relaxed torsion once on average)
+        of each point's first relaxation, before its quasi-Newton descent; for
+        force fields without analytic gradients (a cutoff, CMAP), of every
+        relaxation of the wavefront. 0: no annealing.
     max_iterations : int
-        Cap on wavefront iterations; ``result.info["converged"]`` says whether
-        propagation stopped on its own.
+        Cap on the rounds of each wavefront propagation;
+        ``result.info["converged"]`` says whether every propagation stopped on
+        its own.
     molecule : Molecule, optional
         The bond graph of `frame`, if already built.
     max_grid_points : int
