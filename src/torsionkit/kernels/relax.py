@@ -7,6 +7,11 @@ lowers the energy, halving the step when nothing does), then optionally a
 quasi-Newton descent (:func:`descend`: BFGS in torsion space, backtracking
 line search) to the bottom of the basin the search ended in. The lowest
 conformation seen is kept, so a frame never comes back higher than it went in.
+:func:`descend_frames` runs descents alone, each from a given inverse Hessian
+(that of the minimum a frame was turned away from: 2.5-3x fewer steps than
+from the scaled identity when a few torsions moved), and may abandon a
+descent still above a ceiling at a given step (the basin hops of
+:mod:`torsionkit.scan.relaxed`).
 
 The descent's torsion gradients come from the analytic Cartesian gradient
 (:mod:`torsionkit.kernels.gradient`, for LJ + Coulomb and MMFF94's buffered
