@@ -600,13 +600,22 @@ def relax_frames(
         )
         energies[f] = total_energy(params, frame)
 
-    n_threads = min(numba.get_num_threads(), xyz.shape[0])
+    _on_threads(relax, xyz.shape[0])
+    return energies
+
+
+def _on_threads(work, n_frames):
+    """work(f) for every frame f, on `numba.get_num_threads()` threads, one frame at a time.
+
+    `work` calls a compiled function that releases the GIL.
+    """
+    n_threads = min(numba.get_num_threads(), n_frames)
     if n_threads <= 1:
-        for f in range(xyz.shape[0]):
-            relax(f)
-        return energies
+        for f in range(n_frames):
+            work(f)
+        return
     with ThreadPoolExecutor(n_threads) as pool:
-        futures = [pool.submit(relax, f) for f in range(xyz.shape[0])]
+        futures = [pool.submit(work, f) for f in range(n_frames)]
         try:
             for future in futures:
                 future.result()
@@ -616,7 +625,6 @@ def relax_frames(
             for future in futures:
                 future.cancel()
             raise
-    return energies
 
 
 def descend_frames(params, xyz, quartets, moving, offsets, held_quartets, held_moving,
@@ -633,33 +641,27 @@ def descend_frames(params, xyz, quartets, moving, offsets, held_quartets, held_m
     as they end, held torsions set again. Each frame's result depends on its
     inputs only, not on the threads.
     """
-    if ceilings is None:
-        ceilings = np.full(xyz.shape[0], np.inf)
-    with numba.parallel_chunksize(1):
-        return _descend_frames(
-            params, xyz, quartets, moving, offsets, held_quartets, held_moving, held_offsets,
-            held_signs, held_values, max_steps, hess, warm, tolerance, check, ceilings,
+    energies = np.empty(xyz.shape[0], dtype=np.float64)
+
+    def descend(f):
+        energies[f] = _descend_frame(
+            params, xyz[f], quartets, moving, offsets, held_quartets, held_moving, held_offsets,
+            held_signs, held_values[f], max_steps, hess[f], bool(warm[f]), tolerance, check,
+            np.inf if ceilings is None else float(ceilings[f]),
         )  # fmt: skip
 
-
-@njit(cache=True, parallel=True)
-def _descend_frames(params, xyz, quartets, moving, offsets, held_quartets, held_moving,
-                    held_offsets, held_signs, held_values, max_steps, hess, warm,
-                    tolerance, check, ceilings):  # fmt: skip
-    """`descend_frames` compiled."""
-    n_frames = xyz.shape[0]
-    energies = np.empty(n_frames, dtype=np.float64)
-    for f in prange(n_frames):
-        frame = xyz[f]
-        torsion_moves(
-            frame, held_quartets, held_moving, held_offsets, held_signs, held_values[f], False
-        )
-        descend_from(
-            params, frame, quartets, moving, offsets, max_steps, hess[f], warm[f], tolerance,
-            check, ceilings[f],
-        )  # fmt: skip
-        torsion_moves(
-            frame, held_quartets, held_moving, held_offsets, held_signs, held_values[f], False
-        )
-        energies[f] = total_energy(params, frame)
+    _on_threads(descend, xyz.shape[0])
     return energies
+
+
+@njit(cache=True, nogil=True)
+def _descend_frame(params, frame, quartets, moving, offsets, held_quartets, held_moving,
+                   held_offsets, held_signs, held_values, max_steps, hess, warm, tolerance,
+                   check, ceiling):  # fmt: skip
+    """One frame of `descend_frames`: held torsions set, descended, set again; its energy."""
+    torsion_moves(frame, held_quartets, held_moving, held_offsets, held_signs, held_values, False)
+    descend_from(
+        params, frame, quartets, moving, offsets, max_steps, hess, warm, tolerance, check, ceiling
+    )
+    torsion_moves(frame, held_quartets, held_moving, held_offsets, held_signs, held_values, False)
+    return total_energy(params, frame)
