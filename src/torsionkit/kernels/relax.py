@@ -7,6 +7,11 @@ lowers the energy, halving the step when nothing does), then optionally a
 quasi-Newton descent (:func:`descend`: BFGS in torsion space, backtracking
 line search) to the bottom of the basin the search ended in. The lowest
 conformation seen is kept, so a frame never comes back higher than it went in.
+:func:`descend_frames` runs descents alone, each from a given inverse Hessian
+(that of the minimum a frame was turned away from: 2.5-3x fewer steps than
+from the scaled identity when a few torsions moved), and may abandon a
+descent still above a ceiling at a given step (the basin hops of
+:mod:`torsionkit.scan.relaxed`).
 
 The descent's torsion gradients come from the analytic Cartesian gradient
 (:mod:`torsionkit.kernels.gradient`, for LJ + Coulomb and MMFF94's buffered
@@ -74,10 +79,13 @@ from torsionkit.kernels.rotation import axis_rt, axis_rt_into
 __all__ = [
     "NO_TRIAL_TERMS",
     "descend",
+    "descend_frames",
+    "descend_from",
     "relax_frame",
     "relax_frames",
     "splitmix64",
     "trial_terms",
+    "turn_torsions",
     "uniform",
 ]
 
@@ -263,7 +271,7 @@ def _fd_gradient(params, frame, quartets, moving, offsets, mask, scratch, work, 
 
 
 @njit(cache=True)
-def _turn_all(frame, quartets, moving, offsets, turns, out):
+def turn_torsions(frame, quartets, moving, offsets, turns, out):
     """out = frame with torsion t turned by turns[t] (radians), one torsion after another."""
     copy_frame(frame, out)
     rt = np.empty(12, dtype=np.float64)
@@ -296,6 +304,23 @@ def _reset(hess, scale):
 def descend(params, frame, quartets, moving, offsets, max_steps):
     """Quasi-Newton descent of one frame (N, 3) float64 in place; returns its energy.
 
+    :func:`descend_from` from a scaled identity, to the gradient tolerance
+    (0.01 kJ/mol/rad), never abandoned.
+    """
+    n_torsions = quartets.shape[0]
+    hess = np.empty((n_torsions, n_torsions), dtype=np.float64)
+    return descend_from(
+        params, frame, quartets, moving, offsets, max_steps, hess, False, _GRADIENT_TOLERANCE,
+        0, np.inf,
+    )  # fmt: skip
+
+
+@njit(cache=True)
+def descend_from(
+    params, frame, quartets, moving, offsets, max_steps, hess, warm, tolerance, check, ceiling
+):
+    """Quasi-Newton descent of one frame (N, 3) float64 in place; returns its energy.
+
     BFGS on the turns of the torsions (the dihedral angles up to sign: turning
     one torsion changes no other, for torsions on distinct bonds of a tree),
     the inverse Hessian kept dense (T, T). Gradients are analytic
@@ -308,6 +333,12 @@ def descend(params, frame, quartets, moving, offsets, max_steps):
     the update; a direction that is not downhill, or a line search that
     fails, restarts from steepest descent once. At most `max_steps` steps; the
     energy never rises.
+
+    `hess` (T, T) is the inverse Hessian: the start if `warm` (e.g. that of the
+    minimum the frame was turned away from), else reset to a scaled identity;
+    it ends as the last one. The descent stops when no torsion's gradient
+    exceeds `tolerance` (kJ/mol/rad), and is abandoned at step `check` if the
+    energy is still above `ceiling` (kJ/mol; `np.inf`: never).
     """
     n_torsions = quartets.shape[0]
     if n_torsions == 0 or max_steps <= 0:
@@ -325,7 +356,6 @@ def descend(params, frame, quartets, moving, offsets, max_steps):
     step = np.empty(n_torsions, dtype=np.float64)
     change = np.empty(n_torsions, dtype=np.float64)
     hv = np.empty(n_torsions, dtype=np.float64)
-    hess = np.empty((n_torsions, n_torsions), dtype=np.float64)
     analytic = analytic_gradient_supported(params)
     # With the analytic gradient a trial point's energy and Cartesian gradient
     # come from one pass (`trial_cartesian`); an accepted point keeps both.
@@ -337,13 +367,16 @@ def descend(params, frame, quartets, moving, offsets, max_steps):
     else:
         energy = total_energy(params, frame)
         _fd_gradient(params, frame, quartets, moving, offsets, mask, scratch, work, grad)
-    fresh = True  # hess is a scaled identity
-    _reset(hess, 1.0)
-    for _ in range(max_steps):
+    fresh = not warm  # hess is a scaled identity
+    if fresh:
+        _reset(hess, 1.0)
+    for n_steps in range(max_steps):
+        if n_steps == check and energy > ceiling:
+            break
         largest = 0.0
         for t in range(n_torsions):
             largest = max(largest, abs(grad[t]))
-        if largest < _GRADIENT_TOLERANCE:
+        if largest < tolerance:
             break
         slope = 0.0
         for t in range(n_torsions):
@@ -366,7 +399,7 @@ def descend(params, frame, quartets, moving, offsets, max_steps):
         for _h in range(_MAX_HALVINGS):
             for t in range(n_torsions):
                 step[t] = alpha * direction[t]
-            _turn_all(frame, quartets, moving, offsets, step, trial)
+            turn_torsions(frame, quartets, moving, offsets, step, trial)
             if analytic:
                 trial_energy = cartesian_gradient(params, trial, trial_cartesian)
             else:
@@ -567,13 +600,22 @@ def relax_frames(
         )
         energies[f] = total_energy(params, frame)
 
-    n_threads = min(numba.get_num_threads(), xyz.shape[0])
+    _on_threads(relax, xyz.shape[0])
+    return energies
+
+
+def _on_threads(work, n_frames):
+    """work(f) for every frame f, on `numba.get_num_threads()` threads, one frame at a time.
+
+    `work` calls a compiled function that releases the GIL.
+    """
+    n_threads = min(numba.get_num_threads(), n_frames)
     if n_threads <= 1:
-        for f in range(xyz.shape[0]):
-            relax(f)
-        return energies
+        for f in range(n_frames):
+            work(f)
+        return
     with ThreadPoolExecutor(n_threads) as pool:
-        futures = [pool.submit(relax, f) for f in range(xyz.shape[0])]
+        futures = [pool.submit(work, f) for f in range(n_frames)]
         try:
             for future in futures:
                 future.result()
@@ -583,4 +625,43 @@ def relax_frames(
             for future in futures:
                 future.cancel()
             raise
+
+
+def descend_frames(params, xyz, quartets, moving, offsets, held_quartets, held_moving,
+                   held_offsets, held_signs, held_values, max_steps, hess, warm,
+                   ceilings=None, check=0, tolerance=_GRADIENT_TOLERANCE):  # fmt: skip
+    """Descend every frame of xyz (F, N, 3) float64 in place with the held torsions set.
+
+    As :func:`relax_frames` with no annealing, each frame's descent
+    (:func:`descend_from`, at most `max_steps` steps) starting from its inverse
+    Hessian `hess[f]` (F, T, T) where `warm[f]` (bool (F,); else a scaled
+    identity); `hess` ends as the descents' last inverse Hessians. A frame whose
+    energy is still above `ceilings[f]` (kJ/mol, (F,); None: never) at step
+    `check` is abandoned there. Returns the energies (F,) kJ/mol of the frames
+    as they end, held torsions set again. Each frame's result depends on its
+    inputs only, not on the threads.
+    """
+    energies = np.empty(xyz.shape[0], dtype=np.float64)
+
+    def descend(f):
+        energies[f] = _descend_frame(
+            params, xyz[f], quartets, moving, offsets, held_quartets, held_moving, held_offsets,
+            held_signs, held_values[f], max_steps, hess[f], bool(warm[f]), tolerance, check,
+            np.inf if ceilings is None else float(ceilings[f]),
+        )  # fmt: skip
+
+    _on_threads(descend, xyz.shape[0])
     return energies
+
+
+@njit(cache=True, nogil=True)
+def _descend_frame(params, frame, quartets, moving, offsets, held_quartets, held_moving,
+                   held_offsets, held_signs, held_values, max_steps, hess, warm, tolerance,
+                   check, ceiling):  # fmt: skip
+    """One frame of `descend_frames`: held torsions set, descended, set again; its energy."""
+    torsion_moves(frame, held_quartets, held_moving, held_offsets, held_signs, held_values, False)
+    descend_from(
+        params, frame, quartets, moving, offsets, max_steps, hess, warm, tolerance, check, ceiling
+    )
+    torsion_moves(frame, held_quartets, held_moving, held_offsets, held_signs, held_values, False)
+    return total_energy(params, frame)
