@@ -23,12 +23,10 @@ from __future__ import annotations
 import contextlib
 import hashlib
 import os
-from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import mdtraj as md
-import numba
 import numpy as np
 
 from torsionkit import config
@@ -53,22 +51,6 @@ BOLTZMANN = MOLAR_GAS_CONSTANT  # k_B per mole, kJ/(mol K)
 _TUNE_BLOCK = 1_000
 # A bond shorter than this (nm) has no direction to turn about.
 _MIN_AXIS_LENGTH = 1e-6
-
-
-def _draw_rows(rngs, randoms) -> None:
-    """Row i of `randoms` (R, n, 3) from ``rngs[i]``: what a run of its own draws.
-
-    Straight into each row (no stacked copy), one thread a row: numpy's fill
-    releases the GIL, and one after another the draws of k chains take ~5% of
-    their run, time in which the other cores wait.
-    """
-    n_threads = min(len(rngs), numba.get_num_threads())
-    if n_threads <= 1:
-        for g, row in zip(rngs, randoms, strict=True):
-            g.random(out=row)
-        return
-    with ThreadPoolExecutor(n_threads) as pool:
-        list(pool.map(lambda pair: pair[0].random(out=pair[1]), zip(rngs, randoms, strict=True)))
 
 
 @dataclass
@@ -335,8 +317,11 @@ class MonteCarlo:
         if rngs is None:
             randoms = self.rng.random((r, n, 3))
         else:
+            # Row i draws what a run of its own would draw: rng.random((1, n, 3)),
+            # straight into its row (no stacked copy).
             randoms = np.empty((r, n, 3), dtype=np.float64)
-            _draw_rows(rngs, randoms)
+            for g, row in zip(rngs, randoms, strict=True):
+                g.random(out=row)
         out_xyz = np.empty((r, n_frames, n_atoms, 3), dtype=np.float64)
         out_e = np.empty((r, n_frames), dtype=np.float64)
         final = np.empty(r, dtype=np.float64)
