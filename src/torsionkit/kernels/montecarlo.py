@@ -425,7 +425,7 @@ def _run_chunk(
         matrix = cols = after = np.zeros((0, 0), dtype=np.float64)
     cmap_scratch = np.empty((4, 4, 3), dtype=np.float64)
     n_out = 0
-    s = 0
+    s = np.int64(0)  # not the literal 0: that would compile _fast_steps twice
     n_steps = randoms.shape[0]
     while s < n_steps:
         if fast is not None:
