@@ -53,7 +53,7 @@ import numpy as np
 from numba import njit
 
 from torsionkit.kernels.dihedral import copy_frame, torsion_moves
-from torsionkit.kernels.energy.bonded import delta_cmap
+from torsionkit.kernels.energy.bonded import delta_cmap_into
 from torsionkit.kernels.energy.crossing import (
     NO_STEP_TERMS,
     delta_axis_torsions,
@@ -185,9 +185,12 @@ def trial_terms(params, quartets, moving, offsets, n_atoms):
     return step_terms(params, quartets, moving, offsets)
 
 
-@njit(cache=True)
+# Compiled without numba's reference counting (it allocates nothing: `rt` and
+# `cmap_scratch` are the caller's), as the Monte Carlo loop's steps: each array
+# view and argument would otherwise cost an atomic incref and decref.
+@njit(cache=True, _nrt=False)
 def _cached_trial(params, frame, quartets, moving, offsets, mask, scratch, work, t, theta,
-                  terms, matrix, cols, after):  # fmt: skip
+                  terms, matrix, cols, after, rt, cmap_scratch):  # fmt: skip
     """`_trial` from the pair cache of frame (matrix, cols) and the crossing `terms`.
 
     The terms the Monte Carlo loop's one-torsion step sums (the crossing
@@ -198,7 +201,6 @@ def _cached_trial(params, frame, quartets, moving, offsets, mask, scratch, work,
     p = params
     j = quartets[t, 1]
     k = quartets[t, 2]
-    rt = np.empty(12, dtype=np.float64)
     cos_turn, sin_turn = axis_rt_into(
         frame[j, 0], frame[j, 1], frame[j, 2],
         frame[k, 0] - frame[j, 0], frame[k, 1] - frame[j, 1], frame[k, 2] - frame[j, 2],
@@ -229,9 +231,9 @@ def _cached_trial(params, frame, quartets, moving, offsets, mask, scratch, work,
             frame, mask, new, slot,
         )  # fmt: skip
     if p.cmap_atoms.shape[0] > 0:
-        change += delta_cmap(
+        change += delta_cmap_into(
             p.cmap_atoms, p.cmap_map, p.cmap_coeff, p.cmap_size, p.cmap_offsets, p.cmap_ids,
-            frame, atoms, mask, new, slot,
+            frame, atoms, mask, new, slot, cmap_scratch,
         )  # fmt: skip
     change += delta_pairs_cached(
         p.exc_offsets, p.exc_partner, p.pair_form, p.coulomb, p.elec_buffer, p.elec_power,
@@ -244,11 +246,11 @@ def _cached_trial(params, frame, quartets, moving, offsets, mask, scratch, work,
 
 @njit(cache=True, inline="always")
 def _one_trial(params, frame, quartets, moving, offsets, mask, scratch, work, t, theta,
-               cached, terms, matrix, cols, after):  # fmt: skip
+               cached, terms, matrix, cols, after, rt, cmap_scratch):  # fmt: skip
     """The energy change of turning torsion t by theta: cached or through `_trial`."""
     if cached:
         return _cached_trial(params, frame, quartets, moving, offsets, mask, scratch, work, t,
-                             theta, terms, matrix, cols, after)  # fmt: skip
+                             theta, terms, matrix, cols, after, rt, cmap_scratch)  # fmt: skip
     return _trial(params, frame, quartets, moving, offsets, mask, scratch, work, t, theta)
 
 
@@ -504,6 +506,8 @@ def relax_frame(
         matrix = np.zeros((0, 0), dtype=np.float64)
         cols = np.zeros((7, 0), dtype=np.float64)
     after = np.empty((max(longest, 1), cols.shape[1]), dtype=np.float64)
+    rt = np.empty(12, dtype=np.float64)
+    cmap_scratch = np.empty((4, 4, 3), dtype=np.float64)
     best = frame.copy()
     best_energy = energy
     for sweep in range(n_sweeps):
@@ -514,7 +518,8 @@ def relax_frame(
             t = min(int(uniform(state) * n_torsions), n_torsions - 1)
             theta = (2.0 * uniform(state) - 1.0) * step
             change = _one_trial(params, frame, quartets, moving, offsets, mask, scratch, work, t,
-                                theta, cached, terms, matrix, cols, after)  # fmt: skip
+                                theta, cached, terms, matrix, cols, after, rt,
+                                cmap_scratch)  # fmt: skip
             if change <= 0.0 or uniform(state) < math.exp(-change / kt):
                 _one_accept(frame, moving, offsets, scratch, t, cached, matrix, cols, after)
                 energy += change
@@ -533,7 +538,8 @@ def relax_frame(
         for t in range(n_torsions):
             for sign in (1.0, -1.0):
                 change = _one_trial(params, frame, quartets, moving, offsets, mask, scratch, work,
-                                    t, sign * step, cached, terms, matrix, cols, after)  # fmt: skip
+                                    t, sign * step, cached, terms, matrix, cols, after, rt,
+                                    cmap_scratch)  # fmt: skip
                 if change < -_GREEDY_GAIN:
                     _one_accept(frame, moving, offsets, scratch, t, cached, matrix, cols, after)
                     energy += change
