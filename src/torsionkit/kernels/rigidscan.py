@@ -82,10 +82,12 @@ def _folded_pair(form, c0, c1, c2, r2, buffer, power):
 
 @njit(cache=True, inline="always")
 def _pair_loop(r2, par, lo, form, buffer, power):
-    for p in range(r2.shape[0]):
-        r2[p] = _folded_pair(
-            form, par[0, lo + p], par[1, lo + p], par[2, lo + p], r2[p], buffer, power
-        )
+    # Unsigned indices: numba wraps a negative signed one, and with the start
+    # `lo` of unknown sign LLVM gathered the constants instead of loading them.
+    start = np.uint64(lo)
+    for p in range(np.uint64(r2.shape[0])):
+        c = start + p
+        r2[p] = _folded_pair(form, par[0, c], par[1, c], par[2, c], r2[p], buffer, power)
 
 
 # Plain IEEE arithmetic, no fastmath flag: a compiled callee exists in several

@@ -82,10 +82,14 @@ def lj_coulomb(hs_i, hs_j, se_i, se_j, q_i, q_j, r2, coulomb, cutoff, switch, kr
 
 @njit(cache=True, inline="always")
 def _row_lj_el(xi, yi, zi, hi, x, y, z, h, s, q, w, lo, hi_j):
-    """Sums over j in [lo, hi_j) of w s_j (s6^2 - s6) and w q_j / r (no cutoff)."""
+    """Sums over j in [lo, hi_j) of w s_j (s6^2 - s6) and w q_j / r (no cutoff).
+
+    The index is unsigned: with a signed start numba wraps negative indices,
+    and LLVM then gathered the columns instead of loading them.
+    """
     lj = 0.0
     el = 0.0
-    for j in range(lo, hi_j):
+    for j in range(np.uint64(lo), np.uint64(hi_j)):
         dx = xi - x[j]
         dy = yi - y[j]
         dz = zi - z[j]
@@ -106,7 +110,7 @@ def _row_lj_el(xi, yi, zi, hi, x, y, z, h, s, q, w, lo, hi_j):
 def _row_lj(xi, yi, zi, hi, x, y, z, h, s, w, lo, hi_j):
     """`_row_lj_el` without Coulomb (uncharged atom i)."""
     lj = 0.0
-    for j in range(lo, hi_j):
+    for j in range(np.uint64(lo), np.uint64(hi_j)):
         dx = xi - x[j]
         dy = yi - y[j]
         dz = zi - z[j]
@@ -122,7 +126,7 @@ def _row_lj(xi, yi, zi, hi, x, y, z, h, s, w, lo, hi_j):
 def _row_el(xi, yi, zi, x, y, z, q, w, lo, hi_j):
     """`_row_lj_el` without LJ (atom i with epsilon 0)."""
     el = 0.0
-    for j in range(lo, hi_j):
+    for j in range(np.uint64(lo), np.uint64(hi_j)):
         dx = xi - x[j]
         dy = yi - y[j]
         dz = zi - z[j]
