@@ -144,7 +144,7 @@ def pair_cache(params, frame):
     n = frame.shape[0]
     width = (n + ROW_PAD - 1) // ROW_PAD * ROW_PAD
     n_types = p.vdw_rstar.shape[0] if form == PAIR_BUFFERED_14_7 else 0
-    cols = np.zeros((7 + 2 * n_types, width), dtype=np.float64)
+    cols = np.zeros((8 + 2 * n_types, width), dtype=np.float64)
     for a in range(n):
         for d in range(3):
             cols[d, a] = frame[a, d]
@@ -180,25 +180,25 @@ def refresh_rows(offsets, partners, form, coulomb, buffer, power, frame, atoms, 
 
 
 @njit(cache=True, inline="always")
-def _moved_row(nx, ny, nz, form, ua, va, qa, u, v, coulomb, buffer, power, cols, cached, out):
-    """One moved atom against every column: the sum of after - before over the fixed ones.
+def _moved_row(nx, ny, nz, form, ua, va, qa, u, v, coulomb, buffer, power, cols, cached, out,
+               acc):  # fmt: skip
+    """One moved atom against every column: after - before over the fixed ones, into `acc`.
 
     Weights: 1 a fixed atom, 2 a moving one (its column at its new place), 0
     an exception partner or padding. The energies after go to `out`, with
     every moving atom too (0 for weight 0); those before are read from the
-    atom's cached row. One running sum of the differences (not two sums,
-    after and before: each is an add per column in order), so a move to the
-    same place gives exactly 0.
+    atom's cached row. The differences are added column by column to `acc`
+    (P,), not to one running sum: a running sum in order is one add per
+    column that waits for the last, which bounded the row. A move to the same
+    place adds exactly 0.
     """
     x, y, z, q, w = cols[0], cols[1], cols[2], cols[5], cols[6]
-    change = 0.0
     for b in range(x.shape[0]):
         dx, dy, dz = nx - x[b], ny - y[b], nz - z[b]
         e = pair_energy(form, ua, va, u[b], v[b], coulomb * (qa * q[b]),
                         dx * dx + dy * dy + dz * dz, buffer, power)  # fmt: skip
         out[b] = e if w[b] != 0.0 else 0.0
-        change += e - cached[b] if w[b] == 1.0 else 0.0
-    return change
+        acc[b] += e - cached[b] if w[b] == 1.0 else 0.0
 
 
 # The two kernels a Monte Carlo step calls allocate nothing, and are compiled
@@ -220,12 +220,12 @@ def delta_pairs_cached(offsets, partners, form, coulomb, buffer, power, frame, m
     columns are restored on return.
     """
     w = cols[6]
+    acc = cols[cols.shape[0] - 1]  # all 0 on entry and on return
     for r in range(moving.shape[0]):
         a = moving[r]
         w[a] = 2.0
         for d in range(3):
             cols[d, a] = new_xyz[r, d]
-    total = 0.0
     for r in range(moving.shape[0]):
         a = moving[r]
         if cols[4, a] == 0.0 and cols[5, a] == 0.0:
@@ -235,17 +235,16 @@ def delta_pairs_cached(offsets, partners, form, coulomb, buffer, power, frame, m
             w[partners[p]] = 0.0
         u, v, ua, va = _columns(form, cols, a)
         if form == PAIR_BUFFERED_14_7:  # a constant form in each copy: see _row
-            change = _moved_row(
+            _moved_row(
                 cols[0, a], cols[1, a], cols[2, a], PAIR_BUFFERED_14_7, ua, va, cols[5, a],
-                u, v, coulomb, buffer, power, cols, matrix[a], after[r],
+                u, v, coulomb, buffer, power, cols, matrix[a], after[r], acc,
             )  # fmt: skip
         else:
-            change = _moved_row(
+            _moved_row(
                 cols[0, a], cols[1, a], cols[2, a], PAIR_LJ_COULOMB, ua, va, cols[5, a],
-                u, v, coulomb, buffer, power, cols, matrix[a], after[r],
+                u, v, coulomb, buffer, power, cols, matrix[a], after[r], acc,
             )  # fmt: skip
         after[r, a] = 0.0
-        total += change
         for p in range(offsets[a], offsets[a + 1]):
             b = partners[p]
             w[b] = 2.0 if moving_mask[b] else 1.0
@@ -253,7 +252,16 @@ def delta_pairs_cached(offsets, partners, form, coulomb, buffer, power, frame, m
         w[a] = 1.0
         for d in range(3):
             cols[d, a] = frame[a, d]
-    return total
+    # Four running sums in a fixed order (P is a multiple of ROW_PAD, 4):
+    # one sum in order would wait ~4 cycles per column.
+    s0 = s1 = s2 = s3 = 0.0
+    for b in range(0, acc.shape[0], 4):
+        s0 += acc[b]
+        s1 += acc[b + 1]
+        s2 += acc[b + 2]
+        s3 += acc[b + 3]
+        acc[b] = acc[b + 1] = acc[b + 2] = acc[b + 3] = 0.0
+    return (s0 + s1) + (s2 + s3)
 
 
 @njit(cache=True, _nrt=False)
