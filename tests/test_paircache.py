@@ -338,7 +338,7 @@ def test_buffered_cache_scores_moves_as_the_total_energy(mmff_ligand):
     params, frame, torsions = mmff_ligand
     p = params
     matrix, cols = cache_of(params, frame)
-    assert cols.shape[0] == 8 + 2 * p.vdw_rstar.shape[0]  # the last row: a step's scratch
+    assert cols.shape[0] == 8 + 3 * p.vdw_rstar.shape[0]  # the last row: a step's scratch
     n = frame.shape[0]
     np.testing.assert_array_equal(matrix[:, :n], matrix[:, :n].T)  # symmetric, bit for bit
     tor_ids, tor_off, exc_ids, exc_off = kcrossing.crossing_terms(

@@ -27,8 +27,10 @@ from torsionkit.kernels.energy.nonbonded import R2_FLOOR
 
 __all__ = [
     "DIVISOR_FLOOR",
+    "buffered_constants",
     "buffered_exceptions",
     "buffered_pair",
+    "buffered_pair_folded",
     "buffered_pairs",
     "delta_buffered_pairs",
 ]
@@ -41,6 +43,17 @@ DIVISOR_FLOOR = 1e-300
 
 
 @njit(cache=True, inline="always")
+def buffered_constants(rstar, eps):
+    """(R*^7, eps (1.07 R*)^7) of a pair type: the constants of `buffered_pair_folded`."""
+    rs2 = rstar * rstar
+    rs7 = rs2 * rs2 * rs2 * rstar
+    k = 1.07 * rstar
+    k7 = k * k * k
+    k7 = k7 * k7 * k
+    return rs7, eps * k7
+
+
+@njit(cache=True, inline="always")
 def buffered_pair(rstar, eps, qq, r2, buffer, power):
     """(vdW, Coulomb) of one pair at squared distance r2: `qq` includes the Coulomb constant.
 
@@ -50,24 +63,30 @@ def buffered_pair(rstar, eps, qq, r2, buffer, power):
     bound the pair loops. No branch: a zero eps or qq gives an exact 0 term,
     and the same straight-line code serves the vectorised pair-cache rows.
     """
+    rs7, ek7 = buffered_constants(rstar, eps)
+    return buffered_pair_folded(rstar, rs7, ek7, qq, r2, buffer, power)
+
+
+@njit(cache=True, inline="always")
+def buffered_pair_folded(rstar, rs7, ek7, qq, r2, buffer, power):
+    """`buffered_pair` from the pair type's `buffered_constants` (the same bits).
+
+    Loops over many pairs of few types (the pair cache's rows) read the
+    constants from a table instead of computing ten products per pair.
+    """
     r2 = max(r2, R2_FLOOR)
     r = math.sqrt(r2)
     # seventh powers by multiplication: x**7 is a call to pow, ~4x the cost of the rest
-    rs2 = rstar * rstar
-    rs7 = rs2 * rs2 * rs2 * rstar
     r7 = r2 * r2 * r2 * r
     p = r + 0.07 * rstar
     p7 = p * p * p
     p7 = p7 * p7 * p
-    k = 1.07 * rstar
-    k7 = k * k * k
-    k7 = k7 * k7 * k
     g = r7 + 0.12 * rs7
     d = r + buffer
     d = d if power == 1 else d * d
     pg = p7 * g
     inv = 1.0 / max(pg * d, DIVISOR_FLOOR)
-    return eps * k7 * (1.12 * rs7 - 2.0 * g) * d * inv, qq * pg * inv
+    return ek7 * (1.12 * rs7 - 2.0 * g) * d * inv, qq * pg * inv
 
 
 @njit(cache=True)

@@ -19,13 +19,15 @@ atoms, P = N padded to a multiple of `ROW_PAD`) is:
   cutoff) of the ordinary pair a, b; 0 on the diagonal, on exception pairs
   (summed apart, by :mod:`torsionkit.kernels.energy.crossing` or
   :mod:`torsionkit.kernels.energy.bonded`) and in the padding;
-- ``cols`` (7 + 2K, P): x, y, z, u, v, charge and a weight (1 on atoms, 0 in
-  the padding) of every atom, as contiguous columns. For LJ (K = 0) u is
-  half sigma and v sqrt epsilon. For the buffered form u is the atom's vdW
-  type t (as a float), v the largest epsilon of its type (0: no vdW with
-  any atom), and rows ``7 + 2 t`` and ``8 + 2 t`` hold R* and epsilon of type
-  t with every atom, so a row of pairs reads contiguous columns (a gather from
-  the (K, K) tables is not vectorised).
+- ``cols`` (8 + 3K, P): x, y, z, u, v, charge and a weight (1 on atoms, 0 in
+  the padding) of every atom, as contiguous columns, and a last row of
+  scratch (0 between calls). For LJ (K = 0) u is half sigma and v sqrt
+  epsilon. For the buffered form u is the atom's vdW type t (as a float), v
+  the largest epsilon of its type (0: no vdW with any atom), and rows
+  ``7 + 3 t``, ``8 + 3 t``, ``9 + 3 t`` hold R* and the pair's
+  ``buffered_constants`` (R*^7, eps (1.07 R*)^7) of type t with every atom,
+  so a row of pairs reads contiguous columns (a gather from the (K, K)
+  tables is not vectorised) and computes no per-type products.
 
 `pair_energy` is symmetric bit for bit in its two atoms (the tables are read
 as ``[min(t, u), max(t, u)]``, the charge product is ``coulomb (q_a q_b)``),
@@ -42,7 +44,7 @@ import math
 import numpy as np
 from numba import njit
 
-from torsionkit.kernels.energy.buffered import buffered_pair
+from torsionkit.kernels.energy.buffered import buffered_constants, buffered_pair_folded
 from torsionkit.kernels.energy.nonbonded import R2_FLOOR
 from torsionkit.kernels.energy.params import PAIR_BUFFERED_14_7, PAIR_LJ_COULOMB
 
@@ -81,15 +83,16 @@ def cache_pays(form, n_atoms):
 
 
 @njit(cache=True, inline="always")
-def pair_energy(form, ua, va, ub, vb, qq, r2, buffer, power):
+def pair_energy(form, ua, va, ub, vb, kb, qq, r2, buffer, power):
     """vdW + Coulomb energy of one ordinary pair at squared distance r2 (kJ/mol).
 
     `qq` is ``coulomb (q_a q_b)``. LJ: u half sigma, v sqrt epsilon of each
-    atom. Buffered: ``ub``, ``vb`` the pair's R* and epsilon (``ua``, ``va``
-    unused), `buffer` and `power` those of buffered Coulomb.
+    atom (`kb` unused). Buffered: ``ub``, ``vb``, ``kb`` the pair's R*, R*^7
+    and eps (1.07 R*)^7 (``ua``, ``va`` unused), `buffer` and `power` those
+    of buffered Coulomb.
     """
     if form == PAIR_BUFFERED_14_7:
-        vdw, el = buffered_pair(ub, vb, qq, r2, buffer, power)
+        vdw, el = buffered_pair_folded(ub, vb, kb, qq, r2, buffer, power)
         return vdw + el
     inv_r2 = 1.0 / max(r2, R2_FLOOR)
     sig = ua + ub
@@ -100,23 +103,23 @@ def pair_energy(form, ua, va, ub, vb, qq, r2, buffer, power):
 
 @njit(cache=True, inline="always")
 def _columns(form, cols, a):
-    """(u, v, u_a, v_a): the columns atom a's pairs read, and its own u and v."""
+    """(u, v, k, u_a, v_a): the columns atom a's pairs read, and its own u and v."""
     if form == PAIR_BUFFERED_14_7:
         t = int(cols[3, a])
-        return cols[7 + 2 * t], cols[8 + 2 * t], 0.0, 0.0
-    return cols[3], cols[4], cols[3, a], cols[4, a]
+        return cols[7 + 3 * t], cols[8 + 3 * t], cols[9 + 3 * t], 0.0, 0.0
+    return cols[3], cols[4], cols[4], cols[3, a], cols[4, a]
 
 
 @njit(cache=True, inline="always")
 def _row_of(matrix, cols, a, form, coulomb, buffer, power, offsets, partners):
     """Row a of the matrix from the columns, exceptions and the diagonal set to 0."""
     x, y, z, q, w = cols[0], cols[1], cols[2], cols[5], cols[6]
-    u, v, ua, va = _columns(form, cols, a)
+    u, v, k, ua, va = _columns(form, cols, a)
     row = matrix[a]
     xa, ya, za, qa = x[a], y[a], z[a], q[a]
     for b in range(x.shape[0]):
         dx, dy, dz = xa - x[b], ya - y[b], za - z[b]
-        e = pair_energy(form, ua, va, u[b], v[b], coulomb * (qa * q[b]),
+        e = pair_energy(form, ua, va, u[b], v[b], k[b], coulomb * (qa * q[b]),
                         dx * dx + dy * dy + dz * dz, buffer, power)  # fmt: skip
         row[b] = e if w[b] != 0.0 else 0.0
     row[a] = 0.0
@@ -144,7 +147,7 @@ def pair_cache(params, frame):
     n = frame.shape[0]
     width = (n + ROW_PAD - 1) // ROW_PAD * ROW_PAD
     n_types = p.vdw_rstar.shape[0] if form == PAIR_BUFFERED_14_7 else 0
-    cols = np.zeros((8 + 2 * n_types, width), dtype=np.float64)
+    cols = np.zeros((8 + 3 * n_types, width), dtype=np.float64)
     for a in range(n):
         for d in range(3):
             cols[d, a] = frame[a, d]
@@ -155,8 +158,9 @@ def pair_cache(params, frame):
             cols[3, a] = t
             for s in range(n_types):
                 lo, hi = min(s, t), max(s, t)
-                cols[7 + 2 * s, a] = p.vdw_rstar[lo, hi]
-                cols[8 + 2 * s, a] = p.vdw_eps[lo, hi]
+                rstar, eps = p.vdw_rstar[lo, hi], p.vdw_eps[lo, hi]
+                cols[7 + 3 * s, a] = rstar
+                cols[8 + 3 * s, a], cols[9 + 3 * s, a] = buffered_constants(rstar, eps)
                 cols[4, a] = max(cols[4, a], p.vdw_eps[lo, hi])
         else:
             cols[3, a] = p.half_sigma[a]
@@ -180,8 +184,8 @@ def refresh_rows(offsets, partners, form, coulomb, buffer, power, frame, atoms, 
 
 
 @njit(cache=True, inline="always")
-def _moved_row(nx, ny, nz, form, ua, va, qa, u, v, coulomb, buffer, power, cols, cached, out,
-               acc):  # fmt: skip
+def _moved_row(nx, ny, nz, form, ua, va, qa, u, v, k, coulomb, buffer, power, cols, cached,
+               out, acc):  # fmt: skip
     """One moved atom against every column: after - before over the fixed ones, into `acc`.
 
     Weights: 1 a fixed atom, 2 a moving one (its column at its new place), 0
@@ -195,7 +199,7 @@ def _moved_row(nx, ny, nz, form, ua, va, qa, u, v, coulomb, buffer, power, cols,
     x, y, z, q, w = cols[0], cols[1], cols[2], cols[5], cols[6]
     for b in range(x.shape[0]):
         dx, dy, dz = nx - x[b], ny - y[b], nz - z[b]
-        e = pair_energy(form, ua, va, u[b], v[b], coulomb * (qa * q[b]),
+        e = pair_energy(form, ua, va, u[b], v[b], k[b], coulomb * (qa * q[b]),
                         dx * dx + dy * dy + dz * dz, buffer, power)  # fmt: skip
         out[b] = e if w[b] != 0.0 else 0.0
         acc[b] += e - cached[b] if w[b] == 1.0 else 0.0
@@ -233,16 +237,16 @@ def delta_pairs_cached(offsets, partners, form, coulomb, buffer, power, frame, m
             continue  # its pair energies are all 0, before and after
         for p in range(offsets[a], offsets[a + 1]):
             w[partners[p]] = 0.0
-        u, v, ua, va = _columns(form, cols, a)
+        u, v, k, ua, va = _columns(form, cols, a)
         if form == PAIR_BUFFERED_14_7:  # a constant form in each copy: see _row
             _moved_row(
                 cols[0, a], cols[1, a], cols[2, a], PAIR_BUFFERED_14_7, ua, va, cols[5, a],
-                u, v, coulomb, buffer, power, cols, matrix[a], after[r], acc,
+                u, v, k, coulomb, buffer, power, cols, matrix[a], after[r], acc,
             )  # fmt: skip
         else:
             _moved_row(
                 cols[0, a], cols[1, a], cols[2, a], PAIR_LJ_COULOMB, ua, va, cols[5, a],
-                u, v, coulomb, buffer, power, cols, matrix[a], after[r], acc,
+                u, v, k, coulomb, buffer, power, cols, matrix[a], after[r], acc,
             )  # fmt: skip
         after[r, a] = 0.0
         for p in range(offsets[a], offsets[a + 1]):
