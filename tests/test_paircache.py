@@ -55,6 +55,11 @@ def cache_of(params, xyz):
     return kcache.pair_cache(params, xyz)
 
 
+def form_of(params):
+    """`delta_pairs_cached`'s leading arguments: the pair form's scalars."""
+    return params.pair_form, params.coulomb, params.elec_buffer, params.elec_power
+
+
 @settings(max_examples=25, deadline=None)
 @given(st.integers(0, 2**32 - 1), st.integers(8, 60), st.floats(-3.0, 3.0))
 def test_cached_delta_equals_reference_and_accept_updates_the_cache(seed, n, angle):
@@ -62,14 +67,12 @@ def test_cached_delta_equals_reference_and_accept_updates_the_cache(seed, n, ang
     params = ff.kernel_params()
     rng = np.random.default_rng(seed + 1)
     moving = np.sort(rng.choice(n, size=rng.integers(1, n), replace=False)).astype(np.int64)
-    mask = np.zeros(n, dtype=np.uint8)
-    mask[moving] = 1
     moved = xyz.copy()
     moved[moving] = rotate(xyz[moving], xyz[0], rng.normal(size=3), angle)
-    matrix, cols = cache_of(params, xyz)
+    matrix, cols, kept = cache_of(params, xyz)
     after = np.empty((moving.size, cols.shape[1]))
     got = kcache.delta_pairs_cached(
-        *rows(params), xyz, moving, mask, moved[moving], matrix, cols, after
+        *form_of(params), xyz, moving, moved[moving], matrix, cols, kept, after
     )
     want = ordinary(moved, sigma, epsilon, charge, exceptions) - ordinary(
         xyz, sigma, epsilon, charge, exceptions
@@ -79,7 +82,7 @@ def test_cached_delta_equals_reference_and_accept_updates_the_cache(seed, n, ang
     np.testing.assert_array_equal(cols, cache_of(params, xyz)[1])  # columns restored
     # Accepting brings the cache to what a fresh one of the moved frame holds, bit for bit.
     kcache.accept_pairs(moving, moved[moving], matrix, cols, after)
-    fresh_matrix, fresh_cols = cache_of(params, moved)
+    fresh_matrix, fresh_cols, _ = cache_of(params, moved)
     np.testing.assert_array_equal(matrix, fresh_matrix)
     np.testing.assert_array_equal(cols, fresh_cols)
 
@@ -90,12 +93,10 @@ def test_a_move_to_the_same_place_gives_exactly_zero(seed):
     ff, xyz, *_ = system(seed, 40)
     params = ff.kernel_params()
     moving = np.arange(5, 30, 3, dtype=np.int64)
-    mask = np.zeros(40, dtype=np.uint8)
-    mask[moving] = 1
-    matrix, cols = cache_of(params, xyz)
+    matrix, cols, kept = cache_of(params, xyz)
     after = np.empty((moving.size, cols.shape[1]))
     same = kcache.delta_pairs_cached(
-        *rows(params), xyz, moving, mask, xyz[moving], matrix, cols, after
+        *form_of(params), xyz, moving, xyz[moving], matrix, cols, kept, after
     )
     assert same == 0.0
 
@@ -105,13 +106,13 @@ def test_a_move_to_the_same_place_gives_exactly_zero(seed):
 def test_refresh_rows_after_any_motion(seed):
     ff, xyz, *_ = system(seed, 30)
     params = ff.kernel_params()
-    matrix, cols = cache_of(params, xyz)
+    matrix, cols, _ = cache_of(params, xyz)
     rng = np.random.default_rng(seed)
     atoms = rng.choice(30, size=7, replace=False).astype(np.int64)
     moved = xyz.copy()
     moved[atoms] += rng.normal(scale=0.1, size=(7, 3))  # not rigid
     kcache.refresh_rows(*rows(params), moved, atoms, matrix, cols)
-    fresh_matrix, fresh_cols = cache_of(params, moved)
+    fresh_matrix, fresh_cols, _ = cache_of(params, moved)
     np.testing.assert_array_equal(matrix, fresh_matrix)
     np.testing.assert_array_equal(cols, fresh_cols)
 
@@ -337,8 +338,15 @@ def test_buffered_cache_scores_moves_as_the_total_energy(mmff_ligand):
 
     params, frame, torsions = mmff_ligand
     p = params
-    matrix, cols = cache_of(params, frame)
+    matrix, cols, kept = cache_of(params, frame)
     assert cols.shape[0] == 8 + 3 * p.vdw_rstar.shape[0]  # the last row: a step's scratch
+    # Exactly the pairs that are neither the atom itself nor an exception are ordinary.
+    want_kept = np.ones(kept.shape, dtype=np.uint8)
+    want_kept[:, frame.shape[0] :] = 0
+    np.fill_diagonal(want_kept, 0)
+    want_kept[p.exc_pairs[:, 0], p.exc_pairs[:, 1]] = 0
+    want_kept[p.exc_pairs[:, 1], p.exc_pairs[:, 0]] = 0
+    np.testing.assert_array_equal(kept, want_kept)
     n = frame.shape[0]
     np.testing.assert_array_equal(matrix[:, :n], matrix[:, :n].T)  # symmetric, bit for bit
     tor_ids, tor_off, exc_ids, exc_off = kcrossing.crossing_terms(
@@ -355,11 +363,11 @@ def test_buffered_cache_scores_moves_as_the_total_energy(mmff_ligand):
         slot[moving] = np.arange(moving.size)
         after = np.empty((moving.size, cols.shape[1]))
         same = kcache.delta_pairs_cached(
-            *rows(params), frame, moving, mask, frame[moving], matrix, cols, after
+            *form_of(params), frame, moving, frame[moving], matrix, cols, kept, after
         )
         assert same == 0.0
         pairs = kcache.delta_pairs_cached(
-            *rows(params), frame, moving, mask, new, matrix, cols, after
+            *form_of(params), frame, moving, new, matrix, cols, kept, after
         )
         listed = kcrossing.delta_crossing_exceptions(
             p.pair_form, p.elec_buffer, p.elec_power, p.exc_pairs, p.exc_qq, p.exc_sigma,
@@ -376,7 +384,7 @@ def test_buffered_cache_scores_moves_as_the_total_energy(mmff_ligand):
         kcache.accept_pairs(moving, new, matrix, cols, after)
         mask[moving] = 0
         frame = moved
-        fresh_matrix, fresh_cols = cache_of(params, frame)
+        fresh_matrix, fresh_cols, _ = cache_of(params, frame)
         np.testing.assert_array_equal(matrix, fresh_matrix)
         np.testing.assert_array_equal(cols, fresh_cols)
     # Any motion: refresh_rows brings the rows to a fresh cache's too.

@@ -287,7 +287,8 @@ def _fast_steps(
     quartets, moving, offsets, signs, comp_torsion, comp_coef, comp_offsets, move_cdf,
     move_steps, randoms, move_attempts, move_accepts, hs, se, q, e_pairs, e_qq, e_sig, e_eps,
     e_off, e_par, t_at, t_n, t_ph, t_k, c_at, c_map, c_co, c_sz, c_off, c_id, coulomb, p_form,
-    e_buf, e_pow, crossing, matrix, cols, after, cached, uncached, general, torsions, cmap,
+    e_buf, e_pow, crossing, matrix, cols, ordinary, after, cached, uncached, general, torsions,
+    cmap,
 ):  # fmt: skip
     """Run steps s, s + 1, ... while each turns one torsion; return the first step not run.
 
@@ -332,8 +333,8 @@ def _fast_steps(
             delta += delta_cmap_into(c_at, c_map, c_co, c_sz, c_off, c_id,
                                      frame, atoms, mask, new, slot, cmap_scratch)  # fmt: skip
         if cached is not None:
-            delta += delta_pairs_cached(e_off, e_par, p_form, coulomb, e_buf, e_pow, frame,
-                                        atoms, mask, new, matrix, cols, after)  # fmt: skip
+            delta += delta_pairs_cached(p_form, coulomb, e_buf, e_pow, frame, atoms, new,
+                                        matrix, cols, ordinary, after)  # fmt: skip
         elif uncached is not None:
             lj, el = delta_pairs_all(hs, se, q, e_off, e_par, frame, atoms, mask, new, work)
             delta += lj + coulomb * el
@@ -419,10 +420,11 @@ def _run_chunk(
     # pairs' new energies. Without the cache the one-torsion fast path sums
     # LJ pairs only; the buffered form uncached, and cutoffs, go through try_move.
     if cached is not None:
-        matrix, cols = pair_cache(params, frame)
+        matrix, cols, ordinary = pair_cache(params, frame)
         after = np.empty((max_moving, cols.shape[1]), dtype=np.float64)
     else:
         matrix = cols = after = np.zeros((0, 0), dtype=np.float64)
+        ordinary = np.zeros((0, 0), dtype=np.uint8)
     cmap_scratch = np.empty((4, 4, 3), dtype=np.float64)
     n_out = 0
     s = np.int64(0)  # not the literal 0: that would compile _fast_steps twice
@@ -435,7 +437,7 @@ def _run_chunk(
                 comp_offsets, move_cdf, move_steps, randoms, move_attempts, move_accepts,
                 hs, se, q, e_pairs, e_qq, e_sig, e_eps, e_off, e_par, t_at, t_n, t_ph, t_k,
                 c_at, c_map, c_co, c_sz, c_off, c_id, coulomb, p_form, e_buf, e_pow, crossing,
-                matrix, cols, after, cached, uncached, general, torsions, cmap,
+                matrix, cols, ordinary, after, cached, uncached, general, torsions, cmap,
             )  # fmt: skip
         else:
             end = s

@@ -190,8 +190,8 @@ def trial_terms(params, quartets, moving, offsets, n_atoms):
 # view and argument would otherwise cost an atomic incref and decref.
 @njit(cache=True, _nrt=False)
 def _cached_trial(params, frame, quartets, moving, offsets, mask, scratch, work, t, theta,
-                  terms, matrix, cols, after, rt, cmap_scratch):  # fmt: skip
-    """`_trial` from the pair cache of frame (matrix, cols) and the crossing `terms`.
+                  terms, matrix, cols, ordinary, after, rt, cmap_scratch):  # fmt: skip
+    """`_trial` from the pair cache of frame (matrix, cols, ordinary) and the crossing `terms`.
 
     The terms the Monte Carlo loop's one-torsion step sums (the crossing
     exceptions and torsions, CMAP, the ordinary pairs' new energies against
@@ -236,8 +236,8 @@ def _cached_trial(params, frame, quartets, moving, offsets, mask, scratch, work,
             frame, atoms, mask, new, slot, cmap_scratch,
         )  # fmt: skip
     change += delta_pairs_cached(
-        p.exc_offsets, p.exc_partner, p.pair_form, p.coulomb, p.elec_buffer, p.elec_power,
-        frame, atoms, mask, new, matrix, cols, after,
+        p.pair_form, p.coulomb, p.elec_buffer, p.elec_power, frame, atoms, new, matrix, cols,
+        ordinary, after,
     )  # fmt: skip
     for m in range(n):
         mask[atoms[m]] = 0
@@ -246,11 +246,12 @@ def _cached_trial(params, frame, quartets, moving, offsets, mask, scratch, work,
 
 @njit(cache=True, inline="always")
 def _one_trial(params, frame, quartets, moving, offsets, mask, scratch, work, t, theta,
-               cached, terms, matrix, cols, after, rt, cmap_scratch):  # fmt: skip
+               cached, terms, matrix, cols, ordinary, after, rt, cmap_scratch):  # fmt: skip
     """The energy change of turning torsion t by theta: cached or through `_trial`."""
     if cached:
         return _cached_trial(params, frame, quartets, moving, offsets, mask, scratch, work, t,
-                             theta, terms, matrix, cols, after, rt, cmap_scratch)  # fmt: skip
+                             theta, terms, matrix, cols, ordinary, after, rt,
+                             cmap_scratch)  # fmt: skip
     return _trial(params, frame, quartets, moving, offsets, mask, scratch, work, t, theta)
 
 
@@ -501,10 +502,11 @@ def relax_frame(
     cached = terms[1].shape[0] == n_torsions + 1
     greedy = greedy_step >= greedy_min_step
     if cached and (n_sweeps > 0 or greedy):
-        matrix, cols = pair_cache(params, frame)
+        matrix, cols, ordinary = pair_cache(params, frame)
     else:
         matrix = np.zeros((0, 0), dtype=np.float64)
-        cols = np.zeros((7, 0), dtype=np.float64)
+        cols = np.zeros((8, 0), dtype=np.float64)
+        ordinary = np.zeros((0, 0), dtype=np.uint8)
     after = np.empty((max(longest, 1), cols.shape[1]), dtype=np.float64)
     rt = np.empty(12, dtype=np.float64)
     cmap_scratch = np.empty((4, 4, 3), dtype=np.float64)
@@ -518,7 +520,7 @@ def relax_frame(
             t = min(int(uniform(state) * n_torsions), n_torsions - 1)
             theta = (2.0 * uniform(state) - 1.0) * step
             change = _one_trial(params, frame, quartets, moving, offsets, mask, scratch, work, t,
-                                theta, cached, terms, matrix, cols, after, rt,
+                                theta, cached, terms, matrix, cols, ordinary, after, rt,
                                 cmap_scratch)  # fmt: skip
             if change <= 0.0 or uniform(state) < math.exp(-change / kt):
                 _one_accept(frame, moving, offsets, scratch, t, cached, matrix, cols, after)
@@ -527,7 +529,7 @@ def relax_frame(
                     best_energy = energy
                     copy_frame(frame, best)
     if n_sweeps > 0 and greedy and cached:
-        matrix, cols = pair_cache(params, best)
+        matrix, cols, ordinary = pair_cache(params, best)
     copy_frame(best, frame)
     energy = best_energy
     step = greedy_step
@@ -538,8 +540,8 @@ def relax_frame(
         for t in range(n_torsions):
             for sign in (1.0, -1.0):
                 change = _one_trial(params, frame, quartets, moving, offsets, mask, scratch, work,
-                                    t, sign * step, cached, terms, matrix, cols, after, rt,
-                                    cmap_scratch)  # fmt: skip
+                                    t, sign * step, cached, terms, matrix, cols, ordinary,
+                                    after, rt, cmap_scratch)  # fmt: skip
                 if change < -_GREEDY_GAIN:
                     _one_accept(frame, moving, offsets, scratch, t, cached, matrix, cols, after)
                     energy += change

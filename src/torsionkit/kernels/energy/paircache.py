@@ -27,14 +27,16 @@ atoms, P = N padded to a multiple of `ROW_PAD`) is:
   ``7 + 3 t``, ``8 + 3 t``, ``9 + 3 t`` hold R* and the pair's
   ``buffered_constants`` (R*^7, eps (1.07 R*)^7) of type t with every atom,
   so a row of pairs reads contiguous columns (a gather from the (K, K)
-  tables is not vectorised) and computes no per-type products.
+  tables is not vectorised) and computes no per-type products;
+- ``ordinary`` (N, P) uint8: 1 where the pair a, b is ordinary, 0 on the
+  diagonal, on exception pairs and in the padding (fixed for the run).
 
 `pair_energy` is symmetric bit for bit in its two atoms (the tables are read
 as ``[min(t, u), max(t, u)]``, the charge product is ``coulomb (q_a q_b)``),
-so an entry is the same whichever atom moved last; the sums before and after
-add the same columns in the same order, so a move to the same place gives
-exactly 0. No fastmath flag is used (see
-:mod:`torsionkit.kernels.energy.nonbonded`). Kernels validate nothing.
+so an entry is the same whichever atom moved last; a move's differences after -
+before are summed in a fixed order, so a move to the same place gives exactly
+0. No fastmath flag is used (see :mod:`torsionkit.kernels.energy.nonbonded`).
+Kernels validate nothing.
 """
 
 from __future__ import annotations
@@ -141,7 +143,7 @@ def _row(matrix, cols, a, form, coulomb, buffer, power, offsets, partners):
 
 @njit(cache=True)
 def pair_cache(params, frame):
-    """(matrix, cols) of frame (N, 3) under `params`: the pair cache of the module notes."""
+    """(matrix, cols, ordinary) of frame (N, 3) under `params`: the cache of the module notes."""
     p = params
     form, coulomb, buffer, power = p.pair_form, p.coulomb, p.elec_buffer, p.elec_power
     n = frame.shape[0]
@@ -166,9 +168,15 @@ def pair_cache(params, frame):
             cols[3, a] = p.half_sigma[a]
             cols[4, a] = p.sqrt_eps[a]
     matrix = np.empty((n, width), dtype=np.float64)
+    ordinary = np.zeros((n, width), dtype=np.uint8)
     for a in range(n):
         _row(matrix, cols, a, form, coulomb, buffer, power, p.exc_offsets, p.exc_partner)
-    return matrix, cols
+        for b in range(n):
+            ordinary[a, b] = 1
+        ordinary[a, a] = 0
+        for e in range(p.exc_offsets[a], p.exc_offsets[a + 1]):
+            ordinary[a, p.exc_partner[e]] = 0
+    return matrix, cols, ordinary
 
 
 @njit(cache=True)
@@ -185,14 +193,15 @@ def refresh_rows(offsets, partners, form, coulomb, buffer, power, frame, atoms, 
 
 @njit(cache=True, inline="always")
 def _moved_row(nx, ny, nz, form, ua, va, qa, u, v, k, coulomb, buffer, power, cols, cached,
-               out, acc):  # fmt: skip
+               ordinary, out, acc):  # fmt: skip
     """One moved atom against every column: after - before over the fixed ones, into `acc`.
 
-    Weights: 1 a fixed atom, 2 a moving one (its column at its new place), 0
-    an exception partner or padding. The energies after go to `out`, with
-    every moving atom too (0 for weight 0); those before are read from the
-    atom's cached row. The differences are added column by column to `acc`
-    (P,), not to one running sum: a running sum in order is one add per
+    `ordinary` is the atom's row of the cache's `ordinary` (1: an ordinary
+    pair). Weights: 1 a fixed atom, 2 a moving one (its column at its new
+    place), 0 padding. The energies after go to `out` for every ordinary
+    pair, with moving atoms too (0 for the others); those before are read
+    from the atom's cached row. The differences are added column by column to
+    `acc` (P,), not to one running sum: a running sum in order is one add per
     column that waits for the last, which bounded the row. A move to the same
     place adds exactly 0.
     """
@@ -201,8 +210,9 @@ def _moved_row(nx, ny, nz, form, ua, va, qa, u, v, k, coulomb, buffer, power, co
         dx, dy, dz = nx - x[b], ny - y[b], nz - z[b]
         e = pair_energy(form, ua, va, u[b], v[b], k[b], coulomb * (qa * q[b]),
                         dx * dx + dy * dy + dz * dz, buffer, power)  # fmt: skip
-        out[b] = e if w[b] != 0.0 else 0.0
-        acc[b] += e - cached[b] if w[b] == 1.0 else 0.0
+        keep = ordinary[b] != 0
+        out[b] = e if keep else 0.0
+        acc[b] += e - cached[b] if keep and w[b] == 1.0 else 0.0
 
 
 # The two kernels a Monte Carlo step calls allocate nothing, and are compiled
@@ -210,18 +220,21 @@ def _moved_row(nx, ny, nz, form, ua, va, qa, u, v, k, coulomb, buffer, power, co
 # and array argument otherwise costs an atomic incref and decref, not inlined,
 # which took ~20% of an MMFF94 step (perf, atorvastatin).
 @njit(cache=True, _nrt=False)
-def delta_pairs_cached(offsets, partners, form, coulomb, buffer, power, frame, moving,
-                       moving_mask, new_xyz, matrix, cols, after):  # fmt: skip
+def delta_pairs_cached(form, coulomb, buffer, power, frame, moving, new_xyz, matrix, cols,
+                       ordinary, after):  # fmt: skip
     """Change (kJ/mol) of the ordinary pairs moving x fixed, "before" read from the cache.
 
-    `moving` (M,), 1 in `moving_mask` (N,), go rigidly from their places in
-    `frame` (N, 3), the conformation of the cache (matrix, cols), to
-    `new_xyz` (M, 3); `form`, `coulomb`, `buffer`, `power` are the members
-    ``pair_form``, ``coulomb``, ``elec_buffer``, ``elec_power`` of the params
-    the cache was built from. ``after[r]`` (M, P) receives the new energies
-    of moving atom r with every atom, the moving ones at their new places
-    too (0 with itself and exception partners), for `accept_pairs`. The
-    columns are restored on return.
+    `moving` (M,) go rigidly from their places in `frame` (N, 3), the
+    conformation of the cache (matrix, cols, ordinary), to `new_xyz` (M, 3);
+    `form`, `coulomb`, `buffer`, `power` are the members ``pair_form``,
+    ``coulomb``, ``elec_buffer``, ``elec_power`` of the params the cache was
+    built from. ``after[r]`` (M, P) receives the new energies of moving atom
+    r with every atom, the moving ones at their new places too (0 with itself
+    and exception partners), for `accept_pairs`. The columns are restored on
+    return. The exception partners are masked by the static `ordinary`
+    rows, not by weights set per row: a row's 8-byte stores into the weights
+    just before its loop read them 32 bytes at a time stalled every row
+    (store forwarding), ~25% of an MMFF94 step.
     """
     w = cols[6]
     acc = cols[cols.shape[0] - 1]  # all 0 on entry and on return
@@ -235,23 +248,17 @@ def delta_pairs_cached(offsets, partners, form, coulomb, buffer, power, frame, m
         if cols[4, a] == 0.0 and cols[5, a] == 0.0:
             after[r, :] = 0.0
             continue  # its pair energies are all 0, before and after
-        for p in range(offsets[a], offsets[a + 1]):
-            w[partners[p]] = 0.0
         u, v, k, ua, va = _columns(form, cols, a)
         if form == PAIR_BUFFERED_14_7:  # a constant form in each copy: see _row
             _moved_row(
                 cols[0, a], cols[1, a], cols[2, a], PAIR_BUFFERED_14_7, ua, va, cols[5, a],
-                u, v, k, coulomb, buffer, power, cols, matrix[a], after[r], acc,
+                u, v, k, coulomb, buffer, power, cols, matrix[a], ordinary[a], after[r], acc,
             )  # fmt: skip
         else:
             _moved_row(
                 cols[0, a], cols[1, a], cols[2, a], PAIR_LJ_COULOMB, ua, va, cols[5, a],
-                u, v, k, coulomb, buffer, power, cols, matrix[a], after[r], acc,
+                u, v, k, coulomb, buffer, power, cols, matrix[a], ordinary[a], after[r], acc,
             )  # fmt: skip
-        after[r, a] = 0.0
-        for p in range(offsets[a], offsets[a + 1]):
-            b = partners[p]
-            w[b] = 2.0 if moving_mask[b] else 1.0
     for a in moving:
         w[a] = 1.0
         for d in range(3):
