@@ -157,8 +157,13 @@ def reference_energy(ff):
     return energy
 
 
-def check_steps_against_reference(params, energy, xyz, ts, n_steps=120, tol=1e-7, seed=5):
+def check_steps_against_reference(
+    params, energy, xyz, ts, n_steps=120, tol=1e-7, seed=5, cached=True
+):
     """Drive the loop's one-torsion steps against the reference energies `energy(xyz)`.
+
+    With `cached` False the steps sum the LJ pairs afresh (the fast step's
+    path above ``paircache.MAX_CACHED_ATOMS``) instead of keeping the cache.
 
     Each step's Metropolis uniform is set from the reference change dE of
     that step, at exp(-beta (dE + tol)) on even steps (accept iff the
@@ -195,28 +200,35 @@ def check_steps_against_reference(params, energy, xyz, ts, n_steps=120, tol=1e-7
     out_e = np.empty(n_steps)
     att = np.zeros(n_t, np.int64)
     acc = np.zeros(n_t, np.int64)
-    stored = kmc.run_chunk(
-        params, start, beta, ts.quartets, ts.moving, ts.offsets, ts.signs,
-        np.arange(n_t, dtype=np.int64), np.ones(n_t), np.arange(n_t + 1, dtype=np.int64),
-        cdf, steps, randoms, 1, 0, out, out_e, att, acc,
+    comps = np.arange(n_t, dtype=np.int64), np.ones(n_t), np.arange(n_t + 1, dtype=np.int64)
+    paths = list(kmc.plan(params, start.shape[0], comps[2]))
+    assert paths[2] is not None  # the fast step keeps the pair cache...
+    if not cached:  # ... unless told not to: the step that sums LJ pairs afresh
+        paths[2], paths[3] = None, True
+    args = params, ts.quartets, ts.moving, ts.offsets
+    stored = kmc._run_chunk(
+        params, start, beta, ts.quartets, ts.moving, ts.offsets, ts.signs, *comps,
+        cdf, steps, randoms, 1, 0, out, out_e, att, acc, kmc._crossing(*args, True), *paths,
     )  # fmt: skip
     assert stored == n_steps
     np.testing.assert_allclose(out, np.array(want), atol=1e-9)
     np.testing.assert_allclose(out_e, want_e, rtol=1e-9, atol=1e-6)
 
 
-@pytest.mark.parametrize("name", ["dipeptide", "peptide"])
-def test_one_torsion_steps_match_the_reference_energy_changes(name):
+@pytest.mark.parametrize(
+    ("name", "cached"), [("dipeptide", True), ("dipeptide", False), ("peptide", True)]
+)
+def test_one_torsion_steps_match_the_reference_energy_changes(name, cached):
     # The Monte Carlo loop's one-torsion step puts the terms together itself,
-    # with the pair cache (peptide, 140 atoms) or without (dipeptide, 22 atoms,
-    # below MIN_CACHED_ATOMS) and the crossing terms.
+    # with the pair cache or without it (summing the LJ pairs afresh, as above
+    # MAX_CACHED_ATOMS), and the crossing terms.
     pytest.importorskip("openmm")
     traj = md.load(DATA / f"{name}.pdb")
     ff = tk.ForceField.from_openmm_xml(traj.topology, "amber14-all.xml")
-    assert (traj.n_atoms >= kcache.MIN_CACHED_ATOMS) == (name == "peptide")
     ts = tk.Molecule.from_trajectory(traj).rotatable_torsions(move="smaller")
     xyz = traj.xyz[0].astype(np.float64)
-    check_steps_against_reference(ff.kernel_params(), reference_energy(ff), xyz, ts)
+    params = ff.kernel_params()
+    check_steps_against_reference(params, reference_energy(ff), xyz, ts, cached=cached)
 
 
 def test_crossing_terms_give_the_generic_bonded_change(amber_peptide):

@@ -52,7 +52,6 @@ from torsionkit.kernels.energy.params import PAIR_BUFFERED_14_7, PAIR_LJ_COULOMB
 
 __all__ = [
     "MAX_CACHED_ATOMS",
-    "MIN_CACHED_ATOMS",
     "ROW_PAD",
     "accept_pairs",
     "cache_pays",
@@ -70,17 +69,14 @@ ROW_PAD = 4
 #: Systems up to this many atoms keep the pair matrix (32 MiB at the limit).
 MAX_CACHED_ATOMS = 2048
 
-#: ... and, with LJ pairs, from this many: below it the updates on acceptance
-#: cost more than the cache saves (a 38-atom ligand ran 25% slower with it).
-#: A buffered pair costs more than an LJ one, and the cache pays at any size.
-MIN_CACHED_ATOMS = 64
-
 
 @njit(cache=True)
 def cache_pays(form, n_atoms):
-    """Whether the Monte Carlo loop keeps the pair cache of `n_atoms` atoms (no cutoff)."""
-    if form == PAIR_LJ_COULOMB:
-        return MIN_CACHED_ATOMS <= n_atoms <= MAX_CACHED_ATOMS
+    """Whether the Monte Carlo loop keeps the pair cache of `n_atoms` atoms (no cutoff).
+
+    At any size up to `MAX_CACHED_ATOMS`, for either pair `form`: the 22-atom
+    dipeptide's LJ steps take ~0.52 us with it against ~0.78 us without.
+    """
     return n_atoms <= MAX_CACHED_ATOMS
 
 
