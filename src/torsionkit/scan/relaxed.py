@@ -74,6 +74,21 @@ HOP_TORSIONS = 3
 ABANDON_STEP = 50
 ABANDON_MARGIN = 20.0
 
+#: Gradient tolerance (kJ/mol/rad) of the wavefront's and the hops' descents;
+#: the cold descents and a last one of every point go to POLISH_TOLERANCE.
+SEARCH_TOLERANCE = 1e-2
+POLISH_TOLERANCE = 1e-2
+
+#: A point seeds its neighbours again only once it is this much (kJ/mol) lower
+#: than when it last did.
+PROPAGATE_MARGIN = 0.0
+
+#: The wavefront's descents start from a neighbour's minimum turned 30 degrees
+#: or so, often with atoms overlapping (1e8-1e13 kJ/mol on the peptide): above
+#: this energy (kJ/mol) they forget their curvature each time the energy falls
+#: tenfold (``kernels.relax.descend_from``'s `clash`).
+CLASH_ENERGY = 1e3
+
 _KT_HOT = MOLAR_GAS_CONSTANT * 600.0
 _KT_COLD = MOLAR_GAS_CONSTANT * 10.0
 _STEP_HOT, _STEP_COLD = np.deg2rad(60.0), np.deg2rad(5.0)
@@ -144,16 +159,21 @@ def hopping_wavefront(
         return xyz
     torsions = (relaxed.quartets, relaxed.moving, relaxed.offsets)
 
-    def descend(frames, values, hess, warm, targets=None):
+    def descend(frames, values, hess, warm, targets=None, clash=np.inf, tolerance=None):
         """Descents of frames; with `targets`, each abandoned if still far above its point."""
         info["n_relaxations"] += frames.shape[0]
+        evaluations = np.zeros(frames.shape[0], dtype=np.int64)
         ceilings = None
         if targets is not None and ABANDON_STEP > 0:
             ceilings = energies[targets] + ABANDON_MARGIN
-        return _relax.descend_frames(
+        out = _relax.descend_frames(
             params, frames, *torsions, *held, np.ascontiguousarray(values),
             RELAX_DESCENT_STEPS, hess, warm, ceilings, ABANDON_STEP,
+            SEARCH_TOLERANCE if tolerance is None else tolerance, clash=clash,
+            evaluations=evaluations,
         )  # fmt: skip
+        info["n_evaluations"] = info.get("n_evaluations", 0) + int(evaluations.sum())
+        return out
 
     hess = np.zeros((n_points, n_torsions, n_torsions))
     cold = np.zeros(n_points, dtype=np.bool_)
@@ -166,15 +186,17 @@ def hopping_wavefront(
             _STEP_COLD, 0.0, 1.0, 0, _seeds(rng, n_points),
         )  # fmt: skip
         info["n_relaxations"] += n_points
-    energies = descend(xyz, radians, hess, cold)
+    energies = descend(xyz, radians, hess, cold, tolerance=POLISH_TOLERANCE)
     if n_sweeps > 0:
         local = rigid.copy()
         local_hess = np.zeros_like(hess)
-        local_energies = descend(local, radians, local_hess, cold)
+        local_energies = descend(local, radians, local_hess, cold, tolerance=POLISH_TOLERANCE)
         lower = local_energies < energies
         xyz[lower] = local[lower]
         hess[lower] = local_hess[lower]
         energies[lower] = local_energies[lower]
+
+    sent = np.full(n_points, np.inf)  # each point's energy when it last seeded its neighbours
 
     def propagate(active):
         """Descents from the active points' minima into their neighbours, until none improves.
@@ -182,6 +204,8 @@ def hopping_wavefront(
         Returns False if `max_iterations` rounds did not settle it.
         """
         for _ in range(max_iterations):
+            active = active[energies[active] < sent[active] - PROPAGATE_MARGIN]
+            sent[active] = energies[active]
             sources, targets = _sources(active, neighbors, energies, limit)
             if targets.size == 0:
                 return True
@@ -189,7 +213,8 @@ def hopping_wavefront(
             trial = xyz[sources].copy()
             trial_hess = hess[sources].copy()
             trial_energies = descend(
-                trial, radians[targets], trial_hess, np.ones(targets.size, dtype=np.bool_)
+                trial, radians[targets], trial_hess, np.ones(targets.size, dtype=np.bool_),
+                clash=CLASH_ENERGY,
             )
             active = _take_lower(xyz, energies, trial, trial_energies, targets, hess, trial_hess)
         return active.size == 0
@@ -215,6 +240,9 @@ def hopping_wavefront(
         )
         improved = _take_lower(xyz, energies, trial, trial_energies, hoppers, hess, trial_hess)
         converged = propagate(improved) and converged
+    if SEARCH_TOLERANCE > POLISH_TOLERANCE:
+        everything = np.ones(n_points, dtype=np.bool_)
+        energies = descend(xyz, radians, hess, everything, tolerance=POLISH_TOLERANCE)
     info["converged"] = converged
     return xyz
 
