@@ -758,6 +758,53 @@ def test_descent_from_its_own_minimum_hessian_stays_there(dipeptide, amber):
     np.testing.assert_array_equal(abandoned, capped)
 
 
+def test_descent_out_of_a_clash_forgets_its_curvature_and_counts(atorvastatin):
+    """A descent given `clash` ends lower than its clashing start, at the tolerance.
+
+    Without `clash` (np.inf) the descent is the former one bit for bit, counted or not;
+    the counter holds one evaluation per trial point and one for the start.
+    """
+    traj, mol, rotors = atorvastatin
+    ff = tk.ForceField.steric(mol)
+    params = ff.kernel_params()
+    others = _relaxed_set(mol, held=())
+    q, m, o = others.quartets, others.moving, others.offsets
+    frame = traj.xyz[0].astype(np.float64)
+    start = np.empty_like(frame)
+    rng = np.random.default_rng(0)
+    for _ in range(100):  # turn three torsions until atoms overlap
+        turns = np.zeros(len(others))
+        turns[rng.choice(len(others), 3, replace=False)] = rng.uniform(-np.pi, np.pi, 3)
+        krelax.turn_torsions(frame, q, m, o, turns, start)
+        if ff.energy(start)[0] > 1e4:
+            break
+    e_start = ff.energy(start)[0]
+    assert e_start > 1e4
+    n = len(others)
+    hess = np.empty((n, n))
+    plain, counted, reset = start.copy(), start.copy(), start.copy()
+    e_plain = krelax.descend_from(params, plain, q, m, o, 500, hess.copy(), False, 1e-2, 0, np.inf)
+    counter = np.zeros(1, dtype=np.int64)
+    e_counted = krelax.descend_from(
+        params, counted, q, m, o, 500, hess.copy(), False, 1e-2, 0, np.inf, np.inf, counter
+    )
+    assert e_counted == e_plain
+    np.testing.assert_array_equal(counted, plain)
+    assert counter[0] >= 2
+    resets = np.zeros(1, dtype=np.int64)
+    e_reset = krelax.descend_from(
+        params, reset, q, m, o, 500, hess.copy(), False, 1e-2, 0, np.inf, 1e3, resets
+    )
+    assert e_reset < e_start and np.isfinite(e_reset)
+    np.testing.assert_allclose(e_reset, ff.energy(reset)[0], rtol=1e-9, atol=1e-6)
+    cartesian = np.empty_like(reset)
+    grad = np.empty(n)
+    kgrad.cartesian_gradient(params, reset, cartesian)
+    kgrad.torsion_gradient(reset, q, m, o, cartesian, grad)
+    assert np.abs(grad).max() < 1e-2
+    assert resets[0] != counter[0]  # the resets changed the path
+
+
 @pytest.fixture(scope="module")
 def mmff_ligand():
     rdkit_chem = pytest.importorskip("rdkit.Chem")

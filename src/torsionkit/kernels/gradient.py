@@ -168,31 +168,18 @@ def _buffered_gradient(p, frame, grad):
 
 
 @njit(cache=True, inline="always")
-def _scatter(i, xi, yi, zi, x, y, z, d, gx, gy, gz):
-    """Subtract d_j (r_i - r_j) from atom j's sums, j > i: one loop per array written.
-
-    One store per loop keeps LLVM's run-time overlap checks few; the index is
-    unsigned, so numba does not wrap negative indices (with a signed start
-    of unknown sign, no loop of this module that stores was vectorised).
-    """
-    lo, n = np.uint64(i + 1), np.uint64(x.shape[0])
-    for j in range(lo, n):
-        gx[j] -= d[j] * (xi - x[j])
-    for j in range(lo, n):
-        gy[j] -= d[j] * (yi - y[j])
-    for j in range(lo, n):
-        gz[j] -= d[j] * (zi - z[j])
-
-
-@njit(cache=True, inline="always")
-def _row_lj_coulomb(i, x, y, z, h, s, q, w, d, gx, gy, gz, a4, c2):
+def _row_lj_coulomb(i, x, y, z, h, s, q, w, gx, gy, gz, a4, c2):
     """Row i (j > i) of the fused pair loop: (sum of s_j (s6^2 - s6), sum of q_j / r).
 
     Each pair's dE/d(r^2) times (r_i - r_j) is added to atom i's sums and
     subtracted from atom j's in gx, gy, gz (the half gradient, without its
-    factor 2); `a4` is 4 sqrt(eps_i), `c2` half coulomb q_i; `d` takes the
-    row's dE/d(r^2). Weights w: 0 on i's exception partners. Branch-free, and
-    unsigned indices (see `_scatter`), so LLVM vectorises it.
+    factor 2), in the same loop; `a4` is 4 sqrt(eps_i), `c2` half coulomb
+    q_i. Weights w: 0 on i's exception partners. Branch-free, with unsigned
+    indices: with a signed start of unknown sign numba wraps negative
+    indices, and LLVM vectorised none of the loops that store. One loop
+    storing to atom j's three sums took 34-36 us a steric pass of the
+    140-atom peptide, where a loop for the row and then one per sum (`d`
+    holding the row's dE/d(r^2)) took 41-42 us.
     """
     xi, yi, zi, hi = x[i], y[i], z[i], h[i]
     lj = 0.0
@@ -217,16 +204,17 @@ def _row_lj_coulomb(i, x, y, z, h, s, q, w, d, gx, gy, gz, a4, c2):
         fx += de * dx
         fy += de * dy
         fz += de * dz
-        d[j] = de
+        gx[j] -= de * dx
+        gy[j] -= de * dy
+        gz[j] -= de * dz
     gx[i] += fx
     gy[i] += fy
     gz[i] += fz
-    _scatter(i, xi, yi, zi, x, y, z, d, gx, gy, gz)
     return lj, el
 
 
 @njit(cache=True, inline="always")
-def _row_lj(i, x, y, z, h, s, w, d, gx, gy, gz, a4):
+def _row_lj(i, x, y, z, h, s, w, gx, gy, gz, a4):
     """`_row_lj_coulomb` of an uncharged atom i: no square root."""
     xi, yi, zi, hi = x[i], y[i], z[i], h[i]
     lj = 0.0
@@ -248,11 +236,12 @@ def _row_lj(i, x, y, z, h, s, w, d, gx, gy, gz, a4):
         fx += de * dx
         fy += de * dy
         fz += de * dz
-        d[j] = de
+        gx[j] -= de * dx
+        gy[j] -= de * dy
+        gz[j] -= de * dz
     gx[i] += fx
     gy[i] += fy
     gz[i] += fz
-    _scatter(i, xi, yi, zi, x, y, z, d, gx, gy, gz)
     return lj
 
 
@@ -267,9 +256,9 @@ def _lj_coulomb_gradient(p, frame, grad):
     offsets, partners = p.exc_offsets, p.exc_partner
     n = frame.shape[0]
     # Contiguous columns; each pair once (j > i), its force added to both atoms.
-    buf = np.zeros((11, n), dtype=np.float64)
+    buf = np.zeros((10, n), dtype=np.float64)
     x, y, z, h, s, qc, w = lj_columns(p, frame, buf)
-    d, gx, gy, gz = buf[7], buf[8], buf[9], buf[10]
+    gx, gy, gz = buf[7], buf[8], buf[9]
     lj_sum = 0.0
     el_sum = 0.0
     for i in range(n - 1):
@@ -280,10 +269,10 @@ def _lj_coulomb_gradient(p, frame, grad):
         for ptr in range(offsets[i], offsets[i + 1]):
             w[partners[ptr]] = 0.0
         if q_i == 0.0:
-            lj_sum += s_i * _row_lj(i, x, y, z, h, s, w, d, gx, gy, gz, 4.0 * s_i)
+            lj_sum += s_i * _row_lj(i, x, y, z, h, s, w, gx, gy, gz, 4.0 * s_i)
         else:
             lj, el = _row_lj_coulomb(
-                i, x, y, z, h, s, qc, w, d, gx, gy, gz, 4.0 * s_i, 0.5 * p.coulomb * q_i
+                i, x, y, z, h, s, qc, w, gx, gy, gz, 4.0 * s_i, 0.5 * p.coulomb * q_i
             )
             lj_sum += s_i * lj
             el_sum += q_i * el

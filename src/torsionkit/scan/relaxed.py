@@ -88,6 +88,8 @@ PROPAGATE_MARGIN = 0.0
 #: this energy (kJ/mol) they forget their curvature each time the energy falls
 #: tenfold (``kernels.relax.descend_from``'s `clash`).
 CLASH_ENERGY = 1e3
+COLD_CLASH = np.inf
+HOP_CLASH = np.inf
 
 _KT_HOT = MOLAR_GAS_CONSTANT * 600.0
 _KT_COLD = MOLAR_GAS_CONSTANT * 10.0
@@ -186,11 +188,13 @@ def hopping_wavefront(
             _STEP_COLD, 0.0, 1.0, 0, _seeds(rng, n_points),
         )  # fmt: skip
         info["n_relaxations"] += n_points
-    energies = descend(xyz, radians, hess, cold, tolerance=POLISH_TOLERANCE)
+    energies = descend(xyz, radians, hess, cold, tolerance=POLISH_TOLERANCE, clash=COLD_CLASH)
     if n_sweeps > 0:
         local = rigid.copy()
         local_hess = np.zeros_like(hess)
-        local_energies = descend(local, radians, local_hess, cold, tolerance=POLISH_TOLERANCE)
+        local_energies = descend(
+            local, radians, local_hess, cold, tolerance=POLISH_TOLERANCE, clash=COLD_CLASH
+        )
         lower = local_energies < energies
         xyz[lower] = local[lower]
         hess[lower] = local_hess[lower]
@@ -236,7 +240,8 @@ def hopping_wavefront(
             _relax.turn_torsions(xyz[g], *torsions, turns, trial[n])
         trial_hess = hess[hoppers]
         trial_energies = descend(
-            trial, radians[hoppers], trial_hess, np.ones(hoppers.size, dtype=np.bool_), hoppers
+            trial, radians[hoppers], trial_hess, np.ones(hoppers.size, dtype=np.bool_), hoppers,
+            clash=HOP_CLASH,
         )
         improved = _take_lower(xyz, energies, trial, trial_energies, hoppers, hess, trial_hess)
         converged = propagate(improved) and converged
