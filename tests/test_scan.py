@@ -764,7 +764,7 @@ def test_descent_out_of_a_clash_forgets_its_curvature_and_counts(atorvastatin):
     Without `clash` (np.inf) the descent is the former one bit for bit, counted or not;
     the counter holds one evaluation per trial point and one for the start.
     """
-    traj, mol, rotors = atorvastatin
+    traj, mol, _ = atorvastatin
     ff = tk.ForceField.steric(mol)
     params = ff.kernel_params()
     others = _relaxed_set(mol, held=())

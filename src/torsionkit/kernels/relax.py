@@ -325,8 +325,19 @@ def descend(params, frame, quartets, moving, offsets, max_steps):
 
 @njit(cache=True)
 def descend_from(
-    params, frame, quartets, moving, offsets, max_steps, hess, warm, tolerance, check, ceiling,
-    clash=np.inf, counter=None,
+    params,
+    frame,
+    quartets,
+    moving,
+    offsets,
+    max_steps,
+    hess,
+    warm,
+    tolerance,
+    check,
+    ceiling,
+    clash=np.inf,
+    counter=None,
 ):
     """Quasi-Newton descent of one frame (N, 3) float64 in place; returns its energy.
 
@@ -691,8 +702,19 @@ def _descend_frame(params, frame, quartets, moving, offsets, held_quartets, held
     """One frame of `descend_frames`: held torsions set, descended, set again; its energy."""
     torsion_moves(frame, held_quartets, held_moving, held_offsets, held_signs, held_values, False)
     descend_from(
-        params, frame, quartets, moving, offsets, max_steps, hess, warm, tolerance, check, ceiling,
-        clash, counter,
+        params,
+        frame,
+        quartets,
+        moving,
+        offsets,
+        max_steps,
+        hess,
+        warm,
+        tolerance,
+        check,
+        ceiling,
+        clash,
+        counter,
     )
     torsion_moves(frame, held_quartets, held_moving, held_offsets, held_signs, held_values, False)
     return total_energy(params, frame)

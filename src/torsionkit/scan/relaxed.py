@@ -217,7 +217,10 @@ def hopping_wavefront(
             trial = xyz[sources].copy()
             trial_hess = hess[sources].copy()
             trial_energies = descend(
-                trial, radians[targets], trial_hess, np.ones(targets.size, dtype=np.bool_),
+                trial,
+                radians[targets],
+                trial_hess,
+                np.ones(targets.size, dtype=np.bool_),
                 clash=CLASH_ENERGY,
             )
             active = _take_lower(xyz, energies, trial, trial_energies, targets, hess, trial_hess)
@@ -240,7 +243,11 @@ def hopping_wavefront(
             _relax.turn_torsions(xyz[g], *torsions, turns, trial[n])
         trial_hess = hess[hoppers]
         trial_energies = descend(
-            trial, radians[hoppers], trial_hess, np.ones(hoppers.size, dtype=np.bool_), hoppers,
+            trial,
+            radians[hoppers],
+            trial_hess,
+            np.ones(hoppers.size, dtype=np.bool_),
+            hoppers,
             clash=HOP_CLASH,
         )
         improved = _take_lower(xyz, energies, trial, trial_energies, hoppers, hess, trial_hess)
