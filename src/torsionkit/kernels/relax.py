@@ -359,6 +359,16 @@ def descend_from(
     it ends as the last one. The descent stops when no torsion's gradient
     exceeds `tolerance` (kJ/mol/rad), and is abandoned at step `check` if the
     energy is still above `ceiling` (kJ/mol; `np.inf`: never).
+
+    `clash` (kJ/mol, > 0; `np.inf`: never): while the energy at the last reset
+    is above it, the inverse Hessian is reset (to the scaled identity) each
+    time the energy falls below `_CLASH_DROP` times that energy. From the
+    relaxed scans' wavefront starts (a neighbour's minimum turned 30 degrees,
+    atoms overlapping at 1e8-1e13 kJ/mol) the curvature of the overlap
+    misled the later steps: with the resets the peptide's 142 wavefront
+    descents of one scan took 32% fewer evaluations and ended lower at 55,
+    higher at 3 of them. `counter` (int64 (1,), optional) gets the number
+    of energy (and gradient) evaluations added.
     """
     n_torsions = quartets.shape[0]
     if n_torsions == 0 or max_steps <= 0:

@@ -21,6 +21,13 @@ the force field:
   own for a hop, the neighbour's in the wavefront): from one or two turned
   torsions that took 2.5-3x fewer steps than the scaled identity (peptide,
   steric 3-5 against 10-11 ms, amber14 7-8 against 22-37 ms a descent).
+  The wavefront's descents, which mostly start with atoms overlapping, reset
+  that inverse Hessian each time their energy falls tenfold above
+  `CLASH_ENERGY`. The search's descents (wavefront, hops) stop at
+  `SEARCH_TOLERANCE`, and a point seeds its neighbours again only once
+  `PROPAGATE_MARGIN` lower than when it last did; at the end every point
+  descends to `POLISH_TOLERANCE` and the wavefront runs once more at that
+  tolerance with no margin, so the guarantees below hold as before.
   The annealed wavefront below restarts the search from hot at every
   neighbour; hopping keeps what a minimum got right and changes a few
   torsions, which found lower minima per CPU second on the peptide.
@@ -76,20 +83,18 @@ ABANDON_MARGIN = 20.0
 
 #: Gradient tolerance (kJ/mol/rad) of the wavefront's and the hops' descents;
 #: the cold descents and a last one of every point go to POLISH_TOLERANCE.
-SEARCH_TOLERANCE = 1e-2
+SEARCH_TOLERANCE = 0.5
 POLISH_TOLERANCE = 1e-2
 
 #: A point seeds its neighbours again only once it is this much (kJ/mol) lower
 #: than when it last did.
-PROPAGATE_MARGIN = 0.0
+PROPAGATE_MARGIN = 1.0
 
 #: The wavefront's descents start from a neighbour's minimum turned 30 degrees
 #: or so, often with atoms overlapping (1e8-1e13 kJ/mol on the peptide): above
 #: this energy (kJ/mol) they forget their curvature each time the energy falls
 #: tenfold (``kernels.relax.descend_from``'s `clash`).
 CLASH_ENERGY = 1e3
-COLD_CLASH = np.inf
-HOP_CLASH = np.inf
 
 _KT_HOT = MOLAR_GAS_CONSTANT * 600.0
 _KT_COLD = MOLAR_GAS_CONSTANT * 10.0
@@ -188,13 +193,11 @@ def hopping_wavefront(
             _STEP_COLD, 0.0, 1.0, 0, _seeds(rng, n_points),
         )  # fmt: skip
         info["n_relaxations"] += n_points
-    energies = descend(xyz, radians, hess, cold, tolerance=POLISH_TOLERANCE, clash=COLD_CLASH)
+    energies = descend(xyz, radians, hess, cold, tolerance=POLISH_TOLERANCE)
     if n_sweeps > 0:
         local = rigid.copy()
         local_hess = np.zeros_like(hess)
-        local_energies = descend(
-            local, radians, local_hess, cold, tolerance=POLISH_TOLERANCE, clash=COLD_CLASH
-        )
+        local_energies = descend(local, radians, local_hess, cold, tolerance=POLISH_TOLERANCE)
         lower = local_energies < energies
         xyz[lower] = local[lower]
         hess[lower] = local_hess[lower]
@@ -202,13 +205,14 @@ def hopping_wavefront(
 
     sent = np.full(n_points, np.inf)  # each point's energy when it last seeded its neighbours
 
-    def propagate(active):
+    def propagate(active, margin=PROPAGATE_MARGIN, tolerance=None):
         """Descents from the active points' minima into their neighbours, until none improves.
 
-        Returns False if `max_iterations` rounds did not settle it.
+        A point seeds its neighbours only if `margin` lower than when it last
+        did. Returns False if `max_iterations` rounds did not settle it.
         """
         for _ in range(max_iterations):
-            active = active[energies[active] < sent[active] - PROPAGATE_MARGIN]
+            active = active[energies[active] < sent[active] - margin]
             sent[active] = energies[active]
             sources, targets = _sources(active, neighbors, energies, limit)
             if targets.size == 0:
@@ -222,6 +226,7 @@ def hopping_wavefront(
                 trial_hess,
                 np.ones(targets.size, dtype=np.bool_),
                 clash=CLASH_ENERGY,
+                tolerance=tolerance,
             )
             active = _take_lower(xyz, energies, trial, trial_energies, targets, hess, trial_hess)
         return active.size == 0
@@ -248,13 +253,17 @@ def hopping_wavefront(
             trial_hess,
             np.ones(hoppers.size, dtype=np.bool_),
             hoppers,
-            clash=HOP_CLASH,
         )
         improved = _take_lower(xyz, energies, trial, trial_energies, hoppers, hess, trial_hess)
         converged = propagate(improved) and converged
-    if SEARCH_TOLERANCE > POLISH_TOLERANCE:
-        everything = np.ones(n_points, dtype=np.bool_)
-        energies = descend(xyz, radians, hess, everything, tolerance=POLISH_TOLERANCE)
+    if SEARCH_TOLERANCE > POLISH_TOLERANCE or PROPAGATE_MARGIN > 0.0:
+        # The search's descents stopped at SEARCH_TOLERANCE and skipped small
+        # gains: every point descends to POLISH_TOLERANCE, then seeds its
+        # neighbours at that tolerance, with no margin, until none improves.
+        polished = descend(xyz, radians, hess, np.ones(n_points, dtype=np.bool_),
+                           tolerance=POLISH_TOLERANCE)  # fmt: skip
+        energies[:] = polished
+        converged = propagate(np.arange(n_points), 0.0, POLISH_TOLERANCE) and converged
     info["converged"] = converged
     return xyz
 
