@@ -201,7 +201,8 @@ def peptide_relaxed(repeats: int) -> None:
         f"peptide, best of {repeats}; numba threads: {numba.get_num_threads()}"
     )
     print(
-        f"{'method':<44} {'wall (s)':>9} {'cpu (s)':>8} {'relaxations':>12} {'mean E (kJ/mol)':>16}"
+        f"{'method':<44} {'wall (s)':>9} {'cpu (s)':>8} {'relaxations':>12} "
+        f"{'evaluations':>12} {'mean E (kJ/mol)':>16}"
     )
     walls = {}
     for name, ff in (("steric", steric), ("amber14", amber)):
@@ -218,7 +219,8 @@ def peptide_relaxed(repeats: int) -> None:
         walls[name] = wall
         print(
             f"{'torsionkit.scan relax=True, ' + name:<44} {wall:>9.2f} {cpu:>8.2f} "
-            f"{res.info['n_relaxations']:>12d} {res.energies.mean():>16.2f}"
+            f"{res.info['n_relaxations']:>12d} {res.info.get('n_evaluations', 0):>12d} "
+            f"{res.energies.mean():>16.2f}"
         )
     angles = np.arange(-150.0, 181.0, 30.0)
     loop = openmm_restrained_loop(traj, quartet, angles)
@@ -232,7 +234,7 @@ def peptide_relaxed(repeats: int) -> None:
             wall, cpu = w, c
     print(
         f"{'OpenMM restrained minimisation x 12, amber14':<44} {wall:>9.2f} {cpu:>8.2f} "
-        f"{12:>12d} {np.mean(energies):>16.2f}"
+        f"{12:>12d} {'':>12} {np.mean(energies):>16.2f}"
     )
     print(f"OpenMM loop / torsionkit amber14 (wall): {wall / walls['amber14']:.1f}x")
 
