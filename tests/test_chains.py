@@ -115,3 +115,18 @@ def test_bad_n_chains_and_unsupported_options(dipeptide, tmp_path):
     rex = ReplicaExchange(mol, ff, temperatures=[300.0, 400.0], seed=1)
     with pytest.raises(InputError, match="n_chains"):
         rex.run(traj, 10, n_chains=2, progress=False)
+
+
+@pytest.mark.parametrize("k", [1, 3])
+def test_rows_drawn_in_threads_are_each_generators_own_draws(k):
+    # Each chain's random numbers are drawn on its own thread: the numbers and
+    # the generators' states after are those of numpy's own calls.
+    from torsionkit.kernels import montecarlo as kmc
+
+    seeds = spawn_seeds(11, k)
+    ours = tuple(np.random.default_rng(s) for s in seeds)
+    theirs = [np.random.default_rng(s) for s in seeds]
+    out = np.empty((k, 1001, 3))
+    kmc.draw_rows(ours, out)
+    np.testing.assert_array_equal(out, np.stack([g.random((1001, 3)) for g in theirs]))
+    assert [g.random() for g in ours] == [g.random() for g in theirs]

@@ -64,6 +64,7 @@ from torsionkit.kernels.rotation import axis_rt_into, gather_rt
 
 __all__ = [
     "choose_move",
+    "draw_rows",
     "metropolis_accept",
     "plan",
     "run_chunk",
@@ -85,6 +86,24 @@ def choose_move(move_cdf, u):
         else:
             lo = mid + 1
     return lo
+
+
+@njit(cache=True, parallel=True)
+def draw_rows(generators, out):
+    """Fill row i of `out` (R, n, 3) from ``generators[i]``, the rows in parallel threads.
+
+    `generators` is a tuple of R ``numpy.random.Generator``. Each row gets the
+    numbers of ``generators[i].random(out=out[i])``, in order, and each
+    Generator advances as that call would: independent chains then draw, and
+    first touch their rows' pages, on their own cores.
+    """
+    n = out.shape[1]
+    for r in prange(out.shape[0]):
+        g = generators[r]
+        row = out[r]
+        for s in range(n):
+            for c in range(3):
+                row[s, c] = g.random()
 
 
 @njit(cache=True, inline="always")

@@ -318,10 +318,9 @@ class MonteCarlo:
             randoms = self.rng.random((r, n, 3))
         else:
             # Row i draws what a run of its own would draw: rng.random((1, n, 3)),
-            # straight into its row (no stacked copy).
+            # straight into its row, each row on its own thread.
             randoms = np.empty((r, n, 3), dtype=np.float64)
-            for g, row in zip(rngs, randoms, strict=True):
-                g.random(out=row)
+            _mc.draw_rows(tuple(rngs), randoms)
         out_xyz = np.empty((r, n_frames, n_atoms, 3), dtype=np.float64)
         out_e = np.empty((r, n_frames), dtype=np.float64)
         final = np.empty(r, dtype=np.float64)
