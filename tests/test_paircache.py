@@ -163,7 +163,7 @@ def check_steps_against_reference(
     """Drive the loop's one-torsion steps against the reference energies `energy(xyz)`.
 
     With `cached` False the steps sum the LJ pairs afresh (the fast step's
-    path above ``paircache.MAX_CACHED_ATOMS``) instead of keeping the cache.
+    path outside ``paircache.cache_pays``) instead of keeping the cache.
 
     Each step's Metropolis uniform is set from the reference change dE of
     that step, at exp(-beta (dE + tol)) on even steps (accept iff the
@@ -201,10 +201,10 @@ def check_steps_against_reference(
     att = np.zeros(n_t, np.int64)
     acc = np.zeros(n_t, np.int64)
     comps = np.arange(n_t, dtype=np.int64), np.ones(n_t), np.arange(n_t + 1, dtype=np.int64)
+    # The fast step with the pair cache, or summing the LJ pairs afresh, whatever
+    # the plan picks for this size (both give the reference's chain).
     paths = list(kmc.plan(params, start.shape[0], comps[2]))
-    assert paths[2] is not None  # the fast step keeps the pair cache...
-    if not cached:  # ... unless told not to: the step that sums LJ pairs afresh
-        paths[2], paths[3] = None, True
+    paths[2], paths[3] = (True, None) if cached else (None, True)
     args = params, ts.quartets, ts.moving, ts.offsets
     stored = kmc._run_chunk(
         params, start, beta, ts.quartets, ts.moving, ts.offsets, ts.signs, *comps,
@@ -220,8 +220,8 @@ def check_steps_against_reference(
 )
 def test_one_torsion_steps_match_the_reference_energy_changes(name, cached):
     # The Monte Carlo loop's one-torsion step puts the terms together itself,
-    # with the pair cache or without it (summing the LJ pairs afresh, as above
-    # MAX_CACHED_ATOMS), and the crossing terms.
+    # with the pair cache or without it (summing the LJ pairs afresh, as the
+    # loop does below MIN_CACHED_ATOMS), and the crossing terms.
     pytest.importorskip("openmm")
     traj = md.load(DATA / f"{name}.pdb")
     ff = tk.ForceField.from_openmm_xml(traj.topology, "amber14-all.xml")

@@ -17,7 +17,6 @@ import torsionkit as tk
 from torsionkit.kernels import gradient as kgrad
 from torsionkit.kernels import relax as krelax
 from torsionkit.kernels import rigidscan as krigid
-from torsionkit.kernels.energy.paircache import MAX_CACHED_ATOMS
 from torsionkit.scan.grid import grid_axis, grid_neighbors, grid_points, scan_grid
 
 from conftest import DATA  # isort: skip
@@ -288,7 +287,7 @@ def test_relax_kernel_never_raises_the_energy(dipeptide, steric, seed):
 
 
 def test_cached_trials_give_the_uncached_relaxation():
-    """The pair-cache trials (charged LJ, no cutoff) follow delta_energy_into's, step by step."""
+    """The pair-cache trials (charged LJ, >= 64 atoms) follow delta_energy_into's, step by step."""
     pytest.importorskip("openmm")
     traj = md.load(DATA / "peptide.pdb")
     mol = tk.Molecule.from_trajectory(traj)
@@ -298,8 +297,7 @@ def test_cached_trials_give_the_uncached_relaxation():
     q, m, o = others.quartets, others.moving, others.offsets
     terms = krelax.trial_terms(params, q, m, o, traj.n_atoms)
     assert terms[1].shape[0] == len(others) + 1  # the cached path is taken
-    too_many = MAX_CACHED_ATOMS + 1  # no cache above this
-    assert krelax.trial_terms(ff.kernel_params(), q, m, o, too_many) is krelax.NO_TRIAL_TERMS
+    assert krelax.trial_terms(ff.kernel_params(), q, m, o, 63) is krelax.NO_TRIAL_TERMS
     results = []
     for which in (terms, krelax.NO_TRIAL_TERMS):
         frame = traj.xyz[0].astype(np.float64)

@@ -52,6 +52,7 @@ from torsionkit.kernels.energy.params import PAIR_BUFFERED_14_7, PAIR_LJ_COULOMB
 
 __all__ = [
     "MAX_CACHED_ATOMS",
+    "MIN_CACHED_ATOMS",
     "ROW_PAD",
     "accept_pairs",
     "cache_pays",
@@ -69,14 +70,18 @@ ROW_PAD = 4
 #: Systems up to this many atoms keep the pair matrix (32 MiB at the limit).
 MAX_CACHED_ATOMS = 2048
 
+#: ... and, with LJ pairs, from this many. Smaller LJ systems step faster with
+#: the cache too (the 22-atom dipeptide ~0.52 against ~0.78 us), but its kernels
+#: compile both pair forms' rows: the README's main job then took 9.7-11.3 s to
+#: compile on its first run, against 6.6-7.2 s without (the goal is <= 8 s).
+MIN_CACHED_ATOMS = 64
+
 
 @njit(cache=True)
 def cache_pays(form, n_atoms):
-    """Whether the Monte Carlo loop keeps the pair cache of `n_atoms` atoms (no cutoff).
-
-    At any size up to `MAX_CACHED_ATOMS`, for either pair `form`: the 22-atom
-    dipeptide's LJ steps take ~0.52 us with it against ~0.78 us without.
-    """
+    """Whether the Monte Carlo loop keeps the pair cache of `n_atoms` atoms (no cutoff)."""
+    if form == PAIR_LJ_COULOMB:
+        return MIN_CACHED_ATOMS <= n_atoms <= MAX_CACHED_ATOMS
     return n_atoms <= MAX_CACHED_ATOMS
 
 
