@@ -711,20 +711,7 @@ def _descend_frame(params, frame, quartets, moving, offsets, held_quartets, held
                    check, ceiling, clash, counter):  # fmt: skip
     """One frame of `descend_frames`: held torsions set, descended, set again; its energy."""
     torsion_moves(frame, held_quartets, held_moving, held_offsets, held_signs, held_values, False)
-    descend_from(
-        params,
-        frame,
-        quartets,
-        moving,
-        offsets,
-        max_steps,
-        hess,
-        warm,
-        tolerance,
-        check,
-        ceiling,
-        clash,
-        counter,
-    )
+    descend_from(params, frame, quartets, moving, offsets, max_steps, hess, warm, tolerance,
+                 check, ceiling, clash, counter)  # fmt: skip
     torsion_moves(frame, held_quartets, held_moving, held_offsets, held_signs, held_values, False)
     return total_energy(params, frame)
