@@ -45,12 +45,6 @@ def ordinary(xyz, sigma, epsilon, charge, exceptions):
     return lj + el
 
 
-def rows(params):
-    """The cache kernels' leading arguments: exception rows and the pair form's scalars."""
-    p = params
-    return p.exc_offsets, p.exc_partner, p.pair_form, p.coulomb, p.elec_buffer, p.elec_power
-
-
 def cache_of(params, xyz):
     return kcache.pair_cache(params, xyz)
 
@@ -106,12 +100,12 @@ def test_a_move_to_the_same_place_gives_exactly_zero(seed):
 def test_refresh_rows_after_any_motion(seed):
     ff, xyz, *_ = system(seed, 30)
     params = ff.kernel_params()
-    matrix, cols, _ = cache_of(params, xyz)
+    matrix, cols, kept = cache_of(params, xyz)
     rng = np.random.default_rng(seed)
     atoms = rng.choice(30, size=7, replace=False).astype(np.int64)
     moved = xyz.copy()
     moved[atoms] += rng.normal(scale=0.1, size=(7, 3))  # not rigid
-    kcache.refresh_rows(*rows(params), moved, atoms, matrix, cols)
+    kcache.refresh_rows(*form_of(params), moved, atoms, matrix, cols, kept)
     fresh_matrix, fresh_cols, _ = cache_of(params, moved)
     np.testing.assert_array_equal(matrix, fresh_matrix)
     np.testing.assert_array_equal(cols, fresh_cols)
@@ -403,5 +397,5 @@ def test_buffered_cache_scores_moves_as_the_total_energy(mmff_ligand):
     atoms = np.array([0, 5, 40], dtype=np.int64)
     frame = frame.copy()
     frame[atoms] += 0.05
-    kcache.refresh_rows(*rows(params), frame, atoms, matrix, cols)
+    kcache.refresh_rows(*form_of(params), frame, atoms, matrix, cols, kept)
     np.testing.assert_array_equal(matrix, cache_of(params, frame)[0])

@@ -477,8 +477,8 @@ def _run_chunk(
                         for k in range(comp_offsets[move], comp_offsets[move + 1]):
                             t = comp_torsion[k]
                             atoms = moving[offsets[t] : offsets[t + 1]]
-                            refresh_rows(e_off, e_par, p_form, coulomb, e_buf, e_pow,
-                                         frame, atoms, matrix, cols)  # fmt: skip
+                            refresh_rows(p_form, coulomb, e_buf, e_pow, frame, atoms,
+                                         matrix, cols, ordinary)  # fmt: skip
                 else:
                     sync(frame, trial, moving, offsets, comp_torsion, comp_offsets, move)
         s = end

@@ -114,32 +114,30 @@ def _columns(form, cols, a):
 
 
 @njit(cache=True, inline="always")
-def _row_of(matrix, cols, a, form, coulomb, buffer, power, offsets, partners):
-    """Row a of the matrix from the columns, exceptions and the diagonal set to 0."""
-    x, y, z, q, w = cols[0], cols[1], cols[2], cols[5], cols[6]
+def _row_of(matrix, cols, ordinary, a, form, coulomb, buffer, power):
+    """Row a of the matrix from the columns, 0 where `ordinary` is (exceptions, diagonal)."""
+    x, y, z, q = cols[0], cols[1], cols[2], cols[5]
     u, v, k, ua, va = _columns(form, cols, a)
     row = matrix[a]
+    keep = ordinary[a]
     xa, ya, za, qa = x[a], y[a], z[a], q[a]
     for b in range(x.shape[0]):
         dx, dy, dz = xa - x[b], ya - y[b], za - z[b]
         e = pair_energy(form, ua, va, u[b], v[b], k[b], coulomb * (qa * q[b]),
                         dx * dx + dy * dy + dz * dz, buffer, power)  # fmt: skip
-        row[b] = e if w[b] != 0.0 else 0.0
-    row[a] = 0.0
-    for p in range(offsets[a], offsets[a + 1]):
-        row[partners[p]] = 0.0
+        row[b] = e if keep[b] != 0 else 0.0
 
 
 # The loops are inlined with `form` a constant: LLVM then compiles each form's
 # loop alone (with `form` a variable it hoisted the buffered form's square root
 # above the test, into the LJ loop too: ~20% slower LJ steps).
 @njit(cache=True, inline="always")
-def _row(matrix, cols, a, form, coulomb, buffer, power, offsets, partners):
+def _row(matrix, cols, ordinary, a, form, coulomb, buffer, power):
     """`_row_of` with `form` a constant in each inlined copy."""
     if form == PAIR_BUFFERED_14_7:
-        _row_of(matrix, cols, a, PAIR_BUFFERED_14_7, coulomb, buffer, power, offsets, partners)
+        _row_of(matrix, cols, ordinary, a, PAIR_BUFFERED_14_7, coulomb, buffer, power)
     else:
-        _row_of(matrix, cols, a, PAIR_LJ_COULOMB, coulomb, buffer, power, offsets, partners)
+        _row_of(matrix, cols, ordinary, a, PAIR_LJ_COULOMB, coulomb, buffer, power)
 
 
 @njit(cache=True)
@@ -164,30 +162,31 @@ def pair_cache(params, frame):
                 rstar, eps = p.vdw_rstar[lo, hi], p.vdw_eps[lo, hi]
                 cols[7 + 3 * s, a] = rstar
                 cols[8 + 3 * s, a], cols[9 + 3 * s, a] = buffered_constants(rstar, eps)
-                cols[4, a] = max(cols[4, a], p.vdw_eps[lo, hi])
+                cols[4, a] = max(cols[4, a], eps)
         else:
             cols[3, a] = p.half_sigma[a]
             cols[4, a] = p.sqrt_eps[a]
-    matrix = np.empty((n, width), dtype=np.float64)
     ordinary = np.zeros((n, width), dtype=np.uint8)
     for a in range(n):
-        _row(matrix, cols, a, form, coulomb, buffer, power, p.exc_offsets, p.exc_partner)
         for b in range(n):
             ordinary[a, b] = 1
         ordinary[a, a] = 0
         for e in range(p.exc_offsets[a], p.exc_offsets[a + 1]):
             ordinary[a, p.exc_partner[e]] = 0
+    matrix = np.empty((n, width), dtype=np.float64)
+    for a in range(n):
+        _row(matrix, cols, ordinary, a, form, coulomb, buffer, power)
     return matrix, cols, ordinary
 
 
 @njit(cache=True)
-def refresh_rows(offsets, partners, form, coulomb, buffer, power, frame, atoms, matrix, cols):
+def refresh_rows(form, coulomb, buffer, power, frame, atoms, matrix, cols, ordinary):
     """Bring the cache up to date after `atoms` moved to their places in frame (any motion)."""
     for a in atoms:
         for d in range(3):
             cols[d, a] = frame[a, d]
     for a in atoms:
-        _row(matrix, cols, a, form, coulomb, buffer, power, offsets, partners)
+        _row(matrix, cols, ordinary, a, form, coulomb, buffer, power)
         for b in range(frame.shape[0]):
             matrix[b, a] = matrix[a, b]
 
