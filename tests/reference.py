@@ -515,3 +515,40 @@ def ordered_delta_pairs(hs, se, q, offsets, partners, xyz, moving, new_xyz, pad=
             lj += s_a * (lj1 - lj0)
             el += q_a * (el1 - el0)
     return 4.0 * lj, el
+
+
+# --- carrying a conformation to new held angles (kernels.transfer) --------------------------
+
+
+def carried(frame, relaxed, held_quartet, held_moving, target, max_step, damping):
+    """A seed carried to `target` (radians) of one held torsion, relaxed torsions compensating.
+
+    `relaxed` is a list of (quartet, moving atoms). The held torsion (its l side
+    moving) turns by the shortest change in equal steps of at most `max_step`;
+    after each, the relaxed torsions turn by the damped least-squares turns
+    (np.linalg.solve of the normal equations) that bring the atoms nearest
+    their places before the step, one after another with `rotate`. The
+    Jacobian column of a torsion holds u x (r_a - r_j) on its moving atoms.
+    """
+    out = np.asarray(frame, dtype=np.float64).copy()
+    i, j, k, l = held_quartet  # noqa: E741
+    change = target - dihedral(out[i], out[j], out[k], out[l])
+    change = (change + np.pi) % (2 * np.pi) - np.pi
+    n_steps = int(np.ceil(abs(change) / max_step))
+    held_moving = np.asarray(held_moving)
+    for _ in range(n_steps):
+        before = out.copy()
+        out[held_moving] = rotate(out[held_moving], out[j], out[k] - out[j], change / n_steps)
+        jac = np.zeros((out.size, len(relaxed)))
+        for t, (q, moving) in enumerate(relaxed):
+            axis = out[q[2]] - out[q[1]]
+            axis = axis / np.linalg.norm(axis)
+            column = np.zeros_like(out)
+            column[moving] = np.cross(axis, out[moving] - out[q[1]])
+            jac[:, t] = column.ravel()
+        normal = jac.T @ jac + damping * np.eye(len(relaxed))
+        turns = np.linalg.solve(normal, -jac.T @ (out - before).ravel())
+        for (q, moving), theta in zip(relaxed, turns, strict=True):
+            moving = np.asarray(moving)
+            out[moving] = rotate(out[moving], out[q[1]], out[q[2]] - out[q[1]], theta)
+    return out

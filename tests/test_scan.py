@@ -14,13 +14,16 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 import torsionkit as tk
+from torsionkit.kernels import dihedral as kdihedral
 from torsionkit.kernels import gradient as kgrad
 from torsionkit.kernels import relax as krelax
 from torsionkit.kernels import rigidscan as krigid
+from torsionkit.kernels.transfer import TRANSFER_DAMPING
 from torsionkit.scan.grid import grid_axis, grid_neighbors, grid_points, scan_grid
+from torsionkit.scan.relaxed import TRANSFER_STEP
 
 from conftest import DATA  # isort: skip
-from reference import dihedral, rotate, scan_axis, set_torsion, splitmix64
+from reference import carried, dihedral, rotate, scan_axis, set_torsion, splitmix64
 
 DIVISORS = [d for d in range(1, 361) if 360 % d == 0] + [7.5, 2.5, 22.5]
 
@@ -679,15 +682,17 @@ def test_relaxed_points_are_no_higher_than_rigid_or_a_reference_minimisation(
     others = _relaxed_set(mol, held=({6, 8},))
     assert sorted(relaxed.info["relaxed_torsions"]) == sorted(others.labels)
     n = rigid.energies.size
-    quartet, side, last = phi.quartets[0], phi.moving_atoms(0), phi.signs[0] > 0
+    assert phi.signs[0] > 0  # the reference carries the l side
+    sides = [(others.quartets[t], others.moving_atoms(t)) for t in range(len(others))]
     for g in range(n):
         # Starts: the point's rigid conformation and both neighbours' relaxed
-        # ones with phi set to this point's angle.
+        # ones carried to this point's angle (the relaxed torsions compensating).
         starts = [rigid.trajectory.xyz[g].astype(np.float64)]
         for nb in ((g - 1) % n, (g + 1) % n):
             frame = relaxed.trajectory.xyz[nb].astype(np.float64)
             target = np.deg2rad(relaxed.angles[g, 0])
-            starts.append(set_torsion(frame, quartet, side, target, last))
+            starts.append(carried(frame, sides, phi.quartets[0], phi.moving_atoms(0), target,
+                                  TRANSFER_STEP, TRANSFER_DAMPING))  # fmt: skip
         references = [_reference_minimum(ff, frame, others) for frame in starts]
         # A global search from every point and its neighbours, with warm starts
         # from the neighbours: at or below the local minimum from each start.
@@ -742,7 +747,7 @@ def test_descent_from_its_own_minimum_hessian_stays_there(dipeptide, amber):
     turns = np.zeros(n)
     turns[0] = 2.0
     start = np.empty_like(frame)
-    krelax.turn_torsions(frame, q, m, o, turns, start)
+    kdihedral.turn_torsions(frame, q, m, o, turns, start)
     warm, cold = start.copy(), start.copy()
     e_warm = krelax.descend_from(params, warm, q, m, o, 500, hess.copy(), True, 1e-2, 0, np.inf)
     e_cold = krelax.descend(params, cold, q, m, o, 500)
@@ -775,7 +780,7 @@ def test_descent_out_of_a_clash_forgets_its_curvature_and_counts(atorvastatin):
     for _ in range(100):  # turn three torsions until atoms overlap
         turns = np.zeros(len(others))
         turns[rng.choice(len(others), 3, replace=False)] = rng.uniform(-np.pi, np.pi, 3)
-        krelax.turn_torsions(frame, q, m, o, turns, start)
+        kdihedral.turn_torsions(frame, q, m, o, turns, start)
         if ff.energy(start)[0] > 1e4:
             break
     e_start = ff.energy(start)[0]

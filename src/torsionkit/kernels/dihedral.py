@@ -39,6 +39,7 @@ __all__ = [
     "torsion_runs",
     "torsion_runs_frames",
     "turn_torsion",
+    "turn_torsions",
 ]
 
 #: Below this sine of the i-j-k or j-k-l bond angle the dihedral is undefined (nan).
@@ -172,6 +173,28 @@ def torsion_moves(frame, quartets, moving, offsets, signs, values, relative):
         q = quartets[t]
         if _torsion_rt(frame, q[0], q[1], q[2], q[3], signs[t], values[t], relative, rt):
             apply_rt_indexed(frame, moving[offsets[t] : offsets[t + 1]], rot, trans, frame)
+
+
+@njit(cache=True)
+def turn_torsions(frame, quartets, moving, offsets, turns, out):
+    """out = frame with torsion t turned by turns[t] (radians), one torsion after another."""
+    copy_frame(frame, out)
+    rt = np.empty(12, dtype=np.float64)
+    for t in range(quartets.shape[0]):
+        if turns[t] == 0.0:
+            continue
+        j = quartets[t, 1]
+        k = quartets[t, 2]
+        axis_rt_into(
+            out[j, 0], out[j, 1], out[j, 2],
+            out[k, 0] - out[j, 0], out[k, 1] - out[j, 1], out[k, 2] - out[j, 2],
+            turns[t], rt,
+        )  # fmt: skip
+        for m in range(offsets[t], offsets[t + 1]):
+            a = moving[m]
+            x, y, z = out[a, 0], out[a, 1], out[a, 2]
+            for d in range(3):
+                out[a, d] = rt[3 * d] * x + rt[3 * d + 1] * y + rt[3 * d + 2] * z + rt[9 + d]
 
 
 @njit(cache=True, parallel=True)

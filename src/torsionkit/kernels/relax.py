@@ -52,7 +52,7 @@ import numba
 import numpy as np
 from numba import njit
 
-from torsionkit.kernels.dihedral import copy_frame, torsion_moves
+from torsionkit.kernels.dihedral import copy_frame, torsion_moves, turn_torsions
 from torsionkit.kernels.energy.bonded import delta_cmap_into
 from torsionkit.kernels.energy.crossing import (
     NO_STEP_TERMS,
@@ -75,6 +75,7 @@ from torsionkit.kernels.gradient import (
     torsion_gradient,
 )
 from torsionkit.kernels.rotation import axis_rt, axis_rt_into
+from torsionkit.kernels.transfer import TRANSFER_DAMPING, transfer
 
 __all__ = [
     "NO_TRIAL_TERMS",
@@ -85,7 +86,6 @@ __all__ = [
     "relax_frames",
     "splitmix64",
     "trial_terms",
-    "turn_torsions",
     "uniform",
 ]
 
@@ -276,28 +276,6 @@ def _fd_gradient(params, frame, quartets, moving, offsets, mask, scratch, work, 
         up = _trial(params, frame, quartets, moving, offsets, mask, scratch, work, t, _FD_STEP)
         down = _trial(params, frame, quartets, moving, offsets, mask, scratch, work, t, -_FD_STEP)
         grad[t] = (up - down) / (2.0 * _FD_STEP)
-
-
-@njit(cache=True)
-def turn_torsions(frame, quartets, moving, offsets, turns, out):
-    """out = frame with torsion t turned by turns[t] (radians), one torsion after another."""
-    copy_frame(frame, out)
-    rt = np.empty(12, dtype=np.float64)
-    for t in range(quartets.shape[0]):
-        if turns[t] == 0.0:
-            continue
-        j = quartets[t, 1]
-        k = quartets[t, 2]
-        axis_rt_into(
-            out[j, 0], out[j, 1], out[j, 2],
-            out[k, 0] - out[j, 0], out[k, 1] - out[j, 1], out[k, 2] - out[j, 2],
-            turns[t], rt,
-        )  # fmt: skip
-        for m in range(offsets[t], offsets[t + 1]):
-            a = moving[m]
-            x, y, z = out[a, 0], out[a, 1], out[a, 2]
-            for d in range(3):
-                out[a, d] = rt[3 * d] * x + rt[3 * d + 1] * y + rt[3 * d + 2] * z + rt[9 + d]
 
 
 @njit(cache=True)
@@ -677,7 +655,7 @@ def _on_threads(work, n_frames):
 def descend_frames(params, xyz, quartets, moving, offsets, held_quartets, held_moving,
                    held_offsets, held_signs, held_values, max_steps, hess, warm,
                    ceilings=None, check=0, tolerance=_GRADIENT_TOLERANCE,
-                   clash=np.inf, evaluations=None):  # fmt: skip
+                   clash=np.inf, evaluations=None, transfer_step=0.0):  # fmt: skip
     """Descend every frame of xyz (F, N, 3) float64 in place with the held torsions set.
 
     As :func:`relax_frames` with no annealing, each frame's descent
@@ -687,8 +665,11 @@ def descend_frames(params, xyz, quartets, moving, offsets, held_quartets, held_m
     energy is still above `ceilings[f]` (kJ/mol, (F,); None: never) at step
     `check` is abandoned there; `clash` (kJ/mol) as in :func:`descend_from`.
     `evaluations` (int64 (F,), optional) gets each frame's number of energy
-    (and gradient) evaluations added. Returns the energies (F,) kJ/mol of the frames
-    as they end, held torsions set again. Each frame's result depends on its
+    (and gradient) evaluations added. With `transfer_step` > 0 (radians) the
+    held torsions are first carried to their values by ``transfer.transfer``
+    (steps of at most that, the relaxed torsions compensating), else set.
+    Returns the energies (F,) kJ/mol of the frames as they end, held torsions
+    set again. Each frame's result depends on its
     inputs only, not on the threads.
     """
     energies = np.empty(xyz.shape[0], dtype=np.float64)
@@ -699,6 +680,7 @@ def descend_frames(params, xyz, quartets, moving, offsets, held_quartets, held_m
             params, xyz[f], quartets, moving, offsets, held_quartets, held_moving, held_offsets,
             held_signs, held_values[f], max_steps, hess[f], bool(warm[f]), tolerance, check,
             np.inf if ceilings is None else float(ceilings[f]), float(clash), counts[f : f + 1],
+            float(transfer_step),
         )  # fmt: skip
 
     _on_threads(descend, xyz.shape[0])
@@ -708,8 +690,11 @@ def descend_frames(params, xyz, quartets, moving, offsets, held_quartets, held_m
 @njit(cache=True, nogil=True)
 def _descend_frame(params, frame, quartets, moving, offsets, held_quartets, held_moving,
                    held_offsets, held_signs, held_values, max_steps, hess, warm, tolerance,
-                   check, ceiling, clash, counter):  # fmt: skip
+                   check, ceiling, clash, counter, transfer_step):  # fmt: skip
     """One frame of `descend_frames`: held torsions set, descended, set again; its energy."""
+    if transfer_step > 0.0:
+        transfer(frame, quartets, moving, offsets, held_quartets, held_moving, held_offsets,
+                 held_signs, held_values, transfer_step, TRANSFER_DAMPING)  # fmt: skip
     torsion_moves(frame, held_quartets, held_moving, held_offsets, held_signs, held_values, False)
     descend_from(params, frame, quartets, moving, offsets, max_steps, hess, warm, tolerance,
                  check, ceiling, clash, counter)  # fmt: skip

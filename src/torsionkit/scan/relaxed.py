@@ -14,7 +14,11 @@ the force field:
   `HOP_ROUNDS` rounds of basin hopping: every point turns `HOP_TORSIONS`
   random relaxed torsions of its own minimum, each by a uniform angle in
   (-180, 180) degrees, and descends; a lower minimum replaces the point's
-  and is propagated to its neighbours as above. A hop's descent still
+  and is propagated to its neighbours, each seed now carried to the
+  neighbour's angles with the relaxed torsions compensating
+  (:mod:`torsionkit.kernels.transfer`, as a constrained optimiser such as
+  TorsionDrive's moves a geometry to its new grid angle) instead of swung
+  there by the held torsion alone. A hop's descent still
   `ABANDON_MARGIN` above its point after `ABANDON_STEP` steps is abandoned
   (it would rarely end lower; that halves the hops' cost on the peptide).
   Each descent starts from the inverse Hessian of the minimum it leaves (its
@@ -27,7 +31,7 @@ the force field:
   `SEARCH_TOLERANCE`, and a point seeds its neighbours again only once
   `PROPAGATE_MARGIN` lower than when it last did; at the end every point
   descends to `POLISH_TOLERANCE` and the wavefront runs once more at that
-  tolerance with no margin, so the guarantees below hold as before.
+  tolerance with no margin (carried seeds), so the guarantees below hold.
   The annealed wavefront below restarts the search from hot at every
   neighbour; hopping keeps what a minimum got right and changes a few
   torsions, which found lower minima per CPU second on the peptide.
@@ -39,7 +43,8 @@ the force field:
 
 Either way a point only ever takes a lower conformation (by more than
 WAVEFRONT_TOLERANCE), so it ends at or below its rigid start and at or below
-the local minimum from each neighbour's final conformation. The randomness
+the local minimum from each neighbour's final conformation brought to its
+angles (carried, in the basin-hopping wavefront; set, in the annealed one). The randomness
 (annealing streams, hop turns) comes from the caller's Generator in a fixed
 order, so the result does not depend on the threads. Angles in radians,
 energies kJ/mol; nothing is validated here.
@@ -50,6 +55,7 @@ from __future__ import annotations
 import numpy as np
 
 from torsionkit.constants import MOLAR_GAS_CONSTANT
+from torsionkit.kernels import dihedral as _dihedral
 from torsionkit.kernels import gradient as _gradient
 from torsionkit.kernels import relax as _relax
 
@@ -95,6 +101,14 @@ PROPAGATE_MARGIN = 1.0
 #: this energy (kJ/mol) they forget their curvature each time the energy falls
 #: tenfold (``kernels.relax.descend_from``'s `clash`).
 CLASH_ENERGY = 1e3
+
+#: After the first wavefront, a neighbour's minimum is carried to a point's
+#: angles in steps of at most this (radians), the relaxed torsions compensating
+#: (``kernels.transfer``): its descent takes ~20 evaluations, not ~100-200.
+#: The first wavefront sets the held torsions alone: the clashes it makes
+#: spread the cold minima further (carried there too, amber14's grid ended ~11
+#: kJ/mol higher on average over seeds 0-7 of the peptide).
+TRANSFER_STEP = np.deg2rad(10.0)
 
 _KT_HOT = MOLAR_GAS_CONSTANT * 600.0
 _KT_COLD = MOLAR_GAS_CONSTANT * 10.0
@@ -166,7 +180,8 @@ def hopping_wavefront(
         return xyz
     torsions = (relaxed.quartets, relaxed.moving, relaxed.offsets)
 
-    def descend(frames, values, hess, warm, targets=None, clash=np.inf, tolerance=None):
+    def descend(frames, values, hess, warm, targets=None, clash=np.inf, tolerance=None,
+                transfer_step=0.0):  # fmt: skip
         """Descents of frames; with `targets`, each abandoned if still far above its point."""
         info["n_relaxations"] += frames.shape[0]
         evaluations = np.zeros(frames.shape[0], dtype=np.int64)
@@ -177,7 +192,7 @@ def hopping_wavefront(
             params, frames, *torsions, *held, np.ascontiguousarray(values),
             RELAX_DESCENT_STEPS, hess, warm, ceilings, ABANDON_STEP,
             SEARCH_TOLERANCE if tolerance is None else tolerance, clash=clash,
-            evaluations=evaluations,
+            evaluations=evaluations, transfer_step=transfer_step,
         )  # fmt: skip
         info["n_evaluations"] = info.get("n_evaluations", 0) + int(evaluations.sum())
         return out
@@ -205,11 +220,13 @@ def hopping_wavefront(
 
     sent = np.full(n_points, np.inf)  # each point's energy when it last seeded its neighbours
 
-    def propagate(active, margin=PROPAGATE_MARGIN, tolerance=None):
+    def propagate(active, margin=PROPAGATE_MARGIN, tolerance=None, carry=False):
         """Descents from the active points' minima into their neighbours, until none improves.
 
         A point seeds its neighbours only if `margin` lower than when it last
-        did. Returns False if `max_iterations` rounds did not settle it.
+        did; with `carry` the seeds are carried (``TRANSFER_STEP``), else
+        their held torsions set. Returns False if `max_iterations` rounds did
+        not settle it.
         """
         for _ in range(max_iterations):
             active = active[energies[active] < sent[active] - margin]
@@ -227,11 +244,29 @@ def hopping_wavefront(
                 np.ones(targets.size, dtype=np.bool_),
                 clash=CLASH_ENERGY,
                 tolerance=tolerance,
+                transfer_step=TRANSFER_STEP if carry else 0.0,
             )
             active = _take_lower(xyz, energies, trial, trial_energies, targets, hess, trial_hess)
         return active.size == 0
 
+    def settle():
+        """Every point to POLISH_TOLERANCE, then carried seeds with no margin until none improves.
+
+        The search's descents stopped at SEARCH_TOLERANCE and skipped small
+        gains; after this each point is at or below the local minimum from
+        each neighbour's seed. Returns False if it did not settle.
+        """
+        if SEARCH_TOLERANCE <= POLISH_TOLERANCE and PROPAGATE_MARGIN <= 0.0:
+            return True
+        energies[:] = descend(xyz, radians, hess, np.ones(n_points, dtype=np.bool_),
+                              tolerance=POLISH_TOLERANCE)  # fmt: skip
+        return propagate(np.arange(n_points), 0.0, POLISH_TOLERANCE, carry=True)
+
+    # Settled before the hops too: the hops then start from the result of a
+    # scan without them, and only ever lower a point, so a scan with hops is
+    # at or below one without at every point.
     converged = propagate(np.arange(n_points))
+    converged = settle() and converged
     n_turned = min(HOP_TORSIONS, n_torsions)
     turns = np.zeros(n_torsions)
     for _ in range(HOP_ROUNDS):
@@ -245,7 +280,7 @@ def hopping_wavefront(
             picked = rng.choice(n_torsions, n_turned, replace=False)
             turns[:] = 0.0
             turns[picked] = rng.uniform(-np.pi, np.pi, n_turned)
-            _relax.turn_torsions(xyz[g], *torsions, turns, trial[n])
+            _dihedral.turn_torsions(xyz[g], *torsions, turns, trial[n])
         trial_hess = hess[hoppers]
         trial_energies = descend(
             trial,
@@ -255,15 +290,9 @@ def hopping_wavefront(
             hoppers,
         )
         improved = _take_lower(xyz, energies, trial, trial_energies, hoppers, hess, trial_hess)
-        converged = propagate(improved) and converged
-    if SEARCH_TOLERANCE > POLISH_TOLERANCE or PROPAGATE_MARGIN > 0.0:
-        # The search's descents stopped at SEARCH_TOLERANCE and skipped small
-        # gains: every point descends to POLISH_TOLERANCE, then seeds its
-        # neighbours at that tolerance, with no margin, until none improves.
-        polished = descend(xyz, radians, hess, np.ones(n_points, dtype=np.bool_),
-                           tolerance=POLISH_TOLERANCE)  # fmt: skip
-        energies[:] = polished
-        converged = propagate(np.arange(n_points), 0.0, POLISH_TOLERANCE) and converged
+        converged = propagate(improved, carry=True) and converged
+    if HOP_ROUNDS > 0:
+        converged = settle() and converged
     info["converged"] = converged
     return xyz
 
