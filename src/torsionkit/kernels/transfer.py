@@ -3,8 +3,8 @@
 A relaxed scan's wavefront seeds a grid point with a neighbour's minimum and
 sets the held torsions to the point's angles. Set alone, a held torsion swings
 its whole side: 30 degrees at the 140-atom peptide's phi moves its far atoms
-by several angstroms into the rest (1e8-1e13 kJ/mol), and the descent spends
-most of its steps undoing that. :func:`transfer` turns the held torsions in
+several angstroms into the rest, and the descent spends most of its steps
+undoing that (docs/algorithms.md, "Carried seeds"). :func:`transfer` turns the held torsions in
 steps of at most `max_step` and after each turns the relaxed torsions by the
 least-squares turns that put every atom back nearest where it was (one
 damped Gauss-Newton step on the atoms' displacements): the seed keeps the
@@ -94,10 +94,10 @@ def transfer(frame, quartets, moving, offsets, held_quartets, held_moving, held_
     relaxed torsions (`quartets`, `moving`, `offsets`) turn by the damped
     least-squares turns (`damping`, nm^2, added to the normal matrix's
     diagonal) that bring the atoms nearest their places before the step. A held
-    torsion with an undefined dihedral is left alone. The held torsions end at
-    `held_values` up to rounding (the relaxed turns do not move their atoms
-    relative to each other only if no relaxed torsion lies between them; the
-    caller sets them again, as a descent does).
+    torsion with an undefined dihedral is left alone. A relaxed turn can move
+    one end atom of a held quartet (a relaxed torsion next to a held one), so
+    the caller sets the held torsions again afterwards, as `descend_frames`
+    does.
     """
     n_held = held_quartets.shape[0]
     n_torsions = quartets.shape[0]
