@@ -4,11 +4,12 @@ A relaxed scan's wavefront seeds a grid point with a neighbour's minimum and
 sets the held torsions to the point's angles. Set alone, a held torsion swings
 its whole side: 30 degrees at the 140-atom peptide's phi moves its far atoms
 several angstroms into the rest, and the descent spends most of its steps
-undoing that (docs/algorithms.md, "Carried seeds"). :func:`transfer` turns the held torsions in
-steps of at most `max_step` and after each turns the relaxed torsions by the
-least-squares turns that put every atom back nearest where it was (one
-damped Gauss-Newton step on the atoms' displacements): the seed keeps the
-neighbour's contacts, as a crankshaft motion keeps a chain's far ends.
+undoing that (docs/algorithms.md, "Carried seeds"). :func:`transfer` turns
+the held torsions in steps of at most `max_step` and after each turns the
+relaxed torsions by the least-squares turns that put every atom back nearest
+where it was (one damped Gauss-Newton step on the atoms' displacements): the
+seed keeps the neighbour's contacts, as a crankshaft motion keeps a chain's
+far ends.
 
 The Jacobian column of relaxed torsion t holds, at each atom a of its side,
 u_t x (r_a - r_j) (u_t the unit axis j -> k), as ``rotation.axis_rt_into``

@@ -32,6 +32,8 @@ the force field:
   `PROPAGATE_MARGIN` lower than when it last did; at the end every point
   descends to `POLISH_TOLERANCE` and the wavefront runs once more at that
   tolerance with no margin (carried seeds), so the guarantees below hold.
+  That settle also runs before the hops, so they start from the result of a
+  scan without them and, lowering points only, end at or below it.
   The annealed wavefront below restarts the search from hot at every
   neighbour; hopping keeps what a minimum got right and changes a few
   torsions, which found lower minima per CPU second on the peptide.
@@ -44,9 +46,9 @@ the force field:
 Either way a point only ever takes a lower conformation (by more than
 WAVEFRONT_TOLERANCE), so it ends at or below its rigid start and at or below
 the local minimum from each neighbour's final conformation brought to its
-angles (carried, in the basin-hopping wavefront; set, in the annealed one). The randomness
-(annealing streams, hop turns) comes from the caller's Generator in a fixed
-order, so the result does not depend on the threads. Angles in radians,
+angles (carried, in the basin-hopping wavefront; set, in the annealed one).
+The randomness (annealing streams, hop turns) comes from the caller's
+Generator in a fixed order, so the result does not depend on the threads. Angles in radians,
 energies kJ/mol; nothing is validated here.
 """
 
