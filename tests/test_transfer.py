@@ -22,10 +22,14 @@ def peptide():
     traj = md.load(DATA / "peptide.pdb")
     mol = tk.Molecule.from_trajectory(traj)
     held = mol.named_torsions("phi")[5]
+    return traj.xyz[0].astype(np.float64), held, _relaxed_around(mol, held), traj.topology
+
+
+def _relaxed_around(mol, held):
+    """The torsions a relaxed scan of `held` optimises: the rotatable ones off its bond."""
     axis = {int(held.quartets[0, 1]), int(held.quartets[0, 2])}
     others = mol.rotatable_torsions(exclude_amides=True, move="smaller")
-    keep = [t for t, q in enumerate(others.quartets) if {int(q[1]), int(q[2])} != axis]
-    return traj.xyz[0].astype(np.float64), held, others[keep], traj.topology
+    return others[[t for t, q in enumerate(others.quartets) if {int(q[1]), int(q[2])} != axis]]
 
 
 def _carry(frame, held, relaxed, target, max_step):
@@ -62,10 +66,7 @@ def test_transfer_matches_the_numpy_reference(peptide, turn_deg, step_deg):
     target = _held_angle(frame, held) + np.deg2rad(turn_deg)
     target = (target + np.pi) % (2 * np.pi) - np.pi
     out = _carry(frame, held, relaxed, target, np.deg2rad(step_deg))
-    sides = [
-        (relaxed.quartets[t], relaxed.moving[relaxed.offsets[t] : relaxed.offsets[t + 1]])
-        for t in range(len(relaxed))
-    ]
+    sides = [(relaxed.quartets[t], relaxed.moving_atoms(t)) for t in range(len(relaxed))]
     expected = carried(frame, sides, held.quartets[0], held.moving, target,
                        np.deg2rad(step_deg), TRANSFER_DAMPING)  # fmt: skip
     np.testing.assert_allclose(out, expected, atol=1e-9)
@@ -105,10 +106,7 @@ def test_carried_dipeptide_keeps_its_geometry(dipeptide, target, step):
     traj, mol = dipeptide
     frame = traj.xyz[0].astype(np.float64)
     held = mol.named_torsions("phi")
-    axis = {int(held.quartets[0, 1]), int(held.quartets[0, 2])}
-    others = mol.rotatable_torsions(move="smaller")
-    relaxed = others[[t for t, q in enumerate(others.quartets) if {int(q[1]), int(q[2])} != axis]]
-    out = _carry(frame, held, relaxed, target, step)
+    out = _carry(frame, held, _relaxed_around(mol, held), target, step)
     assert np.all(np.isfinite(out))
     error = (_held_angle(out, held) - target + np.pi) % (2 * np.pi) - np.pi
     assert abs(error) < 1e-6

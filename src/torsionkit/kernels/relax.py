@@ -669,8 +669,8 @@ def descend_frames(params, xyz, quartets, moving, offsets, held_quartets, held_m
     held torsions are first carried to their values by ``transfer.transfer``
     (steps of at most that, the relaxed torsions compensating), else set.
     Returns the energies (F,) kJ/mol of the frames as they end, held torsions
-    set again. Each frame's result depends on its
-    inputs only, not on the threads.
+    set again. Each frame's result depends on its inputs only, not on the
+    threads.
     """
     energies = np.empty(xyz.shape[0], dtype=np.float64)
     counts = np.zeros(xyz.shape[0], dtype=np.int64) if evaluations is None else evaluations
