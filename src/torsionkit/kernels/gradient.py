@@ -10,10 +10,10 @@ and periodic torsions (the steric model, MMFF94, OpenMM imports without a
 cutoff or CMAP: :func:`analytic_gradient_supported`); other force fields take
 the differences.
 
-The LJ pair loop visits each pair once (j > i) and adds its force to both
-atoms, and sums the pairs' energy on the way: a descent's trial point then
-costs one pass over the pairs (~1.1 total energies of work on the peptide)
-instead of a total energy followed by a gradient (~2.6). Coordinates nm,
+The LJ pair pass sums the pairs' energy on the way to their forces: a
+descent's trial point then costs one pass over the pairs, not a total energy
+followed by a gradient; it visits each pair from both rows, so that its loops
+sum nothing across a row and are vectorised (`_lj_coulomb_gradient`). Coordinates nm,
 energies kJ/mol, float64; kernels validate nothing.
 """
 
@@ -168,29 +168,20 @@ def _buffered_gradient(p, frame, grad):
 
 
 @njit(cache=True, inline="always")
-def _row_lj_coulomb(i, x, y, z, h, s, q, w, gx, gy, gz, a4, c2):
-    """Row i (j > i) of the fused pair loop: (sum of s_j (s6^2 - s6), sum of q_j / r).
+def _column_lj_coulomb(i, x, y, z, h, s, q, w, gx, gy, gz, elj, eel, si, qi, a4, c2):
+    """Row i of the pair pass over every column j: pair (i, j)'s share into j's sums.
 
-    Each pair's dE/d(r^2) times (r_i - r_j) is added to atom i's sums and
-    subtracted from atom j's in gx, gy, gz (the half gradient, without its
-    factor 2), in the same loop; `a4` is 4 sqrt(eps_i), `c2` half coulomb
-    q_i. Weights w: 0 on i's exception partners. Branch-free, with unsigned
-    indices: with a signed start of unknown sign numba wraps negative
-    indices, and LLVM vectorised none of the loops that store. One loop
-    storing to atom j's three sums took 34-36 us a steric pass of the
-    140-atom peptide, where a loop for the row and then one per sum (`d`
-    holding the row's dE/d(r^2)) took 41-42 us.
+    elj[j] gets s_i s_j (s6^2 - s6), eel[j] q_i q_j / r, and gx, gy, gz of
+    atom j dE/d(r^2) times (r_j - r_i) (the half gradient, without its factor
+    2); `a4` is 4 s_i, `c2` half coulomb q_i. Weights w: 0 on i itself and its
+    exception partners. Nothing is summed across j, so LLVM vectorises the
+    loop; unsigned indices, since with a signed start numba wraps negative ones.
     """
     xi, yi, zi, hi = x[i], y[i], z[i], h[i]
-    lj = 0.0
-    el = 0.0
-    fx = 0.0
-    fy = 0.0
-    fz = 0.0
-    for j in range(np.uint64(i + 1), np.uint64(x.shape[0])):
-        dx = xi - x[j]
-        dy = yi - y[j]
-        dz = zi - z[j]
+    for j in range(np.uint64(0), np.uint64(x.shape[0])):
+        dx = x[j] - xi
+        dy = y[j] - yi
+        dz = z[j] - zi
         r2 = max(dx * dx + dy * dy + dz * dz, R2_FLOOR)
         inv_r2 = 1.0 / r2
         inv_r = math.sqrt(inv_r2)
@@ -198,90 +189,87 @@ def _row_lj_coulomb(i, x, y, z, h, s, q, w, gx, gy, gz, a4, c2):
         s6 = sig * sig * inv_r2
         s6 = s6 * s6 * s6
         wj = w[j]
-        lj += wj * s[j] * (s6 * s6 - s6)
-        el += wj * q[j] * inv_r
+        elj[j] += wj * si * s[j] * (s6 * s6 - s6)
+        eel[j] += wj * qi * q[j] * inv_r
         de = wj * (a4 * s[j] * (3.0 * s6 - 6.0 * s6 * s6) - c2 * q[j] * inv_r) * inv_r2
-        fx += de * dx
-        fy += de * dy
-        fz += de * dz
-        gx[j] -= de * dx
-        gy[j] -= de * dy
-        gz[j] -= de * dz
-    gx[i] += fx
-    gy[i] += fy
-    gz[i] += fz
-    return lj, el
+        gx[j] += de * dx
+        gy[j] += de * dy
+        gz[j] += de * dz
 
 
 @njit(cache=True, inline="always")
-def _row_lj(i, x, y, z, h, s, w, gx, gy, gz, a4):
-    """`_row_lj_coulomb` of an uncharged atom i: no square root."""
+def _column_lj(i, x, y, z, h, s, w, gx, gy, gz, elj, si, a4):
+    """`_column_lj_coulomb` of an uncharged atom i: no square root."""
     xi, yi, zi, hi = x[i], y[i], z[i], h[i]
-    lj = 0.0
-    fx = 0.0
-    fy = 0.0
-    fz = 0.0
-    for j in range(np.uint64(i + 1), np.uint64(x.shape[0])):
-        dx = xi - x[j]
-        dy = yi - y[j]
-        dz = zi - z[j]
+    for j in range(np.uint64(0), np.uint64(x.shape[0])):
+        dx = x[j] - xi
+        dy = y[j] - yi
+        dz = z[j] - zi
         r2 = max(dx * dx + dy * dy + dz * dz, R2_FLOOR)
         inv_r2 = 1.0 / r2
         sig = hi + h[j]
         s6 = sig * sig * inv_r2
         s6 = s6 * s6 * s6
         wj = w[j]
-        lj += wj * s[j] * (s6 * s6 - s6)
+        elj[j] += wj * si * s[j] * (s6 * s6 - s6)
         de = wj * a4 * s[j] * (3.0 * s6 - 6.0 * s6 * s6) * inv_r2
-        fx += de * dx
-        fy += de * dy
-        fz += de * dz
-        gx[j] -= de * dx
-        gy[j] -= de * dy
-        gz[j] -= de * dz
-    gx[i] += fx
-    gy[i] += fy
-    gz[i] += fz
-    return lj
+        gx[j] += de * dx
+        gy[j] += de * dy
+        gz[j] += de * dz
+
+
+# No runtime refcounts: the column views are the caller's, and their atomic
+# increfs and decrefs at every row cost a third of the pass.
+@njit(cache=True, _nrt=False)
+def _pair_columns(x, y, z, h, s, q, w, gx, gy, gz, elj, eel, offsets, partners, coulomb):
+    """Every ordinary pair from both of its rows into the per-atom sums (`_column_lj_coulomb`)."""
+    for i in range(x.shape[0]):
+        s_i = s[i]
+        q_i = q[i]
+        if s_i == 0.0 and q_i == 0.0:
+            continue  # every pair of atom i is 0
+        w[i] = 0.0
+        for ptr in range(offsets[i], offsets[i + 1]):
+            w[partners[ptr]] = 0.0
+        if q_i == 0.0:
+            _column_lj(i, x, y, z, h, s, w, gx, gy, gz, elj, s_i, 4.0 * s_i)
+        else:
+            _column_lj_coulomb(
+                i, x, y, z, h, s, q, w, gx, gy, gz, elj, eel, s_i, q_i, 4.0 * s_i,
+                0.5 * coulomb * q_i,
+            )  # fmt: skip
+        w[i] = 1.0
+        for ptr in range(offsets[i], offsets[i + 1]):
+            w[partners[ptr]] = 1.0
 
 
 @njit(cache=True)
 def _lj_coulomb_gradient(p, frame, grad):
     """Ordinary pairs and exceptions of LJ + plain Coulomb: grad = their dE/dr.
 
-    Returns the energy of both (kJ/mol): the pair loop computes it on the
+    Returns the energy of both (kJ/mol): the pair pass computes it on the
     way, so a descent's trial point costs one pass over the pairs, not a
-    total energy and then a gradient.
+    total energy and then a gradient. Each pair is visited from both of its
+    rows, each visit adding to one atom's sums only: twice the pairs, but
+    vectorised, where one visit adding to both atoms sums along the row and
+    is not (the pass of the 140-atom peptide: 18 against 26 us steric, 25
+    against 39 us amber14). Every sum runs over the rows in order, so the
+    result does not depend on the vector width.
     """
-    offsets, partners = p.exc_offsets, p.exc_partner
     n = frame.shape[0]
-    # Contiguous columns; each pair once (j > i), its force added to both atoms.
-    buf = np.zeros((10, n), dtype=np.float64)
+    buf = np.zeros((12, n), dtype=np.float64)
     x, y, z, h, s, qc, w = lj_columns(p, frame, buf)
-    gx, gy, gz = buf[7], buf[8], buf[9]
+    gx, gy, gz, elj, eel = buf[7], buf[8], buf[9], buf[10], buf[11]
+    _pair_columns(x, y, z, h, s, qc, w, gx, gy, gz, elj, eel, p.exc_offsets, p.exc_partner,
+                  p.coulomb)  # fmt: skip
     lj_sum = 0.0
     el_sum = 0.0
-    for i in range(n - 1):
-        s_i = s[i]
-        q_i = qc[i]
-        if s_i == 0.0 and q_i == 0.0:
-            continue  # every pair of atom i is 0
-        for ptr in range(offsets[i], offsets[i + 1]):
-            w[partners[ptr]] = 0.0
-        if q_i == 0.0:
-            lj_sum += s_i * _row_lj(i, x, y, z, h, s, w, gx, gy, gz, 4.0 * s_i)
-        else:
-            lj, el = _row_lj_coulomb(
-                i, x, y, z, h, s, qc, w, gx, gy, gz, 4.0 * s_i, 0.5 * p.coulomb * q_i
-            )
-            lj_sum += s_i * lj
-            el_sum += q_i * el
-        for ptr in range(offsets[i], offsets[i + 1]):
-            w[partners[ptr]] = 1.0
     for a in range(n):
         grad[a, 0] = 2.0 * gx[a]
         grad[a, 1] = 2.0 * gy[a]
         grad[a, 2] = 2.0 * gz[a]
+        lj_sum += elj[a]
+        el_sum += eel[a]
     pairs = p.exc_pairs
     exceptions = 0.0
     for e in range(pairs.shape[0]):
@@ -298,7 +286,8 @@ def _lj_coulomb_gradient(p, frame, grad):
         _add_pair(
             grad, frame, a, b, _lj_coulomb_de_dr2(p.exc_sigma[e], p.exc_eps[e], p.exc_qq[e], r2)
         )
-    return 4.0 * lj_sum + p.coulomb * el_sum + exceptions
+    # each pair was summed twice
+    return 2.0 * lj_sum + 0.5 * p.coulomb * el_sum + exceptions
 
 
 @njit(cache=True, inline="always")
