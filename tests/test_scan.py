@@ -22,7 +22,7 @@ from torsionkit.kernels.transfer import TRANSFER_DAMPING
 from torsionkit.scan.grid import grid_axis, grid_neighbors, grid_points, scan_grid
 from torsionkit.scan.relaxed import TRANSFER_STEP
 
-from conftest import DATA  # isort: skip
+from conftest import DATA, load_quietly  # isort: skip
 from reference import carried, dihedral, rotate, scan_axis, set_torsion, splitmix64
 
 DIVISORS = [d for d in range(1, 361) if 360 % d == 0] + [7.5, 2.5, 22.5]
@@ -581,13 +581,19 @@ def _finite_difference_gradient(ff, frame, delta=1e-6):
     return grad
 
 
-@pytest.mark.parametrize("which", ["steric", "amber", "mmff94", "mmff94s-distance"])
+@pytest.mark.parametrize(
+    "which", ["steric", "amber", "mmff94", "mmff94s-distance", "peptide-steric"]
+)
 def test_cartesian_gradient_is_the_derivative_of_the_energy(
     dipeptide, steric, amber, mmff_ligand, which
 ):
     traj = dipeptide[0]
     ff = {"steric": steric, "amber": amber}.get(which)
-    if ff is None:
+    if which == "peptide-steric":
+        # 140 atoms: the vectorised pair pass's full vectors and its remainder
+        traj = load_quietly(DATA / "peptide.pdb")
+        ff = tk.ForceField.steric(tk.Molecule.from_trajectory(traj))
+    elif ff is None:
         rdmol, traj, _, ff = mmff_ligand
         if which == "mmff94s-distance":
             ff = tk.ForceField.mmff94(rdmol, variant="MMFF94s", dielectric="distance")
