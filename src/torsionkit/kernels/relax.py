@@ -46,7 +46,8 @@ Angles are radians, energies kJ/mol. Nothing is validated here.
 from __future__ import annotations
 
 import math
-from concurrent.futures import ThreadPoolExecutor
+import os
+from concurrent.futures import ThreadPoolExecutor, wait
 
 import numba
 import numpy as np
@@ -629,27 +630,46 @@ def relax_frames(
     return energies
 
 
+_POOL = None  # (pid, n_threads, executor), kept across calls; a forked child makes its own
+
+
+def _pool(n_threads):
+    """The process's thread pool of `n_threads` workers, made on first use.
+
+    Kept across calls: a relaxed scan calls `_on_threads` dozens of times, and
+    starting and joining the threads each time cost ~6% of its wall time.
+    """
+    global _POOL
+    pid = os.getpid()
+    if _POOL is None or _POOL[0] != pid or _POOL[1] != n_threads:
+        if _POOL is not None and _POOL[0] == pid:
+            _POOL[2].shutdown(wait=False)  # queued work still runs
+        _POOL = (pid, n_threads, ThreadPoolExecutor(n_threads, "torsionkit-relax"))
+    return _POOL[2]
+
+
 def _on_threads(work, n_frames):
     """work(f) for every frame f, on `numba.get_num_threads()` threads, one frame at a time.
 
     `work` calls a compiled function that releases the GIL.
     """
-    n_threads = min(numba.get_num_threads(), n_frames)
-    if n_threads <= 1:
+    n_threads = numba.get_num_threads()
+    if min(n_threads, n_frames) <= 1:
         for f in range(n_frames):
             work(f)
         return
-    with ThreadPoolExecutor(n_threads) as pool:
-        futures = [pool.submit(work, f) for f in range(n_frames)]
-        try:
-            for future in futures:
-                future.result()
-        except BaseException:
-            # An error or Ctrl-C: the frames not started are dropped, the
-            # running ones (milliseconds each) end before the pool closes.
-            for future in futures:
-                future.cancel()
-            raise
+    pool = _pool(n_threads)
+    futures = [pool.submit(work, f) for f in range(n_frames)]
+    try:
+        for future in futures:
+            future.result()
+    except BaseException:
+        # An error or Ctrl-C: the frames not started are dropped, and the
+        # running ones (milliseconds each) end before this returns.
+        for future in futures:
+            future.cancel()
+        wait(futures)
+        raise
 
 
 def descend_frames(params, xyz, quartets, moving, offsets, held_quartets, held_moving,
