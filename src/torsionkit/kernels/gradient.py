@@ -12,9 +12,9 @@ the differences.
 
 The LJ pair pass sums the pairs' energy on the way to their forces: a
 descent's trial point then costs one pass over the pairs, not a total energy
-followed by a gradient; it visits each pair from both rows, so that its loops
-sum nothing across a row and are vectorised (`_lj_coulomb_gradient`). Coordinates nm,
-energies kJ/mol, float64; kernels validate nothing.
+followed by a gradient; it visits each pair from both rows, so that its
+loops sum nothing across a row and are vectorised (`_lj_coulomb_gradient`).
+Coordinates nm, energies kJ/mol, float64; kernels validate nothing.
 """
 
 from __future__ import annotations
@@ -258,9 +258,8 @@ def _lj_coulomb_gradient(p, frame, grad):
     total energy and then a gradient. Each pair is visited from both of its
     rows, each visit adding to one atom's sums only: twice the pairs, but
     vectorised, where one visit adding to both atoms sums along the row and
-    is not (the pass of the 140-atom peptide: 18 against 26 us steric, 25
-    against 39 us amber14). Every sum runs over the rows in order, so the
-    result does not depend on the vector width.
+    is not (docs/algorithms.md, "The gradient's pair pass"). Every sum runs
+    over the rows in order, so the result does not depend on the vector width.
     """
     n = frame.shape[0]
     buf = np.zeros((12, n), dtype=np.float64)
