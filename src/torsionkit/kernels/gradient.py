@@ -288,12 +288,7 @@ def _lj_coulomb_gradient(p, frame, grad):
         dz = frame[a, 2] - frame[b, 2]
         energy, de = _exception_energy_de(qq, sig, eps, dx * dx + dy * dy + dz * dz)
         exceptions += energy
-        grad[a, 0] += 2.0 * de * dx
-        grad[a, 1] += 2.0 * de * dy
-        grad[a, 2] += 2.0 * de * dz
-        grad[b, 0] -= 2.0 * de * dx
-        grad[b, 1] -= 2.0 * de * dy
-        grad[b, 2] -= 2.0 * de * dz
+        _add_pair(grad, frame, a, b, de)
     # each pair was summed twice
     return 2.0 * lj_sum + 0.5 * p.coulomb * el_sum + exceptions
 

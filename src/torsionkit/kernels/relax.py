@@ -47,6 +47,7 @@ from __future__ import annotations
 
 import math
 import os
+import threading
 from concurrent.futures import ThreadPoolExecutor, wait
 
 import numba
@@ -630,22 +631,32 @@ def relax_frames(
     return energies
 
 
-_POOL = None  # (pid, n_threads, executor), kept across calls; a forked child makes its own
+_POOLS = {}  # n_threads -> ThreadPoolExecutor of this process, kept across calls
+_POOLS_LOCK = threading.Lock()
+
+
+def _forget_pools():
+    """In a forked child: the parent's pools have no threads here."""
+    global _POOLS_LOCK
+    _POOLS.clear()
+    _POOLS_LOCK = threading.Lock()
+
+
+os.register_at_fork(after_in_child=_forget_pools)
 
 
 def _pool(n_threads):
     """The process's thread pool of `n_threads` workers, made on first use.
 
-    Kept across calls: a relaxed scan calls `_on_threads` dozens of times, and
-    starting and joining the threads each time cost ~6% of its wall time.
+    Kept across calls (a relaxed scan calls `_on_threads` dozens of times,
+    and starting and joining the threads each time was ~6% of its wall time);
+    never shut down, so callers on other threads can share it.
     """
-    global _POOL
-    pid = os.getpid()
-    if _POOL is None or _POOL[0] != pid or _POOL[1] != n_threads:
-        if _POOL is not None and _POOL[0] == pid:
-            _POOL[2].shutdown(wait=False)  # queued work still runs
-        _POOL = (pid, n_threads, ThreadPoolExecutor(n_threads, "torsionkit-relax"))
-    return _POOL[2]
+    with _POOLS_LOCK:
+        pool = _POOLS.get(n_threads)
+        if pool is None:
+            pool = _POOLS[n_threads] = ThreadPoolExecutor(n_threads, "torsionkit-relax")
+        return pool
 
 
 def _on_threads(work, n_frames):
