@@ -25,7 +25,7 @@ import numpy as np
 from numba import njit
 
 from torsionkit.kernels.dihedral import dihedral_yx
-from torsionkit.kernels.energy.bonded import _MAX_RECURRENCE
+from torsionkit.kernels.energy.bonded import _MAX_RECURRENCE, exception_energy
 from torsionkit.kernels.energy.buffered import buffered_exceptions, buffered_pairs
 from torsionkit.kernels.energy.nonbonded import R2_FLOOR, lj_columns
 from torsionkit.kernels.energy.params import PAIR_BUFFERED_14_7, PAIR_LJ_COULOMB
@@ -69,25 +69,19 @@ def _buffered_de_dr2(rstar, eps, qq, r2, buffer, power):
 
 
 @njit(cache=True, inline="always")
-def _exception_energy_de(qq, sig, eps, r2):
-    """(energy, dE/d(r^2)) of one LJ + Coulomb exception, from one division and one root.
-
-    The energy is ``kernels.energy.bonded.exception_energy``'s (r^2 floored at
-    R2_FLOOR); the derivative is 0 below the floor.
-    """
-    inv_r2 = 1.0 / max(r2, R2_FLOOR)
-    energy = 0.0
+def _lj_coulomb_de_dr2(sig, eps, qq, r2):
+    """dE/d(r^2) of 4 eps ((sig^2/r2)^6 - (sig^2/r2)^3) + qq / r; 0 below the r2 floor."""
+    if r2 < R2_FLOOR:
+        return 0.0
+    inv_r2 = 1.0 / r2
     de = 0.0
     if eps != 0.0:
         s6 = sig * sig * inv_r2
         s6 = s6 * s6 * s6
-        energy = 4.0 * eps * (s6 * s6 - s6)
-        de = 4.0 * eps * (3.0 * s6 - 6.0 * s6 * s6) * inv_r2
+        de += 4.0 * eps * (3.0 * s6 - 6.0 * s6 * s6) * inv_r2
     if qq != 0.0:
-        qr = qq * math.sqrt(inv_r2)
-        energy += qr
-        de -= 0.5 * qr * inv_r2
-    return energy, (de if r2 >= R2_FLOOR else 0.0)
+        de -= 0.5 * qq * math.sqrt(inv_r2) * inv_r2
+    return de
 
 
 @njit(cache=True, inline="always")
@@ -286,9 +280,10 @@ def _lj_coulomb_gradient(p, frame, grad):
         dx = frame[a, 0] - frame[b, 0]
         dy = frame[a, 1] - frame[b, 1]
         dz = frame[a, 2] - frame[b, 2]
-        energy, de = _exception_energy_de(qq, sig, eps, dx * dx + dy * dy + dz * dz)
-        exceptions += energy
-        _add_pair(grad, frame, a, b, de)
+        r2 = dx * dx + dy * dy + dz * dz
+        lj, el = exception_energy(qq, sig, eps, r2)  # the energy kernels' one definition
+        exceptions += lj + el
+        _add_pair(grad, frame, a, b, _lj_coulomb_de_dr2(sig, eps, qq, r2))
     # each pair was summed twice
     return 2.0 * lj_sum + 0.5 * p.coulomb * el_sum + exceptions
 
