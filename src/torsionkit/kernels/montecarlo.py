@@ -52,13 +52,14 @@ from torsionkit.kernels.energy.paircache import (
     refresh_rows,
 )
 from torsionkit.kernels.energy.total import (
+    N_COMPONENTS,
     LJCutoff,
     LJScalar,
     LJVector,
     delta_energy_for,
-    delta_workspace,
     form_of,
-    total_energy_for,
+    total_energy_into,
+    workspace_shape,
 )
 from torsionkit.kernels.rotation import axis_rt_into, gather_rt
 
@@ -71,6 +72,7 @@ __all__ = [
     "run_replicas",
     "sync",
     "try_move",
+    "workspace",
 ]
 
 
@@ -292,15 +294,49 @@ def run_chunk(
         params, frame, beta, quartets, moving, offsets, signs, comp_torsion, comp_coef,
         comp_offsets, move_cdf, move_steps, randoms, stride, phase, out_xyz, out_energy,
         move_attempts, move_accepts, _crossing(params, quartets, moving, offsets, paths[1]),
-        *paths,
+        workspace(params, frame, offsets, paths[2]), *paths,
     )  # fmt: skip
+
+
+def workspace(params, frame, offsets, cached):
+    """The work space of one chain's chunk, allocated by numpy: a tuple for `_run_chunk`.
+
+    ``(trial, rt, buffer, mask, work, terms, matrix, cols, ordinary, after,
+    cmap_scratch)``: `trial` a copy of `frame` (N, 3), `mask` (N,) uint8
+    zeros, the pair cache of `frame` (``paircache.pair_cache``) if `cached`
+    is not None (else empty arrays), the rest uninitialised. Allocated here,
+    in Python, because each allocation compiled into the loop is one more
+    numpy overload compiled on a first run (about 1 s of the main job's).
+    """
+    n_atoms = frame.shape[0]
+    max_moving = max(1, int(np.max(np.diff(offsets)))) if offsets.shape[0] > 1 else 1
+    if cached is not None:
+        matrix, cols, ordinary = pair_cache(params, frame)
+        after = np.empty((max_moving, cols.shape[1]), dtype=np.float64)
+    else:
+        matrix = cols = after = np.zeros((0, 0), dtype=np.float64)
+        ordinary = np.zeros((0, 0), dtype=np.uint8)
+    return (
+        frame.copy(),
+        np.empty(12, dtype=np.float64),
+        np.empty((max_moving, 3), dtype=np.float64),
+        np.zeros(n_atoms, dtype=np.uint8),
+        np.empty(workspace_shape(params.cutoff, n_atoms), dtype=np.float64),
+        np.empty(N_COMPONENTS, dtype=np.float64),
+        matrix,
+        cols,
+        ordinary,
+        after,
+        np.empty((4, 4, 3), dtype=np.float64),
+    )
 
 
 # The one-torsion steps run in a kernel of their own, compiled without numba's
 # reference counting (_nrt=False: it allocates nothing). Each array view a step
 # takes (the moving atoms, the listed terms) otherwise costs an atomic incref and
 # decref; with the pair cache's two kernels they took ~20% of an MMFF94 step.
-@njit(cache=True, _nrt=False)
+# Called from compiled code only: no Python wrapper for its 52 arguments is compiled.
+@njit(cache=True, _nrt=False, no_cpython_wrapper=True, no_cfunc_wrapper=True)
 def _fast_steps(
     s, n_steps, stride, phase, beta, frame, trial, buffer, mask, rt, work, cmap_scratch,
     quartets, moving, offsets, signs, comp_torsion, comp_coef, comp_offsets, move_cdf,
@@ -397,6 +433,7 @@ def _run_chunk(
     move_attempts,
     move_accepts,
     crossing,
+    workspace,
     form,
     fast,
     cached,
@@ -407,19 +444,11 @@ def _run_chunk(
 ):
     """`run_chunk` compiled for one `plan`; `crossing` is `_crossing`'s eight arrays.
 
+    `workspace` is `workspace`'s tuple for `frame`: the steps allocate nothing.
     Numba prunes the branches of a None flag before typing: keep each path
     under a plain ``flag is not None`` test of its own argument.
     """
-    n_atoms = frame.shape[0]
-    # Work space for the whole chunk: the steps allocate nothing.
-    trial = frame.copy()
-    rt = np.empty(12, dtype=np.float64)
-    max_moving = 1
-    for t in range(offsets.shape[0] - 1):
-        max_moving = max(max_moving, offsets[t + 1] - offsets[t])
-    buffer = np.empty((max_moving, 3), dtype=np.float64)
-    mask = np.zeros(n_atoms, dtype=np.uint8)
-    work = delta_workspace(params, n_atoms)
+    trial, rt, buffer, mask, work, terms, matrix, cols, ordinary, after, cmap_scratch = workspace
     # The members of `params` are taken out once, before the loop: taken out
     # per step, or passed through an inlined wrapper, each costs a reference
     # count, together ~0.5 us of a 38-atom ligand's ~1.4 us step.
@@ -438,13 +467,6 @@ def _run_chunk(
     # (kernels.paircache, either pair form): a step then computes only the
     # pairs' new energies. Without the cache the one-torsion fast path sums
     # LJ pairs only; the buffered form uncached, and cutoffs, go through try_move.
-    if cached is not None:
-        matrix, cols, ordinary = pair_cache(params, frame)
-        after = np.empty((max_moving, cols.shape[1]), dtype=np.float64)
-    else:
-        matrix = cols = after = np.zeros((0, 0), dtype=np.float64)
-        ordinary = np.zeros((0, 0), dtype=np.uint8)
-    cmap_scratch = np.empty((4, 4, 3), dtype=np.float64)
     n_out = 0
     s = np.int64(0)  # not the literal 0: that would compile _fast_steps twice
     n_steps = randoms.shape[0]
@@ -486,7 +508,7 @@ def _run_chunk(
             # Element by element: a slice assignment would compile numba's
             # shape-mismatch message (string formatting), seconds on a first run.
             copy_frame(frame, out_xyz[n_out])
-            out_energy[n_out] = total_energy_for(form, params, frame)
+            out_energy[n_out] = total_energy_into(form, params, frame, terms)
             n_out += 1
     return n_out
 
@@ -528,7 +550,8 @@ def run_replicas(
         params, frames, betas, quartets, moving, offsets, signs, comp_torsion, comp_coef,
         comp_offsets, move_cdf, move_steps, randoms, stride, phase, out_xyz, out_energy,
         move_attempts, move_accepts, energies,
-        _crossing(params, quartets, moving, offsets, paths[1]), *paths,
+        _crossing(params, quartets, moving, offsets, paths[1]),
+        workspace(params, frames[0], offsets, paths[2]), *paths,
     )  # fmt: skip
 
 
@@ -557,6 +580,7 @@ def _run_replicas(
     move_accepts,
     energies,
     crossing,
+    workspace,
     form,
     fast,
     cached,
@@ -565,7 +589,10 @@ def _run_replicas(
     torsions,
     cmap,
 ):
-    """`run_replicas` compiled for one `plan` (see `_run_chunk`)."""
+    """`run_replicas` compiled for one `plan` (see `_run_chunk`).
+
+    `workspace` is `workspace`'s tuple for replica 0: each replica runs on copies of it.
+    """
     n_rep = frames.shape[0]
     counts = np.zeros(n_rep, dtype=np.int64)
     for r in prange(n_rep):
@@ -574,6 +601,11 @@ def _run_replicas(
         frame = frames[r].copy()
         attempts = np.zeros(move_attempts.shape[1], dtype=np.int64)
         accepts = np.zeros(move_accepts.shape[1], dtype=np.int64)
+        _, rt, buffer, mask, work, terms, matrix, cols, ordinary, after, scratch = workspace
+        if cached is not None:
+            matrix, cols, ordinary = pair_cache(params, frame)
+        own = (frame.copy(), rt.copy(), buffer.copy(), mask.copy(), work.copy(), terms.copy(),
+               matrix, cols, ordinary, after.copy(), scratch.copy())  # fmt: skip
         counts[r] = _run_chunk(
             params,
             frame,
@@ -595,6 +627,7 @@ def _run_replicas(
             attempts,
             accepts,
             crossing,
+            own,
             form,
             fast,
             cached,
@@ -607,5 +640,5 @@ def _run_replicas(
         for m in range(attempts.shape[0]):
             move_attempts[r, m] += attempts[m]
             move_accepts[r, m] += accepts[m]
-        energies[r] = total_energy_for(form, params, frame)
+        energies[r] = total_energy_into(form, params, frame, own[5])
     return counts[0]

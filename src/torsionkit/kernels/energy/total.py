@@ -34,7 +34,7 @@ from typing import NamedTuple
 
 import numpy as np
 from numba import njit, prange, types
-from numba.extending import overload
+from numba.extending import overload, register_jitable
 
 from torsionkit.kernels.energy.bonded import (
     bonded_terms,
@@ -78,6 +78,8 @@ __all__ = [
     "form_of",
     "total_energy",
     "total_energy_for",
+    "total_energy_into",
+    "workspace_shape",
 ]
 
 # R2_FLOOR, the floor of squared pair distances, is defined with the pair
@@ -212,7 +214,23 @@ def total_energy(params, frame):
 @njit(cache=True)
 def total_energy_for(form, params, frame):
     """`total_energy` of the pair form `form` (a marker instance)."""
-    return energy_components_for(form, params, frame).sum()
+    return total_energy_into(form, params, frame, np.empty(N_COMPONENTS, dtype=np.float64))
+
+
+@njit(cache=True, inline="always")
+def total_energy_into(form, params, frame, terms):
+    """`total_energy_for` with the caller's scratch `terms` (>= 6,) float64 (overwritten).
+
+    The components are summed in order from 0.0, as ``ndarray.sum`` does, so
+    the bits are those of ``energy_components_for(...).sum()``.
+    """
+    for k in range(N_COMPONENTS):
+        terms[k] = 0.0
+    _form_terms(form, params, frame, terms)
+    total = 0.0
+    for k in range(N_COMPONENTS):
+        total += terms[k]
+    return total
 
 
 def energy_components_frames(params, xyz):
@@ -241,8 +259,18 @@ def delta_workspace(params, n_atoms):
     Its contents need no initialisation and are garbage between calls; one
     array serves any number of sequential calls (not concurrent ones).
     """
-    rows = 8 if params.cutoff <= 0.0 else 1
-    return np.empty((rows, (n_atoms + PAD - 1) // PAD * PAD), dtype=np.float64)
+    return np.empty(workspace_shape(params.cutoff, n_atoms), dtype=np.float64)
+
+
+@register_jitable
+def workspace_shape(cutoff, n_atoms):
+    """(rows, cols) of `delta_workspace`; plain Python when called from Python.
+
+    With no cutoff (`cutoff` <= 0), 8 rows: the fixed atoms' 7 columns and
+    `_slot`'s row; with one, `_slot`'s only. Columns padded to `PAD`.
+    """
+    rows = 8 if cutoff <= 0.0 else 1
+    return rows, (n_atoms + PAD - 1) // PAD * PAD
 
 
 @njit(cache=True)
