@@ -202,7 +202,8 @@ def check_steps_against_reference(
     args = params, ts.quartets, ts.moving, ts.offsets
     stored = kmc._run_chunk(
         params, start, beta, ts.quartets, ts.moving, ts.offsets, ts.signs, *comps,
-        cdf, steps, randoms, 1, 0, out, out_e, att, acc, kmc._crossing(*args, True), *paths,
+        cdf, steps, randoms, 1, 0, out, out_e, att, acc, kmc._crossing(*args, True),
+        kmc.chunk_workspace(params, start, ts.offsets, paths[2]), *paths,
     )  # fmt: skip
     assert stored == n_steps
     np.testing.assert_allclose(out, np.array(want), atol=1e-9)
@@ -259,7 +260,7 @@ def test_crossing_terms_give_the_generic_bonded_change(amber_peptide):
             p.tor_atoms, p.tor_n, p.tor_phase, p.tor_k, tor_ids[tor_off[t] : tor_off[t + 1]],
             frame, mask, new, slot,
         ) + kcrossing.delta_crossing_exceptions(
-            p.pair_form, p.elec_buffer, p.elec_power, p.exc_pairs, p.exc_qq, p.exc_sigma,
+            p.pair_form, None, p.elec_buffer, p.elec_power, p.exc_pairs, p.exc_qq, p.exc_sigma,
             p.exc_eps, exc_ids[exc_off[t] : exc_off[t + 1]], frame, mask, new, slot,
         )  # fmt: skip
         generic = kbonded.delta_torsions(
@@ -376,7 +377,7 @@ def test_buffered_cache_scores_moves_as_the_total_energy(mmff_ligand):
             *form_of(params), frame, moving, new, matrix, cols, kept, after
         )
         listed = kcrossing.delta_crossing_exceptions(
-            p.pair_form, p.elec_buffer, p.elec_power, p.exc_pairs, p.exc_qq, p.exc_sigma,
+            p.pair_form, True, p.elec_buffer, p.elec_power, p.exc_pairs, p.exc_qq, p.exc_sigma,
             p.exc_eps, exc_ids[exc_off[t] : exc_off[t + 1]], frame, mask, new, slot,
         ) + kcrossing.delta_crossing_torsions(
             p.tor_atoms, p.tor_n, p.tor_phase, p.tor_k, tor_ids[tor_off[t] : tor_off[t + 1]],

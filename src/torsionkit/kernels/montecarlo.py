@@ -53,6 +53,7 @@ from torsionkit.kernels.energy.paircache import (
 )
 from torsionkit.kernels.energy.total import (
     N_COMPONENTS,
+    Buffered,
     LJCutoff,
     LJScalar,
     LJVector,
@@ -65,6 +66,7 @@ from torsionkit.kernels.rotation import axis_rt_into, gather_rt
 
 __all__ = [
     "choose_move",
+    "chunk_workspace",
     "draw_rows",
     "metropolis_accept",
     "plan",
@@ -72,7 +74,6 @@ __all__ = [
     "run_replicas",
     "sync",
     "try_move",
-    "workspace",
 ]
 
 
@@ -204,7 +205,7 @@ def sync(source, target, moving, offsets, comp_torsion, comp_offsets, move):
 def plan(params, n_atoms, comp_offsets):
     """The paths of the loop a run takes: the last arguments of `_run_chunk`, `_run_replicas`.
 
-    ``(form, fast, cached, uncached, general, torsions, cmap)``, in plain
+    ``(form, fast, cached, uncached, general, torsions, cmap, buffered)``, in plain
     Python from the force field and the moves only. `form` is the pair form's
     marker (``energy.total.form_of``); each other member is True if the path
     is taken, else None. Numba prunes the branches under ``if x is not None``
@@ -220,7 +221,9 @@ def plan(params, n_atoms, comp_offsets):
     - `general`: the generic step (`try_move`), for moves of several
       torsions or pair forms without the fast step;
     - `torsions`, `cmap`: the force field has periodic torsions, CMAP terms
-      (``form.torsions``, ``form.cmap``, repeated for the fast step's pruning).
+      (``form.torsions``, ``form.cmap``, repeated for the fast step's pruning);
+    - `buffered`: the pair form is MMFF's buffered 14-7 (``Buffered``): else
+      the fast step compiles the LJ exceptions only.
 
     A pair form with a fast step of its own adds its marker to `fast` and its
     pair change under a flag of its own beside `cached`/`uncached`.
@@ -231,7 +234,9 @@ def plan(params, n_atoms, comp_offsets):
     cached = not isinstance(form, LJCutoff) and bool(cache_pays(params.pair_form, n_atoms))
     fast = cached or isinstance(form, (LJScalar, LJVector))
     multi = comp_offsets.shape[0] > 1 and int(np.max(np.diff(comp_offsets))) > 1
-    flags = (fast, cached, fast and not cached, not fast or multi, form.torsions, form.cmap)
+    buffered = isinstance(form, Buffered)
+    flags = (fast, cached, fast and not cached, not fast or multi, form.torsions, form.cmap,
+             buffered)  # fmt: skip
     return (form, *(True if flag else None for flag in flags))
 
 
@@ -294,11 +299,11 @@ def run_chunk(
         params, frame, beta, quartets, moving, offsets, signs, comp_torsion, comp_coef,
         comp_offsets, move_cdf, move_steps, randoms, stride, phase, out_xyz, out_energy,
         move_attempts, move_accepts, _crossing(params, quartets, moving, offsets, paths[1]),
-        workspace(params, frame, offsets, paths[2]), *paths,
+        chunk_workspace(params, frame, offsets, paths[2]), *paths,
     )  # fmt: skip
 
 
-def workspace(params, frame, offsets, cached):
+def chunk_workspace(params, frame, offsets, cached):
     """The work space of one chain's chunk, allocated by numpy: a tuple for `_run_chunk`.
 
     ``(trial, rt, buffer, mask, work, terms, matrix, cols, ordinary, after,
@@ -310,6 +315,10 @@ def workspace(params, frame, offsets, cached):
     """
     n_atoms = frame.shape[0]
     max_moving = max(1, int(np.max(np.diff(offsets)))) if offsets.shape[0] > 1 else 1
+    # With no cutoff, the pair energies of the current frame are kept
+    # (kernels.paircache, either pair form): a step then computes only the
+    # pairs' new energies. Without the cache the one-torsion fast path sums
+    # LJ pairs only; the buffered form uncached, and cutoffs, go through try_move.
     if cached is not None:
         matrix, cols, ordinary = pair_cache(params, frame)
         after = np.empty((max_moving, cols.shape[1]), dtype=np.float64)
@@ -343,7 +352,7 @@ def _fast_steps(
     move_steps, randoms, move_attempts, move_accepts, hs, se, q, e_pairs, e_qq, e_sig, e_eps,
     e_off, e_par, t_at, t_n, t_ph, t_k, c_at, c_map, c_co, c_sz, c_off, c_id, coulomb, p_form,
     e_buf, e_pow, crossing, matrix, cols, ordinary, after, cached, uncached, general, torsions,
-    cmap,
+    cmap, buffered,
 ):  # fmt: skip
     """Run steps s, s + 1, ... while each turns one torsion; return the first step not run.
 
@@ -374,7 +383,7 @@ def _fast_steps(
             slot[atoms[a]] = a
         # The bonded terms crossing torsion t, listed once per chunk.
         delta = delta_crossing_exceptions(
-            p_form, e_buf, e_pow, e_pairs, e_qq, e_sig, e_eps,
+            p_form, buffered, e_buf, e_pow, e_pairs, e_qq, e_sig, e_eps,
             x_exc[x_exc_off[t] : x_exc_off[t + 1]], frame, mask, new, slot,
         )  # fmt: skip
         if torsions is not None and t_at.shape[0] > 0:
@@ -441,10 +450,11 @@ def _run_chunk(
     general,
     torsions,
     cmap,
+    buffered,
 ):
     """`run_chunk` compiled for one `plan`; `crossing` is `_crossing`'s eight arrays.
 
-    `workspace` is `workspace`'s tuple for `frame`: the steps allocate nothing.
+    `workspace` is `chunk_workspace`'s tuple for `frame`: the steps allocate nothing.
     Numba prunes the branches of a None flag before typing: keep each path
     under a plain ``flag is not None`` test of its own argument.
     """
@@ -463,10 +473,6 @@ def _run_chunk(
     )  # fmt: skip
     coulomb = params.coulomb
     p_form, e_buf, e_pow = p.pair_form, p.elec_buffer, p.elec_power
-    # With no cutoff, the pair energies of the current frame are kept
-    # (kernels.paircache, either pair form): a step then computes only the
-    # pairs' new energies. Without the cache the one-torsion fast path sums
-    # LJ pairs only; the buffered form uncached, and cutoffs, go through try_move.
     n_out = 0
     s = np.int64(0)  # not the literal 0: that would compile _fast_steps twice
     n_steps = randoms.shape[0]
@@ -479,6 +485,7 @@ def _run_chunk(
                 hs, se, q, e_pairs, e_qq, e_sig, e_eps, e_off, e_par, t_at, t_n, t_ph, t_k,
                 c_at, c_map, c_co, c_sz, c_off, c_id, coulomb, p_form, e_buf, e_pow, crossing,
                 matrix, cols, ordinary, after, cached, uncached, general, torsions, cmap,
+                buffered,
             )  # fmt: skip
         else:
             end = s
@@ -551,7 +558,7 @@ def run_replicas(
         comp_offsets, move_cdf, move_steps, randoms, stride, phase, out_xyz, out_energy,
         move_attempts, move_accepts, energies,
         _crossing(params, quartets, moving, offsets, paths[1]),
-        workspace(params, frames[0], offsets, paths[2]), *paths,
+        chunk_workspace(params, frames[0], offsets, paths[2]), *paths,
     )  # fmt: skip
 
 
@@ -588,10 +595,11 @@ def _run_replicas(
     general,
     torsions,
     cmap,
+    buffered,
 ):
     """`run_replicas` compiled for one `plan` (see `_run_chunk`).
 
-    `workspace` is `workspace`'s tuple for replica 0: each replica runs on copies of it.
+    `workspace` is `chunk_workspace`'s for replica 0: each replica runs on copies of it.
     """
     n_rep = frames.shape[0]
     counts = np.zeros(n_rep, dtype=np.int64)
@@ -635,6 +643,7 @@ def _run_replicas(
             general,
             torsions,
             cmap,
+            buffered,
         )
         copy_frame(frame, frames[r])
         for m in range(attempts.shape[0]):

@@ -226,8 +226,8 @@ def _cached_trial(params, frame, quartets, moving, offsets, mask, scratch, work,
     new = scratch[:n]
     rest_ids, rest_off, exc_ids, exc_off, ax_atoms, ax_sign, ax_coef, ax_off = terms
     change = delta_crossing_exceptions(
-        p.pair_form, p.elec_buffer, p.elec_power, p.exc_pairs, p.exc_qq, p.exc_sigma, p.exc_eps,
-        exc_ids[exc_off[t] : exc_off[t + 1]], frame, mask, new, slot,
+        p.pair_form, True, p.elec_buffer, p.elec_power, p.exc_pairs, p.exc_qq, p.exc_sigma,
+        p.exc_eps, exc_ids[exc_off[t] : exc_off[t + 1]], frame, mask, new, slot,
     )  # fmt: skip
     if p.tor_atoms.shape[0] > 0:
         change += delta_axis_torsions(

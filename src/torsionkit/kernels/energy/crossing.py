@@ -254,22 +254,25 @@ def delta_crossing_torsions(tor_atoms, tor_n, tor_phase, tor_k, ids, frame, movi
 
 
 @njit(cache=True, inline="always")
-def exception_pair(form, qq, sig, eps, r2, buffer, power):
+def exception_pair(form, buffered, qq, sig, eps, r2, buffer, power):
     """(vdW, Coulomb) of one exception in the pair form `form` (params.pair_form).
 
     LJ: `exception_energy` (sigma `sig`); buffered 14-7: `buffered_pair` (R* `sig`).
+    `buffered` None says the form is LJ (the buffered code is then not
+    compiled); True leaves it to `form`.
     """
-    if form == PAIR_BUFFERED_14_7:
+    if buffered is not None and form == PAIR_BUFFERED_14_7:
         return buffered_pair(sig, eps, qq, r2, buffer, power)
     return exception_energy(qq, sig, eps, r2)
 
 
 @njit(cache=True, inline="always")
-def delta_crossing_exceptions(form, buffer, power, exc_pairs, exc_qq, exc_sigma, exc_eps, ids,
-                              frame, moving_mask, new_xyz, slot):  # fmt: skip
+def delta_crossing_exceptions(form, buffered, buffer, power, exc_pairs, exc_qq, exc_sigma,
+                              exc_eps, ids, frame, moving_mask, new_xyz, slot):  # fmt: skip
     """Change of the listed exceptions (one atom moving, one fixed) for a rigid move.
 
-    `form`, `buffer`, `power`: params.pair_form, elec_buffer and elec_power.
+    `form`, `buffer`, `power`: params.pair_form, elec_buffer and elec_power;
+    `buffered` as for `exception_pair`.
     """
     delta = 0.0
     for r in range(ids.shape[0]):
@@ -277,12 +280,14 @@ def delta_crossing_exceptions(form, buffer, power, exc_pairs, exc_qq, exc_sigma,
         ax, ay, az, ax1, ay1, az1 = before_after(frame, moving_mask, slot, new_xyz, exc_pairs[e, 0])
         bx, by, bz, bx1, by1, bz1 = before_after(frame, moving_mask, slot, new_xyz, exc_pairs[e, 1])
         dx, dy, dz = ax - bx, ay - by, az - bz
+        r2 = dx * dx + dy * dy + dz * dz
         lj0, el0 = exception_pair(
-            form, exc_qq[e], exc_sigma[e], exc_eps[e], dx * dx + dy * dy + dz * dz, buffer, power
+            form, buffered, exc_qq[e], exc_sigma[e], exc_eps[e], r2, buffer, power
         )
         dx, dy, dz = ax1 - bx1, ay1 - by1, az1 - bz1
+        r2 = dx * dx + dy * dy + dz * dz
         lj1, el1 = exception_pair(
-            form, exc_qq[e], exc_sigma[e], exc_eps[e], dx * dx + dy * dy + dz * dz, buffer, power
+            form, buffered, exc_qq[e], exc_sigma[e], exc_eps[e], r2, buffer, power
         )
         delta += (lj1 - lj0) + (el1 - el0)
     return delta

@@ -258,11 +258,14 @@ def _row_skipping(x, y, z, h, s, q, offsets, partners, i):
 # it saves, and small molecules' energies keep the bits of this per-pair formula.
 @njit(cache=True)
 def pairs_all_scalar(params, frame, out):
-    """Ordinary pairs by the scalar double loop, exceptions skipped: fastest below ~64 atoms."""
+    """Ordinary pairs by the scalar double loop, exceptions skipped: fastest below ~64 atoms.
+
+    No cutoff (a force field with one takes ``cells.pairs_cells``): the cutoff
+    arguments of `lj_coulomb` are literal zeros, so LLVM drops its cutoff code.
+    """
     hs, se, q = params.half_sigma, params.sqrt_eps, params.charge
     offsets, partners = params.exc_offsets, params.exc_partner
-    coulomb, cutoff, switch = params.coulomb, params.cutoff, params.switch
-    krf, crf = params.krf, params.crf
+    coulomb = params.coulomb
     n = frame.shape[0]
     lj_sum = 0.0
     el_sum = 0.0
@@ -283,7 +286,7 @@ def pairs_all_scalar(params, frame, out):
             dz = zi - frame[j, 2]
             lj, el = lj_coulomb(
                 hs[i], hs[j], se[i], se[j], q[i], q[j],
-                dx * dx + dy * dy + dz * dz, coulomb, cutoff, switch, krf, crf,
+                dx * dx + dy * dy + dz * dz, coulomb, 0.0, 0.0, 0.0, 0.0,
             )  # fmt: skip
             lj_sum += lj
             el_sum += el
