@@ -353,9 +353,9 @@ def pairs_all(params, frame, out):
     out[1] += params.coulomb * el_sum
 
 
-# Arrays only are passed, so the call costs ~50 ns, not the ~0.1 us of the
-# params tuple.
-@njit(cache=True)
+# Inlined: numba optimises and compiles a separate callee again inside every
+# kernel it is linked into (the main job's first run compiled this one three times).
+@njit(cache=True, inline="always")
 def delta_pairs_all(hs, se, q, offsets, partners, frame, moving, moving_mask, new_xyz, buf):
     """Change of ordinary pairs moving x fixed, every pair (no cutoff): O(M (N - M)).
 
