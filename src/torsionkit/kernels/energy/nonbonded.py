@@ -256,7 +256,8 @@ def _row_skipping(x, y, z, h, s, q, offsets, partners, i):
 
 # A twin of pairs_all, kept: below ~64 atoms gathering columns costs more than
 # it saves, and small molecules' energies keep the bits of this per-pair formula.
-@njit(cache=True)
+# Inlined, as delta_pairs_all is.
+@njit(cache=True, inline="always")
 def pairs_all_scalar(params, frame, out):
     """Ordinary pairs by the scalar double loop, exceptions skipped: fastest below ~64 atoms.
 
