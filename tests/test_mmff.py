@@ -369,6 +369,7 @@ def test_one_torsion_steps_under_mmff_match_the_reference_energy_changes(
     # reference of tests/reference_mmff.py, step by step (see the helper).
     import torsionkit as tk
     from test_paircache import check_steps_against_reference
+    from torsionkit.kernels import montecarlo as kmc
 
     mol = _largest(cdk2)
     traj, molecule = tk.from_rdkit(mol)
@@ -380,6 +381,10 @@ def test_one_torsion_steps_under_mmff_match_the_reference_energy_changes(
 
     ts = molecule.rotatable_torsions(move="smaller")
     xyz = traj.xyz[0].astype(np.float64)
+    # The plan compiles MMFF's buffered exceptions into the fast step (the flag
+    # an LJ run leaves None).
+    offsets = np.arange(len(ts) + 1, dtype=np.int64)
+    assert kmc.plan(ff.kernel_params(), molecule.n_atoms, offsets)[-1] is True
     check_steps_against_reference(ff.kernel_params(), energy, xyz, ts, n_steps=160)
 
 

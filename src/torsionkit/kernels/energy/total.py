@@ -75,6 +75,7 @@ __all__ = [
     "energy_components",
     "energy_components_for",
     "energy_components_frames",
+    "energy_components_into",
     "form_of",
     "total_energy",
     "total_energy_for",
@@ -200,7 +201,18 @@ def _form_terms_for_form(form, params, frame, out):
 @njit(cache=True, inline="always")
 def energy_components_for(form, params, frame):
     """`energy_components` of the pair form `form` (a marker instance, e.g. ``form_of(...)``)."""
-    out = np.zeros(N_COMPONENTS, dtype=np.float64)
+    return energy_components_into(form, params, frame, np.empty(N_COMPONENTS, dtype=np.float64))
+
+
+@njit(cache=True, inline="always")
+def energy_components_into(form, params, frame, out):
+    """`energy_components_for` written into `out` (>= 6,) float64 (overwritten); returns it.
+
+    Element by element: a caller's row assignment of the result would compile
+    numba's shape-mismatch message (seconds on a first run).
+    """
+    for k in range(N_COMPONENTS):
+        out[k] = 0.0
     _form_terms(form, params, frame, out)
     return out
 
@@ -224,9 +236,7 @@ def total_energy_into(form, params, frame, terms):
     The components are summed in order from 0.0, as ``ndarray.sum`` does, so
     the bits are those of ``energy_components_for(...).sum()``.
     """
-    for k in range(N_COMPONENTS):
-        terms[k] = 0.0
-    _form_terms(form, params, frame, terms)
+    energy_components_into(form, params, frame, terms)
     total = 0.0
     for k in range(N_COMPONENTS):
         total += terms[k]
@@ -248,7 +258,7 @@ def _energy_components_frames(form, params, xyz):
     """`energy_components_frames` compiled for the pair form `form` (a marker instance)."""
     out = np.empty((xyz.shape[0], N_COMPONENTS), dtype=np.float64)
     for f in prange(xyz.shape[0]):
-        out[f] = energy_components_for(form, params, xyz[f])
+        energy_components_into(form, params, xyz[f], out[f])
     return out
 
 
