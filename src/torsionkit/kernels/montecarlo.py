@@ -558,7 +558,7 @@ def run_replicas(
         comp_offsets, move_cdf, move_steps, randoms, stride, phase, out_xyz, out_energy,
         move_attempts, move_accepts, energies,
         _crossing(params, quartets, moving, offsets, paths[1]),
-        chunk_workspace(params, frames[0], offsets, paths[2]), *paths,
+        chunk_workspace(params, frames[0], offsets, None), *paths,
     )  # fmt: skip
 
 
@@ -599,7 +599,8 @@ def _run_replicas(
 ):
     """`run_replicas` compiled for one `plan` (see `_run_chunk`).
 
-    `workspace` is `chunk_workspace`'s for replica 0: each replica runs on copies of it.
+    `workspace` is `chunk_workspace`'s for replica 0 without the pair cache:
+    each replica runs on copies of it, with the pair cache of its own frame.
     """
     n_rep = frames.shape[0]
     counts = np.zeros(n_rep, dtype=np.int64)
@@ -612,8 +613,9 @@ def _run_replicas(
         _, rt, buffer, mask, work, terms, matrix, cols, ordinary, after, scratch = workspace
         if cached is not None:
             matrix, cols, ordinary = pair_cache(params, frame)
+            after = np.empty((buffer.shape[0], cols.shape[1]), dtype=np.float64)
         own = (frame.copy(), rt.copy(), buffer.copy(), mask.copy(), work.copy(), terms.copy(),
-               matrix, cols, ordinary, after.copy(), scratch.copy())  # fmt: skip
+               matrix, cols, ordinary, after, scratch.copy())  # fmt: skip
         counts[r] = _run_chunk(
             params,
             frame,
