@@ -20,10 +20,12 @@ __all__ = [
     "PAD",
     "R2_FLOOR",
     "delta_pairs_all",
+    "delta_pairs_all_apart",
     "lj_columns",
     "lj_coulomb",
     "pairs_all",
     "pairs_all_scalar",
+    "pairs_all_scalar_apart",
 ]
 
 #: Squared pair distances are floored here (nm^2, i.e. r >= 1e-3 nm): coincident
@@ -256,7 +258,7 @@ def _row_skipping(x, y, z, h, s, q, offsets, partners, i):
 
 # A twin of pairs_all, kept: below ~64 atoms gathering columns costs more than
 # it saves, and small molecules' energies keep the bits of this per-pair formula.
-# Inlined, as delta_pairs_all is.
+# Inlined into the form-specialised energy (the Monte Carlo loop's), as delta_pairs_all is.
 @njit(cache=True, inline="always")
 def pairs_all_scalar(params, frame, out):
     """Ordinary pairs by the scalar double loop, exceptions skipped: fastest below ~64 atoms.
@@ -293,6 +295,16 @@ def pairs_all_scalar(params, frame, out):
             el_sum += el
     out[0] += lj_sum
     out[1] += el_sum
+
+
+# The separately compiled twins below serve the energy that picks its pair form at
+# run time (energy.total's energy_components and delta_energy_into): the relax
+# kernels calling it inline much else, and their first compile took ~10% longer
+# with these two inlined too.
+@njit(cache=True)
+def pairs_all_scalar_apart(params, frame, out):
+    """`pairs_all_scalar` compiled as a callee of its own (not inlined)."""
+    pairs_all_scalar(params, frame, out)
 
 
 @njit(cache=True, inline="always")
@@ -425,3 +437,9 @@ def delta_pairs_all(hs, se, q, offsets, partners, frame, moving, moving_mask, ne
             if not moving_mask[b]:
                 w[int(slot[b])] = 1.0
     return 4.0 * lj, el
+
+
+@njit(cache=True)
+def delta_pairs_all_apart(hs, se, q, offsets, partners, frame, moving, moving_mask, new_xyz, buf):
+    """`delta_pairs_all` compiled as a callee of its own (see `pairs_all_scalar_apart`)."""
+    return delta_pairs_all(hs, se, q, offsets, partners, frame, moving, moving_mask, new_xyz, buf)

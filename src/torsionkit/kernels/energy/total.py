@@ -55,9 +55,10 @@ from torsionkit.kernels.energy.nonbonded import (
     MIN_VECTOR_ROW,
     PAD,
     R2_FLOOR,
-    delta_pairs_all,
+    delta_pairs_all_apart,
     pairs_all,
     pairs_all_scalar,
+    pairs_all_scalar_apart,
 )
 from torsionkit.kernels.energy.params import PAIR_BUFFERED_14_7
 
@@ -161,7 +162,7 @@ def energy_components(params, frame):
     elif params.cutoff > 0.0:
         pairs_cells(params, frame, out)
     elif frame.shape[0] < 2 * MIN_VECTOR_ROW:
-        pairs_all_scalar(params, frame, out)
+        pairs_all_scalar_apart(params, frame, out)
     else:
         pairs_all(params, frame, out)
     bonded_terms(params, frame, out)
@@ -404,7 +405,7 @@ def _delta_cmap(params, frame, moving, moving_mask, new_moving_xyz, slot):
 @njit(cache=True, inline="always")
 def _delta_all(params, frame, moving, moving_mask, new_moving_xyz, work):
     p = params
-    lj, el = delta_pairs_all(
+    lj, el = delta_pairs_all_apart(
         p.half_sigma, p.sqrt_eps, p.charge, p.exc_offsets, p.exc_partner,
         frame, moving, moving_mask, new_moving_xyz, work,
     )  # fmt: skip
