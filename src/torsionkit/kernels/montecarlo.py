@@ -291,8 +291,8 @@ def run_chunk(
     `move_attempts` and `move_accepts` (n_moves,) int64. Returns the number
     of frames stored.
 
-    Plain Python: picks the loop's specialisation (`plan`) and calls the
-    compiled `_run_chunk`.
+    Plain Python: picks the loop's specialisation (`plan`), allocates its
+    work space (`chunk_workspace`) and calls the compiled `_run_chunk`.
     """
     paths = plan(params, frame.shape[0], comp_offsets)
     return _run_chunk(
