@@ -37,7 +37,7 @@ DATA = Path(__file__).resolve().parents[1] / "data"
 
 @njit
 def _fresh_delta(hs, se, q, offsets, partners, frame, moving, mask, new, work):
-    return knb.delta_pairs_all(hs, se, q, offsets, partners, frame, moving, mask, new, work)
+    return knb.delta_pairs_all(hs, se, q, offsets, partners, frame, moving, mask, new, work, True)
 
 
 @njit

@@ -128,11 +128,23 @@ def test_pair_sums_are_left_to_right_sums(peptide, seed, name):
     new = np.ascontiguousarray(xyz[moving] + rng.normal(0.0, 0.05, (moving.size, 3)))
     work = kenergy.delta_workspace(params, xyz.shape[0])
     work[7, moving] = np.arange(moving.size)
-    got = knb.delta_pairs_all(hs, se, q, offsets, partners, xyz, moving, mask, new, work)
+    # As the Monte Carlo plan passes it: None (no Coulomb loops compiled) if uncharged.
+    charged = True if np.any(q != 0.0) else None
+    got = knb.delta_pairs_all(hs, se, q, offsets, partners, xyz, moving, mask, new, work, charged)
     want = ordered_delta_pairs(hs, se, q, offsets, partners, xyz, moving, new, knb.PAD)
     assert (got[0].hex(), got[1].hex()) == (want[0].hex(), want[1].hex())
     # The same place: before and after sums are the same sums, so exactly 0.
     same = knb.delta_pairs_all(
-        hs, se, q, offsets, partners, xyz, moving, mask, np.ascontiguousarray(xyz[moving]), work
+        hs,
+        se,
+        q,
+        offsets,
+        partners,
+        xyz,
+        moving,
+        mask,
+        np.ascontiguousarray(xyz[moving]),
+        work,
+        charged,
     )
     assert same == (0.0, 0.0)

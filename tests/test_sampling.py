@@ -243,15 +243,15 @@ def test_chunk_kernel_matches_plain_reference_chain(dipeptide):
 
 def test_plan_compiles_only_the_paths_a_run_takes(dipeptide):
     # The steric dipeptide (22 atoms, no torsion terms) with one-torsion moves
-    # takes the fast step alone, without the pair cache or MMFF's buffered
+    # takes the fast step alone, without the pair cache, Coulomb loops or MMFF's buffered
     # exceptions: nothing else is compiled.
     _, mol, ff, _ = dipeptide
     params = ff.kernel_params()
     singles = np.arange(4, dtype=np.int64)
     form, *flags = kmc.plan(params, mol.n_atoms, singles)
     assert type(form).__name__ == "LJScalar"
-    # fast, cached, uncached, general, torsions, cmap, buffered
-    assert flags == [True, None, True, None, None, None, None]
+    # fast, cached, uncached, general, torsions, cmap, charged, buffered
+    assert flags == [True, None, True, None, None, None, None, None]
     # A move of two torsions (a backbone shear) needs the generic step too.
     assert kmc.plan(params, mol.n_atoms, np.array([0, 1, 3], dtype=np.int64))[4] is True
 

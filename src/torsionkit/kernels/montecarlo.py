@@ -205,7 +205,7 @@ def sync(source, target, moving, offsets, comp_torsion, comp_offsets, move):
 def plan(params, n_atoms, comp_offsets):
     """The paths of the loop a run takes: the last arguments of `_run_chunk`, `_run_replicas`.
 
-    ``(form, fast, cached, uncached, general, torsions, cmap, buffered)``, in plain
+    ``(form, fast, cached, uncached, general, torsions, cmap, charged, buffered)``, in plain
     Python from the force field and the moves only. `form` is the pair form's
     marker (``energy.total.form_of``); each other member is True if the path
     is taken, else None. Numba prunes the branches under ``if x is not None``
@@ -222,6 +222,8 @@ def plan(params, n_atoms, comp_offsets):
       torsions or pair forms without the fast step;
     - `torsions`, `cmap`: the force field has periodic torsions, CMAP terms
       (``form.torsions``, ``form.cmap``, repeated for the fast step's pruning);
+    - `charged`: some atom has a charge: else the uncached fast step compiles
+      no Coulomb pair loop;
     - `buffered`: the pair form is MMFF's buffered 14-7 (``Buffered``): else
       the fast step compiles the LJ exceptions only.
 
@@ -234,9 +236,10 @@ def plan(params, n_atoms, comp_offsets):
     cached = not isinstance(form, LJCutoff) and bool(cache_pays(params.pair_form, n_atoms))
     fast = cached or isinstance(form, (LJScalar, LJVector))
     multi = comp_offsets.shape[0] > 1 and int(np.max(np.diff(comp_offsets))) > 1
+    charged = bool(np.any(params.charge != 0.0))
     buffered = isinstance(form, Buffered)
     flags = (fast, cached, fast and not cached, not fast or multi, form.torsions, form.cmap,
-             buffered)  # fmt: skip
+             charged, buffered)  # fmt: skip
     return (form, *(True if flag else None for flag in flags))
 
 
@@ -352,7 +355,7 @@ def _fast_steps(
     move_steps, randoms, move_attempts, move_accepts, hs, se, q, e_pairs, e_qq, e_sig, e_eps,
     e_off, e_par, t_at, t_n, t_ph, t_k, c_at, c_map, c_co, c_sz, c_off, c_id, coulomb, p_form,
     e_buf, e_pow, crossing, matrix, cols, ordinary, after, cached, uncached, general, torsions,
-    cmap, buffered,
+    cmap, charged, buffered,
 ):  # fmt: skip
     """Run steps s, s + 1, ... while each turns one torsion; return the first step not run.
 
@@ -400,7 +403,8 @@ def _fast_steps(
             delta += delta_pairs_cached(p_form, coulomb, e_buf, e_pow, frame, atoms, new,
                                         matrix, cols, ordinary, after)  # fmt: skip
         elif uncached is not None:
-            lj, el = delta_pairs_all(hs, se, q, e_off, e_par, frame, atoms, mask, new, work)
+            lj, el = delta_pairs_all(hs, se, q, e_off, e_par, frame, atoms, mask, new, work,
+                                     charged)  # fmt: skip
             delta += lj + coulomb * el
         move_attempts[move] += 1
         if metropolis_accept(delta, beta, randoms[s, 2]):
@@ -450,6 +454,7 @@ def _run_chunk(
     general,
     torsions,
     cmap,
+    charged,
     buffered,
 ):
     """`run_chunk` compiled for one `plan`; `crossing` is `_crossing`'s eight arrays.
@@ -485,7 +490,7 @@ def _run_chunk(
                 hs, se, q, e_pairs, e_qq, e_sig, e_eps, e_off, e_par, t_at, t_n, t_ph, t_k,
                 c_at, c_map, c_co, c_sz, c_off, c_id, coulomb, p_form, e_buf, e_pow, crossing,
                 matrix, cols, ordinary, after, cached, uncached, general, torsions, cmap,
-                buffered,
+                charged, buffered,
             )  # fmt: skip
         else:
             end = s
@@ -595,6 +600,7 @@ def _run_replicas(
     general,
     torsions,
     cmap,
+    charged,
     buffered,
 ):
     """`run_replicas` compiled for one `plan` (see `_run_chunk`).
@@ -645,6 +651,7 @@ def _run_replicas(
             general,
             torsions,
             cmap,
+            charged,
             buffered,
         )
         copy_frame(frame, frames[r])

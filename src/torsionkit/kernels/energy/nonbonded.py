@@ -369,7 +369,8 @@ def pairs_all(params, frame, out):
 # Inlined: numba optimises and compiles a separate callee again inside every
 # kernel it is linked into (the main job's first run compiled this one three times).
 @njit(cache=True, inline="always")
-def delta_pairs_all(hs, se, q, offsets, partners, frame, moving, moving_mask, new_xyz, buf):
+def delta_pairs_all(hs, se, q, offsets, partners, frame, moving, moving_mask, new_xyz, buf,
+                    charged):  # fmt: skip
     """Change of ordinary pairs moving x fixed, every pair (no cutoff): O(M (N - M)).
 
     The fixed atoms are gathered once into the contiguous columns buf[0:7]
@@ -379,6 +380,8 @@ def delta_pairs_all(hs, se, q, offsets, partners, frame, moving, moving_mask, ne
     alone). Each moving atom then runs one vectorised loop over the columns,
     before and after, with the weight 0 on its fixed exception partners.
     Returns (4 lj, el) with el still to be multiplied by the Coulomb constant.
+    `charged` None says no atom has a charge (`q` all 0): the Coulomb loops
+    are then not compiled; True leaves it to each atom's charge.
     """
     n = frame.shape[0]
     x, y, z, h, s, qc, w, slot = buf[0], buf[1], buf[2], buf[3], buf[4], buf[5], buf[6], buf[7]
@@ -420,7 +423,7 @@ def delta_pairs_all(hs, se, q, offsets, partners, frame, moving, moving_mask, ne
         nx = np.float64(new_xyz[m, 0])
         ny = np.float64(new_xyz[m, 1])
         nz = np.float64(new_xyz[m, 2])
-        if q_a == 0.0:
+        if charged is None or q_a == 0.0:
             lj0, lj1 = _move_lj(ox, oy, oz, nx, ny, nz, hs[a], x, y, z, h, s, w, kp)
             lj += s_a * (lj1 - lj0)
         elif s_a == 0.0:
@@ -442,4 +445,6 @@ def delta_pairs_all(hs, se, q, offsets, partners, frame, moving, moving_mask, ne
 @njit(cache=True)
 def delta_pairs_all_apart(hs, se, q, offsets, partners, frame, moving, moving_mask, new_xyz, buf):
     """`delta_pairs_all` compiled as a callee of its own (see `pairs_all_scalar_apart`)."""
-    return delta_pairs_all(hs, se, q, offsets, partners, frame, moving, moving_mask, new_xyz, buf)
+    return delta_pairs_all(
+        hs, se, q, offsets, partners, frame, moving, moving_mask, new_xyz, buf, True
+    )
