@@ -12,12 +12,14 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from numba import njit
 
 import torsionkit as tk
 from torsionkit.kernels import dihedral as kdihedral
 from torsionkit.kernels import gradient as kgrad
 from torsionkit.kernels import relax as krelax
 from torsionkit.kernels import rigidscan as krigid
+from torsionkit.kernels.energy import paircache as kpaircache
 from torsionkit.kernels.transfer import TRANSFER_DAMPING
 from torsionkit.scan.grid import grid_axis, grid_neighbors, grid_points, scan_grid
 from torsionkit.scan.relaxed import TRANSFER_STEP
@@ -276,11 +278,14 @@ def test_relax_kernel_never_raises_the_energy(dipeptide, steric, seed):
     params = steric.kernel_params()
     start = steric.energy(frame)[0]
     state = np.array([seed], dtype=np.uint64)
-    energy = krelax.relax_frame(
-        params, frame, others.quartets, others.moving, others.offsets, krelax.NO_TRIAL_TERMS,
-        5, 5.0, 0.1, 1.0, 0.1, 0.2, 0.01, 50, state,
-    )  # fmt: skip
-    assert energy <= start + 1e-9
+    q, m, o = others.quartets, others.moving, others.offsets
+    searched = krelax.relax_frame(
+        params, frame, q, m, o, krelax.NO_TRIAL_TERMS, 5, 5.0, 0.1, 1.0, 0.1, 0.2, 0.01, state
+    )
+    assert searched <= start + 1e-9
+    np.testing.assert_allclose(searched, steric.energy(frame)[0], rtol=1e-9, atol=1e-6)
+    energy = krelax.descend(params, frame, q, m, o, 50)
+    assert energy <= searched + 1e-9
     np.testing.assert_allclose(energy, steric.energy(frame)[0], rtol=1e-9, atol=1e-9)
     # Turning other bonds never changes phi and psi.
     held = np.vstack([phi.quartets, psi.quartets])
@@ -306,7 +311,7 @@ def test_cached_trials_give_the_uncached_relaxation():
         frame = traj.xyz[0].astype(np.float64)
         state = np.array([7], dtype=np.uint64)
         energy = krelax.relax_frame(
-            params, frame, q, m, o, which, 10, 5.0, 0.1, 1.0, 0.1, 0.2, 0.01, 0, state
+            params, frame, q, m, o, which, 10, 5.0, 0.1, 1.0, 0.1, 0.2, 0.01, state
         )
         results.append((energy, frame))
     (cached, frame), (plain, reference) = results
@@ -314,6 +319,31 @@ def test_cached_trials_give_the_uncached_relaxation():
     np.testing.assert_allclose(cached, plain, rtol=0, atol=1e-7)
     np.testing.assert_allclose(frame, reference, rtol=0, atol=1e-9)
     np.testing.assert_allclose(cached, ff.energy(frame)[0], rtol=0, atol=1e-6)
+
+
+def test_relax_plan_compiles_one_pair_form_and_one_path(dipeptide, steric, amber):
+    """The relaxations' kernels are compiled for the pair form and the paths a job takes."""
+    traj, mol, _, _ = dipeptide
+    others = mol.rotatable_torsions(exclude_amides=True, move="smaller")
+    q, m, o = others.quartets, others.moving, others.offsets
+    n = traj.n_atoms
+    # LJ, scalar loop (22 atoms) or vectorised rows: one marker; analytic gradients.
+    for ff in (steric, amber):
+        form, analytic, differences = krelax.relax_plan(ff.kernel_params(), n)
+        assert type(form).__name__ == "LJAll" and form.torsions is True and form.cmap is None
+        assert (analytic, differences) == (True, None)
+    peptide = load_quietly(DATA / "peptide.pdb")
+    params = tk.ForceField.steric(tk.Molecule.from_trajectory(peptide)).kernel_params()
+    assert type(krelax.relax_plan(params, peptide.n_atoms)[0]).__name__ == "LJAll"
+    # A cutoff: the cell list's form, gradients by differences.
+    cut = tk.ForceField.steric(mol, cutoff=0.9).kernel_params()
+    form, analytic, differences = krelax.relax_plan(cut, n)
+    assert type(form).__name__ == "LJCutoff" and (analytic, differences) == (None, True)
+    # The one-torsion trial: cached where trial_terms lists crossing terms, else plain.
+    plain = krelax.trial_terms(steric.kernel_params(), q, m, o, n)
+    assert krelax.trial_flags(plain, len(others)) == (None, True)
+    cached = krelax.trial_terms(amber.kernel_params(), q, m, o, kpaircache.MIN_CACHED_ATOMS)
+    assert krelax.trial_flags(cached, len(others)) == (True, None)
 
 
 def test_relaxed_phi_psi_minimum_is_c7eq(dipeptide, amber):
@@ -581,6 +611,11 @@ def _finite_difference_gradient(ff, frame, delta=1e-6):
     return grad
 
 
+@njit
+def _gradient_for(form, params, frame, grad):
+    return kgrad.cartesian_gradient_for(form, params, frame, grad)
+
+
 @pytest.mark.parametrize(
     "which", ["steric", "amber", "mmff94", "mmff94s-distance", "peptide-steric"]
 )
@@ -604,6 +639,11 @@ def test_cartesian_gradient_is_the_derivative_of_the_energy(
     energy = kgrad.cartesian_gradient(params, frame, grad)
     # The energy summed in the gradient's pass is the total energy, to rounding.
     np.testing.assert_allclose(energy, ff.energy(frame)[0], rtol=1e-12, atol=1e-9)
+    # The descents' gradient, compiled for the pair form alone, gives the same bits.
+    form = krelax.relax_plan(params, traj.n_atoms)[0]
+    grad_for = np.empty_like(frame)
+    assert _gradient_for(form, params, frame, grad_for) == energy
+    np.testing.assert_array_equal(grad_for, grad)
     expected = _finite_difference_gradient(ff, frame)
     np.testing.assert_allclose(grad, expected, rtol=1e-5, atol=1e-3 * np.abs(expected).max())
     assert np.abs(grad).max() > 1.0  # not trivially zero
@@ -822,6 +862,12 @@ def mmff_ligand():
     rdmol = rdkit_chem.MolFromMolFile(str(DATA / "ligands" / "ibuprofen.sdf"), removeHs=False)
     traj, mol = tk.from_rdkit(rdmol)
     return rdmol, traj, mol, tk.ForceField.mmff94(rdmol)
+
+
+def test_relax_plan_of_mmff94_is_its_buffered_form(mmff_ligand):
+    _, traj, _, ff = mmff_ligand
+    form, analytic, differences = krelax.relax_plan(ff.kernel_params(), traj.n_atoms)
+    assert type(form).__name__ == "Buffered" and (analytic, differences) == (True, None)
 
 
 @pytest.mark.parametrize("relax", [False, True])

@@ -70,5 +70,5 @@ def minimise_torsions(
         held_q, held_m, held_o, held_s, held_v, int(n_sweeps),
         MOLAR_GAS_CONSTANT * temperature_hot, MOLAR_GAS_CONSTANT * temperature_cold,
         np.deg2rad(step_hot), np.deg2rad(step_cold), np.deg2rad(greedy_step),
-        np.deg2rad(min_step), 0, np.ascontiguousarray(seeds, dtype=np.uint64),
+        np.deg2rad(min_step), np.ascontiguousarray(seeds, dtype=np.uint64),
     )  # fmt: skip

@@ -23,15 +23,21 @@ import math
 
 import numpy as np
 from numba import njit
+from numba.extending import overload
 
 from torsionkit.kernels.dihedral import dihedral_yx
 from torsionkit.kernels.energy.bonded import _MAX_RECURRENCE, exception_energy
 from torsionkit.kernels.energy.buffered import buffered_exceptions, buffered_pairs
 from torsionkit.kernels.energy.nonbonded import R2_FLOOR, lj_columns
 from torsionkit.kernels.energy.params import PAIR_BUFFERED_14_7, PAIR_LJ_COULOMB
-from torsionkit.kernels.energy.total import N_COMPONENTS
+from torsionkit.kernels.energy.total import N_COMPONENTS, Buffered
 
-__all__ = ["analytic_gradient_supported", "cartesian_gradient", "torsion_gradient"]
+__all__ = [
+    "analytic_gradient_supported",
+    "cartesian_gradient",
+    "cartesian_gradient_for",
+    "torsion_gradient",
+]
 
 
 @njit(cache=True)
@@ -105,14 +111,39 @@ def cartesian_gradient(params, frame, grad):
     """
     p = params
     if p.pair_form == PAIR_BUFFERED_14_7:
-        _buffered_gradient(p, frame, grad)
-        out = np.zeros(N_COMPONENTS, dtype=np.float64)
-        buffered_pairs(p, frame, out)
-        buffered_exceptions(p, frame, out)
-        energy = out.sum()
+        energy = _buffered_energy_gradient(p, frame, grad)
     else:
         energy = _lj_coulomb_gradient(p, frame, grad)
     return energy + _torsions_gradient(p, frame, grad)
+
+
+def cartesian_gradient_for(form, params, frame, grad):
+    """`cartesian_gradient` of the pair form `form` (a marker instance); compiled code only.
+
+    Only that form's pair gradient is compiled (the same bits).
+    """
+    raise NotImplementedError("compiled code only")
+
+
+@overload(cartesian_gradient_for)
+def _cartesian_gradient_of_form(form, params, frame, grad):
+    pairs = _buffered_energy_gradient if form.instance_class is Buffered else _lj_coulomb_gradient
+
+    def impl(form, params, frame, grad):
+        energy = pairs(params, frame, grad)
+        return energy + _torsions_gradient(params, frame, grad)
+
+    return impl
+
+
+@njit(cache=True)
+def _buffered_energy_gradient(p, frame, grad):
+    """MMFF94's pairs and exceptions: grad = their dE/dr; returns their energy (kJ/mol)."""
+    _buffered_gradient(p, frame, grad)
+    out = np.zeros(N_COMPONENTS, dtype=np.float64)
+    buffered_pairs(p, frame, out)
+    buffered_exceptions(p, frame, out)
+    return out.sum()
 
 
 @njit(cache=True)

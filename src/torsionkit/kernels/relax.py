@@ -1,12 +1,12 @@
 """Relaxation in torsion space with some torsions held: the inner loop of relaxed scans.
 
-Each frame is relaxed on its own: simulated annealing (Metropolis moves of one
-torsion at a time, temperature and step size shrinking geometrically), then
-optionally a greedy pattern search (turn each torsion by +-step while that
-lowers the energy, halving the step when nothing does), then optionally a
-quasi-Newton descent (:func:`descend`: BFGS in torsion space, backtracking
-line search) to the bottom of the basin the search ended in. The lowest
-conformation seen is kept, so a frame never comes back higher than it went in.
+Each frame is relaxed on its own (:func:`relax_frames`): simulated annealing
+(Metropolis moves of one torsion at a time, temperature and step size
+shrinking geometrically), then optionally a greedy pattern search (turn each
+torsion by +-step while that lowers the energy, halving the step when nothing
+does). The lowest conformation seen is kept, so a frame never comes back
+higher than it went in. A quasi-Newton descent (:func:`descend`: BFGS in
+torsion space, backtracking line search) goes to the bottom of a basin;
 :func:`descend_frames` runs descents alone, each from a given inverse Hessian
 (that of the minimum a frame was turned away from: 2.5-3x fewer steps than
 from the scaled identity when a few torsions moved), and may abandon a
@@ -37,6 +37,10 @@ step is one energy-and-gradient pass, ~40 us steric, ~60 us amber14, and
 coupled valleys of torsion space: its last halvings (1 to 0.1 degree) took
 ~85% of a relaxation, thousands of trials, and still stopped ~2 kJ/mol above
 the bottom the descent reaches.
+
+The compiled kernels take the `relax_plan` of the force field first: its
+pair form's marker and which gradient the descent takes, so a job compiles
+the energy of its own pair form and one gradient path only.
 
 Randomness is a splitmix64 stream per frame, seeded by the caller, so the
 result does not depend on how the threads share out the frames.
@@ -70,10 +74,20 @@ from torsionkit.kernels.energy.paircache import (
     pair_cache,
 )
 from torsionkit.kernels.energy.params import PAIR_BUFFERED_14_7
-from torsionkit.kernels.energy.total import delta_energy_into, delta_workspace, total_energy
+from torsionkit.kernels.energy.total import (
+    N_COMPONENTS,
+    LJAll,
+    LJScalar,
+    LJVector,
+    delta_energy_apart,
+    delta_workspace,
+    form_of,
+    total_energy_for,
+    total_energy_into,
+)
 from torsionkit.kernels.gradient import (
     analytic_gradient_supported,
-    cartesian_gradient,
+    cartesian_gradient_for,
     torsion_gradient,
 )
 from torsionkit.kernels.rotation import axis_rt, axis_rt_into
@@ -86,7 +100,9 @@ __all__ = [
     "descend_from",
     "relax_frame",
     "relax_frames",
+    "relax_plan",
     "splitmix64",
+    "trial_flags",
     "trial_terms",
     "uniform",
 ]
@@ -136,8 +152,26 @@ def uniform(state):
     return np.float64(splitmix64(state) >> np.uint64(11)) * (1.0 / 9007199254740992.0)
 
 
+def relax_plan(params, n_atoms):
+    """``(form, analytic, differences)``: the first arguments of the compiled relaxations.
+
+    `form` is the pair form's marker (``energy.total.form_of``, with
+    `LJScalar` and `LJVector` as one `LJAll` and the torsion code always
+    kept), so a job compiles its own pair form's energy only and the test
+    suite one specialisation per pair form (and CMAP or not). `analytic` is
+    True if the descents take the analytic gradient
+    (``gradient.analytic_gradient_supported``), else None; `differences` the
+    other way round: numba prunes the branch of a None flag before typing
+    it (as ``montecarlo.plan``). Plain Python.
+    """
+    form = form_of(params, n_atoms)
+    marker = LJAll if isinstance(form, (LJScalar, LJVector)) else type(form)
+    analytic = bool(analytic_gradient_supported(params))
+    return marker(True, form.cmap), (True if analytic else None), (None if analytic else True)
+
+
 @njit(cache=True)
-def _trial(params, frame, quartets, moving, offsets, mask, scratch, work, t, theta):
+def _trial(form, params, frame, quartets, moving, offsets, mask, scratch, work, t, theta):
     """Energy change if torsion t turns by theta; the moved coordinates go to scratch."""
     j = quartets[t, 1]
     k = quartets[t, 2]
@@ -155,7 +189,7 @@ def _trial(params, frame, quartets, moving, offsets, mask, scratch, work, t, the
         for d in range(3):
             scratch[m, d] = rot[d, 0] * x + rot[d, 1] * y + rot[d, 2] * z + trans[d]
         mask[a] = 1
-    change = delta_energy_into(params, frame, atoms, mask, scratch[:n], work)
+    change = delta_energy_apart(form, params, frame, atoms, mask, scratch[:n], work)
     for m in range(n):
         mask[atoms[m]] = 0
     return change
@@ -190,6 +224,17 @@ def trial_terms(params, quartets, moving, offsets, n_atoms):
     if params.cutoff > 0.0 or not charged or not cache_pays(params.pair_form, n_atoms):
         return NO_TRIAL_TERMS
     return step_terms(params, quartets, moving, offsets)
+
+
+def trial_flags(terms, n_torsions):
+    """``(cached, uncached)``: True for the one-torsion trial that `terms` picks, else None.
+
+    The cached trial if `terms` lists the crossing terms of each of the
+    `n_torsions` torsions, else `_trial`; the other path is not compiled
+    (as `relax_plan`'s flags). Plain Python.
+    """
+    cached = terms[1].shape[0] == n_torsions + 1
+    return (True if cached else None), (None if cached else True)
 
 
 # Compiled without numba's reference counting (it allocates nothing: `rt` and
@@ -252,31 +297,41 @@ def _cached_trial(params, frame, quartets, moving, offsets, mask, scratch, work,
 
 
 @njit(cache=True, inline="always")
-def _one_trial(params, frame, quartets, moving, offsets, mask, scratch, work, t, theta,
-               cached, terms, matrix, cols, ordinary, after, rt, cmap_scratch):  # fmt: skip
-    """The energy change of turning torsion t by theta: cached or through `_trial`."""
-    if cached:
-        return _cached_trial(params, frame, quartets, moving, offsets, mask, scratch, work, t,
-                             theta, terms, matrix, cols, ordinary, after, rt,
-                             cmap_scratch)  # fmt: skip
-    return _trial(params, frame, quartets, moving, offsets, mask, scratch, work, t, theta)
+def _one_trial(form, params, frame, quartets, moving, offsets, mask, scratch, work, t, theta,
+               cached, uncached, terms, matrix, cols, ordinary, after, rt,
+               cmap_scratch):  # fmt: skip
+    """The energy change of turning torsion t by theta: cached or through `_trial`.
+
+    One of `cached`, `uncached` is None (`trial_flags`), and its path is not compiled.
+    """
+    change = 0.0
+    if cached is not None:
+        change = _cached_trial(params, frame, quartets, moving, offsets, mask, scratch, work, t,
+                               theta, terms, matrix, cols, ordinary, after, rt,
+                               cmap_scratch)  # fmt: skip
+    if uncached is not None:
+        change = _trial(form, params, frame, quartets, moving, offsets, mask, scratch, work, t,
+                        theta)  # fmt: skip
+    return change
 
 
 @njit(cache=True, inline="always")
 def _one_accept(frame, moving, offsets, scratch, t, cached, matrix, cols, after):
     """Apply the last trial of torsion t (and bring the pair cache up to date)."""
-    if cached:
+    if cached is not None:
         atoms = moving[offsets[t] : offsets[t + 1]]
         accept_pairs(atoms, scratch[: atoms.shape[0]], matrix, cols, after)
     _accept(frame, moving, offsets, scratch, t)
 
 
 @njit(cache=True)
-def _fd_gradient(params, frame, quartets, moving, offsets, mask, scratch, work, grad):
+def _fd_gradient(form, params, frame, quartets, moving, offsets, mask, scratch, work, grad):
     """dE/dtheta of every torsion (kJ/mol/rad) into grad by central differences."""
     for t in range(quartets.shape[0]):
-        up = _trial(params, frame, quartets, moving, offsets, mask, scratch, work, t, _FD_STEP)
-        down = _trial(params, frame, quartets, moving, offsets, mask, scratch, work, t, -_FD_STEP)
+        up = _trial(form, params, frame, quartets, moving, offsets, mask, scratch, work, t,
+                    _FD_STEP)  # fmt: skip
+        down = _trial(form, params, frame, quartets, moving, offsets, mask, scratch, work, t,
+                      -_FD_STEP)  # fmt: skip
         grad[t] = (up - down) / (2.0 * _FD_STEP)
 
 
@@ -288,7 +343,6 @@ def _reset(hess, scale):
         hess[t, t] = scale
 
 
-@njit(cache=True)
 def descend(params, frame, quartets, moving, offsets, max_steps):
     """Quasi-Newton descent of one frame (N, 3) float64 in place; returns its energy.
 
@@ -303,8 +357,24 @@ def descend(params, frame, quartets, moving, offsets, max_steps):
     )  # fmt: skip
 
 
+def descend_from(params, frame, quartets, moving, offsets, max_steps, hess, warm, tolerance,
+                 check, ceiling, clash=np.inf, counter=None):  # fmt: skip
+    """Quasi-Newton descent of one frame (N, 3) float64 in place; returns its energy.
+
+    Plain Python: the compiled descent (`_descend_from`, whose notes give the
+    contract of every argument) for the `relax_plan` of `params`.
+    """
+    return _descend_from(
+        *relax_plan(params, frame.shape[0]), params, frame, quartets, moving, offsets,
+        max_steps, hess, warm, tolerance, check, ceiling, clash, counter,
+    )  # fmt: skip
+
+
 @njit(cache=True)
-def descend_from(
+def _descend_from(
+    form,
+    analytic,
+    differences,
     params,
     frame,
     quartets,
@@ -332,7 +402,8 @@ def descend_from(
     each trial point by its total energy. A step that does not curve upwards (s.y <= 0) skips
     the update; a direction that is not downhill, or a line search that
     fails, restarts from steepest descent once. At most `max_steps` steps; the
-    energy never rises.
+    energy never rises. `form`, `analytic` and `differences` are the
+    `relax_plan` of `params`.
 
     `hess` (T, T) is the inverse Hessian: the start if `warm` (e.g. that of the
     minimum the frame was turned away from), else reset to a scaled identity;
@@ -351,8 +422,9 @@ def descend_from(
     of energy (and gradient) evaluations added.
     """
     n_torsions = quartets.shape[0]
+    terms = np.empty(N_COMPONENTS, dtype=np.float64)
     if n_torsions == 0 or max_steps <= 0:
-        return total_energy(params, frame)
+        return total_energy_into(form, params, frame, terms)
     longest = 0
     for t in range(n_torsions):
         longest = max(longest, offsets[t + 1] - offsets[t])
@@ -366,17 +438,18 @@ def descend_from(
     step = np.empty(n_torsions, dtype=np.float64)
     change = np.empty(n_torsions, dtype=np.float64)
     hv = np.empty(n_torsions, dtype=np.float64)
-    analytic = analytic_gradient_supported(params)
     # With the analytic gradient a trial point's energy and Cartesian gradient
     # come from one pass (`trial_cartesian`); an accepted point keeps both.
+    # One of the two flags is None, and its branches are not compiled.
     cartesian = np.empty_like(frame)
     trial_cartesian = np.empty_like(frame)
-    if analytic:
-        energy = cartesian_gradient(params, frame, cartesian)
+    energy = 0.0
+    if analytic is not None:
+        energy = cartesian_gradient_for(form, params, frame, cartesian)
         torsion_gradient(frame, quartets, moving, offsets, cartesian, grad)
-    else:
-        energy = total_energy(params, frame)
-        _fd_gradient(params, frame, quartets, moving, offsets, mask, scratch, work, grad)
+    if differences is not None:
+        energy = total_energy_into(form, params, frame, terms)
+        _fd_gradient(form, params, frame, quartets, moving, offsets, mask, scratch, work, grad)
     if counter is not None:
         counter[0] += 1
     fresh = not warm  # hess is a scaled identity
@@ -413,10 +486,11 @@ def descend_from(
             for t in range(n_torsions):
                 step[t] = alpha * direction[t]
             turn_torsions(frame, quartets, moving, offsets, step, trial)
-            if analytic:
-                trial_energy = cartesian_gradient(params, trial, trial_cartesian)
-            else:
-                trial_energy = total_energy(params, trial)
+            trial_energy = 0.0
+            if analytic is not None:
+                trial_energy = cartesian_gradient_for(form, params, trial, trial_cartesian)
+            if differences is not None:
+                trial_energy = total_energy_into(form, params, trial, terms)
             if counter is not None:
                 counter[0] += 1
             if trial_energy <= energy + 1e-4 * alpha * slope:
@@ -432,11 +506,12 @@ def descend_from(
         gain = energy - trial_energy
         copy_frame(trial, frame)
         energy = trial_energy
-        if analytic:
+        if analytic is not None:
             cartesian, trial_cartesian = trial_cartesian, cartesian
             torsion_gradient(frame, quartets, moving, offsets, cartesian, new_grad)
-        else:
-            _fd_gradient(params, frame, quartets, moving, offsets, mask, scratch, work, new_grad)
+        if differences is not None:
+            _fd_gradient(form, params, frame, quartets, moving, offsets, mask, scratch, work,
+                         new_grad)  # fmt: skip
         sy = 0.0
         yy = 0.0
         for t in range(n_torsions):
@@ -475,8 +550,25 @@ def descend_from(
     return energy
 
 
+def relax_frame(params, frame, quartets, moving, offsets, terms, n_sweeps, kt_hot, kt_cold,
+                step_hot, step_cold, greedy_step, greedy_min_step, state):  # fmt: skip
+    """Anneal then search one frame (N, 3) float64 in place; returns its energy.
+
+    Plain Python: the compiled `_relax_frame` (whose notes give the contract)
+    for the `relax_plan` of `params`.
+    """
+    return _relax_frame(
+        relax_plan(params, frame.shape[0])[0], *trial_flags(terms, quartets.shape[0]), params,
+        frame, quartets, moving, offsets, terms, n_sweeps, kt_hot, kt_cold, step_hot,
+        step_cold, greedy_step, greedy_min_step, state,
+    )  # fmt: skip
+
+
 @njit(cache=True, nogil=True)
-def relax_frame(
+def _relax_frame(
+    form,
+    cached,
+    uncached,
     params,
     frame,
     quartets,
@@ -490,10 +582,9 @@ def relax_frame(
     step_cold,
     greedy_step,
     greedy_min_step,
-    descent_steps,
     state,
 ):
-    """Anneal then descend one frame (N, 3) float64 in place; returns its energy.
+    """Anneal then search one frame (N, 3) float64 in place; returns its energy.
 
     `quartets`, `moving`, `offsets` describe the torsions that may turn (see
     :mod:`torsionkit.kernels.dihedral`); `terms` is their `trial_terms`
@@ -502,12 +593,12 @@ def relax_frame(
     torsion moves each, uniform in [-step, step], at kT (kJ/mol) from `kt_hot`
     down to `kt_cold` and step (radians) from `step_hot` down to `step_cold`;
     then the greedy search from `greedy_step` down to `greedy_min_step` (none if
-    `greedy_step` < `greedy_min_step`);
-    then at most `descent_steps` quasi-Newton steps (:func:`descend`; 0: none).
-    The frame ends as the lowest conformation met (the input if none is lower).
+    `greedy_step` < `greedy_min_step`). The frame ends as the lowest
+    conformation met (the input if none is lower). `form` is the first member
+    of the `relax_plan` of `params`; `cached`, `uncached` the `trial_flags` of `terms`.
     """
     n_torsions = quartets.shape[0]
-    energy = total_energy(params, frame)
+    energy = total_energy_into(form, params, frame, np.empty(N_COMPONENTS, dtype=np.float64))
     if n_torsions == 0:
         return energy
     longest = 0
@@ -518,14 +609,14 @@ def relax_frame(
     work = delta_workspace(params, frame.shape[0])
     # The one-torsion trials read the old pair energies from the cache of the
     # current frame (built once, ~N^2 pairs, as ~10 trials cost).
-    cached = terms[1].shape[0] == n_torsions + 1
     greedy = greedy_step >= greedy_min_step
-    if cached and (n_sweeps > 0 or greedy):
-        matrix, cols, ordinary = pair_cache(params, frame)
-    else:
-        matrix = np.zeros((0, 0), dtype=np.float64)
-        cols = np.zeros((8, 0), dtype=np.float64)
-        ordinary = np.zeros((0, 0), dtype=np.uint8)
+    matrix = np.zeros((0, 0), dtype=np.float64)
+    cols = np.zeros((8, 0), dtype=np.float64)
+    ordinary = np.zeros((0, 0), dtype=np.uint8)
+    # Numba prunes a bare `if flag is not None` only, not one inside an `and`.
+    if cached is not None:  # noqa: SIM102
+        if n_sweeps > 0 or greedy:
+            matrix, cols, ordinary = pair_cache(params, frame)
     after = np.empty((max(longest, 1), cols.shape[1]), dtype=np.float64)
     rt = np.empty(12, dtype=np.float64)
     cmap_scratch = np.empty((4, 4, 3), dtype=np.float64)
@@ -538,17 +629,18 @@ def relax_frame(
         for _ in range(n_torsions):
             t = min(int(uniform(state) * n_torsions), n_torsions - 1)
             theta = (2.0 * uniform(state) - 1.0) * step
-            change = _one_trial(params, frame, quartets, moving, offsets, mask, scratch, work, t,
-                                theta, cached, terms, matrix, cols, ordinary, after, rt,
-                                cmap_scratch)  # fmt: skip
+            change = _one_trial(form, params, frame, quartets, moving, offsets, mask, scratch,
+                                work, t, theta, cached, uncached, terms, matrix, cols,
+                                ordinary, after, rt, cmap_scratch)  # fmt: skip
             if change <= 0.0 or uniform(state) < math.exp(-change / kt):
                 _one_accept(frame, moving, offsets, scratch, t, cached, matrix, cols, after)
                 energy += change
                 if energy < best_energy:
                     best_energy = energy
                     copy_frame(frame, best)
-    if n_sweeps > 0 and greedy and cached:
-        matrix, cols, ordinary = pair_cache(params, best)
+    if cached is not None:  # noqa: SIM102
+        if n_sweeps > 0 and greedy:
+            matrix, cols, ordinary = pair_cache(params, best)
     copy_frame(best, frame)
     energy = best_energy
     step = greedy_step
@@ -558,9 +650,9 @@ def relax_frame(
         moved = False
         for t in range(n_torsions):
             for sign in (1.0, -1.0):
-                change = _one_trial(params, frame, quartets, moving, offsets, mask, scratch, work,
-                                    t, sign * step, cached, terms, matrix, cols, ordinary,
-                                    after, rt, cmap_scratch)  # fmt: skip
+                change = _one_trial(form, params, frame, quartets, moving, offsets, mask, scratch,
+                                    work, t, sign * step, cached, uncached, terms, matrix,
+                                    cols, ordinary, after, rt, cmap_scratch)  # fmt: skip
                 if change < -_GREEDY_GAIN:
                     _one_accept(frame, moving, offsets, scratch, t, cached, matrix, cols, after)
                     energy += change
@@ -568,8 +660,6 @@ def relax_frame(
                     break
         if not moved:
             step *= 0.5
-    if descent_steps > 0:
-        energy = descend(params, frame, quartets, moving, offsets, descent_steps)
     return energy
 
 
@@ -591,7 +681,6 @@ def relax_frames(
     step_cold,
     greedy_step,
     greedy_min_step,
-    descent_steps,
     seeds,
 ):
     """Relax every frame of xyz (F, N, 3) float64 in place with the held torsions set.
@@ -610,6 +699,8 @@ def relax_frames(
     own seed, so not on the threads.
     """
     terms = trial_terms(params, quartets, moving, offsets, xyz.shape[1])
+    form = relax_plan(params, xyz.shape[1])[0]
+    flags = trial_flags(terms, quartets.shape[0])
     energies = np.empty(xyz.shape[0], dtype=np.float64)
 
     def relax(f):
@@ -618,14 +709,14 @@ def relax_frames(
             frame, held_quartets, held_moving, held_offsets, held_signs, held_values[f], False
         )
         state = np.array([seeds[f]], dtype=np.uint64)
-        relax_frame(
-            params, frame, quartets, moving, offsets, terms, n_sweeps, kt_hot, kt_cold,
-            step_hot, step_cold, greedy_step, greedy_min_step, descent_steps, state,
+        _relax_frame(
+            form, *flags, params, frame, quartets, moving, offsets, terms, n_sweeps, kt_hot,
+            kt_cold, step_hot, step_cold, greedy_step, greedy_min_step, state,
         )  # fmt: skip
         torsion_moves(
             frame, held_quartets, held_moving, held_offsets, held_signs, held_values[f], False
         )
-        energies[f] = total_energy(params, frame)
+        energies[f] = total_energy_for(form, params, frame)
 
     _on_threads(relax, xyz.shape[0])
     return energies
@@ -705,13 +796,14 @@ def descend_frames(params, xyz, quartets, moving, offsets, held_quartets, held_m
     """
     energies = np.empty(xyz.shape[0], dtype=np.float64)
     counts = np.zeros(xyz.shape[0], dtype=np.int64) if evaluations is None else evaluations
+    plan = relax_plan(params, xyz.shape[1])
 
     def descend(f):
         energies[f] = _descend_frame(
-            params, xyz[f], quartets, moving, offsets, held_quartets, held_moving, held_offsets,
-            held_signs, held_values[f], max_steps, hess[f], bool(warm[f]), tolerance, check,
-            np.inf if ceilings is None else float(ceilings[f]), float(clash), counts[f : f + 1],
-            float(transfer_step),
+            *plan, params, xyz[f], quartets, moving, offsets, held_quartets, held_moving,
+            held_offsets, held_signs, held_values[f], max_steps, hess[f], bool(warm[f]),
+            tolerance, check, np.inf if ceilings is None else float(ceilings[f]), float(clash),
+            counts[f : f + 1], float(transfer_step),
         )  # fmt: skip
 
     _on_threads(descend, xyz.shape[0])
@@ -719,15 +811,17 @@ def descend_frames(params, xyz, quartets, moving, offsets, held_quartets, held_m
 
 
 @njit(cache=True, nogil=True)
-def _descend_frame(params, frame, quartets, moving, offsets, held_quartets, held_moving,
-                   held_offsets, held_signs, held_values, max_steps, hess, warm, tolerance,
-                   check, ceiling, clash, counter, transfer_step):  # fmt: skip
-    """One frame of `descend_frames`: held torsions set, descended, set again; its energy."""
+def _descend_frame(form, analytic, differences, params, frame, quartets, moving, offsets,
+                   held_quartets, held_moving, held_offsets, held_signs, held_values, max_steps,
+                   hess, warm, tolerance, check, ceiling, clash, counter,
+                   transfer_step):  # fmt: skip
+    """One frame of `descend_frames` (its `relax_plan` first): held torsions set, descended,
+    set again; its energy."""
     if transfer_step > 0.0:
         transfer(frame, quartets, moving, offsets, held_quartets, held_moving, held_offsets,
                  held_signs, held_values, transfer_step, TRANSFER_DAMPING)  # fmt: skip
     torsion_moves(frame, held_quartets, held_moving, held_offsets, held_signs, held_values, False)
-    descend_from(params, frame, quartets, moving, offsets, max_steps, hess, warm, tolerance,
-                 check, ceiling, clash, counter)  # fmt: skip
+    _descend_from(form, analytic, differences, params, frame, quartets, moving, offsets,
+                  max_steps, hess, warm, tolerance, check, ceiling, clash, counter)  # fmt: skip
     torsion_moves(frame, held_quartets, held_moving, held_offsets, held_signs, held_values, False)
-    return total_energy(params, frame)
+    return total_energy_for(form, params, frame)

@@ -207,7 +207,7 @@ def hopping_wavefront(
     if n_sweeps > 0:
         _relax.relax_frames(
             params, xyz, *torsions, *held, radians, n_sweeps, _KT_HOT, _KT_COLD, _STEP_HOT,
-            _STEP_COLD, 0.0, 1.0, 0, _seeds(rng, n_points),
+            _STEP_COLD, 0.0, 1.0, _seeds(rng, n_points),
         )  # fmt: skip
         info["n_relaxations"] += n_points
     energies = descend(xyz, radians, hess, cold, tolerance=POLISH_TOLERANCE)
@@ -328,13 +328,13 @@ def annealed_wavefront(
     # Gradients by differences (cutoffs, CMAP) cost 2 trials per torsion and
     # step: there the pattern search to 0.1 degree is cheaper than the descent
     # (measured on MMFF94 before its analytic gradient: 0.56 s against 0.75 s CPU).
-    greedy_step, greedy_min, descent = np.deg2rad(10.0), np.deg2rad(0.1), 0
+    greedy_step, greedy_min = np.deg2rad(10.0), np.deg2rad(0.1)
 
     def run(xyz, values, sweeps=n_sweeps):
         return _relax.relax_frames(
             params, xyz, relaxed.quartets, relaxed.moving, relaxed.offsets,
             scanned.quartets, scanned.moving, scanned.offsets, scanned.signs, values,
-            sweeps, _KT_HOT, _KT_COLD, _STEP_HOT, _STEP_COLD, greedy_step, greedy_min, descent,
+            sweeps, _KT_HOT, _KT_COLD, _STEP_HOT, _STEP_COLD, greedy_step, greedy_min,
             _seeds(rng, xyz.shape[0]),
         )  # fmt: skip
 

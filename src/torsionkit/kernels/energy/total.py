@@ -30,6 +30,7 @@ and in the two ``_for_form`` tables below.
 
 from __future__ import annotations
 
+from functools import cache
 from typing import NamedTuple
 
 import numpy as np
@@ -66,10 +67,12 @@ __all__ = [
     "N_COMPONENTS",
     "R2_FLOOR",
     "Buffered",
+    "LJAll",
     "LJCutoff",
     "LJScalar",
     "LJVector",
     "delta_energy",
+    "delta_energy_apart",
     "delta_energy_for",
     "delta_energy_into",
     "delta_workspace",
@@ -105,6 +108,18 @@ class LJScalar(NamedTuple):
 
 class LJVector(NamedTuple):
     """Form marker: LJ 12-6 and Coulomb, every pair, vectorised rows."""
+
+    torsions: object = True
+    cmap: object = True
+
+
+class LJAll(NamedTuple):
+    """Form marker: LJ 12-6 and Coulomb, every pair, the scalar loop or vectorised rows by size.
+
+    One marker for `LJScalar` and `LJVector`, whose choice is made at run time
+    as `energy_components` makes it (the same bits): the relaxation kernels
+    compile once for both (``kernels.relax.relax_plan``). `form_of` never gives it.
+    """
 
     torsions: object = True
     cmap: object = True
@@ -174,7 +189,17 @@ def _form_terms(form, params, frame, out):
     raise NotImplementedError("compiled code only")
 
 
+@njit(cache=True)
+def _pairs_all_by_size(params, frame, out):
+    """`LJAll`'s ordinary pairs: `energy_components`'s choice between the two loops."""
+    if frame.shape[0] < 2 * MIN_VECTOR_ROW:
+        pairs_all_scalar_apart(params, frame, out)
+    else:
+        pairs_all(params, frame, out)
+
+
 _PAIR_TERMS = {
+    LJAll: (_pairs_all_by_size, exception_terms),
     LJScalar: (pairs_all_scalar, exception_terms),
     LJVector: (pairs_all, exception_terms),
     LJCutoff: (pairs_cells, exception_terms),
@@ -420,6 +445,7 @@ def _delta_cutoff(params, frame, moving, moving_mask, new_moving_xyz, work):
 # Per form: the first term (exceptions, or MMFF's every pair) and the
 # ordinary pairs added last (None: none apart).
 _DELTA = {
+    LJAll: (_delta_exceptions, _delta_all),
     LJScalar: (_delta_exceptions, _delta_all),
     LJVector: (_delta_exceptions, _delta_all),
     LJCutoff: (_delta_exceptions, _delta_cutoff),
@@ -427,20 +453,20 @@ _DELTA = {
 }
 
 
-def _delta_body(marker, torsions, cmap):
-    """The inlined `delta_energy_into` of one pair form, with or without torsion and CMAP code.
+@cache
+def _delta_body(marker, torsions, cmap, inline):
+    """`delta_energy_into` of one pair form, with or without torsion and CMAP code.
 
     One order for every form: the first term, torsions, CMAP, the ordinary
     pairs. `torsions`, `cmap` and `apart` are constants of the closure: numba
-    prunes their branches before typing.
+    prunes their branches before typing. Inlined into its caller, or (not
+    `inline`) compiled on its own, once per process and form.
     """
     first, pairs = _DELTA[marker]
     apart = pairs is not None
     if not apart:
         pairs = first  # never called
 
-    # Not cached: only ever inlined into (cached) callers.
-    @njit(inline="always")
     def body(params, frame, moving, moving_mask, new_moving_xyz, work):
         if moving.shape[0] == 0:
             return 0.0
@@ -454,16 +480,36 @@ def _delta_body(marker, torsions, cmap):
             delta += pairs(params, frame, moving, moving_mask, new_moving_xyz, work)
         return delta
 
-    return body
+    # Not cached: only ever compiled into (cached) callers.
+    return njit(inline="always")(body) if inline else njit(body)
+
+
+def delta_energy_apart(form, params, frame, moving, moving_mask, new_moving_xyz, work):
+    """`delta_energy_for`, compiled on its own and called; compiled code only.
+
+    For callers that are not a hot loop (the relaxations' one-torsion trial):
+    numba types an inlined function again inside each caller, level by level
+    (the torsion terms' inlined change took ~29 s of a first run inlined,
+    ~9 s compiled on its own).
+    """
+    raise NotImplementedError("compiled code only")
+
+
+def _delta_energy_of_form(inline):
+    """The overload of `delta_energy_for` (`inline`) or `delta_energy_apart`."""
+
+    def of_form(form, params, frame, moving, moving_mask, new_moving_xyz, work):
+        body = _delta_body(*_marker(form), inline)
+
+        def impl(form, params, frame, moving, moving_mask, new_moving_xyz, work):
+            return body(params, frame, moving, moving_mask, new_moving_xyz, work)
+
+        return impl
+
+    return of_form
 
 
 # inline="always": the loop's generic step calls it per component. (Numba
 # compiles an inlined overload once more to type it: one form per job here.)
-@overload(delta_energy_for, inline="always")
-def _delta_energy_for_form(form, params, frame, moving, moving_mask, new_moving_xyz, work):
-    body = _delta_body(*_marker(form))
-
-    def impl(form, params, frame, moving, moving_mask, new_moving_xyz, work):
-        return body(params, frame, moving, moving_mask, new_moving_xyz, work)
-
-    return impl
+overload(delta_energy_for, inline="always")(_delta_energy_of_form(True))
+overload(delta_energy_apart)(_delta_energy_of_form(False))
