@@ -81,6 +81,7 @@ from torsionkit.kernels.energy.total import (
     LJVector,
     delta_energy_apart,
     delta_workspace,
+    energy_components_frames,
     form_of,
     total_energy_for,
     total_energy_into,
@@ -701,7 +702,6 @@ def relax_frames(
     terms = trial_terms(params, quartets, moving, offsets, xyz.shape[1])
     form = relax_plan(params, xyz.shape[1])[0]
     flags = trial_flags(terms, quartets.shape[0])
-    energies = np.empty(xyz.shape[0], dtype=np.float64)
 
     def relax(f):
         frame = xyz[f]
@@ -716,9 +716,14 @@ def relax_frames(
         torsion_moves(
             frame, held_quartets, held_moving, held_offsets, held_signs, held_values[f], False
         )
-        energies[f] = total_energy_for(form, params, frame)
 
     _on_threads(relax, xyz.shape[0])
+    # The frames' energies as `total_energy_for` sums them (components in order
+    # from 0.0), from the kernel a scan's energies compile anyway.
+    components = energy_components_frames(params, xyz)
+    energies = np.zeros(xyz.shape[0], dtype=np.float64)
+    for k in range(N_COMPONENTS):
+        energies += components[:, k]
     return energies
 
 
