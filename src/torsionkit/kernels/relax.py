@@ -21,7 +21,7 @@ analytic gradient a trial point of the line search costs one pass over the
 pairs, which gives its energy and its gradient together.
 
 A one-torsion trial (annealing, pattern search) is scored by
-``delta_energy_into`` (the terms coupling the moving side with the rest), or,
+``delta_energy_apart`` (the terms coupling the moving side with the rest), or,
 for charged force fields without a cutoff (`trial_terms`), as the Monte Carlo
 loop scores a step: the old pair energies read from the pair cache of the
 current frame (:mod:`torsionkit.kernels.energy.paircache`) and only the
@@ -204,7 +204,7 @@ def _accept(frame, moving, offsets, scratch, t):
             frame[atoms[m], d] = scratch[m, d]
 
 
-#: `trial_terms` of a force field whose trials go through `delta_energy_into`.
+#: `trial_terms` of a force field whose trials go through `delta_energy_apart`.
 NO_TRIAL_TERMS = NO_STEP_TERMS
 
 
@@ -214,7 +214,7 @@ def trial_terms(params, quartets, moving, offsets, n_atoms):
     The Monte Carlo loop's ``crossing.step_terms``, where that loop keeps
     the pair cache (no cutoff, ``paircache.cache_pays``) and some
     pair needs a square root (a charge, or the buffered form); else
-    `NO_TRIAL_TERMS`, and the trials go through ``delta_energy_into``. Measured on the
+    `NO_TRIAL_TERMS`, and the trials go through ``delta_energy_apart``. Measured on the
     140-atom peptide's 42 torsions (1680 annealing trials): amber14 17 ms
     cached against 25 ms; the steric model (no charges, so no square roots)
     13 ms against 10 ms, the cached row (every column, one pair each) doing
@@ -589,7 +589,7 @@ def _relax_frame(
 
     `quartets`, `moving`, `offsets` describe the torsions that may turn (see
     :mod:`torsionkit.kernels.dihedral`); `terms` is their `trial_terms`
-    (`NO_TRIAL_TERMS`: every trial through ``delta_energy_into``).
+    (`NO_TRIAL_TERMS`: every trial through ``delta_energy_apart``).
     `n_sweeps` sweeps of T random single
     torsion moves each, uniform in [-step, step], at kT (kJ/mol) from `kt_hot`
     down to `kt_cold` and step (radians) from `step_hot` down to `step_cold`;
@@ -687,13 +687,13 @@ def relax_frames(
     """Relax every frame of xyz (F, N, 3) float64 in place with the held torsions set.
 
     Frame f first gets its held torsions set to `held_values[f]` (radians,
-    (F, H)); it is then relaxed by :func:`relax_frame` with the generator seeded
+    (F, H)); it is then relaxed as by :func:`relax_frame` with the generator seeded
     by `seeds[f]` (uint64), and its held torsions set again (removing rounding
     drift). Returns the energies (F,) kJ/mol of the frames as they end.
 
     Plain Python: lists the `trial_terms` once, then `numba.get_num_threads()`
     threads take one frame at a time (the frames' costs differ: a descent
-    takes 70 to 200 steps) and run the compiled `relax_frame`, which releases
+    takes 70 to 200 steps) and run the compiled `_relax_frame`, which releases
     the GIL. Python threads rather than a ``prange`` loop: the loop would
     compile the whole relaxation a second time inside numba's parallel
     region (~20 s of a first run). Each frame's result depends only on its
