@@ -21,7 +21,7 @@ analytic gradient a trial point of the line search costs one pass over the
 pairs, which gives its energy and its gradient together.
 
 A one-torsion trial (annealing, pattern search) is scored by
-``delta_energy_apart`` (the terms coupling the moving side with the rest), or,
+``delta_energy_for`` (the terms coupling the moving side with the rest), or,
 for charged force fields without a cutoff (`trial_terms`), as the Monte Carlo
 loop scores a step: the old pair energies read from the pair cache of the
 current frame (:mod:`torsionkit.kernels.energy.paircache`) and only the
@@ -79,7 +79,7 @@ from torsionkit.kernels.energy.total import (
     LJAll,
     LJScalar,
     LJVector,
-    delta_energy_apart,
+    delta_energy_for,
     delta_workspace,
     energy_components_frames,
     form_of,
@@ -190,7 +190,7 @@ def _trial(form, params, frame, quartets, moving, offsets, mask, scratch, work, 
         for d in range(3):
             scratch[m, d] = rot[d, 0] * x + rot[d, 1] * y + rot[d, 2] * z + trans[d]
         mask[a] = 1
-    change = delta_energy_apart(form, params, frame, atoms, mask, scratch[:n], work)
+    change = delta_energy_for(form, params, frame, atoms, mask, scratch[:n], work)
     for m in range(n):
         mask[atoms[m]] = 0
     return change
@@ -204,7 +204,7 @@ def _accept(frame, moving, offsets, scratch, t):
             frame[atoms[m], d] = scratch[m, d]
 
 
-#: `trial_terms` of a force field whose trials go through `delta_energy_apart`.
+#: `trial_terms` of a force field whose trials go through `delta_energy_for`.
 NO_TRIAL_TERMS = NO_STEP_TERMS
 
 
@@ -214,7 +214,7 @@ def trial_terms(params, quartets, moving, offsets, n_atoms):
     The Monte Carlo loop's ``crossing.step_terms``, where that loop keeps
     the pair cache (no cutoff, ``paircache.cache_pays``) and some
     pair needs a square root (a charge, or the buffered form); else
-    `NO_TRIAL_TERMS`, and the trials go through ``delta_energy_apart``. Measured on the
+    `NO_TRIAL_TERMS`, and the trials go through ``delta_energy_for``. Measured on the
     140-atom peptide's 42 torsions (1680 annealing trials): amber14 17 ms
     cached against 25 ms; the steric model (no charges, so no square roots)
     13 ms against 10 ms, the cached row (every column, one pair each) doing
@@ -589,7 +589,7 @@ def _relax_frame(
 
     `quartets`, `moving`, `offsets` describe the torsions that may turn (see
     :mod:`torsionkit.kernels.dihedral`); `terms` is their `trial_terms`
-    (`NO_TRIAL_TERMS`: every trial through ``delta_energy_apart``).
+    (`NO_TRIAL_TERMS`: every trial through ``delta_energy_for``).
     `n_sweeps` sweeps of T random single
     torsion moves each, uniform in [-step, step], at kT (kJ/mol) from `kt_hot`
     down to `kt_cold` and step (radians) from `step_hot` down to `step_cold`;

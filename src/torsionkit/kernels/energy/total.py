@@ -72,7 +72,6 @@ __all__ = [
     "LJScalar",
     "LJVector",
     "delta_energy",
-    "delta_energy_apart",
     "delta_energy_for",
     "delta_energy_into",
     "delta_workspace",
@@ -484,32 +483,18 @@ def _delta_body(marker, torsions, cmap, inline):
     return njit(inline="always")(body) if inline else njit(body)
 
 
-def delta_energy_apart(form, params, frame, moving, moving_mask, new_moving_xyz, work):
-    """`delta_energy_for`, compiled on its own and called; compiled code only.
+# inline="always": the loop's generic step calls it per component. Its body
+# is inlined too only without torsion code: numba types an inlined function
+# again inside each caller, level by level, and with the torsion terms that
+# took ~20-30 s of a first run (a relaxation's one-torsion trial alone 29-31 s
+# against 8.7-11 s; the peptide's backbone shears under amber14 52 s against
+# 33 s), for no measurable speed (docs/benchmarks.md, "First run").
+@overload(delta_energy_for, inline="always")
+def _delta_energy_for_form(form, params, frame, moving, moving_mask, new_moving_xyz, work):
+    marker, torsions, cmap = _marker(form)
+    body = _delta_body(marker, torsions, cmap, not torsions)
 
-    For callers that are not a hot loop (the relaxations' one-torsion trial):
-    numba types an inlined function again inside each caller, level by level
-    (the torsion terms' inlined change took ~29 s of a first run inlined,
-    ~9 s compiled on its own).
-    """
-    raise NotImplementedError("compiled code only")
+    def impl(form, params, frame, moving, moving_mask, new_moving_xyz, work):
+        return body(params, frame, moving, moving_mask, new_moving_xyz, work)
 
-
-def _delta_energy_of_form(inline):
-    """The overload of `delta_energy_for` (`inline`) or `delta_energy_apart`."""
-
-    def of_form(form, params, frame, moving, moving_mask, new_moving_xyz, work):
-        body = _delta_body(*_marker(form), inline)
-
-        def impl(form, params, frame, moving, moving_mask, new_moving_xyz, work):
-            return body(params, frame, moving, moving_mask, new_moving_xyz, work)
-
-        return impl
-
-    return of_form
-
-
-# inline="always": the loop's generic step calls it per component. (Numba
-# compiles an inlined overload once more to type it: one form per job here.)
-overload(delta_energy_for, inline="always")(_delta_energy_of_form(True))
-overload(delta_energy_apart)(_delta_energy_of_form(False))
+    return impl
