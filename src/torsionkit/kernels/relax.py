@@ -423,9 +423,9 @@ def _descend_from(
     of energy (and gradient) evaluations added.
     """
     n_torsions = quartets.shape[0]
-    terms = np.empty(N_COMPONENTS, dtype=np.float64)
+    components = np.empty(N_COMPONENTS, dtype=np.float64)
     if n_torsions == 0 or max_steps <= 0:
-        return total_energy_into(form, params, frame, terms)
+        return total_energy_into(form, params, frame, components)
     longest = 0
     for t in range(n_torsions):
         longest = max(longest, offsets[t + 1] - offsets[t])
@@ -449,7 +449,7 @@ def _descend_from(
         energy = cartesian_gradient_for(form, params, frame, cartesian)
         torsion_gradient(frame, quartets, moving, offsets, cartesian, grad)
     if differences is not None:
-        energy = total_energy_into(form, params, frame, terms)
+        energy = total_energy_into(form, params, frame, components)
         _fd_gradient(form, params, frame, quartets, moving, offsets, mask, scratch, work, grad)
     if counter is not None:
         counter[0] += 1
@@ -491,7 +491,7 @@ def _descend_from(
             if analytic is not None:
                 trial_energy = cartesian_gradient_for(form, params, trial, trial_cartesian)
             if differences is not None:
-                trial_energy = total_energy_into(form, params, trial, terms)
+                trial_energy = total_energy_into(form, params, trial, components)
             if counter is not None:
                 counter[0] += 1
             if trial_energy <= energy + 1e-4 * alpha * slope:
