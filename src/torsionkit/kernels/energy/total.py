@@ -175,26 +175,28 @@ def energy_components(params, frame):
         buffered_pairs(params, frame, out)
     elif params.cutoff > 0.0:
         pairs_cells(params, frame, out)
-    elif frame.shape[0] < 2 * MIN_VECTOR_ROW:
+    else:
+        _pairs_all_by_size(params, frame, out)
+    bonded_terms(params, frame, out)
+    return out
+
+
+@njit(cache=True)
+def _pairs_all_by_size(params, frame, out):
+    """Every ordinary pair without a cutoff: the scalar loop for small systems, else the rows.
+
+    The choice `form_of` makes between `LJScalar` and `LJVector`, made at run
+    time (`energy_components`, and `LJAll`'s pairs).
+    """
+    if frame.shape[0] < 2 * MIN_VECTOR_ROW:
         pairs_all_scalar_apart(params, frame, out)
     else:
         pairs_all(params, frame, out)
-    bonded_terms(params, frame, out)
-    return out
 
 
 def _form_terms(form, params, frame, out):
     """Add the terms of pair form `form` to out (as `energy_components`); compiled code only."""
     raise NotImplementedError("compiled code only")
-
-
-@njit(cache=True)
-def _pairs_all_by_size(params, frame, out):
-    """`LJAll`'s ordinary pairs: `energy_components`'s choice between the two loops."""
-    if frame.shape[0] < 2 * MIN_VECTOR_ROW:
-        pairs_all_scalar_apart(params, frame, out)
-    else:
-        pairs_all(params, frame, out)
 
 
 _PAIR_TERMS = {
