@@ -341,9 +341,10 @@ def test_relax_plan_compiles_one_pair_form_and_one_path(dipeptide, steric, amber
     assert type(form).__name__ == "LJCutoff" and (analytic, differences) == (None, True)
     # The one-torsion trial: cached where trial_terms lists crossing terms, else plain.
     plain = krelax.trial_terms(steric.kernel_params(), q, m, o, n)
-    assert krelax.trial_flags(plain, len(others)) == (None, True)
+    assert krelax.trial_flags(form, plain, len(others)) == (None, True, None)
     cached = krelax.trial_terms(amber.kernel_params(), q, m, o, kpaircache.MIN_CACHED_ATOMS)
-    assert krelax.trial_flags(cached, len(others)) == (True, None)
+    lj = krelax.relax_plan(amber.kernel_params(), kpaircache.MIN_CACHED_ATOMS)[0]
+    assert krelax.trial_flags(lj, cached, len(others)) == (True, None, None)
 
 
 def test_relaxed_phi_psi_minimum_is_c7eq(dipeptide, amber):
@@ -865,9 +866,17 @@ def mmff_ligand():
 
 
 def test_relax_plan_of_mmff94_is_its_buffered_form(mmff_ligand):
-    _, traj, _, ff = mmff_ligand
-    form, analytic, differences = krelax.relax_plan(ff.kernel_params(), traj.n_atoms)
+    _, traj, mol, ff = mmff_ligand
+    params = ff.kernel_params()
+    form, analytic, differences = krelax.relax_plan(params, traj.n_atoms)
     assert type(form).__name__ == "Buffered" and (analytic, differences) == (True, None)
+    # No CMAP; the cached trial (the buffered form's cache pays at any small
+    # size) sums the buffered exceptions.
+    assert form.cmap is None
+    rotors = mol.rotatable_torsions(exclude_hydrogen_rotors=True)
+    q, m, o = rotors.quartets, rotors.moving, rotors.offsets
+    terms = krelax.trial_terms(params, q, m, o, traj.n_atoms)
+    assert krelax.trial_flags(form, terms, len(rotors)) == (True, None, True)
 
 
 @pytest.mark.parametrize("relax", [False, True])

@@ -76,6 +76,7 @@ from torsionkit.kernels.energy.paircache import (
 from torsionkit.kernels.energy.params import PAIR_BUFFERED_14_7
 from torsionkit.kernels.energy.total import (
     N_COMPONENTS,
+    Buffered,
     LJAll,
     LJScalar,
     LJVector,
@@ -227,24 +228,31 @@ def trial_terms(params, quartets, moving, offsets, n_atoms):
     return step_terms(params, quartets, moving, offsets)
 
 
-def trial_flags(terms, n_torsions):
-    """``(cached, uncached)``: True for the one-torsion trial that `terms` picks, else None.
+def trial_flags(form, terms, n_torsions):
+    """``(cached, uncached, buffered)``: the paths of the one-torsion trial, True or None.
 
-    The cached trial if `terms` lists the crossing terms of each of the
-    `n_torsions` torsions, else `_trial`; the other path is not compiled
-    (as `relax_plan`'s flags). Plain Python.
+    `cached`: True if `terms` lists the crossing terms of each of the
+    `n_torsions` torsions (the cached trial), else None and `uncached` is True
+    (`_trial`). `buffered`: True if the cached trial sums MMFF's buffered
+    exceptions (`form`, the `relax_plan` marker, is `Buffered`), else None
+    and it compiles the LJ ones only. A None path is not compiled (as
+    `relax_plan`'s flags). Plain Python.
     """
     cached = terms[1].shape[0] == n_torsions + 1
-    return (True if cached else None), (None if cached else True)
+    buffered = cached and isinstance(form, Buffered)
+    return (True if cached else None), (None if cached else True), (True if buffered else None)
 
 
 # Compiled without numba's reference counting (it allocates nothing: `rt` and
 # `cmap_scratch` are the caller's), as the Monte Carlo loop's steps: each array
 # view and argument would otherwise cost an atomic incref and decref.
 @njit(cache=True, _nrt=False)
-def _cached_trial(params, frame, quartets, moving, offsets, mask, scratch, work, t, theta,
-                  terms, matrix, cols, ordinary, after, rt, cmap_scratch):  # fmt: skip
+def _cached_trial(cmap, buffered, params, frame, quartets, moving, offsets, mask, scratch, work,
+                  t, theta, terms, matrix, cols, ordinary, after, rt, cmap_scratch):  # fmt: skip
     """`_trial` from the pair cache of frame (matrix, cols, ordinary) and the crossing `terms`.
+
+    `cmap` (the plan marker's) and `buffered` (`trial_flags`') None leave out
+    the CMAP change and the buffered exceptions.
 
     The terms the Monte Carlo loop's one-torsion step sums (the crossing
     exceptions and torsions, CMAP, the ordinary pairs' new energies against
@@ -272,7 +280,7 @@ def _cached_trial(params, frame, quartets, moving, offsets, mask, scratch, work,
     new = scratch[:n]
     rest_ids, rest_off, exc_ids, exc_off, ax_atoms, ax_sign, ax_coef, ax_off = terms
     change = delta_crossing_exceptions(
-        p.pair_form, True, p.elec_buffer, p.elec_power, p.exc_pairs, p.exc_qq, p.exc_sigma,
+        p.pair_form, buffered, p.elec_buffer, p.elec_power, p.exc_pairs, p.exc_qq, p.exc_sigma,
         p.exc_eps, exc_ids[exc_off[t] : exc_off[t + 1]], frame, mask, new, slot,
     )  # fmt: skip
     if p.tor_atoms.shape[0] > 0:
@@ -283,7 +291,7 @@ def _cached_trial(params, frame, quartets, moving, offsets, mask, scratch, work,
             p.tor_atoms, p.tor_n, p.tor_phase, p.tor_k, rest_ids[rest_off[t] : rest_off[t + 1]],
             frame, mask, new, slot,
         )  # fmt: skip
-    if p.cmap_atoms.shape[0] > 0:
+    if cmap is not None and p.cmap_atoms.shape[0] > 0:
         change += delta_cmap_into(
             p.cmap_atoms, p.cmap_map, p.cmap_coeff, p.cmap_size, p.cmap_offsets, p.cmap_ids,
             frame, atoms, mask, new, slot, cmap_scratch,
@@ -299,7 +307,7 @@ def _cached_trial(params, frame, quartets, moving, offsets, mask, scratch, work,
 
 @njit(cache=True, inline="always")
 def _one_trial(form, params, frame, quartets, moving, offsets, mask, scratch, work, t, theta,
-               cached, uncached, terms, matrix, cols, ordinary, after, rt,
+               cached, uncached, buffered, terms, matrix, cols, ordinary, after, rt,
                cmap_scratch):  # fmt: skip
     """The energy change of turning torsion t by theta: cached or through `_trial`.
 
@@ -307,9 +315,9 @@ def _one_trial(form, params, frame, quartets, moving, offsets, mask, scratch, wo
     """
     change = 0.0
     if cached is not None:
-        change = _cached_trial(params, frame, quartets, moving, offsets, mask, scratch, work, t,
-                               theta, terms, matrix, cols, ordinary, after, rt,
-                               cmap_scratch)  # fmt: skip
+        change = _cached_trial(form.cmap, buffered, params, frame, quartets, moving, offsets,
+                               mask, scratch, work, t, theta, terms, matrix, cols, ordinary,
+                               after, rt, cmap_scratch)  # fmt: skip
     if uncached is not None:
         change = _trial(form, params, frame, quartets, moving, offsets, mask, scratch, work, t,
                         theta)  # fmt: skip
@@ -558,8 +566,9 @@ def relax_frame(params, frame, quartets, moving, offsets, terms, n_sweeps, kt_ho
     Plain Python: the compiled `_relax_frame` (whose notes give the contract)
     for the `relax_plan` of `params`.
     """
+    form = relax_plan(params, frame.shape[0])[0]
     return _relax_frame(
-        relax_plan(params, frame.shape[0])[0], *trial_flags(terms, quartets.shape[0]), params,
+        form, *trial_flags(form, terms, quartets.shape[0]), params,
         frame, quartets, moving, offsets, terms, n_sweeps, kt_hot, kt_cold, step_hot,
         step_cold, greedy_step, greedy_min_step, state,
     )  # fmt: skip
@@ -570,6 +579,7 @@ def _relax_frame(
     form,
     cached,
     uncached,
+    buffered,
     params,
     frame,
     quartets,
@@ -596,7 +606,8 @@ def _relax_frame(
     then the greedy search from `greedy_step` down to `greedy_min_step` (none if
     `greedy_step` < `greedy_min_step`). The frame ends as the lowest
     conformation met (the input if none is lower). `form` is the first member
-    of the `relax_plan` of `params`; `cached`, `uncached` the `trial_flags` of `terms`.
+    of the `relax_plan` of `params`; `cached`, `uncached`, `buffered` the
+    `trial_flags` of `terms`.
     """
     n_torsions = quartets.shape[0]
     energy = total_energy_into(form, params, frame, np.empty(N_COMPONENTS, dtype=np.float64))
@@ -631,7 +642,8 @@ def _relax_frame(
             t = min(int(uniform(state) * n_torsions), n_torsions - 1)
             theta = (2.0 * uniform(state) - 1.0) * step
             change = _one_trial(form, params, frame, quartets, moving, offsets, mask, scratch,
-                                work, t, theta, cached, uncached, terms, matrix, cols,
+                                work, t, theta, cached, uncached, buffered, terms,
+                                matrix, cols,
                                 ordinary, after, rt, cmap_scratch)  # fmt: skip
             if change <= 0.0 or uniform(state) < math.exp(-change / kt):
                 _one_accept(frame, moving, offsets, scratch, t, cached, matrix, cols, after)
@@ -652,8 +664,9 @@ def _relax_frame(
         for t in range(n_torsions):
             for sign in (1.0, -1.0):
                 change = _one_trial(form, params, frame, quartets, moving, offsets, mask, scratch,
-                                    work, t, sign * step, cached, uncached, terms, matrix,
-                                    cols, ordinary, after, rt, cmap_scratch)  # fmt: skip
+                                    work, t, sign * step, cached, uncached, buffered,
+                                    terms, matrix, cols, ordinary, after, rt,
+                                    cmap_scratch)  # fmt: skip
                 if change < -_GREEDY_GAIN:
                     _one_accept(frame, moving, offsets, scratch, t, cached, matrix, cols, after)
                     energy += change
@@ -701,7 +714,7 @@ def relax_frames(
     """
     terms = trial_terms(params, quartets, moving, offsets, xyz.shape[1])
     form = relax_plan(params, xyz.shape[1])[0]
-    flags = trial_flags(terms, quartets.shape[0])
+    flags = trial_flags(form, terms, quartets.shape[0])
 
     def relax(f):
         frame = xyz[f]
