@@ -40,11 +40,13 @@ __all__ = [
 ]
 
 
-@njit(cache=True)
-def analytic_gradient_supported(params):
-    """True if `cartesian_gradient` covers every term of this force field."""
-    return (
-        (params.pair_form == PAIR_LJ_COULOMB or params.pair_form == PAIR_BUFFERED_14_7)
+def analytic_gradient_supported(params) -> bool:
+    """True if `cartesian_gradient` covers every term of this force field.
+
+    Plain Python (a job asks once, before its compiled calls).
+    """
+    return bool(
+        params.pair_form in (PAIR_LJ_COULOMB, PAIR_BUFFERED_14_7)
         and params.cutoff <= 0.0
         and params.cmap_atoms.shape[0] == 0
     )
