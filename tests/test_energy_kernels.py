@@ -537,3 +537,30 @@ def test_buffered_pairs_in_the_monte_carlo_loop():
     for body in (slice(12, 18), slice(18, n)):
         d = np.linalg.norm(out[:, body, None] - out[:, None, body], axis=-1)
         np.testing.assert_allclose(d, d[:1].repeat(n_steps, 0), atol=1e-9)
+
+
+@pytest.mark.parametrize("cutoff", [None, 0.8])
+def test_frames_on_threads_give_each_frames_own_bits(cutoff):
+    """energy_components_frames in blocks on threads = energy_components frame by frame."""
+    import numba
+
+    from torsionkit.kernels.threads import MIN_THREADED_WORK, blocks
+
+    traj = md.load(DATA / "peptide.pdb")
+    ff = tk.ForceField.steric(tk.Molecule.from_trajectory(traj), cutoff=cutoff)
+    params = ff.kernel_params()
+    rng = np.random.default_rng(3)
+    n_frames = MIN_THREADED_WORK // traj.n_atoms**2 + 7  # just above the threshold
+    xyz = traj.xyz[0].astype(np.float64) + rng.normal(0.0, 0.02, (n_frames, traj.n_atoms, 3))
+    assert len(blocks(n_frames, traj.n_atoms)) - 1 == min(n_frames, 4 * numba.get_num_threads())
+    assert len(blocks(n_frames - 8, traj.n_atoms)) == 2  # below it: one block
+    want = np.array([kenergy.energy_components(params, frame) for frame in xyz])
+    before = xyz.copy()
+    threads = numba.get_num_threads()
+    try:
+        for n in sorted({1, threads}):
+            numba.set_num_threads(n)
+            np.testing.assert_array_equal(kenergy.energy_components_frames(params, xyz), want)
+    finally:
+        numba.set_num_threads(threads)
+    np.testing.assert_array_equal(xyz, before)

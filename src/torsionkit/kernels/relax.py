@@ -50,11 +50,7 @@ Angles are radians, energies kJ/mol. Nothing is validated here.
 from __future__ import annotations
 
 import math
-import os
-import threading
-from concurrent.futures import ThreadPoolExecutor, wait
 
-import numba
 import numpy as np
 from numba import njit
 
@@ -93,6 +89,7 @@ from torsionkit.kernels.gradient import (
     torsion_gradient,
 )
 from torsionkit.kernels.rotation import axis_rt, axis_rt_into
+from torsionkit.kernels.threads import on_threads
 from torsionkit.kernels.transfer import TRANSFER_DAMPING, transfer
 
 __all__ = [
@@ -730,7 +727,7 @@ def relax_frames(
             frame, held_quartets, held_moving, held_offsets, held_signs, held_values[f], False
         )
 
-    _on_threads(relax, xyz.shape[0])
+    on_threads(relax, xyz.shape[0])
     # The frames' energies as `total_energy_for` sums them (components in order
     # from 0.0), from the kernel a scan's energies compile anyway.
     components = energy_components_frames(params, xyz)
@@ -738,58 +735,6 @@ def relax_frames(
     for k in range(N_COMPONENTS):
         energies += components[:, k]
     return energies
-
-
-_POOLS = {}  # n_threads -> ThreadPoolExecutor of this process, kept across calls
-_POOLS_LOCK = threading.Lock()
-
-
-def _forget_pools():
-    """In a forked child: the parent's pools have no threads here."""
-    global _POOLS_LOCK
-    _POOLS.clear()
-    _POOLS_LOCK = threading.Lock()
-
-
-os.register_at_fork(after_in_child=_forget_pools)
-
-
-def _pool(n_threads):
-    """The process's thread pool of `n_threads` workers, made on first use.
-
-    Kept across calls (a relaxed scan calls `_on_threads` dozens of times,
-    and starting and joining the threads each time was ~6% of its wall time);
-    never shut down, so callers on other threads can share it.
-    """
-    with _POOLS_LOCK:
-        pool = _POOLS.get(n_threads)
-        if pool is None:
-            pool = _POOLS[n_threads] = ThreadPoolExecutor(n_threads, "torsionkit-relax")
-        return pool
-
-
-def _on_threads(work, n_frames):
-    """work(f) for every frame f, on `numba.get_num_threads()` threads, one frame at a time.
-
-    `work` calls a compiled function that releases the GIL.
-    """
-    n_threads = numba.get_num_threads()
-    if min(n_threads, n_frames) <= 1:
-        for f in range(n_frames):
-            work(f)
-        return
-    pool = _pool(n_threads)
-    futures = [pool.submit(work, f) for f in range(n_frames)]
-    try:
-        for future in futures:
-            future.result()
-    except BaseException:
-        # An error or Ctrl-C: the frames not started are dropped, and the
-        # running ones (milliseconds each) end before this returns.
-        for future in futures:
-            future.cancel()
-        wait(futures)
-        raise
 
 
 def descend_frames(params, xyz, quartets, moving, offsets, held_quartets, held_moving,
@@ -824,7 +769,7 @@ def descend_frames(params, xyz, quartets, moving, offsets, held_quartets, held_m
             counts[f : f + 1], float(transfer_step),
         )  # fmt: skip
 
-    _on_threads(descend, xyz.shape[0])
+    on_threads(descend, xyz.shape[0])
     return energies
 
 

@@ -29,6 +29,7 @@ from torsionkit._validation import as_finite_scalar, as_quartets, describe, ensu
 from torsionkit.errors import InputError, InputTypeError
 from torsionkit.kernels import dihedral as _dihedral
 from torsionkit.kernels import rigidscan as _rigidscan
+from torsionkit.kernels.threads import MIN_THREADED_WORK
 from torsionkit.scan.grid import MAX_GRID_POINTS, grid_neighbors, grid_points, scan_grid
 from torsionkit.scan.relaxed import WAVEFRONT_TOLERANCE, wavefront
 from torsionkit.scan.result import ScanResult
@@ -37,13 +38,6 @@ from torsionkit.seeding import as_generator
 from torsionkit.topology import TorsionSet
 
 __all__ = ["MAX_GRID_POINTS", "MAX_GROUPED_ATOMS", "WAVEFRONT_TOLERANCE", "ScanResult", "scan"]
-
-# A rigid scan runs on threads only above this much work (grid points x atoms^2,
-# a few ns each, so ~10 ms on one thread): below it a parallel launch saves at
-# most a few ms on an idle machine, and when other processes keep the cores busy
-# it waits a scheduler time slice (~10 ms measured for the 24 x 24 dipeptide
-# scan, 13x its serial time). Both kernels give the same bits.
-_PARALLEL_MIN_WORK = 2_000_000
 
 
 def _as_torsion_set(value) -> TorsionSet:
@@ -439,7 +433,7 @@ def _rigid(forcefield, base, scanned, radians, axes, out):
     grouped = _grouped_terms(forcefield, scanned, [len(a) for a in axes])
     threads = numba.get_num_threads() > 1
     if grouped is None:
-        parallel = threads and radians.shape[0] * base.shape[0] ** 2 >= _PARALLEL_MIN_WORK
+        parallel = threads and radians.shape[0] * base.shape[0] ** 2 >= MIN_THREADED_WORK
         kernel = _rigidscan.rigid_frames if parallel else _rigidscan.rigid_frames_serial
         return kernel(
             params, base, scanned.quartets, scanned.moving, scanned.offsets, scanned.signs,
@@ -447,7 +441,7 @@ def _rigid(forcefield, base, scanned, radians, axes, out):
         )  # fmt: skip
     kernel = (
         _rigidscan.rigid_grid
-        if threads and grouped.work >= _PARALLEL_MIN_WORK
+        if threads and grouped.work >= MIN_THREADED_WORK
         else _rigidscan.rigid_grid_serial
     )
     return kernel(

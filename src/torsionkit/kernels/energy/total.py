@@ -34,7 +34,7 @@ from functools import cache
 from typing import NamedTuple
 
 import numpy as np
-from numba import njit, prange, types
+from numba import njit, types
 from numba.extending import overload, register_jitable
 
 from torsionkit.kernels.energy.bonded import (
@@ -62,6 +62,7 @@ from torsionkit.kernels.energy.nonbonded import (
     pairs_all_scalar_apart,
 )
 from torsionkit.kernels.energy.params import PAIR_BUFFERED_14_7
+from torsionkit.kernels.threads import blocks, on_threads
 
 __all__ = [
     "N_COMPONENTS",
@@ -275,18 +276,27 @@ def energy_components_frames(params, xyz):
 
     Plain Python: the compiled loop is that of the pair form of `params`
     only (`form_of`), so a job compiles no other form's kernels (a cell
-    list's for a force field without a cutoff, say). The same bits.
+    list's for a force field without a cutoff, say). The same bits. Blocks
+    of frames run on the process's threads (``kernels.threads``) where the
+    work pays for them.
     """
-    return _energy_components_frames(form_of(params, xyz.shape[1]), params, xyz)
-
-
-@njit(cache=True, parallel=True)
-def _energy_components_frames(form, params, xyz):
-    """`energy_components_frames` compiled for the pair form `form` (a marker instance)."""
+    form = form_of(params, xyz.shape[1])
     out = np.empty((xyz.shape[0], N_COMPONENTS), dtype=np.float64)
-    for f in prange(xyz.shape[0]):
-        energy_components_into(form, params, xyz[f], out[f])
+    bounds = blocks(xyz.shape[0], xyz.shape[1])
+
+    def block(b):
+        lo, hi = bounds[b], bounds[b + 1]
+        _energy_components_frames(form, params, xyz[lo:hi], out[lo:hi])
+
+    on_threads(block, len(bounds) - 1)
     return out
+
+
+@njit(cache=True, nogil=True)
+def _energy_components_frames(form, params, xyz, out):
+    """`energy_components_frames` of the pair form `form` (a marker instance) into out (F, 6)."""
+    for f in range(xyz.shape[0]):
+        energy_components_into(form, params, xyz[f], out[f])
 
 
 @njit(cache=True, inline="always")
