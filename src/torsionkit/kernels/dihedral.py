@@ -35,7 +35,6 @@ __all__ = [
     "dihedrals",
     "dihedrals_serial",
     "torsion_moves",
-    "torsion_moves_frames",
     "torsion_runs",
     "torsion_runs_frames",
     "turn_torsion",
@@ -195,13 +194,6 @@ def turn_torsions(frame, quartets, moving, offsets, turns, out):
             x, y, z = out[a, 0], out[a, 1], out[a, 2]
             for d in range(3):
                 out[a, d] = rt[3 * d] * x + rt[3 * d + 1] * y + rt[3 * d + 2] * z + rt[9 + d]
-
-
-@njit(cache=True, parallel=True)
-def torsion_moves_frames(xyz, quartets, moving, offsets, signs, values, relative):
-    """`torsion_moves` on every frame of xyz (F, N, 3) in place; `values` is (F, T)."""
-    for f in prange(xyz.shape[0]):
-        torsion_moves(xyz[f], quartets, moving, offsets, signs, values[f], relative)
 
 
 @njit(cache=True, inline="always")

@@ -338,9 +338,13 @@ def scan(
 
     info["relaxed_torsions"] = relaxed.labels
     rigid = np.repeat(base[None], n_points, axis=0)
-    _dihedral.torsion_moves_frames(
-        rigid, scanned.quartets, scanned.moving, scanned.offsets, scanned.signs, radians, False
-    )
+    # Frame by frame with the kernel the relaxations set their held torsions
+    # with (no parallel loop to compile for a few dozen frames).
+    for f in range(n_points):
+        _dihedral.torsion_moves(
+            rigid[f], scanned.quartets, scanned.moving, scanned.offsets, scanned.signs,
+            radians[f], False,
+        )  # fmt: skip
     xyz = wavefront(
         forcefield.kernel_params(),
         rigid,
