@@ -57,8 +57,9 @@ def on_threads(work, n_items):
 
     One item at a time per thread, in any order; on the caller's thread if
     there is one thread or one item. `work` calls a compiled function that
-    releases the GIL. An exception (or Ctrl-C) in any item drops the items
-    not started, waits for the running ones, and is raised here.
+    releases the GIL, and never `on_threads` itself (the pool's threads
+    would wait for each other). An exception (or Ctrl-C) in any item drops
+    the items not started, waits for the running ones, and is raised here.
     """
     n_threads = numba.get_num_threads()
     if min(n_threads, n_items) <= 1:
