@@ -297,3 +297,17 @@ def test_the_local_cluster_leaves_this_process_environment_as_it_was(monkeypatch
         assert "OMP_NUM_THREADS" not in os.environ
     assert os.environ.get("NUMBA_NUM_THREADS") == before
     assert "OMP_NUM_THREADS" not in os.environ
+
+
+def test_a_result_the_caller_cannot_use_counts_failed_on_the_bar(capsys):
+    """on_result raising a TorsionkitError fails that task: in the summary and on the bar."""
+
+    def keep_even(task, result):
+        if task.index % 2:
+            raise InputError(f"task {task.index}: its columns differ")
+
+    summary = run_tasks(draw, ["m0", "m1", "m2", "m3", "m4"], seed=1, on_result=keep_even,
+                        progress=True)  # fmt: skip
+    assert (summary.n_done, summary.n_failed) == (3, 2)
+    bar = capsys.readouterr().err.replace("\r", "\n").strip().splitlines()[-1]
+    assert "done=3" in bar and "failed=2" in bar, bar

@@ -309,6 +309,7 @@ class _Loop:
                     # The result cannot go into the output (a table whose
                     # columns differ from the first file's): that task failed.
                     kind, value = "failure", TaskFailure.from_exception(task, exc)
+                    self.bar.unusable()
                 else:
                     self.summary.n_done += 1
                     if self.summary.results is not None:

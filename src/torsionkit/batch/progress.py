@@ -33,6 +33,12 @@ class BatchProgress:
             self.failed += 1
         self._show(1)
 
+    def unusable(self) -> None:
+        """A task counted done whose result could not be used after all: count it failed."""
+        self.done -= 1
+        self.failed += 1
+        self._show(0)
+
     def _show(self, advance: int) -> None:
         if self._bar is None:
             return

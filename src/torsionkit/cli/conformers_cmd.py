@@ -94,8 +94,16 @@ def register(subparsers) -> None:
 
 def _check_search_options(args) -> None:
     """The search's options, for one molecule and for a batch alike."""
+    from torsionkit.batch.patterns import PATTERN_FIELDS, pattern_fields
     from torsionkit.cli import CommandError
 
+    fields = pattern_fields(args.output, "-o") & set(PATTERN_FIELDS)
+    if fields:
+        raise CommandError(
+            f"-o {args.output!r}: conformers writes one file, not one per input (no "
+            f"{{{sorted(fields)[0]}}}): every input's conformers in order, each record with "
+            "its source_file and source_record"
+        )
     if args.n < 1:
         raise CommandError(f"-n must be at least 1, got {args.n}")
     if not math.isfinite(args.rmsd) or args.rmsd < 0:
