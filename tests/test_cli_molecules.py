@@ -293,6 +293,8 @@ def test_sample_chains_of_each_record_in_a_batch(tmp_path, library, capsys):
         (["dihedrals", IBUPROFEN, "--torsion", "0 1 2 99", "-o", "d.csv"], "has 33 atoms"),
         (["conformers", IBUPROFEN, IBUPROFEN, "-o", "c_{stem}.sdf"], "writes one file"),
         (["conformers", IBUPROFEN, "-o", "c_{index}.sdf"], "writes one file"),
+        (["scan", IBUPROFEN, IBUPROFEN, "--torsion", "0 1 3 4", "--csv", "t_{index}.txt"],
+         "writes CSV: end it in .csv"),
     ],
 )  # fmt: skip
 def test_molecule_and_chain_errors_are_one_line(tmp_path, data_dir, argv, message):

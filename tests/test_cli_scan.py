@@ -134,12 +134,15 @@ def test_failed_run_keeps_existing_output(tmp_path, capsys):
         (["--plot", "{d}/s.foo"], "matplotlib has no writer for 'foo'"),
         (["--json", "{d}"], "is a directory"),
         (["--json", "{d}/./s.csv"], "are the same file"),
+        (["--json", "{d}/s.txt"], "--json '{d}/s.txt' writes JSON: end it in .json"),
+        (["--csv", "{d}/t.xlsx"], "--csv '{d}/t.xlsx' writes CSV: end it in .csv"),
     ],
 )
 def test_unwritable_outputs_are_refused_before_scanning(tmp_path, capsys, extra, message):
     pytest.importorskip("matplotlib")
     table = tmp_path / "s.csv"
     extra = [e.replace("{d}", str(tmp_path)) for e in extra]
+    message = message.replace("{d}", str(tmp_path))
     argv = ["scan", DIPEPTIDE, "--named", "phi:2", "--spacing", "90", "--csv", str(table)]
     assert message in run_error([*argv, *extra], capsys)
     assert list(tmp_path.iterdir()) == []  # not even the table of a scan that ran

@@ -223,3 +223,31 @@ def test_integer_coordinates_become_float64_and_non_contiguous_input_works():
     strided = np.arange(48, dtype=np.float64).reshape(8, 6)[:, ::2]
     got = tk.rotate_about_axis(strided, [0, 0, 0], [0, 0, 1], 90.0)
     np.testing.assert_allclose(got[:, 0], -strided[:, 1], atol=1e-12)
+
+
+def test_flags_must_be_true_or_false(tmp_path):
+    """A string for a flag is truthy to Python: it is refused, naming the flag."""
+    import mdtraj as md
+
+    from conftest import DATA
+
+    traj = md.load(DATA / "dipeptide.pdb")
+    mol = tk.Molecule.from_trajectory(traj)
+    phi = mol.named_torsions("phi")
+    calls = [
+        ("relax", lambda: tk.scan(traj, phi, spacing=90, molecule=mol, relax="no")),
+        ("allow_large_grid", lambda: tk.scan(traj, phi, molecule=mol, allow_large_grid=1)),
+        ("inplace", lambda: tk.set_dihedral(traj, phi.quartets[0], 60.0, inplace="yes")),
+        ("exclude_amides", lambda: mol.rotatable_torsions(exclude_amides="false")),
+        ("rotatable", lambda: tk.dihedral_table(DATA / "dipeptide.pdb", rotatable="yes")),
+        ("strip_hydrogens", lambda: tk.prep(DATA / "dipeptide.pdb", tmp_path / "p.pdb",
+                                            strip_hydrogens=None)),
+    ]  # fmt: skip
+    before = traj.xyz.copy()
+    for name, call in calls:
+        with pytest.raises(InputTypeError, match=f"{name} must be True or False, got"):
+            call()
+    np.testing.assert_array_equal(traj.xyz, before)
+    assert not list(tmp_path.iterdir())
+    # numpy's bools are flags too.
+    assert len(mol.rotatable_torsions(exclude_amides=np.bool_(True))) > 0

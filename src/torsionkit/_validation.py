@@ -18,6 +18,7 @@ __all__ = [
     "as_coordinates",
     "as_direction",
     "as_finite_scalar",
+    "as_flag",
     "as_index_array",
     "as_output",
     "as_point",
@@ -142,6 +143,16 @@ def as_direction(direction, name: str = "direction") -> np.ndarray:
     # keeps its last bits from one release to the next.
     scaled = np.array([x / scale, y / scale, z / scale])
     return scaled / math.sqrt(np.dot(scaled, scaled))
+
+
+def as_flag(value, name: str) -> bool:
+    """Check True or False (a numpy bool too) and return it as a Python bool.
+
+    A string such as ``"no"`` is truthy to Python, so it is refused, not read.
+    """
+    if not isinstance(value, (bool, np.bool_)):
+        raise InputTypeError(f"{name} must be True or False, got {describe(value)}")
+    return bool(value)
 
 
 def as_finite_scalar(value, name: str) -> float:

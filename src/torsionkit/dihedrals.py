@@ -18,7 +18,7 @@ from dataclasses import dataclass, field
 import mdtraj as md
 import numpy as np
 
-from torsionkit._validation import as_quartets, describe
+from torsionkit._validation import as_flag, as_quartets, describe
 from torsionkit.errors import InputError, InputTypeError, MissingExtraError
 from torsionkit.geometry import compute_dihedrals
 from torsionkit.io.atomic import Transaction, atomic_output, check_output_path
@@ -267,6 +267,9 @@ def dihedral_table(
         that is neither .csv nor .npz, not exactly one torsion source, an
         unknown name, or a bad quartet; `client` or `executor` without `each`.
     """
+    rotatable, each, progress = (
+        as_flag(v, n) for v, n in ((rotatable, "rotatable"), (each, "each"), (progress, "progress"))
+    )
     if each or client is not None or executor is not None:
         from torsionkit.batch.jobs import dihedral_tables_each
 

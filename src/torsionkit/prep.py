@@ -18,7 +18,7 @@ from dataclasses import dataclass, field
 import mdtraj as md
 import numpy as np
 
-from torsionkit._validation import describe
+from torsionkit._validation import as_flag, describe
 from torsionkit.errors import InputError, InputTypeError
 from torsionkit.io.atomic import Transaction
 from torsionkit.io.formats import check_output_format
@@ -239,6 +239,13 @@ def prep(
     TypeError
         For arguments of the wrong type.
     """
+    strip_solvent, strip_hydrogens, make_whole, each, progress = (
+        as_flag(value, name)
+        for value, name in (
+            (strip_solvent, "strip_solvent"), (strip_hydrogens, "strip_hydrogens"),
+            (make_whole, "make_whole"), (each, "each"), (progress, "progress"),
+        )
+    )  # fmt: skip
     if each or client is not None or executor is not None:
         from torsionkit.batch.jobs import prep_each
 

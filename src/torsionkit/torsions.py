@@ -24,7 +24,7 @@ import weakref
 import mdtraj as md
 import numpy as np
 
-from torsionkit._validation import as_finite_scalar, describe
+from torsionkit._validation import as_finite_scalar, as_flag, describe
 from torsionkit.errors import InputError, InputTypeError
 from torsionkit.geometry import with_coordinates
 from torsionkit.kernels import dihedral as _dihedral
@@ -92,6 +92,7 @@ def _coordinates(traj, molecule, inplace: bool, read_only: bool = False):
 
     With `read_only` the array is only looked at (no copy, no in-place checks).
     """
+    inplace = as_flag(inplace, "inplace")
     if isinstance(traj, md.Trajectory):
         xyz = traj.xyz
         if molecule is None:

@@ -159,10 +159,20 @@ def _check_outputs(args) -> None:
         from torsionkit.plot import check_image_path
 
         check_image_path(args.plot)
+    _check_table_endings(args)
+
+
+def _check_table_endings(args) -> None:
+    """--csv and --json write their own formats: a name ending in another's is refused."""
+    for option, name, ending in (("--csv", args.csv, ".csv"), ("--json", args.json, ".json")):
+        suffix = Path(name).suffix.lower() if name else ""
+        if suffix and suffix != ending:
+            raise InputError(f"{option} {name!r} writes {ending[1:].upper()}: end it in {ending}")
 
 
 def run(args) -> int | None:
     if is_batch(args):
+        _check_table_endings(args)  # the patterns, once, not in every task
         return run_batch(args, single=run)
     from torsionkit.io import Transaction
     from torsionkit.scan import scan

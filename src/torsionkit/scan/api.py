@@ -25,7 +25,7 @@ import mdtraj as md
 import numba
 import numpy as np
 
-from torsionkit._validation import as_finite_scalar, as_quartets, describe, ensure_finite
+from torsionkit._validation import as_finite_scalar, as_flag, as_quartets, describe, ensure_finite
 from torsionkit.errors import InputError, InputTypeError
 from torsionkit.kernels import dihedral as _dihedral
 from torsionkit.kernels import rigidscan as _rigidscan
@@ -267,6 +267,13 @@ def scan(
         or the force field is for a different number of atoms; `client` or
         `executor` without `each`.
     """
+    relax, allow_large_grid, each, progress = (
+        as_flag(value, name)
+        for value, name in (
+            (relax, "relax"), (allow_large_grid, "allow_large_grid"), (each, "each"),
+            (progress, "progress"),
+        )
+    )  # fmt: skip
     if each or client is not None or executor is not None:
         from torsionkit.batch.jobs import scan_each
 

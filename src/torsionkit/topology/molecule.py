@@ -17,7 +17,7 @@ import warnings
 import mdtraj as md
 import numpy as np
 
-from torsionkit._validation import as_coordinates, as_quartets, describe
+from torsionkit._validation import as_coordinates, as_flag, as_quartets, describe
 from torsionkit.errors import InputError, InputTypeError
 from torsionkit.io.stream import describe_atom
 from torsionkit.topology import covalent as _covalent
@@ -404,8 +404,12 @@ class Molecule:
         ------
         ValueError
             If `move` is unknown.
+        TypeError
+            If a flag is not True or False.
         """
         _check_move(move)
+        exclude_hydrogen_rotors = as_flag(exclude_hydrogen_rotors, "exclude_hydrogen_rotors")
+        exclude_amides = as_flag(exclude_amides, "exclude_amides")
         g = self._graph
         quartets = []
         for row, (j, k) in enumerate(self.bonds.tolist()):
