@@ -275,6 +275,9 @@ def test_empty_and_invalid_selections(tmp_path):
         tk.prep(PROTEIN, tmp_path / "a.xtc", select="name CA and")
     with pytest.raises(ValueError, match=r"no atom .* is left after select='water'"):
         tk.prep(SOLVATED, tmp_path / "a.xtc", select="water", strip_solvent=True)
+    # A superposition's selection is named as such, not as `select`.
+    with pytest.raises(ValueError, match=r"^superpose 'resname XYZ' matches no atom"):
+        tk.prep(PROTEIN, tmp_path / "a.xtc", superpose="resname XYZ")
     assert list(tmp_path.iterdir()) == []
 
 

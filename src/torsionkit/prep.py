@@ -81,12 +81,13 @@ def select_atoms(
     strip_solvent: bool = False,
     strip_hydrogens: bool = False,
     source: str = "the input",
+    name: str = "select",
 ) -> np.ndarray:
     """Indices (int64, sorted) of the atoms kept by a selection and the strip options.
 
     `strip_solvent` drops the residues ``mdtraj.Trajectory.remove_solvent``
     drops (water and common ions); `strip_hydrogens` drops hydrogen and
-    deuterium.
+    deuterium. Messages name the selection `name` (the argument it came from).
 
     Raises
     ------
@@ -97,18 +98,18 @@ def select_atoms(
     if select is not None:
         if not isinstance(select, str):
             raise InputTypeError(
-                f"select must be an mdtraj selection string, got {describe(select)}"
+                f"{name} must be an mdtraj selection string, got {describe(select)}"
             )
         try:
             chosen = topology.select(select)
         except Exception as exc:  # mdtraj raises assorted parser errors
             first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
             raise InputError(
-                f"select {select!r} is not a valid mdtraj selection: {first}"
+                f"{name} {select!r} is not a valid mdtraj selection: {first}"
             ) from None
         if chosen.size == 0:
             raise InputError(
-                f"select {select!r} matches no atom of {source} ({topology.n_atoms} atoms)"
+                f"{name} {select!r} matches no atom of {source} ({topology.n_atoms} atoms)"
             )
         mask = np.zeros_like(keep)
         mask[chosen] = True
@@ -120,7 +121,7 @@ def select_atoms(
             [a.element is None or a.element.symbol not in ("H", "D") for a in topology.atoms]
         )
     if not keep.any():
-        what = [f"select={select!r}"] if select is not None else []
+        what = [f"{name}={select!r}"] if select is not None else []
         what += ["strip_solvent"] * bool(strip_solvent) + ["strip_hydrogens"] * bool(
             strip_hydrogens
         )
@@ -290,13 +291,15 @@ def prep(
     out_topology = topology if subset is None else topology.subset(subset)
     fit = None
     if superpose is not None:
-        fit = select_atoms(topology, superpose, source=paths[0])
+        fit = select_atoms(topology, superpose, source=paths[0], name="superpose")
     ref = ref_fit = None
     if reference is not None:
         if superpose is None:
             raise InputError("reference is only used with superpose: give a selection to fit")
         ref = _reference(reference, top, topology)
-        ref_fit = select_atoms(ref.topology, superpose, source=os.fspath(reference))
+        ref_fit = select_atoms(
+            ref.topology, superpose, source=os.fspath(reference), name="superpose"
+        )
         if ref_fit.size != fit.size:
             raise InputError(
                 f"superpose {superpose!r} picks {fit.size} atoms of {paths[0]} but "

@@ -109,11 +109,13 @@ def molecule_prep(args, path: str) -> str:
     keep = select_atoms(traj.topology, args.select, args.strip_solvent, args.strip_hydrogens, path)
     steps = []
     if args.superpose is not None:
-        fit = select_atoms(traj.topology, args.superpose, source=path)
+        fit = select_atoms(traj.topology, args.superpose, source=path, name="superpose")
         ref, ref_fit = traj[0], fit
         if args.reference is not None:
             ref, _ = load_structure(args.reference, None, frame=0)
-            ref_fit = select_atoms(ref.topology, args.superpose, source=args.reference)
+            ref_fit = select_atoms(
+                ref.topology, args.superpose, source=args.reference, name="superpose"
+            )
             if ref_fit.size != fit.size:
                 raise InputError(
                     f"superpose {args.superpose!r} picks {fit.size} atoms of {path} but "

@@ -401,7 +401,8 @@ def _checked_arguments(frame, torsions, spacing, grids, ranges, molecule, forcef
     if n_points > max_grid_points and not allow_large_grid:
         raise InputError(
             f"the grid has {n_points} points, more than max_grid_points={max_grid_points}; "
-            f"pass allow_large_grid=True to run it anyway, or use a coarser spacing or ranges"
+            "pass allow_large_grid=True (--allow-large-grid on the command line) to run it "
+            "anyway, or use a coarser spacing or ranges"
         )
     relaxed = None
     if relax:
