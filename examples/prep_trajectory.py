@@ -23,8 +23,8 @@ summary = tk.prep(
 )
 print("prep:", summary)
 
-# Any trajectory torsionkit wrote can be read back with the topology it came from;
-# here the table is taken from the original, with every frame.
+# The table is taken from the original trajectory, every frame, with its own
+# topology (heavy.xtc holds the kept atoms only: protein.pdb is not its topology).
 table = tk.dihedral_table(
     DATA / "protein.xtc", "backbone.csv", top=DATA / "protein.pdb", named="phi,psi", chunk=20
 )

@@ -57,6 +57,24 @@ def test_topology_files_load_as_mdtraj_reads_them():
         assert topology.n_bonds == ref.topology.n_bonds > 0
 
 
+def test_a_top_of_other_atoms_beside_a_file_with_its_own_is_refused(tmp_path):
+    """mdtraj ignores top= for a PDB; a top of another atom count is named instead."""
+    dipeptide, peptide = DATA / "dipeptide.pdb", DATA / "peptide.pdb"
+    assert load_topology(dipeptide, dipeptide) == load(dipeptide).topology  # the same atoms
+    with pytest.raises(
+        ValueError,
+        match=r"top '.*peptide\.pdb' has 140 atoms but input "
+        r"'.*dipeptide\.pdb' has 22 \(and a topology of its own",
+    ):
+        load_topology(dipeptide, peptide)
+    out = tmp_path / "x.pdb"
+    argv = ["set", str(dipeptide), "--top", str(peptide), "--torsion", "4 6 8 14", "--angle",
+            "60", "-o", str(out)]  # fmt: skip
+    code, _, err = cli(*argv)
+    assert code == 2 and "has 140 atoms but input" in one_error_line(err)
+    assert not out.exists()
+
+
 # ------------------------------------------------------------------ PSF + DCD, prmtop + NetCDF
 
 

@@ -220,12 +220,13 @@ def _pattern_names(option: str, pattern: str, units: list, kept: tuple = ()) -> 
         labels=[p if r is None else r.label(p) for p, r in units],
         kept=tuple(kept),
     )
+    from torsionkit.io.atomic import check_output_path
+
     inputs = {Path(p).resolve() for p, _ in units}
     for name in names:
         if Path(name).resolve() in inputs:
             raise CommandError(f"{option} {name} would overwrite an input")
-        if not Path(name).parent.is_dir():
-            raise CommandError(f"output directory of {name} does not exist")
+        check_output_path(name, option)
     return names
 
 
@@ -304,8 +305,9 @@ def _plan(args, spec: BatchSpec, units: list):
         ext = Path(anchor).suffix.lower()
         if ext not in (".csv", ".npz"):
             raise CommandError(f"-o {anchor!r} must end in .csv or .npz")
-        if not Path(anchor).resolve().parent.is_dir():
-            raise CommandError(f"output directory of {anchor} does not exist")
+        from torsionkit.io.atomic import check_output_path
+
+        check_output_path(anchor, "-o")
     else:
         anchor = next((getattr(args, d) for d in per_input if getattr(args, d, None)), None)
     if anchor is None:

@@ -25,8 +25,8 @@ examples:
       -o scan.dcd --csv scan.csv --plot scan.png
   torsionkit scan mol.pdb --torsion "4 6 8 14" --range -90 90 --relax --forcefield amber14 \\
       --csv scan.csv
-  torsionkit scan data/ligands/ibuprofen.sdf --torsion "2 4 5 6" --spacing 30 -o scan.sdf
-  torsionkit scan data/cdk2.sdf --torsion "1 2 3 4" --csv 'scans/{index}.csv' --workers 2
+  torsionkit scan data/ligands/ibuprofen.sdf --torsion "0 1 3 4" --spacing 30 -o scan.sdf
+  torsionkit scan start1.pdb start2.pdb --named phi:2 --csv 'scans/{stem}.csv' --workers 2
 
 Grid angles are -180 + k * spacing (spacing must divide 360), within --range
 LO HI if given (hi above 180 wraps: --range 150 210). Energies in kJ/mol.

@@ -106,13 +106,23 @@ def load_topology(path: str | os.PathLike, top=None, name: str = "input") -> md.
     Raises
     ------
     FileNotFoundError, ValueError
-        If a file is missing or unreadable, or `path` needs a topology and
-        `top` is None.
+        If a file is missing or unreadable, `path` needs a topology and
+        `top` is None, or `path` has its own and `top` has another atom count.
     """
     path = os.fspath(path)
     ext = check_input_format(path, name)
     if ext in compat.topology_extensions():
-        return _read_topology(path, name)
+        own = _read_topology(path, name)
+        # The file's own topology is used; a `top` of other atoms is a mistake
+        # to say, not to ignore.
+        other = None if top is None else as_topology(top)
+        if other is not None and other.n_atoms != own.n_atoms:
+            what = repr(os.fspath(top)) if isinstance(top, (str, os.PathLike)) else "given"
+            raise InputError(
+                f"top {what} has {other.n_atoms} atoms but {name} {path!r} has "
+                f"{own.n_atoms} (and a topology of its own, which is used)"
+            )
+        return own
     if top is None:
         raise InputError(f"{name} {path!r} holds no topology: give one with top= (--top)")
     return as_topology(top)
