@@ -58,9 +58,15 @@ def register(subparsers) -> None:
     add_input_options(parser)
     parser.add_argument("-o", "--output", required=True, metavar="OUT", help="trajectory to write")
     parser.add_argument("--frame", type=int, default=0, help="frame of IN to start from")
-    parser.add_argument("--steps", type=int, default=10_000, metavar="N", help="production steps")
-    parser.add_argument("--stride", type=int, default=100, metavar="K", help="write every K steps")
-    parser.add_argument("--temperature", type=float, default=300.0, metavar="T", help="kelvin")
+    parser.add_argument(
+        "--steps", type=int, default=10_000, metavar="N", help="production steps (default 10000)"
+    )
+    parser.add_argument(
+        "--stride", type=int, default=100, metavar="K", help="write every K steps (default 100)"
+    )
+    parser.add_argument(
+        "--temperature", type=float, default=300.0, metavar="T", help="kelvin (default 300)"
+    )
     parser.add_argument(
         "--temperatures",
         type=float,
@@ -68,11 +74,25 @@ def register(subparsers) -> None:
         metavar="T",
         help="replica exchange over these temperatures (frames of the lowest are written)",
     )
-    parser.add_argument("--exchange-every", type=int, default=200, metavar="N")
-    parser.add_argument("--seed", type=int, default=None, metavar="S", help="random seed")
-    parser.add_argument("--step", type=float, default=30.0, help="max angle per move, degrees")
     parser.add_argument(
-        "--equilibrate", type=int, default=0, metavar="N", help="steps tuning --step first"
+        "--exchange-every",
+        type=int,
+        default=200,
+        metavar="N",
+        help="with --temperatures: steps between exchange attempts (default 200)",
+    )
+    parser.add_argument(
+        "--seed", type=int, default=None, metavar="S", help="random seed (default: fresh entropy)"
+    )
+    parser.add_argument(
+        "--step", type=float, default=30.0, help="max angle per move, degrees (default 30)"
+    )
+    parser.add_argument(
+        "--equilibrate",
+        type=int,
+        default=0,
+        metavar="N",
+        help="steps tuning --step first (default 0)",
     )
     add_forcefield_option(parser)
     parser.add_argument(
@@ -80,7 +100,12 @@ def register(subparsers) -> None:
     )
     parser.add_argument("--checkpoint", metavar="F", help="write a restart file (.npz) per chunk")
     parser.add_argument("--restart", metavar="F", help="continue from this checkpoint")
-    parser.add_argument("--log", metavar="CSV", help="CSV log: step, energy, acceptance, step")
+    parser.add_argument(
+        "--log",
+        metavar="CSV",
+        help="CSV log, a row per stored frame: step, energy, acceptance (of all production "
+        "steps up to the end of the compiled call, ~1 s, that stored the frame), step size",
+    )
     parser.add_argument(
         "--chains",
         type=int,

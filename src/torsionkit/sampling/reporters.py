@@ -178,6 +178,10 @@ class TrajectoryWriter(Reporter):
 class CSVLog(Reporter):
     """A CSV log with one row per stored frame: step, energy, acceptance, step_size.
 
+    ``acceptance`` is the chunk's (:class:`Chunk`): the accepted fraction of
+    all production steps up to the end of the compiled call that stored the
+    frame, so the rows of one call (~``config.MC_CHUNK_SECONDS``) share it.
+
     Parameters
     ----------
     path : path-like
