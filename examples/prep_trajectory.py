@@ -24,7 +24,8 @@ summary = tk.prep(
 print("prep:", summary)
 
 # The table is taken from the original trajectory, every frame, with its own
-# topology (heavy.xtc holds the kept atoms only: protein.pdb is not its topology).
+# topology. (heavy.xtc holds the kept atoms only, so protein.pdb is not its
+# topology: the same prep call with "heavy.pdb" and frames="0:1" writes theirs.)
 table = tk.dihedral_table(
     DATA / "protein.xtc", "backbone.csv", top=DATA / "protein.pdb", named="phi,psi", chunk=20
 )

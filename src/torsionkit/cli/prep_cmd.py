@@ -20,7 +20,9 @@ def register(subparsers) -> None:
         "mdtraj writes. Memory is bounded by --chunk; the output appears only when the run "
         "succeeds. A molecule file (.sdf, .mol, .mol2) is one molecule whose conformers are the "
         "frames; it can also be written as .sdf (bonds between the kept atoms as they were). An "
-        "SDF of several molecules is a batch, one task per record: -o 'out/{index}.sdf'.",
+        "SDF of several molecules is a batch, one task per record: -o 'out/{index}.sdf'. "
+        "An .xtc or .dcd output has no topology: the same command with -o OUT.pdb "
+        "--frames 0:1 writes the kept atoms' topology.",
         formatter_class=argparse.ArgumentDefaultsHelpFormatter,
     )
     add_stream_options(parser)
