@@ -327,10 +327,12 @@ def test_relax_plan_compiles_one_pair_form_and_one_path(dipeptide, steric, amber
     others = mol.rotatable_torsions(exclude_amides=True, move="smaller")
     q, m, o = others.quartets, others.moving, others.offsets
     n = traj.n_atoms
-    # LJ, scalar loop (22 atoms) or vectorised rows: one marker; analytic gradients.
-    for ff in (steric, amber):
+    # LJ, scalar loop (22 atoms) or vectorised rows: one marker; analytic gradients;
+    # torsion code only for a force field with torsion terms (amber14, not steric).
+    for ff, torsions in ((steric, None), (amber, True)):
         form, analytic, differences = krelax.relax_plan(ff.kernel_params(), n)
-        assert type(form).__name__ == "LJAll" and form.torsions is True and form.cmap is None
+        assert type(form).__name__ == "LJAll" and form.cmap is None
+        assert form.torsions is torsions
         assert (analytic, differences) == (True, None)
     peptide = load_quietly(DATA / "peptide.pdb")
     params = tk.ForceField.steric(tk.Molecule.from_trajectory(peptide)).kernel_params()

@@ -30,7 +30,7 @@ from torsionkit.kernels.energy.bonded import _MAX_RECURRENCE, exception_energy
 from torsionkit.kernels.energy.buffered import buffered_exceptions, buffered_pairs
 from torsionkit.kernels.energy.nonbonded import R2_FLOOR, lj_columns
 from torsionkit.kernels.energy.params import PAIR_BUFFERED_14_7, PAIR_LJ_COULOMB
-from torsionkit.kernels.energy.total import N_COMPONENTS, Buffered
+from torsionkit.kernels.energy.total import N_COMPONENTS, Buffered, _marker
 
 __all__ = [
     "analytic_gradient_supported",
@@ -122,18 +122,22 @@ def cartesian_gradient(params, frame, grad):
 def cartesian_gradient_for(form, params, frame, grad):
     """`cartesian_gradient` of the pair form `form` (a marker instance); compiled code only.
 
-    Only that form's pair gradient is compiled (the same bits).
+    Only that form's pair gradient is compiled, and the torsion terms' only
+    if the marker has them (the same bits: without torsions they add 0.0).
     """
     raise NotImplementedError("compiled code only")
 
 
 @overload(cartesian_gradient_for)
 def _cartesian_gradient_of_form(form, params, frame, grad):
-    pairs = _buffered_energy_gradient if form.instance_class is Buffered else _lj_coulomb_gradient
+    marker, torsions, _ = _marker(form)
+    pairs = _buffered_energy_gradient if marker is Buffered else _lj_coulomb_gradient
 
     def impl(form, params, frame, grad):
         energy = pairs(params, frame, grad)
-        return energy + _torsions_gradient(params, frame, grad)
+        if torsions:  # a constant: its branch is pruned before typing
+            energy += _torsions_gradient(params, frame, grad)
+        return energy
 
     return impl
 

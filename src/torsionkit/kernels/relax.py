@@ -155,9 +155,11 @@ def relax_plan(params, n_atoms):
     """``(form, analytic, differences)``: the first arguments of the compiled relaxations.
 
     `form` is the pair form's marker (``energy.total.form_of``, with
-    `LJScalar` and `LJVector` as one `LJAll` and the torsion code always
-    kept), so a job compiles its own pair form's energy only and the test
-    suite one specialisation per pair form (and CMAP or not). `analytic` is
+    `LJScalar` and `LJVector` as one `LJAll`: one specialisation for small
+    and large systems), so a job compiles its own pair form's energy only,
+    and the torsion and CMAP code only if its force field has those terms
+    (the steric model has neither: ~5 s less of a relaxed scan's first
+    run). `analytic` is
     True if the descents take the analytic gradient
     (``gradient.analytic_gradient_supported``), else None; `differences` the
     other way round: numba prunes the branch of a None flag before typing
@@ -166,7 +168,11 @@ def relax_plan(params, n_atoms):
     form = form_of(params, n_atoms)
     marker = LJAll if isinstance(form, (LJScalar, LJVector)) else type(form)
     analytic = bool(analytic_gradient_supported(params))
-    return marker(True, form.cmap), (True if analytic else None), (None if analytic else True)
+    return (
+        marker(form.torsions, form.cmap),
+        (True if analytic else None),
+        (None if analytic else True),
+    )
 
 
 @njit(cache=True)
