@@ -223,3 +223,30 @@ def test_client_without_each_is_refused(tmp_path, data_dir, pool):
     with pytest.raises(InputError, match="pattern"):
         tk.prep(paths, str(tmp_path / "x.xtc"), top=str(data_dir / "adk4.psf"), each=True)
     shutil.rmtree(tmp_path / "in")
+
+
+def test_relative_paths_are_the_callers_not_the_workers(tmp_path, data_dir, monkeypatch):
+    """Workers in another directory (a cluster's) read and write the caller's relative paths."""
+    import os
+
+    elsewhere, here = tmp_path / "elsewhere", tmp_path / "here"
+    elsewhere.mkdir(), here.mkdir()
+    for name in ("adk4.dcd", "adk4.psf"):
+        shutil.copyfile(data_dir / name, here / name)
+    monkeypatch.chdir(here)
+    spawn = multiprocessing.get_context("spawn")
+    with ProcessPoolExecutor(1, mp_context=spawn, initializer=os.chdir,
+                             initargs=(str(elsewhere),)) as executor:  # fmt: skip
+        summary = tk.prep(["adk4.dcd"], "p_{stem}.xtc", top="adk4.psf", each=True,
+                          executor=executor)  # fmt: skip
+        assert summary.ok
+        table = tk.dihedral_table(["adk4.dcd"], "t_{stem}.csv", top="adk4.psf",
+                                  named="phi", each=True, executor=executor)  # fmt: skip
+        assert table.ok
+        mc, frame = _sampler(data_dir)
+        mc.run(frame, n_steps=300, stride=150, n_chains=2, output="c{chain}.xtc",
+               log="l{chain}.csv", progress=False, executor=executor)  # fmt: skip
+    written = ["adk4.dcd", "adk4.psf", "c0.xtc", "c1.xtc", "l0.csv", "l1.csv", "p_adk4.xtc",
+               "t_adk4.csv"]  # fmt: skip
+    assert sorted(p.name for p in here.iterdir()) == written
+    assert list(elsewhere.iterdir()) == []

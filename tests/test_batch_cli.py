@@ -88,6 +88,47 @@ def test_workers_and_scheduler_write_the_same_files(tmp_path, data_dir, referenc
     assert _outputs(remote) == reference
 
 
+def test_relative_paths_on_a_scheduler_whose_workers_run_elsewhere(
+    tmp_path, data_dir, reference, scheduler, monkeypatch
+):
+    """The cluster's workers started in another directory: the batch's paths are the caller's."""
+    work = tmp_path / "work"
+    work.mkdir()
+    _inputs(work / "in", data_dir)
+    monkeypatch.chdir(work)
+    inputs = [f"in/{name}.pdb" for name in NAMES]
+    argv = ["sample", *inputs, "-o", "out_{stem}.xtc", "--log", "log_{stem}.csv", *SAMPLE]
+    assert main([*argv, "--scheduler", scheduler]) == 0
+    assert _outputs(work) == reference
+    assert not list(work.glob(".*torsionkit-work"))
+
+
+def test_a_batch_stopped_while_placing_its_outputs_resumes(
+    tmp_path, data_dir, reference, monkeypatch, capsys
+):
+    """Stopped after every task finished, with some outputs in place: the rerun completes."""
+    import torsionkit.cli._batch as batch_cli
+
+    inputs = _inputs(tmp_path / "in", data_dir)
+    place = batch_cli._link_or_copy
+    placed = []
+
+    def stop_at_the_fourth(source, target):
+        if len(placed) == 3:
+            raise KeyboardInterrupt
+        place(source, target)
+        placed.append(target)
+
+    monkeypatch.setattr(batch_cli, "_link_or_copy", stop_at_the_fourth)
+    assert main(_sample(tmp_path, inputs)) == 130
+    assert 0 < len(list(tmp_path.glob("*_*.*"))) < len(reference)
+    monkeypatch.setattr(batch_cli, "_link_or_copy", place)
+    assert main(_sample(tmp_path, inputs)) == 0
+    assert f"({len(NAMES)} from an earlier run)" in capsys.readouterr().out
+    assert _outputs(tmp_path) == reference
+    assert not list(tmp_path.glob(".*torsionkit-work"))
+
+
 def test_a_bad_input_is_reported_and_the_rest_written(tmp_path, data_dir, reference, capsys):
     names = [*NAMES[:2], "bad", *NAMES[2:]]
     inputs = _inputs(tmp_path / "in", data_dir, names)

@@ -68,7 +68,13 @@ def _backend_needs_each(function: str, each: bool, client, executor, unit: str) 
 
 
 def _file_tasks(paths: list[str], outputs: list) -> list[Task]:
-    return [Task(i, p, (p, o)) for i, (p, o) in enumerate(zip(paths, outputs, strict=True))]
+    """One task per input, titled as given; its input and output paths absolute."""
+    from torsionkit.io.paths import absolute
+
+    return [
+        Task(i, p, (absolute(p), absolute(o)))
+        for i, (p, o) in enumerate(zip(paths, outputs, strict=True))
+    ]
 
 
 # ------------------------------------------------------------------ prep
@@ -82,7 +88,7 @@ def _prep_one(payload, context):
 def prep_each(inputs, output, options: dict, *, each, client, executor, **batch) -> BatchSummary:
     """:func:`torsionkit.prep` of each input on its own (``prep(..., each=True)``)."""
     from torsionkit.io.formats import check_output_format
-    from torsionkit.io.paths import check_outputs
+    from torsionkit.io.paths import absolute, check_outputs
     from torsionkit.io.stream import parse_frames, positive_int
 
     _backend_needs_each("prep", each, client, executor, "input")
@@ -104,7 +110,7 @@ def prep_each(inputs, output, options: dict, *, each, client, executor, **batch)
         _file_tasks(paths, outputs),
         client=client,
         executor=executor,
-        shared=options,
+        shared={**options, "top": absolute(top), "reference": absolute(options["reference"])},
         seed=0,
         **batch,
     )
@@ -123,7 +129,7 @@ def dihedral_tables_each(
 ) -> BatchSummary:
     """:func:`torsionkit.dihedral_table` of each input on its own (``each=True``)."""
     from torsionkit.dihedrals import check_table_path
-    from torsionkit.io.paths import check_outputs
+    from torsionkit.io.paths import absolute, check_outputs
 
     _backend_needs_each("dihedral_table", each, client, executor, "input")
     paths = _paths(inputs)
@@ -156,7 +162,7 @@ def dihedral_tables_each(
         _file_tasks(paths, outputs),
         client=client,
         executor=executor,
-        shared=options,
+        shared={**options, "top": absolute(options["top"])},
         seed=0,
         **batch,
     )
@@ -237,6 +243,8 @@ def run_chains(
     run on the sampler's own generator, whose state is then advanced here as
     an in-process run advances it.
     """
+    from torsionkit.io.paths import absolute
+
     if len(reporters):
         raise InputError(
             "reporters are not supported with client= or executor= (they would run on the workers)"
@@ -246,8 +254,10 @@ def run_chains(
         paths = sampler._chain_files(
             n_chains, output, log, options["checkpoint"], options["restart"], ()
         )
-    outputs = paths.get("output", [output] * n_chains)
-    logs = paths.get("log", [log] * n_chains)
+    outputs = [absolute(o) for o in paths.get("output", [output] * n_chains)]
+    logs = [absolute(g) for g in paths.get("log", [log] * n_chains)]
+    options = {**options, "checkpoint": absolute(options["checkpoint"]),
+               "restart": absolute(options["restart"])}  # fmt: skip
     start = None
     if options["restart"] is None:
         start = sampler._start_xyz(frame)

@@ -130,8 +130,13 @@ class WorkDir:
         return str(folder)
 
     def remove(self) -> None:
-        """Delete the folder and everything in it (after the outputs are in place)."""
+        """Delete the folder and everything in it (after the outputs are in place).
+
+        The results go first: a removal stopped midway leaves tasks to run
+        again, never a result whose files are gone.
+        """
         self.__exit__()
+        shutil.rmtree(self.path / "results", ignore_errors=True)
         shutil.rmtree(self.path, ignore_errors=True)
 
     def _write(self, target: Path, data: bytes) -> None:

@@ -410,10 +410,19 @@ def batch_client(args):
         yield None
 
 
+def _link_or_copy(source: str, target) -> None:
+    """`target` (a new name) as a hard link to `source`, or a copy where links cannot be made."""
+    try:
+        os.link(source, target)
+    except OSError:
+        shutil.copyfile(source, target)
+
+
 def run_batch(args, *, single) -> int:
     """Run ``single`` once per input of `args` as a batch; returns the exit status."""
     from torsionkit.batch import Task, WorkDir, run_tasks, work_folder_for
     from torsionkit.io.atomic import atomic_output
+    from torsionkit.io.paths import absolute
 
     spec: BatchSpec = args.batch_spec
     inputs = [os.fspath(p) for p in getattr(args, spec.inputs)]
@@ -428,16 +437,21 @@ def run_batch(args, *, single) -> int:
     if args.failures and Path(args.failures).resolve() in {Path(p).resolve() for p in inputs}:
         raise CommandError("--failures would overwrite an input")
     arguments = {k: v for k, v in vars(args).items() if k not in _CONTROL}
+    # A worker may run in another directory (a cluster's): the files it reads
+    # are named absolutely, and so is the work folder it writes into.
+    for dest in ("top", "reference"):
+        if dest in arguments:
+            arguments[dest] = absolute(arguments[dest])
     names = {dest: Path(paths[0]).name for dest, paths in finals.items()}
     if combined is not None:
         names[combined] = "table" + Path(anchor).suffix.lower()
     tasks = []
     for i, (path, record) in enumerate(units):
         if record is None:
-            tasks.append(Task(i, path, _Payload(single, arguments, spec, path, names)))
+            tasks.append(Task(i, path, _Payload(single, arguments, spec, absolute(path), names)))
         else:
             text, error = record
-            payload = _Payload(single, arguments, spec, path, names, text)
+            payload = _Payload(single, arguments, spec, absolute(path), names, text)
             tasks.append(Task(i, text.label(path), payload, error))
     for dest, paths in finals.items():  # each task's file keeps its final name's extension
         for task, final in zip(tasks, paths, strict=True):
@@ -465,7 +479,7 @@ def run_batch(args, *, single) -> int:
     folder = anchor
     for name in spec.kept_fields:
         folder = folder.replace("{" + name + "}", name)
-    folder = work_folder_for(folder)
+    folder = work_folder_for(absolute(folder))
     with batch_client(args) as client, WorkDir(folder) as workdir:
         common = dict(
             seed=seed,
@@ -491,12 +505,11 @@ def run_batch(args, *, single) -> int:
                         table.finish_npz(tmp)
             except _NothingToWrite:
                 pass
-        keep = not summary.ok
         for source, final in moves:
-            # With failures the work folder stays (a rerun retries only those),
-            # so its files are copied rather than moved.
+            # Linked (or copied), never moved out of the work folder: a batch
+            # stopped in this loop keeps every finished task's files for its rerun.
             with atomic_output(final) as tmp:
-                (shutil.copyfile if keep else os.replace)(source, tmp)
+                _link_or_copy(source, tmp)
         if args.failures:
             with atomic_output(args.failures) as tmp, open(tmp, "w") as handle:
                 handle.writelines(f"{f.title}\n" for f in summary.failures)

@@ -17,7 +17,18 @@ from collections.abc import Iterable, Mapping
 from torsionkit.errors import InputError
 from torsionkit.io.atomic import check_output_path
 
-__all__ = ["check_outputs", "file_identity"]
+__all__ = ["absolute", "check_outputs", "file_identity"]
+
+
+def absolute(path):
+    """`path` (str or path-like) as an absolute str; anything else (None, a Topology) as it is.
+
+    A task's paths are made absolute where it is made: a Dask worker runs it
+    in its own working directory, which need not be the caller's.
+    """
+    if isinstance(path, (str, os.PathLike)):
+        return os.path.abspath(os.fspath(path))
+    return path
 
 
 def file_identity(path: str | os.PathLike) -> tuple:
