@@ -202,10 +202,15 @@ def test_without_distributed_workers_names_the_extra(tmp_path, data_dir, monkeyp
     assert "pip install 'torsionkit[distributed]'" in capsys.readouterr().err
 
 
-def _interrupt(tmp_path, inputs, how) -> subprocess.CompletedProcess:
-    """Start the batch as a command, stop it after two finished tasks, return the run."""
-    argv = [sys.executable, "-m", "torsionkit.cli", *_sample(tmp_path, inputs, steps=60000)]
-    process = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+def _interrupt(tmp_path, inputs, how, *extra, group=False) -> subprocess.CompletedProcess:
+    """Start the batch as a command, stop it after two finished tasks, return the run.
+
+    With `group`, the signal goes to its whole process group, as Ctrl-C at a terminal does.
+    """
+    argv = [sys.executable, "-m", "torsionkit.cli", *_sample(tmp_path, inputs, *extra,
+                                                              steps=60000)]  # fmt: skip
+    process = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                               start_new_session=group)  # fmt: skip
     results = tmp_path / ".out_{stem}.xtc.torsionkit-work" / "results"
     deadline = time.monotonic() + 60
     while time.monotonic() < deadline and process.poll() is None:
@@ -213,7 +218,10 @@ def _interrupt(tmp_path, inputs, how) -> subprocess.CompletedProcess:
             break
         time.sleep(0.05)
     assert process.poll() is None, "the batch ended before it could be interrupted"
-    process.send_signal(how)
+    if group:
+        os.killpg(process.pid, how)
+    else:
+        process.send_signal(how)
     out, err = process.communicate(timeout=60)
     return subprocess.CompletedProcess(argv, process.returncode, out, err)
 
@@ -234,6 +242,15 @@ def test_an_interrupted_batch_resumes_to_the_same_files(tmp_path, data_dir, how,
     assert _outputs(tmp_path) == _outputs(uninterrupted)
     assert not list(tmp_path.glob(".*torsionkit-work"))
     assert os.listdir(tmp_path / "in") == os.listdir(uninterrupted.parent / "in")
+
+
+def test_ctrl_c_at_a_terminal_stops_a_local_cluster_batch_in_one_line(tmp_path, data_dir):
+    """SIGINT to the whole process group: the workers ignore it, the command says one line."""
+    inputs = _inputs(tmp_path / "in", data_dir)
+    stopped = _interrupt(tmp_path, inputs, signal.SIGINT, "--workers", "2", group=True)
+    assert stopped.returncode == 130
+    assert stopped.stderr.splitlines()[0] == "torsionkit sample: interrupted", stopped.stderr
+    assert "Traceback" not in stopped.stderr and "distributed" not in stopped.stderr
 
 
 def test_prep_each_writes_what_single_runs_write(tmp_path, data_dir):

@@ -15,6 +15,8 @@ import concurrent.futures as cf
 import contextlib
 import logging
 import os
+import signal
+import threading
 from collections import deque
 
 from torsionkit.batch.tasks import SharedBlob, call_tasks
@@ -87,6 +89,10 @@ def local_cluster(n_workers: int, *, dashboard: str | None = None, retries: int 
 
     with contextlib.ExitStack() as stack, dask.config.set(settings):
         stack.callback(restore)
+        # Ctrl-C at a terminal reaches the whole process group: the workers
+        # start with it ignored (as an inherited disposition), so only this
+        # process answers it, in one line, and closes the cluster.
+        stack.enter_context(_sigint_ignored_in_children())
         cluster = distributed.LocalCluster(
             n_workers=n_workers,
             threads_per_worker=1,
@@ -98,17 +104,60 @@ def local_cluster(n_workers: int, *, dashboard: str | None = None, retries: int 
             scheduler_kwargs=None
             if dashboard
             else {"dashboard": False, "dashboard_address": "127.0.0.1:0"},
-            silence_logs=logging.ERROR,
+            # The workers' own logs are of their plumbing (heartbeats, closed
+            # comms while the cluster stops); a task's failure comes back as
+            # its TaskFailure, traceback included.
+            silence_logs=logging.CRITICAL,
         )
-        restore()
+        stack.close()
+        quiet = contextlib.nullcontext()
         try:
             client = distributed.Client(cluster, set_as_default=False)
             try:
                 yield client
+            except BaseException:
+                # An error or Ctrl-C: the results in flight are dropped, and the
+                # teardown's logged tracebacks about them are noise, not news.
+                quiet = _dask_logs_silenced()
+                raise
             finally:
-                client.close()
+                with quiet:
+                    client.close()
+                    cluster.close()
         finally:
-            cluster.close()
+            cluster.close()  # (again, if the client could not be made: a no-op after)
+
+
+@contextlib.contextmanager
+def _dask_logs_silenced():
+    """distributed's and tornado's loggers off within the block, then at their levels again."""
+    names = [
+        name
+        for name in ("distributed", "tornado", *logging.root.manager.loggerDict)
+        if name.split(".")[0] in ("distributed", "tornado")
+    ]
+    loggers = [logging.getLogger(name) for name in dict.fromkeys(names)]
+    levels = [logger.level for logger in loggers]
+    for logger in loggers:
+        logger.setLevel(logging.CRITICAL + 1)
+    try:
+        yield
+    finally:
+        for logger, level in zip(loggers, levels, strict=True):
+            logger.setLevel(level)
+
+
+@contextlib.contextmanager
+def _sigint_ignored_in_children():
+    """SIGINT ignored while the block starts processes (main thread only), then as it was."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    previous = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, previous)
 
 
 def connect(address: str):
