@@ -41,6 +41,11 @@ def count_calls(payload, context):
     return context.int_seed()
 
 
+def scaled(payload, context):
+    """The payload times the shared factor."""
+    return payload * context.shared["factor"]
+
+
 def die_once(payload, context):
     """Kills its worker process on the first attempt, succeeds on the next."""
     marker = Path(payload) / f"attempt-{context.index}"
@@ -311,3 +316,14 @@ def test_a_result_the_caller_cannot_use_counts_failed_on_the_bar(capsys):
     assert (summary.n_done, summary.n_failed) == (3, 2)
     bar = capsys.readouterr().err.replace("\r", "\n").strip().splitlines()[-1]
     assert "done=3" in bar and "failed=2" in bar, bar
+
+
+def test_a_rerun_with_other_shared_arguments_reuses_nothing(tmp_path):
+    """shared= is part of what a stored result was made with."""
+    folder = tmp_path / "work"
+    first = run_tasks(scaled, [1, 2, 3], seed=0, shared={"factor": 10}, workdir=folder)
+    assert first.results == [10, 20, 30] and first.n_resumed == 0
+    other = run_tasks(scaled, [1, 2, 3], seed=0, shared={"factor": 1000}, workdir=folder)
+    assert other.results == [1000, 2000, 3000] and other.n_resumed == 0
+    again = run_tasks(scaled, [1, 2, 3], seed=0, shared={"factor": 10}, workdir=folder)
+    assert again.results == [10, 20, 30] and again.n_resumed == 3

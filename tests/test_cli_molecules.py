@@ -295,6 +295,8 @@ def test_sample_chains_of_each_record_in_a_batch(tmp_path, library, capsys):
         (["conformers", IBUPROFEN, "-o", "c_{index}.sdf"], "writes one file"),
         (["scan", IBUPROFEN, IBUPROFEN, "--torsion", "0 1 3 4", "--csv", "t_{index}.txt"],
          "writes CSV: end it in .csv"),
+        (["sample", IBUPROFEN, IBUPROFEN, "-o", "s_{index}.xtc", "--log", "s_{index}.xtc"],
+         "-o and --log name one file, s_0.xtc, for input"),
     ],
 )  # fmt: skip
 def test_molecule_and_chain_errors_are_one_line(tmp_path, data_dir, argv, message):

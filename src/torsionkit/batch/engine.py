@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import hashlib
 import os
 import pickle
 import time
@@ -65,6 +66,14 @@ def _default_identity(task: Task) -> bytes:
     return pickle.dumps((task.title, task.payload), protocol=5)
 
 
+def _with_shared(identity: Callable, shared, store) -> Callable:
+    """`identity` with the digest of `shared` appended (with a work folder; pickled once)."""
+    if store is None or shared is None:
+        return identity
+    digest = hashlib.sha256(pickle.dumps(shared, protocol=5)).digest()
+    return lambda task: identity(task) + digest
+
+
 def run_tasks(
     fn: Callable,
     items: Iterable,
@@ -123,8 +132,9 @@ def run_tasks(
         instead of rerunning their tasks (resume). The caller removes it.
     key : callable, optional
         ``key(task) -> bytes``: the identity of a task's input (default: its
-        pickled title and payload). Mixed with `fn`, the seed and the index
-        into the name of the result in the work folder.
+        pickled title and payload). Mixed with `fn`, the seed, the index and
+        `shared` (pickled) into the name of the result in the work folder, so
+        a rerun with other shared arguments reuses nothing.
     on_result : callable, optional
         ``on_result(task, result)``, called in input order as results become
         available. Without it the results are returned in the summary.
@@ -166,7 +176,7 @@ def run_tasks(
                 backend,
                 max_in_flight,
                 store,
-                key or _default_identity,
+                _with_shared(key or _default_identity, shared, store),
                 on_result,
                 on_failure,
                 summary,

@@ -299,6 +299,18 @@ def _plan(args, spec: BatchSpec, units: list):
                 from torsionkit.io.stream import check_output_format
 
                 check_output_format(finals[dest][0], option)
+    # No two outputs of one input on one file (-o and --log with one pattern).
+    options = {dest: "-o" if dest == "output" else "--" + dest.replace("_", "-") for dest in finals}
+    for i in range(len(units)):
+        seen: dict = {}
+        for dest, paths in finals.items():
+            where = Path(paths[i]).resolve()
+            if where in seen:
+                raise CommandError(
+                    f"{seen[where]} and {options[dest]} name one file, {paths[i]}, for input "
+                    f"{units[i][0]}: give each output a name of its own"
+                )
+            seen[where] = options[dest]
     anchor = None
     if combined is not None:
         anchor = getattr(args, combined)
