@@ -528,6 +528,8 @@ def run_batch(args, *, single) -> int:
     if summary.ok:
         workdir.remove()
     wrote = anchor if table is not None else ", ".join(getattr(args, d) for d in finals)
+    if summary.n_done == 0:
+        wrote = "nothing"
     line = f"torsionkit {spec.command}: {summary}; wrote {wrote}"
     if not summary.ok:
         line += (

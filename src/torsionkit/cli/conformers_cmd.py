@@ -26,7 +26,8 @@ examples:
 
 The search turns the rotatable torsions only (a hot Metropolis Monte Carlo
 chain, then a short anneal and a greedy minimisation of each candidate in
-torsion space): bond lengths, angles and ring conformations are those of IN.
+torsion space): bond lengths, angles and ring conformations are those of IN
+(or, for a flexible ring read through RDKit, of its ETKDG ring starts too).
 Conformers are pruned by heavy-atom RMSD after optimal superposition, least
 over the molecule's symmetries; --rmsd is in nm like every length in
 torsionkit (0.05 nm = 0.5 Angstrom). Energies in kJ/mol.

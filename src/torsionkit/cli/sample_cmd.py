@@ -99,7 +99,11 @@ def register(subparsers) -> None:
         "--shear", type=float, default=0.0, metavar="W", help="weight of backbone shear moves"
     )
     parser.add_argument("--checkpoint", metavar="F", help="write a restart file (.npz) per chunk")
-    parser.add_argument("--restart", metavar="F", help="continue from this checkpoint")
+    parser.add_argument(
+        "--restart",
+        metavar="F",
+        help="continue from this checkpoint, with its random stream (--seed is not used)",
+    )
     parser.add_argument(
         "--log",
         metavar="CSV",

@@ -130,7 +130,8 @@ def conformers(
     ----------
     frame : mdtraj.Trajectory
         One frame: the start structure (``traj[0]``), nm. Not modified. Its
-        bond lengths, angles and ring conformations are kept.
+        bond lengths, angles and ring conformations are kept (conformers
+        grown from `ring_starts` carry those of their ETKDG start).
     n : int
         At most this many conformers are returned.
     molecule : torsionkit.Molecule, optional

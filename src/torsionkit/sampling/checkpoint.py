@@ -21,6 +21,7 @@ from pathlib import Path
 
 import numpy as np
 
+from torsionkit._validation import describe
 from torsionkit.errors import InputError, InputFileNotFoundError
 from torsionkit.io.atomic import atomic_output
 
@@ -136,7 +137,9 @@ def restore_generator(rng: np.random.Generator, state: dict) -> None:
     mine = type(rng.bit_generator).__name__
     if not isinstance(state, dict) or state.get("bit_generator") != mine:
         raise InputError(
-            f"checkpoint holds no state of a {mine} generator, the sampler uses {mine}"
+            f"checkpoint holds no {mine} generator state (it has "
+            f"{state.get('bit_generator') if isinstance(state, dict) else describe(state)}); "
+            f"the sampler uses {mine}"
         )
     try:
         rng.bit_generator.state = state
