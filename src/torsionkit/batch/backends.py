@@ -110,22 +110,20 @@ def local_cluster(n_workers: int, *, dashboard: str | None = None, retries: int 
             silence_logs=logging.CRITICAL,
         )
         stack.close()
-        quiet = contextlib.nullcontext()
+        client, failed = None, False
         try:
             client = distributed.Client(cluster, set_as_default=False)
-            try:
-                yield client
-            except BaseException:
-                # An error or Ctrl-C: the results in flight are dropped, and the
-                # teardown's logged tracebacks about them are noise, not news.
-                quiet = _dask_logs_silenced()
-                raise
-            finally:
-                with quiet:
-                    client.close()
-                    cluster.close()
+            yield client
+        except BaseException:
+            failed = True
+            raise
         finally:
-            cluster.close()  # (again, if the client could not be made: a no-op after)
+            # After an error or Ctrl-C the results in flight are dropped, and
+            # the teardown's logged tracebacks about them are noise, not news.
+            with _dask_logs_silenced() if failed else contextlib.nullcontext():
+                if client is not None:
+                    client.close()
+                cluster.close()
 
 
 @contextlib.contextmanager

@@ -269,6 +269,11 @@ def _units(inputs: list[str]) -> list:
     return units
 
 
+def _option(dest: str) -> str:
+    """The command-line option of an argument's dest: ``-o`` for output, else ``--the-name``."""
+    return "-o" if dest == "output" else "--" + dest.replace("_", "-")
+
+
 def _plan(args, spec: BatchSpec, units: list):
     """Final names per input and dest; the one output that names the work folder.
 
@@ -277,7 +282,7 @@ def _plan(args, spec: BatchSpec, units: list):
     """
     for dest in spec.not_in_batch:
         if getattr(args, dest, None):
-            option = "--" + dest.replace("_", "-")
+            option = _option(dest)
             raise CommandError(f"{option} is for one input; a batch resumes by itself when rerun")
     per_input = dict(spec.per_input)
     combined = spec.combined
@@ -288,7 +293,7 @@ def _plan(args, spec: BatchSpec, units: list):
         pattern = getattr(args, dest, None)
         if pattern is None:
             continue
-        option = "-o" if dest == "output" else "--" + dest.replace("_", "-")
+        option = _option(dest)
         finals[dest] = _pattern_names(option, pattern, units, spec.kept_fields)
         if kind == "trajectory":
             if Path(finals[dest][0]).suffix.lower() == ".sdf":
@@ -300,17 +305,16 @@ def _plan(args, spec: BatchSpec, units: list):
 
                 check_output_format(finals[dest][0], option)
     # No two outputs of one input on one file (-o and --log with one pattern).
-    options = {dest: "-o" if dest == "output" else "--" + dest.replace("_", "-") for dest in finals}
     for i in range(len(units)):
         seen: dict = {}
         for dest, paths in finals.items():
             where = Path(paths[i]).resolve()
             if where in seen:
                 raise CommandError(
-                    f"{seen[where]} and {options[dest]} name one file, {paths[i]}, for input "
+                    f"{seen[where]} and {_option(dest)} name one file, {paths[i]}, for input "
                     f"{units[i][0]}: give each output a name of its own"
                 )
-            seen[where] = options[dest]
+            seen[where] = _option(dest)
     anchor = None
     if combined is not None:
         anchor = getattr(args, combined)

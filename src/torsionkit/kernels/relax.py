@@ -250,12 +250,13 @@ def trial_flags(form, terms, n_torsions):
 # `cmap_scratch` are the caller's), as the Monte Carlo loop's steps: each array
 # view and argument would otherwise cost an atomic incref and decref.
 @njit(cache=True, _nrt=False)
-def _cached_trial(cmap, buffered, params, frame, quartets, moving, offsets, mask, scratch, work,
-                  t, theta, terms, matrix, cols, ordinary, after, rt, cmap_scratch):  # fmt: skip
+def _cached_trial(torsions, cmap, buffered, params, frame, quartets, moving, offsets, mask,
+                  scratch, work, t, theta, terms, matrix, cols, ordinary, after, rt,
+                  cmap_scratch):  # fmt: skip
     """`_trial` from the pair cache of frame (matrix, cols, ordinary) and the crossing `terms`.
 
-    `cmap` (the plan marker's) and `buffered` (`trial_flags`') None leave out
-    the CMAP change and the buffered exceptions.
+    `torsions`, `cmap` (the plan marker's) and `buffered` (`trial_flags`')
+    None leave out the torsions' and CMAP's changes and the buffered exceptions.
 
     The terms the Monte Carlo loop's one-torsion step sums (the crossing
     exceptions and torsions, CMAP, the ordinary pairs' new energies against
@@ -286,7 +287,7 @@ def _cached_trial(cmap, buffered, params, frame, quartets, moving, offsets, mask
         p.pair_form, buffered, p.elec_buffer, p.elec_power, p.exc_pairs, p.exc_qq, p.exc_sigma,
         p.exc_eps, exc_ids[exc_off[t] : exc_off[t + 1]], frame, mask, new, slot,
     )  # fmt: skip
-    if p.tor_atoms.shape[0] > 0:
+    if torsions is not None and p.tor_atoms.shape[0] > 0:
         change += delta_axis_torsions(
             ax_atoms, ax_sign, ax_coef, ax_off[t], ax_off[t + 1], frame, cos_turn, sin_turn
         )
@@ -318,9 +319,9 @@ def _one_trial(form, params, frame, quartets, moving, offsets, mask, scratch, wo
     """
     change = 0.0
     if cached is not None:
-        change = _cached_trial(form.cmap, buffered, params, frame, quartets, moving, offsets,
-                               mask, scratch, work, t, theta, terms, matrix, cols, ordinary,
-                               after, rt, cmap_scratch)  # fmt: skip
+        change = _cached_trial(form.torsions, form.cmap, buffered, params, frame, quartets,
+                               moving, offsets, mask, scratch, work, t, theta, terms, matrix,
+                               cols, ordinary, after, rt, cmap_scratch)  # fmt: skip
     if uncached is not None:
         change = _trial(form, params, frame, quartets, moving, offsets, mask, scratch, work, t,
                         theta)  # fmt: skip
