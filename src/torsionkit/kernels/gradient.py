@@ -30,7 +30,7 @@ from torsionkit.kernels.energy.bonded import _MAX_RECURRENCE, exception_energy
 from torsionkit.kernels.energy.buffered import buffered_exceptions, buffered_pairs
 from torsionkit.kernels.energy.nonbonded import R2_FLOOR, lj_columns
 from torsionkit.kernels.energy.params import PAIR_BUFFERED_14_7, PAIR_LJ_COULOMB
-from torsionkit.kernels.energy.total import N_COMPONENTS, Buffered, _marker
+from torsionkit.kernels.energy.total import N_COMPONENTS, Buffered, marker_of
 
 __all__ = [
     "analytic_gradient_supported",
@@ -130,7 +130,7 @@ def cartesian_gradient_for(form, params, frame, grad):
 
 @overload(cartesian_gradient_for)
 def _cartesian_gradient_of_form(form, params, frame, grad):
-    marker, torsions, _ = _marker(form)
+    marker, torsions, _ = marker_of(form)
     pairs = _buffered_energy_gradient if marker is Buffered else _lj_coulomb_gradient
 
     def impl(form, params, frame, grad):

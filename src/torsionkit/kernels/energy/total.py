@@ -81,6 +81,7 @@ __all__ = [
     "energy_components_frames",
     "energy_components_into",
     "form_of",
+    "marker_of",
     "total_energy",
     "total_energy_for",
     "total_energy_into",
@@ -157,7 +158,7 @@ def form_of(params, n_atoms: int):
     return LJVector(*bonded)
 
 
-def _marker(form):
+def marker_of(form):
     """(marker class, whether torsion code is compiled, ... CMAP code) of a marker's numba type."""
     torsions, cmap = (not isinstance(t, types.NoneType) for t in form.types)
     return form.instance_class, torsions, cmap
@@ -212,7 +213,7 @@ _PAIR_TERMS = {
 # Not inline="always": numba would compile the body twice (to type it, then inlined).
 @overload(_form_terms)
 def _form_terms_for_form(form, params, frame, out):
-    marker, torsions, cmap = _marker(form)
+    marker, torsions, cmap = marker_of(form)
     pairs, exceptions = _PAIR_TERMS[marker]
 
     def impl(form, params, frame, out):
@@ -503,7 +504,7 @@ def _delta_body(marker, torsions, cmap, inline):
 # 33 s), for no measurable speed (docs/benchmarks.md, "First run").
 @overload(delta_energy_for, inline="always")
 def _delta_energy_for_form(form, params, frame, moving, moving_mask, new_moving_xyz, work):
-    marker, torsions, cmap = _marker(form)
+    marker, torsions, cmap = marker_of(form)
     body = _delta_body(marker, torsions, cmap, not torsions)
 
     def impl(form, params, frame, moving, moving_mask, new_moving_xyz, work):
