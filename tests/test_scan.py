@@ -15,6 +15,7 @@ from hypothesis import strategies as st
 from numba import njit
 
 import torsionkit as tk
+from torsionkit.kernels import descent as kdescent
 from torsionkit.kernels import dihedral as kdihedral
 from torsionkit.kernels import gradient as kgrad
 from torsionkit.kernels import relax as krelax
@@ -284,7 +285,7 @@ def test_relax_kernel_never_raises_the_energy(dipeptide, steric, seed):
     )
     assert searched <= start + 1e-9
     np.testing.assert_allclose(searched, steric.energy(frame)[0], rtol=1e-9, atol=1e-6)
-    energy = krelax.descend(params, frame, q, m, o, 50)
+    energy = kdescent.descend(params, frame, q, m, o, 50)
     assert energy <= searched + 1e-9
     np.testing.assert_allclose(energy, steric.energy(frame)[0], rtol=1e-9, atol=1e-9)
     # Turning other bonds never changes phi and psi.
@@ -682,7 +683,7 @@ def test_descent_ends_at_a_stationary_point_no_higher(dipeptide, steric, amber, 
     frame = traj.xyz[0].astype(np.float64)
     start = ff.energy(frame)[0]
     params = ff.kernel_params()
-    energy = krelax.descend(params, frame, others.quartets, others.moving, others.offsets, 500)
+    energy = kdescent.descend(params, frame, others.quartets, others.moving, others.offsets, 500)
     assert energy < start
     np.testing.assert_allclose(energy, ff.energy(frame)[0], rtol=1e-12, atol=1e-9)
     cartesian = np.empty_like(frame)
@@ -784,11 +785,11 @@ def test_descent_from_its_own_minimum_hessian_stays_there(dipeptide, amber):
     n = len(others)
     hess = np.empty((n, n))
     q, m, o = others.quartets, others.moving, others.offsets
-    energy = krelax.descend_from(params, frame, q, m, o, 500, hess, False, 1e-2, 0, np.inf)
+    energy = kdescent.descend_from(params, frame, q, m, o, 500, hess, False, 1e-2, 0, np.inf)
     assert np.all(np.isfinite(hess)) and np.allclose(hess, hess.T, atol=1e-9)
     again = frame.copy()
     assert (
-        krelax.descend_from(params, again, q, m, o, 500, hess.copy(), True, 1e-2, 0, np.inf)
+        kdescent.descend_from(params, again, q, m, o, 500, hess.copy(), True, 1e-2, 0, np.inf)
         <= energy
     )
     np.testing.assert_allclose(again, frame, atol=1e-6)
@@ -798,14 +799,14 @@ def test_descent_from_its_own_minimum_hessian_stays_there(dipeptide, amber):
     start = np.empty_like(frame)
     kdihedral.turn_torsions(frame, q, m, o, turns, start)
     warm, cold = start.copy(), start.copy()
-    e_warm = krelax.descend_from(params, warm, q, m, o, 500, hess.copy(), True, 1e-2, 0, np.inf)
-    e_cold = krelax.descend(params, cold, q, m, o, 500)
+    e_warm = kdescent.descend_from(params, warm, q, m, o, 500, hess.copy(), True, 1e-2, 0, np.inf)
+    e_cold = kdescent.descend(params, cold, q, m, o, 500)
     assert e_warm <= amber.energy(start)[0] and e_cold <= amber.energy(start)[0]
     np.testing.assert_allclose(e_warm, amber.energy(warm)[0], rtol=1e-12, atol=1e-9)
     # Abandoned at step 2 (ceiling below any energy): the descent capped at 2 steps.
     capped, abandoned = start.copy(), start.copy()
-    e_capped = krelax.descend_from(params, capped, q, m, o, 2, hess.copy(), True, 1e-2, 0, np.inf)
-    e_abandoned = krelax.descend_from(
+    e_capped = kdescent.descend_from(params, capped, q, m, o, 2, hess.copy(), True, 1e-2, 0, np.inf)
+    e_abandoned = kdescent.descend_from(
         params, abandoned, q, m, o, 500, hess.copy(), True, 1e-2, 2, -np.inf
     )
     assert e_abandoned == e_capped
@@ -837,16 +838,18 @@ def test_descent_out_of_a_clash_forgets_its_curvature_and_counts(atorvastatin):
     n = len(others)
     hess = np.empty((n, n))
     plain, counted, reset = start.copy(), start.copy(), start.copy()
-    e_plain = krelax.descend_from(params, plain, q, m, o, 500, hess.copy(), False, 1e-2, 0, np.inf)
+    e_plain = kdescent.descend_from(
+        params, plain, q, m, o, 500, hess.copy(), False, 1e-2, 0, np.inf
+    )
     counter = np.zeros(1, dtype=np.int64)
-    e_counted = krelax.descend_from(
+    e_counted = kdescent.descend_from(
         params, counted, q, m, o, 500, hess.copy(), False, 1e-2, 0, np.inf, np.inf, counter
     )
     assert e_counted == e_plain
     np.testing.assert_array_equal(counted, plain)
     assert counter[0] >= 2
     resets = np.zeros(1, dtype=np.int64)
-    e_reset = krelax.descend_from(
+    e_reset = kdescent.descend_from(
         params, reset, q, m, o, 500, hess.copy(), False, 1e-2, 0, np.inf, 1e3, resets
     )
     assert e_reset < e_start and np.isfinite(e_reset)

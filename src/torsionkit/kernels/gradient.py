@@ -1,4 +1,4 @@
-"""Analytic gradients in torsion space: the descent of :mod:`torsionkit.kernels.relax`.
+"""Analytic gradients in torsion space: the descent of :mod:`torsionkit.kernels.descent`.
 
 Each BFGS step of a relaxation needs dE/dtheta of every relaxed torsion: by
 central differences that is 2 one-torsion trials per torsion, ~20 total

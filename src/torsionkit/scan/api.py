@@ -9,7 +9,8 @@ propagation as TorsionDrive does (each point is relaxed again from its
 neighbours' relaxed conformations, until none gets lower): with analytic
 gradients, an annealing and quasi-Newton descents, then basin hopping from
 each point's minimum; otherwise annealing and pattern searches
-(:mod:`torsionkit.scan.relaxed`, :mod:`torsionkit.kernels.relax`).
+(:mod:`torsionkit.scan.relaxed`, :mod:`torsionkit.kernels.relax`,
+:mod:`torsionkit.kernels.descent`).
 
 Grids follow TorsionDrive (see :mod:`torsionkit.scan.grid`). Angles are degrees,
 energies kJ/mol.

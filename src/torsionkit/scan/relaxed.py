@@ -1,8 +1,8 @@
 """The search of a relaxed scan: relaxations of every grid point and wavefront propagation.
 
 Every grid point holds its scanned torsions at the grid values; the other
-torsions are optimised (:mod:`torsionkit.kernels.relax`). Two searches, by
-the force field:
+torsions are optimised (annealing: :mod:`torsionkit.kernels.relax`; descents:
+:mod:`torsionkit.kernels.descent`). Two searches, by the force field:
 
 - With analytic gradients (LJ + Coulomb or MMFF94's forms, no cutoff, no
   CMAP: the descent is cheap), a **basin-hopping wavefront**
@@ -57,6 +57,7 @@ from __future__ import annotations
 import numpy as np
 
 from torsionkit.constants import MOLAR_GAS_CONSTANT
+from torsionkit.kernels import descent as _descent
 from torsionkit.kernels import dihedral as _dihedral
 from torsionkit.kernels import gradient as _gradient
 from torsionkit.kernels import relax as _relax
@@ -101,7 +102,7 @@ PROPAGATE_MARGIN = 1.0
 #: The wavefront's descents start from a neighbour's minimum turned 30 degrees
 #: or so, often with atoms overlapping (1e8-1e13 kJ/mol on the peptide): above
 #: this energy (kJ/mol) they forget their curvature each time the energy falls
-#: tenfold (``kernels.relax.descend_from``'s `clash`).
+#: tenfold (``kernels.descent.descend_from``'s `clash`).
 CLASH_ENERGY = 1e3
 
 #: After the first wavefront, a neighbour's minimum is carried to a point's
@@ -190,7 +191,7 @@ def hopping_wavefront(
         ceilings = None
         if targets is not None and ABANDON_STEP > 0:
             ceilings = energies[targets] + ABANDON_MARGIN
-        out = _relax.descend_frames(
+        out = _descent.descend_frames(
             params, frames, *torsions, *held, np.ascontiguousarray(values),
             RELAX_DESCENT_STEPS, hess, warm, ceilings, ABANDON_STEP,
             SEARCH_TOLERANCE if tolerance is None else tolerance, clash=clash,
