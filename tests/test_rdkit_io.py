@@ -173,6 +173,24 @@ def test_from_rdkit_errors():
         tk.from_rdkit(Chem.Mol())
 
 
+def test_from_rdkit_refuses_a_drawing_marked_3d_not_a_flat_molecule():
+    drawing = Chem.AddHs(Chem.MolFromSmiles("CCCCO"))
+    AllChem.Compute2DCoords(drawing)
+    drawing.GetConformer().Set3D(True)  # a file header that says "3D"
+    with pytest.raises(InputError, match="conformer 0 is 2D"):
+        tk.from_rdkit(drawing)
+    benzene = _embedded("c1ccccc1")
+    conf = benzene.GetConformer()
+    xyz = conf.GetPositions()
+    centred = xyz - xyz.mean(axis=0)
+    flat = centred @ np.linalg.svd(centred)[2].T  # the ring's plane as the xy plane
+    assert np.abs(flat[:, 2]).max() < 0.05  # Angstrom: benzene is planar
+    for i, (x, y, _) in enumerate(flat):
+        conf.SetAtomPosition(i, (float(x), float(y), 0.0))
+    traj, _ = tk.from_rdkit(benzene)
+    assert traj.n_atoms == 12 and np.all(traj.xyz[0, :, 2] == 0.0)
+
+
 def test_to_rdkit_errors():
     traj, molecule = tk.from_rdkit(_embedded("CCO"))
     other, _ = tk.from_rdkit(_embedded("CCCO"))

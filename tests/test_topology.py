@@ -149,6 +149,42 @@ def test_monatomic_ions_are_not_bonded():
     assert mol.neighbors(ion.index).size == 0
 
 
+def test_hydrogens_left_without_a_bond_are_bonded_to_their_nearest_atom():
+    # As a PDB with CONECT records for the heavy atoms only: every hydrogen is
+    # bondless beside bonded atoms, so only the lone-hydrogen rule can bond it.
+    traj = load("ligands/ibuprofen.pdb")
+    reference = tk.Molecule.from_trajectory(traj, infer_bonds="all")
+    top = traj.topology.copy()
+    for bond in list(top.bonds):
+        top._bonds.remove(bond)
+    heavy = [(a, b) for a, b in reference.bonds.tolist() if "H" not in (
+        top.atom(a).element.symbol, top.atom(b).element.symbol)]  # fmt: skip
+    for a, b in heavy:
+        top.add_bond(top.atom(a), top.atom(b))
+    mol = tk.Molecule.from_topology(top, traj.xyz[0])
+    assert len(heavy) < len(reference.bonds)
+    np.testing.assert_array_equal(mol.bonds, reference.bonds)
+    assert np.array_equal(tk.Molecule.from_topology(top, traj.xyz[0], infer_bonds="none").bonds,
+                          np.array(sorted(heavy)))  # fmt: skip
+
+
+def test_atoms_at_one_position_are_refused():
+    traj = load("ligands/ibuprofen.pdb")
+    hydrogens = [a.index for a in traj.topology.atoms if a.element.symbol == "H"]
+    xyz = traj.xyz[0].copy()
+    xyz[hydrogens] = 0.0  # hydrogens added without coordinates
+    with pytest.raises(
+        ValueError,
+        match=rf"atoms {hydrogens[0]} \(.*\) and {hydrogens[1]} "
+        r"\(.*\) are at the same position .*more such pairs.*addCoords",
+    ):
+        tk.Molecule.from_topology(traj.topology, xyz)
+    xyz = traj.xyz[0].copy()
+    xyz[hydrogens[0]] = xyz[0] + 0.005  # 0.09 Angstrom from atom 0
+    with pytest.raises(ValueError, match=rf"atoms 0 .* and {hydrogens[0]} .* same position"):
+        tk.Molecule.from_topology(traj.topology, xyz)
+
+
 def test_broken_across_box_is_an_error():
     traj = load("peptide.pdb")
     moved = traj.xyz[0].copy()

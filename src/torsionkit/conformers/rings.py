@@ -117,7 +117,7 @@ def ring_starts(frame, molecule, count, seed, *, auto: bool = False) -> np.ndarr
         if auto:
             return empty
         raise
-    from rdkit import Chem
+    from rdkit import Chem, rdBase
     from rdkit.Chem import AllChem
 
     if auto and not flexible_rings(mol):
@@ -128,7 +128,8 @@ def ring_starts(frame, molecule, count, seed, *, auto: bool = False) -> np.ndarr
     params.randomSeed = int(seed.generate_state(1)[0] & 0x7FFFFFFF) or 1
     params.numThreads = 1
     mol.RemoveAllConformers()
-    ids = list(AllChem.EmbedMultipleConfs(mol, int(count), params))
+    with rdBase.BlockLogs():  # ETKDG's advice (e.g. "consider calling AddHs") is not the user's
+        ids = list(AllChem.EmbedMultipleConfs(mol, int(count), params))
     if not ids:
         return empty
     xyz = np.array([mol.GetConformer(i).GetPositions() for i in ids], dtype=np.float64)

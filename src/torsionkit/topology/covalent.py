@@ -21,11 +21,14 @@ import numpy as np
 __all__ = [
     "BOND_TOLERANCE",
     "BROKEN_BOND_FACTOR",
+    "COINCIDENT_DISTANCE",
     "COVALENT_RADII",
     "MIN_BOND_DISTANCE",
     "MULTIPLE_BOND_RATIO",
     "bonds_across_box",
+    "coincident_pairs",
     "infer_bonds",
+    "lone_hydrogen_bonds",
     "multiple_bonds",
     "radii_of",
 ]
@@ -49,6 +52,9 @@ COVALENT_RADII = {
 BOND_TOLERANCE = 0.045
 #: Closer than this, two atoms overlap (a modelling error), not bond, nm.
 MIN_BOND_DISTANCE = 0.04
+#: Closer than this, two atoms are at one position (hydrogens added without
+#: coordinates, a duplicated record): no structure has them, nm.
+COINCIDENT_DISTANCE = 0.01
 #: A bond longer than this many times its covalent length means a molecule
 #: split across a periodic box (or a broken file), not chemistry.
 BROKEN_BOND_FACTOR = 2.0
@@ -115,6 +121,65 @@ def infer_bonds(xyz, elements, candidates, isolated) -> np.ndarray:
         taken[a[n]] = taken[b[n]] = True
     bonds = np.stack([np.minimum(a, b), np.maximum(a, b)], axis=1)[keep]
     return bonds[np.lexsort((bonds[:, 1], bonds[:, 0]))].astype(np.int64)
+
+
+def lone_hydrogen_bonds(xyz, elements, bonds, isolated) -> np.ndarray:
+    """Bonds of hydrogens that have none: each to its nearest atom, if in covalent range.
+
+    A file's bonds can leave hydrogens out (RDKit's PDB writer lists CONECT
+    records for multiple bonds only); `infer_bonds` bonds only atoms that
+    have no bond at all, so it cannot give such a hydrogen its partner.
+
+    Parameters
+    ----------
+    xyz : ndarray, shape (n_atoms, 3), float64
+        Coordinates in nm.
+    elements : sequence of str
+    bonds : ndarray of int64, shape (n_bonds, 2)
+        The bonds known so far.
+    isolated : ndarray of bool, shape (n_atoms,)
+        Atoms never bonded by inference.
+
+    Returns
+    -------
+    ndarray of int64, shape (n_new, 2)
+        Rows (a, b) with a < b, sorted.
+    """
+    from scipy.spatial import cKDTree
+
+    radii = radii_of(elements)
+    bonded = np.zeros(len(elements), dtype=bool)
+    bonded[np.asarray(bonds, dtype=np.int64).ravel()] = True
+    usable = ~isolated & np.isfinite(radii)
+    lone = np.flatnonzero(usable & ~bonded & np.array([e == "H" for e in elements], dtype=bool))
+    partners = np.flatnonzero(usable)
+    if lone.size == 0 or partners.size < 2:
+        return np.zeros((0, 2), dtype=np.int64)
+    dist, nearest = cKDTree(xyz[partners]).query(xyz[lone], k=2)
+    rows = []
+    for h, d, k in zip(lone.tolist(), dist.tolist(), nearest.tolist(), strict=True):
+        # the nearest is the hydrogen itself unless another atom sits on it
+        n = 1 if partners[k[0]] == h else 0
+        b = int(partners[k[n]])
+        if MIN_BOND_DISTANCE <= d[n] <= radii[h] + radii[b] + BOND_TOLERANCE:
+            rows.append((min(h, b), max(h, b)))
+    out = np.array(sorted(set(rows)), dtype=np.int64).reshape(-1, 2)
+    return out
+
+
+def coincident_pairs(xyz) -> np.ndarray:
+    """Pairs of atoms closer than `COINCIDENT_DISTANCE`, rows (a, b) with a < b, sorted.
+
+    Parameters
+    ----------
+    xyz : ndarray, shape (n_atoms, 3), float64
+        Coordinates in nm.
+    """
+    from scipy.spatial import cKDTree
+
+    pairs = cKDTree(xyz).query_pairs(COINCIDENT_DISTANCE, output_type="ndarray")
+    pairs = np.sort(pairs.reshape(-1, 2).astype(np.int64), axis=1)
+    return pairs[np.lexsort((pairs[:, 1], pairs[:, 0]))]
 
 
 def bonds_across_box(xyz, elements, candidates, isolated, box, bonds) -> np.ndarray:

@@ -227,8 +227,10 @@ class Molecule:
         traj : mdtraj.Trajectory
         infer_bonds : {"missing", "all", "none"}
             "missing" (default): mdtraj's bonds, plus bonds inferred from
-            distances among the atoms mdtraj gave none; "all": only inferred
-            bonds; "none": only mdtraj's.
+            distances among the atoms mdtraj gave none, and each hydrogen
+            still without a bond bonded to its nearest atom in covalent range
+            (a file whose CONECT records list multiple bonds only); "all":
+            only inferred bonds; "none": only mdtraj's.
 
         Raises
         ------
@@ -236,7 +238,8 @@ class Molecule:
             If `traj` is not an mdtraj.Trajectory.
         ValueError
             If `infer_bonds` is unknown, the trajectory has no frames or no
-            atoms, or the molecule looks split across a periodic box in
+            atoms, two atoms of frame 0 are at one position (closer than
+            ``covalent.COINCIDENT_DISTANCE``), or the molecule looks split across a periodic box in
             frame 0: a bond far longer than its covalent length, or (when the
             trajectory has a box) two atoms left without their inferred bond
             that would be bonded through a periodic image.
@@ -282,6 +285,7 @@ class Molecule:
             raise InputError("topology has no atoms")
         if frame.shape[0] != n:
             raise InputError(f"xyz has {frame.shape[0]} atoms, the topology {n}")
+        _check_coincident(topology, frame)
         known = []
         orders = []
         if infer_bonds != "all":
@@ -302,6 +306,11 @@ class Molecule:
                     isolated[[a.index for a in residue.atoms]] = True
             elements = [a.element.symbol if a.element is not None else "" for a in topology.atoms]
             inferred = _covalent.infer_bonds(frame, elements, candidates, isolated)
+            if infer_bonds == "missing":
+                lone = _covalent.lone_hydrogen_bonds(
+                    frame, elements, np.concatenate([known_arr, inferred]), isolated
+                )
+                inferred = np.concatenate([inferred, lone])
             if box is not None:
                 _check_box_split(topology, frame, elements, candidates, isolated, box, inferred)
         all_bonds = np.concatenate([known_arr, inferred])
@@ -647,6 +656,21 @@ def _warn_unbonded(topology: md.Topology, frame: np.ndarray, bonds: np.ndarray) 
         + (f"; {len(lone) - 1} more such atoms" if len(lone) > 1 else ""),
         UnbondedAtomWarning,
         stacklevel=3,
+    )
+
+
+def _check_coincident(topology, frame) -> None:
+    """Raise if two atoms are at one position (``covalent.COINCIDENT_DISTANCE``)."""
+    pairs = _covalent.coincident_pairs(frame)
+    if pairs.size == 0:
+        return
+    a, b = (int(x) for x in pairs[0])
+    gap = float(np.linalg.norm(frame[a] - frame[b]))
+    more = f"; {len(pairs) - 1} more such pairs" if len(pairs) > 1 else ""
+    raise InputError(
+        f"atoms {describe_atom(topology, a)} and {describe_atom(topology, b)} are at the same "
+        f"position ({gap:.3g} nm apart{more}): no structure has that; were hydrogens added "
+        "without coordinates? (RDKit: Chem.AddHs(mol, addCoords=True))"
     )
 
 

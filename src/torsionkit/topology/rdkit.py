@@ -169,10 +169,10 @@ def from_rdkit(rdmol) -> tuple[md.Trajectory, Molecule]:
             "rdmol has no conformer, so no coordinates: embed one first, e.g. "
             "mol = Chem.AddHs(mol); AllChem.EmbedMolecule(mol, randomSeed=0)"
         )
-    flat = [c.GetId() for c in rdmol.GetConformers() if not c.Is3D()]
+    flat = [c.GetId() for c in rdmol.GetConformers() if not c.Is3D() or _drawn(rdmol, c)]
     if flat:
         raise InputError(
-            f"conformer {flat[0]} of rdmol is 2D (a drawing, no z coordinates): torsion moves "
+            f"conformer {flat[0]} is 2D (a drawing, no z coordinates): torsion moves "
             "need 3D coordinates; embed them first, e.g. AllChem.EmbedMolecule(mol, randomSeed=0)"
         )
     top, orders = _topology(Chem, rdmol)
@@ -193,6 +193,21 @@ def from_rdkit(rdmol) -> tuple[md.Trajectory, Molecule]:
         template=template.ToBinary(Chem.PropertyPickleOptions.AllProps),
     )
     return traj, molecule
+
+
+def _drawn(rdmol, conformer) -> bool:
+    """Whether a conformer marked 3D is a flat drawing: every z is 0 and some atom is tetrahedral.
+
+    A file's header can call a drawing 3D; a planar molecule placed in the
+    xy plane is not refused, as no sp3 atom with three or more neighbours
+    can lie flat in a real structure.
+    """
+    from rdkit import Chem
+
+    if np.any(conformer.GetPositions()[:, 2] != 0.0):
+        return False
+    sp3 = Chem.HybridizationType.SP3
+    return any(a.GetHybridization() == sp3 and a.GetDegree() >= 3 for a in rdmol.GetAtoms())
 
 
 def _from_topology(Chem, molecule: Molecule, xyz_angstrom: np.ndarray):
