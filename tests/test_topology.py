@@ -150,22 +150,33 @@ def test_monatomic_ions_are_not_bonded():
 
 
 def test_hydrogens_left_without_a_bond_are_bonded_to_their_nearest_atom():
-    # As a PDB with CONECT records for the heavy atoms only: every hydrogen is
-    # bondless beside bonded atoms, so only the lone-hydrogen rule can bond it.
+    # Protein residues whose hydrogens the templates did not bond (names
+    # mdtraj does not know): each is bondless beside bonded heavy atoms.
+    traj = load("dipeptide.pdb")
+    reference = tk.Molecule.from_trajectory(traj, infer_bonds="none")
+    top = traj.topology.copy()
+    for bond in list(top.bonds):
+        if "H" in (bond[0].element.symbol, bond[1].element.symbol):
+            top._bonds.remove(bond)
+    assert 0 < top.n_bonds < len(reference.bonds)
+    assert all(r.is_protein for r in top.residues if r.name == "ALA")
+    np.testing.assert_array_equal(tk.Molecule.from_topology(top, traj.xyz[0]).bonds,
+                                  reference.bonds)  # fmt: skip
+
+
+def test_a_ligand_bonded_in_part_gets_its_other_bonds_from_distances():
+    # As RDKit's PDB writer (flavor 2) gives it: CONECT records for a few
+    # bonds only, so atoms on both sides of a missing bond already have bonds.
     traj = load("ligands/ibuprofen.pdb")
     reference = tk.Molecule.from_trajectory(traj, infer_bonds="all")
     top = traj.topology.copy()
     for bond in list(top.bonds):
         top._bonds.remove(bond)
-    heavy = [(a, b) for a, b in reference.bonds.tolist() if "H" not in (
-        top.atom(a).element.symbol, top.atom(b).element.symbol)]  # fmt: skip
-    for a, b in heavy:
+    for a, b in reference.bonds[::8].tolist():
         top.add_bond(top.atom(a), top.atom(b))
-    mol = tk.Molecule.from_topology(top, traj.xyz[0])
-    assert len(heavy) < len(reference.bonds)
-    np.testing.assert_array_equal(mol.bonds, reference.bonds)
-    assert np.array_equal(tk.Molecule.from_topology(top, traj.xyz[0], infer_bonds="none").bonds,
-                          np.array(sorted(heavy)))  # fmt: skip
+    assert 0 < top.n_bonds < len(reference.bonds)
+    np.testing.assert_array_equal(tk.Molecule.from_topology(top, traj.xyz[0]).bonds,
+                                  reference.bonds)  # fmt: skip
 
 
 def test_atoms_at_one_position_are_refused():

@@ -42,8 +42,9 @@ def add_input_options(parser: argparse.ArgumentParser, *, infer_bonds: bool = Fa
             "--infer-bonds",
             choices=("missing", "all", "none"),
             default="missing",
-            help="bonds from distances (covalent radii): for atoms mdtraj gave none, for all "
-            "atoms, or never",
+            help="bonds from distances (covalent radii): for atoms mdtraj gave none (and all "
+            "atoms of a ligand whose CONECT records list some bonds only), for all atoms, or "
+            "never",
         )
 
 

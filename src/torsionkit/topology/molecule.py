@@ -227,9 +227,11 @@ class Molecule:
         traj : mdtraj.Trajectory
         infer_bonds : {"missing", "all", "none"}
             "missing" (default): mdtraj's bonds, plus bonds inferred from
-            distances among the atoms mdtraj gave none, and each hydrogen
-            still without a bond bonded to its nearest atom in covalent range
-            (a file whose CONECT records list multiple bonds only); "all":
+            distances among the atoms mdtraj gave none and among all atoms of
+            a ligand residue (not protein, nucleic or water) that mdtraj
+            bonded in part (CONECT records for some bonds only, as RDKit's
+            PDB writer gives multiple bonds); then each hydrogen still without
+            a bond is bonded to its nearest atom in covalent range. "all":
             only inferred bonds; "none": only mdtraj's.
 
         Raises
@@ -305,6 +307,10 @@ class Molecule:
                 if residue.n_atoms == 1:
                     isolated[[a.index for a in residue.atoms]] = True
             elements = [a.element.symbol if a.element is not None else "" for a in topology.atoms]
+            if infer_bonds == "missing":
+                # A ligand whose CONECT records list some bonds only (RDKit's
+                # PDB writer lists multiple bonds): its bonds from distances too.
+                candidates |= _partly_bonded(topology, candidates)
             inferred = _covalent.infer_bonds(frame, elements, candidates, isolated)
             if infer_bonds == "missing":
                 lone = _covalent.lone_hydrogen_bonds(
@@ -657,6 +663,23 @@ def _warn_unbonded(topology: md.Topology, frame: np.ndarray, bonds: np.ndarray) 
         UnbondedAtomWarning,
         stacklevel=3,
     )
+
+
+def _partly_bonded(topology, bondless) -> np.ndarray:
+    """The atoms of ligand residues (not protein, nucleic or water) with some atoms bondless.
+
+    `bondless` (bool (n_atoms,)) marks the atoms mdtraj gave no bond. A
+    residue in which some atoms have bonds and others none has an
+    incomplete bond list; its atoms may all take inferred bonds.
+    """
+    mask = np.zeros(topology.n_atoms, dtype=bool)
+    for residue in topology.residues:
+        if residue.n_atoms < 2 or residue.is_protein or residue.is_nucleic or residue.is_water:
+            continue
+        atoms = [a.index for a in residue.atoms]
+        if 0 < int(bondless[atoms].sum()) < len(atoms):
+            mask[atoms] = True
+    return mask
 
 
 def _check_coincident(topology, frame) -> None:
