@@ -304,3 +304,38 @@ def test_molecule_and_chain_errors_are_one_line(tmp_path, data_dir, argv, messag
     code, _, err = run_cli(*argv, cwd=tmp_path)
     assert code == 2 and message in one_error_line(err)
     assert not list(tmp_path.iterdir())
+
+
+def _single_record_inputs(folder):
+    """A drawing whose header says 3D, and boronic acid (no MMFF94 types), one SDF each."""
+    from rdkit.Chem import AllChem
+
+    folder.mkdir()
+    drawing = Chem.AddHs(Chem.MolFromSmiles("CCCCO"))
+    AllChem.Compute2DCoords(drawing)
+    drawing.GetConformer().Set3D(True)
+    Chem.MolToMolFile(drawing, str(folder / "drawing.sdf"))
+    boronic = Chem.AddHs(Chem.MolFromSmiles("CCB(O)O"))
+    AllChem.EmbedMolecule(boronic, randomSeed=1)
+    Chem.MolToMolFile(boronic, str(folder / "boronic.sdf"))
+    return folder
+
+
+@pytest.mark.parametrize(
+    ("argv", "message"),
+    [
+        (["conformers", "IN/drawing.sdf", "-o", "c.sdf"], "IN/drawing.sdf: conformer 0 is 2D"),
+        (["sample", "IN/drawing.sdf", "-o", "s.sdf", "--steps", "100"],
+         "IN/drawing.sdf: conformer 0 is 2D"),
+        (["conformers", "IN/boronic.sdf", "-o", "c.sdf"], "--forcefield steric on the command"),
+        (["sample", "DIP", "-o", "s.xtc", "--forcefield", "mmff94", "--steps", "100"],
+         "--forcefield mmff94 needs the bond orders and charges of a molecule file"),
+    ],
+)  # fmt: skip
+def test_single_molecule_errors_name_the_file_and_the_option(tmp_path, data_dir, argv, message):
+    inputs = _single_record_inputs(tmp_path.parent / f"{tmp_path.name}_inputs")
+    argv = [str(data_dir / "dipeptide.pdb") if a == "DIP" else a.replace("IN", str(inputs))
+            for a in argv]  # fmt: skip
+    code, _, err = run_cli(*argv, cwd=tmp_path)
+    assert code == 2 and message.replace("IN", str(inputs)) in one_error_line(err)
+    assert not list(tmp_path.iterdir())

@@ -21,6 +21,7 @@ __all__ = [
     "load_structure",
     "load_trajectory",
     "make_forcefield",
+    "molecule_of",
     "parse_quartet",
     "several_molecules",
     "write_structures",
@@ -75,13 +76,29 @@ def make_forcefield(name: str | None, frame, molecule):
     """The ForceField that ``--forcefield NAME`` asks for (None: the input's default)."""
     from torsionkit.forcefield import ForceField
 
+    chemistry = getattr(molecule, "chemistry", None)
     if name is None:
-        name = "mmff94" if getattr(molecule, "chemistry", None) is not None else "steric"
+        name = "mmff94" if chemistry is not None else "steric"
+    if name in ("mmff94", "mmff94s") and chemistry is None:
+        raise CommandError(
+            f"--forcefield {name} needs the bond orders and charges of a molecule file: "
+            "give an .sdf, .mol or .mol2 input (or use --forcefield steric or amber14)"
+        )
     if name == "amber14":
         return ForceField.from_openmm_xml(frame.topology, "amber14-all.xml")
     if name in ("mmff94", "mmff94s"):
         return ForceField.mmff94(molecule, variant="MMFF94" if name == "mmff94" else "MMFF94s")
     return ForceField.steric(molecule)
+
+
+def molecule_of(rdmol, where: str):
+    """``torsionkit.from_rdkit(rdmol)``, its input errors prefixed with `where` (the file)."""
+    from torsionkit import from_rdkit
+
+    try:
+        return from_rdkit(rdmol)
+    except InputError as exc:
+        raise InputError(f"{where}: {exc}") from None
 
 
 def is_molecule_file(path) -> bool:
@@ -131,7 +148,8 @@ def load_structure(path: str, top=None, frame: int | None = 0, record=None):
         if next(records, None) is not None:
             # the commands run a file of many molecules as a batch before reading it
             raise CommandError(f"{path} holds several molecules; this command takes one")
-    traj, molecule = from_rdkit(first)
+    # A batch task's errors are named by the batch (its input and record).
+    traj, molecule = from_rdkit(first) if record is not None else molecule_of(first, path)
     if frame is None:
         return traj, molecule
     if frame < 0 or frame >= traj.n_frames:

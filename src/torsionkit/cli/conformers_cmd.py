@@ -12,6 +12,7 @@ from torsionkit.cli._common import (
     add_forcefield_option,
     load_frame,
     make_forcefield,
+    molecule_of,
     several_molecules,
 )
 
@@ -129,7 +130,6 @@ def _check_options(args) -> None:
 
 def _molecules(args):
     """(frame, molecule or None) for each molecule of the input."""
-    from torsionkit import from_rdkit
     from torsionkit.cli import CommandError
     from torsionkit.io.molfiles import MOLECULE_EXTS, read_molecules
 
@@ -137,7 +137,7 @@ def _molecules(args):
         yield load_frame(args.input, args.top, args.frame), None
         return
     for rdmol in read_molecules(args.input):
-        traj, molecule = from_rdkit(rdmol)
+        traj, molecule = molecule_of(rdmol, args.input)
         if args.frame >= traj.n_frames:
             raise CommandError(
                 f"{args.input}: a record has {traj.n_frames} conformer(s): there is no "

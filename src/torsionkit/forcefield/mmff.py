@@ -236,7 +236,8 @@ def _raise_untyped(mol, variant: str):
         raise InputError(
             f"{variant} cannot type atom{'s' if len(atoms) > 1 else ''} {shown}{more}: "
             "MMFF has no parameters for this element or environment (boron, most metals); "
-            "use another force field (e.g. tk.ForceField.steric)"
+            "use another force field (the steric model: ForceField.steric, or "
+            "--forcefield steric on the command line)"
         )
     raise InputError(f"{variant} cannot type this molecule (RDKit's MMFF atom typing failed)")
 
