@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+import gzip
+from pathlib import Path
+
 import numpy as np
 import pytest
 
@@ -307,7 +310,7 @@ def test_molecule_and_chain_errors_are_one_line(tmp_path, data_dir, argv, messag
 
 
 def _single_record_inputs(folder):
-    """A drawing whose header says 3D, and boronic acid (no MMFF94 types), one SDF each."""
+    """A drawing whose header says 3D, boronic acid (no MMFF94 types), a gzipped SDF."""
     from rdkit.Chem import AllChem
 
     folder.mkdir()
@@ -318,6 +321,7 @@ def _single_record_inputs(folder):
     boronic = Chem.AddHs(Chem.MolFromSmiles("CCB(O)O"))
     AllChem.EmbedMolecule(boronic, randomSeed=1)
     Chem.MolToMolFile(boronic, str(folder / "boronic.sdf"))
+    (folder / "packed.sdf.gz").write_bytes(gzip.compress(Path(IBUPROFEN).read_bytes()))
     return folder
 
 
@@ -330,6 +334,11 @@ def _single_record_inputs(folder):
         (["conformers", "IN/boronic.sdf", "-o", "c.sdf"], "--forcefield steric on the command"),
         (["sample", "DIP", "-o", "s.xtc", "--forcefield", "mmff94", "--steps", "100"],
          "--forcefield mmff94 needs the bond orders and charges of a molecule file"),
+        (["conformers", IBUPROFEN, "-o", "c.mol"], "mdtraj cannot write format '.mol'; it writes"),
+        (["sample", IBUPROFEN, "-o", "c.mol", "--steps", "100"],
+         "; and .sdf (molecules, through RDKit)"),
+        (["conformers", "IN/packed.sdf.gz", "-o", "c.sdf"],
+         "molecule files are read uncompressed (through RDKit); decompress it first"),
     ],
 )  # fmt: skip
 def test_single_molecule_errors_name_the_file_and_the_option(tmp_path, data_dir, argv, message):
@@ -339,3 +348,13 @@ def test_single_molecule_errors_name_the_file_and_the_option(tmp_path, data_dir,
     code, _, err = run_cli(*argv, cwd=tmp_path)
     assert code == 2 and message.replace("IN", str(inputs)) in one_error_line(err)
     assert not list(tmp_path.iterdir())
+
+
+def test_one_conformer_is_one(tmp_path, capsys):
+    out = tmp_path / "c.sdf"
+    caffeine = str(DATA / "ligands" / "caffeine.sdf")
+    assert main(["conformers", caffeine, "-o", str(out), "-n", "3", "--no-progress"]) == 0
+    lines = capsys.readouterr().out.splitlines()
+    assert len(_records(out)) == 1  # its rotors are methyls: one conformer
+    assert lines[0].startswith("1 conformer from ") and ", energy " in lines[0]
+    assert lines[-1] == f"wrote 1 conformer to {out}"

@@ -296,14 +296,9 @@ def _plan(args, spec: BatchSpec, units: list):
         option = _option(dest)
         finals[dest] = _pattern_names(option, pattern, units, spec.kept_fields)
         if kind == "trajectory":
-            if Path(finals[dest][0]).suffix.lower() == ".sdf":
-                from torsionkit.io.molfiles import require_rdkit
+            from torsionkit.cli._common import check_structure_output
 
-                require_rdkit(f"writing {finals[dest][0]!r}")
-            else:
-                from torsionkit.io.stream import check_output_format
-
-                check_output_format(finals[dest][0], option)
+            check_structure_output(finals[dest][0], option)
     # No two outputs of one input on one file (-o and --log with one pattern).
     for i in range(len(units)):
         seen: dict = {}

@@ -16,6 +16,7 @@ __all__ = [
     "add_forcefield_option",
     "add_input_options",
     "add_stream_options",
+    "check_structure_output",
     "is_molecule_file",
     "load_frame",
     "load_structure",
@@ -89,6 +90,27 @@ def make_forcefield(name: str | None, frame, molecule):
     if name in ("mmff94", "mmff94s"):
         return ForceField.mmff94(molecule, variant="MMFF94" if name == "mmff94" else "MMFF94s")
     return ForceField.steric(molecule)
+
+
+def check_structure_output(path: str, name: str, *, sdf: bool = True, **rules) -> bool:
+    """Whether `path` is written as an SD file; checks that it can be written, before the work.
+
+    With `sdf` (the input is a molecule) a ``.sdf`` path is written through
+    RDKit, which must be installed; any other path follows the rules of
+    :func:`torsionkit.io.check_output_format` (`rules`: ``n_frames``,
+    ``has_box``), its message naming ``.sdf`` too.
+    """
+    from pathlib import Path
+
+    from torsionkit.io import check_output_format
+    from torsionkit.io.molfiles import require_rdkit
+
+    if sdf and Path(path).suffix.lower() == ".sdf":
+        require_rdkit(f"writing {path!r}")
+        return True
+    also = ".sdf (molecules, through RDKit)" if sdf else ""
+    check_output_format(path, name, also=also, **rules)
+    return False
 
 
 def molecule_of(rdmol, where: str):

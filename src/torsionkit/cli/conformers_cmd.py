@@ -10,6 +10,7 @@ from pathlib import Path
 from torsionkit.cli._batch import BatchSpec, add_batch_options, is_batch
 from torsionkit.cli._common import (
     add_forcefield_option,
+    check_structure_output,
     load_frame,
     make_forcefield,
     molecule_of,
@@ -151,18 +152,13 @@ def run(args) -> int:
     from torsionkit.cli import CommandError
     from torsionkit.conformers import check_molecule_size
     from torsionkit.conformers.result import write_sdf
-    from torsionkit.io import atomic_output, check_output_format, check_outputs, write_trajectory
-    from torsionkit.io.molfiles import require_rdkit
+    from torsionkit.io import atomic_output, check_outputs, write_trajectory
 
     batch = isinstance(args.input, list) and is_batch(args)  # one plain input: a path again
     if batch or several_molecules(args.input):
         return run_batch(args, args.input if batch else [args.input])
     _check_options(args)
-    to_sdf = Path(args.output).suffix.lower() == ".sdf"
-    if not to_sdf:
-        check_output_format(args.output, "output")
-    else:
-        require_rdkit(f"writing {args.output!r}")
+    to_sdf = check_structure_output(args.output, "output")
     check_outputs(inputs={"IN": args.input, "--top": args.top}, outputs={"-o": args.output})
     results = []
     for frame, molecule in _molecules(args):
@@ -196,7 +192,7 @@ def run(args) -> int:
     for n, res in enumerate(results):
         where = f"molecule {n + 1}: " if len(results) > 1 else ""
         print(f"{where}{_summary(res)}", file=sys.stdout)
-    print(f"wrote {sum(len(r) for r in results)} conformers to {args.output}", file=sys.stdout)
+    print(f"wrote {_conformers(sum(len(r) for r in results))} to {args.output}", file=sys.stdout)
     return 0
 
 
@@ -312,14 +308,20 @@ def run_batch(args, inputs: list[str]) -> int:
     return EXIT_OK if summary.ok else EXIT_SOME_FAILED
 
 
+def _conformers(n: int) -> str:
+    return f"{n} conformer{'' if n == 1 else 's'}"
+
+
 def _summary(result) -> str:
     """One line on a molecule's conformers: how many, of how many candidates, their energies."""
     head = (
-        f"{len(result)} conformers from {result.info['n_candidates']} candidates "
+        f"{_conformers(len(result))} from {result.info['n_candidates']} candidates "
         f"({result.info['n_torsions']} torsions)"
     )
     if not len(result):
         return head
+    if len(result) == 1:
+        return f"{head}, energy {result.energies[0]:.2f} kJ/mol"
     return (
         f"{head}, lowest energy {result.energies[0]:.2f} kJ/mol, the others up to "
         f"{result.relative_energies[-1]:.2f} kJ/mol above it"

@@ -6,7 +6,7 @@ import argparse
 
 from torsionkit.cli import CommandError
 from torsionkit.cli._batch import BatchSpec, add_batch_options, is_batch, run_batch
-from torsionkit.cli._common import add_stream_options
+from torsionkit.cli._common import add_stream_options, check_structure_output
 
 __all__ = ["register"]
 
@@ -68,11 +68,10 @@ def run(args) -> int:
         return run_batch(args, single=run)
     import torsionkit as tk
     from torsionkit.cli._molecules import molecule_input, molecule_prep
-    from torsionkit.io import check_output_format, check_outputs
+    from torsionkit.io import check_outputs
 
     molecule = molecule_input(args)
-    if molecule is None or not args.output.lower().endswith(".sdf"):
-        check_output_format(args.output, "-o")
+    check_structure_output(args.output, "-o", sdf=molecule is not None)
     check_outputs(
         inputs={"IN": args.inputs, "--top": args.top, "--reference": args.reference},
         outputs={"-o": args.output},

@@ -10,6 +10,7 @@ from torsionkit.cli._batch import BatchSpec, add_batch_options, is_batch, run_ba
 from torsionkit.cli._common import (
     add_forcefield_option,
     add_input_options,
+    check_structure_output,
     load_structure,
     make_forcefield,
     write_structures,
@@ -137,20 +138,14 @@ def run(args) -> int:
         return run_batch(args, single=run)
     from torsionkit import Molecule
     from torsionkit.cli import CommandError
-    from torsionkit.io import check_output_format, check_outputs
+    from torsionkit.io import check_outputs
     from torsionkit.sampling import BackboneShear, MonteCarlo, ReplicaExchange, SingleTorsion
 
     restarts = [_chain_path(args.restart, i) for i in range(args.chains)]
     if args.restart is not None and not any(Path(r).exists() for r in restarts):
         raise CommandError(f"restart file {args.restart!r} does not exist")
-    to_sdf = Path(args.output).suffix.lower() == ".sdf"
-    if to_sdf:
-        from torsionkit.io.molfiles import require_rdkit
-
-        require_rdkit(f"writing {args.output!r}")
-    else:
-        # Sampled frames have no periodic cell: the rules of the one writer, before the work.
-        check_output_format(args.output, "-o", has_box=False)
+    # Sampled frames have no periodic cell: the rules of the one writer, before the work.
+    to_sdf = check_structure_output(args.output, "-o", has_box=False)
     checkpoint = args.checkpoint
     if checkpoint is not None and not checkpoint.endswith(".npz"):
         checkpoint += ".npz"  # what save_checkpoint writes

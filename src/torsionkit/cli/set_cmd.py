@@ -8,6 +8,7 @@ from torsionkit.cli import CommandError
 from torsionkit.cli._batch import BatchSpec, add_batch_options, is_batch, run_batch
 from torsionkit.cli._common import (
     add_input_options,
+    check_structure_output,
     load_structure,
     parse_quartet,
     write_structures,
@@ -62,7 +63,7 @@ def run(args) -> int:
     import numpy as np
 
     import torsionkit as tk
-    from torsionkit.io import check_output_format, check_outputs
+    from torsionkit.io import check_outputs
 
     quartets = [parse_quartet(text) for text in args.torsion]
     if len(args.angle) != len(quartets):
@@ -74,13 +75,11 @@ def run(args) -> int:
         raise CommandError(f"--angle must be finite, got {args.angle}")
     if is_batch(args):
         return run_batch(args, single=run)
-    to_sdf = args.output.lower().endswith(".sdf")
-    if not to_sdf:
-        check_output_format(args.output, "-o")
+    to_sdf = check_structure_output(args.output, "-o")
     check_outputs(inputs={"IN": args.input, "--top": args.top}, outputs={"-o": args.output})
     traj, mol = load_structure(args.input, args.top, frame=None, record=args.record)
     if not to_sdf:
-        check_output_format(
+        check_structure_output(
             args.output, "-o", n_frames=traj.n_frames, has_box=traj.unitcell_vectors is not None
         )
     if mol is None:

@@ -108,6 +108,11 @@ def check_input_format(path: str | os.PathLike, name: str = "input") -> str:
             f"{name} {path!r} is a topology without coordinates: give it as the topology "
             "(--top, top=) of a trajectory"
         )
+    if ext in (".sdf.gz", ".mol.gz", ".mol2.gz"):
+        raise InputError(
+            f"{name} {path!r}: molecule files are read uncompressed (through RDKit); "
+            "decompress it first (gunzip)"
+        )
     if ext not in compat.loader_extensions():
         known = " ".join(sorted(compat.loader_extensions()))
         raise InputError(
@@ -149,6 +154,7 @@ def check_output_format(
     *,
     n_frames: int | None = None,
     has_box: bool | None = None,
+    also: str = "",
 ) -> str:
     """Check that a trajectory can be written to `path`; returns the extension.
 
@@ -163,6 +169,9 @@ def check_output_format(
     has_box : bool, optional
         Whether the frames have a periodic cell, when known: LAMMPS and
         DESMOND files need one.
+    also : str
+        Other outputs the caller writes, added to the message on an unknown
+        format (the command line's ".sdf (through RDKit)").
 
     Raises
     ------
@@ -176,7 +185,7 @@ def check_output_format(
     if ext not in writable_extensions():
         raise InputError(
             f"{name} {path!r}: mdtraj cannot write format {ext or '(no extension)'!r}; "
-            f"it writes {' '.join(writable_extensions())}"
+            f"it writes {' '.join(writable_extensions())}" + (f"; and {also}" if also else "")
         )
     if ext in _OPTIONAL:
         module, what = _OPTIONAL[ext]
