@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import warnings
+
 import numpy as np
 import pytest
 
@@ -175,3 +177,15 @@ def test_ring_starts_find_the_ring_conformations_torsions_cannot():
     fixed = tk.conformers(traj[0], n=30, molecule=mol, forcefield=ff, seed=0, ring_starts=0)
     assert rings.info["n_ring_starts"] == 2
     assert lowest(rings) < lowest(fixed) - 5.0  # kcal/mol
+
+
+def test_a_salt_is_searched_with_a_warning_that_names_its_fragments():
+    salt = _embedded("CCC[NH3+].[Cl-]")
+    traj, molecule = tk.from_rdkit(salt)
+    with pytest.warns(UserWarning, match=r"is 2 fragments .*FragmentParent"):
+        tk.conformers(traj, n=2, molecule=molecule, forcefield=tk.ForceField.steric(molecule))
+    parent = _embedded("CCC[NH3+]")
+    traj, molecule = tk.from_rdkit(parent)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        tk.conformers(traj, n=2, molecule=molecule, forcefield=tk.ForceField.steric(molecule))

@@ -225,6 +225,7 @@ def conformers(
             raise InputError(f"energy_window must not be negative (kJ/mol), got {energy_window}")
     root = as_seed_sequence(seed)
     molecule, forcefield = model_of(frame, molecule, forcefield)
+    _warn_fragments(molecule)
     start_xyz = _starts(frame, starts)
     n_ring = _ring_count(ring_starts)
     etkdg = ring_starts_of(frame, molecule, n_ring, root.spawn(1)[0], auto=ring_starts == "auto")
@@ -408,6 +409,24 @@ def _starts(frame, starts) -> np.ndarray:
         ensure_finite(starts.xyz, "starts.xyz")
         xyz.append(starts.xyz.astype(np.float64))
     return np.ascontiguousarray(np.concatenate(xyz))
+
+
+def _warn_fragments(molecule) -> None:
+    """Warn if the molecule is several fragments: no torsion moves one against another."""
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+
+    n = molecule.n_atoms
+    bonds = molecule.bonds
+    graph = coo_matrix((np.ones(len(bonds)), (bonds[:, 0], bonds[:, 1])), shape=(n, n))
+    count = connected_components(graph, directed=False)[0]
+    if count > 1:
+        warnings.warn(
+            f"the molecule is {count} fragments (a salt, a counterion?): no torsion moves one "
+            "fragment against another, so their contacts stay as in the input and count in "
+            "every energy; strip counterions first (RDKit: rdMolStandardize.FragmentParent)",
+            stacklevel=3,
+        )
 
 
 def _ring_count(ring_starts) -> int:
