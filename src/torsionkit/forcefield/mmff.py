@@ -6,7 +6,9 @@ numpy arrays (:class:`MMFFParameters`) for torsionkit's own kernels. Three
 terms change under a rigid turn of one side of a bond, and only those are
 kept; bond stretching, angle bending, stretch-bend and out-of-plane bending
 are constant under every torsion move and left out (as for the other force
-fields), so MMFF energies here are relative, for comparing conformers.
+fields), so MMFF energies here are relative, for comparing conformers of one
+start structure (structures with other bond lengths and angles, such as
+another ETKDG embedding, differ in those terms too).
 
 The terms, in MMFF's own units (Angstrom, kcal/mol, e), with R the distance:
 
