@@ -188,6 +188,25 @@ def test_prep_of_an_sdf_strips_hydrogens_and_keeps_bond_orders(tmp_path, capsys)
     np.testing.assert_allclose(heavy.GetConformer().GetPositions(), heavy_xyz, atol=1e-4)
 
 
+def test_a_pattern_names_each_record_by_its_title(tmp_path, library, capsys):
+    out = tmp_path / "p_{title}.pdb"
+    argv = ["prep", str(library), "--select", "not element H", "-o", str(out), "--no-progress"]
+    assert main(argv) == 1  # record 2 cannot be read
+    # the titles of records 1 and 3 (data/cdk2.sdf)
+    assert sorted(p.name for p in tmp_path.glob("p_*")) == ["p_ZINC03814457.pdb",
+                                                            "p_ZINC03814460.pdb"]  # fmt: skip
+
+
+def test_titles_are_made_safe_for_file_names():
+    from torsionkit.batch.patterns import output_names
+
+    names = output_names("o/{title}.sdf", ["a.sdf"] * 3, records=[1, 2, 3],
+                         titles=["imatinib mesylate", "../x/y", None])  # fmt: skip
+    assert names == ["o/imatinib_mesylate.sdf", "o/_x_y.sdf", "o/a.sdf"]
+    with pytest.raises(ValueError, match=r"names o/a\.sdf for both"):
+        output_names("o/{title}.sdf", ["a.sdf"] * 2, records=[1, 2], titles=["", None])
+
+
 def test_prep_of_many_records_writes_one_file_each(tmp_path, library, capsys):
     out = tmp_path / "p_{record}.pdb"
     assert (

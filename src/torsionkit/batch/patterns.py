@@ -16,9 +16,12 @@ from torsionkit.errors import InputError
 __all__ = ["PATTERN_FIELDS", "output_names", "pattern_fields"]
 
 #: Fields of an output pattern: the input's stem and name, its index in the
-#: batch (from 0), and the record's number in its file (from 1; 1 for a
-#: file that is not a molecule file).
-PATTERN_FIELDS = ("stem", "name", "index", "record")
+#: batch (from 0), the record's number in its file (from 1; 1 for a file
+#: that is not a molecule file) and its title (the stem for such a file).
+PATTERN_FIELDS = ("stem", "name", "index", "record", "title")
+
+# A title in a file name keeps these characters; others become "_".
+_NAME_CHARS = frozenset(string.ascii_letters + string.digits + "._+-")
 
 
 def pattern_fields(pattern, name: str = "output") -> set[str]:
@@ -42,6 +45,7 @@ def output_names(
     name: str = "output",
     *,
     records: list | None = None,
+    titles: list | None = None,
     labels: list | None = None,
     kept: tuple = (),
 ) -> list[str]:
@@ -57,6 +61,9 @@ def output_names(
         The option or argument named in messages.
     records : list of (int or None), optional
         Each input's record number in its file (``{record}``); None is 1.
+    titles : list of (str or None), optional
+        Each input's record title (``{title}``, characters other than
+        letters, digits and ``._+-`` as ``_``); None or empty: the stem.
     labels : list of str, optional
         How messages name each input (default its path).
     kept : tuple of str
@@ -74,9 +81,10 @@ def output_names(
     if unknown:
         raise InputError(
             f"{name} {pattern!r}: unknown field {{{unknown[0]}}}; use {{stem}}, {{name}}, "
-            "{index} or {record}"
+            "{index}, {record} or {title}"
         )
     records = [None] * len(inputs) if records is None else records
+    titles = [None] * len(inputs) if titles is None else titles
     if len(inputs) > 1 and not fields & set(PATTERN_FIELDS):
         field = "index" if records[0] is not None else "stem"
         raise InputError(
@@ -85,12 +93,14 @@ def output_names(
         )
     labels = [os.fspath(p) for p in inputs] if labels is None else labels
     names, seen = [], {}
-    for i, (path, record, label) in enumerate(zip(inputs, records, labels, strict=True)):
+    rows = zip(inputs, records, titles, labels, strict=True)
+    for i, (path, record, title, label) in enumerate(rows):
         out = pattern.format(
             stem=Path(path).stem,
             name=Path(path).name,
             index=i,
             record=1 if record is None else record,
+            title=_file_safe(title) or Path(path).stem,
             **{k: "{" + k + "}" for k in kept},
         )
         if out in seen:
@@ -101,3 +111,9 @@ def output_names(
         seen[out] = label
         names.append(out)
     return names
+
+
+def _file_safe(title: str | None) -> str:
+    """`title` for a file name: unsafe characters as "_", no leading dot; "" for None."""
+    safe = "".join(c if c in _NAME_CHARS else "_" for c in (title or "").strip())
+    return safe.lstrip(".")

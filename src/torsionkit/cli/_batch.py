@@ -12,7 +12,7 @@ fails, by its number and title, without stopping the others). Outputs:
 
 - per input (``sample -o``, ``prep -o``, ``scan -o/--csv/--json/--plot``,
   ``set -o``): the option is a pattern, ``-o 'out/{stem}.dcd'`` (fields
-  ``{stem}``, ``{name}``, ``{index}``, ``{record}``), needed when there is more
+  ``{stem}``, ``{name}``, ``{index}``, ``{record}``, ``{title}``), needed when there is more
   than one input;
 - combined (``dihedrals -o``): one table in input order, with a ``file``
   column; with a pattern, one table per input instead.
@@ -95,8 +95,9 @@ def add_batch_options(parser: argparse.ArgumentParser, spec: BatchSpec) -> None:
     group = parser.add_argument_group(
         "many inputs (one task per file; see docs/scaling.md)",
         "An SDF of several molecules is many inputs, one per record. Outputs per\n"
-        "input are patterns: -o 'out/{stem}.xtc' ({stem}, {name}, {index} from 0\n"
-        "over all inputs, {record} from 1 in its file). A rerun of an interrupted\n"
+        "input are patterns: -o 'out/{stem}.xtc' ({stem}, {name} with its suffix,\n"
+        "{index} from 0 over all inputs, {record} from 1 in its file, {title} the\n"
+        "record's title). A rerun of an interrupted\n"
         "batch continues it. Exit status 1 when some inputs failed (listed on\n"
         "stderr and in --failures).",
     )
@@ -217,6 +218,7 @@ def _pattern_names(option: str, pattern: str, units: list, kept: tuple = ()) -> 
         [p for p, _ in units],
         option,
         records=[None if r is None else r.index for _, r in units],
+        titles=[None if r is None else r.title for _, r in units],
         labels=[p if r is None else r.label(p) for p, r in units],
         kept=tuple(kept),
     )
