@@ -173,6 +173,22 @@ def test_from_rdkit_errors():
         tk.from_rdkit(Chem.Mol())
 
 
+def test_from_rdkit_refuses_atoms_at_one_position():
+    # Hydrogens added after the embedding without addCoords: all at the origin.
+    mol = Chem.MolFromSmiles("CCO")
+    AllChem.EmbedMolecule(mol, randomSeed=1)
+    with_h = Chem.AddHs(mol)
+    hydrogens = [a.GetIdx() for a in with_h.GetAtoms() if a.GetAtomicNum() == 1]
+    with pytest.raises(
+        InputError,
+        match=rf"atoms {hydrogens[0]} \(.*\) and {hydrogens[1]} "
+        r"\(.*\) of conformer 0 are at the same position .*more such pairs"
+        r".*addCoords=True",
+    ):
+        tk.from_rdkit(with_h)
+    assert tk.from_rdkit(Chem.AddHs(mol, addCoords=True))[0].n_atoms == with_h.GetNumAtoms()
+
+
 def test_from_rdkit_refuses_a_drawing_marked_3d_not_a_flat_molecule():
     drawing = Chem.AddHs(Chem.MolFromSmiles("CCCCO"))
     AllChem.Compute2DCoords(drawing)

@@ -179,23 +179,6 @@ def test_a_ligand_bonded_in_part_gets_its_other_bonds_from_distances():
                                   reference.bonds)  # fmt: skip
 
 
-def test_atoms_at_one_position_are_refused():
-    traj = load("ligands/ibuprofen.pdb")
-    hydrogens = [a.index for a in traj.topology.atoms if a.element.symbol == "H"]
-    xyz = traj.xyz[0].copy()
-    xyz[hydrogens] = 0.0  # hydrogens added without coordinates
-    with pytest.raises(
-        ValueError,
-        match=rf"atoms {hydrogens[0]} \(.*\) and {hydrogens[1]} "
-        r"\(.*\) are at the same position .*more such pairs.*addCoords",
-    ):
-        tk.Molecule.from_topology(traj.topology, xyz)
-    xyz = traj.xyz[0].copy()
-    xyz[hydrogens[0]] = xyz[0] + 0.005  # 0.09 Angstrom from atom 0
-    with pytest.raises(ValueError, match=rf"atoms 0 .* and {hydrogens[0]} .* same position"):
-        tk.Molecule.from_topology(traj.topology, xyz)
-
-
 def test_broken_across_box_is_an_error():
     traj = load("peptide.pdb")
     moved = traj.xyz[0].copy()

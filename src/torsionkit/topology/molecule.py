@@ -240,8 +240,7 @@ class Molecule:
             If `traj` is not an mdtraj.Trajectory.
         ValueError
             If `infer_bonds` is unknown, the trajectory has no frames or no
-            atoms, two atoms of frame 0 are at one position (closer than
-            ``covalent.COINCIDENT_DISTANCE``), or the molecule looks split across a periodic box in
+            atoms, or the molecule looks split across a periodic box in
             frame 0: a bond far longer than its covalent length, or (when the
             trajectory has a box) two atoms left without their inferred bond
             that would be bonded through a periodic image.
@@ -287,7 +286,6 @@ class Molecule:
             raise InputError("topology has no atoms")
         if frame.shape[0] != n:
             raise InputError(f"xyz has {frame.shape[0]} atoms, the topology {n}")
-        _check_coincident(topology, frame)
         known = []
         orders = []
         if infer_bonds != "all":
@@ -680,21 +678,6 @@ def _partly_bonded(topology, bondless) -> np.ndarray:
         if 0 < int(bondless[atoms].sum()) < len(atoms):
             mask[atoms] = True
     return mask
-
-
-def _check_coincident(topology, frame) -> None:
-    """Raise if two atoms are at one position (``covalent.COINCIDENT_DISTANCE``)."""
-    pairs = _covalent.coincident_pairs(frame)
-    if pairs.size == 0:
-        return
-    a, b = (int(x) for x in pairs[0])
-    gap = float(np.linalg.norm(frame[a] - frame[b]))
-    more = f"; {len(pairs) - 1} more such pairs" if len(pairs) > 1 else ""
-    raise InputError(
-        f"atoms {describe_atom(topology, a)} and {describe_atom(topology, b)} are at the same "
-        f"position ({gap:.3g} nm apart{more}): no structure has that; were hydrogens added "
-        "without coordinates? (RDKit: Chem.AddHs(mol, addCoords=True))"
-    )
 
 
 def _check_box_split(topology, frame, elements, candidates, isolated, box, inferred) -> None:

@@ -23,6 +23,8 @@ import numpy as np
 from torsionkit._validation import describe
 from torsionkit.errors import InputError, InputTypeError
 from torsionkit.io.molfiles import require_rdkit
+from torsionkit.io.stream import describe_atom
+from torsionkit.topology import covalent as _covalent
 from torsionkit.topology.molecule import Molecule
 
 __all__ = ["RDKitChemistry", "from_rdkit", "to_rdkit"]
@@ -154,8 +156,9 @@ def from_rdkit(rdmol) -> tuple[md.Trajectory, Molecule]:
         If `rdmol` is not an RDKit Mol.
     ValueError
         If it has no atoms, no conformer or a 2D one (embed 3D coordinates
-        first: ``AllChem.EmbedMolecule(mol)``), an atom has no chemical element, or
-        a bond is far longer than a covalent bond.
+        first: ``AllChem.EmbedMolecule(mol)``), two atoms of a conformer are at
+        one position (hydrogens added without coordinates), an atom has no
+        chemical element, or a bond is far longer than a covalent bond.
     MissingExtraError
         If RDKit is not installed.
     """
@@ -169,14 +172,16 @@ def from_rdkit(rdmol) -> tuple[md.Trajectory, Molecule]:
             "rdmol has no conformer, so no coordinates: embed one first, e.g. "
             "mol = Chem.AddHs(mol); AllChem.EmbedMolecule(mol, randomSeed=0)"
         )
+    top, orders = _topology(Chem, rdmol)
+    xyz = np.stack([conf.GetPositions() for conf in rdmol.GetConformers()])
+    for conf, frame in zip(rdmol.GetConformers(), xyz, strict=True):
+        _check_coincident(top, conf.GetId(), frame / _ANGSTROM_PER_NM)
     flat = [c.GetId() for c in rdmol.GetConformers() if not c.Is3D() or _drawn(rdmol, c)]
     if flat:
         raise InputError(
             f"conformer {flat[0]} is 2D (a drawing, no z coordinates): torsion moves "
             "need 3D coordinates; embed them first, e.g. AllChem.EmbedMolecule(mol, randomSeed=0)"
         )
-    top, orders = _topology(Chem, rdmol)
-    xyz = np.stack([conf.GetPositions() for conf in rdmol.GetConformers()])
     traj = md.Trajectory((xyz / _ANGSTROM_PER_NM).astype(np.float32), top)
     molecule = Molecule.from_topology(top, traj.xyz[0], infer_bonds="none")
     template = Chem.Mol(rdmol)
@@ -193,6 +198,22 @@ def from_rdkit(rdmol) -> tuple[md.Trajectory, Molecule]:
         template=template.ToBinary(Chem.PropertyPickleOptions.AllProps),
     )
     return traj, molecule
+
+
+def _check_coincident(topology, conformer: int, frame) -> None:
+    """Raise if two atoms of a conformer (nm) are closer than ``covalent.COINCIDENT_DISTANCE``."""
+    pairs = _covalent.coincident_pairs(frame)
+    if pairs.size == 0:
+        return
+    a, b = (int(x) for x in pairs[0])
+    gap = float(np.linalg.norm(frame[a] - frame[b]))
+    more = f"; {len(pairs) - 1} more such pairs" if len(pairs) > 1 else ""
+    raise InputError(
+        f"atoms {describe_atom(topology, a)} and {describe_atom(topology, b)} of conformer "
+        f"{conformer} are at the same position ({gap:.3g} nm apart{more}): no structure has "
+        "that; were hydrogens added "
+        "without coordinates? (RDKit: Chem.AddHs(mol, addCoords=True))"
+    )
 
 
 def _drawn(rdmol, conformer) -> bool:
