@@ -197,12 +197,25 @@ def test_a_pattern_names_each_record_by_its_title(tmp_path, library, capsys):
                                                             "p_ZINC03814460.pdb"]  # fmt: skip
 
 
+def test_a_one_record_file_is_named_by_its_title_and_a_pdb_by_its_stem(tmp_path):
+    for name, source in (("a.sdf", "caffeine.sdf"), ("b.sdf", "aspirin.sdf")):
+        (tmp_path / name).write_bytes((DATA / "ligands" / source).read_bytes())
+    pdb = str(DATA / "ligands" / "ibuprofen.pdb")
+    out = str(tmp_path / "o_{title}.pdb")
+    argv = ["prep", str(tmp_path / "a.sdf"), str(tmp_path / "b.sdf"), pdb, "--each"]
+    assert main([*argv, "--select", "all", "-o", out, "--no-progress"]) == 0
+    assert sorted(p.name for p in tmp_path.glob("o_*")) == [
+        "o_aspirin.pdb", "o_caffeine.pdb", "o_ibuprofen.pdb"]  # fmt: skip
+
+
 def test_titles_are_made_safe_for_file_names():
     from torsionkit.batch.patterns import output_names
 
-    names = output_names("o/{title}.sdf", ["a.sdf"] * 3, records=[1, 2, 3],
-                         titles=["imatinib mesylate", "../x/y", None])  # fmt: skip
-    assert names == ["o/imatinib_mesylate.sdf", "o/_x_y.sdf", "o/a.sdf"]
+    titles = ["imatinib mesylate", "../x/y", None, "咖啡因", "CON", "x" * 300]
+    names = output_names("o/{title}.sdf", ["a.sdf"] * 6, records=[1, 2, 3, 4, 5, 6],
+                         titles=titles)  # fmt: skip
+    assert names == ["o/imatinib_mesylate.sdf", "o/_x_y.sdf", "o/a.sdf", "o/咖啡因.sdf",
+                     "o/CON_.sdf", f"o/{'x' * 100}.sdf"]  # fmt: skip
     with pytest.raises(ValueError, match=r"names o/a\.sdf for both"):
         output_names("o/{title}.sdf", ["a.sdf"] * 2, records=[1, 2], titles=["", None])
 
@@ -319,6 +332,10 @@ def test_sample_chains_of_each_record_in_a_batch(tmp_path, library, capsys):
          "writes CSV: end it in .csv"),
         (["sample", IBUPROFEN, IBUPROFEN, "-o", "s_{index}.xtc", "--log", "s_{index}.xtc"],
          "-o and --log name one file, s_0.xtc, for input"),
+        (["prep", "DIP", "DIP", "--each", "-o", "p_{index}.sdf"],
+         "mdtraj cannot write format '.sdf'"),
+        (["sample", "DIP", "DIP", "--forcefield", "mmff94", "-o", "s_{index}.xtc"],
+         "dipeptide.pdb': --forcefield mmff94 needs the bond orders and charges"),
     ],
 )  # fmt: skip
 def test_molecule_and_chain_errors_are_one_line(tmp_path, data_dir, argv, message):
@@ -341,6 +358,7 @@ def _single_record_inputs(folder):
     AllChem.EmbedMolecule(boronic, randomSeed=1)
     Chem.MolToMolFile(boronic, str(folder / "boronic.sdf"))
     (folder / "packed.sdf.gz").write_bytes(gzip.compress(Path(IBUPROFEN).read_bytes()))
+    (folder / "PACKED.SDF.GZ").write_bytes((folder / "packed.sdf.gz").read_bytes())
     return folder
 
 
@@ -354,10 +372,14 @@ def _single_record_inputs(folder):
         (["sample", "DIP", "-o", "s.xtc", "--forcefield", "mmff94", "--steps", "100"],
          "--forcefield mmff94 needs the bond orders and charges of a molecule file"),
         (["conformers", IBUPROFEN, "-o", "c.mol"], "mdtraj cannot write format '.mol'; it writes"),
+        (["scan", IBUPROFEN, "--torsion", "0 1 3 4", "-o", "c.mol"],
+         "; and .sdf (molecules, through RDKit)"),
         (["sample", IBUPROFEN, "-o", "c.mol", "--steps", "100"],
          "; and .sdf (molecules, through RDKit)"),
         (["conformers", "IN/packed.sdf.gz", "-o", "c.sdf"],
          "molecule files are read uncompressed (through RDKit); decompress it first"),
+        (["conformers", "IN/PACKED.SDF.GZ", "-o", "c.sdf"], "decompress it first"),
+        (["conformers", "IN/packed.sdf.gz", IBUPROFEN, "-o", "c.sdf"], "decompress it first"),
     ],
 )  # fmt: skip
 def test_single_molecule_errors_name_the_file_and_the_option(tmp_path, data_dir, argv, message):

@@ -182,6 +182,7 @@ def test_ring_starts_find_the_ring_conformations_torsions_cannot():
 def test_a_salt_is_searched_with_a_warning_that_names_its_fragments():
     salt = _embedded("CCC[NH3+].[Cl-]")
     traj, molecule = tk.from_rdkit(salt)
+    assert molecule.n_fragments == 2
     with pytest.warns(UserWarning, match=r"is 2 fragments .*FragmentParent"):
         tk.conformers(traj, n=2, molecule=molecule, forcefield=tk.ForceField.steric(molecule))
     parent = _embedded("CCC[NH3+]")

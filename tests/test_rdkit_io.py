@@ -187,6 +187,19 @@ def test_from_rdkit_refuses_atoms_at_one_position():
     ):
         tk.from_rdkit(with_h)
     assert tk.from_rdkit(Chem.AddHs(mol, addCoords=True))[0].n_atoms == with_h.GetNumAtoms()
+    # One hydrogen so added: at the origin, far from its atom (no box to blame).
+    alkyne = Chem.MolFromSmiles("FC#C")
+    AllChem.EmbedMolecule(alkyne, randomSeed=1)
+    conf = alkyne.GetConformer()
+    for i in range(alkyne.GetNumAtoms()):
+        x, y, z = conf.GetAtomPosition(i)
+        conf.SetAtomPosition(i, (x + 5.0, y, z))
+    with pytest.raises(
+        InputError,
+        match=r"bond 2 \(C.*\) - 3 \(H.*\) of conformer 0 is .* nm "
+        r"long.*coordinates are broken.*addCoords=True",
+    ):
+        tk.from_rdkit(Chem.AddHs(alkyne))
 
 
 def test_from_rdkit_refuses_a_drawing_marked_3d_not_a_flat_molecule():

@@ -154,10 +154,10 @@ def test_hydrogens_left_without_a_bond_are_bonded_to_their_nearest_atom():
     # mdtraj does not know): each is bondless beside bonded heavy atoms.
     traj = load("dipeptide.pdb")
     reference = tk.Molecule.from_trajectory(traj, infer_bonds="none")
-    top = traj.topology.copy()
-    for bond in list(top.bonds):
-        if "H" in (bond[0].element.symbol, bond[1].element.symbol):
-            top._bonds.remove(bond)
+    heavy = [b for b in reference.bonds.tolist()
+             if "H" not in (traj.topology.atom(b[0]).element.symbol,
+                            traj.topology.atom(b[1]).element.symbol)]  # fmt: skip
+    top = _with_bonds(traj.topology, heavy)
     assert 0 < top.n_bonds < len(reference.bonds)
     assert all(r.is_protein for r in top.residues if r.name == "ALA")
     np.testing.assert_array_equal(tk.Molecule.from_topology(top, traj.xyz[0]).bonds,
@@ -169,14 +169,41 @@ def test_a_ligand_bonded_in_part_gets_its_other_bonds_from_distances():
     # bonds only, so atoms on both sides of a missing bond already have bonds.
     traj = load("ligands/ibuprofen.pdb")
     reference = tk.Molecule.from_trajectory(traj, infer_bonds="all")
-    top = traj.topology.copy()
-    for bond in list(top.bonds):
-        top._bonds.remove(bond)
-    for a, b in reference.bonds[::8].tolist():
-        top.add_bond(top.atom(a), top.atom(b))
+    top = _with_bonds(traj.topology, reference.bonds[::8])
     assert 0 < top.n_bonds < len(reference.bonds)
     np.testing.assert_array_equal(tk.Molecule.from_topology(top, traj.xyz[0]).bonds,
                                   reference.bonds)  # fmt: skip
+
+
+def test_a_metal_beside_a_complete_bond_list_stays_unbonded():
+    # A zinc in the ligand's residue, in bonding range of a carboxylate O: the
+    # list is complete, so nothing is inferred (as before the partial rule).
+    traj = load("ligands/ibuprofen.pdb")
+    reference = tk.Molecule.from_trajectory(traj, infer_bonds="all")
+    oxygen = next(a.index for a in traj.topology.atoms if a.element.symbol == "O")
+    top = _with_bonds(traj.topology, reference.bonds, zinc=True)
+    xyz = np.vstack([traj.xyz[0], traj.xyz[0][oxygen] + np.array([0.21, 0.0, 0.0])])
+    with pytest.warns(UnbondedAtomWarning, match=f"atom {traj.n_atoms} \\(ZN"):
+        mol = tk.Molecule.from_topology(top, xyz)
+    np.testing.assert_array_equal(mol.bonds, reference.bonds)
+    assert mol.neighbors(traj.n_atoms).size == 0
+
+
+def _with_bonds(topology, bonds, zinc=False):
+    """A copy of `topology` with exactly `bonds` (pairs of atom indices), and with `zinc` a
+    zinc atom added to the last residue."""
+    top = md.Topology()
+    for chain in topology.chains:
+        new_chain = top.add_chain()
+        for residue in chain.residues:
+            new_residue = top.add_residue(residue.name, new_chain, residue.resSeq)
+            for atom in residue.atoms:
+                top.add_atom(atom.name, atom.element, new_residue)
+    if zinc:
+        top.add_atom("ZN", md.element.zinc, new_residue)
+    for a, b in np.asarray(bonds, dtype=np.int64).reshape(-1, 2).tolist():
+        top.add_bond(top.atom(a), top.atom(b))
+    return top
 
 
 def test_broken_across_box_is_an_error():
@@ -425,3 +452,17 @@ def test_an_atom_far_from_the_rest_of_its_residue_is_reported():
     lig.xyz[0, 5] += 1e7  # 1e8 Angstrom away
     with pytest.warns(UnbondedAtomWarning, match=r"atom 5 \(C6, LIG1\) has no bond"):
         tk.Molecule.from_trajectory(lig)
+
+
+def test_lone_hydrogen_bonds_only_in_covalent_range():
+    from torsionkit.topology.covalent import lone_hydrogen_bonds
+
+    # C0 bonded to C1; H2 0.109 nm from C0 (bonds), H3 0.3 nm from all (stays
+    # lone), H4 0.02 nm from C1 (an overlap, not a bond), O5 isolated.
+    xyz = np.array([[0, 0, 0], [0.153, 0, 0], [-0.109, 0, 0], [0, 0.3, 0.3],
+                    [0.153, 0.02, 0], [0.0, -0.096, 0]], dtype=np.float64)  # fmt: skip
+    elements = ["C", "C", "H", "H", "H", "O"]
+    isolated = np.array([False] * 5 + [True])
+    bonds = lone_hydrogen_bonds(xyz, elements, np.array([[0, 1]]), isolated)
+    np.testing.assert_array_equal(bonds, [[0, 2]])
+    assert lone_hydrogen_bonds(xyz, elements, np.array([[0, 1], [0, 2]]), isolated).size == 0

@@ -20,8 +20,14 @@ __all__ = ["PATTERN_FIELDS", "output_names", "pattern_fields"]
 #: that is not a molecule file) and its title (the stem for such a file).
 PATTERN_FIELDS = ("stem", "name", "index", "record", "title")
 
-# A title in a file name keeps these characters; others become "_".
-_NAME_CHARS = frozenset(string.ascii_letters + string.digits + "._+-")
+# A title in a file name keeps letters, digits and these; others become "_".
+_NAME_PUNCTUATION = frozenset("._+-")
+# Longest title kept in a file name (most file systems allow 255 bytes a name).
+_TITLE_LENGTH = 100
+# Names Windows reserves for devices, in any case and with any extension.
+_RESERVED = frozenset(
+    ["con", "prn", "aux", "nul"] + [f"{d}{i}" for d in ("com", "lpt") for i in range(1, 10)]
+)
 
 
 def pattern_fields(pattern, name: str = "output") -> set[str]:
@@ -62,8 +68,9 @@ def output_names(
     records : list of (int or None), optional
         Each input's record number in its file (``{record}``); None is 1.
     titles : list of (str or None), optional
-        Each input's record title (``{title}``, characters other than
-        letters, digits and ``._+-`` as ``_``); None or empty: the stem.
+        Each input's record title (``{title}``: characters other than
+        letters, digits and ``._+-`` as ``_``, at most 100 of them, a name
+        Windows reserves with ``_`` added); None or empty: the stem.
     labels : list of str, optional
         How messages name each input (default its path).
     kept : tuple of str
@@ -115,5 +122,9 @@ def output_names(
 
 def _file_safe(title: str | None) -> str:
     """`title` for a file name: unsafe characters as "_", no leading dot; "" for None."""
-    safe = "".join(c if c in _NAME_CHARS else "_" for c in (title or "").strip())
-    return safe.lstrip(".")
+    text = (title or "").strip()
+    safe = "".join(c if c.isalnum() or c in _NAME_PUNCTUATION else "_" for c in text)
+    safe = safe.lstrip(".")[:_TITLE_LENGTH]
+    if safe.split(".")[0].lower() in _RESERVED:
+        safe = safe + "_"
+    return safe

@@ -79,6 +79,9 @@ class BatchSpec:
         Pattern field the batch leaves for the command -> dest of its count
         (``{"chain": "chains"}``: ``sample -o 'x{chain}.dcd' --chains K`` writes
         K files per input, all moved into place).
+    sdf_of_molecules_only : bool
+        A trajectory output may be an ``.sdf`` only for molecule-file inputs
+        (``prep``, which keeps their chemistry); else for any input.
     """
 
     command: str
@@ -87,6 +90,7 @@ class BatchSpec:
     combined: str | None = None
     not_in_batch: tuple = ()
     seed: str | None = None
+    sdf_of_molecules_only: bool = False
     kept_fields: dict = field(default_factory=dict)
 
 
@@ -218,7 +222,7 @@ def _pattern_names(option: str, pattern: str, units: list, kept: tuple = ()) -> 
         [p for p, _ in units],
         option,
         records=[None if r is None else r.index for _, r in units],
-        titles=[None if r is None else r.title for _, r in units],
+        titles=_titles(units) if "title" in pattern_fields(pattern, option) else None,
         labels=[p if r is None else r.label(p) for p, r in units],
         kept=tuple(kept),
     )
@@ -230,6 +234,19 @@ def _pattern_names(option: str, pattern: str, units: list, kept: tuple = ()) -> 
             raise CommandError(f"{option} {name} would overwrite an input")
         check_output_path(name, option)
     return names
+
+
+def _titles(units: list) -> list:
+    """Each input's record title: a record's own, a one-record molecule file's, else None."""
+    from torsionkit.cli._common import is_molecule_file
+    from torsionkit.io.molfiles import iter_records
+
+    titles = []
+    for path, record in units:
+        if record is None and is_molecule_file(path):
+            record = next(iter_records(path), None)
+        titles.append(None if record is None else record.title)
+    return titles
 
 
 def _tasks_per_call(client, n_tasks: int) -> int:
@@ -298,9 +315,11 @@ def _plan(args, spec: BatchSpec, units: list):
         option = _option(dest)
         finals[dest] = _pattern_names(option, pattern, units, spec.kept_fields)
         if kind == "trajectory":
-            from torsionkit.cli._common import check_structure_output
+            from torsionkit.cli._common import check_structure_output, is_molecule_file
 
-            check_structure_output(finals[dest][0], option)
+            for (path, _), name in zip(units, finals[dest], strict=True):
+                molecules = is_molecule_file(path) or not spec.sdf_of_molecules_only
+                check_structure_output(name, option, sdf=molecules)
     # No two outputs of one input on one file (-o and --log with one pattern).
     for i in range(len(units)):
         seen: dict = {}
@@ -439,9 +458,13 @@ def run_batch(args, *, single) -> int:
 
     spec: BatchSpec = args.batch_spec
     inputs = [os.fspath(p) for p in getattr(args, spec.inputs)]
+    from torsionkit.cli._common import MMFF, is_molecule_file, needs_molecule_file
+
     for path in inputs:
         if not Path(path).is_file():
             raise CommandError(f"input {path!r} does not exist")
+        if getattr(args, "forcefield", None) in MMFF and not is_molecule_file(path):
+            raise needs_molecule_file(args.forcefield, f"input {path!r}: ")
     units = _units(inputs)
     if not units:
         raise CommandError(f"{', '.join(inputs)}: no molecule records")

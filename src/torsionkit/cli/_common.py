@@ -23,12 +23,15 @@ __all__ = [
     "load_trajectory",
     "make_forcefield",
     "molecule_of",
+    "needs_molecule_file",
     "parse_quartet",
     "several_molecules",
     "write_structures",
 ]
 
 FORCEFIELDS = ("steric", "amber14", "mmff94", "mmff94s")
+#: The force fields typed by RDKit, which need a molecule file's chemistry.
+MMFF = ("mmff94", "mmff94s")
 
 
 def add_input_options(parser: argparse.ArgumentParser, *, infer_bonds: bool = False) -> None:
@@ -44,9 +47,9 @@ def add_input_options(parser: argparse.ArgumentParser, *, infer_bonds: bool = Fa
             "--infer-bonds",
             choices=("missing", "all", "none"),
             default="missing",
-            help="bonds from distances (covalent radii): for atoms mdtraj gave none (and all "
-            "atoms of a ligand whose CONECT records list some bonds only), for all atoms, or "
-            "never",
+            help="bonds from distances (covalent radii): for atoms mdtraj gave none (and the "
+            "atoms of a ligand whose CONECT records list some bonds only, and each hydrogen "
+            "left without a bond), for all atoms, or never",
         )
 
 
@@ -80,14 +83,11 @@ def make_forcefield(name: str | None, frame, molecule):
     chemistry = getattr(molecule, "chemistry", None)
     if name is None:
         name = "mmff94" if chemistry is not None else "steric"
-    if name in ("mmff94", "mmff94s") and chemistry is None:
-        raise CommandError(
-            f"--forcefield {name} needs the bond orders and charges of a molecule file: "
-            "give an .sdf, .mol or .mol2 input (or use --forcefield steric or amber14)"
-        )
+    if name in MMFF and chemistry is None:
+        raise needs_molecule_file(name)
     if name == "amber14":
         return ForceField.from_openmm_xml(frame.topology, "amber14-all.xml")
-    if name in ("mmff94", "mmff94s"):
+    if name in MMFF:
         return ForceField.mmff94(molecule, variant="MMFF94" if name == "mmff94" else "MMFF94s")
     return ForceField.steric(molecule)
 
@@ -121,6 +121,14 @@ def molecule_of(rdmol, where: str):
         return from_rdkit(rdmol)
     except InputError as exc:
         raise InputError(f"{where}: {exc}") from None
+
+
+def needs_molecule_file(name: str, where: str = "") -> CommandError:
+    """The error of ``--forcefield mmff94`` (`name`) on an input without chemistry."""
+    return CommandError(
+        f"{where}--forcefield {name} needs the bond orders and charges of a molecule file: "
+        "give an .sdf, .mol or .mol2 input (or use --forcefield steric or amber14)"
+    )
 
 
 def is_molecule_file(path) -> bool:

@@ -192,19 +192,21 @@ def run(args) -> int:
     for n, res in enumerate(results):
         where = f"molecule {n + 1}: " if len(results) > 1 else ""
         print(f"{where}{_summary(res)}", file=sys.stdout)
-    print(f"wrote {_conformers(sum(len(r) for r in results))} to {args.output}", file=sys.stdout)
+    print(f"wrote {_count(sum(len(r) for r in results), 'conformer')} to {args.output}")
     return 0
 
 
 def _check_batch(args, inputs: list[str]) -> None:
     from torsionkit.cli import CommandError
     from torsionkit.io import check_outputs
+    from torsionkit.io.formats import check_uncompressed
     from torsionkit.io.molfiles import MOLECULE_EXTS, require_rdkit
 
     _check_search_options(args)
     if args.top is not None:
         raise CommandError("--top is for one trajectory input; a batch reads molecule files")
     for path in inputs:
+        check_uncompressed(path)
         if Path(path).suffix.lower() not in MOLECULE_EXTS:
             raise CommandError(
                 f"input {path!r}: a batch of conformer searches reads molecule files "
@@ -296,8 +298,8 @@ def run_batch(args, inputs: list[str]) -> int:
     if summary.ok:
         workdir.remove()
     line = (
-        f"torsionkit conformers: {summary}; wrote {counts['conformers']} conformers of "
-        f"{summary.n_done} molecules to {args.output}"
+        f"torsionkit conformers: {summary}; wrote {_count(counts['conformers'], 'conformer')} "
+        f"of {_count(summary.n_done, 'molecule')} to {args.output}"
     )
     if not summary.ok:
         line += (
@@ -308,15 +310,17 @@ def run_batch(args, inputs: list[str]) -> int:
     return EXIT_OK if summary.ok else EXIT_SOME_FAILED
 
 
-def _conformers(n: int) -> str:
-    return f"{n} conformer{'' if n == 1 else 's'}"
+def _count(n: int, noun: str) -> str:
+    """``"1 conformer"``, ``"2 conformers"``."""
+    return f"{n} {noun}{'' if n == 1 else 's'}"
 
 
 def _summary(result) -> str:
     """One line on a molecule's conformers: how many, of how many candidates, their energies."""
+    info = result.info
     head = (
-        f"{_conformers(len(result))} from {result.info['n_candidates']} candidates "
-        f"({result.info['n_torsions']} torsions)"
+        f"{_count(len(result), 'conformer')} from {_count(info['n_candidates'], 'candidate')} "
+        f"({_count(info['n_torsions'], 'torsion')})"
     )
     if not len(result):
         return head

@@ -58,7 +58,10 @@ def register(subparsers) -> None:
         help="structure to superpose onto (default: the first output frame)",
     )
     add_batch_options(
-        parser, BatchSpec("prep", inputs="inputs", per_input={"output": "trajectory"})
+        parser,
+        BatchSpec(
+            "prep", inputs="inputs", per_input={"output": "trajectory"}, sdf_of_molecules_only=True
+        ),
     )
     parser.set_defaults(func=run)
 

@@ -10,6 +10,7 @@ from torsionkit.cli._batch import BatchSpec, add_batch_options, is_batch, run_ba
 from torsionkit.cli._common import (
     add_forcefield_option,
     add_input_options,
+    check_structure_output,
     load_structure,
     make_forcefield,
     parse_quartet,
@@ -194,15 +195,12 @@ def run(args) -> int | None:
             f"--plot draws a 1-D profile or a 2-D heat map; this scan has {n} torsions "
             f"(write --csv or --json instead)"
         )
-    to_sdf = bool(args.output) and Path(args.output).suffix.lower() == ".sdf"
+    has_box = frame.unitcell_vectors is not None
+    to_sdf = bool(args.output) and check_structure_output(args.output, "-o", has_box=has_box)
     if to_sdf:  # bond orders for the SDF: fail now, not after the scan
         from torsionkit import to_rdkit
 
         to_rdkit(frame, molecule)
-    elif args.output:
-        from torsionkit.scan.result import check_trajectory_path
-
-        check_trajectory_path(args.output, frame)
     spacing = args.spacing[0] if len(args.spacing) == 1 else args.spacing
     ranges = None
     if args.ranges:

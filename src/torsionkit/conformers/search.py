@@ -413,13 +413,7 @@ def _starts(frame, starts) -> np.ndarray:
 
 def _warn_fragments(molecule) -> None:
     """Warn if the molecule is several fragments: no torsion moves one against another."""
-    from scipy.sparse import coo_matrix
-    from scipy.sparse.csgraph import connected_components
-
-    n = molecule.n_atoms
-    bonds = molecule.bonds
-    graph = coo_matrix((np.ones(len(bonds)), (bonds[:, 0], bonds[:, 1])), shape=(n, n))
-    count = connected_components(graph, directed=False)[0]
+    count = molecule.n_fragments
     if count > 1:
         warnings.warn(
             f"the molecule is {count} fragments (a salt, a counterion?): no torsion moves one "

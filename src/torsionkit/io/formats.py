@@ -25,6 +25,7 @@ __all__ = [
     "check_output_format",
     "check_readable",
     "check_topology_format",
+    "check_uncompressed",
     "needs_box_message",
     "single_frame_message",
     "writable_extensions",
@@ -93,6 +94,21 @@ def check_readable(path: str | os.PathLike, name: str = "input") -> str:
     return path
 
 
+def check_uncompressed(path: str | os.PathLike, name: str = "input") -> None:
+    """Refuse a compressed molecule file (``.sdf.gz``, ``.mol.gz``, ``.mol2.gz``, any case).
+
+    Raises
+    ------
+    ValueError
+        Saying to decompress it: RDKit reads molecule files uncompressed.
+    """
+    if os.fspath(path).lower().endswith((".sdf.gz", ".mol.gz", ".mol2.gz")):
+        raise InputError(
+            f"{name} {os.fspath(path)!r}: molecule files are read uncompressed (through "
+            "RDKit); decompress it first (gunzip)"
+        )
+
+
 def check_input_format(path: str | os.PathLike, name: str = "input") -> str:
     """Check that `path` exists and mdtraj reads frames from it; returns the extension.
 
@@ -108,11 +124,7 @@ def check_input_format(path: str | os.PathLike, name: str = "input") -> str:
             f"{name} {path!r} is a topology without coordinates: give it as the topology "
             "(--top, top=) of a trajectory"
         )
-    if ext in (".sdf.gz", ".mol.gz", ".mol2.gz"):
-        raise InputError(
-            f"{name} {path!r}: molecule files are read uncompressed (through RDKit); "
-            "decompress it first (gunzip)"
-        )
+    check_uncompressed(path, name)
     if ext not in compat.loader_extensions():
         known = " ".join(sorted(compat.loader_extensions()))
         raise InputError(

@@ -11,7 +11,9 @@ Two atoms are taken as bonded when their distance is at most
 ``r_a + r_b + BOND_TOLERANCE`` (0.045 nm, the 0.45 Å tolerance of Open Babel
 and Jmol) and at least ``MIN_BOND_DISTANCE``. A hydrogen keeps only its
 nearest partner, and an atom alone in its residue (a monatomic ion, as Na+,
-Cl- or Zn2+ in a PDB file) is never bonded by inference.
+Cl- or Zn2+ in a PDB file) is never bonded by inference. A hydrogen that
+a file's bonds left without any (`lone_hydrogen_bonds`) is bonded to its
+nearest atom in that range.
 """
 
 from __future__ import annotations
@@ -25,8 +27,10 @@ __all__ = [
     "COVALENT_RADII",
     "MIN_BOND_DISTANCE",
     "MULTIPLE_BOND_RATIO",
+    "ORGANIC_ELEMENTS",
     "bonds_across_box",
     "coincident_pairs",
+    "in_bond_range",
     "infer_bonds",
     "lone_hydrogen_bonds",
     "multiple_bonds",
@@ -52,6 +56,9 @@ COVALENT_RADII = {
 BOND_TOLERANCE = 0.045
 #: Closer than this, two atoms overlap (a modelling error), not bond, nm.
 MIN_BOND_DISTANCE = 0.04
+#: Elements whose atoms a ligand's bond list must bond (metals, ions and
+#: virtual sites may stand alone in it).
+ORGANIC_ELEMENTS = frozenset(["H", "B", "C", "N", "O", "F", "Si", "P", "S", "Cl", "Se", "Br", "I"])
 #: Closer than this, two atoms are at one position (hydrogens added without
 #: coordinates, a duplicated record): no structure has them, nm.
 COINCIDENT_DISTANCE = 0.01
@@ -72,6 +79,12 @@ _VALENCE = {"C": 4, "N": 3, "O": 2, "S": 2, "P": 3, "Si": 4, "B": 3, "Se": 2}
 def radii_of(elements) -> np.ndarray:
     """Covalent radii (nm) of element symbols; NaN where the element is unknown."""
     return np.array([COVALENT_RADII.get(e, np.nan) for e in elements], dtype=np.float64)
+
+
+def in_bond_range(distance, radius_a, radius_b):
+    """Whether atoms this far apart (nm) bond: at least ``MIN_BOND_DISTANCE``, at most
+    the sum of their covalent radii plus ``BOND_TOLERANCE``; elementwise on arrays."""
+    return (distance <= radius_a + radius_b + BOND_TOLERANCE) & (distance >= MIN_BOND_DISTANCE)
 
 
 def infer_bonds(xyz, elements, candidates, isolated) -> np.ndarray:
@@ -106,7 +119,7 @@ def infer_bonds(xyz, elements, candidates, isolated) -> np.ndarray:
         return np.zeros((0, 2), dtype=np.int64)
     a, b = index[pairs[:, 0]], index[pairs[:, 1]]
     dist = np.linalg.norm(xyz[a] - xyz[b], axis=1)
-    keep = (dist <= radii[a] + radii[b] + BOND_TOLERANCE) & (dist >= MIN_BOND_DISTANCE)
+    keep = in_bond_range(dist, radii[a], radii[b])
     a, b, dist = a[keep], b[keep], dist[keep]
     # A hydrogen has one covalent partner: keep its nearest, drop the others
     # (close contacts in crowded or poorly resolved structures).
@@ -161,7 +174,7 @@ def lone_hydrogen_bonds(xyz, elements, bonds, isolated) -> np.ndarray:
         # the nearest is the hydrogen itself unless another atom sits on it
         n = 1 if partners[k[0]] == h else 0
         b = int(partners[k[n]])
-        if MIN_BOND_DISTANCE <= d[n] <= radii[h] + radii[b] + BOND_TOLERANCE:
+        if in_bond_range(d[n], radii[h], radii[b]):
             rows.append((min(h, b), max(h, b)))
     out = np.array(sorted(set(rows)), dtype=np.int64).reshape(-1, 2)
     return out
@@ -241,7 +254,7 @@ def bonds_across_box(xyz, elements, candidates, isolated, box, bonds) -> np.ndar
                     continue
                 a, b = index[matrix["i"]], index[matrix["j"]]
                 dist = matrix["v"]
-                ok = (dist <= radii[a] + radii[b] + BOND_TOLERANCE) & (dist >= MIN_BOND_DISTANCE)
+                ok = in_bond_range(dist, radii[a], radii[b])
                 ok &= a != b
                 if ok.any():
                     found.append(np.stack([np.minimum(a, b), np.maximum(a, b)], axis=1)[ok])

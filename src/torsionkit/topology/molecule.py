@@ -366,6 +366,11 @@ class Molecule:
         """
         return describe_atom(self.topology, self._atom_index(i, "i"))
 
+    @property
+    def n_fragments(self) -> int:
+        """Connected components of the bond graph (2 for a salt; an unbonded atom is one)."""
+        return int(np.unique(self._graph.root).size)
+
     def is_bonded(self, a: int, b: int) -> bool:
         return (min(a, b), max(a, b)) in self._bond_row
 
@@ -664,19 +669,26 @@ def _warn_unbonded(topology: md.Topology, frame: np.ndarray, bonds: np.ndarray) 
 
 
 def _partly_bonded(topology, bondless) -> np.ndarray:
-    """The atoms of ligand residues (not protein, nucleic or water) with some atoms bondless.
+    """The organic atoms of ligand residues whose bond list leaves some organic atom out.
 
     `bondless` (bool (n_atoms,)) marks the atoms mdtraj gave no bond. A
-    residue in which some atoms have bonds and others none has an
-    incomplete bond list; its atoms may all take inferred bonds.
+    ligand residue (not protein, nucleic or water) with bonded atoms and a
+    bondless one of ``covalent.ORGANIC_ELEMENTS`` has an incomplete list;
+    its organic atoms may all take inferred bonds. A metal, an ion or a
+    virtual site standing alone in a complete list does not count.
     """
     mask = np.zeros(topology.n_atoms, dtype=bool)
     for residue in topology.residues:
         if residue.n_atoms < 2 or residue.is_protein or residue.is_nucleic or residue.is_water:
             continue
+        organic = [
+            a.index
+            for a in residue.atoms
+            if a.element is not None and a.element.symbol in _covalent.ORGANIC_ELEMENTS
+        ]
         atoms = [a.index for a in residue.atoms]
-        if 0 < int(bondless[atoms].sum()) < len(atoms):
-            mask[atoms] = True
+        if bondless[organic].any() and not bondless[atoms].all():
+            mask[organic] = True
     return mask
 
 

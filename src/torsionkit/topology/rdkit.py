@@ -157,8 +157,8 @@ def from_rdkit(rdmol) -> tuple[md.Trajectory, Molecule]:
     ValueError
         If it has no atoms, no conformer or a 2D one (embed 3D coordinates
         first: ``AllChem.EmbedMolecule(mol)``), two atoms of a conformer are at
-        one position (hydrogens added without coordinates), an atom has no
-        chemical element, or a bond is far longer than a covalent bond.
+        one position or a bond is far longer than a covalent bond (hydrogens
+        added without coordinates), or an atom has no chemical element.
     MissingExtraError
         If RDKit is not installed.
     """
@@ -175,7 +175,7 @@ def from_rdkit(rdmol) -> tuple[md.Trajectory, Molecule]:
     top, orders = _topology(Chem, rdmol)
     xyz = np.stack([conf.GetPositions() for conf in rdmol.GetConformers()])
     for conf, frame in zip(rdmol.GetConformers(), xyz, strict=True):
-        _check_coincident(top, conf.GetId(), frame / _ANGSTROM_PER_NM)
+        _check_geometry(top, conf.GetId(), frame / _ANGSTROM_PER_NM)
     flat = [c.GetId() for c in rdmol.GetConformers() if not c.Is3D() or _drawn(rdmol, c)]
     if flat:
         raise InputError(
@@ -200,20 +200,41 @@ def from_rdkit(rdmol) -> tuple[md.Trajectory, Molecule]:
     return traj, molecule
 
 
-def _check_coincident(topology, conformer: int, frame) -> None:
-    """Raise if two atoms of a conformer (nm) are closer than ``covalent.COINCIDENT_DISTANCE``."""
+_ADD_COORDS = "were hydrogens added without coordinates? (RDKit: Chem.AddHs(mol, addCoords=True))"
+
+
+def _check_geometry(topology, conformer: int, frame) -> None:
+    """Raise if two atoms of a conformer (nm) are at one position or a bond is far too long.
+
+    Both are what ``Chem.AddHs(mol)`` after an embedding gives (hydrogens at
+    the origin); a molecule from RDKit has no periodic box to blame.
+    """
     pairs = _covalent.coincident_pairs(frame)
-    if pairs.size == 0:
+    if pairs.size:
+        a, b = (int(x) for x in pairs[0])
+        gap = float(np.linalg.norm(frame[a] - frame[b]))
+        more = f"; {len(pairs) - 1} more such pairs" if len(pairs) > 1 else ""
+        raise InputError(
+            f"atoms {describe_atom(topology, a)} and {describe_atom(topology, b)} of conformer "
+            f"{conformer} are at the same position ({gap:.3g} nm apart{more}): no structure "
+            f"has that; {_ADD_COORDS}"
+        )
+    bonds = np.array([(x.index, y.index) for x, y in topology.bonds], dtype=np.int64)
+    if not bonds.size:
         return
-    a, b = (int(x) for x in pairs[0])
-    gap = float(np.linalg.norm(frame[a] - frame[b]))
-    more = f"; {len(pairs) - 1} more such pairs" if len(pairs) > 1 else ""
-    raise InputError(
-        f"atoms {describe_atom(topology, a)} and {describe_atom(topology, b)} of conformer "
-        f"{conformer} are at the same position ({gap:.3g} nm apart{more}): no structure has "
-        "that; were hydrogens added "
-        "without coordinates? (RDKit: Chem.AddHs(mol, addCoords=True))"
-    )
+    radii = _covalent.radii_of([x.element.symbol if x.element else "" for x in topology.atoms])
+    covalent = radii[bonds[:, 0]] + radii[bonds[:, 1]]
+    length = np.linalg.norm(frame[bonds[:, 0]] - frame[bonds[:, 1]], axis=1)
+    with np.errstate(invalid="ignore"):
+        long = np.flatnonzero(length > _covalent.BROKEN_BOND_FACTOR * covalent)
+    if long.size:
+        a, b = (int(x) for x in bonds[long[0]])
+        raise InputError(
+            f"bond {describe_atom(topology, a)} - {describe_atom(topology, b)} of conformer "
+            f"{conformer} is {length[long[0]]:.3f} nm long, far longer than a covalent bond "
+            f"({covalent[long[0]]:.3f} nm; {long.size} such bonds): the coordinates are "
+            f"broken; {_ADD_COORDS}"
+        )
 
 
 def _drawn(rdmol, conformer) -> bool:
