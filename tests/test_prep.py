@@ -211,6 +211,26 @@ def test_superpose_onto_a_reference_file(tmp_path, protein, select):
     np.testing.assert_allclose(got.xyz, expected.xyz, atol=2e-5)
 
 
+def test_superpose_onto_a_reference_of_the_solute_alone(tmp_path):
+    # As gmx trjconv or MDAnalysis align: the reference holds the solute only;
+    # the superposed selection picks the same atoms in both.
+    solvated = md.load(str(SOLVATED_XTC), top=str(SOLVATED))
+    reference = md.load(str(SOLVATED)).remove_solvent()
+    reference.save(str(tmp_path / "solute.pdb"))
+    reference = load(tmp_path / "solute.pdb")
+    ca = solvated.topology.select("name CA")
+    expected = solvated[:].superpose(
+        reference, 0, atom_indices=ca, ref_atom_indices=reference.topology.select("name CA")
+    )
+    expected = expected.remove_solvent()  # fmt: skip
+    out = tmp_path / "fit.xtc"
+    tk.prep(SOLVATED_XTC, out, top=SOLVATED, strip_solvent=True, superpose="name CA",
+            reference=tmp_path / "solute.pdb")  # fmt: skip
+    got = load(out, top=expected)
+    assert reference.n_atoms < solvated.n_atoms and got.n_atoms == expected.n_atoms
+    np.testing.assert_allclose(got.xyz, expected.xyz, atol=2e-3)  # XTC keeps 1e-3 nm
+
+
 def test_concatenation_frames_stride_select_hydrogens(tmp_path, protein):
     both = md.join([protein, protein])
     keep = both.topology.select("protein and not element H")

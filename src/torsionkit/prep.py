@@ -20,6 +20,7 @@ import numpy as np
 
 from torsionkit._validation import as_flag, describe
 from torsionkit.errors import InputError, InputTypeError
+from torsionkit.io import mdtraj_compat as compat
 from torsionkit.io.atomic import Transaction
 from torsionkit.io.formats import check_output_format
 from torsionkit.io.mdtraj_compat import SOLVENT_TYPES
@@ -130,8 +131,13 @@ def select_atoms(
 
 
 def _reference(reference, top, topology: md.Topology) -> md.Trajectory:
+    """Frame 0 of `reference`: with its own topology if its format has one (it may be of
+    other atoms, such as the solute alone: only the superposed selections must match),
+    else with the inputs' (`top`, or their `topology`)."""
     path = os.fspath(reference)
-    ref_top = load_topology(path, top if top is not None else topology, "reference")
+    own = compat.extension(path) in compat.topology_extensions()
+    ref_top = load_topology(path, None if own else (top if top is not None else topology),
+                            "reference")  # fmt: skip
     for traj in iter_chunks(path, ref_top, 1):
         return traj[0]
     raise InputError(f"reference {path!r} holds no frame")
@@ -189,7 +195,10 @@ def prep(
         reference.
     reference : path, optional
         Structure to superpose onto (its first frame; the same selection must
-        pick as many atoms). Default: the first output frame.
+        pick as many atoms). A file with a topology of its own (PDB, GRO, ...)
+        is read with it, so it may hold other atoms (the solute alone); one
+        without (XTC, DCD) takes the inputs' topology. Default: the first
+        output frame.
     stride : int
         Keep every `stride`-th frame of the frame range.
     frames : str, slice or (start, stop), optional

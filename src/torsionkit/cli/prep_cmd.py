@@ -55,7 +55,8 @@ def register(subparsers) -> None:
     parser.add_argument(
         "--reference",
         metavar="REF",
-        help="structure to superpose onto (default: the first output frame)",
+        help="structure to superpose onto (default: the first output frame); a PDB of "
+        "the solute alone is fine, --superpose picks the same atoms in both",
     )
     add_batch_options(
         parser,
