@@ -99,6 +99,33 @@ def test_bad_options_are_one_line_errors(tmp_path, capsys, extra, message):
     assert not (tmp_path / "x.csv").exists()
 
 
+def test_named_torsions_of_two_chains_and_of_a_ring(tmp_path, capsys):
+    # Two copies of the peptide, chains A and B with the same residue numbers.
+    pep = md.load(str(DATA / "peptide.pdb"))
+    two = pep.stack(pep)
+    two.xyz[:, pep.n_atoms :] += 3.0
+    two.save(str(tmp_path / "two.pdb"))
+    table = str(tmp_path / "b.csv")
+    argv = ["scan", str(tmp_path / "two.pdb"), "--spacing", "60", "--csv", table]
+    err = run_error([*argv, "--named", "phi:ALA2"], capsys)
+    assert "is ambiguous (phi:A:ALA2, phi:B:ALA2); name the chain too" in err
+    assert main([*argv, "--named", "phi:b:2"]) == 0
+    header, rows = read_csv(table)
+    assert header[0] == "phi:B:ALA2 (deg)"
+    two = md.load(str(tmp_path / "two.pdb"))  # as the command reads it
+    mol = tk.Molecule.from_trajectory(two)
+    (quartet,) = [q for q, label in zip(mol.named_torsions("phi").quartets,
+                                        mol.named_torsions("phi").labels, strict=True)
+                  if label == "phi:ALA2" and q[0] >= pep.n_atoms]  # fmt: skip
+    ff = tk.ForceField.steric(mol)
+    expected = tk.scan(two, [quartet], spacing=60, forcefield=ff, molecule=mol).energies
+    np.testing.assert_allclose(rows[:, 1], expected, rtol=1e-7)
+    # Proline's phi is on its ring: named with the reason, not reported missing.
+    err = run_error(["scan", str(DATA / "protein.pdb"), "--named", "phi:PRO9", "--csv", table],
+                    capsys)  # fmt: skip
+    assert "--named phi:PRO9:" in err and "5-membered ring" in err and "cannot be rotated" in err
+
+
 def test_ring_torsion_is_refused(tmp_path, capsys):
     ligand = str(DATA / "ligands" / "caffeine.pdb")
     err = run_error(["scan", ligand, "--torsion", "0 1 2 3", "--csv", str(tmp_path / "x")], capsys)

@@ -185,3 +185,20 @@ def test_listing_into_a_closed_pipe_is_quiet():
     assert first.startswith(b"# 1246 torsions")
     assert proc.returncode == 0
     assert err == b""
+
+
+def test_named_torsions_that_cannot_turn_are_counted_on_stderr(capsys):
+    # A cyclic peptide: most backbone bonds are on its disulfide-closed ring.
+    path = str(DATA / "nmr_ensemble.pdb")
+    assert main(["torsions", path, "--named", "phi"]) == 0
+    out, err = capsys.readouterr()
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # mdtraj: the file's dummy CRYST1 record
+        traj = md.load(path)
+    listed = tk.Molecule.from_trajectory(traj).named_torsions("phi")
+    defined = md.compute_phi(traj[:1])[0]
+    left = len(defined) - len(listed)
+    assert left > 0 and f"# {len(listed)} torsions of" in out
+    assert f"note: {left} phi torsion(s) cannot turn" in err
+    assert main(["torsions", str(DATA / "dipeptide.pdb"), "--named", "phi"]) == 0
+    assert capsys.readouterr().err == ""

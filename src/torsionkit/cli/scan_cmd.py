@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import argparse
-import re
 from pathlib import Path
 
 from torsionkit.cli._batch import BatchSpec, add_batch_options, is_batch, run_batch
@@ -125,27 +124,60 @@ def register(subparsers) -> None:
 
 
 def _named(molecule, text: str):
-    name, sep, residue = text.partition(":")
-    if not sep or not name or not residue:
-        raise InputError(f"--named needs NAME:RESIDUE like phi:2 or psi:ALA2, got {text!r}")
+    """The one torsion ``NAME:[CHAIN:]RESIDUE`` names (``phi:2``, ``psi:ALA2``, ``phi:B:ALA2``).
+
+    Every quartet mdtraj defines is matched, so one on a ring bond (proline's
+    phi) is named with the reason it cannot turn, not reported missing.
+    """
+    import mdtraj as md
+    import numpy as np
+
+    from torsionkit.topology.named import find_named_torsions
+
+    name, sep, where = text.partition(":")
+    if not sep or not name or not where:
+        raise InputError(
+            f"--named needs NAME:RESIDUE like phi:2, psi:ALA2 or phi:B:ALA2 (chain B), got {text!r}"
+        )
+    name = name.lower()
+    probe = md.Trajectory(molecule.xyz[None].astype(np.float32), molecule.topology)
     try:
-        torsions = molecule.named_torsions(name.lower())
+        quartets = find_named_torsions(probe, name)
     except ValueError as exc:
         raise InputError(f"--named {text}: {exc}") from None
-    labels = list(torsions.labels)
-    matches = []
-    for t, label in enumerate(labels):
-        where = label.partition(":")[2]
-        number = re.search(r"(-?\d+)$", where)
-        if where.upper() == residue.upper() or (number and number.group(1) == residue):
-            matches.append(t)
+    chain, _, residue = where.rpartition(":")
+    atoms = [molecule.topology.atom(int(q[2])) for q in quartets]
+    matches = [
+        t
+        for t, atom in enumerate(atoms)
+        if _is_residue(atom.residue, residue) and chain.upper() in ("", _chain_id(atom))
+    ]
     if not matches:
+        labels = [f"{name}:{atom.residue}" for atom in atoms]
         known = ", ".join(labels[:8]) + (" ..." if len(labels) > 8 else "") or "none"
-        raise InputError(f"--named {text}: no {name} torsion in residue {residue} (found: {known})")
+        raise InputError(f"--named {text}: no {name} torsion in residue {where} (found: {known})")
     if len(matches) > 1:
-        found = ", ".join(labels[t] for t in matches)
-        raise InputError(f"--named {text} is ambiguous ({found}); use NAME:RESNAME+NUMBER")
-    return torsions[matches[0] : matches[0] + 1]
+        found = ", ".join(f"{name}:{_chain_id(atoms[t])}:{atoms[t].residue}" for t in matches)
+        raise InputError(f"--named {text} is ambiguous ({found}); name the chain too, as in these")
+    try:
+        torsions = molecule.torsions(quartets[matches[0]])
+    except ValueError as exc:
+        raise InputError(f"--named {text}: {exc}") from None
+    atom = atoms[matches[0]]
+    where = f"{_chain_id(atom)}:{atom.residue}" if chain else str(atom.residue)
+    torsions.labels = [f"{name}:{where}"]
+    return torsions
+
+
+def _is_residue(residue, text: str) -> bool:
+    """Whether `text` names `residue`: ``ALA2`` (name and number) or ``2``."""
+    return text.upper() == str(residue).upper() or text == str(residue.resSeq)
+
+
+def _chain_id(atom) -> str:
+    """The chain ID of an atom's chain as the file gave it (A, B, ...), upper case."""
+    chain = atom.residue.chain
+    return str(getattr(chain, "chain_id", None) or chr(ord("A") + chain.index % 26)).upper()
 
 
 def _check_outputs(args) -> None:
