@@ -70,7 +70,8 @@ def register(subparsers) -> None:
         action=_TorsionSpec,
         const="named",
         metavar="NAME:RES",
-        help="a named backbone/side-chain torsion, e.g. phi:2 or psi:ALA2 (repeatable)",
+        help="a named backbone/side-chain torsion, e.g. phi:2, psi:ALA2, or phi:B:ALA2 in "
+        "chain B (repeatable)",
     )
     parser.add_argument(
         "--spacing",
