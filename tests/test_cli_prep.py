@@ -59,7 +59,9 @@ def test_prep_writes_and_summarises(tmp_path, capsys):
     )
     assert code == 0
     line = capsys.readouterr().out.strip()
-    assert line.startswith("torsionkit prep: 50 frames x 3341 atoms in -> 25 frames x 214 atoms")
+    assert line.startswith(
+        "torsionkit prep: read 50 frames x 3341 atoms -> wrote 25 frames x 214 atoms"
+    )
     got = load(out, top=load(PROTEIN).atom_slice(load(PROTEIN).topology.select("name CA")))
     assert got.n_frames == 25 and got.n_atoms == 214
 

@@ -193,3 +193,12 @@ def test_ligand_torsion_from_the_command_line(tmp_path, capsys):
     assert np.abs((measured - rows[:, 0] + 180.0) % 360.0 - 180.0).max() < 0.1
     rigid = tk.scan(traj, [quartet.tolist()], spacing=30, molecule=mol)
     assert np.all(rows[:, 1] <= rigid.energies + 1e-8 * np.abs(rigid.energies))
+
+
+def test_the_summary_gives_a_huge_clash_in_four_digits(tmp_path, capsys):
+    # AdK's backbone turned through its core: clashes of ~1e30 kJ/mol.
+    argv = ["scan", str(DATA / "protein.pdb"), "--named", "phi:VAL106", "--spacing", "30"]
+    assert main([*argv, "--csv", str(tmp_path / "c.csv")]) == 0
+    line = capsys.readouterr().out.strip().splitlines()[-1]
+    highest = line.split("highest ")[1].split(" kJ/mol")[0]
+    assert float(highest) > 1e7 and "e+" in highest and len(highest) < 12

@@ -128,7 +128,7 @@ def test_nmr_ensemble_round_trip_in_chunks(tmp_path, nmr):
     summary = tk.prep(NMR, out, chunk=5)
     assert (summary.n_frames_in, summary.n_frames_out, summary.n_chunks) == (24, 24, 5)
     assert summary.n_atoms_in == summary.n_atoms_out == 392
-    assert "24 frames x 392 atoms in" in str(summary)
+    assert "read 24 frames x 392 atoms" in str(summary)
     got = load(out, top=NMR)
     np.testing.assert_allclose(got.xyz, nmr.xyz, atol=2e-6)
 

@@ -48,7 +48,8 @@ class PrepSummary:
     inputs : list of str
     output : str
     n_frames_in, n_atoms_in : int
-        Frames read (over all inputs) and atoms per input frame.
+        Frames read (over all inputs; reading stops after the last frame of
+        `frames`, by chunks, so not the inputs' length) and atoms per input frame.
     n_frames_out, n_atoms_out : int
         Frames and atoms written.
     n_chunks : int
@@ -70,8 +71,8 @@ class PrepSummary:
     def __str__(self) -> str:
         steps = f" [{', '.join(self.steps)}]" if self.steps else ""
         return (
-            f"{self.n_frames_in} frames x {self.n_atoms_in} atoms in -> "
-            f"{self.n_frames_out} frames x {self.n_atoms_out} atoms out to {self.output}"
+            f"read {self.n_frames_in} frames x {self.n_atoms_in} atoms -> wrote "
+            f"{self.n_frames_out} frames x {self.n_atoms_out} atoms to {self.output}"
             f"{steps} ({self.seconds:.2f} s)"
         )
 

@@ -273,6 +273,11 @@ def run(args) -> int | None:
     )
     kind = "relaxed" if result.relaxed else "rigid"
     print(
-        f"{kind} scan, {result.n_points} points; lowest {result.energies[low]:.3f} kJ/mol "
-        f"at {where}; highest {result.relative_energies.max():.3f} kJ/mol above it"
+        f"{kind} scan, {result.n_points} points; lowest {_kj(result.energies[low])} kJ/mol "
+        f"at {where}; highest {_kj(result.relative_energies.max())} kJ/mol above it"
     )
+
+
+def _kj(energy: float) -> str:
+    """An energy for the summary line: 3 decimals, or 4 significant digits once a clash is huge."""
+    return f"{energy:.3f}" if abs(energy) < 1e7 else f"{energy:.4g}"
