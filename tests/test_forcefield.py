@@ -263,3 +263,18 @@ def test_constructor_and_energy_errors():
         ff.energy(np.zeros((4, 3)))
     with pytest.raises(ValueError, match="must be finite"):
         ff.energy(np.full((3, 3), np.nan))
+
+
+def test_a_residue_without_template_is_named_as_the_file_numbers_it():
+    import warnings
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # mdtraj: dummy CRYST1 records
+        solvated = md.load(str(DATA / "solvated.pdb"))
+    water = next(r for r in solvated.topology.residues if r.name == "HOH")
+    with pytest.raises(
+        ValueError,
+        match=rf"no template for residue HOH{water.resSeq} \(chain "
+        rf".*OpenMM's residue {water.index}\): .*no water model.*strip-solvent",
+    ):
+        tk.ForceField.from_openmm_xml(solvated.topology, "amber14-all.xml")

@@ -10,6 +10,8 @@ differs from OpenMM's.
 
 from __future__ import annotations
 
+import re
+
 import numpy as np
 
 from torsionkit._validation import describe
@@ -221,8 +223,38 @@ def from_openmm_xml(cls, topology, *xml_files, cutoff=None, **kwargs):
     try:
         system = ff.createSystem(top, **kwargs)
     except (ValueError, openmm.OpenMMException) as exc:
-        raise InputError(f"OpenMM could not parametrise the topology: {exc}") from exc
+        raise InputError(
+            f"OpenMM could not parametrise the topology: {_named_residue(str(exc), top)}"
+        ) from exc
     return from_openmm(cls, system)
+
+
+_NO_TEMPLATE = re.compile(r"No template found for residue (\d+) \(([^)]*)\)")
+_WATER = {"HOH", "WAT", "SOL", "TIP3", "TIP4", "SPC"}
+
+
+def _named_residue(message: str, top) -> str:
+    """OpenMM's template error with the residue as the file numbers it (OpenMM's index is
+    0-based), and for water the way out (a water model's file, or strip the solvent)."""
+    match = _NO_TEMPLATE.search(message)
+    if match is None:
+        return message
+    index = int(match.group(1))
+    residues = list(top.residues())
+    if not 0 <= index < len(residues):
+        return message
+    residue = residues[index]
+    chain = residue.chain.id or str(residue.chain.index)
+    named = (
+        f"no template for residue {residue.name}{residue.id} (chain {chain}; OpenMM's "
+        f"residue {index})"
+    )
+    if residue.name.upper() in _WATER:
+        named += (
+            ": the force-field files have no water model; add one (e.g. amber14/tip3p.xml) or "
+            "strip the solvent first (torsionkit prep --strip-solvent)"
+        )
+    return f"{named}. OpenMM said: {message}"
 
 
 def _openmm_topology(topology, app):
