@@ -34,12 +34,11 @@ from numba import njit
 from torsionkit.kernels.dihedral import copy_frame, torsion_moves, turn_torsions
 from torsionkit.kernels.energy.total import (
     N_COMPONENTS,
-    delta_workspace,
     total_energy_for,
     total_energy_into,
 )
 from torsionkit.kernels.gradient import cartesian_gradient_for, torsion_gradient
-from torsionkit.kernels.relax import relax_plan, torsion_trial
+from torsionkit.kernels.relax import relax_plan, torsion_trial, trial_workspace
 from torsionkit.kernels.threads import on_threads
 from torsionkit.kernels.transfer import TRANSFER_DAMPING, transfer
 
@@ -168,12 +167,7 @@ def _descend_from(
     components = np.empty(N_COMPONENTS, dtype=np.float64)
     if n_torsions == 0 or max_steps <= 0:
         return total_energy_into(form, params, frame, components)
-    longest = 0
-    for t in range(n_torsions):
-        longest = max(longest, offsets[t + 1] - offsets[t])
-    scratch = np.empty((max(longest, 1), 3), dtype=np.float64)
-    mask = np.zeros(frame.shape[0], dtype=np.uint8)
-    work = delta_workspace(params, frame.shape[0])
+    scratch, mask, work = trial_workspace(params, frame, offsets)
     trial = np.empty_like(frame)
     grad = np.empty(n_torsions, dtype=np.float64)
     new_grad = np.empty(n_torsions, dtype=np.float64)

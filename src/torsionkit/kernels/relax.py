@@ -80,6 +80,7 @@ __all__ = [
     "torsion_trial",
     "trial_flags",
     "trial_terms",
+    "trial_workspace",
     "uniform",
 ]
 
@@ -129,6 +130,18 @@ def relax_plan(params, n_atoms):
         (True if analytic else None),
         (None if analytic else True),
     )
+
+
+@njit(cache=True, inline="always")
+def trial_workspace(params, frame, offsets):
+    """``(scratch, mask, work)`` of `torsion_trial` for the torsions of `offsets`: room for
+    the longest moving side (at least 1 row), a zeroed atom mask, the energy's workspace."""
+    longest = 1
+    for t in range(offsets.shape[0] - 1):
+        longest = max(longest, offsets[t + 1] - offsets[t])
+    scratch = np.empty((longest, 3), dtype=np.float64)
+    mask = np.zeros(frame.shape[0], dtype=np.uint8)
+    return scratch, mask, delta_workspace(params, frame.shape[0])
 
 
 @njit(cache=True)
@@ -347,12 +360,7 @@ def _relax_frame(
     energy = total_energy_into(form, params, frame, np.empty(N_COMPONENTS, dtype=np.float64))
     if n_torsions == 0:
         return energy
-    longest = 0
-    for t in range(n_torsions):
-        longest = max(longest, offsets[t + 1] - offsets[t])
-    scratch = np.empty((max(longest, 1), 3), dtype=np.float64)
-    mask = np.zeros(frame.shape[0], dtype=np.uint8)
-    work = delta_workspace(params, frame.shape[0])
+    scratch, mask, work = trial_workspace(params, frame, offsets)
     # The one-torsion trials read the old pair energies from the cache of the
     # current frame (built once, ~N^2 pairs, as ~10 trials cost).
     greedy = greedy_step >= greedy_min_step
@@ -363,7 +371,7 @@ def _relax_frame(
     if cached is not None:  # noqa: SIM102
         if n_sweeps > 0 or greedy:
             matrix, cols, ordinary = pair_cache(params, frame)
-    after = np.empty((max(longest, 1), cols.shape[1]), dtype=np.float64)
+    after = np.empty((scratch.shape[0], cols.shape[1]), dtype=np.float64)
     rt = np.empty(12, dtype=np.float64)
     cmap_scratch = np.empty((4, 4, 3), dtype=np.float64)
     best = frame.copy()
