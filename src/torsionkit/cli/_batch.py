@@ -453,13 +453,12 @@ def _link_or_copy(source: str, target) -> None:
 def run_batch(args, *, single) -> int:
     """Run ``single`` once per input of `args` as a batch; returns the exit status."""
     from torsionkit.batch import Task, WorkDir, run_tasks, work_folder_for
+    from torsionkit.cli._common import MMFF, is_molecule_file, needs_molecule_file
     from torsionkit.io.atomic import atomic_output
     from torsionkit.io.paths import absolute
 
     spec: BatchSpec = args.batch_spec
     inputs = [os.fspath(p) for p in getattr(args, spec.inputs)]
-    from torsionkit.cli._common import MMFF, is_molecule_file, needs_molecule_file
-
     for path in inputs:
         if not Path(path).is_file():
             raise CommandError(f"input {path!r} does not exist")

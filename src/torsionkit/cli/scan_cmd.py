@@ -130,20 +130,14 @@ def _named(molecule, text: str):
     Every quartet mdtraj defines is matched, so one on a ring bond (proline's
     phi) is named with the reason it cannot turn, not reported missing.
     """
-    import mdtraj as md
-    import numpy as np
-
-    from torsionkit.topology.named import find_named_torsions
-
     name, sep, where = text.partition(":")
     if not sep or not name or not where:
         raise InputError(
             f"--named needs NAME:RESIDUE like phi:2, psi:ALA2 or phi:B:ALA2 (chain B), got {text!r}"
         )
     name = name.lower()
-    probe = md.Trajectory(molecule.xyz[None].astype(np.float32), molecule.topology)
     try:
-        quartets = find_named_torsions(probe, name)
+        quartets = molecule.named_quartets(name)
     except ValueError as exc:
         raise InputError(f"--named {text}: {exc}") from None
     chain, _, residue = where.rpartition(":")

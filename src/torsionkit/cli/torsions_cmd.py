@@ -82,7 +82,7 @@ def _list(args, name: str, record) -> int:
         mol = tk.Molecule.from_trajectory(traj, infer_bonds=args.infer_bonds)
     if args.named:
         ts = mol.named_torsions(args.named, move=args.move)
-        _note_left_out(traj, mol, args.named, ts)
+        _note_left_out(mol, args.named, ts)
     else:
         ts = mol.rotatable_torsions(
             exclude_hydrogen_rotors=args.exclude_hydrogen_rotors,
@@ -97,15 +97,13 @@ def _list(args, name: str, record) -> int:
     return 0
 
 
-def _note_left_out(traj, mol, name: str, ts) -> None:
+def _note_left_out(mol, name: str, ts) -> None:
     """Say on stderr which of mdtraj's `name` torsions cannot turn (ring bonds), if any."""
     import numpy as np
 
-    from torsionkit.topology.named import find_named_torsions
-
     # by the turned bond: a move="smaller" quartet may run the other way
     kept = {frozenset(q[1:3]) for q in np.asarray(ts.quartets).tolist()}
-    left = [q for q in find_named_torsions(traj, name).tolist() if frozenset(q[1:3]) not in kept]
+    left = [q for q in mol.named_quartets(name).tolist() if frozenset(q[1:3]) not in kept]
     if left:
         shown = ", ".join(f"{name}:{mol.topology.atom(q[2]).residue}" for q in left[:5])
         more = f" and {len(left) - 5} more" if len(left) > 5 else ""

@@ -29,6 +29,7 @@ __all__ = [
     "MULTIPLE_BOND_RATIO",
     "ORGANIC_ELEMENTS",
     "bonds_across_box",
+    "broken_bonds",
     "coincident_pairs",
     "in_bond_range",
     "infer_bonds",
@@ -176,8 +177,32 @@ def lone_hydrogen_bonds(xyz, elements, bonds, isolated) -> np.ndarray:
         b = int(partners[k[n]])
         if in_bond_range(d[n], radii[h], radii[b]):
             rows.append((min(h, b), max(h, b)))
-    out = np.array(sorted(set(rows)), dtype=np.int64).reshape(-1, 2)
-    return out
+    return np.array(sorted(set(rows)), dtype=np.int64).reshape(-1, 2)
+
+
+def broken_bonds(xyz, elements, bonds) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The bonds far longer than covalent: more than ``BROKEN_BOND_FACTOR`` times the sum of radii.
+
+    Parameters
+    ----------
+    xyz : ndarray, shape (n_atoms, 3), float64
+        Coordinates in nm.
+    elements : sequence of str
+    bonds : ndarray of int64, shape (n_bonds, 2)
+
+    Returns
+    -------
+    rows, length, covalent : ndarray
+        The rows of `bonds` that are broken, in order, and every bond's
+        length and covalent length (nm), shape (n_bonds,).
+    """
+    bonds = np.asarray(bonds, dtype=np.int64).reshape(-1, 2)
+    radii = radii_of(elements)
+    covalent = radii[bonds[:, 0]] + radii[bonds[:, 1]]
+    length = np.linalg.norm(xyz[bonds[:, 0]] - xyz[bonds[:, 1]], axis=1)
+    with np.errstate(invalid="ignore"):  # an unknown element's NaN radius never breaks
+        rows = np.flatnonzero(length > BROKEN_BOND_FACTOR * covalent)
+    return rows, length, covalent
 
 
 def coincident_pairs(xyz) -> np.ndarray:

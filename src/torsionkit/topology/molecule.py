@@ -327,20 +327,15 @@ class Molecule:
         return cls(topology, frame, uniq.reshape(-1, 2).astype(np.int64), all_orders[first])
 
     def _check_lengths(self) -> None:
-        if not self.bonds.size:
-            return
-        a, b = self.bonds[:, 0], self.bonds[:, 1]
-        radii = _covalent.radii_of(self._elements)
-        length = np.linalg.norm(self.xyz[a] - self.xyz[b], axis=1)
-        with np.errstate(invalid="ignore"):
-            broken = length > _covalent.BROKEN_BOND_FACTOR * (radii[a] + radii[b])
-        if np.any(broken):
-            n = int(np.flatnonzero(broken)[0])
+        broken, length, covalent = _covalent.broken_bonds(self.xyz, self._elements, self.bonds)
+        if broken.size:
+            n = int(broken[0])
+            a, b = self.bonds[n]
             raise InputError(
-                f"bond {self.describe_atom(a[n])} - {self.describe_atom(b[n])} is "
+                f"bond {self.describe_atom(a)} - {self.describe_atom(b)} is "
                 f"{length[n]:.3f} nm long, far longer than its covalent length "
-                f"{radii[a[n]] + radii[b[n]]:.3f} nm: the molecule looks broken across the "
-                f"periodic box ({int(broken.sum())} such bonds); make molecules whole first "
+                f"{covalent[n]:.3f} nm: the molecule looks broken across the "
+                f"periodic box ({broken.size} such bonds); make molecules whole first "
                 "(mdtraj: traj.make_molecules_whole(), or image the trajectory)"
             )
 
@@ -494,6 +489,17 @@ class Molecule:
             self._torsion_cache[key] = ts
         return ts
 
+    def named_quartets(self, name: str) -> np.ndarray:
+        """Every quartet mdtraj calls `name`, rotatable here or not (proline's phi), (n, 4) int64.
+
+        Raises
+        ------
+        ValueError
+            If `name` is not one of :data:`NAMED_TORSIONS`.
+        """
+        probe = md.Trajectory(self.xyz[None].astype(np.float32), self.topology)
+        return find_named_torsions(probe, name)
+
     def named_torsions(self, name: str, move: str = "last", skip_invalid: bool = True):
         """Backbone or side-chain torsions by name, from mdtraj's definitions.
 
@@ -519,9 +525,8 @@ class Molecule:
             quartet is not rotatable.
         """
         _check_move(move)
-        probe = md.Trajectory(self.xyz[None].astype(np.float32), self.topology)
         quartets, labels = [], []
-        for quartet in find_named_torsions(probe, name).tolist():
+        for quartet in self.named_quartets(name).tolist():
             try:
                 self._check_quartet(quartet, f"{name} quartet")
             except ValueError:

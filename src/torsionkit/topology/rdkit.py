@@ -220,19 +220,15 @@ def _check_geometry(topology, conformer: int, frame) -> None:
             f"has that; {_ADD_COORDS}"
         )
     bonds = np.array([(x.index, y.index) for x, y in topology.bonds], dtype=np.int64)
-    if not bonds.size:
-        return
-    radii = _covalent.radii_of([x.element.symbol if x.element else "" for x in topology.atoms])
-    covalent = radii[bonds[:, 0]] + radii[bonds[:, 1]]
-    length = np.linalg.norm(frame[bonds[:, 0]] - frame[bonds[:, 1]], axis=1)
-    with np.errstate(invalid="ignore"):
-        long = np.flatnonzero(length > _covalent.BROKEN_BOND_FACTOR * covalent)
-    if long.size:
-        a, b = (int(x) for x in bonds[long[0]])
+    elements = [x.element.symbol if x.element else "" for x in topology.atoms]
+    broken, length, covalent = _covalent.broken_bonds(frame, elements, bonds)
+    if broken.size:
+        n = int(broken[0])
+        a, b = (int(x) for x in bonds[n])
         raise InputError(
             f"bond {describe_atom(topology, a)} - {describe_atom(topology, b)} of conformer "
-            f"{conformer} is {length[long[0]]:.3f} nm long, far longer than a covalent bond "
-            f"({covalent[long[0]]:.3f} nm; {long.size} such bonds): the coordinates are "
+            f"{conformer} is {length[n]:.3f} nm long, far longer than a covalent bond "
+            f"({covalent[n]:.3f} nm; {broken.size} such bonds): the coordinates are "
             f"broken; {_ADD_COORDS}"
         )
 
