@@ -171,9 +171,9 @@ def test_a_single_record_is_written_as_before(tmp_path, data_dir):
     "extra, message",
     [
         (["-o", "x.pdb"], "one .sdf"),
-        (["--workers", "0"], "--workers must be at least 1"),
+        (["--workers", "0"], "argument --workers: must be at least 1, got 0"),
         (["--dashboard", "127.0.0.1:0"], "--dashboard is for"),
-        (["-n", "0"], "-n must be at least 1"),
+        (["-n", "0"], "argument -n: must be at least 1, got 0"),
     ],
 )
 def test_bad_command_lines_exit_2(tmp_path, library, capsys, extra, message):

@@ -184,9 +184,7 @@ def test_plot_without_matplotlib_fails_first(tmp_path, capsys, monkeypatch):
 
 
 def test_dihedrals_needs_a_torsion_source(capsys):
-    with pytest.raises(SystemExit) as stop:
-        main(["dihedrals", str(NMR), "-o", "x.csv"])
-    assert stop.value.code == 2
+    assert main(["dihedrals", str(NMR), "-o", "x.csv"]) == 2
 
 
 def test_cut_xtc_is_one_line_even_from_c(tmp_path, capfd):

@@ -56,14 +56,14 @@ def test_replica_exchange_from_the_command_line(tmp_path, capsys):
     [
         (["-o", "x.abc"], "mdtraj cannot write format"),
         (["-o", "x.dcd", "--temperature", "-5"], "temperature must be a positive"),
-        (["-o", "x.dcd", "--steps", "-1"], "n_steps must be at least 0"),
+        (["-o", "x.dcd", "--steps", "-1"], "argument --steps: must be at least 0, got -1"),
         (["-o", "x.dcd", "--restart", "nothere.npz"], "restart file 'nothere.npz' does not exist"),
         (["-o", "x.dcd", "--temperatures", "300"], "at least two"),
         (["-o", "missing_dir/x.dcd"], "does not exist"),
         (["-o", "x.dcd", "--shear", "nan"], "--shear must be a weight >= 0, got nan"),
         (["-o", "x.dcd", "--steps", "200", "--stride", "500"], "stores no frame"),
         (["-o", "x.dcd", "--steps", "0"], "stores no frame"),
-        (["-o", "x.dcd", "--steps", "100000000000000000000"], "n_steps must be at most"),
+        (["-o", "x.dcd", "--steps", "100000000000000000000"], "argument --steps: must be at most"),
     ],
 )
 def test_errors_are_one_line_exit_2(tmp_path, extra, message):

@@ -114,9 +114,17 @@ def test_named_torsions_of_two_chains_and_of_a_ring(tmp_path, capsys):
     assert header[0] == "phi:B:ALA2 (deg)"
     two = md.load(str(tmp_path / "two.pdb"))  # as the command reads it
     mol = tk.Molecule.from_trajectory(two)
-    (quartet,) = [q for q, label in zip(mol.named_torsions("phi").quartets,
-                                        mol.named_torsions("phi").labels, strict=True)
-                  if label == "phi:ALA2" and q[0] >= pep.n_atoms]  # fmt: skip
+    phis = mol.named_torsions("phi")
+    # the labels repeat no residue: each names its chain, in the form --named takes
+    assert (
+        len(set(phis.labels))
+        == len(phis)
+        == 2 * len(tk.Molecule.from_trajectory(pep).named_torsions("phi"))
+    )
+    assert "phi:A:ALA2" in phis.labels and "phi:ALA2" not in phis.labels
+    (quartet,) = [q for q, label in zip(phis.quartets, phis.labels, strict=True)
+                  if label == "phi:B:ALA2"]  # fmt: skip
+    assert quartet[0] >= pep.n_atoms
     ff = tk.ForceField.steric(mol)
     expected = tk.scan(two, [quartet], spacing=60, forcefield=ff, molecule=mol).energies
     np.testing.assert_allclose(rows[:, 1], expected, rtol=1e-7)

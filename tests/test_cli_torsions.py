@@ -58,7 +58,7 @@ def test_set_writes_every_frame(tmp_path, capsys):
     argv = ["set", str(DATA / "protein.xtc"), "--top", str(top)]
     argv += ["--torsion", " ".join(map(str, quartet)), "--angle", "-75", "-o", str(out)]
     assert main(argv) == 0
-    assert "100 frame(s)" in capsys.readouterr().out
+    assert "set 1 torsion in 100 frames" in capsys.readouterr().out
     result = load(out, top=str(top))
     assert result.n_frames == 100
     # XTC stores 1e-3 nm, so the angle is only as exact as that precision
@@ -199,6 +199,6 @@ def test_named_torsions_that_cannot_turn_are_counted_on_stderr(capsys):
     defined = md.compute_phi(traj[:1])[0]
     left = len(defined) - len(listed)
     assert left > 0 and f"# {len(listed)} torsions of" in out
-    assert f"note: {left} phi torsion(s) cannot turn" in err
+    assert f"note: not listed, {left} phi torsions that cannot turn" in err
     assert main(["torsions", str(DATA / "dipeptide.pdb"), "--named", "phi"]) == 0
     assert capsys.readouterr().err == ""

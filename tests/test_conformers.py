@@ -423,7 +423,7 @@ def test_rigid_molecule_gives_its_start():
 
 
 def test_bad_arguments_raise(ibuprofen):
-    with pytest.raises(ValueError, match="n must be a positive"):
+    with pytest.raises(ValueError, match="n must be at least 1, got 0"):
         tk.conformers(ibuprofen, n=0)
     with pytest.raises(ValueError, match="rmsd must not be negative"):
         tk.conformers(ibuprofen, rmsd=-0.1)
@@ -474,8 +474,7 @@ def test_cli_same_file_on_one_thread_in_another_process(tmp_path):
 
 
 def test_cli_help_says_rmsd_is_in_nm(capsys):
-    with pytest.raises(SystemExit):
-        main(["conformers", "--help"])
+    assert main(["conformers", "--help"]) == 0
     text = capsys.readouterr().out
     assert "nm" in text and "0.5 Angstrom" in text
 
@@ -484,7 +483,7 @@ def test_cli_help_says_rmsd_is_in_nm(capsys):
     ("extra", "message"),
     [
         (["--rmsd", "-0.1"], "--rmsd"),
-        (["-n", "0"], "-n must be"),
+        (["-n", "0"], "argument -n: must be at least 1, got 0"),
         (["--window", "-5"], "--window"),
     ],
 )

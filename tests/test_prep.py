@@ -363,9 +363,9 @@ def test_bad_options():
             parse_frames(frames)
     assert parse_frames(":7") == (0, 7) and parse_frames("4:") == (4, None)
     assert parse_frames(slice(2, 9)) == (2, 9)
-    with pytest.raises(ValueError, match="stride must be a positive integer"):
+    with pytest.raises(ValueError, match="stride must be at least 1, got 0"):
         tk.prep(PROTEIN, "x.xtc", stride=0)
-    with pytest.raises(ValueError, match="chunk must be a positive integer"):
+    with pytest.raises(TypeError, match="chunk must be an integer, got float"):
         tk.prep(PROTEIN, "x.xtc", chunk=1.5)
     with pytest.raises(ValueError, match="reference is only used with superpose"):
         tk.prep(PROTEIN, "x.xtc", reference=PROTEIN)
@@ -403,6 +403,21 @@ def test_dihedral_table_matches_mdtraj(tmp_path, protein):
     np.testing.assert_array_equal(rows[:, 0], np.arange(100))
     np.testing.assert_allclose(rows[:, 1:], table.angles, atol=5e-5)
     np.testing.assert_array_equal(table["phi:ILE3"], table.angles[:, labels.index("phi:ILE3")])
+
+
+def test_dihedral_table_of_two_chains_numbered_alike(tmp_path):
+    # A dimer whose chains repeat the residue numbers: each label names its chain.
+    pep = md.load(str(DATA / "peptide.pdb"))
+    two = pep.stack(pep)
+    two.xyz[:, pep.n_atoms :] += 3.0
+    two.save(str(tmp_path / "two.pdb"))
+    table = tk.dihedral_table(tmp_path / "two.pdb", named="phi")
+    quartets, radians = md.compute_phi(md.load(str(tmp_path / "two.pdb")))
+    half = residue_label(pep.topology, "phi", quartets[: len(quartets) // 2])
+    assert table.labels == [f"phi:A:{r[4:]}" for r in half] + [f"phi:B:{r[4:]}" for r in half]
+    np.testing.assert_array_equal(table.quartets, quartets)
+    diff = (table.angles - np.rad2deg(radians) + 180.0) % 360.0 - 180.0
+    assert np.max(np.abs(diff)) < 1e-3
 
 
 def test_dihedral_table_npz_on_nmr_ensemble(tmp_path, nmr):

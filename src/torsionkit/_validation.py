@@ -16,6 +16,7 @@ from torsionkit.errors import InputError, InputTypeError
 
 __all__ = [
     "as_coordinates",
+    "as_count",
     "as_direction",
     "as_finite_scalar",
     "as_flag",
@@ -25,6 +26,7 @@ __all__ = [
     "as_quartets",
     "describe",
     "ensure_finite",
+    "plural",
 ]
 
 
@@ -33,6 +35,11 @@ def describe(value) -> str:
     if isinstance(value, np.ndarray):
         return f"an array of shape {value.shape} and dtype {value.dtype}"
     return f"{type(value).__name__} {value!r}"[:120]
+
+
+def plural(n: int, noun: str) -> str:
+    """``"1 frame"``, ``"2 frames"``: a count and its noun, for messages."""
+    return f"{n} {noun}{'' if n == 1 else 's'}"
 
 
 def _as_float_array(value, name: str) -> np.ndarray:
@@ -165,6 +172,25 @@ def as_finite_scalar(value, name: str) -> float:
     if not math.isfinite(result):
         raise InputError(f"{name} must be finite, got {result}")
     return result
+
+
+def as_count(value, name: str, minimum: int = 0, maximum: int | None = None) -> int:
+    """Check an integer (a numpy integer too, not a bool) in [minimum, maximum]; return it as int.
+
+    Raises
+    ------
+    InputTypeError
+        If `value` is not an integer.
+    InputError
+        If it is below `minimum` or above `maximum`.
+    """
+    if isinstance(value, (bool, np.bool_)) or not isinstance(value, numbers.Integral):
+        raise InputTypeError(f"{name} must be an integer, got {describe(value)}")
+    if value < minimum:
+        raise InputError(f"{name} must be at least {minimum}, got {int(value)}")
+    if maximum is not None and value > maximum:
+        raise InputError(f"{name} must be at most {maximum}, got {int(value)}")
+    return int(value)
 
 
 def as_index_array(atoms, n_atoms: int, name: str = "atoms") -> np.ndarray:

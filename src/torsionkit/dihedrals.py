@@ -2,7 +2,8 @@
 
 Columns are labelled ``phi:ALA2``, ``chi1:TRP9`` (named torsions, with the
 atom definitions of ``mdtraj.compute_phi``, ``compute_psi``, ``compute_omega``
-and ``compute_chi1`` ... ``compute_chi5``), by the rotatable-torsion labels of
+and ``compute_chi1`` ... ``compute_chi5``; ``phi:B:ALA2`` where chains are
+numbered alike), by the rotatable-torsion labels of
 :class:`torsionkit.Molecule`, or ``torsion:i-j-k-l`` for given quartets.
 Angles are degrees in (-180, 180], computed by :func:`torsionkit.compute_dihedrals`
 one chunk at a time, so the coordinates are never all in memory.
@@ -25,7 +26,7 @@ from torsionkit.io.atomic import Transaction, atomic_output, check_output_path
 from torsionkit.io.paths import check_outputs
 from torsionkit.io.stream import iter_frames, resolve_inputs
 from torsionkit.plot import require_matplotlib
-from torsionkit.topology.named import NAMED_TORSIONS, find_named_torsions
+from torsionkit.topology.named import NAMED_TORSIONS, find_named_torsions, named_labels
 
 __all__ = [
     "NAMED_TORSIONS",
@@ -116,7 +117,7 @@ def _write_csv_rows(handle, frames, angles) -> None:
 
 
 def _unique(labels: list[str]) -> list[str]:
-    """Labels made unique (two chains with the same residue) by #2, #3 ... suffixes."""
+    """Labels made unique by #2, #3 ... suffixes (a torsion given twice, residues read alike)."""
     counts = Counter(labels)
     seen: Counter = Counter()
     out = []
@@ -140,7 +141,8 @@ def named_quartets(topology: md.Topology, names) -> tuple[np.ndarray, list[str]]
     -------
     quartets : numpy.ndarray, int64 (T, 4)
     labels : list of str
-        ``"<name>:<residue>"``, e.g. ``phi:ALA2``.
+        ``"<name>:<residue>"``, e.g. ``phi:ALA2``, with the chain where chains
+        are numbered alike (``phi:B:ALA2``).
 
     Raises
     ------
@@ -159,9 +161,8 @@ def named_quartets(topology: md.Topology, names) -> tuple[np.ndarray, list[str]]
         if key not in NAMED_TORSIONS:
             raise InputError(f"unknown named torsion {name!r}; known: {', '.join(NAMED_TORSIONS)}")
         indices = find_named_torsions(probe, key)
-        for quartet in indices:
-            quartets.append(quartet)
-            labels.append(f"{key}:{topology.atom(int(quartet[2])).residue}")
+        quartets.extend(indices)
+        labels.extend(named_labels(topology, key, indices))
     if not quartets:
         raise InputError(
             f"the topology ({topology.n_residues} residues) has no {', '.join(names)} torsion"

@@ -6,6 +6,7 @@ import os
 
 import numpy as np
 
+from torsionkit._validation import plural
 from torsionkit.errors import InputError, MissingExtraError
 from torsionkit.io.atomic import atomic_output, check_output_path
 
@@ -165,7 +166,7 @@ def plot_scan(
             bottom = float(np.nanmin(values))
             ax.set_ylim(bottom - 0.05 * (top - bottom), top + 0.05 * (top - bottom))
             ax.text(
-                0.99, 0.98, f"{n_clipped} point(s) above {top:.4g} kJ/mol off scale",
+                0.99, 0.98, f"{plural(n_clipped, 'point')} above {top:.4g} kJ/mol off scale",
                 transform=ax.transAxes, ha="right", va="top", fontsize=8,
             )  # fmt: skip
         ax.xaxis.set_major_formatter(FuncFormatter(_wrap_label))

@@ -18,7 +18,7 @@ from dataclasses import dataclass, field
 import mdtraj as md
 import numpy as np
 
-from torsionkit._validation import as_flag, describe
+from torsionkit._validation import as_count, as_flag, describe
 from torsionkit.errors import InputError, InputTypeError
 from torsionkit.io import mdtraj_compat as compat
 from torsionkit.io.atomic import Transaction
@@ -30,7 +30,6 @@ from torsionkit.io.stream import (
     iter_frames,
     load_topology,
     parse_frames,
-    positive_int,
     resolve_inputs,
 )
 from torsionkit.io.writer import ChunkWriter
@@ -285,8 +284,8 @@ def prep(
     t0 = time.perf_counter()
     output = os.fspath(output)
     check_output_format(output)
-    stride = positive_int(stride, "stride")
-    chunk = positive_int(chunk, "chunk")
+    stride = as_count(stride, "stride", 1)
+    chunk = as_count(chunk, "chunk", 1)
     parse_frames(frames)
     in_paths = [inputs] if isinstance(inputs, (str, os.PathLike)) else list(inputs)
     check_outputs(

@@ -17,6 +17,7 @@ import pickle
 from collections.abc import Callable, Iterable, Iterator
 from dataclasses import dataclass, field
 
+from torsionkit._validation import plural
 from torsionkit.batch.engine import BatchSummary, run_tasks
 from torsionkit.batch.tasks import Task, TaskContext
 from torsionkit.errors import InputError, InputTypeError
@@ -130,7 +131,7 @@ def search_record(job: ConformerJob, context: TaskContext):
     traj, molecule = from_rdkit(Chem.Mol(job.mol))
     if frame_index >= traj.n_frames:
         raise InputError(
-            f"the record has {traj.n_frames} conformer(s): there is no frame {frame_index}"
+            f"the record has {plural(traj.n_frames, 'conformer')}: there is no frame {frame_index}"
         )
     frame = traj[frame_index]
     forcefield = None if make_forcefield is None else make_forcefield(frame, molecule)

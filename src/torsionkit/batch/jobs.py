@@ -87,17 +87,18 @@ def _prep_one(payload, context):
 
 def prep_each(inputs, output, options: dict, *, each, client, executor, **batch) -> BatchSummary:
     """:func:`torsionkit.prep` of each input on its own (``prep(..., each=True)``)."""
+    from torsionkit._validation import as_count
     from torsionkit.io.formats import check_output_format
     from torsionkit.io.paths import absolute, check_outputs
-    from torsionkit.io.stream import parse_frames, positive_int
+    from torsionkit.io.stream import parse_frames
 
     _backend_needs_each("prep", each, client, executor, "input")
     paths = _paths(inputs)
     outputs = output_names(output, paths)
     for out in outputs:
         check_output_format(out)
-    positive_int(options["stride"], "stride")
-    positive_int(options["chunk"], "chunk")
+    as_count(options["stride"], "stride", 1)
+    as_count(options["chunk"], "chunk", 1)
     parse_frames(options["frames"])
     top = options["top"]
     check_outputs(

@@ -38,8 +38,10 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from torsionkit import config
+from torsionkit._validation import plural
 from torsionkit.batch.patterns import PATTERN_FIELDS, output_names, pattern_fields
 from torsionkit.cli import EXIT_OK, EXIT_SOME_FAILED, CommandError
+from torsionkit.cli._common import count
 
 __all__ = [
     "BatchSpec",
@@ -120,7 +122,7 @@ def add_batch_options(parser: argparse.ArgumentParser, spec: BatchSpec) -> None:
         )
     group.add_argument(
         "--workers",
-        type=int,
+        type=count(1),
         metavar="N",
         help="run on a local Dask cluster of N worker processes (127.0.0.1 only)",
     )
@@ -157,8 +159,6 @@ def is_batch(args) -> bool:
     asked = [f"--{d}" for d in ("workers", "scheduler", "failures") if getattr(args, d, None)]
     if args.workers is not None and args.scheduler is not None:
         raise CommandError("give --workers or --scheduler, not both")
-    if args.workers is not None and args.workers < 1:
-        raise CommandError(f"--workers must be at least 1, got {args.workers}")
     if args.dashboard is not None and args.workers is None:
         raise CommandError("--dashboard is for the local cluster of --workers")
     from torsionkit.cli._common import several_molecules
@@ -550,13 +550,16 @@ def run_batch(args, *, single) -> int:
                 handle.writelines(f"{f.title}\n" for f in summary.failures)
     if summary.ok:
         workdir.remove()
-    wrote = anchor if table is not None else ", ".join(getattr(args, d) for d in finals)
     if summary.n_done == 0:
         wrote = "nothing"
+    elif table is not None:
+        wrote = anchor
+    else:  # the patterns, and how many files they made
+        wrote = f"{plural(len(moves), 'file')} as " + ", ".join(getattr(args, d) for d in finals)
     line = f"torsionkit {spec.command}: {summary}; wrote {wrote}"
     if not summary.ok:
         line += (
-            f"; the same command again retries the {summary.n_failed} failed input(s) only "
+            f"; the same command again retries the {plural(summary.n_failed, 'failed input')} only "
             f"(finished ones are kept in {workdir.path})"
         )
     print(line)

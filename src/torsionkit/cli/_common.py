@@ -9,6 +9,7 @@ from __future__ import annotations
 import argparse
 
 from torsionkit import config
+from torsionkit._validation import plural
 from torsionkit.cli import CommandError
 from torsionkit.errors import InputError
 
@@ -17,6 +18,7 @@ __all__ = [
     "add_input_options",
     "add_stream_options",
     "check_structure_output",
+    "count",
     "is_molecule_file",
     "load_frame",
     "load_structure",
@@ -32,6 +34,27 @@ __all__ = [
 FORCEFIELDS = ("steric", "amber14", "mmff94", "mmff94s")
 #: The force fields typed by RDKit, which need a molecule file's chemistry.
 MMFF = ("mmff94", "mmff94s")
+
+
+def count(minimum: int, maximum: int | None = None):
+    """An argparse `type`: an integer in [minimum, maximum], checked as the option is read.
+
+    The error then names the option (``argument --steps: must be at least 0,
+    got -5``), not the Python argument the value is passed to.
+    """
+
+    def parse(text: str) -> int:
+        try:
+            value = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"must be an integer, got {text!r}") from None
+        if value < minimum:
+            raise argparse.ArgumentTypeError(f"must be at least {minimum}, got {value}")
+        if maximum is not None and value > maximum:
+            raise argparse.ArgumentTypeError(f"must be at most {maximum}, got {value}")
+        return value
+
+    return parse
 
 
 def add_input_options(parser: argparse.ArgumentParser, *, infer_bonds: bool = False) -> None:
@@ -57,13 +80,13 @@ def add_stream_options(parser: argparse.ArgumentParser) -> None:
     """IN... and --top, --stride, --frames and --chunk, for the streamed subcommands."""
     parser.add_argument("inputs", nargs="+", metavar="IN", help="trajectory files, in order")
     parser.add_argument("--top", help="topology for inputs without one (XTC, DCD, ...)")
-    parser.add_argument("--stride", type=int, default=1, help="keep every N-th frame")
+    parser.add_argument("--stride", type=count(1), default=1, help="keep every N-th frame")
     parser.add_argument(
         "--frames",
         metavar="START:STOP",
         help="zero-based frame range over the concatenated inputs, STOP exclusive",
     )
-    parser.add_argument("--chunk", type=int, default=1000, help="frames in memory at a time")
+    parser.add_argument("--chunk", type=count(1), default=1000, help="frames in memory at a time")
 
 
 def add_forcefield_option(parser: argparse.ArgumentParser) -> None:
@@ -183,7 +206,9 @@ def load_structure(path: str, top=None, frame: int | None = 0, record=None):
     if frame is None:
         return traj, molecule
     if frame < 0 or frame >= traj.n_frames:
-        raise CommandError(f"{where} has {traj.n_frames} conformer(s): there is no frame {frame}")
+        raise CommandError(
+            f"{where} has {plural(traj.n_frames, 'conformer')}: there is no frame {frame}"
+        )
     return traj[frame], molecule
 
 
@@ -247,4 +272,4 @@ def load_frame(path: str, top=None, frame: int = 0):
         if frame < seen + chunk.n_frames:
             return chunk[frame - seen]
         seen += chunk.n_frames
-    raise CommandError(f"{path} has {seen} frame(s): there is no frame {frame}")
+    raise CommandError(f"{path} has {plural(seen, 'frame')}: there is no frame {frame}")

@@ -14,6 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
+from torsionkit._validation import plural
 from torsionkit.cli import CommandError
 from torsionkit.cli._common import is_molecule_file, load_structure, parse_quartet
 from torsionkit.errors import InputError
@@ -46,14 +47,12 @@ def _frames(args, traj):
     """The conformers that ``--frames`` and ``--stride`` keep."""
     from torsionkit.prep import parse_frames
 
-    if args.stride < 1:
-        raise CommandError(f"--stride must be at least 1, got {args.stride}")
     start, stop = parse_frames(args.frames)
     index = np.arange(traj.n_frames, dtype=np.int64)[start:stop][:: args.stride]
     if index.size == 0:
         raise InputError(
             f"no frame selected: frames={args.frames!r}, stride={args.stride} of "
-            f"{traj.n_frames} conformer(s)"
+            f"{plural(traj.n_frames, 'conformer')}"
         )
     return index
 
@@ -131,7 +130,8 @@ def molecule_prep(args, path: str) -> str:
         steps.append(f"kept {keep.size} atoms")
     done = f" ({', '.join(steps)})" if steps else ""
     return (
-        f"{n_in} conformer(s) of {traj.n_atoms} atoms -> {traj.n_frames} frame(s) of "
+        f"{plural(n_in, 'conformer')} of {traj.n_atoms} atoms -> "
+        f"{plural(traj.n_frames, 'frame')} of "
         f"{keep.size} atoms{done}; wrote {args.output}"
     )
 

@@ -7,10 +7,12 @@ import math
 import sys
 from pathlib import Path
 
+from torsionkit._validation import plural
 from torsionkit.cli._batch import BatchSpec, add_batch_options, is_batch
 from torsionkit.cli._common import (
     add_forcefield_option,
     check_structure_output,
+    count,
     load_frame,
     make_forcefield,
     molecule_of,
@@ -60,7 +62,7 @@ def register(subparsers) -> None:
         "input", metavar="IN", help="structure: .sdf/.mol/.mol2 or any format mdtraj reads"
     )
     parser.add_argument("--top", metavar="TOP", help="topology for inputs without one (XTC, DCD)")
-    parser.add_argument("--frame", type=int, default=0, help="frame of IN to start from")
+    parser.add_argument("--frame", type=count(0), default=0, help="frame of IN to start from")
     parser.add_argument(
         "-o",
         "--output",
@@ -69,7 +71,7 @@ def register(subparsers) -> None:
         help="conformers to write: .sdf, or any format mdtraj writes",
     )
     parser.add_argument(
-        "-n", type=int, default=50, metavar="N", help="at most N conformers (default 50)"
+        "-n", type=count(1), default=50, metavar="N", help="at most N conformers (default 50)"
     )
     parser.add_argument(
         "--rmsd",
@@ -86,7 +88,9 @@ def register(subparsers) -> None:
         help="keep conformers at most KJ kJ/mol above the lowest",
     )
     add_forcefield_option(parser)
-    parser.add_argument("--seed", type=int, default=0, metavar="S", help="random seed (default 0)")
+    parser.add_argument(
+        "--seed", type=count(0), default=0, metavar="S", help="random seed (default 0)"
+    )
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
     add_batch_options(parser, BatchSpec("conformers", seed="seed"))
     for action in parser._actions:
@@ -107,16 +111,10 @@ def _check_search_options(args) -> None:
             f"{{{sorted(fields)[0]}}}): every input's conformers in order, each record with "
             "its source_file and source_record"
         )
-    if args.n < 1:
-        raise CommandError(f"-n must be at least 1, got {args.n}")
     if not math.isfinite(args.rmsd) or args.rmsd < 0:
         raise CommandError(f"--rmsd must be a non-negative length in nm, got {args.rmsd}")
     if args.window is not None and (not math.isfinite(args.window) or args.window < 0):
         raise CommandError(f"--window must be a non-negative energy in kJ/mol, got {args.window}")
-    if args.frame < 0:
-        raise CommandError(f"--frame must be >= 0, got {args.frame}")
-    if args.seed < 0:
-        raise CommandError(f"--seed must not be negative, got {args.seed}")
 
 
 def _check_options(args) -> None:
@@ -141,7 +139,7 @@ def _molecules(args):
         traj, molecule = molecule_of(rdmol, args.input)
         if args.frame >= traj.n_frames:
             raise CommandError(
-                f"{args.input}: a record has {traj.n_frames} conformer(s): there is no "
+                f"{args.input}: a record has {plural(traj.n_frames, 'conformer')}: there is no "
                 f"--frame {args.frame}"
             )
         yield traj[args.frame], molecule
@@ -192,7 +190,7 @@ def run(args) -> int:
     for n, res in enumerate(results):
         where = f"molecule {n + 1}: " if len(results) > 1 else ""
         print(f"{where}{_summary(res)}", file=sys.stdout)
-    print(f"wrote {_count(sum(len(r) for r in results), 'conformer')} to {args.output}")
+    print(f"wrote {plural(sum(len(r) for r in results), 'conformer')} to {args.output}")
     return 0
 
 
@@ -298,29 +296,25 @@ def run_batch(args, inputs: list[str]) -> int:
     if summary.ok:
         workdir.remove()
     line = (
-        f"torsionkit conformers: {summary}; wrote {_count(counts['conformers'], 'conformer')} "
-        f"of {_count(summary.n_done, 'molecule')} to {args.output}"
+        f"torsionkit conformers: {summary}; wrote {plural(counts['conformers'], 'conformer')} "
+        f"of {plural(summary.n_done, 'molecule')} to {args.output}"
     )
     if not summary.ok:
         line += (
-            f"; the same command again retries the {summary.n_failed} failed record(s) only "
+            f"; the same command again retries the "
+            f"{plural(summary.n_failed, 'failed record')} only "
             f"(finished ones are kept in {workdir.path})"
         )
     print(line)
     return EXIT_OK if summary.ok else EXIT_SOME_FAILED
 
 
-def _count(n: int, noun: str) -> str:
-    """``"1 conformer"``, ``"2 conformers"``."""
-    return f"{n} {noun}{'' if n == 1 else 's'}"
-
-
 def _summary(result) -> str:
     """One line on a molecule's conformers: how many, of how many candidates, their energies."""
     info = result.info
     head = (
-        f"{_count(len(result), 'conformer')} from {_count(info['n_candidates'], 'candidate')} "
-        f"({_count(info['n_torsions'], 'torsion')})"
+        f"{plural(len(result), 'conformer')} from {plural(info['n_candidates'], 'candidate')} "
+        f"({plural(info['n_torsions'], 'torsion')})"
     )
     if not len(result):
         return head

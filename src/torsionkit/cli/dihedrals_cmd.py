@@ -15,11 +15,12 @@ def register(subparsers) -> None:
         "dihedrals",
         help="table of dihedral angles per frame (CSV or NPZ), optional plot",
         description="Measure dihedral angles (degrees, -180..180) in every frame, chunk by "
-        "chunk, into a table with labelled columns (phi:ALA2). Named torsions use mdtraj's "
-        "atom definitions. A molecule file (.sdf, .mol, .mol2) is one molecule whose conformers "
-        "are the frames, with its own bonds; an SDF of several molecules is a batch, one task "
-        "per record, into one table (a 'file' column names each record) or, with a pattern "
-        "-o 'out/{index}.csv', one table each (molecules with different torsions).",
+        "chunk, into a table with labelled columns (phi:ALA2; phi:B:ALA2 where chains are "
+        "numbered alike). Named torsions use mdtraj's atom definitions. A molecule file "
+        "(.sdf, .mol, .mol2) is one molecule whose conformers are the frames, with its own "
+        "bonds; an SDF of several molecules is a batch, one task per record, into one table "
+        "(a 'file' column names each record) or, with a pattern -o 'out/{index}.csv', one "
+        "table each (molecules with different torsions).",
         formatter_class=argparse.ArgumentDefaultsHelpFormatter,
     )
     add_stream_options(parser)

@@ -6,11 +6,13 @@ import argparse
 import sys
 from pathlib import Path
 
+from torsionkit import config
 from torsionkit.cli._batch import BatchSpec, add_batch_options, is_batch, run_batch
 from torsionkit.cli._common import (
     add_forcefield_option,
     add_input_options,
     check_structure_output,
+    count,
     load_structure,
     make_forcefield,
     write_structures,
@@ -58,12 +60,20 @@ def register(subparsers) -> None:
     )
     add_input_options(parser)
     parser.add_argument("-o", "--output", required=True, metavar="OUT", help="trajectory to write")
-    parser.add_argument("--frame", type=int, default=0, help="frame of IN to start from")
+    parser.add_argument("--frame", type=count(0), default=0, help="frame of IN to start from")
     parser.add_argument(
-        "--steps", type=int, default=10_000, metavar="N", help="production steps (default 10000)"
+        "--steps",
+        type=count(0, config.MAX_STEPS),
+        default=10_000,
+        metavar="N",
+        help="production steps (default 10000)",
     )
     parser.add_argument(
-        "--stride", type=int, default=100, metavar="K", help="write every K steps (default 100)"
+        "--stride",
+        type=count(1),
+        default=100,
+        metavar="K",
+        help="write every K steps (default 100)",
     )
     parser.add_argument(
         "--temperature", type=float, default=300.0, metavar="T", help="kelvin (default 300)"
@@ -77,20 +87,24 @@ def register(subparsers) -> None:
     )
     parser.add_argument(
         "--exchange-every",
-        type=int,
+        type=count(1),
         default=200,
         metavar="N",
         help="with --temperatures: steps between exchange attempts (default 200)",
     )
     parser.add_argument(
-        "--seed", type=int, default=None, metavar="S", help="random seed (default: fresh entropy)"
+        "--seed",
+        type=count(0),
+        default=None,
+        metavar="S",
+        help="random seed (default: fresh entropy)",
     )
     parser.add_argument(
         "--step", type=float, default=30.0, help="max angle per move, degrees (default 30)"
     )
     parser.add_argument(
         "--equilibrate",
-        type=int,
+        type=count(0),
         default=0,
         metavar="N",
         help="steps tuning --step first (default 0)",
@@ -113,7 +127,7 @@ def register(subparsers) -> None:
     )
     parser.add_argument(
         "--chains",
-        type=int,
+        type=count(1),
         default=1,
         metavar="K",
         help="K independent chains in parallel; -o and --log then contain {chain} (default 1)",
@@ -230,8 +244,6 @@ def _check_chains(args) -> None:
     from torsionkit.cli import CommandError
 
     k = args.chains
-    if k < 1:
-        raise CommandError(f"--chains must be at least 1, got {k}")
     named = [(o, v) for o, v in (("-o", args.output), ("--log", args.log)) if v is not None]
     if k == 1:
         for option, value in named:

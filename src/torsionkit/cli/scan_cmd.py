@@ -10,6 +10,7 @@ from torsionkit.cli._common import (
     add_forcefield_option,
     add_input_options,
     check_structure_output,
+    count,
     load_structure,
     make_forcefield,
     parse_quartet,
@@ -101,9 +102,11 @@ def register(subparsers) -> None:
     parser.add_argument("--json", help="angles and energies as JSON")
     parser.add_argument("--plot", help="1-D profile or 2-D heat map (needs matplotlib)")
     parser.add_argument(
-        "--frame", type=int, default=0, help="frame of IN to start from (default 0)"
+        "--frame", type=count(0), default=0, help="frame of IN to start from (default 0)"
     )
-    parser.add_argument("--seed", type=int, default=0, help="seed of the relaxation (default 0)")
+    parser.add_argument(
+        "--seed", type=count(0), default=0, help="seed of the relaxation (default 0)"
+    )
     parser.add_argument(
         "--energy-upper-limit",
         type=float,
@@ -135,6 +138,8 @@ def _named(molecule, text: str):
         raise InputError(
             f"--named needs NAME:RESIDUE like phi:2, psi:ALA2 or phi:B:ALA2 (chain B), got {text!r}"
         )
+    from torsionkit.topology.named import chain_id, named_labels
+
     name = name.lower()
     try:
         quartets = molecule.named_quartets(name)
@@ -142,37 +147,29 @@ def _named(molecule, text: str):
         raise InputError(f"--named {text}: {exc}") from None
     chain, _, residue = where.rpartition(":")
     atoms = [molecule.topology.atom(int(q[2])) for q in quartets]
+    labels = named_labels(molecule.topology, name, quartets)
     matches = [
         t
         for t, atom in enumerate(atoms)
-        if _is_residue(atom.residue, residue) and chain.upper() in ("", _chain_id(atom))
+        if _is_residue(atom.residue, residue) and chain.upper() in ("", chain_id(atom))
     ]
     if not matches:
-        labels = [f"{name}:{atom.residue}" for atom in atoms]
         known = ", ".join(labels[:8]) + (" ..." if len(labels) > 8 else "") or "none"
         raise InputError(f"--named {text}: no {name} torsion in residue {where} (found: {known})")
     if len(matches) > 1:
-        found = ", ".join(f"{name}:{_chain_id(atoms[t])}:{atoms[t].residue}" for t in matches)
+        found = ", ".join(labels[t] for t in matches)
         raise InputError(f"--named {text} is ambiguous ({found}); name the chain too, as in these")
     try:
         torsions = molecule.torsions(quartets[matches[0]])
     except ValueError as exc:
         raise InputError(f"--named {text}: {exc}") from None
-    atom = atoms[matches[0]]
-    where = f"{_chain_id(atom)}:{atom.residue}" if chain else str(atom.residue)
-    torsions.labels = [f"{name}:{where}"]
+    torsions.labels = [labels[matches[0]]]
     return torsions
 
 
 def _is_residue(residue, text: str) -> bool:
     """Whether `text` names `residue`: ``ALA2`` (name and number) or ``2``."""
     return text.upper() == str(residue).upper() or text == str(residue.resSeq)
-
-
-def _chain_id(atom) -> str:
-    """The chain ID of an atom's chain as the file gave it (A, B, ...), upper case."""
-    chain = atom.residue.chain
-    return str(getattr(chain, "chain_id", None) or chr(ord("A") + chain.index % 26)).upper()
 
 
 def _check_outputs(args) -> None:

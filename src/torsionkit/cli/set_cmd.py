@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 
+from torsionkit._validation import plural
 from torsionkit.cli import CommandError
 from torsionkit.cli._batch import BatchSpec, add_batch_options, is_batch, run_batch
 from torsionkit.cli._common import (
@@ -90,7 +91,8 @@ def run(args) -> int:
     write_structures(args.output, traj, mol)
     verb = "turned" if args.rotate else "set"
     print(
-        f"torsionkit set: {verb} {len(torsions)} torsion(s) in {traj.n_frames} frame(s); "
+        f"torsionkit set: {verb} {plural(len(torsions), 'torsion')} in "
+        f"{plural(traj.n_frames, 'frame')}; "
         f"wrote {args.output}"
     )
     return 0

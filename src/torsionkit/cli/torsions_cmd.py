@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import sys
 
+from torsionkit._validation import plural
 from torsionkit.cli._common import add_input_options, load_structure
 
 __all__ = ["register"]
@@ -108,8 +109,8 @@ def _note_left_out(mol, name: str, ts) -> None:
         shown = ", ".join(f"{name}:{mol.topology.atom(q[2]).residue}" for q in left[:5])
         more = f" and {len(left) - 5} more" if len(left) > 5 else ""
         print(
-            f"torsionkit torsions: note: {len(left)} {name} torsion(s) cannot turn (a ring bond, "
-            f"as proline's phi, or a chain break) and are not listed: {shown}{more}",
+            f"torsionkit torsions: note: not listed, {plural(len(left), name + ' torsion')} that "
+            f"cannot turn (a ring bond, as proline's phi, or a chain break): {shown}{more}",
             file=sys.stderr,
         )
 

@@ -48,7 +48,7 @@ import mdtraj as md
 import numpy as np
 
 from torsionkit import config
-from torsionkit._validation import as_finite_scalar, describe, ensure_finite
+from torsionkit._validation import as_count, as_finite_scalar, describe, ensure_finite
 from torsionkit.conformers.minimise import minimise_torsions
 from torsionkit.conformers.result import ConformerSet
 from torsionkit.conformers.rings import AUTO_RING_STARTS
@@ -215,7 +215,7 @@ def conformers(
 
     frame = _one_frame(frame)
     check_molecule_size(frame)
-    n = _positive_int(n, "n")
+    n = as_count(n, "n", 1)
     rmsd = as_finite_scalar(rmsd, "rmsd")
     if rmsd < 0:
         raise InputError(f"rmsd must not be negative (nm), got {rmsd}")
@@ -230,15 +230,15 @@ def conformers(
     n_ring = _ring_count(ring_starts)
     etkdg = ring_starts_of(frame, molecule, n_ring, root.spawn(1)[0], auto=ring_starts == "auto")
     start_xyz = np.ascontiguousarray(np.concatenate([start_xyz, etkdg]))
-    max_automorphisms = _positive_int(max_automorphisms, "max_automorphisms")
+    max_automorphisms = as_count(max_automorphisms, "max_automorphisms", 1)
     n_candidates = (
         max(math.ceil(_OVERSAMPLE * n), _MIN_CANDIDATES)
         if n_candidates is None
-        else _positive_int(n_candidates, "n_candidates")
+        else as_count(n_candidates, "n_candidates", 1)
     )
     torsions = molecule.rotatable_torsions(exclude_amides=True, move="smaller")
     n_torsions = len(torsions)
-    stride = max(1, _STRIDE * n_torsions) if stride is None else _positive_int(stride, "stride")
+    stride = max(1, _STRIDE * n_torsions) if stride is None else as_count(stride, "stride", 1)
     temps = [as_finite_scalar(t, "temperatures") for t in np.atleast_1d(temperatures)]
 
     # One child sequence per start's sampler, one for the minimisation.
@@ -433,11 +433,3 @@ def _ring_count(ring_starts) -> int:
     if ring_starts < 0:
         raise InputError(f"ring_starts must be 'auto' or a non-negative integer, got {ring_starts}")
     return int(ring_starts)
-
-
-def _positive_int(value, name: str) -> int:
-    if isinstance(value, bool) or not isinstance(value, numbers.Integral):
-        raise InputTypeError(f"{name} must be a positive integer, got {describe(value)}")
-    if value < 1:
-        raise InputError(f"{name} must be a positive integer, got {int(value)}")
-    return int(value)

@@ -33,7 +33,7 @@ from collections import deque
 
 import numpy as np
 
-from torsionkit.errors import InputError
+from torsionkit._validation import as_count
 
 __all__ = ["MAX_AUTOMORPHISMS", "Automorphisms", "automorphisms", "heavy_atoms"]
 
@@ -101,13 +101,10 @@ def automorphisms(molecule, max_count: int = MAX_AUTOMORPHISMS) -> Automorphisms
     ValueError
         If `max_count` is not a positive integer.
     """
-    if isinstance(max_count, bool) or not isinstance(max_count, (int, np.integer)):
-        raise InputError(f"max_count must be a positive integer, got {max_count!r}")
-    if max_count < 1:
-        raise InputError(f"max_count must be a positive integer, got {max_count}")
+    max_count = as_count(max_count, "max_count", 1)
     atoms = heavy_atoms(molecule)
     labels, adjacency = _labelled_graph(molecule, atoms)
-    perms, capped = _enumerate(labels, adjacency, int(max_count))
+    perms, capped = _enumerate(labels, adjacency, max_count)
     return Automorphisms(atoms, perms, capped)
 
 

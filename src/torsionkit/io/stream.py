@@ -22,7 +22,7 @@ import mdtraj as md
 import numpy as np
 
 from torsionkit import config
-from torsionkit._validation import describe
+from torsionkit._validation import as_count, describe
 from torsionkit.errors import FileFormatError, InputError, InputTypeError, TorsionkitError
 from torsionkit.io import mdtraj_compat as compat
 from torsionkit.io.formats import (
@@ -44,7 +44,6 @@ __all__ = [
     "load_topology",
     "open_input",
     "parse_frames",
-    "positive_int",
     "resolve_inputs",
 ]
 
@@ -410,12 +409,6 @@ def parse_frames(frames) -> tuple[int, int | None]:
     return int(start), None if stop is None else int(stop)
 
 
-def positive_int(value, name: str) -> int:
-    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 1:
-        raise InputError(f"{name} must be a positive integer, got {describe(value)}")
-    return int(value)
-
-
 def _agree(reference: md.Topology, other: md.Topology, ref_name: str, name: str) -> None:
     """Raise naming the first atom where two topologies differ."""
     if reference.n_atoms != other.n_atoms:
@@ -506,8 +499,8 @@ def iter_frames(
     FileNotFoundError, ValueError
         As :func:`prep`.
     """
-    stride = positive_int(stride, "stride")
-    chunk = positive_int(chunk, "chunk")
+    stride = as_count(stride, "stride", 1)
+    chunk = as_count(chunk, "chunk", 1)
     start, stop = parse_frames(frames)
     resolved = resolve_inputs(inputs, top)
     paths, topology = resolved.paths, resolved.topology

@@ -30,7 +30,7 @@ import mdtraj as md
 import numpy as np
 
 from torsionkit import config
-from torsionkit._validation import as_coordinates, as_finite_scalar, describe
+from torsionkit._validation import as_coordinates, as_count, as_finite_scalar, describe, plural
 from torsionkit.constants import MOLAR_GAS_CONSTANT
 from torsionkit.errors import InputError, InputTypeError
 from torsionkit.interrupts import deferred_interrupts
@@ -303,7 +303,7 @@ class MonteCarlo:
             raise InputError(
                 f"atoms {describe_atom(top, j)} and {describe_atom(top, k)} coincide "
                 f"({lengths[bad[0]]:.3g} nm apart): torsion {quartets[bad[0]].tolist()} has no "
-                f"axis to turn about ({bad.size} such torsion(s))"
+                f"axis to turn about ({plural(bad.size, 'such torsion')})"
             )
 
     def _advance(self, xyz, n, stride, phase, scale, attempts, accepts, rngs=None):
@@ -801,13 +801,8 @@ def _close(sinks, files: Transaction, complete: bool) -> None:
 
 
 def _as_count(value, name: str, minimum: int) -> int:
-    if isinstance(value, bool) or not isinstance(value, (int, np.integer)):
-        raise InputTypeError(f"{name} must be an integer, got {describe(value)}")
-    if value < minimum:
-        raise InputError(f"{name} must be at least {minimum}, got {int(value)}")
-    if value > config.MAX_STEPS:
-        raise InputError(f"{name} must be at most {config.MAX_STEPS}, got {int(value)}")
-    return int(value)
+    """A count of steps or chains, at most config.MAX_STEPS."""
+    return as_count(value, name, minimum, config.MAX_STEPS)
 
 
 def _as_step(value, name: str) -> float:

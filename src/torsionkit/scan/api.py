@@ -26,7 +26,14 @@ import mdtraj as md
 import numba
 import numpy as np
 
-from torsionkit._validation import as_finite_scalar, as_flag, as_quartets, describe, ensure_finite
+from torsionkit._validation import (
+    as_count,
+    as_finite_scalar,
+    as_flag,
+    as_quartets,
+    describe,
+    ensure_finite,
+)
 from torsionkit.errors import InputError, InputTypeError
 from torsionkit.kernels import dihedral as _dihedral
 from torsionkit.kernels import rigidscan as _rigidscan
@@ -393,9 +400,8 @@ def _checked_arguments(frame, torsions, spacing, grids, ranges, molecule, forcef
         energy_upper_limit = as_finite_scalar(energy_upper_limit, "energy_upper_limit")
         if energy_upper_limit <= 0.0:
             raise InputError(f"energy_upper_limit must be positive, got {energy_upper_limit}")
-    for name, value in (("n_sweeps", n_sweeps), ("max_iterations", max_iterations)):
-        if isinstance(value, bool) or not isinstance(value, numbers.Integral) or value < 0:
-            raise InputError(f"{name} must be a non-negative integer, got {describe(value)}")
+    n_sweeps = as_count(n_sweeps, "n_sweeps")
+    max_iterations = as_count(max_iterations, "max_iterations")
     scanned = _resolve_torsions(torsions, molecule, frame.n_atoms)
     axes = scan_grid(len(scanned), spacing, ranges, grids)
     n_points = math.prod(len(a) for a in axes)

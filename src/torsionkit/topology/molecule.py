@@ -22,7 +22,7 @@ from torsionkit.errors import InputError, InputTypeError
 from torsionkit.io.stream import describe_atom
 from torsionkit.topology import covalent as _covalent
 from torsionkit.topology.graph import BondGraph
-from torsionkit.topology.named import NAMED_TORSIONS, find_named_torsions
+from torsionkit.topology.named import NAMED_TORSIONS, find_named_torsions, named_labels
 
 __all__ = ["NAMED_TORSIONS", "Molecule", "TorsionSet", "UnbondedAtomWarning"]
 
@@ -516,7 +516,9 @@ class Molecule:
         Returns
         -------
         TorsionSet
-            Labels ``"<name>:<residue>"``, the residue of atom k (``"phi:ALA2"``).
+            Labels ``"<name>:<residue>"``, the residue of atom k (``"phi:ALA2"``);
+            ``"<name>:<chain>:<residue>"`` (``"phi:B:ALA2"``) where chains are
+            numbered alike and the label would repeat.
 
         Raises
         ------
@@ -525,8 +527,10 @@ class Molecule:
             quartet is not rotatable.
         """
         _check_move(move)
+        found = self.named_quartets(name)
+        every = named_labels(self.topology, name, found)
         quartets, labels = [], []
-        for quartet in self.named_quartets(name).tolist():
+        for quartet, label in zip(found.tolist(), every, strict=True):
             try:
                 self._check_quartet(quartet, f"{name} quartet")
             except ValueError:
@@ -534,7 +538,7 @@ class Molecule:
                     continue
                 raise
             quartets.append(tuple(quartet))
-            labels.append(f"{name}:{self._atoms[quartet[2]].residue}")
+            labels.append(label)
         ts = self._build(quartets, move)
         ts.labels = labels
         return ts

@@ -7,7 +7,7 @@ import numpy as np
 
 from torsionkit.errors import InputError
 
-__all__ = ["NAMED_TORSIONS", "find_named_torsions"]
+__all__ = ["NAMED_TORSIONS", "chain_id", "find_named_torsions", "named_labels"]
 
 #: Names of the torsions mdtraj finds (``mdtraj.compute_<name>``).
 NAMED_TORSIONS = ("phi", "psi", "omega", "chi1", "chi2", "chi3", "chi4", "chi5")
@@ -25,3 +25,29 @@ def find_named_torsions(traj: md.Trajectory, name: str) -> np.ndarray:
         raise InputError(f"name must be one of {', '.join(NAMED_TORSIONS)}; got {name!r}")
     found, _ = getattr(md, f"compute_{name}")(traj[:1], periodic=False)
     return np.asarray(found, dtype=np.int64).reshape(-1, 4)
+
+
+def chain_id(atom: md.core.topology.Atom) -> str:
+    """The chain ID of an atom's chain as the file gave it (A, B, ...), upper case.
+
+    A chain without one (mdtraj before 1.9.8, or a topology built in code) is
+    lettered by its index.
+    """
+    chain = atom.residue.chain
+    return str(getattr(chain, "chain_id", None) or chr(ord("A") + chain.index % 26)).upper()
+
+
+def named_labels(topology: md.Topology, name: str, quartets) -> list[str]:
+    """Labels of named torsions: ``"<name>:<residue>"``, the residue of atom k (``phi:ALA2``).
+
+    Where two quartets would get the same label (chains numbered alike), each
+    of them gets its chain as well (``phi:A:ALA2``, ``phi:B:ALA2``), the form
+    ``torsionkit scan --named`` takes.
+    """
+    atoms = [topology.atom(int(q[2])) for q in quartets]
+    plain = [f"{name}:{atom.residue}" for atom in atoms]
+    repeated = {label for label in plain if plain.count(label) > 1}
+    return [
+        f"{name}:{chain_id(atom)}:{atom.residue}" if label in repeated else label
+        for label, atom in zip(plain, atoms, strict=True)
+    ]
