@@ -20,7 +20,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from conftest import loopback_cluster  # isort: skip
+from conftest import DATA, loopback_cluster  # isort: skip
 
 from torsionkit.cli import main
 
@@ -258,3 +258,21 @@ def test_tls_scheduler_with_dask_security_config(tmp_path, data_dir, library, re
         assert (tmp_path / "out.sdf").read_bytes() == reference[0]
     finally:
         cluster.close()
+
+
+@pytest.mark.parametrize(
+    ("options", "error", "message"),
+    [
+        ({"nn": 3}, TypeError, "unknown option nn=; the search takes n, rmsd"),
+        ({"n": 0}, ValueError, "n must be at least 1, got 0"),
+        ({"n": "x"}, TypeError, "n must be an integer"),
+        ({"step": 0}, ValueError, r"step must be in \(0, 180\]"),
+        ({"ring_starts": -1}, ValueError, "ring_starts must be 'auto' or a non-negative"),
+    ],
+)
+def test_search_options_are_checked_before_any_record_runs(tmp_path, options, error, message):
+    from torsionkit.batch import WorkDir, conformers_batch
+
+    with WorkDir(tmp_path / "work") as workdir, pytest.raises(error, match=message):
+        conformers_batch(DATA / "cdk2.sdf", workdir=workdir, **options)
+    assert not list((tmp_path / "work").rglob("*.pkl"))

@@ -18,7 +18,7 @@ from dataclasses import dataclass, field
 import mdtraj as md
 import numpy as np
 
-from torsionkit._validation import as_count, as_flag, describe
+from torsionkit._validation import as_count, as_flag, describe, plural
 from torsionkit.errors import InputError, InputTypeError
 from torsionkit.io import mdtraj_compat as compat
 from torsionkit.io.atomic import Transaction
@@ -70,8 +70,8 @@ class PrepSummary:
     def __str__(self) -> str:
         steps = f" [{', '.join(self.steps)}]" if self.steps else ""
         return (
-            f"read {self.n_frames_in} frames x {self.n_atoms_in} atoms -> wrote "
-            f"{self.n_frames_out} frames x {self.n_atoms_out} atoms to {self.output}"
+            f"read {plural(self.n_frames_in, 'frame')} x {self.n_atoms_in} atoms -> wrote "
+            f"{plural(self.n_frames_out, 'frame')} x {self.n_atoms_out} atoms to {self.output}"
             f"{steps} ({self.seconds:.2f} s)"
         )
 

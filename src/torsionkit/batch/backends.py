@@ -17,8 +17,10 @@ import logging
 import os
 import signal
 import threading
+import warnings
 from collections import deque
 
+from torsionkit._validation import as_count
 from torsionkit.batch.tasks import SharedBlob, call_tasks
 from torsionkit.errors import InputError, MissingExtraError
 
@@ -37,25 +39,51 @@ def require_distributed():
     return distributed
 
 
+_LOOPBACK = ("127.0.0.1", "localhost", "[::1]")
+
+
+def _host_port(address: str, name: str, example: str) -> tuple[str, int]:
+    """``[SCHEME://]HOST:PORT`` split and checked (port 0-65535), before Dask is given it.
+
+    Dask's own errors for a malformed address come late (a minute's timeout,
+    then a ValueError from inside the Client).
+    """
+    _, sep, rest = str(address).partition("://")
+    host, colon, port = (rest if sep else str(address)).rpartition(":")
+    if not colon or not host or not port.isdigit() or int(port) > 65535:
+        raise InputError(f"{name} {address!r} is not HOST:PORT (port 0-65535), as in {example}")
+    return host, int(port)
+
+
 @contextlib.contextmanager
 def local_cluster(n_workers: int, *, dashboard: str | None = None, retries: int = 2):
     """A Client on a new local Dask cluster of `n_workers` single-thread worker processes.
 
     The scheduler and workers listen on 127.0.0.1 only (nobody else can send
     them work); the dashboard is off unless `dashboard` gives an address such
-    as ``"127.0.0.1:8787"``. A task whose worker dies is rerun on another
+    as ``"127.0.0.1:8787"`` (another host than the loopback serves it to other
+    machines, with a warning). A task whose worker dies is rerun on another
     worker up to `retries` times (the scheduler's ``allowed-failures``).
     The cluster is closed when the block ends, however it ends.
 
     Raises
     ------
     InputError
-        If `n_workers` is not a positive int.
+        If `n_workers` is below 1, or `dashboard` is not ``HOST:PORT``.
+    InputTypeError
+        If `n_workers` is not an integer.
     MissingExtraError
         If dask.distributed is not installed.
     """
-    if isinstance(n_workers, bool) or not isinstance(n_workers, int) or n_workers < 1:
-        raise InputError(f"workers must be a positive int, got {n_workers!r}")
+    n_workers = as_count(n_workers, "n_workers", 1)
+    if dashboard is not None:
+        host, _ = _host_port(dashboard, "dashboard", "127.0.0.1:8787")
+        if host not in _LOOPBACK:
+            warnings.warn(
+                f"the dashboard at {dashboard} can be reached from other machines; "
+                "127.0.0.1:PORT keeps it on this one",
+                stacklevel=3,
+            )
     distributed = require_distributed()
     import dask
 
@@ -168,11 +196,16 @@ def connect(address: str):
     Raises
     ------
     InputError
-        If the scheduler cannot be reached, or a ``tls://`` address is given
-        and Dask's configuration holds no CA certificate.
+        If `address` is not ``tcp://HOST:PORT`` or ``tls://HOST:PORT``, the
+        scheduler cannot be reached, or a ``tls://`` address is given and
+        Dask's configuration holds no CA certificate.
     MissingExtraError
         If dask.distributed is not installed.
     """
+    scheme, sep, _ = str(address).partition("://")
+    if sep and scheme not in ("tcp", "tls"):
+        raise InputError(f"scheduler address {address!r}: give tcp://HOST:PORT or tls://HOST:PORT")
+    _host_port(address, "scheduler address", "tcp://10.0.0.5:8786")
     distributed = require_distributed()
     if str(address).startswith("tls://"):
         from distributed.security import Security

@@ -12,6 +12,7 @@ ran it, nor on the other records.
 from __future__ import annotations
 
 import functools
+import inspect
 import os
 import pickle
 from collections.abc import Callable, Iterable, Iterator
@@ -230,10 +231,13 @@ def conformers_batch(
     ------
     InputError
         If `conformer_kwargs` holds ``molecule``, ``starts`` or ``progress``
-        (they are per record), or as
+        (they are per record), a value :func:`torsionkit.conformers` refuses
+        (``n=0``; before any record runs), or as
         :func:`~torsionkit.batch.run_tasks`.
     InputTypeError
-        If `frame` is not a non-negative int, or `forcefield` is not callable.
+        If `frame` is not a non-negative int, `forcefield` is not callable,
+        `conformer_kwargs` holds a name :func:`torsionkit.conformers` does
+        not take, or a value of the wrong type.
     FileNotFoundError, MissingExtraError
         As :func:`torsionkit.io.molfiles.iter_records`.
 
@@ -250,6 +254,17 @@ def conformers_batch(
     refused = sorted({"molecule", "starts", "progress"} & set(conformer_kwargs))
     if refused:
         raise InputError(f"conformers_batch takes no {refused[0]}=: it is per record")
+    # Checked here, once: a typo must not fail every record on the cluster.
+    from torsionkit.conformers.search import check_options
+
+    known = inspect.signature(check_options).parameters
+    unknown = sorted(set(conformer_kwargs) - set(known))
+    if unknown:
+        raise InputTypeError(
+            f"conformers_batch got an unknown option {unknown[0]}=; the search takes "
+            + ", ".join(known)
+        )
+    check_options(**conformer_kwargs)
     if isinstance(frame, bool) or not isinstance(frame, int) or frame < 0:
         raise InputTypeError(f"frame must be a non-negative int, got {frame!r}")
     if forcefield is not None and not callable(forcefield):

@@ -116,9 +116,16 @@ def main(argv: list[str] | None = None) -> int:
 def _main(argv: list[str] | None) -> int:
     parser = build_parser()
     try:
-        args = parser.parse_args(argv)
+        args, extra = parser.parse_known_args(argv)
     except SystemExit as exc:  # argparse: --help or --version (0), a bad command line (2)
         return EXIT_OK if exc.code is None else int(exc.code)
+    if extra:  # argparse would blame the top-level parser; name the subcommand
+        prog = f"torsionkit {args.command}" if getattr(args, "command", None) else "torsionkit"
+        print(
+            f"{prog}: error: unrecognized arguments: {' '.join(extra)} (see {prog} --help)",
+            file=sys.stderr,
+        )
+        return EXIT_USAGE
     if getattr(args, "func", None) is None:
         parser.print_help(sys.stderr)
         return EXIT_USAGE

@@ -42,6 +42,7 @@ from torsionkit._validation import plural
 from torsionkit.batch.patterns import PATTERN_FIELDS, output_names, pattern_fields
 from torsionkit.cli import EXIT_OK, EXIT_SOME_FAILED, CommandError
 from torsionkit.cli._common import count
+from torsionkit.errors import InputError
 
 __all__ = [
     "BatchSpec",
@@ -55,6 +56,10 @@ __all__ = [
 # Arguments that say how to run the batch, not what it computes: they are not
 # part of a task's identity, so a rerun on more workers still resumes.
 _CONTROL = ("workers", "scheduler", "failures", "dashboard", "no_progress", "debug", "each")
+
+# Options naming a file every task reads: its size and time are part of a
+# task's identity, so a rerun after the file changed does not resume.
+_SHARED_FILES = ("top", "reference")
 
 
 @dataclass(frozen=True)
@@ -98,10 +103,11 @@ class BatchSpec:
 
 def add_batch_options(parser: argparse.ArgumentParser, spec: BatchSpec) -> None:
     """--workers, --scheduler, --dashboard, --failures (and --each); IN takes many files."""
+    example = "out/{stem}.csv" if spec.combined else "out/{stem}.xtc"
     group = parser.add_argument_group(
         "many inputs (one task per file; see docs/scaling.md)",
         "An SDF of several molecules is many inputs, one per record. Outputs per\n"
-        "input are patterns: -o 'out/{stem}.xtc' ({stem}, {name} with its suffix,\n"
+        f"input are patterns: -o '{example}' ({{stem}}, {{name}} with its suffix,\n"
         "{index} from 0 over all inputs, {record} from 1 in its file, {title} the\n"
         "record's title). A rerun of an interrupted\n"
         "batch continues it. Exit status 1 when some inputs failed (listed on\n"
@@ -141,7 +147,7 @@ def add_batch_options(parser: argparse.ArgumentParser, spec: BatchSpec) -> None:
     )
     if not any(a.dest == "no_progress" for a in parser._actions):
         group.add_argument("--no-progress", action="store_true", help="no progress bar")
-    parser.set_defaults(batch_spec=spec, record=None)
+    parser.set_defaults(batch_spec=spec, record=None, in_task=False)
 
 
 def is_batch(args) -> bool:
@@ -154,7 +160,7 @@ def is_batch(args) -> bool:
     """
     spec: BatchSpec = args.batch_spec
     inputs = getattr(args, spec.inputs)
-    if isinstance(inputs, (str, os.PathLike)) or args.record is not None:  # a task's own
+    if args.in_task or isinstance(inputs, (str, os.PathLike)):  # a task's own, or one input
         return False
     asked = [f"--{d}" for d in ("workers", "scheduler", "failures") if getattr(args, d, None)]
     if args.workers is not None and args.scheduler is not None:
@@ -165,17 +171,37 @@ def is_batch(args) -> bool:
 
     if any(several_molecules(p) for p in inputs):
         return True  # many molecules: one task per record
+    # An output with {stem} etc. is filled in by the batch, of one input too
+    # (lib/*.pdb may match one file), never written with its braces.
+    patterned = _patterned(args, spec)
     if spec.inputs == "inputs":
+        concatenated = "add --each (without it the inputs are one concatenated trajectory)"
         if not args.each and asked:
-            raise CommandError(
-                f"{asked[0]} runs one task per input file: add --each (without it the "
-                f"inputs are one concatenated trajectory)"
-            )
-        return bool(args.each)
-    if len(inputs) == 1 and not asked:
+            raise CommandError(f"{asked[0]} runs one task per input file: {concatenated}")
+        if not args.each and patterned and len(inputs) > 1:
+            option, value = patterned[0]
+            raise CommandError(f"{option} {value!r} names one file per input: {concatenated}")
+        return bool(args.each or patterned)
+    if len(inputs) == 1 and not asked and not patterned:
         args.input = inputs[0]
         return False
     return True
+
+
+def _patterned(args, spec: BatchSpec) -> list[tuple[str, str]]:
+    """(option, value) of each output that holds a pattern field (``{stem}``, ...)."""
+    found = []
+    for dest in (*spec.per_input, spec.combined):
+        value = getattr(args, dest, None) if dest else None
+        if value is None:
+            continue
+        try:
+            fields = pattern_fields(value, _option(dest))
+        except InputError:  # an unmatched brace: a plain name, as a single run takes it
+            continue
+        if fields & set(PATTERN_FIELDS):
+            found.append((_option(dest), value))
+    return found
 
 
 @dataclass
@@ -201,6 +227,7 @@ def run_cli_task(payload: _Payload, context):
     args.no_progress = True
     setattr(args, spec.inputs, payload.path if spec.inputs == "input" else [payload.path])
     args.record = payload.record
+    args.in_task = True
     files = {}
     for dest, name in payload.names.items():
         files[dest] = os.path.join(context.scratch, name)
@@ -348,14 +375,26 @@ def _plan(args, spec: BatchSpec, units: list):
 
 
 def _identity(payload: _Payload) -> bytes:
-    """The arguments that change results, and the input (file as it is now, or record text)."""
+    """The arguments that change results, and the files as they are now (or the record's text)."""
     arguments = {k: v for k, v in sorted(payload.arguments.items()) if k not in (*_CONTROL, "func")}
     if payload.record is not None:
         source = (os.path.abspath(payload.path), payload.record.index, payload.record.block)
     else:
-        stat = os.stat(payload.path)
-        source = (os.path.abspath(payload.path), stat.st_size, stat.st_mtime_ns)
-    return pickle.dumps((payload.spec.command, repr(arguments), source), protocol=5)
+        source = _file_state(payload.path)
+    shared = [_file_state(arguments[d]) for d in _SHARED_FILES if arguments.get(d) is not None]
+    return pickle.dumps((payload.spec.command, repr(arguments), source, shared), protocol=5)
+
+
+def _file_state(path: str) -> tuple:
+    """A file's name, size and modification time: a rewritten file reads as another.
+
+    A missing file is its name alone (the task then fails and says so).
+    """
+    try:
+        stat = os.stat(path)
+    except OSError:
+        return (os.path.abspath(path),)
+    return os.path.abspath(path), stat.st_size, stat.st_mtime_ns
 
 
 class _Table:
@@ -469,13 +508,21 @@ def run_batch(args, *, single) -> int:
         raise CommandError(f"{', '.join(inputs)}: no molecule records")
     plain = [(p, None if r is None else r[0]) for p, r in units]
     finals, anchor, combined = _plan(args, spec, plain)
-    if args.failures and Path(args.failures).resolve() in {Path(p).resolve() for p in inputs}:
-        raise CommandError("--failures would overwrite an input")
-    arguments = {k: v for k, v in vars(args).items() if k not in _CONTROL}
+    if args.failures:  # before any task runs, as every other output
+        from torsionkit.io.paths import check_outputs
+
+        outputs = {_option(dest): paths for dest, paths in finals.items()}
+        if combined is not None:
+            outputs[_option(combined)] = anchor
+        check_outputs(inputs={"IN": inputs}, outputs={"--failures": args.failures, **outputs})
+    # Each task gets its own input (run_cli_task), not the list of all of
+    # them: a payload stays small at 10^5 inputs, and an input added to the
+    # list does not change the other tasks' identities.
+    arguments = {k: v for k, v in vars(args).items() if k not in (*_CONTROL, spec.inputs)}
     # A worker may run in another directory (a cluster's): the files it reads
     # are named absolutely, and so is the work folder it writes into.
-    for dest in ("top", "reference"):
-        if dest in arguments:
+    for dest in _SHARED_FILES:
+        if arguments.get(dest) is not None:
             arguments[dest] = absolute(arguments[dest])
     names = {dest: Path(paths[0]).name for dest, paths in finals.items()}
     if combined is not None:

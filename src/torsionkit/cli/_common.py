@@ -14,6 +14,7 @@ from torsionkit.cli import CommandError
 from torsionkit.errors import InputError
 
 __all__ = [
+    "DefaultsHelpFormatter",
     "add_forcefield_option",
     "add_input_options",
     "add_stream_options",
@@ -34,6 +35,16 @@ __all__ = [
 FORCEFIELDS = ("steric", "amber14", "mmff94", "mmff94s")
 #: The force fields typed by RDKit, which need a molecule file's chemistry.
 MMFF = ("mmff94", "mmff94s")
+
+
+class DefaultsHelpFormatter(argparse.ArgumentDefaultsHelpFormatter):
+    """``--help`` with each option's default, where it has one its help does not already give."""
+
+    def _get_help_string(self, action):
+        text = action.help or ""
+        if action.default in (None, False, argparse.SUPPRESS) or "default" in text:
+            return text
+        return super()._get_help_string(action)
 
 
 def count(minimum: int, maximum: int | None = None):

@@ -2,10 +2,9 @@
 
 from __future__ import annotations
 
-import argparse
-
+from torsionkit._validation import plural
 from torsionkit.cli._batch import BatchSpec, add_batch_options, is_batch, run_batch
-from torsionkit.cli._common import add_stream_options
+from torsionkit.cli._common import DefaultsHelpFormatter, add_stream_options
 
 __all__ = ["register"]
 
@@ -21,7 +20,7 @@ def register(subparsers) -> None:
         "bonds; an SDF of several molecules is a batch, one task per record, into one table "
         "(a 'file' column names each record) or, with a pattern -o 'out/{index}.csv', one "
         "table each (molecules with different torsions).",
-        formatter_class=argparse.ArgumentDefaultsHelpFormatter,
+        formatter_class=DefaultsHelpFormatter,
     )
     add_stream_options(parser)
     which = parser.add_mutually_exclusive_group(required=True)
@@ -88,7 +87,8 @@ def run(args) -> int:
             table.plot(plot_tmp)
     plot = f" and {args.plot}" if args.plot else ""
     print(
-        f"torsionkit dihedrals: {len(table.labels)} torsions x {len(table)} frames "
+        f"torsionkit dihedrals: {plural(len(table.labels), 'torsion')} x "
+        f"{plural(len(table), 'frame')} "
         f"to {args.output}{plot}"
     )
     return 0

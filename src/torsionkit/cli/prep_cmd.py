@@ -2,11 +2,9 @@
 
 from __future__ import annotations
 
-import argparse
-
 from torsionkit.cli import CommandError
 from torsionkit.cli._batch import BatchSpec, add_batch_options, is_batch, run_batch
-from torsionkit.cli._common import add_stream_options, check_structure_output
+from torsionkit.cli._common import DefaultsHelpFormatter, add_stream_options, check_structure_output
 
 __all__ = ["register"]
 
@@ -23,7 +21,7 @@ def register(subparsers) -> None:
         "SDF of several molecules is a batch, one task per record: -o 'out/{index}.sdf'. "
         "An .xtc or .dcd output has no topology: the same command with -o OUT.pdb "
         "--frames 0:1 writes the kept atoms' topology.",
-        formatter_class=argparse.ArgumentDefaultsHelpFormatter,
+        formatter_class=DefaultsHelpFormatter,
     )
     add_stream_options(parser)
     parser.add_argument(

@@ -7,6 +7,7 @@ import sys
 from pathlib import Path
 
 from torsionkit import config
+from torsionkit._validation import plural
 from torsionkit.cli._batch import BatchSpec, add_batch_options, is_batch, run_batch
 from torsionkit.cli._common import (
     add_forcefield_option,
@@ -226,7 +227,7 @@ def run(args) -> int:
         if result is None:
             continue
         line = (
-            f"wrote {len(result.steps)} frames to {path}: {result.n_steps} steps at "
+            f"wrote {plural(len(result.steps), 'frame')} to {path}: {result.n_steps} steps at "
             f"{result.temperature:g} K, acceptance {result.acceptance:.3f}, "
             f"step {result.step:.3g} deg"
         )

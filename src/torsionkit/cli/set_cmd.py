@@ -2,12 +2,11 @@
 
 from __future__ import annotations
 
-import argparse
-
 from torsionkit._validation import plural
 from torsionkit.cli import CommandError
 from torsionkit.cli._batch import BatchSpec, add_batch_options, is_batch, run_batch
 from torsionkit.cli._common import (
+    DefaultsHelpFormatter,
     add_input_options,
     check_structure_output,
     load_structure,
@@ -28,7 +27,7 @@ def register(subparsers) -> None:
         "and angles are kept. Atom indices are zero-based, as `torsionkit torsions` lists them. "
         "The output appears only if the whole run succeeds. An SDF of several molecules is a "
         "batch, one task per record.",
-        formatter_class=argparse.ArgumentDefaultsHelpFormatter,
+        formatter_class=DefaultsHelpFormatter,
     )
     add_input_options(parser, infer_bonds=True)
     parser.add_argument(

@@ -2,11 +2,10 @@
 
 from __future__ import annotations
 
-import argparse
 import sys
 
 from torsionkit._validation import plural
-from torsionkit.cli._common import add_input_options, load_structure
+from torsionkit.cli._common import DefaultsHelpFormatter, add_input_options, load_structure
 
 __all__ = ["register"]
 
@@ -21,7 +20,7 @@ def register(subparsers) -> None:
         "quartets are what `torsionkit set --torsion` takes. An SDF of several molecules gets "
         "one table per record; a record RDKit cannot read is reported on stderr by its number "
         "and title, and the others are listed (exit status 1).",
-        formatter_class=argparse.ArgumentDefaultsHelpFormatter,
+        formatter_class=DefaultsHelpFormatter,
     )
     add_input_options(parser, infer_bonds=True)
     parser.add_argument(
@@ -127,7 +126,7 @@ def _reader_left() -> int:
 def _print_table(name, traj, mol, ts, values, out) -> None:
     atoms = list(traj.topology.atoms)
     print(
-        f"# {len(ts)} torsions of {name}: {mol.n_atoms} atoms, {len(mol.bonds)} bonds "
+        f"# {plural(len(ts), 'torsion')} of {name}: {mol.n_atoms} atoms, {len(mol.bonds)} bonds "
         f"({len(mol.rings)} on rings); value in frame 0, degrees",
         file=out,
     )

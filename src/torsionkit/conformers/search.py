@@ -58,7 +58,7 @@ from torsionkit.conformers.symmetry import MAX_AUTOMORPHISMS, automorphisms
 from torsionkit.errors import InputError, InputTypeError
 from torsionkit.seeding import as_seed_sequence
 
-__all__ = ["DEFAULT_TEMPERATURES", "check_molecule_size", "conformers"]
+__all__ = ["DEFAULT_TEMPERATURES", "check_molecule_size", "check_options", "conformers"]
 
 #: Temperature of the search chain, kelvin: hot, so that it crosses torsion
 #: barriers and each candidate starts in another basin.
@@ -215,31 +215,25 @@ def conformers(
 
     frame = _one_frame(frame)
     check_molecule_size(frame)
-    n = as_count(n, "n", 1)
-    rmsd = as_finite_scalar(rmsd, "rmsd")
-    if rmsd < 0:
-        raise InputError(f"rmsd must not be negative (nm), got {rmsd}")
-    if energy_window is not None:
-        energy_window = as_finite_scalar(energy_window, "energy_window")
-        if energy_window < 0:
-            raise InputError(f"energy_window must not be negative (kJ/mol), got {energy_window}")
+    n, rmsd, energy_window, n_ring, n_candidates, stride, temps, step, max_automorphisms = (
+        check_options(
+            n, rmsd, energy_window, ring_starts=ring_starts, n_candidates=n_candidates,
+            stride=stride, temperatures=temperatures, step=step,
+            max_automorphisms=max_automorphisms,
+        ).values()
+    )  # fmt: skip
     root = as_seed_sequence(seed)
     molecule, forcefield = model_of(frame, molecule, forcefield)
     _warn_fragments(molecule)
     start_xyz = _starts(frame, starts)
-    n_ring = _ring_count(ring_starts)
     etkdg = ring_starts_of(frame, molecule, n_ring, root.spawn(1)[0], auto=ring_starts == "auto")
     start_xyz = np.ascontiguousarray(np.concatenate([start_xyz, etkdg]))
-    max_automorphisms = as_count(max_automorphisms, "max_automorphisms", 1)
-    n_candidates = (
-        max(math.ceil(_OVERSAMPLE * n), _MIN_CANDIDATES)
-        if n_candidates is None
-        else as_count(n_candidates, "n_candidates", 1)
-    )
+    if n_candidates is None:
+        n_candidates = max(math.ceil(_OVERSAMPLE * n), _MIN_CANDIDATES)
     torsions = molecule.rotatable_torsions(exclude_amides=True, move="smaller")
     n_torsions = len(torsions)
-    stride = max(1, _STRIDE * n_torsions) if stride is None else as_count(stride, "stride", 1)
-    temps = [as_finite_scalar(t, "temperatures") for t in np.atleast_1d(temperatures)]
+    if stride is None:
+        stride = max(1, _STRIDE * n_torsions)
 
     # One child sequence per start's sampler, one for the minimisation.
     children = root.spawn(len(start_xyz) + 1)
@@ -421,6 +415,52 @@ def _warn_fragments(molecule) -> None:
             "every energy; strip counterions first (RDKit: rdMolStandardize.FragmentParent)",
             stacklevel=3,
         )
+
+
+def check_options(
+    n: int = 50,
+    rmsd: float = 0.05,
+    energy_window=None,
+    *,
+    ring_starts="auto",
+    n_candidates=None,
+    stride=None,
+    temperatures=DEFAULT_TEMPERATURES,
+    step: float = 180.0,
+    max_automorphisms: int = MAX_AUTOMORPHISMS,
+) -> dict:
+    """The search options of :func:`conformers`, checked (those of no one molecule).
+
+    A batch checks them once, before any record is searched. Returns them by
+    name, in this order: ``ring_starts`` as a count ("auto": the count a
+    molecule with a flexible ring gets), ``temperatures`` as a list.
+
+    Raises
+    ------
+    ValueError, TypeError
+        As :func:`conformers`, for these arguments.
+    """
+    n = as_count(n, "n", 1)
+    rmsd = as_finite_scalar(rmsd, "rmsd")
+    if rmsd < 0:
+        raise InputError(f"rmsd must not be negative (nm), got {rmsd}")
+    if energy_window is not None:
+        energy_window = as_finite_scalar(energy_window, "energy_window")
+        if energy_window < 0:
+            raise InputError(f"energy_window must not be negative (kJ/mol), got {energy_window}")
+    from torsionkit.sampling.montecarlo import check_step
+
+    return {
+        "n": n,
+        "rmsd": rmsd,
+        "energy_window": energy_window,
+        "ring_starts": _ring_count(ring_starts),
+        "n_candidates": None if n_candidates is None else as_count(n_candidates, "n_candidates", 1),
+        "stride": None if stride is None else as_count(stride, "stride", 1),
+        "temperatures": [as_finite_scalar(t, "temperatures") for t in np.atleast_1d(temperatures)],
+        "step": check_step(step, "step"),
+        "max_automorphisms": as_count(max_automorphisms, "max_automorphisms", 1),
+    }
 
 
 def _ring_count(ring_starts) -> int:

@@ -43,7 +43,7 @@ from torsionkit.sampling.reporters import Chunk, CSVLog, ProgressBar, Trajectory
 from torsionkit.seeding import as_seed_sequence, spawn_seeds
 from torsionkit.topology import TorsionSet
 
-__all__ = ["BOLTZMANN", "MonteCarlo", "SamplingResult"]
+__all__ = ["BOLTZMANN", "MonteCarlo", "SamplingResult", "check_step"]
 
 #: Molar gas constant in kJ/(mol K), as OpenMM's MOLAR_GAS_CONSTANT_R.
 BOLTZMANN = MOLAR_GAS_CONSTANT  # k_B per mole, kJ/(mol K)
@@ -176,7 +176,7 @@ class MonteCarlo:
             )
         self.forcefield = forcefield
         self._set_temperatures([temperature])
-        self.step = _as_step(step, "step")
+        self.step = check_step(step, "step")
         if torsions is None:
             torsions = mol.rotatable_torsions(exclude_amides=True, move="smaller")
         if not isinstance(torsions, TorsionSet):
@@ -805,7 +805,8 @@ def _as_count(value, name: str, minimum: int) -> int:
     return as_count(value, name, minimum, config.MAX_STEPS)
 
 
-def _as_step(value, name: str) -> float:
+def check_step(value, name: str) -> float:
+    """A torsion move's half-width, degrees in (0, 180], as a float (InputError otherwise)."""
     step = as_finite_scalar(value, name)
     if not 0 < step <= 180:
         raise InputError(f"{name} must be in (0, 180] degrees, got {step}")
