@@ -10,15 +10,17 @@ torsions are optimised (annealing: :mod:`torsionkit.kernels.relax`; descents:
   conformation (`n_sweeps`) and descended (quasi-Newton), and descended once
   from the rigid conformation itself, keeping the lower. The wavefront then
   propagates by descents only: each point descends from its neighbours'
-  minima with its own scanned angles, until no point gets lower. Then
-  `HOP_ROUNDS` rounds of basin hopping: every point turns `HOP_TORSIONS`
-  random relaxed torsions of its own minimum, each by a uniform angle in
-  (-180, 180) degrees, and descends; a lower minimum replaces the point's
-  and is propagated to its neighbours, each seed now carried to the
-  neighbour's angles with the relaxed torsions compensating
-  (:mod:`torsionkit.kernels.transfer`, as a constrained optimiser such as
-  TorsionDrive's moves a geometry to its new grid angle) instead of swung
-  there by the held torsion alone. A hop's descent still
+  minima, each carried to the point's angles with the relaxed torsions
+  compensating (:mod:`torsionkit.kernels.transfer`, as a constrained
+  optimiser such as TorsionDrive's moves a geometry to its new grid angle)
+  instead of swung there by the held torsion alone, until no point gets
+  lower. Then `HOP_ROUNDS` rounds of basin hopping: every point hops from
+  its own minimum and descends, a lower minimum replacing the point's and
+  propagating to its neighbours. Half the hops (`HOP_CROSS`) are crossovers:
+  a block of up to `HOP_CROSS_BLOCK` consecutive relaxed torsions takes
+  the angles of another point's minimum, a fragment of that conformation
+  put in this one; the others turn `HOP_TORSIONS` random relaxed torsions,
+  each by a uniform angle in (-180, 180) degrees. A hop's descent still
   `ABANDON_MARGIN` above its point after `ABANDON_STEP` steps is abandoned
   (it would rarely end lower; that halves the hops' cost on the peptide).
   Each descent starts from the inverse Hessian of the minimum it leaves (its
@@ -27,16 +29,18 @@ torsions are optimised (annealing: :mod:`torsionkit.kernels.relax`; descents:
   steric 3-5 against 10-11 ms, amber14 7-8 against 22-37 ms a descent).
   The wavefront's descents, which mostly start with atoms overlapping, reset
   that inverse Hessian each time their energy falls tenfold above
-  `CLASH_ENERGY`. The search's descents (wavefront, hops) stop at
-  `SEARCH_TOLERANCE`, and a point seeds its neighbours again only once
-  `PROPAGATE_MARGIN` lower than when it last did; at the end every point
-  descends to `POLISH_TOLERANCE` and the wavefront runs once more at that
-  tolerance with no margin (carried seeds), so the guarantees below hold.
+  `CLASH_ENERGY`. The search's descents (from the rigid and annealed
+  starts, the wavefront's, the hops') stop at `SEARCH_TOLERANCE`, and a
+  point seeds its neighbours again only once `PROPAGATE_MARGIN` lower than
+  when it last did; at the end every point descends to `POLISH_TOLERANCE`
+  and the wavefront runs once more at that tolerance with no margin, so the
+  guarantees below hold.
   That settle also runs before the hops, so they start from the result of a
   scan without them and, lowering points only, end at or below it.
   The annealed wavefront below restarts the search from hot at every
   neighbour; hopping keeps what a minimum got right and changes a few
-  torsions, which found lower minima per CPU second on the peptide.
+  torsions, which found lower minima per CPU second on the peptide, and the
+  crossovers lower points by what other points found (docs/algorithms.md).
 - Otherwise (gradients by differences: cutoffs, CMAP), the annealed
   wavefront of TorsionDrive (:func:`annealed_wavefront`): each point is
   annealed and searched (pattern search), neighbours' relaxed conformations
@@ -63,6 +67,8 @@ from torsionkit.kernels import gradient as _gradient
 from torsionkit.kernels import relax as _relax
 
 __all__ = [
+    "HOP_CROSS",
+    "HOP_CROSS_BLOCK",
     "HOP_ROUNDS",
     "HOP_TORSIONS",
     "RELAX_DESCENT_STEPS",
@@ -80,10 +86,16 @@ WAVEFRONT_TOLERANCE = 1e-3
 RELAX_DESCENT_STEPS = 500
 
 #: Rounds of basin hopping (one hop per grid point each, then propagation).
-HOP_ROUNDS = 24
+HOP_ROUNDS = 30
 
 #: Torsions a hop turns (at most all the relaxed ones).
 HOP_TORSIONS = 3
+
+#: The share of hops that copy a block of 1..HOP_CROSS_BLOCK consecutive
+#: relaxed torsions (in the molecule's torsion order) from another grid
+#: point's minimum instead of turning HOP_TORSIONS at random.
+HOP_CROSS = 0.5
+HOP_CROSS_BLOCK = 12
 
 #: A hop's descent still more than ABANDON_MARGIN (kJ/mol) above its point's
 #: minimum after ABANDON_STEP steps is abandoned (the wavefront's descents are not).
@@ -105,12 +117,9 @@ PROPAGATE_MARGIN = 1.0
 #: tenfold (``kernels.descent.descend_from``'s `clash`).
 CLASH_ENERGY = 1e3
 
-#: After the first wavefront, a neighbour's minimum is carried to a point's
-#: angles in steps of at most this (radians), the relaxed torsions compensating
-#: (``kernels.transfer``): its descent takes ~20 evaluations, not ~100-200.
-#: The first wavefront sets the held torsions alone: the clashes it makes
-#: spread the cold minima further (carried there too, amber14's grid ended ~11
-#: kJ/mol higher on average over seeds 0-7 of the peptide).
+#: A neighbour's minimum is carried to a point's angles in steps of at most
+#: this (radians), the relaxed torsions compensating (``kernels.transfer``):
+#: its descent takes ~20 evaluations, not ~100-200.
 TRANSFER_STEP = np.deg2rad(10.0)
 
 _KT_HOT = MOLAR_GAS_CONSTANT * 600.0
@@ -203,19 +212,20 @@ def hopping_wavefront(
     hess = np.zeros((n_points, n_torsions, n_torsions))
     cold = np.zeros(n_points, dtype=np.bool_)
     # Each point: annealed from its rigid conformation, then descended; and
-    # descended from the rigid conformation itself (so it ends no higher than
-    # a local minimisation from there). The lower of the two is kept.
+    # descended from the rigid conformation itself (so, after the settle's
+    # polish, it ends no higher than a local minimisation from there). The
+    # lower of the two is kept.
     if n_sweeps > 0:
         _relax.relax_frames(
             params, xyz, *torsions, *held, radians, n_sweeps, _KT_HOT, _KT_COLD, _STEP_HOT,
             _STEP_COLD, 0.0, 1.0, _seeds(rng, n_points),
         )  # fmt: skip
         info["n_relaxations"] += n_points
-    energies = descend(xyz, radians, hess, cold, tolerance=POLISH_TOLERANCE)
+    energies = descend(xyz, radians, hess, cold, tolerance=SEARCH_TOLERANCE)
     if n_sweeps > 0:
         local = rigid.copy()
         local_hess = np.zeros_like(hess)
-        local_energies = descend(local, radians, local_hess, cold, tolerance=POLISH_TOLERANCE)
+        local_energies = descend(local, radians, local_hess, cold, tolerance=SEARCH_TOLERANCE)
         lower = local_energies < energies
         xyz[lower] = local[lower]
         hess[lower] = local_hess[lower]
@@ -268,21 +278,17 @@ def hopping_wavefront(
     # Settled before the hops too: the hops then start from the result of a
     # scan without them, and only ever lower a point, so a scan with hops is
     # at or below one without at every point.
-    converged = propagate(np.arange(n_points))
+    converged = propagate(np.arange(n_points), carry=True)
     converged = settle() and converged
-    n_turned = min(HOP_TORSIONS, n_torsions)
     turns = np.zeros(n_torsions)
     for _ in range(HOP_ROUNDS):
-        # Every point (within the energy limit) hops from its own minimum:
-        # n_turned distinct torsions, each by a uniform turn in (-pi, pi).
+        # Every point (within the energy limit) hops from its own minimum.
         hoppers = np.arange(n_points)
         if limit is not None:
             hoppers = hoppers[energies - energies.min() <= limit]
         trial = np.empty((hoppers.size, *xyz.shape[1:]))
         for n, g in enumerate(hoppers):
-            picked = rng.choice(n_torsions, n_turned, replace=False)
-            turns[:] = 0.0
-            turns[picked] = rng.uniform(-np.pi, np.pi, n_turned)
+            _hop_turns(rng, xyz, g, relaxed, turns)
             _dihedral.turn_torsions(xyz[g], *torsions, turns, trial[n])
         trial_hess = hess[hoppers]
         trial_energies = descend(
@@ -298,6 +304,32 @@ def hopping_wavefront(
         converged = settle() and converged
     info["converged"] = converged
     return xyz
+
+
+def _hop_turns(rng, xyz, g, relaxed, turns) -> None:
+    """The turns (radians) of point `g`'s next hop, into `turns`.
+
+    With probability HOP_CROSS a crossover: a block of 1 to HOP_CROSS_BLOCK
+    consecutive relaxed torsions (the order runs along the molecule) takes
+    the angles of another point's minimum, as a fragment of that conformation
+    put in this one. Otherwise HOP_TORSIONS distinct torsions, each turned by
+    a uniform angle in (-pi, pi).
+    """
+    n_points, n_torsions = xyz.shape[0], turns.shape[0]
+    turns[:] = 0.0
+    if n_points > 1 and rng.uniform() < HOP_CROSS:
+        donor = int(rng.integers(n_points - 1))
+        donor += donor >= g
+        block = int(rng.integers(1, HOP_CROSS_BLOCK + 1))
+        picked = (int(rng.integers(n_torsions)) + np.arange(block)) % n_torsions
+        both = _dihedral.dihedrals_serial(xyz[[donor, g]], relaxed.quartets)
+        # a turn moves the dihedral by +turn (l's side moves) or -turn (i's)
+        change = np.angle(np.exp(1j * (both[0, picked] - both[1, picked])))
+        turns[picked] = relaxed.signs[picked] * change
+    else:
+        n_turned = min(HOP_TORSIONS, n_torsions)
+        picked = rng.choice(n_torsions, n_turned, replace=False)
+        turns[picked] = rng.uniform(-np.pi, np.pi, n_turned)
 
 
 def _propagate(run, radians, xyz, energies, active, neighbors, sweeps, limit, max_iterations, info):
