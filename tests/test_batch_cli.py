@@ -185,7 +185,8 @@ def test_dihedrals_each_is_one_table_in_input_order(tmp_path, data_dir, capsys):
     assert "add --each" in capsys.readouterr().err
     argv = ["dihedrals", *inputs, "--named", "phi,psi", "--each", "--no-progress", "-o", str(out)]
     assert main(argv) == 1
-    assert "input 2 of 3" in capsys.readouterr().err
+    err = capsys.readouterr().err
+    assert "input 2 of 3" in err and "its columns differ from the first input's (column 1 is" in err
     one = tmp_path / "one.csv"
     assert main(["dihedrals", str(ensemble), "--named", "phi,psi", "-o", str(one)]) == 0
     header, *rows = one.read_text().splitlines()

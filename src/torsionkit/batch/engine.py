@@ -144,7 +144,7 @@ def run_tasks(
         Dask: times a task is resubmitted after an error outside `fn` (an
         exception inside `fn` is a failure, not retried: it would fail again).
     progress : bool
-        A tqdm bar with done, failed and running counts.
+        A tqdm bar with done, failed and in-flight counts (sent to a worker, not back).
 
     Returns
     -------

@@ -1,4 +1,4 @@
-"""A tqdm bar over the tasks of a batch: done, failed and running counts."""
+"""A tqdm bar over the tasks of a batch: done, failed and in-flight counts."""
 
 from __future__ import annotations
 
@@ -11,7 +11,8 @@ class BatchProgress:
     """Counts of a running batch, shown as a tqdm bar on stderr when `enabled`."""
 
     def __init__(self, total: int | None, enabled: bool, description: str = "tasks"):
-        self.done = self.failed = self.running = 0
+        # in flight: sent to the backend and not back (running, or queued on a worker)
+        self.done = self.failed = self.in_flight = 0
         self._bar = None
         if enabled:
             from tqdm.auto import tqdm
@@ -21,12 +22,12 @@ class BatchProgress:
             )
 
     def started(self) -> None:
-        self.running += 1
+        self.in_flight += 1
         self._show(0)
 
     def finished(self, ok: bool, *, was_running: bool = True) -> None:
         if was_running:
-            self.running -= 1
+            self.in_flight -= 1
         if ok:
             self.done += 1
         else:
@@ -43,7 +44,7 @@ class BatchProgress:
         if self._bar is None:
             return
         self._bar.set_postfix(
-            done=self.done, failed=self.failed, running=self.running, refresh=False
+            done=self.done, failed=self.failed, in_flight=self.in_flight, refresh=False
         )
         self._bar.update(advance)
 

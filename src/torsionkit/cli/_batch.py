@@ -427,9 +427,10 @@ class _Table:
                 self.handle.write("file," + first + "\n")
         elif labels != self.header:
             raise InputError(
-                f"{task.title}: its columns ({', '.join(labels[:4])} ...) differ from the first "
-                f"input's ({', '.join(self.header[:4])} ...); write one table per input with "
-                f"a pattern such as -o 'out_{{index}}{Path(self.path).suffix}'"
+                f"{task.title}: its columns differ from the first input's "
+                f"({_difference(labels, self.header)}); write one table per input with a "
+                f"pattern such as "
+                f"-o 'out_{{index}}{Path(self.path).suffix}'"
             )
         if self.npz:
             self.parts.append((task.title, part))
@@ -455,6 +456,14 @@ class _Table:
             quartets=first["quartets"],
             labels=first["labels"],
         )
+
+
+def _difference(labels: list, first: list) -> str:
+    """Where two tables' columns part: the first column that differs, or the counts."""
+    for n, (mine, theirs) in enumerate(zip(labels, first, strict=False)):
+        if mine != theirs:
+            return f"column {n + 1} is {mine} here, {theirs} there"
+    return f"{plural(len(labels), 'column')} here, {len(first)} there"
 
 
 class _NothingToWrite(Exception):
