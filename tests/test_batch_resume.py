@@ -114,17 +114,23 @@ def test_malformed_dask_addresses_exit_2_at_once(tmp_path, data_dir, capsys, opt
     assert not list(tmp_path.glob("*.xtc"))
 
 
-def test_a_dashboard_off_the_loopback_is_warned_about():
-    pytest.importorskip("distributed")
-    from torsionkit.batch import local_cluster
+def test_a_dashboard_off_the_loopback_is_warned_about(monkeypatch):
+    # Checked before Dask is imported: without it, the warning and then the
+    # extra's error, and no cluster (a dashboard once served stays registered
+    # in the process, and later clusters here would serve its pages).
+    import sys
 
-    warned = pytest.warns(UserWarning, match="can be reached from other machines")
-    with warned, local_cluster(1, dashboard="0.0.0.0:0") as client:
-        assert client.submit(sum, [1, 2]).result() == 3
+    from torsionkit.batch import local_cluster
+    from torsionkit.errors import MissingExtraError
+
+    monkeypatch.setitem(sys.modules, "distributed", None)
+    warned = pytest.warns(UserWarning, match="0.0.0.0:8787 can be reached from other machines")
+    with warned, pytest.raises(MissingExtraError), local_cluster(1, dashboard="0.0.0.0:8787"):
+        pass
     with warnings.catch_warnings():
         warnings.simplefilter("error")
-        with local_cluster(1, dashboard="127.0.0.1:0") as client:
-            assert client.submit(sum, [1, 2]).result() == 3
+        with pytest.raises(MissingExtraError), local_cluster(1, dashboard="127.0.0.1:8787"):
+            pass
 
 
 def test_a_pattern_of_one_input_is_filled_in(tmp_path, data_dir, capsys, monkeypatch):

@@ -10,6 +10,7 @@ task sees the same context, so it gives the same result.
 
 from __future__ import annotations
 
+import os
 import pickle
 import traceback
 import uuid
@@ -128,7 +129,8 @@ def as_tasks(items):
       yields them (numbered from 1): task ``number - 1``, failed without running
       when `error` is set;
     - ``(index, title, payload_or_exception)`` triples, zero-based;
-    - anything else: a bare payload, numbered by its position.
+    - anything else: a bare payload, numbered by its position (titled by
+      itself if a path, else ``task N``).
     """
     for position, item in enumerate(items):
         if isinstance(item, Task):
@@ -142,8 +144,9 @@ def as_tasks(items):
                 yield Task(int(index), str(title or ""), None, value)
             else:
                 yield Task(int(index), str(title or ""), value)
-        else:
-            yield Task(position, f"task {position}", item)
+        else:  # a path names itself; anything else by its position
+            title = os.fspath(item) if isinstance(item, (str, os.PathLike)) else f"task {position}"
+            yield Task(position, title, item)
 
 
 class SharedBlob:
