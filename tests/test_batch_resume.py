@@ -74,7 +74,7 @@ def test_an_appended_input_leaves_the_finished_tasks_to_resume(tmp_path, data_di
 @pytest.mark.parametrize(
     ("failures", "message"),
     [
-        ("x_a.pdb", "are the same file"),
+        ("x_a.pdb", "--failures 'x_a.pdb' is also a file of -o"),
         ("fdir", "is a directory"),
         ("nodir/f.txt", "--failures 'nodir/f.txt': output directory 'nodir' does not exist"),
         ("a.pdb", "is the same file as IN"),
@@ -97,7 +97,10 @@ def test_failures_is_checked_before_any_task_runs(
     ("option", "message"),
     [
         (["--scheduler", "bogus"], "scheduler address 'bogus' is not HOST:PORT"),
-        (["--scheduler", "http://127.0.0.1:1"], "give tcp://HOST:PORT or tls://HOST:PORT"),
+        (
+            ["--scheduler", "http://127.0.0.1:1"],
+            "give SCHEME://HOST:PORT, SCHEME one of tcp, tls, ucx, ws, wss",
+        ),
         (["--scheduler", "tcp://127.0.0.1:99999"], "is not HOST:PORT (port 0-65535)"),
         (["--workers", "1", "--dashboard", "bogus"], "dashboard 'bogus' is not HOST:PORT"),
     ],
@@ -127,6 +130,13 @@ def test_a_dashboard_off_the_loopback_is_warned_about(monkeypatch):
     warned = pytest.warns(UserWarning, match="0.0.0.0:8787 can be reached from other machines")
     with warned, pytest.raises(MissingExtraError), local_cluster(1, dashboard="0.0.0.0:8787"):
         pass
+    # ":PORT", Dask's form for every interface, is taken (with the warning)
+    with (
+        pytest.warns(UserWarning, match="at :8787 can be reached"),
+        pytest.raises(MissingExtraError),
+        local_cluster(1, dashboard=":8787"),
+    ):
+        pass
     with warnings.catch_warnings():
         warnings.simplefilter("error")
         with pytest.raises(MissingExtraError), local_cluster(1, dashboard="127.0.0.1:8787"):
@@ -134,15 +144,19 @@ def test_a_dashboard_off_the_loopback_is_warned_about(monkeypatch):
 
 
 def test_a_pattern_of_one_input_is_filled_in(tmp_path, data_dir, capsys, monkeypatch):
+    # lib/*.pdb may match one file: it runs as that file alone would, the
+    # pattern's fields filled in (not written with its braces).
     monkeypatch.chdir(tmp_path)
     (path,) = _copies(tmp_path, data_dir / "dipeptide.pdb", ["a"])
-    assert main(["sample", path, "-o", "s_{stem}.xtc", "--log", "{stem}.csv", "--steps", "200",
-                 "--no-progress"]) == 0  # fmt: skip
-    assert main(["prep", path, "-o", "q_{index}.pdb", "--no-progress"]) == 0
-    assert main(["dihedrals", path, "--named", "phi", "-o", "h_{stem}.csv", "--no-progress"]) == 0
-    assert "wrote 1 file as h_{stem}.csv" in capsys.readouterr().out
+    run = ["--steps", "200", "--stride", "100", "--seed", "1", "--no-progress"]
+    assert main(["sample", path, "-o", "s_{stem}.xtc", "--log", "{stem}.csv", *run]) == 0
+    assert main(["sample", path, "-o", "plain.xtc", *run]) == 0
+    assert (tmp_path / "s_a.xtc").read_bytes() == (tmp_path / "plain.xtc").read_bytes()
+    assert main(["prep", path, "-o", "q_{index}.pdb"]) == 0
+    assert main(["dihedrals", path, "--named", "phi", "-o", "h_{stem}.csv", "--plot", "h.png"]) == 0
+    assert "1 torsion x 1 frame to h_a.csv and h.png" in capsys.readouterr().out
     written = sorted(p.name for p in tmp_path.iterdir())
-    assert written == ["a.csv", "a.pdb", "h_a.csv", "q_0.pdb", "s_a.xtc"]
+    assert written == ["a.csv", "a.pdb", "h.png", "h_a.csv", "plain.xtc", "q_0.pdb", "s_a.xtc"]
     assert md.load("q_0.pdb").n_atoms == md.load(path).n_atoms
     # Without --each, inputs are one concatenated trajectory: a pattern is refused.
     assert main(["dihedrals", path, path, "--named", "phi", "-o", "t_{stem}.csv"]) == 2
@@ -160,3 +174,14 @@ def test_help_gives_only_defaults_there_are(capsys, command):
     assert main([command, "--help"]) == 0
     text = capsys.readouterr().out
     assert "(default: None)" not in text and "(default: False)" not in text
+
+
+def test_dask_address_forms_it_takes(tmp_path, data_dir, capsys):
+    pytest.importorskip("distributed")
+    inputs = _copies(tmp_path, data_dir / "dipeptide.pdb", ["a", "b"])
+    argv = ["sample", *inputs, "-o", str(tmp_path / "{stem}.xtc"), "--steps", "100"]
+    # inproc:// never reaches a scheduler of another process; a host is needed
+    for address, message in [("inproc://x", "SCHEME one of"), ("tcp://:8786", "names no host")]:
+        assert main([*argv, "--scheduler", address]) == 2
+        assert message in capsys.readouterr().err
+    assert not list(tmp_path.glob("*.xtc"))

@@ -466,3 +466,22 @@ def test_lone_hydrogen_bonds_only_in_covalent_range():
     bonds = lone_hydrogen_bonds(xyz, elements, np.array([[0, 1]]), isolated)
     np.testing.assert_array_equal(bonds, [[0, 2]])
     assert lone_hydrogen_bonds(xyz, elements, np.array([[0, 1], [0, 2]]), isolated).size == 0
+
+
+def test_named_labels_name_the_chain_when_chains_repeat_labels():
+    from torsionkit.topology.named import named_labels
+
+    pep = md.load(DATA / "peptide.pdb")
+    phi = md.compute_phi(pep)[0]
+    assert named_labels(pep.topology, "phi", phi) == [
+        f"phi:{pep.topology.atom(int(q[2])).residue}" for q in phi
+    ]
+    # A second copy numbered one on: some labels recur across the chains
+    # (ALA3 in both), so every label names its chain, none is left bare.
+    two = pep.stack(pep)
+    for residue in list(two.topology.residues)[pep.n_residues :]:
+        residue.resSeq += 1
+    quartets = md.compute_phi(two)[0]
+    labels = named_labels(two.topology, "phi", quartets)
+    assert len(set(labels)) == len(labels) == 2 * len(phi)
+    assert all(label.split(":")[1] in ("A", "B") for label in labels)

@@ -43,14 +43,14 @@ _LOOPBACK = ("127.0.0.1", "localhost", "[::1]")
 
 
 def _host_port(address: str, name: str, example: str) -> tuple[str, int]:
-    """``[SCHEME://]HOST:PORT`` split and checked (port 0-65535), before Dask is given it.
+    """``[SCHEME://][HOST]:PORT`` split and checked (port 0-65535), before Dask is given it.
 
     Dask's own errors for a malformed address come late (a minute's timeout,
-    then a ValueError from inside the Client).
+    then a ValueError from inside the Client). No host is every interface.
     """
     _, sep, rest = str(address).partition("://")
     host, colon, port = (rest if sep else str(address)).rpartition(":")
-    if not colon or not host or not port.isdigit() or int(port) > 65535:
+    if not colon or not port.isdigit() or int(port) > 65535:
         raise InputError(f"{name} {address!r} is not HOST:PORT (port 0-65535), as in {example}")
     return host, int(port)
 
@@ -187,7 +187,7 @@ def _sigint_ignored_in_children():
 
 
 def connect(address: str):
-    """A Client on the running scheduler at `address` (``tcp://`` or ``tls://``).
+    """A Client on the running scheduler at `address` (``tcp://``, ``tls://``, ``ws://`` ...).
 
     TLS certificates come from Dask's own configuration
     (``distributed.comm.tls.*``, e.g. ``DASK_DISTRIBUTED__COMM__TLS__CA_FILE``),
@@ -196,17 +196,26 @@ def connect(address: str):
     Raises
     ------
     InputError
-        If `address` is not ``tcp://HOST:PORT`` or ``tls://HOST:PORT``, the
-        scheduler cannot be reached, or a ``tls://`` address is given and
+        If `address` is not ``[SCHEME://]HOST:PORT`` with a scheme of Dask's
+        (``inproc`` excepted), the scheduler cannot be reached, or a ``tls://`` address is given and
         Dask's configuration holds no CA certificate.
     MissingExtraError
         If dask.distributed is not installed.
     """
-    scheme, sep, _ = str(address).partition("://")
-    if sep and scheme not in ("tcp", "tls"):
-        raise InputError(f"scheduler address {address!r}: give tcp://HOST:PORT or tls://HOST:PORT")
-    _host_port(address, "scheduler address", "tcp://10.0.0.5:8786")
     distributed = require_distributed()
+    from distributed.comm.registry import backends
+
+    # inproc:// is a scheduler inside this process, never reachable by address
+    schemes = sorted(set(backends) - {"inproc"})
+    scheme, sep, _ = str(address).partition("://")
+    if sep and scheme not in schemes:
+        raise InputError(
+            f"scheduler address {address!r}: give SCHEME://HOST:PORT, SCHEME one of "
+            f"{', '.join(schemes)}"
+        )
+    host, _ = _host_port(address, "scheduler address", "tcp://10.0.0.5:8786")
+    if not host:
+        raise InputError(f"scheduler address {address!r} names no host")
     if str(address).startswith("tls://"):
         from distributed.security import Security
 

@@ -171,25 +171,31 @@ def is_batch(args) -> bool:
 
     if any(several_molecules(p) for p in inputs):
         return True  # many molecules: one task per record
-    # An output with {stem} etc. is filled in by the batch, of one input too
-    # (lib/*.pdb may match one file), never written with its braces.
     patterned = _patterned(args, spec)
     if spec.inputs == "inputs":
         concatenated = "add --each (without it the inputs are one concatenated trajectory)"
         if not args.each and asked:
             raise CommandError(f"{asked[0]} runs one task per input file: {concatenated}")
         if not args.each and patterned and len(inputs) > 1:
-            option, value = patterned[0]
+            option, value = _option(patterned[0]), getattr(args, patterned[0])
             raise CommandError(f"{option} {value!r} names one file per input: {concatenated}")
-        return bool(args.each or patterned)
-    if len(inputs) == 1 and not asked and not patterned:
+        if args.each:
+            return True
+    elif len(inputs) > 1 or asked:
+        return True
+    # One input, run as it is: a pattern (lib/*.pdb that matched one file) is
+    # filled in for it, not written with its braces.
+    for dest in patterned:
+        option = _option(dest)
+        (name,) = _pattern_names(option, getattr(args, dest), [(inputs[0], None)], spec.kept_fields)
+        setattr(args, dest, name)
+    if spec.inputs == "input":
         args.input = inputs[0]
-        return False
-    return True
+    return False
 
 
-def _patterned(args, spec: BatchSpec) -> list[tuple[str, str]]:
-    """(option, value) of each output that holds a pattern field (``{stem}``, ...)."""
+def _patterned(args, spec: BatchSpec) -> list[str]:
+    """The dests of the outputs that hold a pattern field (``{stem}``, ...)."""
     found = []
     for dest in (*spec.per_input, spec.combined):
         value = getattr(args, dest, None) if dest else None
@@ -200,7 +206,7 @@ def _patterned(args, spec: BatchSpec) -> list[tuple[str, str]]:
         except InputError:  # an unmatched brace: a plain name, as a single run takes it
             continue
         if fields & set(PATTERN_FIELDS):
-            found.append((_option(dest), value))
+            found.append(dest)
     return found
 
 
@@ -518,12 +524,16 @@ def run_batch(args, *, single) -> int:
     plain = [(p, None if r is None else r[0]) for p, r in units]
     finals, anchor, combined = _plan(args, spec, plain)
     if args.failures:  # before any task runs, as every other output
-        from torsionkit.io.paths import check_outputs
+        from torsionkit.io.paths import check_outputs, file_identity
 
-        outputs = {_option(dest): paths for dest, paths in finals.items()}
+        check_outputs(inputs={"IN": inputs}, outputs={"--failures": args.failures})
+        outputs = {_option(d): paths for d, paths in finals.items()}
         if combined is not None:
-            outputs[_option(combined)] = anchor
-        check_outputs(inputs={"IN": inputs}, outputs={"--failures": args.failures, **outputs})
+            outputs[_option(combined)] = [anchor]
+        failures = file_identity(args.failures)
+        for option, paths in outputs.items():
+            if failures in {file_identity(p) for p in paths}:
+                raise CommandError(f"--failures {args.failures!r} is also a file of {option}")
     # Each task gets its own input (run_cli_task), not the list of all of
     # them: a payload stays small at 10^5 inputs, and an input added to the
     # list does not change the other tasks' identities.

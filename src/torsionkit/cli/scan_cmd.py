@@ -157,7 +157,7 @@ def _named(molecule, text: str):
         known = ", ".join(labels[:8]) + (" ..." if len(labels) > 8 else "") or "none"
         raise InputError(f"--named {text}: no {name} torsion in residue {where} (found: {known})")
     if len(matches) > 1:
-        found = ", ".join(labels[t] for t in matches)
+        found = ", ".join(f"{name}:{chain_id(atoms[t])}:{atoms[t].residue}" for t in matches)
         raise InputError(f"--named {text} is ambiguous ({found}); name the chain too, as in these")
     try:
         torsions = molecule.torsions(quartets[matches[0]])

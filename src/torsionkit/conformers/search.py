@@ -193,13 +193,14 @@ def conformers(
     TypeError
         If `frame` is not a Trajectory, `starts` not a Trajectory, `seed`
         not a seed (see :mod:`torsionkit.seeding`), `forcefield` not a
-        ForceField, or `ring_starts` neither "auto" nor an int.
+        ForceField, `ring_starts` neither "auto" nor an int, or `n`,
+        `n_candidates`, `stride` or `max_automorphisms` not an integer.
     MissingExtraError
         If `ring_starts` is a positive int and RDKit is not installed.
     ValueError
         If `frame` holds more than one frame or non-finite coordinates; `seed`
         is a negative int; `n`, `n_candidates`, `stride` or
-        `max_automorphisms` is not a positive integer; `ring_starts` is
+        `max_automorphisms` is below 1; `ring_starts` is
         negative; `rmsd` or
         `energy_window` is negative; the molecule, force field or `starts`
         are for another number of atoms.

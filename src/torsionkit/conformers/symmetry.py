@@ -99,7 +99,9 @@ def automorphisms(molecule, max_count: int = MAX_AUTOMORPHISMS) -> Automorphisms
     Raises
     ------
     ValueError
-        If `max_count` is not a positive integer.
+        If `max_count` is below 1.
+    TypeError
+        If `max_count` is not an integer.
     """
     max_count = as_count(max_count, "max_count", 1)
     atoms = heavy_atoms(molecule)

@@ -40,14 +40,16 @@ def chain_id(atom: md.core.topology.Atom) -> str:
 def named_labels(topology: md.Topology, name: str, quartets) -> list[str]:
     """Labels of named torsions: ``"<name>:<residue>"``, the residue of atom k (``phi:ALA2``).
 
-    Where two quartets would get the same label (chains numbered alike), each
-    of them gets its chain as well (``phi:A:ALA2``, ``phi:B:ALA2``), the form
-    ``torsionkit scan --named`` takes.
+    Where chains repeat labels (numbered alike), every label names its chain
+    as well (``phi:A:ALA2``, ``phi:B:ALA2``), the form ``torsionkit scan
+    --named`` takes. Labels that repeat within one chain (an insertion code,
+    which mdtraj drops) are left as they are.
     """
     atoms = [topology.atom(int(q[2])) for q in quartets]
     plain = [f"{name}:{atom.residue}" for atom in atoms]
-    repeated = {label for label in plain if plain.count(label) > 1}
-    return [
-        f"{name}:{chain_id(atom)}:{atom.residue}" if label in repeated else label
-        for label, atom in zip(plain, atoms, strict=True)
-    ]
+    chains = {label: set() for label in plain}
+    for label, atom in zip(plain, atoms, strict=True):
+        chains[label].add(atom.residue.chain.index)
+    if all(len(c) == 1 for c in chains.values()):
+        return plain
+    return [f"{name}:{chain_id(atom)}:{atom.residue}" for atom in atoms]
