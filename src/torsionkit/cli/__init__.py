@@ -67,7 +67,12 @@ class _Parser(argparse.ArgumentParser):
     """argparse, with a bad command line reported in one line (exit 2), like every other error."""
 
     def error(self, message: str):
-        self.exit(EXIT_USAGE, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
+        self.exit(EXIT_USAGE, _usage_line(self.prog, message))
+
+
+def _usage_line(prog: str, message: str) -> str:
+    """The one line of a bad command line: ``torsionkit scan: error: ... (see ... --help)``."""
+    return f"{prog}: error: {message} (see {prog} --help)\n"
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -121,10 +126,7 @@ def _main(argv: list[str] | None) -> int:
         return EXIT_OK if exc.code is None else int(exc.code)
     if extra:  # argparse would blame the top-level parser; name the subcommand
         prog = f"torsionkit {args.command}" if getattr(args, "command", None) else "torsionkit"
-        print(
-            f"{prog}: error: unrecognized arguments: {' '.join(extra)} (see {prog} --help)",
-            file=sys.stderr,
-        )
+        sys.stderr.write(_usage_line(prog, f"unrecognized arguments: {' '.join(extra)}"))
         return EXIT_USAGE
     if getattr(args, "func", None) is None:
         parser.print_help(sys.stderr)
