@@ -375,6 +375,39 @@ def test_trajectory_log_and_checkpoint_agree_after_ctrl_c_in_the_commit(
     assert sorted(p.name for p in tmp_path.iterdir()) == ["ck.npz", "s.csv", "s.dcd"]
 
 
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
+def test_a_signal_inside_a_finaliser_is_raised_after_it_not_printed_and_lost(
+    sig, monkeypatch
+):
+    """Python would print "Exception ignored in ... __del__" and run on (the import
+    system's module-lock callbacks are such finalisers)."""
+    from torsionkit.interrupts import sigterm_as_interrupt
+
+    reported = []
+    monkeypatch.setattr(sys, "unraisablehook", lambda u: reported.append(u.exc_type))
+
+    class Signals:
+        def __del__(self):
+            signal.raise_signal(sig)  # its handler runs here, inside the finaliser
+
+    class Fails:
+        def __del__(self):
+            raise ValueError("not an interrupt")
+
+    reached = []
+    with pytest.raises(KeyboardInterrupt) as caught:
+        with sigterm_as_interrupt():
+            Fails()
+            Signals()
+            deadline = time.monotonic() + 10.0
+            while time.monotonic() < deadline:  # where the interrupt is raised again
+                pass
+            reached.append(True)
+    assert str(caught.value) == ("SIGTERM" if sig == signal.SIGTERM else "")
+    assert reached == [] and reported == [ValueError]  # other errors still reported
+    assert sys.unraisablehook is not None and sys.unraisablehook.__name__ == "<lambda>"
+
+
 def test_ctrl_c_while_numba_compiles_is_held_until_the_compile_ends(tmp_path):
     """A KeyboardInterrupt raised inside LLVM's callbacks would be printed and lost."""
     code = (

@@ -14,10 +14,13 @@ job of a shell without job control) stays ignored.
 
 from __future__ import annotations
 
+import _thread
 import contextlib
 import os
 import signal
+import sys
 import threading
+import time
 from collections.abc import Iterator
 
 __all__ = [
@@ -73,24 +76,55 @@ def sigterm_as_interrupt() -> Iterator[None]:
     then closed and checkpoints kept exactly as after Ctrl-C (its message
     is ``"SIGTERM"``). The handlers in place before are restored at the end.
     Outside the main thread this does nothing (signals go to the main thread).
+
+    Python runs a signal's handler in whatever code is running, and where
+    that is a finaliser or a weakref callback (the import system's module
+    locks, for one) it prints the ``KeyboardInterrupt`` as "Exception ignored"
+    and goes on. Within the block such an interrupt is not printed but sent
+    again, to be raised in the code that runs next.
     """
     if not _main_thread():
         yield
         return
 
     def handler(signum, frame):
-        raise KeyboardInterrupt("SIGTERM")
+        raise KeyboardInterrupt("SIGTERM") if signum == signal.SIGTERM else KeyboardInterrupt
 
-    raising = {signal.SIGINT: signal.default_int_handler, signal.SIGTERM: handler}
     previous = {s: signal.getsignal(s) for s in _SIGNALS}
-    for s, how in raising.items():
+    previous_hook = sys.unraisablehook
+
+    def send_again(unraisable):
+        if issubclass(unraisable.exc_type, KeyboardInterrupt) and _main_thread():
+            signum = signal.SIGTERM if str(unraisable.exc_value) == "SIGTERM" else signal.SIGINT
+            # not from here: the handler would run, and raise, within this hook
+            _thread.start_new_thread(_interrupt_main_outside, (signum, sys._getframe()))
+        else:
+            previous_hook(unraisable)
+
+    for s in _SIGNALS:
         if previous[s] != signal.SIG_IGN:
-            signal.signal(s, how)
+            signal.signal(s, handler)
+    sys.unraisablehook = send_again
     try:
         yield
     finally:
+        sys.unraisablehook = previous_hook
         for s, how in previous.items():
             signal.signal(s, how)
+
+
+def _interrupt_main_outside(signum: int, frame) -> None:
+    """From another thread: send `signum` to the main thread once it has left `frame`."""
+    main = threading.main_thread().ident
+    while _on_stack(sys._current_frames().get(main), frame):
+        time.sleep(0.001)
+    _thread.interrupt_main(signum)
+
+
+def _on_stack(top, frame) -> bool:
+    while top is not None and top is not frame:
+        top = top.f_back
+    return top is not None
 
 
 def _hold(caught: list[int], on_repeat=None) -> dict:
