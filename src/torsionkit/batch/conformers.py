@@ -12,7 +12,6 @@ ran it, nor on the other records.
 from __future__ import annotations
 
 import functools
-import inspect
 import os
 import pickle
 from collections.abc import Callable, Iterable, Iterator
@@ -257,13 +256,6 @@ def conformers_batch(
     # Checked here, once: a typo must not fail every record on the cluster.
     from torsionkit.conformers.search import check_options
 
-    known = inspect.signature(check_options).parameters
-    unknown = sorted(set(conformer_kwargs) - set(known))
-    if unknown:
-        raise InputTypeError(
-            f"conformers_batch got an unknown option {unknown[0]}=; the search takes "
-            + ", ".join(known)
-        )
     check_options(**conformer_kwargs)
     if isinstance(frame, bool) or not isinstance(frame, int) or frame < 0:
         raise InputTypeError(f"frame must be a non-negative int, got {frame!r}")

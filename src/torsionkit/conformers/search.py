@@ -218,8 +218,8 @@ def conformers(
     check_molecule_size(frame)
     n, rmsd, energy_window, n_ring, n_candidates, stride, temps, step, max_automorphisms = (
         check_options(
-            n, rmsd, energy_window, ring_starts=ring_starts, n_candidates=n_candidates,
-            stride=stride, temperatures=temperatures, step=step,
+            n=n, rmsd=rmsd, energy_window=energy_window, ring_starts=ring_starts,
+            n_candidates=n_candidates, stride=stride, temperatures=temperatures, step=step,
             max_automorphisms=max_automorphisms,
         ).values()
     )  # fmt: skip
@@ -418,50 +418,58 @@ def _warn_fragments(molecule) -> None:
         )
 
 
-def check_options(
-    n: int = 50,
-    rmsd: float = 0.05,
-    energy_window=None,
-    *,
-    ring_starts="auto",
-    n_candidates=None,
-    stride=None,
-    temperatures=DEFAULT_TEMPERATURES,
-    step: float = 180.0,
-    max_automorphisms: int = MAX_AUTOMORPHISMS,
-) -> dict:
-    """The search options of :func:`conformers`, checked (those of no one molecule).
+def check_options(**options) -> dict:
+    """Check search options of :func:`conformers` given by name (those of no one molecule).
 
-    A batch checks them once, before any record is searched. Returns them by
-    name, in this order: ``ring_starts`` as a count ("auto": the count a
-    molecule with a flexible ring gets), ``temperatures`` as a list.
+    A batch checks the options it was given once, before any record is
+    searched; :func:`conformers` checks all of them. Returns them checked, in
+    the order given: ``ring_starts`` as a count ("auto": the count a molecule
+    with a flexible ring gets), ``temperatures`` as a list.
 
     Raises
     ------
-    ValueError, TypeError
+    TypeError
+        For a name that is not an option; else as :func:`conformers`.
+    ValueError
         As :func:`conformers`, for these arguments.
     """
-    n = as_count(n, "n", 1)
-    rmsd = as_finite_scalar(rmsd, "rmsd")
-    if rmsd < 0:
-        raise InputError(f"rmsd must not be negative (nm), got {rmsd}")
-    if energy_window is not None:
-        energy_window = as_finite_scalar(energy_window, "energy_window")
-        if energy_window < 0:
-            raise InputError(f"energy_window must not be negative (kJ/mol), got {energy_window}")
+    unknown = [name for name in options if name not in _OPTION_CHECKS]
+    if unknown:
+        raise InputTypeError(
+            f"unknown option {unknown[0]}=; the search takes " + ", ".join(_OPTION_CHECKS)
+        )
+    return {name: _OPTION_CHECKS[name](value, name) for name, value in options.items()}
+
+
+def _non_negative(value, name: str, unit: str) -> float:
+    value = as_finite_scalar(value, name)
+    if value < 0:
+        raise InputError(f"{name} must not be negative ({unit}), got {value}")
+    return value
+
+
+def _optional_count(value, name: str):
+    return None if value is None else as_count(value, name, 1)
+
+
+def _check_step(value, name: str) -> float:
     from torsionkit.sampling.montecarlo import check_step
 
-    return {
-        "n": n,
-        "rmsd": rmsd,
-        "energy_window": energy_window,
-        "ring_starts": _ring_count(ring_starts),
-        "n_candidates": None if n_candidates is None else as_count(n_candidates, "n_candidates", 1),
-        "stride": None if stride is None else as_count(stride, "stride", 1),
-        "temperatures": [as_finite_scalar(t, "temperatures") for t in np.atleast_1d(temperatures)],
-        "step": check_step(step, "step"),
-        "max_automorphisms": as_count(max_automorphisms, "max_automorphisms", 1),
-    }
+    return check_step(value, name)
+
+
+# The options of `conformers` that do not depend on the molecule, in its order.
+_OPTION_CHECKS = {
+    "n": lambda v, name: as_count(v, name, 1),
+    "rmsd": lambda v, name: _non_negative(v, name, "nm"),
+    "energy_window": lambda v, name: None if v is None else _non_negative(v, name, "kJ/mol"),
+    "ring_starts": lambda v, name: _ring_count(v),
+    "n_candidates": _optional_count,
+    "stride": _optional_count,
+    "temperatures": lambda v, name: [as_finite_scalar(t, name) for t in np.atleast_1d(v)],
+    "step": _check_step,
+    "max_automorphisms": lambda v, name: as_count(v, name, 1),
+}
 
 
 def _ring_count(ring_starts) -> int:
