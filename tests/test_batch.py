@@ -130,6 +130,8 @@ def test_a_poisoned_task_is_reported_and_the_rest_complete(backend, request):
         **kwargs,
     )
     assert (summary.n_tasks, summary.n_done, summary.n_failed) == (5, 3, 2)
+    assert str(summary).startswith("3 of 5 tasks done, 2 failed, in ")
+    assert str(run_tasks(draw, records[:1], seed=3)).startswith("1 of 1 task done, 0 failed")
     assert [(i, t) for i, t, _ in failed] == [(1, "boronic acid"), (3, "broken")]
     assert failed[0][2].reason == "ValueError: cannot type atom 3 (B)"
     assert "draw" in failed[0][2].details  # the worker's traceback came back

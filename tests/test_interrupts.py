@@ -376,9 +376,7 @@ def test_trajectory_log_and_checkpoint_agree_after_ctrl_c_in_the_commit(
 
 
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
-def test_a_signal_inside_a_finaliser_is_raised_after_it_not_printed_and_lost(
-    sig, monkeypatch
-):
+def test_a_signal_inside_a_finaliser_is_raised_after_it_not_printed_and_lost(sig, monkeypatch):
     """Python would print "Exception ignored in ... __del__" and run on (the import
     system's module-lock callbacks are such finalisers)."""
     from torsionkit.interrupts import sigterm_as_interrupt

@@ -9,6 +9,7 @@ import time
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
 
+from torsionkit._validation import plural
 from torsionkit.batch.backends import make_backend
 from torsionkit.batch.progress import BatchProgress
 from torsionkit.batch.tasks import (
@@ -57,8 +58,8 @@ class BatchSummary:
     def __str__(self) -> str:
         resumed = f" ({self.n_resumed} from an earlier run)" if self.n_resumed else ""
         return (
-            f"{self.n_done} of {self.n_tasks} tasks done{resumed}, {self.n_failed} failed, "
-            f"in {self.seconds:.1f} s"
+            f"{self.n_done} of {plural(self.n_tasks, 'task')} done{resumed}, "
+            f"{self.n_failed} failed, in {self.seconds:.1f} s"
         )
 
 
