@@ -194,6 +194,12 @@ def test_dihedrals_each_is_one_table_in_input_order(tmp_path, data_dir, capsys):
     expected = ["file," + header]
     expected += [f"{ensemble},{row}" for row in rows] + [f"{other},{row}" for row in rows]
     assert out.read_text().splitlines() == expected
+    # A brace that opens no field is part of a plain name, as in a single run.
+    braced = tmp_path / "t{able.csv"
+    argv = ["dihedrals", str(ensemble), str(other), "--named", "phi,psi", "--each",
+            "--no-progress", "-o", str(braced)]  # fmt: skip
+    assert main(argv) == 0
+    assert braced.read_text().splitlines() == expected
 
 
 def test_without_distributed_workers_names_the_extra(tmp_path, data_dir, monkeypatch, capsys):

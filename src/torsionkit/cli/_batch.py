@@ -338,7 +338,7 @@ def _plan(args, spec: BatchSpec, units: list):
             raise CommandError(f"{option} is for one input; a batch resumes by itself when rerun")
     per_input = dict(spec.per_input)
     combined = spec.combined
-    if combined is not None and pattern_fields(getattr(args, combined), "-o") & set(PATTERN_FIELDS):
+    if combined is not None and combined in _patterned(args, spec):
         per_input[combined], combined = "file", None
     finals: dict = {}
     for dest, kind in per_input.items():
