@@ -342,10 +342,10 @@ def scan(
     radians = np.ascontiguousarray(np.deg2rad(angles))
 
     base = frame.xyz[0].astype(np.float64)
-    rigid32 = np.empty((n_points, frame.n_atoms, 3), dtype=np.float32)
-    rigid_energies = _rigid(forcefield, base, scanned, radians, axes, rigid32)
     info = {"n_relaxations": 0, "n_iterations": 0, "converged": True, "relaxed_torsions": []}
     if not relax:
+        rigid32 = np.empty((n_points, frame.n_atoms, 3), dtype=np.float32)
+        rigid_energies = _rigid(forcefield, base, scanned, radians, axes, rigid32)
         traj = _trajectory(frame, rigid32)
         return ScanResult(
             traj, angles, rigid_energies, axes, scanned.quartets, scanned.labels, False, info
@@ -354,12 +354,14 @@ def scan(
     info["relaxed_torsions"] = relaxed.labels
     rigid = np.repeat(base[None], n_points, axis=0)
     # Frame by frame with the kernel the relaxations set their held torsions
-    # with (no parallel loop to compile for a few dozen frames).
+    # with (no parallel loop to compile for a few dozen frames), and scored as
+    # the relaxed points are: the rigid scan's kernels are not compiled.
     for f in range(n_points):
         _dihedral.torsion_moves(
             rigid[f], scanned.quartets, scanned.moving, scanned.offsets, scanned.signs,
             radians[f], False,
         )  # fmt: skip
+    rigid_energies = forcefield.energy(rigid)
     xyz = wavefront(
         forcefield.kernel_params(),
         rigid,
