@@ -396,10 +396,10 @@ def test_a_signal_inside_a_finaliser_is_raised_after_it_not_printed_and_lost(sig
     with pytest.raises(KeyboardInterrupt) as caught, sigterm_as_interrupt():
         Fails()
         Signals()
-        deadline = time.monotonic() + 10.0
-        while time.monotonic() < deadline:  # where the interrupt is raised again
-            pass
+        start = time.monotonic()
+        time.sleep(60.0)  # a wait, which the interrupt sent again ends
         reached.append(True)
+    assert time.monotonic() - start < 30.0
     assert str(caught.value) == ("SIGTERM" if sig == signal.SIGTERM else "")
     assert reached == [] and reported == [ValueError]  # other errors still reported
     assert sys.unraisablehook is not None and sys.unraisablehook.__name__ == "<lambda>"

@@ -114,11 +114,14 @@ def sigterm_as_interrupt() -> Iterator[None]:
 
 
 def _interrupt_main_outside(signum: int, frame) -> None:
-    """From another thread: send `signum` to the main thread once it has left `frame`."""
+    """From another thread: send `signum` to the main thread once it has left `frame`.
+
+    As a signal, so that it also ends a wait the main thread is in.
+    """
     main = threading.main_thread().ident
     while _on_stack(sys._current_frames().get(main), frame):
         time.sleep(0.001)
-    _thread.interrupt_main(signum)
+    signal.pthread_kill(main, signum)
 
 
 def _on_stack(top, frame) -> bool:
