@@ -96,6 +96,7 @@ def sigterm_as_interrupt() -> Iterator[None]:
     def send_again(unraisable):
         if issubclass(unraisable.exc_type, KeyboardInterrupt) and _main_thread():
             signum = signal.SIGTERM if str(unraisable.exc_value) == "SIGTERM" else signal.SIGINT
+            del unraisable  # the thread holds this frame: not the object being finalised
             # not from here: the handler would run, and raise, within this hook
             _thread.start_new_thread(_interrupt_main_outside, (signum, sys._getframe()))
         else:
