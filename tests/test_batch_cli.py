@@ -200,6 +200,11 @@ def test_dihedrals_each_is_one_table_in_input_order(tmp_path, data_dir, capsys):
             "--no-progress", "-o", str(braced)]  # fmt: skip
     assert main(argv) == 0
     assert braced.read_text().splitlines() == expected
+    capsys.readouterr()
+    typo = str(tmp_path / "out_{stem}_{x.csv")  # a pattern with a typo is not a plain name
+    assert main([*argv[:-1], typo]) == 2
+    assert "expected '}' before end of string" in capsys.readouterr().err
+    assert sorted(p.name for p in tmp_path.iterdir() if p.name.startswith("out_")) == []
 
 
 def test_without_distributed_workers_names_the_extra(tmp_path, data_dir, monkeypatch, capsys):

@@ -13,7 +13,7 @@ from pathlib import Path
 
 from torsionkit.errors import InputError
 
-__all__ = ["PATTERN_FIELDS", "output_names", "pattern_fields"]
+__all__ = ["PATTERN_FIELDS", "output_fields", "output_names", "pattern_fields"]
 
 #: Fields of an output pattern: the input's stem and name, its index in the
 #: batch (from 0), the record's number in its file (from 1; 1 for a file
@@ -43,6 +43,26 @@ def pattern_fields(pattern, name: str = "output") -> set[str]:
         return {f for _, f, _, _ in string.Formatter().parse(pattern) if f is not None}
     except ValueError as exc:
         raise InputError(f"{name} {pattern!r}: {exc}") from None
+
+
+def output_fields(pattern, name: str = "output") -> set[str]:
+    """The :data:`PATTERN_FIELDS` in an output name: empty for a plain name.
+
+    A brace that opens no field is part of a plain name (``out{.csv``), as a
+    single run writes it; in a name that also holds a field
+    (``out_{stem}_{x.csv``) it is a typo.
+
+    Raises
+    ------
+    InputError
+        If `pattern` holds a field and an unmatched brace.
+    """
+    try:
+        return pattern_fields(pattern, name) & set(PATTERN_FIELDS)
+    except InputError:
+        if any("{" + field + "}" in os.fspath(pattern) for field in PATTERN_FIELDS):
+            raise
+        return set()
 
 
 def output_names(

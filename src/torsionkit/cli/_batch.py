@@ -39,7 +39,7 @@ from pathlib import Path
 
 from torsionkit import config
 from torsionkit._validation import plural
-from torsionkit.batch.patterns import PATTERN_FIELDS, output_names, pattern_fields
+from torsionkit.batch.patterns import output_fields, output_names, pattern_fields
 from torsionkit.cli import EXIT_OK, EXIT_SOME_FAILED, CommandError
 from torsionkit.cli._common import count
 from torsionkit.errors import InputError
@@ -201,11 +201,7 @@ def _patterned(args, spec: BatchSpec) -> list[str]:
         value = getattr(args, dest, None) if dest else None
         if value is None:
             continue
-        try:
-            fields = pattern_fields(value, _option(dest))
-        except InputError:  # an unmatched brace: a plain name, as a single run takes it
-            continue
-        if fields & set(PATTERN_FIELDS):
+        if output_fields(value, _option(dest)):
             found.append(dest)
     return found
 
@@ -413,7 +409,6 @@ class _Table:
         self.parts: list = []
 
     def add(self, task, files) -> None:
-        from torsionkit.errors import InputError
 
         source = files["output"]
         if self.npz:

@@ -101,10 +101,10 @@ def register(subparsers) -> None:
 
 def _check_search_options(args) -> None:
     """The search's options, for one molecule and for a batch alike."""
-    from torsionkit.batch.patterns import PATTERN_FIELDS, pattern_fields
+    from torsionkit.batch.patterns import output_fields
     from torsionkit.cli import CommandError
 
-    fields = pattern_fields(args.output, "-o") & set(PATTERN_FIELDS)
+    fields = output_fields(args.output, "-o")
     if fields:
         raise CommandError(
             f"-o {args.output!r}: conformers writes one file, not one per input (no "
