@@ -268,6 +268,9 @@ def test_tls_scheduler_with_dask_security_config(tmp_path, data_dir, library, re
         ({"n": "x"}, TypeError, "n must be an integer"),
         ({"step": 0}, ValueError, r"step must be in \(0, 180\]"),
         ({"ring_starts": -1}, ValueError, "ring_starts must be 'auto' or a non-negative"),
+        ({"temperatures": -5}, ValueError, r"temperatures\[0\] must be a positive number"),
+        ({"temperatures": []}, ValueError, "temperatures must hold at least one"),
+        ({"temperatures": [300, 300]}, ValueError, "temperatures must differ"),
     ],
 )
 def test_search_options_are_checked_before_any_record_runs(tmp_path, options, error, message):

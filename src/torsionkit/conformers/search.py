@@ -200,10 +200,10 @@ def conformers(
     ValueError
         If `frame` holds more than one frame or non-finite coordinates; `seed`
         is a negative int; `n`, `n_candidates`, `stride` or
-        `max_automorphisms` is below 1; `ring_starts` is
-        negative; `rmsd` or
-        `energy_window` is negative; the molecule, force field or `starts`
-        are for another number of atoms.
+        `max_automorphisms` is below 1; `ring_starts` is negative; `rmsd` or
+        `energy_window` is negative; `temperatures` is empty, not positive or
+        repeats a value; the molecule, force field or `starts` are for
+        another number of atoms.
 
     Notes
     -----
@@ -452,6 +452,19 @@ def _optional_count(value, name: str):
     return None if value is None else as_count(value, name, 1)
 
 
+def _temperatures(value, name: str) -> list[float]:
+    """Kelvin: one (a Metropolis chain) or several distinct ones (replica exchange)."""
+    temps = [as_finite_scalar(t, f"{name}[{n}]") for n, t in enumerate(np.atleast_1d(value))]
+    if not temps:
+        raise InputError(f"{name} must hold at least one temperature (kelvin)")
+    for n, t in enumerate(temps):
+        if t <= 0:
+            raise InputError(f"{name}[{n}] must be a positive number of kelvin, got {t}")
+    if len(set(temps)) < len(temps):
+        raise InputError(f"{name} must differ, got {temps}")
+    return temps
+
+
 def _check_step(value, name: str) -> float:
     from torsionkit.sampling.montecarlo import check_step
 
@@ -466,7 +479,7 @@ _OPTION_CHECKS = {
     "ring_starts": lambda v, name: _ring_count(v),
     "n_candidates": _optional_count,
     "stride": _optional_count,
-    "temperatures": lambda v, name: [as_finite_scalar(t, name) for t in np.atleast_1d(v)],
+    "temperatures": lambda v, name: _temperatures(v, name),
     "step": _check_step,
     "max_automorphisms": lambda v, name: as_count(v, name, 1),
 }
