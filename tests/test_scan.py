@@ -254,6 +254,17 @@ def test_relaxed_scan_is_no_higher_and_holds_the_grid(dipeptide, steric):
     assert relaxed.info["converged"]
 
 
+def test_a_relaxed_scan_with_nothing_to_relax_is_the_rigid_scan(dipeptide, steric):
+    traj, mol, phi, psi = dipeptide
+    rigid = tk.scan(traj, [phi, psi], spacing=60, forcefield=steric, molecule=mol)
+    # the only torsions offered are the scanned ones, which are held
+    none = tk.scan(traj, [phi, psi], spacing=60, forcefield=steric, molecule=mol, relax=True,
+                   relax_torsions=np.vstack([phi.quartets, psi.quartets]), seed=3)  # fmt: skip
+    assert none.relaxed and none.info["relaxed_torsions"] == []
+    assert np.array_equal(none.energies, rigid.energies)
+    assert np.array_equal(none.trajectory.xyz, rigid.trajectory.xyz)
+
+
 def test_relaxed_scan_is_reproducible_bit_for_bit(dipeptide, steric):
     traj, mol, phi, _ = dipeptide
     runs = [

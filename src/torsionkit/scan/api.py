@@ -343,12 +343,12 @@ def scan(
 
     base = frame.xyz[0].astype(np.float64)
     info = {"n_relaxations": 0, "n_iterations": 0, "converged": True, "relaxed_torsions": []}
-    if not relax:
+    if not relax or len(relaxed) == 0:  # nothing to relax: the rigid scan, bit for bit
         rigid32 = np.empty((n_points, frame.n_atoms, 3), dtype=np.float32)
         rigid_energies = _rigid(forcefield, base, scanned, radians, axes, rigid32)
         traj = _trajectory(frame, rigid32)
         return ScanResult(
-            traj, angles, rigid_energies, axes, scanned.quartets, scanned.labels, False, info
+            traj, angles, rigid_energies, axes, scanned.quartets, scanned.labels, relax, info
         )
 
     info["relaxed_torsions"] = relaxed.labels
