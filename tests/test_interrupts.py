@@ -271,6 +271,26 @@ _ENTRY = (
 )
 
 
+def test_the_command_takes_its_signals_before_it_imports_anything():
+    """Only what the interpreter has loaded comes before the one-line handler."""
+    code = (
+        "import builtins, sys, _signal\n"
+        "sys.argv[0] = 'torsionkit'\n"
+        "real, before = builtins.__import__, []\n"
+        "def spy(name, *args, **kwargs):\n"
+        "    if _signal.getsignal(_signal.SIGINT) is _signal.default_int_handler and (\n"
+        "            name not in sys.modules):  # a module loaded, not one looked up\n"
+        "        before.append(name)\n"
+        "    return real(name, *args, **kwargs)\n"
+        "builtins.__import__ = spy\n"
+        "import torsionkit.cli\n"
+        "print(sorted(set(before)))\n"
+    )
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                          timeout=120, check=True)  # fmt: skip
+    assert set(eval(done.stdout)) <= {"torsionkit.cli", "torsionkit", "__future__"}
+
+
 def test_ctrl_c_or_sigterm_at_any_moment_of_start_up_is_one_line_and_exit_130(tmp_path):
     """Signals at random moments while the command imports, parses, compiles and samples."""
     rng = random.Random(11)

@@ -10,6 +10,12 @@ kernels until a name that needs them is used.
 
 from __future__ import annotations
 
+from torsionkit import _startup
+
+# Before any other import: a Ctrl-C or SIGTERM while the command starts is one line.
+if _startup.started_as_the_command():
+    _startup.exit_when_interrupted()
+
 import importlib
 import sys
 import types

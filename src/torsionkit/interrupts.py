@@ -1,12 +1,13 @@
 """Ctrl-C and SIGTERM: one way to stop, and sections they cannot cut in two.
 
-The ``torsionkit`` command calls :func:`exit_when_interrupted` before it
-imports anything heavy: a signal then ends the process at once with one line
-and exit status 130, as there is nothing to close yet (and the same holds
-while the interpreter shuts down). Around the work, :func:`sigterm_as_interrupt`
-turns both signals into ``KeyboardInterrupt``, so outputs are closed and
-checkpoints kept; :func:`deferred_interrupts` holds them over a section that
-must not be cut in two.
+The ``torsionkit`` command calls :func:`exit_when_interrupted` (from
+:mod:`torsionkit._startup`) before it imports anything: a signal then ends
+the process at once with one line and exit status 130, as there is nothing
+to close yet (and the same holds while the interpreter shuts down). Around
+the work, :func:`sigterm_as_interrupt` turns both signals into
+``KeyboardInterrupt``, so outputs are closed and checkpoints kept;
+:func:`deferred_interrupts` holds them over a section that must not be cut
+in two.
 
 A signal that was ignored when the process started (``nohup``, a background
 job of a shell without job control) stays ignored.
@@ -23,6 +24,8 @@ import threading
 import time
 from collections.abc import Iterator
 
+from torsionkit._startup import EXIT_INTERRUPTED, exit_when_interrupted
+
 __all__ = [
     "EXIT_INTERRUPTED",
     "deferred_interrupts",
@@ -30,9 +33,6 @@ __all__ = [
     "held_while_compiling",
     "sigterm_as_interrupt",
 ]
-
-#: Exit status of a command stopped by SIGINT or SIGTERM (128 + SIGINT, as a shell reports it).
-EXIT_INTERRUPTED = 130
 
 _SIGNALS = (signal.SIGINT, signal.SIGTERM)
 
@@ -43,29 +43,6 @@ def _main_thread() -> bool:
 
 def _ignored(signum: int) -> bool:
     return signal.getsignal(signum) == signal.SIG_IGN
-
-
-def exit_when_interrupted(prog: str = "torsionkit") -> None:
-    """From now on, SIGINT and SIGTERM end the process at once: one line on stderr, exit 130.
-
-    For a command while it starts (imports) and shuts down, when it holds no
-    open output: no ``KeyboardInterrupt`` can then surface as a traceback
-    from the middle of an import. :func:`sigterm_as_interrupt` overrides this
-    within its block. Outside the main thread this does nothing.
-    """
-    if not _main_thread():
-        return
-
-    def handler(signum, frame):
-        how = " by SIGTERM" if signum == signal.SIGTERM else ""
-        try:
-            os.write(2, f"{prog}: interrupted{how}\n".encode())
-        finally:
-            os._exit(EXIT_INTERRUPTED)
-
-    for s in _SIGNALS:
-        if not _ignored(s):
-            signal.signal(s, handler)
 
 
 @contextlib.contextmanager

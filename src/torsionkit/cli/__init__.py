@@ -12,41 +12,22 @@ itself with ``--debug``), exit status 3.
 
 from __future__ import annotations
 
+import argparse
+import datetime
+import importlib
 import os
 import sys
+import tempfile
+import traceback
+import warnings
 
+from torsionkit.errors import InputError, TorsionkitError
 from torsionkit.interrupts import (
     EXIT_INTERRUPTED,
-    exit_when_interrupted,
     held_while_compiling,
     sigterm_as_interrupt,
 )
-
-
-def _started_as_the_command() -> bool:
-    """True in the ``torsionkit`` script or ``python -m torsionkit.cli``; False when imported."""
-    name = os.path.basename(sys.argv[0]) if sys.argv else ""
-    if name.split(".")[0] in ("torsionkit", "torsionkit-script"):
-        return True
-    orig = list(getattr(sys, "orig_argv", ()))
-    return "-m" in orig and orig[orig.index("-m") + 1 :][:1] == ["torsionkit.cli"]
-
-
-# First of all, before the heavy imports (numba, mdtraj, the kernels, done
-# when the subcommands are registered): a Ctrl-C or SIGTERM while the command
-# starts or shuts down is one line and exit 130, never a traceback.
-if _started_as_the_command():
-    exit_when_interrupted()
-
-import argparse  # noqa: E402
-import datetime  # noqa: E402
-import importlib  # noqa: E402
-import tempfile  # noqa: E402
-import traceback  # noqa: E402
-import warnings  # noqa: E402
-
-from torsionkit.errors import InputError, TorsionkitError  # noqa: E402
-from torsionkit.notices import on_compile  # noqa: E402
+from torsionkit.notices import on_compile
 
 __all__ = ["main"]
 
