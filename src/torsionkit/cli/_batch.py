@@ -409,7 +409,6 @@ class _Table:
         self.parts: list = []
 
     def add(self, task, files) -> None:
-
         source = files["output"]
         if self.npz:
             import numpy as np
