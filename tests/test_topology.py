@@ -485,3 +485,11 @@ def test_named_labels_name_the_chain_when_chains_repeat_labels():
     labels = named_labels(two.topology, "phi", quartets)
     assert len(set(labels)) == len(labels) == 2 * len(phi)
     assert all(label.split(":")[1] in ("A", "B") for label in labels)
+    # Chains past Z (stacked copies have no chain IDs of their own) are AA, AB, ...
+    dip = md.load(DATA / "dipeptide.pdb")
+    many = dip
+    for _ in range(27):
+        many = many.stack(dip)
+    labels = named_labels(many.topology, "phi", md.compute_phi(many)[0])
+    assert len(set(labels)) == len(labels) == 28
+    assert labels[25:] == ["phi:Z:ALA2", "phi:AA:ALA2", "phi:AB:ALA2"]

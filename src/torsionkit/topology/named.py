@@ -31,10 +31,17 @@ def chain_id(atom: md.core.topology.Atom) -> str:
     """The chain ID of an atom's chain as the file gave it (A, B, ...), upper case.
 
     A chain without one (mdtraj before 1.9.8, or a topology built in code) is
-    lettered by its index.
+    lettered by its index: A to Z, then AA, AB, ...
     """
     chain = atom.residue.chain
-    return str(getattr(chain, "chain_id", None) or chr(ord("A") + chain.index % 26)).upper()
+    given = getattr(chain, "chain_id", None)
+    if given:
+        return str(given).upper()
+    letters, n = "", chain.index + 1
+    while n:
+        n, last = divmod(n - 1, 26)
+        letters = chr(ord("A") + last) + letters
+    return letters
 
 
 def named_labels(topology: md.Topology, name: str, quartets) -> list[str]:
