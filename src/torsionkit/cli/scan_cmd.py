@@ -138,7 +138,7 @@ def _named(molecule, text: str):
         raise InputError(
             f"--named needs NAME:RESIDUE like phi:2, psi:ALA2 or phi:B:ALA2 (chain B), got {text!r}"
         )
-    from torsionkit.topology.named import chain_id, named_labels
+    from torsionkit.topology.named import chain_id, chain_label, named_labels
 
     name = name.lower()
     try:
@@ -157,7 +157,7 @@ def _named(molecule, text: str):
         known = ", ".join(labels[:8]) + (" ..." if len(labels) > 8 else "") or "none"
         raise InputError(f"--named {text}: no {name} torsion in residue {where} (found: {known})")
     if len(matches) > 1:
-        found = ", ".join(f"{name}:{chain_id(atoms[t])}:{atoms[t].residue}" for t in matches)
+        found = ", ".join(chain_label(name, atoms[t]) for t in matches)
         raise InputError(f"--named {text} is ambiguous ({found}); name the chain too, as in these")
     try:
         torsions = molecule.torsions(quartets[matches[0]])

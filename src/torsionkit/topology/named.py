@@ -7,7 +7,7 @@ import numpy as np
 
 from torsionkit.errors import InputError
 
-__all__ = ["NAMED_TORSIONS", "chain_id", "find_named_torsions", "named_labels"]
+__all__ = ["NAMED_TORSIONS", "chain_id", "chain_label", "find_named_torsions", "named_labels"]
 
 #: Names of the torsions mdtraj finds (``mdtraj.compute_<name>``).
 NAMED_TORSIONS = ("phi", "psi", "omega", "chi1", "chi2", "chi3", "chi4", "chi5")
@@ -44,6 +44,11 @@ def chain_id(atom: md.core.topology.Atom) -> str:
     return letters
 
 
+def chain_label(name: str, atom: md.core.topology.Atom) -> str:
+    """``"<name>:<chain>:<residue>"`` of an atom's residue (``phi:B:ALA2``), for ``--named``."""
+    return f"{name}:{chain_id(atom)}:{atom.residue}"
+
+
 def named_labels(topology: md.Topology, name: str, quartets) -> list[str]:
     """Labels of named torsions: ``"<name>:<residue>"``, the residue of atom k (``phi:ALA2``).
 
@@ -59,4 +64,4 @@ def named_labels(topology: md.Topology, name: str, quartets) -> list[str]:
         chains[label].add(atom.residue.chain.index)
     if all(len(c) == 1 for c in chains.values()):
         return plain
-    return [f"{name}:{chain_id(atom)}:{atom.residue}" for atom in atoms]
+    return [chain_label(name, atom) for atom in atoms]
