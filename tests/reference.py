@@ -175,6 +175,18 @@ def bonded_distances(n_atoms, bonds, max_depth=3) -> dict:
     return out
 
 
+def close_pairs(a, cutoff, b=None):
+    """(i, j, distance) of every pair at most `cutoff` apart, from the full distance matrix."""
+    a = np.asarray(a, dtype=np.float64).reshape(-1, 3)
+    other = a if b is None else np.asarray(b, dtype=np.float64).reshape(-1, 3)
+    distance = np.sqrt(((a[:, None, :] - other[None, :, :]) ** 2).sum(axis=2))
+    near = distance <= cutoff
+    if b is None:
+        near &= np.triu(np.ones_like(near), k=1)
+    i, j = np.nonzero(near)
+    return i, j, distance[i, j]
+
+
 def nonbonded_energy(
     xyz,
     sigma,

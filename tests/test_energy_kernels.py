@@ -123,6 +123,22 @@ def test_exclusion_pairs_match_breadth_first_search():
     assert [tuple(p) for p in pairs14.tolist()] == want_14
 
 
+@settings(max_examples=60, deadline=None)
+@given(seed=st.integers(0, 2**32 - 1), n_atoms=st.integers(1, 40), density=st.floats(0.0, 0.3))
+def test_exclusion_pairs_match_breadth_first_search_on_any_graph(seed, n_atoms, density):
+    # Random graphs: rings of 3 and 4, hubs, bonds listed twice or both ways round.
+    rng = np.random.default_rng(seed)
+    upper = np.triu(rng.uniform(size=(n_atoms, n_atoms)) < density, k=1)
+    bonds = np.argwhere(upper)
+    if bonds.size and rng.uniform() < 0.5:
+        bonds = np.concatenate([bonds, bonds[: len(bonds) // 2, ::-1]])
+    excluded, pairs14 = exclusion_pairs(n_atoms, bonds.astype(np.int64).reshape(-1, 2))
+    dist = bonded_distances(n_atoms, bonds)
+    assert [tuple(p) for p in excluded.tolist()] == sorted(p for p, d in dist.items() if d <= 2)
+    assert [tuple(p) for p in pairs14.tolist()] == sorted(p for p, d in dist.items() if d == 3)
+    assert excluded.dtype == pairs14.dtype == np.int64
+
+
 def _move(frame, ts, t, angle):
     """Moving atoms of torsion t, and their positions after turning it by `angle` radians."""
     moving = ts.moving_atoms(t)

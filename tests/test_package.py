@@ -8,6 +8,7 @@ import sys
 import pytest
 
 import torsionkit as tk
+from conftest import DATA
 
 EXTRAS = ("rdkit", "openmm", "distributed", "matplotlib")
 
@@ -23,6 +24,18 @@ def test_import_loads_neither_the_kernels_nor_the_optional_extras():
     out = _python(
         "import sys, torsionkit\n"
         f"print([m for m in {(*EXTRAS, 'numba', 'mdtraj', 'scipy')!r} if m in sys.modules])"
+    )
+    assert out == "[]"
+
+
+def test_a_molecule_and_its_steric_model_load_neither_scipy_spatial_nor_sparse():
+    # Their imports cost more than bonding the peptide's atoms and finding its
+    # exclusions (numba itself imports the top of scipy).
+    out = _python(
+        "import sys, mdtraj, torsionkit as tk\n"
+        f"mol = tk.Molecule.from_trajectory(mdtraj.load({str(DATA / 'peptide.pdb')!r}))\n"
+        "tk.ForceField.steric(mol)\n"
+        "print([m for m in ('scipy.spatial', 'scipy.sparse') if m in sys.modules])"
     )
     assert out == "[]"
 

@@ -8,12 +8,14 @@ import warnings
 import mdtraj as md
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 import torsionkit as tk
 from conftest import DATA
 from torsionkit.topology import UnbondedAtomWarning
 
-from reference import moving_side, reachable, ring_bonds
+from reference import close_pairs, moving_side, reachable, ring_bonds
 
 with open(DATA / "ligands" / "ligands.csv") as _handle:
     LIGANDS = list(csv.DictReader(_handle))
@@ -452,6 +454,39 @@ def test_an_atom_far_from_the_rest_of_its_residue_is_reported():
     lig.xyz[0, 5] += 1e7  # 1e8 Angstrom away
     with pytest.warns(UnbondedAtomWarning, match=r"atom 5 \(C6, LIG1\) has no bond"):
         tk.Molecule.from_trajectory(lig)
+
+
+@settings(max_examples=80, deadline=None)
+@given(
+    seed=st.integers(0, 2**32 - 1),
+    n=st.integers(0, 120),
+    m=st.integers(0, 120),
+    spread=st.floats(1e-3, 1e8),
+    cutoff=st.floats(1e-3, 3.0),
+    grid=st.booleans(),
+    two_sets=st.booleans(),
+)
+def test_close_pairs_match_the_distance_matrix(seed, n, m, spread, cutoff, grid, two_sets):
+    from torsionkit.topology.covalent import close_pairs as pairs
+
+    rng = np.random.default_rng(seed)
+    a = rng.normal(size=(n, 3)) * spread
+    b = rng.normal(size=(m, 3)) * spread if two_sets else None
+    if grid:  # points on a lattice: ties, coincident points, pairs at the cutoff's scale
+        a = np.round(a / cutoff) * cutoff / 2
+        b = None if b is None else np.round(b / cutoff) * cutoff / 2
+    want = close_pairs(a, cutoff, b)
+    got = pairs(a, cutoff, b)
+    found = {(int(i), int(j)) for i, j in zip(got[0], got[1], strict=True)}
+    # a pair within rounding of the cutoff may fall either way
+    clear = np.abs(want[2] - cutoff) > 1e-9 * cutoff
+    assert found <= {(int(i), int(j)) for i, j in zip(want[0], want[1], strict=True)}
+    assert found >= {(int(i), int(j)) for i, j in zip(want[0][clear], want[1][clear], strict=True)}
+    order = np.lexsort((got[1], got[0]))
+    np.testing.assert_array_equal(order, np.arange(got[0].size))
+    if got[0].size:
+        d = np.linalg.norm(a[got[0]] - (a if b is None else b)[got[1]], axis=1)
+        np.testing.assert_allclose(got[2], d, rtol=1e-12)
 
 
 def test_lone_hydrogen_bonds_only_in_covalent_range():

@@ -505,24 +505,31 @@ def exclusion_pairs(n_atoms: int, bonds: np.ndarray) -> tuple[np.ndarray, np.nda
     apart (in small rings) counts as excluded, as in OpenMM's
     ``createExceptionsFromBonds``.
     """
-    from scipy import sparse
-
     if bonds.shape[0] == 0:
         empty = np.zeros((0, 2), dtype=np.int64)
         return empty, empty
-    ones = np.ones(bonds.shape[0])
-    adj = sparse.coo_matrix((ones, (bonds[:, 0], bonds[:, 1])), shape=(n_atoms, n_atoms))
-    adj = ((adj + adj.T) > 0).astype(np.int64).tocsr()
-    two = adj @ adj
-    near = ((adj + two) > 0).astype(np.int64)
-    three = two @ adj
-    near_u = sparse.triu(near, k=1).tocoo()
-    excluded = np.stack([near_u.row, near_u.col], axis=1).astype(np.int64)
-    far = sparse.triu(three, k=1).tocsr()
-    far = far - far.multiply(near)
-    far.eliminate_zeros()
-    far = far.tocoo()
-    pairs14 = np.stack([far.row, far.col], axis=1).astype(np.int64)
+    # Walks along the bonds, as (start, end) pairs of atoms: one more bond at a time.
+    ends = np.concatenate([bonds, bonds[:, ::-1]]).astype(np.int64)
+    ends = ends[np.lexsort((ends[:, 1], ends[:, 0]))]
+    first = np.searchsorted(ends[:, 0], np.arange(n_atoms + 1))
+
+    def one_bond_on(walks):
+        """Every walk extended by each bond of its end atom."""
+        counts = first[walks[:, 1] + 1] - first[walks[:, 1]]
+        runs = np.repeat(first[walks[:, 1]] - (np.cumsum(counts) - counts), counts)
+        steps = ends[runs + np.arange(counts.sum()), 1]
+        return np.stack([np.repeat(walks[:, 0], counts), steps], axis=1)
+
+    def codes(walks):
+        """Each pair a < b as one int64 (a * n_atoms + b); walks back to their start dropped."""
+        a, b = np.minimum(walks[:, 0], walks[:, 1]), np.maximum(walks[:, 0], walks[:, 1])
+        return np.unique((a * n_atoms + b)[a != b])
+
+    two = one_bond_on(ends)
+    near = np.union1d(codes(ends), codes(two))
+    far = np.setdiff1d(codes(one_bond_on(two)), near, assume_unique=True)
+    excluded = np.stack(np.divmod(near, n_atoms), axis=1)
+    pairs14 = np.stack(np.divmod(far, n_atoms), axis=1)
     return _sorted_pairs(excluded), _sorted_pairs(pairs14)
 
 

@@ -30,6 +30,7 @@ __all__ = [
     "ORGANIC_ELEMENTS",
     "bonds_across_box",
     "broken_bonds",
+    "close_pairs",
     "coincident_pairs",
     "in_bond_range",
     "infer_bonds",
@@ -88,6 +89,88 @@ def in_bond_range(distance, radius_a, radius_b):
     return (distance <= radius_a + radius_b + BOND_TOLERANCE) & (distance >= MIN_BOND_DISTANCE)
 
 
+# Points of `a` that `close_pairs` takes at once: at atomic densities (<= ~150
+# per nm^3) and bond cutoffs (<= ~0.5 nm) a few million candidate pairs.
+_PAIR_ROWS = 4096
+
+
+def close_pairs(a, cutoff, b=None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Pairs of points at most `cutoff` apart, by a grid of cells `cutoff` wide.
+
+    A few numpy passes: no tree to build, and no scipy.spatial, whose import
+    alone is slower than this search at the sizes of molecules.
+
+    Parameters
+    ----------
+    a : ndarray, shape (n, 3), float64
+        Finite points.
+    cutoff : float
+        Largest distance (> 0), in the points' unit.
+    b : ndarray, shape (m, 3), float64, optional
+        Second set of finite points: pairs (i of `a`, j of `b`). Without it,
+        pairs of `a` with i < j.
+
+    Returns
+    -------
+    i, j : ndarray of int64, shape (n_pairs,)
+        Indices into `a` and into `b` (or `a`), sorted by (i, j).
+    distance : ndarray of float64, shape (n_pairs,)
+    """
+    a = np.asarray(a, dtype=np.float64).reshape(-1, 3)
+    one = b is None
+    b = a if one else np.asarray(b, dtype=np.float64).reshape(-1, 3)
+    none = np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.int64), np.zeros(0)
+    if a.shape[0] == 0 or b.shape[0] == 0:
+        return none
+    origin = np.minimum(a.min(axis=0), b.min(axis=0))
+    width = cutoff * (1.0 + 1e-9)  # so that rounding never puts such a pair two cells apart
+    cell_a = np.floor((a - origin) / width).astype(np.int64)
+    cell_b = np.floor((b - origin) / width).astype(np.int64)
+    # Each axis's cells numbered by rank among those `b` occupies, so that a
+    # cell's key stays below m^3 however far apart the points are.
+    values = [np.unique(cell_b[:, axis]) for axis in range(3)]
+    sizes = [v.size for v in values]
+
+    def rank(cells, axis):
+        """Rank of each cell on `axis` among `b`'s; -1 where `b` has none."""
+        v = values[axis]
+        at = np.minimum(np.searchsorted(v, cells), v.size - 1)
+        return np.where(v[at] == cells, at, -1)
+
+    key_b = (rank(cell_b[:, 0], 0) * sizes[1] + rank(cell_b[:, 1], 1)) * sizes[2]
+    key_b += rank(cell_b[:, 2], 2)
+    order = np.argsort(key_b, kind="stable")
+    sorted_keys = key_b[order]
+    step = np.array([-1, 0, 1])
+    found = []
+    for start in range(0, a.shape[0], _PAIR_ROWS):
+        rows = np.arange(start, min(start + _PAIR_ROWS, a.shape[0]))
+        # the 27 cells around each point's: keys (rows, 3, 3, 3), -1 if `b` has none there
+        x, y, z = (rank(cell_a[rows, axis, None] + step, axis) for axis in range(3))
+        near = (x[:, :, None, None] * sizes[1] + y[:, None, :, None]) * sizes[2]
+        near = near + z[:, None, None, :]
+        absent = (x[:, :, None, None] < 0) | (y[:, None, :, None] < 0) | (z[:, None, None, :] < 0)
+        near = np.where(absent, -1, near).reshape(rows.size, 27)
+        first = np.searchsorted(sorted_keys, near, side="left").ravel()
+        counts = np.searchsorted(sorted_keys, near, side="right").ravel() - first
+        total = int(counts.sum())
+        if total == 0:
+            continue
+        i = np.repeat(np.repeat(rows, 27), counts)
+        runs = np.repeat(first - (np.cumsum(counts) - counts), counts)
+        j = order[runs + np.arange(total)]
+        if one:
+            i, j = i[i < j], j[i < j]
+        distance = np.linalg.norm(a[i] - b[j], axis=1)
+        keep = distance <= cutoff
+        found.append((i[keep], j[keep], distance[keep]))
+    if not found:
+        return none
+    i, j, distance = (np.concatenate(column) for column in zip(*found, strict=True))
+    order = np.lexsort((j, i))
+    return i[order], j[order], distance[order]
+
+
 def infer_bonds(xyz, elements, candidates, isolated) -> np.ndarray:
     """Bonds between candidate atoms from their distances in one frame.
 
@@ -107,19 +190,16 @@ def infer_bonds(xyz, elements, candidates, isolated) -> np.ndarray:
     ndarray of int64, shape (n_bonds, 2)
         Rows (a, b) with a < b, sorted.
     """
-    from scipy.spatial import cKDTree
-
     radii = radii_of(elements)
     usable = candidates & ~isolated & np.isfinite(radii)
     index = np.flatnonzero(usable)
     if index.size < 2:
         return np.zeros((0, 2), dtype=np.int64)
     cutoff = 2.0 * float(np.max(radii[index])) + BOND_TOLERANCE
-    pairs = cKDTree(xyz[index]).query_pairs(cutoff, output_type="ndarray")
-    if pairs.size == 0:
+    i, j, dist = close_pairs(xyz[index], cutoff)
+    if i.size == 0:
         return np.zeros((0, 2), dtype=np.int64)
-    a, b = index[pairs[:, 0]], index[pairs[:, 1]]
-    dist = np.linalg.norm(xyz[a] - xyz[b], axis=1)
+    a, b = index[i], index[j]
     keep = in_bond_range(dist, radii[a], radii[b])
     a, b, dist = a[keep], b[keep], dist[keep]
     # A hydrogen has one covalent partner: keep its nearest, drop the others
@@ -159,8 +239,6 @@ def lone_hydrogen_bonds(xyz, elements, bonds, isolated) -> np.ndarray:
     ndarray of int64, shape (n_new, 2)
         Rows (a, b) with a < b, sorted.
     """
-    from scipy.spatial import cKDTree
-
     radii = radii_of(elements)
     bonded = np.zeros(len(elements), dtype=bool)
     bonded[np.asarray(bonds, dtype=np.int64).ravel()] = True
@@ -169,15 +247,20 @@ def lone_hydrogen_bonds(xyz, elements, bonds, isolated) -> np.ndarray:
     partners = np.flatnonzero(usable)
     if lone.size == 0 or partners.size < 2:
         return np.zeros((0, 2), dtype=np.int64)
-    dist, nearest = cKDTree(xyz[partners]).query(xyz[lone], k=2)
-    rows = []
-    for h, d, k in zip(lone.tolist(), dist.tolist(), nearest.tolist(), strict=True):
-        # the nearest is the hydrogen itself unless another atom sits on it
-        n = 1 if partners[k[0]] == h else 0
-        b = int(partners[k[n]])
-        if in_bond_range(d[n], radii[h], radii[b]):
-            rows.append((min(h, b), max(h, b)))
-    return np.array(sorted(set(rows)), dtype=np.int64).reshape(-1, 2)
+    # Within this, every pair in bond range: a hydrogen whose nearest atom is
+    # farther has no partner.
+    cutoff = float(np.max(radii[lone]) + np.max(radii[partners])) + BOND_TOLERANCE
+    i, j, dist = close_pairs(xyz[lone], cutoff, xyz[partners])
+    h, b = lone[i], partners[j]
+    other = h != b
+    h, b, dist = h[other], b[other], dist[other]
+    # each hydrogen's nearest (the first of its nearest, on a tie)
+    order = np.lexsort((dist, h))
+    _, first = np.unique(h[order], return_index=True)
+    h, b, dist = h[order][first], b[order][first], dist[order][first]
+    ok = in_bond_range(dist, radii[h], radii[b])
+    rows = np.stack([np.minimum(h, b), np.maximum(h, b)], axis=1)[ok]
+    return np.unique(rows, axis=0).astype(np.int64).reshape(-1, 2)
 
 
 def broken_bonds(xyz, elements, bonds) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -213,11 +296,8 @@ def coincident_pairs(xyz) -> np.ndarray:
     xyz : ndarray, shape (n_atoms, 3), float64
         Coordinates in nm.
     """
-    from scipy.spatial import cKDTree
-
-    pairs = cKDTree(xyz).query_pairs(COINCIDENT_DISTANCE, output_type="ndarray")
-    pairs = np.sort(pairs.reshape(-1, 2).astype(np.int64), axis=1)
-    return pairs[np.lexsort((pairs[:, 1], pairs[:, 0]))]
+    i, j, _ = close_pairs(xyz, COINCIDENT_DISTANCE)
+    return np.stack([i, j], axis=1)
 
 
 def bonds_across_box(xyz, elements, candidates, isolated, box, bonds) -> np.ndarray:
@@ -247,8 +327,6 @@ def bonds_across_box(xyz, elements, candidates, isolated, box, bonds) -> np.ndar
         Rows (a, b), a < b, sorted and unique; empty if the box is degenerate
         (a vector shorter than 0.5 nm, e.g. a dummy CRYST1 record).
     """
-    from scipy.spatial import cKDTree
-
     none = np.zeros((0, 2), dtype=np.int64)
     box = np.asarray(box, dtype=np.float64).reshape(3, 3)
     if not np.all(np.isfinite(box)) or np.min(np.linalg.norm(box, axis=1)) < 0.5:
@@ -264,7 +342,6 @@ def bonds_across_box(xyz, elements, candidates, isolated, box, bonds) -> np.ndar
         return none
     points = xyz[index]
     cutoff = 2.0 * float(np.max(radii[index])) + BOND_TOLERANCE
-    tree = cKDTree(points)
     found = []
     for n1 in (-1, 0, 1):
         for n2 in (-1, 0, 1):
@@ -272,13 +349,8 @@ def bonds_across_box(xyz, elements, candidates, isolated, box, bonds) -> np.ndar
                 if n1 == n2 == n3 == 0:
                     continue
                 shift = n1 * box[0] + n2 * box[1] + n3 * box[2]
-                matrix = tree.sparse_distance_matrix(
-                    cKDTree(points + shift), cutoff, output_type="ndarray"
-                )
-                if matrix.size == 0:
-                    continue
-                a, b = index[matrix["i"]], index[matrix["j"]]
-                dist = matrix["v"]
+                i, j, dist = close_pairs(points, cutoff, points + shift)
+                a, b = index[i], index[j]
                 ok = in_bond_range(dist, radii[a], radii[b])
                 ok &= a != b
                 if ok.any():
