@@ -166,6 +166,25 @@ def _restart(system, path, n_steps=2_000):
                                            progress=False)  # fmt: skip
 
 
+def test_a_restart_removes_the_temporary_a_killed_run_left_beside_its_checkpoint(
+    system, checkpoint, tmp_path
+):
+    # The temporary of a run killed (SIGKILL) while it rewrote the checkpoint,
+    # by the name atomic output gives it; and one of a run still alive.
+    path = tmp_path / "ck.npz"
+    path.write_bytes(checkpoint.read_bytes())
+    gone = subprocess.run([sys.executable, "-c", "import os; print(os.getpid())"],
+                          capture_output=True, text=True, check=True)  # fmt: skip
+    dead = tmp_path / f".ck.npz.tktmp-{int(gone.stdout)}-0123abcd.npz"
+    dead.write_bytes(checkpoint.read_bytes()[:100])
+    alive = tmp_path / f".ck.npz.tktmp-{os.getppid()}-4567cdef.npz"
+    alive.write_bytes(b"")
+    result = _restart(system, path)
+    assert result.n_steps == 2_000
+    assert not dead.exists()
+    assert alive.exists()
+
+
 @pytest.mark.parametrize("damage", ["truncate", "empty", "flip", "not-zip"])
 def test_damaged_checkpoint_is_refused_with_the_reason(system, checkpoint, tmp_path, damage):
     data = checkpoint.read_bytes()

@@ -34,7 +34,7 @@ from torsionkit._validation import as_coordinates, as_count, as_finite_scalar, d
 from torsionkit.constants import MOLAR_GAS_CONSTANT
 from torsionkit.errors import InputError, InputTypeError
 from torsionkit.interrupts import deferred_interrupts
-from torsionkit.io.atomic import Transaction
+from torsionkit.io.atomic import Transaction, remove_stale_temporaries
 from torsionkit.io.stream import describe_atom
 from torsionkit.kernels import montecarlo as _mc
 from torsionkit.sampling.checkpoint import load_checkpoint, restore_generator, save_checkpoint
@@ -402,7 +402,9 @@ class MonteCarlo:
         target_acceptance : float, default 0.3
         restart : path-like, optional
             Continue from this checkpoint (coordinates, counters, step size and
-            generator state); output holds the frames from there on.
+            generator state); output holds the frames from there on. A
+            temporary that a run killed while rewriting it left beside it is
+            removed.
         log : path-like, optional
             CSV log: step, energy, acceptance, step size per stored frame.
         reporters : sequence, optional
@@ -496,6 +498,8 @@ class MonteCarlo:
         swaps = np.zeros((2, max(r - 1, 0)), dtype=np.int64)
         if restart is not None:
             state = self._restore(load_checkpoint(restart), stride, n_steps, restart)
+            # A run killed while it rewrote this checkpoint left its temporary beside it.
+            remove_stale_temporaries(restart)
             xyz, done, scale = state["xyz"], state["step"], state["scale"]
             attempts[:], accepts[:], swaps[:] = state["attempts"], state["accepts"], state["swaps"]
         else:
