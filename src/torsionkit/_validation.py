@@ -236,18 +236,21 @@ def as_quartets(quartets, n_atoms: int, name: str = "quartets") -> np.ndarray:
     if array.size and not np.issubdtype(array.dtype, np.integer):
         raise InputTypeError(f"{name} must hold integer atom indices, got {describe(array)}")
     array = np.ascontiguousarray(array, dtype=np.int64)
-    out_of_range = np.any((array < 0) | (array >= n_atoms), axis=1)
-    if np.any(out_of_range):
-        row = int(np.argmax(out_of_range))
+    if array.shape[0] == 0:
+        return array
+    # Array methods and column comparisons: these checks run on every call of
+    # the public functions, often on a handful of quartets.
+    if array.min() < 0 or array.max() >= n_atoms:
+        row = int(((array < 0) | (array >= n_atoms)).any(axis=1).argmax())
         quartet = array[row]
         bad = quartet[(quartet < 0) | (quartet >= n_atoms)][0]
         raise InputError(
             f"{name}[{row}] = {quartet.tolist()} holds atom index {int(bad)}, "
             f"out of range for {n_atoms} atoms"
         )
-    ordered = np.sort(array, axis=1)
-    repeats = np.any(ordered[:, 1:] == ordered[:, :-1], axis=1)
-    if np.any(repeats):
-        row = int(np.argmax(repeats))
+    a, b, c, d = array.T
+    repeats = (a == b) | (a == c) | (a == d) | (b == c) | (b == d) | (c == d)
+    if repeats.any():
+        row = int(repeats.argmax())
         raise InputError(f"{name}[{row}] = {array[row].tolist()} repeats an atom")
     return array

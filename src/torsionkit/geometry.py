@@ -321,9 +321,12 @@ def compute_dihedrals(traj, quartets) -> np.ndarray:
     quartets = as_quartets(quartets, xyz.shape[1], "quartets")
     small = xyz.shape[0] < 2 or xyz.shape[0] * quartets.shape[0] < _PARALLEL_DIHEDRALS
     degrees = (_dihedral.dihedrals_serial if small else _dihedral.dihedrals)(xyz, quartets)
-    if np.isnan(degrees).any():
-        ensure_finite(xyz, "traj" if source is None else "traj.xyz")
     np.multiply(degrees, 180.0 / np.pi, out=degrees)
-    # An angle a hair above -pi can round to -180 in degrees: fold it onto +180.
-    degrees[degrees <= -180.0] = 180.0
+    # One pass for both rare cases (the minimum is NaN if any angle is).
+    lowest = degrees.min() if degrees.size else 0.0
+    if np.isnan(lowest):
+        ensure_finite(xyz, "traj" if source is None else "traj.xyz")
+    if not lowest > -180.0:
+        # An angle a hair above -pi can round to -180 in degrees: fold it onto +180.
+        degrees[degrees <= -180.0] = 180.0
     return degrees
