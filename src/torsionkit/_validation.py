@@ -238,8 +238,8 @@ def as_quartets(quartets, n_atoms: int, name: str = "quartets") -> np.ndarray:
     array = np.ascontiguousarray(array, dtype=np.int64)
     if array.shape[0] == 0:
         return array
-    # Array methods and column comparisons: these checks run on every call of
-    # the public functions, often on a handful of quartets.
+    # Array methods, and the per-row searches only on failure: these checks
+    # run on every call of the public functions, often on a handful of quartets.
     if array.min() < 0 or array.max() >= n_atoms:
         row = int(((array < 0) | (array >= n_atoms)).any(axis=1).argmax())
         quartet = array[row]
@@ -248,9 +248,9 @@ def as_quartets(quartets, n_atoms: int, name: str = "quartets") -> np.ndarray:
             f"{name}[{row}] = {quartet.tolist()} holds atom index {int(bad)}, "
             f"out of range for {n_atoms} atoms"
         )
-    a, b, c, d = array.T
-    repeats = (a == b) | (a == c) | (a == d) | (b == c) | (b == d) | (c == d)
+    ordered = np.sort(array, axis=1)
+    repeats = ordered[:, 1:] == ordered[:, :-1]
     if repeats.any():
-        row = int(repeats.argmax())
+        row = int(repeats.any(axis=1).argmax())
         raise InputError(f"{name}[{row}] = {array[row].tolist()} repeats an atom")
     return array
