@@ -176,15 +176,24 @@ def bonded_distances(n_atoms, bonds, max_depth=3) -> dict:
 
 
 def close_pairs(a, cutoff, b=None):
-    """(i, j, distance) of every pair at most `cutoff` apart, from the full distance matrix."""
+    """(i, j, distance) of every pair at most `cutoff` apart, from the distance matrix.
+
+    The matrix in blocks of 256 rows; without `b`, pairs of `a` with i < j.
+    """
     a = np.asarray(a, dtype=np.float64).reshape(-1, 3)
     other = a if b is None else np.asarray(b, dtype=np.float64).reshape(-1, 3)
-    distance = np.sqrt(((a[:, None, :] - other[None, :, :]) ** 2).sum(axis=2))
-    near = distance <= cutoff
-    if b is None:
-        near &= np.triu(np.ones_like(near), k=1)
-    i, j = np.nonzero(near)
-    return i, j, distance[i, j]
+    found = [np.zeros(0, dtype=np.int64)] * 2 + [np.zeros(0)]
+    for start in range(0, a.shape[0], 256):
+        block = a[start : start + 256]
+        distance = np.sqrt(((block[:, None, :] - other[None, :, :]) ** 2).sum(axis=2))
+        near = distance <= cutoff
+        if b is None:
+            rows = np.arange(start, start + len(block))
+            near &= np.arange(other.shape[0])[None, :] > rows[:, None]
+        i, j = np.nonzero(near)
+        found = [np.concatenate([found[0], i + start]), np.concatenate([found[1], j]),
+                 np.concatenate([found[2], distance[i, j]])]  # fmt: skip
+    return found[0], found[1], found[2]
 
 
 def nonbonded_energy(

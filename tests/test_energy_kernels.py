@@ -139,6 +139,12 @@ def test_exclusion_pairs_match_breadth_first_search_on_any_graph(seed, n_atoms, 
     assert excluded.dtype == pairs14.dtype == np.int64
 
 
+@pytest.mark.parametrize("bonds", [[[0, 1], [1, 2], [2, -4]], [[0, 1], [1, 3]]])
+def test_exclusion_pairs_refuse_an_atom_index_out_of_range(bonds):
+    with pytest.raises(ValueError, match="out of range for 3 atoms"):
+        exclusion_pairs(3, np.array(bonds))
+
+
 def _move(frame, ts, t, angle):
     """Moving atoms of torsion t, and their positions after turning it by `angle` radians."""
     moving = ts.moving_atoms(t)

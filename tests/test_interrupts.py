@@ -166,8 +166,9 @@ def _restart(system, path, n_steps=2_000):
                                            progress=False)  # fmt: skip
 
 
+@pytest.mark.parametrize("given", ["ck.npz", "ck"])
 def test_a_restart_removes_the_temporary_a_killed_run_left_beside_its_checkpoint(
-    system, checkpoint, tmp_path
+    system, checkpoint, tmp_path, given
 ):
     # The temporary of a run killed (SIGKILL) while it rewrote the checkpoint,
     # by the name atomic output gives it; and one of a run still alive.
@@ -179,7 +180,7 @@ def test_a_restart_removes_the_temporary_a_killed_run_left_beside_its_checkpoint
     dead.write_bytes(checkpoint.read_bytes()[:100])
     alive = tmp_path / f".ck.npz.tktmp-{os.getppid()}-4567cdef.npz"
     alive.write_bytes(b"")
-    result = _restart(system, path)
+    result = _restart(system, tmp_path / given)  # "ck": the file numpy names ck.npz
     assert result.n_steps == 2_000
     assert not dead.exists()
     assert alive.exists()

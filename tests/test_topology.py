@@ -456,37 +456,54 @@ def test_an_atom_far_from_the_rest_of_its_residue_is_reported():
         tk.Molecule.from_trajectory(lig)
 
 
+def _check_close_pairs(a, cutoff, b=None):
+    from torsionkit.topology.covalent import close_pairs as pairs
+
+    want = close_pairs(a, cutoff, b)
+    got = pairs(a, cutoff, b)
+    assert all(g.dtype == w.dtype for g, w in zip(got, want, strict=True))
+    found = list(zip(got[0].tolist(), got[1].tolist(), strict=True))
+    assert found == sorted(set(found))  # sorted by (i, j), each pair once
+    # a pair within rounding of the cutoff may fall either way
+    clear = np.abs(want[2] - cutoff) > 1e-9 * cutoff
+    assert set(found) <= set(zip(want[0].tolist(), want[1].tolist(), strict=True))
+    assert set(found) >= set(zip(want[0][clear].tolist(), want[1][clear].tolist(), strict=True))
+    other = a if b is None else b
+    np.testing.assert_allclose(got[2], np.linalg.norm(a[got[0]] - other[got[1]], axis=1),
+                               rtol=1e-12)  # fmt: skip
+    return len(found)
+
+
 @settings(max_examples=80, deadline=None)
 @given(
     seed=st.integers(0, 2**32 - 1),
     n=st.integers(0, 120),
     m=st.integers(0, 120),
-    spread=st.floats(1e-3, 1e8),
+    spread=st.floats(0.1, 1e8),
     cutoff=st.floats(1e-3, 3.0),
     grid=st.booleans(),
     two_sets=st.booleans(),
 )
 def test_close_pairs_match_the_distance_matrix(seed, n, m, spread, cutoff, grid, two_sets):
-    from torsionkit.topology.covalent import close_pairs as pairs
-
+    # `spread` in cutoffs: from a clump where every pair is close to points far apart
     rng = np.random.default_rng(seed)
-    a = rng.normal(size=(n, 3)) * spread
-    b = rng.normal(size=(m, 3)) * spread if two_sets else None
+    a = rng.normal(size=(n, 3)) * spread * cutoff
+    b = rng.normal(size=(m, 3)) * spread * cutoff if two_sets else None
     if grid:  # points on a lattice: ties, coincident points, pairs at the cutoff's scale
         a = np.round(a / cutoff) * cutoff / 2
         b = None if b is None else np.round(b / cutoff) * cutoff / 2
-    want = close_pairs(a, cutoff, b)
-    got = pairs(a, cutoff, b)
-    found = {(int(i), int(j)) for i, j in zip(got[0], got[1], strict=True)}
-    # a pair within rounding of the cutoff may fall either way
-    clear = np.abs(want[2] - cutoff) > 1e-9 * cutoff
-    assert found <= {(int(i), int(j)) for i, j in zip(want[0], want[1], strict=True)}
-    assert found >= {(int(i), int(j)) for i, j in zip(want[0][clear], want[1][clear], strict=True)}
-    order = np.lexsort((got[1], got[0]))
-    np.testing.assert_array_equal(order, np.arange(got[0].size))
-    if got[0].size:
-        d = np.linalg.norm(a[got[0]] - (a if b is None else b)[got[1]], axis=1)
-        np.testing.assert_allclose(got[2], d, rtol=1e-12)
+    _check_close_pairs(a, cutoff, b)
+
+
+@pytest.mark.parametrize("two_sets", [False, True])
+def test_close_pairs_of_more_points_than_one_block(two_sets):
+    # more points than close_pairs takes at once, at the density of atoms (~100 per nm^3)
+    from torsionkit.topology import covalent
+
+    rng = np.random.default_rng(7)
+    a = rng.uniform(0.0, 3.6, size=(covalent._PAIR_ROWS + 700, 3))
+    b = rng.uniform(0.0, 3.6, size=(500, 3)) if two_sets else None
+    assert _check_close_pairs(a, 0.2, b) > 1000
 
 
 def test_lone_hydrogen_bonds_only_in_covalent_range():

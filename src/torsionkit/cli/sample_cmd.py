@@ -155,15 +155,16 @@ def run(args) -> int:
     from torsionkit.cli import CommandError
     from torsionkit.io import check_outputs
     from torsionkit.sampling import BackboneShear, MonteCarlo, ReplicaExchange, SingleTorsion
+    from torsionkit.sampling.checkpoint import checkpoint_file
 
     restarts = [_chain_path(args.restart, i) for i in range(args.chains)]
-    if args.restart is not None and not any(Path(r).exists() for r in restarts):
+    if args.restart is not None and not any(
+        Path(r).exists() or checkpoint_file(r).exists() for r in restarts
+    ):
         raise CommandError(f"restart file {args.restart!r} does not exist")
     # Sampled frames have no periodic cell: the rules of the one writer, before the work.
     to_sdf = check_structure_output(args.output, "-o", has_box=False)
-    checkpoint = args.checkpoint
-    if checkpoint is not None and not checkpoint.endswith(".npz"):
-        checkpoint += ".npz"  # what save_checkpoint writes
+    checkpoint = None if args.checkpoint is None else str(checkpoint_file(args.checkpoint))
     check_outputs(
         inputs={"IN": args.input, "--top": args.top, "--restart": args.restart},
         outputs={"-o": args.output, "--log": args.log, "--checkpoint": checkpoint},

@@ -505,37 +505,44 @@ def exclusion_pairs(n_atoms: int, bonds: np.ndarray) -> tuple[np.ndarray, np.nda
     apart (in small rings) counts as excluded, as in OpenMM's
     ``createExceptionsFromBonds``.
     """
-    if bonds.shape[0] == 0:
-        empty = np.zeros((0, 2), dtype=np.int64)
-        return empty, empty
-    # Walks along the bonds, as (start, end) pairs of atoms: one more bond at a time.
-    ends = np.concatenate([bonds, bonds[:, ::-1]]).astype(np.int64)
-    ends = ends[np.lexsort((ends[:, 1], ends[:, 0]))]
+    bonds = np.asarray(bonds, dtype=np.int64).reshape(-1, 2)
+    if bonds.size and (bonds.min() < 0 or bonds.max() >= n_atoms):
+        raise InputError(f"bonds hold an atom index out of range for {n_atoms} atoms")
+    # Pairs (start, end) joined by walks of one, two and three bonds, each
+    # step extending the distinct pairs of the last by every bond of its end.
+    ends = _distinct(np.concatenate([bonds, bonds[:, ::-1]]), n_atoms)
     first = np.searchsorted(ends[:, 0], np.arange(n_atoms + 1))
 
     def one_bond_on(walks):
-        """Every walk extended by each bond of its end atom."""
         counts = first[walks[:, 1] + 1] - first[walks[:, 1]]
         runs = np.repeat(first[walks[:, 1]] - (np.cumsum(counts) - counts), counts)
         steps = ends[runs + np.arange(counts.sum()), 1]
-        return np.stack([np.repeat(walks[:, 0], counts), steps], axis=1)
-
-    def codes(walks):
-        """Each pair a < b as one int64 (a * n_atoms + b); walks back to their start dropped."""
-        a, b = np.minimum(walks[:, 0], walks[:, 1]), np.maximum(walks[:, 0], walks[:, 1])
-        return np.unique((a * n_atoms + b)[a != b])
+        return _distinct(np.stack([np.repeat(walks[:, 0], counts), steps], axis=1), n_atoms)
 
     two = one_bond_on(ends)
-    near = np.union1d(codes(ends), codes(two))
-    far = np.setdiff1d(codes(one_bond_on(two)), near, assume_unique=True)
-    excluded = np.stack(np.divmod(near, n_atoms), axis=1)
-    pairs14 = np.stack(np.divmod(far, n_atoms), axis=1)
-    return _sorted_pairs(excluded), _sorted_pairs(pairs14)
+    excluded = _distinct(np.concatenate([ends, two]), n_atoms, ordered=True)
+    far = _distinct(one_bond_on(two), n_atoms, ordered=True)
+    # both sorted by their codes: the 1-4 pairs are those of `far` not excluded
+    near_code = n_atoms * excluded[:, 0] + excluded[:, 1]
+    far_code = n_atoms * far[:, 0] + far[:, 1]
+    at = np.minimum(np.searchsorted(near_code, far_code), max(near_code.size - 1, 0))
+    pairs14 = far[near_code[at] != far_code] if near_code.size else far
+    return excluded, pairs14
 
 
-def _sorted_pairs(pairs):
-    order = np.lexsort((pairs[:, 1], pairs[:, 0]))
-    return np.ascontiguousarray(pairs[order])
+def _distinct(pairs, n_atoms, ordered=False):
+    """The distinct rows (a, b), a != b, of int64 pairs (n, 2), sorted by (a, b).
+
+    With `ordered`, each row first as (min, max). By a sort of the codes
+    a * n_atoms + b: numpy's `unique` hashes int64 arrays, far slower on
+    millions of pairs.
+    """
+    a, b = pairs[:, 0], pairs[:, 1]
+    if ordered:
+        a, b = np.minimum(a, b), np.maximum(a, b)
+    code = np.sort((n_atoms * a + b)[a != b])
+    code = code[np.concatenate([[True], code[1:] != code[:-1]])] if code.size else code
+    return np.stack(np.divmod(code, n_atoms), axis=1)
 
 
 def model_of(frame, molecule=None, forcefield=None):

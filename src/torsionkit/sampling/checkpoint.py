@@ -27,6 +27,7 @@ from torsionkit.io.atomic import atomic_output
 
 __all__ = [
     "FORMAT_VERSION",
+    "checkpoint_file",
     "checksum",
     "load_checkpoint",
     "restore_generator",
@@ -54,9 +55,7 @@ def save_checkpoint(path: str | os.PathLike, rng: np.random.Generator, **arrays)
     FileNotFoundError
         If the directory of `path` does not exist.
     """
-    target = Path(path)
-    if target.suffix != ".npz":
-        target = target.with_name(target.name + ".npz")
+    target = checkpoint_file(path)
     state = json.dumps(rng.bit_generator.state, default=int)
     contents = {
         "format_version": np.int64(FORMAT_VERSION),
@@ -65,6 +64,12 @@ def save_checkpoint(path: str | os.PathLike, rng: np.random.Generator, **arrays)
     }
     with atomic_output(target) as tmp, open(tmp, "wb") as handle:
         np.savez(handle, checksum=np.array(checksum(contents)), **contents)
+
+
+def checkpoint_file(path: str | os.PathLike) -> Path:
+    """The file :func:`save_checkpoint` writes for `path`: ``.npz`` added if missing."""
+    target = Path(path)
+    return target if target.suffix == ".npz" else target.with_name(target.name + ".npz")
 
 
 def checksum(arrays: dict) -> str:
@@ -94,8 +99,8 @@ def load_checkpoint(path: str | os.PathLike) -> dict:
         If it is not a torsionkit checkpoint or is of another format version.
     """
     source = Path(path)
-    if not source.exists() and source.with_name(source.name + ".npz").exists():
-        source = source.with_name(source.name + ".npz")
+    if not source.exists():
+        source = checkpoint_file(path)
     if not source.exists():
         raise InputFileNotFoundError(f"checkpoint {str(path)!r} does not exist")
     name = repr(str(source))

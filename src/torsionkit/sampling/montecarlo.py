@@ -37,7 +37,12 @@ from torsionkit.interrupts import deferred_interrupts
 from torsionkit.io.atomic import Transaction, remove_stale_temporaries
 from torsionkit.io.stream import describe_atom
 from torsionkit.kernels import montecarlo as _mc
-from torsionkit.sampling.checkpoint import load_checkpoint, restore_generator, save_checkpoint
+from torsionkit.sampling.checkpoint import (
+    checkpoint_file,
+    load_checkpoint,
+    restore_generator,
+    save_checkpoint,
+)
 from torsionkit.sampling.moves import as_moves
 from torsionkit.sampling.reporters import Chunk, CSVLog, ProgressBar, TrajectoryWriter
 from torsionkit.seeding import as_seed_sequence, spawn_seeds
@@ -499,7 +504,7 @@ class MonteCarlo:
         if restart is not None:
             state = self._restore(load_checkpoint(restart), stride, n_steps, restart)
             # A run killed while it rewrote this checkpoint left its temporary beside it.
-            remove_stale_temporaries(restart)
+            remove_stale_temporaries(checkpoint_file(restart))
             xyz, done, scale = state["xyz"], state["step"], state["scale"]
             attempts[:], accepts[:], swaps[:] = state["attempts"], state["accepts"], state["swaps"]
         else:

@@ -93,6 +93,10 @@ def in_bond_range(distance, radius_a, radius_b):
 # per nm^3) and bond cutoffs (<= ~0.5 nm) a few million candidate pairs.
 _PAIR_ROWS = 4096
 
+# `close_pairs` keeps a table of the cells when there are at most this many
+# per point (a compact molecule or box has ~1-10 of its cutoff's width).
+_TABLE_CELLS = 64
+
 
 def close_pairs(a, cutoff, b=None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Pairs of points at most `cutoff` apart, by a grid of cells `cutoff` wide.
@@ -141,6 +145,21 @@ def close_pairs(a, cutoff, b=None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     key_b += rank(cell_b[:, 2], 2)
     order = np.argsort(key_b, kind="stable")
     sorted_keys = key_b[order]
+    n_cells = sizes[0] * sizes[1] * sizes[2]  # Python ints: exact
+    if n_cells <= _TABLE_CELLS * (b.shape[0] + 1):
+        # A table of every cell's first point and count: one gather per neighbour cell.
+        in_cell = np.bincount(key_b, minlength=n_cells)
+        cell_first = np.cumsum(in_cell) - in_cell
+
+        def points_of(cells):
+            known = np.maximum(cells, 0)
+            return cell_first[known], np.where(cells >= 0, in_cell[known], 0)
+    else:  # points far apart: a binary search of the occupied cells
+
+        def points_of(cells):
+            first = np.searchsorted(sorted_keys, cells, side="left")
+            return first, np.searchsorted(sorted_keys, cells, side="right") - first
+
     step = np.array([-1, 0, 1])
     found = []
     for start in range(0, a.shape[0], _PAIR_ROWS):
@@ -150,9 +169,7 @@ def close_pairs(a, cutoff, b=None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         near = (x[:, :, None, None] * sizes[1] + y[:, None, :, None]) * sizes[2]
         near = near + z[:, None, None, :]
         absent = (x[:, :, None, None] < 0) | (y[:, None, :, None] < 0) | (z[:, None, None, :] < 0)
-        near = np.where(absent, -1, near).reshape(rows.size, 27)
-        first = np.searchsorted(sorted_keys, near, side="left").ravel()
-        counts = np.searchsorted(sorted_keys, near, side="right").ravel() - first
+        first, counts = points_of(np.where(absent, -1, near).ravel())
         total = int(counts.sum())
         if total == 0:
             continue
@@ -254,11 +271,12 @@ def lone_hydrogen_bonds(xyz, elements, bonds, isolated) -> np.ndarray:
     h, b = lone[i], partners[j]
     other = h != b
     h, b, dist = h[other], b[other], dist[other]
-    # each hydrogen's nearest (the first of its nearest, on a tie)
-    order = np.lexsort((dist, h))
-    _, first = np.unique(h[order], return_index=True)
-    h, b, dist = h[order][first], b[order][first], dist[order][first]
     ok = in_bond_range(dist, radii[h], radii[b])
+    # each hydrogen's nearest; of several as near, one in bond range, then the first
+    order = np.lexsort((~ok, dist, h))
+    h, b, ok = h[order], b[order], ok[order]
+    first = np.flatnonzero(np.concatenate([[True], h[1:] != h[:-1]])) if h.size else h
+    h, b, ok = h[first], b[first], ok[first]
     rows = np.stack([np.minimum(h, b), np.maximum(h, b)], axis=1)[ok]
     return np.unique(rows, axis=0).astype(np.int64).reshape(-1, 2)
 
