@@ -271,7 +271,8 @@ def test_sample_chains_are_the_runs_of_the_spawned_seeds(tmp_path, data_dir, cap
         np.testing.assert_allclose(logged[:, 1], alone.energies, rtol=1e-6)
 
 
-def test_sample_chains_with_checkpoints_run_alone_and_restart(tmp_path, data_dir, capsys):
+@pytest.mark.parametrize("suffix", [".npz", ""])  # "": numpy names the files ck0.npz, ...
+def test_sample_chains_with_checkpoints_run_alone_and_restart(tmp_path, data_dir, capsys, suffix):
     pdb = str(data_dir / "dipeptide.pdb")
     run = ["sample", pdb, "--chains", "2", "--stride", "100", "--seed", "4", *STERIC]
 
@@ -279,7 +280,7 @@ def test_sample_chains_with_checkpoints_run_alone_and_restart(tmp_path, data_dir
         return [load_quietly(str(tmp_path / name.format(i)), top=pdb).xyz for i in (0, 1)]
 
     assert main([*run, "-o", str(tmp_path / "par{chain}.xtc"), "--steps", "1000"]) == 0
-    ckpt = str(tmp_path / "ck{chain}.npz")
+    ckpt = str(tmp_path / f"ck{{chain}}{suffix}")
     assert main([*run, "-o", str(tmp_path / "half{chain}.xtc"), "--steps", "500",
                  "--checkpoint", ckpt]) == 0  # fmt: skip
     # as if stopped before chain 1 began: it starts from its seed on restart

@@ -155,12 +155,10 @@ def run(args) -> int:
     from torsionkit.cli import CommandError
     from torsionkit.io import check_outputs
     from torsionkit.sampling import BackboneShear, MonteCarlo, ReplicaExchange, SingleTorsion
-    from torsionkit.sampling.checkpoint import checkpoint_file
+    from torsionkit.sampling.checkpoint import checkpoint_file, checkpoint_to_read
 
     restarts = [_chain_path(args.restart, i) for i in range(args.chains)]
-    if args.restart is not None and not any(
-        Path(r).exists() or checkpoint_file(r).exists() for r in restarts
-    ):
+    if args.restart is not None and not any(checkpoint_to_read(r).exists() for r in restarts):
         raise CommandError(f"restart file {args.restart!r} does not exist")
     # Sampled frames have no periodic cell: the rules of the one writer, before the work.
     to_sdf = check_structure_output(args.output, "-o", has_box=False)
@@ -288,12 +286,13 @@ def _chains_one_by_one(args, mol, frame, common: dict, options: dict, to_sdf: bo
 
     from torsionkit.cli import CommandError
     from torsionkit.sampling import MonteCarlo, load_checkpoint
+    from torsionkit.sampling.checkpoint import checkpoint_to_read
 
     seeds = np.random.SeedSequence(args.seed).spawn(args.chains)
     restarts, done = [], []
     for i in range(args.chains):
         restart = _chain_path(args.restart, i)
-        if restart is not None and not Path(restart).exists():
+        if restart is not None and not checkpoint_to_read(restart).exists():
             restart = None  # the stopped run never reached this chain
         restarts.append(restart)
         # a damaged checkpoint is refused here, with its reason; the sampler checks the rest

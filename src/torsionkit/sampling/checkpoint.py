@@ -28,6 +28,7 @@ from torsionkit.io.atomic import atomic_output
 __all__ = [
     "FORMAT_VERSION",
     "checkpoint_file",
+    "checkpoint_to_read",
     "checksum",
     "load_checkpoint",
     "restore_generator",
@@ -72,6 +73,13 @@ def checkpoint_file(path: str | os.PathLike) -> Path:
     return target if target.suffix == ".npz" else target.with_name(target.name + ".npz")
 
 
+def checkpoint_to_read(path: str | os.PathLike) -> Path:
+    """The file :func:`load_checkpoint` reads for `path`: it as given if it exists, else
+    :func:`checkpoint_file` of it (which may not exist either)."""
+    source = Path(path)
+    return source if source.exists() else checkpoint_file(path)
+
+
 def checksum(arrays: dict) -> str:
     """SHA-256 of named arrays: their names, dtypes, shapes and bytes, in name order."""
     digest = hashlib.sha256()
@@ -98,9 +106,7 @@ def load_checkpoint(path: str | os.PathLike) -> dict:
     ValueError
         If it is not a torsionkit checkpoint or is of another format version.
     """
-    source = Path(path)
-    if not source.exists():
-        source = checkpoint_file(path)
+    source = checkpoint_to_read(path)
     if not source.exists():
         raise InputFileNotFoundError(f"checkpoint {str(path)!r} does not exist")
     name = repr(str(source))
